@@ -1,0 +1,96 @@
+//! The library's error type: one enum with a variant per kind of failure, each naming what failed
+//! (the file, line, record, particle or parameter) so that the CLI can print it as it is.
+
+use std::path::PathBuf;
+
+/// Everything the library can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An operating-system error while reading or writing `path`.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file involved.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A text file could not be parsed at `line` (1-based).
+    #[error("{}: line {line}: {message}", path.display())]
+    Parse {
+        /// The file involved.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A binary file is truncated or inconsistent at `record` (1-based Fortran record number).
+    #[error("{}: record {record}: {message}", path.display())]
+    Record {
+        /// The file involved.
+        path: PathBuf,
+        /// 1-based record number (record 1 is the header).
+        record: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A file as a whole is unusable (empty, wrong format, ...).
+    #[error("{}: {message}", path.display())]
+    File {
+        /// The file involved.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A particle carries a value that the physics cannot accept (NaN, m ≤ 0, h ≤ 0, ...).
+    #[error("particle {index} (0-based): {field} = {value}: {reason}")]
+    InvalidParticle {
+        /// 0-based particle index in input order.
+        index: usize,
+        /// The offending field (`x`, `m`, `h`, ...).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// Too few particles for the requested neighbour number.
+    #[error("{particles} particles cannot give each one {neighbours} neighbours (N_N = {neighbours} needs at least {needed} particles)")]
+    TooFewParticles {
+        /// Particles available.
+        particles: usize,
+        /// Requested N_N.
+        neighbours: usize,
+        /// Minimum particle count.
+        needed: usize,
+    },
+    /// A parameter is out of range or inconsistent.
+    #[error("parameter {name}: {message}")]
+    InvalidParameter {
+        /// Name of the parameter as the user spells it.
+        name: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// Arrays passed together have different lengths (a programming error in the caller).
+    #[error("length mismatch: {what} has {found} entries, expected {expected}")]
+    LengthMismatch {
+        /// Which array.
+        what: &'static str,
+        /// Its length.
+        found: usize,
+        /// The expected length.
+        expected: usize,
+    },
+}
+
+/// `Result` with the library's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// Wraps an I/O error with the path it concerns.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+}

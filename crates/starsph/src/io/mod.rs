@@ -1,0 +1,1 @@
+//! Snapshot input and output. (Being written.)

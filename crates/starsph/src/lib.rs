@@ -1,0 +1,30 @@
+//! # StarSPH
+//!
+//! Smoothed particle hydrodynamics for stellar hydrodynamics, in the lineage of
+//! Rasio & Shapiro (1992, ApJ 401, 226), StarCrash (Faber 2003) and StarSmasher.
+//!
+//! Layers (a module uses only those below it, see `ARCHITECTURE.md`):
+//!
+//! | layer | modules |
+//! |---|---|
+//! | L0 | [`error`], [`math`] |
+//! | L1 | [`particles`], [`kernel`] |
+//! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
+//! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density) |
+//! | L4 | [`setup`] (particle generators) |
+//!
+//! The default build needs nothing but cargo; no C library is linked.
+#![warn(missing_docs)]
+
+pub mod density;
+pub mod error;
+pub mod io;
+pub mod kernel;
+pub mod math;
+pub mod particles;
+pub mod setup;
+pub mod smoothing;
+pub mod tree;
+
+pub use error::{Error, Result};
+pub use particles::Particles;

@@ -1,0 +1,74 @@
+//! Small vector helpers. Positions and velocities are stored as `[f64; 3]`.
+
+/// A 3-vector of `f64`.
+pub type Vec3 = [f64; 3];
+
+/// Squared Euclidean distance between `a` and `b`.
+#[inline(always)]
+pub fn distance2(a: &Vec3, b: &Vec3) -> f64 {
+    let dx = a[0] - b[0];
+    let dy = a[1] - b[1];
+    let dz = a[2] - b[2];
+    dx * dx + dy * dy + dz * dz
+}
+
+/// Axis-aligned bounding box.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    /// Lower corner.
+    pub lo: Vec3,
+    /// Upper corner.
+    pub hi: Vec3,
+}
+
+impl Aabb {
+    /// The empty box (grows to fit the first point added).
+    pub const EMPTY: Aabb = Aabb { lo: [f64::INFINITY; 3], hi: [f64::NEG_INFINITY; 3] };
+
+    /// Grows the box to contain `p`.
+    #[inline]
+    pub fn grow(&mut self, p: &Vec3) {
+        for k in 0..3 {
+            self.lo[k] = self.lo[k].min(p[k]);
+            self.hi[k] = self.hi[k].max(p[k]);
+        }
+    }
+
+    /// Smallest box holding both.
+    #[inline]
+    pub fn union(&self, o: &Aabb) -> Aabb {
+        let mut b = *self;
+        for k in 0..3 {
+            b.lo[k] = b.lo[k].min(o.lo[k]);
+            b.hi[k] = b.hi[k].max(o.hi[k]);
+        }
+        b
+    }
+
+    /// Squared distance from point `p` to the box (0 inside).
+    #[inline(always)]
+    pub fn distance2_to_point(&self, p: &Vec3) -> f64 {
+        let mut d2 = 0.0;
+        for k in 0..3 {
+            let d = (self.lo[k] - p[k]).max(0.0).max(p[k] - self.hi[k]);
+            d2 += d * d;
+        }
+        d2
+    }
+
+    /// Squared distance between two boxes (0 if they overlap).
+    #[inline(always)]
+    pub fn distance2_to_box(&self, o: &Aabb) -> f64 {
+        let mut d2 = 0.0;
+        for k in 0..3 {
+            let d = (self.lo[k] - o.hi[k]).max(0.0).max(o.lo[k] - self.hi[k]);
+            d2 += d * d;
+        }
+        d2
+    }
+
+    /// Edge lengths.
+    pub fn extent(&self) -> Vec3 {
+        [self.hi[0] - self.lo[0], self.hi[1] - self.lo[1], self.hi[2] - self.lo[2]]
+    }
+}

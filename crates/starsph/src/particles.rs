@@ -1,0 +1,171 @@
+//! The particle store: struct-of-arrays, one `Vec` per quantity, all of length [`Particles::len`].
+//!
+//! Later physics (hydro, gravity, cooling) reads and writes these slices directly; functions take
+//! the slices they need (`&[Vec3]`, `&[f64]`, `&mut [f64]`) rather than the whole store, so that the
+//! data dependencies of each stage show in its signature.
+//!
+//! The fields cover everything a StarSmasher `out*.sph` particle record holds (see
+//! `shared/FORMATS.md`), so that a snapshot read and written again loses nothing.
+
+use crate::error::{Error, Result};
+use crate::math::Vec3;
+
+/// Struct-of-arrays particle data. Units are code units (G = 1, M☉, R☉ for stellar runs).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Particles {
+    /// Positions `x, y, z`.
+    pub position: Vec<Vec3>,
+    /// Velocities `vx, vy, vz`.
+    pub velocity: Vec<Vec3>,
+    /// Accelerations `vxdot, vydot, vzdot`.
+    pub acceleration: Vec<Vec3>,
+    /// Masses `am`.
+    pub mass: Vec<f64>,
+    /// Smoothing lengths `hp` (kernel support is 2h).
+    pub smoothing_length: Vec<f64>,
+    /// Densities `rho`.
+    pub density: Vec<f64>,
+    /// Specific internal energy `u` (u = 0 marks a point mass in StarSmasher).
+    pub internal_energy: Vec<f64>,
+    /// du/dt (`udot`).
+    pub internal_energy_rate: Vec<f64>,
+    /// Gravitational potential per unit mass (`grpot`).
+    pub potential: Vec<f64>,
+    /// Mean molecular weight (`meanmolecular`).
+    pub mean_molecular_weight: Vec<f64>,
+    /// Which star the particle came from (`cc`).
+    pub star: Vec<i32>,
+    /// Velocity divergence ∇·v (`divv`).
+    pub velocity_divergence: Vec<f64>,
+    /// Gather neighbour count N_i: particles (self included) with r_ij < 2 h_i.
+    pub neighbour_count: Vec<u32>,
+}
+
+impl Particles {
+    /// An empty store.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A store of `n` particles with every field zeroed (mean molecular weight 0, star 0).
+    pub fn zeroed(n: usize) -> Self {
+        Particles {
+            position: vec![[0.0; 3]; n],
+            velocity: vec![[0.0; 3]; n],
+            acceleration: vec![[0.0; 3]; n],
+            mass: vec![0.0; n],
+            smoothing_length: vec![0.0; n],
+            density: vec![0.0; n],
+            internal_energy: vec![0.0; n],
+            internal_energy_rate: vec![0.0; n],
+            potential: vec![0.0; n],
+            mean_molecular_weight: vec![0.0; n],
+            star: vec![0; n],
+            velocity_divergence: vec![0.0; n],
+            neighbour_count: vec![0; n],
+        }
+    }
+
+    /// A store holding the given positions and masses, every other field zeroed.
+    pub fn from_positions_masses(position: Vec<Vec3>, mass: Vec<f64>) -> Result<Self> {
+        if mass.len() != position.len() {
+            return Err(Error::LengthMismatch { what: "mass", found: mass.len(), expected: position.len() });
+        }
+        let mut p = Particles::zeroed(position.len());
+        p.position = position;
+        p.mass = mass;
+        Ok(p)
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    /// True when there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    /// Checks that every field has [`len`](Self::len) entries.
+    pub fn check_lengths(&self) -> Result<()> {
+        let n = self.len();
+        let lens: [(&'static str, usize); 12] = [
+            ("velocity", self.velocity.len()),
+            ("acceleration", self.acceleration.len()),
+            ("mass", self.mass.len()),
+            ("smoothing_length", self.smoothing_length.len()),
+            ("density", self.density.len()),
+            ("internal_energy", self.internal_energy.len()),
+            ("internal_energy_rate", self.internal_energy_rate.len()),
+            ("potential", self.potential.len()),
+            ("mean_molecular_weight", self.mean_molecular_weight.len()),
+            ("star", self.star.len()),
+            ("velocity_divergence", self.velocity_divergence.len()),
+            ("neighbour_count", self.neighbour_count.len()),
+        ];
+        for (what, found) in lens {
+            if found != n {
+                return Err(Error::LengthMismatch { what, found, expected: n });
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks the values the density engine relies on: finite positions, finite masses > 0, and,
+    /// when `need_h` is set, finite smoothing lengths > 0. The error names the first bad particle.
+    pub fn validate(&self, need_h: bool) -> Result<()> {
+        self.check_lengths()?;
+        for (i, p) in self.position.iter().enumerate() {
+            for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
+                if !p[k].is_finite() {
+                    return Err(Error::InvalidParticle { index: i, field: name, value: p[k], reason: "not a finite number" });
+                }
+            }
+        }
+        for (i, &m) in self.mass.iter().enumerate() {
+            if !m.is_finite() {
+                return Err(Error::InvalidParticle { index: i, field: "m", value: m, reason: "not a finite number" });
+            }
+            if m <= 0.0 {
+                return Err(Error::InvalidParticle { index: i, field: "m", value: m, reason: "mass must be > 0" });
+            }
+        }
+        if need_h {
+            for (i, &h) in self.smoothing_length.iter().enumerate() {
+                if !h.is_finite() {
+                    return Err(Error::InvalidParticle { index: i, field: "h", value: h, reason: "not a finite number" });
+                }
+                if h <= 0.0 {
+                    return Err(Error::InvalidParticle { index: i, field: "h", value: h, reason: "smoothing length must be > 0" });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validate_names_bad_particle() {
+        let mut p = Particles::from_positions_masses(vec![[0.0; 3], [1.0, 0.0, 0.0]], vec![1.0, 1.0]).unwrap();
+        assert!(p.validate(false).is_ok());
+        assert!(matches!(p.validate(true), Err(Error::InvalidParticle { index: 0, field: "h", .. })));
+        p.mass[1] = -1.0;
+        assert!(matches!(p.validate(false), Err(Error::InvalidParticle { index: 1, field: "m", .. })));
+        p.mass[1] = 1.0;
+        p.position[1][2] = f64::NAN;
+        assert!(matches!(p.validate(false), Err(Error::InvalidParticle { index: 1, field: "z", .. })));
+    }
+
+    #[test]
+    fn lengths_checked() {
+        let mut p = Particles::zeroed(3);
+        assert!(p.check_lengths().is_ok());
+        p.density.pop();
+        assert!(matches!(p.check_lengths(), Err(Error::LengthMismatch { what: "density", found: 2, expected: 3 })));
+    }
+}

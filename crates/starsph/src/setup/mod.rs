@@ -1,0 +1,1 @@
+//! Particle generators. (Being written.)
