@@ -1,1 +1,264 @@
-//! (Being written.)
+//! Smoothing lengths from the neighbour number N_N.
+//!
+//! Two ways, as in StarCrash / StarSmasher (Rasio & Shapiro 1992, §2.1; Faber 2003):
+//!
+//! - **exact** ([`exact_smoothing_lengths`]): with d_k the distance from particle i to its k-th
+//!   nearest particle, counting i itself as k = 1 (d_1 = 0), set
+//!   `support · h_i = ½ (d_N + d_{N+1})`, N = N_N. Then exactly N_N particles (i included) lie
+//!   strictly inside the support radius. Where d_N = d_{N+1} (ties, e.g. on a lattice) the support
+//!   radius equals that distance and the count strictly inside is smaller than N_N: it is the
+//!   number of particles closer than d_N.
+//! - **StarCrash update** ([`starcrash_update`]) for runs, where h follows the flow:
+//!   `h_new = h_old · ½ [1 + (N_N / N_i)^{1/3}]`, N_i the current gather count.
+//!
+//! The exact solve walks the tree leaf by leaf: for each leaf it gathers every particle within a
+//! trial radius r of the leaf's box, which holds every particle within r of each of the leaf's
+//! particles; a particle with at least N_N + 1 candidates within r has its d_N and d_{N+1} exactly,
+//! the rest retry with a larger r.
+
+use crate::error::{Error, Result};
+use crate::tree::{PairRule, Tree, TreeRange};
+
+/// Checks that `neighbours` (N_N) is usable for `particles` particles.
+pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()> {
+    if neighbours < 2 {
+        return Err(Error::InvalidParameter {
+            name: "neighbours".into(),
+            message: format!("N_N = {neighbours}: must be at least 2"),
+        });
+    }
+    if particles < neighbours + 1 {
+        return Err(Error::TooFewParticles { particles, neighbours, needed: neighbours + 1 });
+    }
+    Ok(())
+}
+
+#[derive(Default)]
+struct Scratch {
+    ranges: Vec<TreeRange>,
+    cx: Vec<f64>,
+    cy: Vec<f64>,
+    cz: Vec<f64>,
+    d2: Vec<f64>,
+    pending: Vec<usize>,
+    next: Vec<usize>,
+}
+
+/// Exact smoothing lengths for N_N = `neighbours` (see the module docs), returned in original
+/// order. `support` is the kernel support in units of h (2 for M4 and Wendland C4).
+///
+/// Errors: N_N < 2, fewer than N_N + 1 particles, or a particle whose d_N and d_{N+1} are both 0
+/// (N_N + 1 or more coincident particles), which would give h = 0.
+pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> Result<Vec<f64>> {
+    check_neighbour_number(neighbours, tree.len())?;
+    let mut h_tree = vec![0.0f64; tree.len()];
+    let (x, y, z) = tree.coordinates();
+    let need = neighbours + 1;
+    let diameter = {
+        let e = tree.bounds().extent();
+        (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt()
+    };
+    tree.par_for_each_leaf(&mut h_tree[..], &|s: &mut Scratch, leaf, out: &mut [f64]| {
+        let (start, end) = tree.leaf_range(leaf);
+        s.pending.clear();
+        s.pending.extend(0..(end - start) as usize);
+        let mut r = tree.radius_estimate(leaf, need) * 1.25;
+        if !(r > 0.0) {
+            r = diameter * 1e-6;
+        }
+        loop {
+            tree.leaf_neighbours(leaf, PairRule::Radius(r), &mut s.ranges);
+            s.cx.clear();
+            s.cy.clear();
+            s.cz.clear();
+            for &(a, b) in &s.ranges {
+                s.cx.extend_from_slice(&x[a as usize..b as usize]);
+                s.cy.extend_from_slice(&y[a as usize..b as usize]);
+                s.cz.extend_from_slice(&z[a as usize..b as usize]);
+            }
+            let r2 = r * r;
+            s.next.clear();
+            for &li in &s.pending {
+                let t = start as usize + li;
+                let (xi, yi, zi) = (x[t], y[t], z[t]);
+                s.d2.clear();
+                for ((&xj, &yj), &zj) in s.cx.iter().zip(&s.cy).zip(&s.cz) {
+                    let (dx, dy, dz) = (xi - xj, yi - yj, zi - zj);
+                    let q2 = dx * dx + dy * dy + dz * dz;
+                    if q2 <= r2 {
+                        s.d2.push(q2);
+                    }
+                }
+                if s.d2.len() < need {
+                    s.next.push(li);
+                    continue;
+                }
+                // d_N is the N-th smallest (index N − 1), d_{N+1} the next one.
+                let (_, &mut dn2, rest) = s.d2.select_nth_unstable_by(neighbours - 1, f64::total_cmp);
+                let dn1_2 = rest.iter().copied().fold(f64::INFINITY, f64::min);
+                out[li] = 0.5 * (dn2.sqrt() + dn1_2.sqrt()) / support;
+            }
+            if s.next.is_empty() {
+                break;
+            }
+            std::mem::swap(&mut s.pending, &mut s.next);
+            r *= 1.5;
+            if r >= diameter {
+                // The next round takes every particle, and there are at least N_N + 1.
+                r = f64::INFINITY;
+            }
+        }
+    });
+    let mut h = vec![0.0; tree.len()];
+    tree.scatter_to_original(&h_tree, &mut h);
+    if let Some(i) = h.iter().position(|&v| !(v > 0.0)) {
+        return Err(Error::InvalidParticle {
+            index: i,
+            field: "h",
+            value: h[i],
+            reason: "N_N + 1 or more particles coincide here, so the smoothing length would be 0",
+        });
+    }
+    Ok(h)
+}
+
+/// The StarCrash smoothing-length update (Rasio & Shapiro 1992, §2.1; StarSmasher):
+/// `h_new = h_old · ½ [1 + (N_N / N_i)^{1/3}]`, applied in place. `counts[i]` is the current
+/// gather count N_i of particle i (self included, so ≥ 1).
+pub fn starcrash_update(smoothing_length: &mut [f64], counts: &[u32], neighbours: usize) -> Result<()> {
+    if counts.len() != smoothing_length.len() {
+        return Err(Error::LengthMismatch { what: "counts", found: counts.len(), expected: smoothing_length.len() });
+    }
+    if neighbours < 1 {
+        return Err(Error::InvalidParameter { name: "neighbours".into(), message: "must be at least 1".into() });
+    }
+    let nn = neighbours as f64;
+    for (i, (h, &c)) in smoothing_length.iter_mut().zip(counts).enumerate() {
+        if c == 0 {
+            return Err(Error::InvalidParticle {
+                index: i,
+                field: "nn",
+                value: 0.0,
+                reason: "a gather count includes the particle itself, so it cannot be 0",
+            });
+        }
+        *h *= 0.5 * (1.0 + (nn / c as f64).cbrt());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{distance2, Vec3};
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn brute_h(p: &[Vec3], nn: usize) -> Vec<f64> {
+        p.iter()
+            .map(|a| {
+                let mut d: Vec<f64> = p.iter().map(|b| distance2(a, b).sqrt()).collect();
+                d.sort_by(f64::total_cmp);
+                0.25 * (d[nn - 1] + d[nn])
+            })
+            .collect()
+    }
+
+    fn sample(n: usize, seed: u64) -> Vec<Vec3> {
+        // Background, a tight clump and a sheet: densities differing by 10⁶.
+        let mut s = seed;
+        (0..n)
+            .map(|i| match i % 3 {
+                0 => [lcg(&mut s), lcg(&mut s), lcg(&mut s)],
+                1 => [0.4 + 1e-2 * lcg(&mut s), 0.4 + 1e-2 * lcg(&mut s), 0.4 + 1e-2 * lcg(&mut s)],
+                _ => [lcg(&mut s), 0.5, lcg(&mut s)],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn exact_h_matches_brute_force_and_counts_are_exact() {
+        let p = sample(2500, 1);
+        let nn = 32;
+        let tree = Tree::build_with_leaf_size(&p, 8).unwrap();
+        let h = exact_smoothing_lengths(&tree, nn, 2.0).unwrap();
+        let want = brute_h(&p, nn);
+        for i in 0..p.len() {
+            assert_eq!(h[i], want[i], "particle {i}");
+            let inside = p.iter().filter(|b| distance2(&p[i], b) < (2.0 * h[i]).powi(2)).count();
+            assert_eq!(inside, nn, "particle {i}");
+        }
+    }
+
+    #[test]
+    fn too_few_particles_and_coincident_sets_are_errors() {
+        let p: Vec<Vec3> = (0..10).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let tree = Tree::build(&p).unwrap();
+        assert!(matches!(exact_smoothing_lengths(&tree, 10, 2.0), Err(Error::TooFewParticles { .. })));
+        assert!(matches!(exact_smoothing_lengths(&tree, 1, 2.0), Err(Error::InvalidParameter { .. })));
+        assert!(exact_smoothing_lengths(&tree, 9, 2.0).is_ok());
+        let mut q = vec![[0.0; 3]; 20];
+        q.push([1.0, 0.0, 0.0]);
+        let tree = Tree::build(&q).unwrap();
+        assert!(matches!(exact_smoothing_lengths(&tree, 8, 2.0), Err(Error::InvalidParticle { field: "h", .. })));
+    }
+
+    #[test]
+    fn starcrash_update_converges_toward_nn() {
+        // A relaxed (jittered cubic lattice) distribution; h starts 40% too large.
+        let m = 20;
+        let mut s = 5u64;
+        let a = 1.0 / m as f64;
+        let mut p = Vec::new();
+        for i in 0..m {
+            for j in 0..m {
+                for k in 0..m {
+                    let jit = |s: &mut u64| 0.1 * a * (lcg(s) - 0.5);
+                    p.push([(i as f64 + 0.5) * a + jit(&mut s), (j as f64 + 0.5) * a + jit(&mut s), (k as f64 + 0.5) * a + jit(&mut s)]);
+                }
+            }
+        }
+        let nn = 48usize;
+        let h0 = 0.5 * (3.0 * nn as f64 / (4.0 * std::f64::consts::PI)).cbrt() * a * 1.4;
+        let mut h = vec![h0; p.len()];
+        let interior = |q: &Vec3| q.iter().all(|&c| (0.25..0.75).contains(&c));
+        let mut tree = Tree::build(&p).unwrap();
+        let mut dev_first = 0.0;
+        let mut dev_last = 0.0;
+        for it in 0..12 {
+            tree.set_smoothing_lengths(&h, 2.0).unwrap();
+            let mut counts = vec![0u32; p.len()];
+            let mut nb = Vec::new();
+            for (i, c) in counts.iter_mut().enumerate() {
+                tree.gather_neighbours(i, &mut nb);
+                *c = nb.len() as u32;
+            }
+            let (sum, cnt) = p
+                .iter()
+                .zip(&counts)
+                .filter(|(q, _)| interior(q))
+                .fold((0.0, 0usize), |(s, c), (_, &n)| (s + (n as f64 - nn as f64).abs(), c + 1));
+            let dev = sum / cnt as f64 / nn as f64;
+            if it == 0 {
+                dev_first = dev;
+            }
+            dev_last = dev;
+            starcrash_update(&mut h, &counts, nn).unwrap();
+        }
+        assert!(dev_first > 0.5, "start should be far off: {dev_first}");
+        assert!(dev_last < 0.08, "mean |N_i − N_N| / N_N in the interior after 12 updates: {dev_last}");
+    }
+
+    #[test]
+    fn starcrash_update_fixed_point_and_errors() {
+        let mut h = vec![1.0, 2.0];
+        starcrash_update(&mut h, &[48, 6], 48).unwrap();
+        assert_eq!(h[0], 1.0);
+        assert!((h[1] - 2.0 * 0.5 * (1.0 + 2.0)).abs() < 1e-15);
+        assert!(starcrash_update(&mut h, &[0, 1], 48).is_err());
+        assert!(starcrash_update(&mut h, &[1], 48).is_err());
+    }
+}

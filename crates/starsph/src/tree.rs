@@ -1,1 +1,695 @@
-//! (Being written.)
+//! Neighbour search for variable smoothing lengths: a balanced k-d tree.
+//!
+//! # Structure
+//! The tree is built by recursive median splits (Bentley 1975; Friedman, Bentley & Finkel 1977):
+//! each node's particles are split at the median of the longest axis of their bounding box into
+//! two halves of equal count (±1). Because splits are by count, not by position, the tree stays
+//! balanced however the particles are clustered (sheets, clumps, h varying by 10³, coincident
+//! points), its depth is ⌈log₂(N / leaf_size)⌉, and the build is O(N log N).
+//!
+//! The shape of the tree depends only on N, so nodes are numbered implicitly (heap order: the
+//! children of node k are 2k+1 and 2k+2) and every leaf sits at the same depth. After the build the
+//! particles are stored in tree order (the order of the leaves), so a leaf, and any node, is a
+//! contiguous range of particles: loops over a neighbour leaf read contiguous arrays.
+//!
+//! # Queries
+//! Every node stores its tight bounding box and, once smoothing lengths are known
+//! ([`Tree::set_smoothing_lengths`]), the largest support radius `support · h` inside it. That
+//! answers, with pruning by box distance:
+//! - gather: all j with r_ij < support · h_i;
+//! - symmetric: all j with r_ij < support · max(h_i, h_j) (the pairs that touch i's symmetrised
+//!   density sum);
+//! - k nearest neighbours;
+//!
+//! both for a single particle (returning original indices) and per leaf as lists of neighbour
+//! ranges, which the density and smoothing-length loops use (cell–pair traversal).
+//!
+//! Indices called *original* refer to the caller's particle order; *tree* indices to the tree
+//! order. [`Tree::order`] maps tree index → original index.
+
+use crate::error::{Error, Result};
+use crate::math::{Aabb, Vec3};
+use rayon::prelude::*;
+
+/// Default maximum number of particles in a leaf (measured: see `docs/PERFORMANCE.md`).
+pub const DEFAULT_LEAF_SIZE: usize = 12;
+
+/// Particle counts at or below this are built without spawning parallel tasks.
+const SERIAL_BUILD: usize = 4096;
+
+#[derive(Clone, Copy)]
+struct Point {
+    p: Vec3,
+    index: u32,
+}
+
+/// A balanced k-d tree over a fixed set of positions.
+#[derive(Clone, Debug)]
+pub struct Tree {
+    depth: u32,
+    /// tree index → original index
+    order: Vec<u32>,
+    /// original index → tree index
+    rank: Vec<u32>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    /// First tree index of each leaf; `leaf_start[nleaves] = N`.
+    leaf_start: Vec<u32>,
+    /// Bounding box of every node, heap order.
+    bbox: Vec<Aabb>,
+    /// Largest support radius in every node (0 until smoothing lengths are set).
+    reach: Vec<f64>,
+    /// Support radius of each particle, tree order (0 until smoothing lengths are set).
+    support_radius: Vec<f64>,
+}
+
+/// A contiguous range of particles in tree order, `start..end`.
+pub type TreeRange = (u32, u32);
+
+/// Which pairs a per-leaf neighbour list must contain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PairRule {
+    /// r_ij < support · h_i (i in the leaf): the gather neighbours.
+    Gather,
+    /// r_ij < support · max(h_i, h_j): all pairs with a non-zero symmetrised kernel.
+    Symmetric,
+    /// r_ij ≤ a fixed radius.
+    Radius(f64),
+}
+
+impl Tree {
+    /// Builds the tree with [`DEFAULT_LEAF_SIZE`].
+    pub fn build(positions: &[Vec3]) -> Result<Tree> {
+        Tree::build_with_leaf_size(positions, DEFAULT_LEAF_SIZE)
+    }
+
+    /// Builds the tree with leaves of at most `leaf_size` particles. Runs on the current rayon
+    /// pool; the result does not depend on the number of threads.
+    pub fn build_with_leaf_size(positions: &[Vec3], leaf_size: usize) -> Result<Tree> {
+        let n = positions.len();
+        if n == 0 {
+            return Err(Error::InvalidParameter { name: "particles".into(), message: "no particles".into() });
+        }
+        if n > u32::MAX as usize / 2 {
+            return Err(Error::InvalidParameter {
+                name: "particles".into(),
+                message: format!("{n} particles exceed the tree's 32-bit indices"),
+            });
+        }
+        if leaf_size == 0 {
+            return Err(Error::InvalidParameter { name: "leaf_size".into(), message: "must be at least 1".into() });
+        }
+        for (i, p) in positions.iter().enumerate() {
+            for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
+                if !p[k].is_finite() {
+                    return Err(Error::InvalidParticle { index: i, field: name, value: p[k], reason: "not a finite number" });
+                }
+            }
+        }
+        let mut depth = 0u32;
+        while n.div_ceil(1usize << depth) > leaf_size {
+            depth += 1;
+        }
+        let mut pts: Vec<Point> = positions.iter().enumerate().map(|(i, &p)| Point { p, index: i as u32 }).collect();
+        split_rec(&mut pts, depth);
+
+        let nleaves = 1usize << depth;
+        let mut leaf_start = Vec::with_capacity(nleaves + 1);
+        leaf_starts_rec(0, n, depth, &mut leaf_start);
+        leaf_start.push(n as u32);
+
+        let order: Vec<u32> = pts.iter().map(|q| q.index).collect();
+        let mut rank = vec![0u32; n];
+        for (t, &o) in order.iter().enumerate() {
+            rank[o as usize] = t as u32;
+        }
+        let x: Vec<f64> = pts.iter().map(|q| q.p[0]).collect();
+        let y: Vec<f64> = pts.iter().map(|q| q.p[1]).collect();
+        let z: Vec<f64> = pts.iter().map(|q| q.p[2]).collect();
+        drop(pts);
+
+        let nnodes = 2 * nleaves - 1;
+        let mut bbox = vec![Aabb::EMPTY; nnodes];
+        let first_leaf = nleaves - 1;
+        bbox[first_leaf..].par_iter_mut().enumerate().for_each(|(l, b)| {
+            for t in leaf_start[l] as usize..leaf_start[l + 1] as usize {
+                b.grow(&[x[t], y[t], z[t]]);
+            }
+        });
+        for k in (0..first_leaf).rev() {
+            bbox[k] = bbox[2 * k + 1].union(&bbox[2 * k + 2]);
+        }
+        Ok(Tree { depth, order, rank, x, y, z, leaf_start, bbox, reach: vec![0.0; nnodes], support_radius: vec![0.0; n] })
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    /// Always false: a tree holds at least one particle.
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
+    /// Number of leaves (a power of two).
+    pub fn leaf_count(&self) -> usize {
+        1 << self.depth
+    }
+
+    /// Tree index → original index.
+    pub fn order(&self) -> &[u32] {
+        &self.order
+    }
+
+    /// Original index → tree index.
+    pub fn rank(&self) -> &[u32] {
+        &self.rank
+    }
+
+    /// Positions in tree order, one slice per axis.
+    pub fn coordinates(&self) -> (&[f64], &[f64], &[f64]) {
+        (&self.x, &self.y, &self.z)
+    }
+
+    /// Particles of leaf `leaf`, as a tree-order range.
+    pub fn leaf_range(&self, leaf: usize) -> TreeRange {
+        (self.leaf_start[leaf], self.leaf_start[leaf + 1])
+    }
+
+    /// Bounding box of all particles.
+    pub fn bounds(&self) -> Aabb {
+        self.bbox[0]
+    }
+
+    fn leaf_node(&self, leaf: usize) -> usize {
+        self.leaf_count() - 1 + leaf
+    }
+
+    /// Permutes a per-particle array from original order into tree order.
+    pub fn to_tree_order<T: Copy + Send + Sync>(&self, values: &[T]) -> Vec<T> {
+        self.order.par_iter().map(|&o| values[o as usize]).collect()
+    }
+
+    /// Writes `tree_values` (tree order) into `out` (original order).
+    pub fn scatter_to_original<T: Copy + Send + Sync>(&self, tree_values: &[T], out: &mut [T]) {
+        out.par_iter_mut().zip(self.rank.par_iter()).for_each(|(o, &r)| *o = tree_values[r as usize]);
+    }
+
+    /// Sets the smoothing lengths (original order) used by gather and symmetric queries, with
+    /// kernel support `support` in units of h.
+    pub fn set_smoothing_lengths(&mut self, smoothing_length: &[f64], support: f64) -> Result<()> {
+        if smoothing_length.len() != self.len() {
+            return Err(Error::LengthMismatch { what: "smoothing_length", found: smoothing_length.len(), expected: self.len() });
+        }
+        let sr: Vec<f64> = self.order.par_iter().map(|&o| support * smoothing_length[o as usize]).collect();
+        let nleaves = self.leaf_count();
+        let first_leaf = nleaves - 1;
+        let starts = &self.leaf_start;
+        self.reach[first_leaf..].par_iter_mut().enumerate().for_each(|(l, r)| {
+            *r = sr[starts[l] as usize..starts[l + 1] as usize].iter().fold(0.0f64, |a, &b| a.max(b));
+        });
+        for k in (0..first_leaf).rev() {
+            self.reach[k] = self.reach[2 * k + 1].max(self.reach[2 * k + 2]);
+        }
+        self.support_radius = sr;
+        Ok(())
+    }
+
+    /// Support radius of each particle in tree order (as last set).
+    pub fn support_radii(&self) -> &[f64] {
+        &self.support_radius
+    }
+
+    /// Lists, as tree-order ranges in tree order, the leaves that may hold a neighbour of some
+    /// particle of `leaf` under `rule`. Adjacent leaves are merged into one range. The list is a
+    /// superset: the caller still tests each pair.
+    pub fn leaf_neighbours(&self, leaf: usize, rule: PairRule, out: &mut Vec<TreeRange>) {
+        out.clear();
+        let a = self.leaf_node(leaf);
+        let ba = self.bbox[a];
+        let ra = self.reach[a];
+        let first_leaf = self.leaf_count() - 1;
+        let mut stack: [usize; 64] = [0; 64];
+        let mut top = 1usize;
+        while top > 0 {
+            top -= 1;
+            let k = stack[top];
+            let d2 = ba.distance2_to_box(&self.bbox[k]);
+            let keep = match rule {
+                PairRule::Gather => d2 < ra * ra,
+                PairRule::Symmetric => {
+                    let r = ra.max(self.reach[k]);
+                    d2 < r * r
+                }
+                PairRule::Radius(r) => d2 <= r * r,
+            };
+            if !keep {
+                continue;
+            }
+            if k >= first_leaf {
+                let (s, e) = self.leaf_range(k - first_leaf);
+                match out.last_mut() {
+                    Some(last) if last.1 == s => last.1 = e,
+                    _ => out.push((s, e)),
+                }
+            } else {
+                // Right child first on the stack so the left one is visited first: ranges come out
+                // in tree order.
+                stack[top] = 2 * k + 2;
+                stack[top + 1] = 2 * k + 1;
+                top += 2;
+            }
+        }
+    }
+
+    /// Walks the tree for one point, calling `visit(t)` for every tree index t in a leaf whose box
+    /// passes `keep(box, reach)`.
+    fn walk_point(&self, keep: impl Fn(&Aabb, f64) -> bool, mut visit: impl FnMut(usize)) {
+        let first_leaf = self.leaf_count() - 1;
+        let mut stack: [usize; 64] = [0; 64];
+        let mut top = 1usize;
+        while top > 0 {
+            top -= 1;
+            let k = stack[top];
+            if !keep(&self.bbox[k], self.reach[k]) {
+                continue;
+            }
+            if k >= first_leaf {
+                let (s, e) = self.leaf_range(k - first_leaf);
+                for t in s as usize..e as usize {
+                    visit(t);
+                }
+            } else {
+                stack[top] = 2 * k + 2;
+                stack[top + 1] = 2 * k + 1;
+                top += 2;
+            }
+        }
+    }
+
+    fn point(&self, t: usize) -> Vec3 {
+        [self.x[t], self.y[t], self.z[t]]
+    }
+
+    /// Original indices j (i itself included) with r_ij < support · h_i, in tree order.
+    /// Needs [`set_smoothing_lengths`](Self::set_smoothing_lengths).
+    pub fn gather_neighbours(&self, i: usize, out: &mut Vec<usize>) {
+        out.clear();
+        let ti = self.rank[i] as usize;
+        let p = self.point(ti);
+        let r = self.support_radius[ti];
+        let r2 = r * r;
+        self.walk_point(
+            |b, _| b.distance2_to_point(&p) < r2,
+            |t| {
+                if crate::math::distance2(&p, &self.point(t)) < r2 {
+                    out.push(self.order[t] as usize);
+                }
+            },
+        );
+    }
+
+    /// Original indices j (i itself included) with r_ij < support · max(h_i, h_j), in tree order.
+    /// Needs [`set_smoothing_lengths`](Self::set_smoothing_lengths).
+    pub fn symmetric_neighbours(&self, i: usize, out: &mut Vec<usize>) {
+        out.clear();
+        let ti = self.rank[i] as usize;
+        let p = self.point(ti);
+        let ri = self.support_radius[ti];
+        self.walk_point(
+            |b, reach| {
+                let r = ri.max(reach);
+                b.distance2_to_point(&p) < r * r
+            },
+            |t| {
+                let r = ri.max(self.support_radius[t]);
+                if crate::math::distance2(&p, &self.point(t)) < r * r {
+                    out.push(self.order[t] as usize);
+                }
+            },
+        );
+    }
+
+    /// Original indices j with r_ij ≤ `radius` from point `p`, in tree order.
+    pub fn within_radius(&self, p: &Vec3, radius: f64, out: &mut Vec<usize>) {
+        out.clear();
+        let r2 = radius * radius;
+        self.walk_point(
+            |b, _| b.distance2_to_point(p) <= r2,
+            |t| {
+                if crate::math::distance2(p, &self.point(t)) <= r2 {
+                    out.push(self.order[t] as usize);
+                }
+            },
+        );
+    }
+
+    /// The `k` particles nearest to point `p` (a particle at `p` included), as (distance, original
+    /// index) sorted by distance, ties broken by original index. Fewer if the tree holds fewer.
+    pub fn nearest(&self, p: &Vec3, k: usize) -> Vec<(f64, usize)> {
+        if k == 0 {
+            return Vec::new();
+        }
+        // Best-first search with a bounded candidate list (sorted insertion: k is small).
+        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
+        let first_leaf = self.leaf_count() - 1;
+        let mut stack: Vec<(f64, usize)> = vec![(self.bbox[0].distance2_to_point(p), 0)];
+        while let Some((d2, node)) = stack.pop() {
+            if best.len() == k && d2 > best[k - 1].0 {
+                continue;
+            }
+            if node >= first_leaf {
+                let (s, e) = self.leaf_range(node - first_leaf);
+                for t in s as usize..e as usize {
+                    let q2 = crate::math::distance2(p, &self.point(t));
+                    let o = self.order[t] as usize;
+                    if best.len() == k && (q2, o) >= best[k - 1] {
+                        continue;
+                    }
+                    let pos = best.partition_point(|c| *c < (q2, o));
+                    best.insert(pos, (q2, o));
+                    best.truncate(k);
+                }
+            } else {
+                let (l, r) = (2 * node + 1, 2 * node + 2);
+                let dl = self.bbox[l].distance2_to_point(p);
+                let dr = self.bbox[r].distance2_to_point(p);
+                // Push the farther child first so the nearer one is explored first.
+                if dl <= dr {
+                    stack.push((dr, r));
+                    stack.push((dl, l));
+                } else {
+                    stack.push((dl, l));
+                    stack.push((dr, r));
+                }
+            }
+        }
+        best.into_iter().map(|(d2, o)| (d2.sqrt(), o)).collect()
+    }
+
+    /// A lower bound on the radius, around any particle of `leaf`, that holds `count` particles,
+    /// estimated from the mean density of the smallest ancestor holding `2 · count` particles.
+    /// Returns 0 when the ancestors' boxes are degenerate (the caller grows the radius).
+    pub fn radius_estimate(&self, leaf: usize, count: usize) -> f64 {
+        let mut node = self.leaf_node(leaf);
+        let mut size = (self.leaf_start[leaf + 1] - self.leaf_start[leaf]) as usize;
+        while size < 2 * count && node > 0 {
+            node = (node - 1) / 2;
+            size *= 2;
+        }
+        let e = self.bbox[node].extent();
+        let volume = e[0] * e[1] * e[2];
+        let n_in = self.node_size(node) as f64;
+        if volume > 0.0 && n_in > 0.0 {
+            (3.0 * count as f64 * volume / (4.0 * std::f64::consts::PI * n_in)).cbrt()
+        } else {
+            0.0
+        }
+    }
+
+    fn node_size(&self, node: usize) -> usize {
+        // Leftmost and rightmost leaf below `node`.
+        let mut lo = node;
+        let mut hi = node;
+        let first_leaf = self.leaf_count() - 1;
+        while lo < first_leaf {
+            lo = 2 * lo + 1;
+            hi = 2 * hi + 2;
+        }
+        (self.leaf_start[hi - first_leaf + 1] - self.leaf_start[lo - first_leaf]) as usize
+    }
+
+    /// Runs `f(scratch, leaf, out)` for every leaf in parallel, where `out` is the leaf's part of
+    /// `output` (arrays in tree order, split along leaf boundaries). Every leaf is processed
+    /// exactly once, independently, so the result does not depend on the number of threads.
+    pub fn par_for_each_leaf<O, S, F>(&self, output: O, f: &F)
+    where
+        O: LeafOutput,
+        S: Default,
+        F: Fn(&mut S, usize, O) + Sync,
+    {
+        self.leaf_rec(0, self.leaf_count(), output, f);
+    }
+
+    fn leaf_rec<O, S, F>(&self, l0: usize, l1: usize, output: O, f: &F)
+    where
+        O: LeafOutput,
+        S: Default,
+        F: Fn(&mut S, usize, O) + Sync,
+    {
+        const GRAIN: usize = 16;
+        if l1 - l0 <= GRAIN {
+            let mut scratch = S::default();
+            let mut rest = output;
+            for l in l0..l1 {
+                let len = (self.leaf_start[l + 1] - self.leaf_start[l]) as usize;
+                let (mine, tail) = rest.split_at(len);
+                f(&mut scratch, l, mine);
+                rest = tail;
+            }
+        } else {
+            let mid = (l0 + l1) / 2;
+            let (a, b) = output.split_at((self.leaf_start[mid] - self.leaf_start[l0]) as usize);
+            rayon::join(|| self.leaf_rec(l0, mid, a, f), || self.leaf_rec(mid, l1, b, f));
+        }
+    }
+}
+
+/// Output slices that can be split at a particle boundary (a slice, or a tuple of them).
+pub trait LeafOutput: Send + Sized {
+    /// Splits into the first `mid` particles and the rest.
+    fn split_at(self, mid: usize) -> (Self, Self);
+}
+
+impl<T: Send> LeafOutput for &mut [T] {
+    fn split_at(self, mid: usize) -> (Self, Self) {
+        self.split_at_mut(mid)
+    }
+}
+
+impl<A: LeafOutput, B: LeafOutput> LeafOutput for (A, B) {
+    fn split_at(self, mid: usize) -> (Self, Self) {
+        let (a0, a1) = self.0.split_at(mid);
+        let (b0, b1) = self.1.split_at(mid);
+        ((a0, b0), (a1, b1))
+    }
+}
+
+fn leaf_starts_rec(start: usize, len: usize, depth: u32, out: &mut Vec<u32>) {
+    if depth == 0 {
+        out.push(start as u32);
+    } else {
+        let half = len / 2;
+        leaf_starts_rec(start, half, depth - 1, out);
+        leaf_starts_rec(start + half, len - half, depth - 1, out);
+    }
+}
+
+fn split_rec(pts: &mut [Point], depth: u32) {
+    if depth == 0 || pts.len() < 2 {
+        return;
+    }
+    let mut b = Aabb::EMPTY;
+    for q in pts.iter() {
+        b.grow(&q.p);
+    }
+    let e = b.extent();
+    let axis = if e[0] >= e[1] && e[0] >= e[2] {
+        0
+    } else if e[1] >= e[2] {
+        1
+    } else {
+        2
+    };
+    let half = pts.len() / 2;
+    // Ties are broken by original index so that the tree is a pure function of the input.
+    pts.select_nth_unstable_by(half, |a, b| a.p[axis].total_cmp(&b.p[axis]).then(a.index.cmp(&b.index)));
+    let (lo, hi) = pts.split_at_mut(half);
+    if lo.len() + hi.len() > SERIAL_BUILD {
+        rayon::join(|| split_rec(lo, depth - 1), || split_rec(hi, depth - 1));
+    } else {
+        split_rec(lo, depth - 1);
+        split_rec(hi, depth - 1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::distance2;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Clustered set: a uniform background, a tight clump (10³ denser in length), a thin sheet and a
+    /// group of coincident points, with h spanning three decades.
+    pub(crate) fn clustered(n: usize, seed: u64) -> (Vec<Vec3>, Vec<f64>) {
+        let mut s = seed;
+        let mut p = Vec::with_capacity(n);
+        let mut h = Vec::with_capacity(n);
+        for i in 0..n {
+            match i % 4 {
+                0 => {
+                    p.push([lcg(&mut s), lcg(&mut s), lcg(&mut s)]);
+                    h.push(0.05 + 0.05 * lcg(&mut s));
+                }
+                1 => {
+                    p.push([0.3 + 1e-3 * lcg(&mut s), 0.3 + 1e-3 * lcg(&mut s), 0.3 + 1e-3 * lcg(&mut s)]);
+                    h.push(1e-4 * (1.0 + lcg(&mut s)));
+                }
+                2 => {
+                    p.push([lcg(&mut s), lcg(&mut s), 0.7]);
+                    h.push(0.01 + 0.01 * lcg(&mut s));
+                }
+                _ => {
+                    if i % 40 == 3 {
+                        p.push([0.6, 0.6, 0.6]);
+                        h.push(0.02);
+                    } else {
+                        p.push([lcg(&mut s), lcg(&mut s), lcg(&mut s)]);
+                        h.push(0.001 + 0.1 * lcg(&mut s));
+                    }
+                }
+            }
+        }
+        (p, h)
+    }
+
+    fn uniform(n: usize, seed: u64) -> Vec<Vec3> {
+        let mut s = seed;
+        (0..n).map(|_| [lcg(&mut s), lcg(&mut s), lcg(&mut s)]).collect()
+    }
+
+    #[test]
+    fn tree_is_a_permutation_with_balanced_leaves() {
+        for n in [1, 2, 3, 13, 100, 1000, 4097] {
+            let p = uniform(n, n as u64);
+            let t = Tree::build_with_leaf_size(&p, 8).unwrap();
+            let mut seen = vec![false; n];
+            for &o in t.order() {
+                assert!(!seen[o as usize]);
+                seen[o as usize] = true;
+            }
+            for l in 0..t.leaf_count() {
+                let (s, e) = t.leaf_range(l);
+                assert!(e - s <= 8 && e >= s);
+                for k in s as usize..e as usize {
+                    let o = t.order()[k] as usize;
+                    let b = t.bbox[t.leaf_node(l)];
+                    assert_eq!(b.distance2_to_point(&p[o]), 0.0);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn gather_and_symmetric_match_brute_force_on_clustered_data() {
+        let (p, h) = clustered(3000, 7);
+        let mut t = Tree::build_with_leaf_size(&p, 8).unwrap();
+        t.set_smoothing_lengths(&h, 2.0).unwrap();
+        let mut got = Vec::new();
+        for i in (0..p.len()).step_by(7) {
+            let mut want_g: Vec<usize> = (0..p.len()).filter(|&j| distance2(&p[i], &p[j]) < (2.0 * h[i]).powi(2)).collect();
+            t.gather_neighbours(i, &mut got);
+            got.sort_unstable();
+            want_g.sort_unstable();
+            assert_eq!(got, want_g, "gather of {i}");
+            let mut want_s: Vec<usize> =
+                (0..p.len()).filter(|&j| distance2(&p[i], &p[j]) < (2.0 * h[i].max(h[j])).powi(2)).collect();
+            t.symmetric_neighbours(i, &mut got);
+            got.sort_unstable();
+            want_s.sort_unstable();
+            assert_eq!(got, want_s, "symmetric of {i}");
+        }
+    }
+
+    #[test]
+    fn leaf_lists_cover_every_pair() {
+        let (p, h) = clustered(2000, 11);
+        let mut t = Tree::build_with_leaf_size(&p, 6).unwrap();
+        t.set_smoothing_lengths(&h, 2.0).unwrap();
+        let mut ranges = Vec::new();
+        for rule in [PairRule::Gather, PairRule::Symmetric, PairRule::Radius(0.05)] {
+            for l in 0..t.leaf_count() {
+                t.leaf_neighbours(l, rule, &mut ranges);
+                // Ranges sorted and disjoint.
+                for w in ranges.windows(2) {
+                    assert!(w[0].1 < w[1].0);
+                }
+                let (s, e) = t.leaf_range(l);
+                for ti in s as usize..e as usize {
+                    let i = t.order()[ti] as usize;
+                    for (j, pj) in p.iter().enumerate() {
+                        let r2 = distance2(&p[i], pj);
+                        let needed = match rule {
+                            PairRule::Gather => r2 < (2.0 * h[i]).powi(2),
+                            PairRule::Symmetric => r2 < (2.0 * h[i].max(h[j])).powi(2),
+                            PairRule::Radius(r) => r2 <= r * r,
+                        };
+                        if needed {
+                            let tj = t.rank()[j];
+                            assert!(ranges.iter().any(|&(a, b)| a <= tj && tj < b), "{rule:?}: pair {i},{j} missing");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn nearest_matches_brute_force() {
+        let (p, _) = clustered(1500, 3);
+        let t = Tree::build(&p).unwrap();
+        for i in (0..p.len()).step_by(13) {
+            let got = t.nearest(&p[i], 20);
+            let mut all: Vec<(f64, usize)> = (0..p.len()).map(|j| (distance2(&p[i], &p[j]), j)).collect();
+            all.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            let want: Vec<(f64, usize)> = all[..20].iter().map(|&(d2, j)| (d2.sqrt(), j)).collect();
+            assert_eq!(got, want);
+        }
+    }
+
+    #[test]
+    fn within_radius_matches_brute_force() {
+        let p = uniform(2000, 5);
+        let t = Tree::build(&p).unwrap();
+        let mut got = Vec::new();
+        for i in (0..p.len()).step_by(17) {
+            t.within_radius(&p[i], 0.1, &mut got);
+            got.sort_unstable();
+            let want: Vec<usize> = (0..p.len()).filter(|&j| distance2(&p[i], &p[j]) <= 0.01).collect();
+            assert_eq!(got, want);
+        }
+    }
+
+    #[test]
+    fn all_coincident_points_build() {
+        let p = vec![[0.5; 3]; 1000];
+        let mut t = Tree::build(&p).unwrap();
+        t.set_smoothing_lengths(&vec![0.1; 1000], 2.0).unwrap();
+        let mut got = Vec::new();
+        t.gather_neighbours(17, &mut got);
+        assert_eq!(got.len(), 1000);
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        assert!(Tree::build(&[]).is_err());
+        assert!(matches!(
+            Tree::build(&[[0.0, f64::NAN, 0.0]]),
+            Err(Error::InvalidParticle { index: 0, field: "y", .. })
+        ));
+    }
+
+    #[test]
+    fn build_is_independent_of_thread_count() {
+        let (p, _) = clustered(50_000, 9);
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| Tree::build(&p).unwrap());
+        let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(|| Tree::build(&p).unwrap());
+        assert_eq!(one.order, two.order);
+    }
+}
