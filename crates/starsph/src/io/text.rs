@@ -1,0 +1,413 @@
+//! Plain text particle tables (`shared/FORMATS.md` §3): one particle per line, fields separated by
+//! whitespace or commas, `#` starts a comment, and the *first* comment line names the columns
+//! (`# x y z m h rho`). This is what SPLASH's ascii reader and numpy's `loadtxt` understand.
+//!
+//! [`read`] needs the columns `x y z m` in any order; `h`, `rho`, `vx vy vz` and `u` are read when
+//! present, every other column is ignored. [`write_density_table`] writes
+//! `# x y z m h rho nn` with every real formatted like C's `printf("%.17g")` ([`format_g17`]), so
+//! that the values read back bit for bit.
+
+use std::fmt::Write as _;
+use std::io::Write;
+use std::path::Path;
+
+use super::atomic_write;
+use crate::error::{Error, Result};
+use crate::particles::Particles;
+
+/// A table read by [`read`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextTable {
+    /// The particles: positions and masses always, the optional columns where present, every other
+    /// field zeroed.
+    pub particles: Particles,
+    /// True when the table has an `h` column.
+    pub has_h: bool,
+    /// Column names as the header comment line gives them.
+    pub columns: Vec<String>,
+}
+
+/// The columns [`read`] stores, and where.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Target {
+    Position(usize),
+    Mass,
+    SmoothingLength,
+    Density,
+    Velocity(usize),
+    InternalEnergy,
+}
+
+impl Target {
+    fn from_name(name: &str) -> Option<Target> {
+        Some(match name {
+            "x" => Target::Position(0),
+            "y" => Target::Position(1),
+            "z" => Target::Position(2),
+            "m" => Target::Mass,
+            "h" => Target::SmoothingLength,
+            "rho" => Target::Density,
+            "vx" => Target::Velocity(0),
+            "vy" => Target::Velocity(1),
+            "vz" => Target::Velocity(2),
+            "u" => Target::InternalEnergy,
+            _ => return None,
+        })
+    }
+}
+
+/// Splits a header or data line into fields: on commas when the line has any (each field trimmed,
+/// so `1, 2,3` works and an empty field stays visible as `""`), otherwise on whitespace.
+fn split_fields(line: &str) -> Vec<&str> {
+    if line.contains(',') {
+        line.split(',').map(str::trim).collect()
+    } else {
+        line.split_whitespace().collect()
+    }
+}
+
+/// Parses one number; accepts Fortran's `D` exponent (`1.0D+00`) as well as `e`.
+fn parse_number(field: &str) -> Option<f64> {
+    if let Ok(x) = field.parse::<f64>() {
+        return Some(x);
+    }
+    if field.contains(['d', 'D']) {
+        let fixed: String = field.chars().map(|c| if c == 'd' || c == 'D' { 'e' } else { c }).collect();
+        return fixed.parse::<f64>().ok();
+    }
+    None
+}
+
+/// Reads a text table.
+///
+/// Errors: [`Error::Io`] when the file cannot be read; [`Error::File`] when it is empty or has no
+/// data lines; [`Error::Parse`] (1-based line) for a data line before the header comment, a header
+/// that lacks `x`, `y`, `z` or `m` or repeats a column name, a data line with the wrong number of
+/// fields, a field that is not a number, or a NaN or infinite value. Masses ≤ 0 are left to
+/// [`Particles::validate`].
+pub fn read(path: &Path) -> Result<TextTable> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let parse_err = |line: usize, message: String| Error::Parse { path: path.to_path_buf(), line, message };
+    if bytes.is_empty() {
+        return Err(Error::File { path: path.to_path_buf(), message: "empty file".to_string() });
+    }
+
+    let mut columns: Option<Vec<String>> = None;
+    let mut targets: Vec<Option<Target>> = Vec::new();
+    let mut has = [false; 10];
+    let mut p = Particles::new();
+    let mut values: Vec<f64> = Vec::new();
+
+    for (index, raw_line) in bytes.split(|&b| b == b'\n').enumerate() {
+        let line_no = index + 1;
+        let line = std::str::from_utf8(raw_line).map_err(|_| parse_err(line_no, "not valid UTF-8 text".to_string()))?;
+        let (data, comment) = match line.find('#') {
+            Some(at) => (&line[..at], Some(&line[at + 1..])),
+            None => (line, None),
+        };
+        let data = data.trim();
+
+        if columns.is_none() {
+            if !data.is_empty() {
+                return Err(parse_err(
+                    line_no,
+                    "data line before the header comment line that names the columns (e.g. `# x y z m h rho`)"
+                        .to_string(),
+                ));
+            }
+            if let Some(comment) = comment {
+                let names: Vec<String> = split_fields(comment.trim()).into_iter().map(str::to_string).collect();
+                targets = check_header(&names).map_err(|m| parse_err(line_no, m))?;
+                for t in targets.iter().flatten() {
+                    has[slot(*t)] = true;
+                }
+                columns = Some(names);
+            }
+            continue;
+        }
+        if data.is_empty() {
+            continue;
+        }
+
+        let fields = split_fields(data);
+        let expected = targets.len();
+        if fields.len() != expected {
+            return Err(parse_err(line_no, format!("expected {expected} fields, found {}", fields.len())));
+        }
+        values.clear();
+        for (k, field) in fields.iter().enumerate() {
+            if targets[k].is_none() {
+                values.push(0.0);
+                continue;
+            }
+            let column = columns.as_ref().map_or("", |c| c[k].as_str());
+            let x = parse_number(field)
+                .ok_or_else(|| parse_err(line_no, format!("column {column}: `{field}` is not a number")))?;
+            if !x.is_finite() {
+                return Err(parse_err(line_no, format!("column {column}: value {field} is not finite")));
+            }
+            values.push(x);
+        }
+        push_particle(&mut p, &targets, &values);
+    }
+
+    let Some(columns) = columns else {
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "no header comment line naming the columns (e.g. `# x y z m h rho`)".to_string(),
+        });
+    };
+    if p.is_empty() {
+        return Err(Error::File { path: path.to_path_buf(), message: "no data lines".to_string() });
+    }
+    Ok(TextTable { particles: p, has_h: has[slot(Target::SmoothingLength)], columns })
+}
+
+/// Index of a target in the `has` array.
+fn slot(t: Target) -> usize {
+    match t {
+        Target::Position(k) => k,
+        Target::Mass => 3,
+        Target::SmoothingLength => 4,
+        Target::Density => 5,
+        Target::Velocity(k) => 6 + k,
+        Target::InternalEnergy => 9,
+    }
+}
+
+/// Checks the column names and maps each to what it fills.
+fn check_header(names: &[String]) -> std::result::Result<Vec<Option<Target>>, String> {
+    if names.iter().all(|n| n.is_empty()) {
+        return Err("the header comment line names no columns (expected e.g. `# x y z m h rho`)".to_string());
+    }
+    if let Some(k) = names.iter().position(String::is_empty) {
+        return Err(format!("header column {} has an empty name", k + 1));
+    }
+    for (k, name) in names.iter().enumerate() {
+        if names[..k].contains(name) {
+            return Err(format!("duplicate column name `{name}` in the header"));
+        }
+    }
+    let missing: Vec<&str> = ["x", "y", "z", "m"].into_iter().filter(|c| !names.iter().any(|n| n == c)).collect();
+    if !missing.is_empty() {
+        return Err(format!(
+            "header lacks column{} {} (found: {})",
+            if missing.len() > 1 { "s" } else { "" },
+            missing.join(" "),
+            names.join(" ")
+        ));
+    }
+    Ok(names.iter().map(|n| Target::from_name(n)).collect())
+}
+
+/// Appends one particle; fields without a column are zero.
+fn push_particle(p: &mut Particles, targets: &[Option<Target>], values: &[f64]) {
+    let mut position = [0.0; 3];
+    let mut velocity = [0.0; 3];
+    let (mut mass, mut h, mut rho, mut u) = (0.0, 0.0, 0.0, 0.0);
+    for (t, &x) in targets.iter().zip(values) {
+        match t {
+            Some(Target::Position(k)) => position[*k] = x,
+            Some(Target::Mass) => mass = x,
+            Some(Target::SmoothingLength) => h = x,
+            Some(Target::Density) => rho = x,
+            Some(Target::Velocity(k)) => velocity[*k] = x,
+            Some(Target::InternalEnergy) => u = x,
+            None => {}
+        }
+    }
+    p.position.push(position);
+    p.velocity.push(velocity);
+    p.acceleration.push([0.0; 3]);
+    p.mass.push(mass);
+    p.smoothing_length.push(h);
+    p.density.push(rho);
+    p.internal_energy.push(u);
+    p.internal_energy_rate.push(0.0);
+    p.potential.push(0.0);
+    p.mean_molecular_weight.push(0.0);
+    p.star.push(0);
+    p.velocity_divergence.push(0.0);
+    p.neighbour_count.push(0);
+}
+
+/// Formats `x` exactly as C's `printf("%.17g", x)`: 17 significant digits, exponent form
+/// `d.ddde±XX` (at least two exponent digits) when the decimal exponent is < −4 or ≥ 17, fixed
+/// notation otherwise, trailing zeros and a trailing `.` removed. 17 digits identify every `f64`,
+/// so the text reads back to the same bits.
+pub fn format_g17(x: f64) -> String {
+    let mut out = String::with_capacity(24);
+    let mut scratch = String::with_capacity(32);
+    push_g17(&mut out, &mut scratch, x);
+    out
+}
+
+/// Appends `%.17g` of `x` to `out`, using `scratch` as working space (no allocation once both
+/// have grown).
+fn push_g17(out: &mut String, scratch: &mut String, x: f64) {
+    const P: i32 = 17;
+    if !x.is_finite() {
+        out.push_str(if x.is_nan() {
+            if x.is_sign_negative() {
+                "-nan"
+            } else {
+                "nan"
+            }
+        } else if x > 0.0 {
+            "inf"
+        } else {
+            "-inf"
+        });
+        return;
+    }
+    scratch.clear();
+    // Rust's `{:.16e}` rounds exactly (ties to even), as glibc's printf does in the default rounding
+    // mode; its exponent is the X of the C standard's %g rule.
+    let _ = write!(scratch, "{:.*e}", (P - 1) as usize, x);
+    let Some(e_at) = scratch.find('e') else {
+        out.push_str(scratch);
+        return;
+    };
+    let exponent: i32 = scratch[e_at + 1..].parse().unwrap_or(0);
+    let (sign, mantissa) = match scratch[..e_at].strip_prefix('-') {
+        Some(m) => ("-", m),
+        None => ("", &scratch[..e_at]),
+    };
+    if (-4..P).contains(&exponent) {
+        // Fixed notation with P − 1 − X decimals has the same P rounded digits as the exponent
+        // form, so they are laid out again instead of formatting a second time.
+        let (lead, rest) = mantissa.split_once('.').unwrap_or((mantissa, ""));
+        out.push_str(sign);
+        if exponent >= 0 {
+            let split = (exponent as usize).min(rest.len());
+            out.push_str(lead);
+            out.push_str(&rest[..split]);
+            let fraction = rest[split..].trim_end_matches('0');
+            if !fraction.is_empty() {
+                out.push('.');
+                out.push_str(fraction);
+            }
+        } else {
+            out.push_str("0.");
+            for _ in 0..(-exponent - 1) {
+                out.push('0');
+            }
+            out.push_str(lead);
+            out.push_str(rest.trim_end_matches('0'));
+        }
+    } else {
+        let mantissa = strip_fraction_zeros(mantissa);
+        let _ = write!(out, "{sign}{mantissa}e{}{:02}", if exponent < 0 { '-' } else { '+' }, exponent.unsigned_abs());
+    }
+}
+
+/// Removes trailing zeros of a fraction, then a trailing `.`.
+fn strip_fraction_zeros(s: &str) -> &str {
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.')
+    } else {
+        s
+    }
+}
+
+/// The header line of [`write_density_table`].
+pub const DENSITY_TABLE_HEADER: &str = "# x y z m h rho nn";
+
+/// Writes `# x y z m h rho nn` and one line per particle to `path`, atomically (see
+/// [`atomic_write`]); reals as `%.17g`, `nn` the integer neighbour count.
+///
+/// Errors: [`Error::LengthMismatch`] when a field has the wrong length, [`Error::Io`] when writing
+/// fails.
+pub fn write_density_table(path: &Path, p: &Particles) -> Result<()> {
+    p.check_lengths()?;
+    atomic_write(path, |w| write_density_table_to(w, p))
+}
+
+/// [`write_density_table`] into any writer (buffered internally). The caller must make sure the
+/// field lengths agree (e.g. with [`Particles::check_lengths`]); extra entries are ignored.
+pub fn write_density_table_to<W: Write>(w: W, p: &Particles) -> Result<(), std::io::Error> {
+    let mut w = std::io::BufWriter::with_capacity(1 << 16, w);
+    writeln!(w, "{DENSITY_TABLE_HEADER}")?;
+    let mut line = String::with_capacity(160);
+    let mut scratch = String::with_capacity(32);
+    let rows = p.position.iter().zip(&p.mass).zip(&p.smoothing_length).zip(&p.density).zip(&p.neighbour_count);
+    for ((((r, &m), &h), &rho), &nn) in rows {
+        line.clear();
+        for x in [r[0], r[1], r[2], m, h, rho] {
+            push_g17(&mut line, &mut scratch, x);
+            line.push(' ');
+        }
+        let _ = write!(line, "{nn}");
+        line.push('\n');
+        w.write_all(line.as_bytes())?;
+    }
+    w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Expected strings from `python3 -c 'print("%.17g" % x)'` (glibc printf).
+    #[test]
+    fn g17_matches_printf() {
+        let cases: [(f64, &str); 22] = [
+            (0.1, "0.10000000000000001"),
+            (1.0, "1"),
+            (1e-5, "1.0000000000000001e-05"),
+            (123456.0, "123456"),
+            (1e20, "1e+20"),
+            (-2.5, "-2.5"),
+            (0.0, "0"),
+            (-0.0, "-0"),
+            (1e-4, "0.0001"),
+            (0.00012345, "0.00012344999999999999"),
+            (1e16, "10000000000000000"),
+            (1e17, "1e+17"),
+            (99999999999999999.0, "1e+17"),
+            (12345678901234567.0, "12345678901234568"),
+            (1.0 / 3.0, "0.33333333333333331"),
+            (2.0 / 3.0, "0.66666666666666663"),
+            (1e300, "1.0000000000000001e+300"),
+            (5e-324, "4.9406564584124654e-324"),
+            (f64::MAX, "1.7976931348623157e+308"),
+            (f64::MIN_POSITIVE, "2.2250738585072014e-308"),
+            (std::f64::consts::PI, "3.1415926535897931"),
+            (-1.5e-7, "-1.4999999999999999e-07"),
+        ];
+        for (x, want) in cases {
+            assert_eq!(format_g17(x), want, "x = {x:e}");
+        }
+        assert_eq!(format_g17(f64::INFINITY), "inf");
+        assert_eq!(format_g17(f64::NEG_INFINITY), "-inf");
+        assert_eq!(format_g17(f64::NAN), "nan");
+    }
+
+    #[test]
+    fn g17_reads_back_exactly() {
+        let mut x = 1.234_567_890_123e-12_f64;
+        for _ in 0..400 {
+            let s = format_g17(x);
+            assert_eq!(s.parse::<f64>().unwrap().to_bits(), x.to_bits(), "{s}");
+            x *= -1.318_234_719_2;
+        }
+    }
+
+    #[test]
+    fn header_checks() {
+        let names = |s: &str| split_fields(s).into_iter().map(str::to_string).collect::<Vec<_>>();
+        assert!(check_header(&names("x y z m")).is_ok());
+        assert!(check_header(&names("m,z,y,x,h,foo")).is_ok());
+        let e = check_header(&names("x y m")).unwrap_err();
+        assert!(e.contains("lacks column z"), "{e}");
+        let e = check_header(&names("x x y z m")).unwrap_err();
+        assert!(e.contains("duplicate column name `x`"), "{e}");
+        assert!(check_header(&names("")).is_err());
+    }
+
+    #[test]
+    fn fortran_exponent_accepted() {
+        assert_eq!(parse_number("1.5D+02"), Some(150.0));
+        assert_eq!(parse_number("abc"), None);
+    }
+}
