@@ -23,7 +23,7 @@
 use crate::error::{Error, Result};
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
-use crate::tree::{PairRule, Tree, TreeRange};
+use crate::tree::{NeighbourCache, PairRule, Tree, TreeRange};
 
 /// The pair term of the gather-scatter density (Faber 2003, eq. 4): W(r_ij, h_i) for a pair at
 /// distance `r` and `h_inv = 1/h_i`. Half of it, times m_j, goes to ρ_i; half, times m_i, to ρ_j.
@@ -116,11 +116,6 @@ pub fn density_brute_force<K: Kernel>(
 /// order; lanes are added in a fixed order at the end, so the result is reproducible).
 const LANES: usize = 8;
 
-#[derive(Default)]
-struct Scratch {
-    ranges: Vec<TreeRange>,
-}
-
 /// Per-particle arrays in tree order used by the density loop.
 struct TreeArrays<'a> {
     x: &'a [f64],
@@ -131,13 +126,24 @@ struct TreeArrays<'a> {
     support2: Vec<f64>,
 }
 
-/// Sum over j in `range` of m_j [W(r_ij,h_i) + W(r_ij,h_j)] and the count of j with
-/// r_ij² < `support2_i`, for particle i at (xi, yi, zi). Branch-free so that it vectorises.
+/// Candidate neighbours of one leaf, copied into contiguous arrays.
+#[derive(Default)]
+struct Scratch {
+    cache: NeighbourCache,
+    ranges: Vec<TreeRange>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    mass: Vec<f64>,
+    h_inv: Vec<f64>,
+}
+
+/// Sum over the candidates j of m_j [W(r_ij,h_i) + W(r_ij,h_j)] and the count of j with
+/// r_ij² < `support2_i`, for particle i at (xi, yi, zi). Branch-free so that it vectorises; the
+/// sum is split over [`LANES`] accumulators, each summed in candidate order, then added in lane
+/// order, so the result depends only on the candidate order.
 #[inline(always)]
-fn row<K: Kernel>(kernel: &K, a: &TreeArrays, range: TreeRange, xi: f64, yi: f64, zi: f64, h_inv_i: f64, support2_i: f64) -> (f64, u32) {
-    let (s, e) = (range.0 as usize, range.1 as usize);
-    let (xs, ys, zs) = (&a.x[s..e], &a.y[s..e], &a.z[s..e]);
-    let (ms, hs) = (&a.mass[s..e], &a.h_inv[s..e]);
+fn row<K: Kernel>(kernel: &K, c: &Scratch, xi: f64, yi: f64, zi: f64, h_inv_i: f64, support2_i: f64) -> (f64, u32) {
     let mut acc = [0.0f64; LANES];
     let mut cnt = [0u32; LANES];
     let term = |xj: f64, yj: f64, zj: f64, mj: f64, h_inv_j: f64| {
@@ -147,19 +153,20 @@ fn row<K: Kernel>(kernel: &K, a: &TreeArrays, range: TreeRange, xi: f64, yi: f64
         let w = density_pair(kernel, r, h_inv_i) + density_pair(kernel, r, h_inv_j);
         (mj * w, (r2 < support2_i) as u32)
     };
-    let chunks = xs.len() / LANES;
-    for c in 0..chunks {
-        let o = c * LANES;
-        let (cx, cy, cz) = (&xs[o..o + LANES], &ys[o..o + LANES], &zs[o..o + LANES]);
-        let (cm, ch) = (&ms[o..o + LANES], &hs[o..o + LANES]);
+    let n = c.x.len();
+    let chunks = n / LANES;
+    for k in 0..chunks {
+        let o = k * LANES;
+        let (cx, cy, cz) = (&c.x[o..o + LANES], &c.y[o..o + LANES], &c.z[o..o + LANES]);
+        let (cm, ch) = (&c.mass[o..o + LANES], &c.h_inv[o..o + LANES]);
         for l in 0..LANES {
             let (w, k) = term(cx[l], cy[l], cz[l], cm[l], ch[l]);
             acc[l] += w;
             cnt[l] += k;
         }
     }
-    for (l, o) in (chunks * LANES..xs.len()).enumerate() {
-        let (w, k) = term(xs[o], ys[o], zs[o], ms[o], hs[o]);
+    for (l, o) in (chunks * LANES..n).enumerate() {
+        let (w, k) = term(c.x[o], c.y[o], c.z[o], c.mass[o], c.h_inv[o]);
         acc[l] += w;
         cnt[l] += k;
     }
@@ -203,17 +210,23 @@ pub fn density<K: Kernel>(
     let mut count_t = vec![0u32; n];
     let a = &arrays;
     tree.par_for_each_leaf((&mut rho_t[..], &mut count_t[..]), &|s: &mut Scratch, leaf, (rho, cnt): (&mut [f64], &mut [u32])| {
-        tree.leaf_neighbours(leaf, PairRule::Symmetric, &mut s.ranges);
+        tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
+        s.x.clear();
+        s.y.clear();
+        s.z.clear();
+        s.mass.clear();
+        s.h_inv.clear();
+        for &(b, e) in &s.ranges {
+            let r = b as usize..e as usize;
+            s.x.extend_from_slice(&a.x[r.clone()]);
+            s.y.extend_from_slice(&a.y[r.clone()]);
+            s.z.extend_from_slice(&a.z[r.clone()]);
+            s.mass.extend_from_slice(&a.mass[r.clone()]);
+            s.h_inv.extend_from_slice(&a.h_inv[r]);
+        }
         let (start, end) = tree.leaf_range(leaf);
         for t in start as usize..end as usize {
-            let (xi, yi, zi, hi, s2) = (a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
-            let mut sum = 0.0;
-            let mut count = 0;
-            for &range in &s.ranges {
-                let (w, c) = row(kernel, a, range, xi, yi, zi, hi, s2);
-                sum += w;
-                count += c;
-            }
+            let (sum, count) = row(kernel, s, a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
             rho[t - start as usize] = 0.5 * sum;
             cnt[t - start as usize] = count;
         }

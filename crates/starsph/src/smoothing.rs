@@ -17,7 +17,7 @@
 //! the rest retry with a larger r.
 
 use crate::error::{Error, Result};
-use crate::tree::{PairRule, Tree, TreeRange};
+use crate::tree::{NeighbourCache, PairRule, Tree, TreeRange};
 
 /// Checks that `neighbours` (N_N) is usable for `particles` particles.
 pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()> {
@@ -33,8 +33,12 @@ pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()>
     Ok(())
 }
 
+/// First trial radius, in units of the density estimate of [`Tree::radius_estimate`].
+const RADIUS_FACTOR: f64 = 1.2;
+
 #[derive(Default)]
 struct Scratch {
+    cache: NeighbourCache,
     ranges: Vec<TreeRange>,
     cx: Vec<f64>,
     cy: Vec<f64>,
@@ -62,12 +66,12 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
         let (start, end) = tree.leaf_range(leaf);
         s.pending.clear();
         s.pending.extend(0..(end - start) as usize);
-        let mut r = tree.radius_estimate(leaf, need) * 1.25;
+        let mut r = tree.radius_estimate(leaf, need) * RADIUS_FACTOR;
         if !(r > 0.0) {
             r = diameter * 1e-6;
         }
         loop {
-            tree.leaf_neighbours(leaf, PairRule::Radius(r), &mut s.ranges);
+            tree.leaf_neighbours_cached(leaf, PairRule::Radius(r), &mut s.cache, &mut s.ranges);
             s.cx.clear();
             s.cy.clear();
             s.cz.clear();
@@ -81,14 +85,16 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
             for &li in &s.pending {
                 let t = start as usize + li;
                 let (xi, yi, zi) = (x[t], y[t], z[t]);
-                s.d2.clear();
+                // Branch-free compaction of the candidates within r (each written, kept if inside).
+                s.d2.resize(s.cx.len() + 1, 0.0);
+                let mut kept = 0usize;
                 for ((&xj, &yj), &zj) in s.cx.iter().zip(&s.cy).zip(&s.cz) {
                     let (dx, dy, dz) = (xi - xj, yi - yj, zi - zj);
                     let q2 = dx * dx + dy * dy + dz * dz;
-                    if q2 <= r2 {
-                        s.d2.push(q2);
-                    }
+                    s.d2[kept] = q2;
+                    kept += (q2 <= r2) as usize;
                 }
+                s.d2.truncate(kept);
                 if s.d2.len() < need {
                     s.next.push(li);
                     continue;

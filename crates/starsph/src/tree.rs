@@ -64,6 +64,19 @@ pub struct Tree {
     support_radius: Vec<f64>,
 }
 
+/// Leaves per group in [`Tree::leaf_neighbours_cached`] (a power of two; measured, see
+/// `docs/PERFORMANCE.md`).
+pub const GROUP_LEAVES: usize = 4;
+
+/// The candidate leaves of one group of leaves, kept between calls of
+/// [`Tree::leaf_neighbours_cached`].
+#[derive(Clone, Debug, Default)]
+pub struct NeighbourCache {
+    group: Option<usize>,
+    rule: Option<PairRule>,
+    leaves: Vec<u32>,
+}
+
 /// A contiguous range of particles in tree order, `start..end`.
 pub type TreeRange = (u32, u32);
 
@@ -222,46 +235,98 @@ impl Tree {
         &self.support_radius
     }
 
-    /// Lists, as tree-order ranges in tree order, the leaves that may hold a neighbour of some
-    /// particle of `leaf` under `rule`. Adjacent leaves are merged into one range. The list is a
-    /// superset: the caller still tests each pair.
-    pub fn leaf_neighbours(&self, leaf: usize, rule: PairRule, out: &mut Vec<TreeRange>) {
+    /// Whether the box of node `k` may hold a neighbour, under `rule`, of a particle in box `b` whose
+    /// support radii are at most `reach`.
+    #[inline(always)]
+    fn accepts(&self, b: &Aabb, reach: f64, k: usize, rule: PairRule) -> bool {
+        let d2 = b.distance2_to_box(&self.bbox[k]);
+        match rule {
+            PairRule::Gather => d2 < reach * reach,
+            PairRule::Symmetric => {
+                let r = reach.max(self.reach[k]);
+                d2 < r * r
+            }
+            PairRule::Radius(r) => d2 <= r * r,
+        }
+    }
+
+    /// Appends to `out`, in tree order, the leaves that may hold a neighbour under `rule` of some
+    /// particle below `node`.
+    fn node_candidates(&self, node: usize, rule: PairRule, out: &mut Vec<u32>) {
         out.clear();
-        let a = self.leaf_node(leaf);
-        let ba = self.bbox[a];
-        let ra = self.reach[a];
+        let ba = self.bbox[node];
+        let ra = self.reach[node];
         let first_leaf = self.leaf_count() - 1;
         let mut stack: [usize; 64] = [0; 64];
         let mut top = 1usize;
         while top > 0 {
             top -= 1;
             let k = stack[top];
-            let d2 = ba.distance2_to_box(&self.bbox[k]);
-            let keep = match rule {
-                PairRule::Gather => d2 < ra * ra,
-                PairRule::Symmetric => {
-                    let r = ra.max(self.reach[k]);
-                    d2 < r * r
-                }
-                PairRule::Radius(r) => d2 <= r * r,
-            };
-            if !keep {
+            if !self.accepts(&ba, ra, k, rule) {
                 continue;
             }
             if k >= first_leaf {
-                let (s, e) = self.leaf_range(k - first_leaf);
-                match out.last_mut() {
-                    Some(last) if last.1 == s => last.1 = e,
-                    _ => out.push((s, e)),
-                }
+                out.push((k - first_leaf) as u32);
             } else {
-                // Right child first on the stack so the left one is visited first: ranges come out
-                // in tree order.
+                // Right child first on the stack so the left one is visited first: leaves come
+                // out in tree order.
                 stack[top] = 2 * k + 2;
                 stack[top + 1] = 2 * k + 1;
                 top += 2;
             }
         }
+    }
+
+    /// Keeps the candidate leaves that pass `rule` against `leaf` itself, merging adjacent ones
+    /// into tree-order ranges.
+    fn filter_candidates(&self, leaf: usize, rule: PairRule, candidates: &[u32], out: &mut Vec<TreeRange>) {
+        out.clear();
+        let a = self.leaf_node(leaf);
+        let (ba, ra) = (self.bbox[a], self.reach[a]);
+        let first_leaf = self.leaf_count() - 1;
+        for &c in candidates {
+            if !self.accepts(&ba, ra, first_leaf + c as usize, rule) {
+                continue;
+            }
+            let (s, e) = self.leaf_range(c as usize);
+            match out.last_mut() {
+                Some(last) if last.1 == s => last.1 = e,
+                _ => out.push((s, e)),
+            }
+        }
+    }
+
+    /// Lists, as tree-order ranges in tree order, the leaves that may hold a neighbour of some
+    /// particle of `leaf` under `rule`. Adjacent leaves are merged into one range. The list is a
+    /// superset: the caller still tests each pair.
+    pub fn leaf_neighbours(&self, leaf: usize, rule: PairRule, out: &mut Vec<TreeRange>) {
+        let mut candidates = Vec::new();
+        self.node_candidates(self.leaf_node(leaf), rule, &mut candidates);
+        self.filter_candidates(leaf, rule, &candidates, out);
+    }
+
+    /// The same list as [`leaf_neighbours`](Self::leaf_neighbours), computed by walking the tree
+    /// once per group of [`GROUP_LEAVES`] consecutive leaves and filtering that group's list for
+    /// each leaf; `cache` keeps the group's list between calls (it must not be shared between
+    /// different rules or trees — [`NeighbourCache::default`] starts empty).
+    pub fn leaf_neighbours_cached(&self, leaf: usize, rule: PairRule, cache: &mut NeighbourCache, out: &mut Vec<TreeRange>) {
+        let group = self.group_node(leaf);
+        if cache.group != Some(group) || cache.rule != Some(rule) {
+            self.node_candidates(group, rule, &mut cache.leaves);
+            cache.group = Some(group);
+            cache.rule = Some(rule);
+        }
+        self.filter_candidates(leaf, rule, &cache.leaves, out);
+    }
+
+    /// The node holding the group of [`GROUP_LEAVES`] leaves that `leaf` belongs to.
+    pub fn group_node(&self, leaf: usize) -> usize {
+        let levels = GROUP_LEAVES.trailing_zeros().min(self.depth);
+        let mut node = self.leaf_node(leaf);
+        for _ in 0..levels {
+            node = (node - 1) / 2;
+        }
+        node
     }
 
     /// Walks the tree for one point, calling `visit(t)` for every tree index t in a leaf whose box
@@ -394,10 +459,8 @@ impl Tree {
     /// Returns 0 when the ancestors' boxes are degenerate (the caller grows the radius).
     pub fn radius_estimate(&self, leaf: usize, count: usize) -> f64 {
         let mut node = self.leaf_node(leaf);
-        let mut size = (self.leaf_start[leaf + 1] - self.leaf_start[leaf]) as usize;
-        while size < 2 * count && node > 0 {
+        while self.node_size(node) < 2 * count && node > 0 {
             node = (node - 1) / 2;
-            size *= 2;
         }
         let e = self.bbox[node].extent();
         let volume = e[0] * e[1] * e[2];
