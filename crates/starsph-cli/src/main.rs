@@ -1,1 +1,376 @@
-fn main() {}
+//! `starsph`: the command-line interface of StarSPH. A thin layer: it parses arguments, reads and
+//! writes files through the library, shows progress, and reports errors with their context.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use starsph::io::{self, sph, text, Format, SphHeader, SphSnapshot};
+use starsph::kernel::KernelChoice;
+use starsph::math::Aabb;
+use starsph::pipeline::{compute_density, DensityOptions, DensityTimings};
+use starsph::setup::lattice::{lattice, LatticeKind};
+use starsph::setup::random::uniform_random;
+use starsph::Particles;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(name = "starsph", version, about = "Smoothed particle hydrodynamics for stellar collisions", propagate_version = true)]
+struct Cli {
+    /// Print nothing but errors (and the requested output).
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// Print more detail (repeat for more).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Compute smoothing lengths and the gather-scatter SPH density of a particle set.
+    ///
+    /// INPUT and OUTPUT formats follow the extension: `.sph` is a StarSmasher snapshot, anything
+    /// else a text table whose first comment line names the columns (x y z m required, h for
+    /// --fixed-h). The text output is `# x y z m h rho nn`, one line per particle in input order.
+    Density(DensityArgs),
+    /// Generate a particle set (uniform random or a lattice) of density 1 in a box.
+    Generate(GenerateArgs),
+    /// Time the pipeline stages.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Args, Clone)]
+struct PhysicsArgs {
+    /// Target neighbour number N_N (particles, self included, within 2h).
+    #[arg(short = 'n', long, default_value_t = 48)]
+    neighbours: usize,
+    /// Keep the input's smoothing lengths instead of solving for N_N.
+    #[arg(long)]
+    fixed_h: bool,
+    /// Smoothing kernel.
+    #[arg(long, default_value = "m4", value_parser = parse_kernel)]
+    kernel: KernelChoice,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(short = 't', long)]
+    threads: Option<usize>,
+}
+
+fn parse_kernel(s: &str) -> Result<KernelChoice, String> {
+    s.parse::<KernelChoice>().map_err(|e| e.to_string())
+}
+
+#[derive(Args)]
+struct DensityArgs {
+    /// Input particles (`.sph` or a text table).
+    input: PathBuf,
+    /// Output file (`.sph` or a text table); standard output (text) when absent.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    #[command(flatten)]
+    physics: PhysicsArgs,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Distribution {
+    /// Uniform random points.
+    Uniform,
+    /// A lattice (see --lattice).
+    Lattice,
+}
+
+#[derive(Args)]
+struct GenerateArgs {
+    /// What to generate.
+    distribution: Distribution,
+    /// Number of particles (a lattice takes the nearest count that tiles the box).
+    #[arg(short = 'N', long)]
+    particles: usize,
+    /// Lattice type.
+    #[arg(long, default_value = "fcc", value_parser = parse_lattice)]
+    lattice: LatticeKind,
+    /// Box: `L` (the cube [0,L]³) or `x0,y0,z0,x1,y1,z1`.
+    #[arg(long = "box", default_value = "1", value_parser = parse_box)]
+    bounds: Aabb,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output file (`.sph` or a text table `# x y z m`).
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+fn parse_lattice(s: &str) -> Result<LatticeKind, String> {
+    s.parse::<LatticeKind>().map_err(|e| e.to_string())
+}
+
+fn parse_box(s: &str) -> Result<Aabb, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|_| format!("'{t}' is not a number")))
+        .collect::<Result<_, _>>()?;
+    let b = match v.as_slice() {
+        [l] => Aabb { lo: [0.0; 3], hi: [*l; 3] },
+        [x0, y0, z0, x1, y1, z1] => Aabb { lo: [*x0, *y0, *z0], hi: [*x1, *y1, *z1] },
+        _ => return Err("give L or x0,y0,z0,x1,y1,z1".into()),
+    };
+    if (0..3).any(|k| !(b.hi[k] > b.lo[k]) || !b.lo[k].is_finite() || !b.hi[k].is_finite()) {
+        return Err("every upper bound must be finite and above its lower bound".into());
+    }
+    Ok(b)
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Time index build, h solve and density separately (best of --repeat).
+    Density(BenchDensityArgs),
+}
+
+#[derive(Args)]
+struct BenchDensityArgs {
+    /// Particles to time (`.sph` or a text table).
+    #[arg(long, conflicts_with = "particles")]
+    input: Option<PathBuf>,
+    /// Generate this many uniform random particles in the unit box instead (with h for N_N when
+    /// --fixed-h).
+    #[arg(short = 'N', long, default_value_t = 1_000_000)]
+    particles: usize,
+    #[command(flatten)]
+    physics: PhysicsArgs,
+    /// Repetitions; the best time of each stage is reported.
+    #[arg(short, long, default_value_t = 3)]
+    repeat: usize,
+    /// Print a JSON object as the last line.
+    #[arg(long)]
+    json: bool,
+    /// Random seed for --particles.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Where status messages go.
+struct Reporter {
+    quiet: bool,
+    verbose: u8,
+}
+
+impl Reporter {
+    fn info(&self, msg: impl AsRef<str>) {
+        if !self.quiet {
+            eprintln!("{}", msg.as_ref());
+        }
+    }
+    fn detail(&self, msg: impl AsRef<str>) {
+        if self.verbose > 0 && !self.quiet {
+            eprintln!("{}", msg.as_ref());
+        }
+    }
+    /// A spinner with a message per stage (hidden with -q or when stderr is not a terminal).
+    fn spinner(&self, msg: &str) -> ProgressBar {
+        let pb = if self.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr()) };
+        pb.set_style(ProgressStyle::with_template("{spinner} {msg} [{elapsed}]").unwrap_or_else(|_| ProgressStyle::default_spinner()));
+        pb.set_message(msg.to_string());
+        pb.enable_steady_tick(Duration::from_millis(120));
+        pb
+    }
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let rep = Reporter { quiet: cli.quiet, verbose: cli.verbose };
+    let result = match cli.command {
+        Command::Density(a) => cmd_density(a, &rep),
+        Command::Generate(a) => cmd_generate(a, &rep),
+        Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, &rep),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        if t == 0 {
+            bail!("--threads must be at least 1");
+        }
+        b = b.num_threads(t);
+    }
+    b.build().context("cannot start the worker threads")
+}
+
+fn options(p: &PhysicsArgs) -> DensityOptions {
+    DensityOptions { neighbours: p.neighbours, fixed_h: p.fixed_h, kernel: p.kernel, ..Default::default() }
+}
+
+fn read_particles(path: &Path, fixed_h: bool) -> Result<io::Input> {
+    let input = io::read_input(path).with_context(|| format!("cannot read particles from {}", path.display()))?;
+    if input.particles.is_empty() {
+        bail!("{}: no particles", path.display());
+    }
+    if fixed_h && !input.has_h {
+        bail!("{}: --fixed-h needs smoothing lengths, but the table has no 'h' column", path.display());
+    }
+    Ok(input)
+}
+
+fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
+    let pool = thread_pool(a.physics.threads)?;
+    let opts = options(&a.physics);
+    let t0 = Instant::now();
+    let pb = rep.spinner(&format!("reading {}", a.input.display()));
+    let mut input = read_particles(&a.input, opts.fixed_h)?;
+    let n = input.particles.len();
+    pb.set_message(format!("density of {n} particles (N_N = {}, kernel {})", opts.neighbours, opts.kernel));
+    let timings = pool
+        .install(|| compute_density(&mut input.particles, &opts))
+        .with_context(|| format!("density of {}", a.input.display()))?;
+    pb.set_message("writing");
+    match &a.output {
+        Some(out) => write_output(out, &input, &opts).with_context(|| format!("cannot write {}", out.display()))?,
+        None => {
+            let stdout = std::io::stdout();
+            match text::write_density_table_to(stdout.lock(), &input.particles) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+                Err(e) => return Err(e).context("cannot write to standard output"),
+            }
+        }
+    }
+    pb.finish_and_clear();
+    summary(rep, &input.particles, &opts, &timings, pool.current_num_threads(), t0.elapsed().as_secs_f64(), a.output.as_deref());
+    Ok(())
+}
+
+fn write_output(out: &Path, input: &io::Input, opts: &DensityOptions) -> Result<()> {
+    match Format::from_path(out) {
+        Format::Sph => {
+            let (mut header, cooling) = input.sph.clone().unwrap_or((SphHeader::default(), None));
+            header.nnopt = i32::try_from(opts.neighbours).context("N_N does not fit the header's i32")?;
+            let snap = SphSnapshot { header, particles: input.particles.clone(), cooling };
+            sph::write(out, &snap)?;
+        }
+        Format::Text => text::write_density_table(out, &input.particles)?,
+    }
+    Ok(())
+}
+
+fn summary(rep: &Reporter, p: &Particles, opts: &DensityOptions, t: &DensityTimings, threads: usize, wall: f64, out: Option<&Path>) {
+    let n = p.len();
+    let (hmin, hmax) = p.smoothing_length.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
+    let (rmin, rmax) = p.density.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+    let (cmin, cmax) = p.neighbour_count.iter().fold((u32::MAX, 0u32), |(a, b), &c| (a.min(c), b.max(c)));
+    let mean_count = p.neighbour_count.iter().map(|&c| c as f64).sum::<f64>() / n as f64;
+    rep.info(format!(
+        "{n} particles, N_N = {}, kernel {}, {} h, {threads} thread(s): density {rmin:.6e} .. {rmax:.6e}, h {hmin:.6e} .. {hmax:.6e}, neighbours {cmin} .. {cmax} (mean {mean_count:.2})",
+        opts.neighbours,
+        opts.kernel,
+        if opts.fixed_h { "fixed" } else { "exact-N_N" },
+    ));
+    rep.detail(format!(
+        "index {:.3} s, h {:.3} s, density {:.3} s, wall {wall:.3} s (with I/O)",
+        t.index_seconds, t.h_seconds, t.density_seconds
+    ));
+    if let Some(o) = out {
+        rep.info(format!("wrote {}", o.display()));
+    }
+}
+
+fn cmd_generate(a: GenerateArgs, rep: &Reporter) -> Result<()> {
+    let p = match a.distribution {
+        Distribution::Uniform => uniform_random(a.particles, a.bounds, volume(&a.bounds), a.seed)?,
+        Distribution::Lattice => lattice(a.lattice, a.particles, a.bounds)?,
+    };
+    match Format::from_path(&a.output) {
+        Format::Sph => sph::write(&a.output, &SphSnapshot { header: SphHeader::default(), particles: p.clone(), cooling: None })?,
+        Format::Text => text::write_columns(&a.output, &p, &[text::Column::X, text::Column::Y, text::Column::Z, text::Column::M])?,
+    }
+    rep.info(format!("wrote {} particles to {}", p.len(), a.output.display()));
+    Ok(())
+}
+
+fn volume(b: &Aabb) -> f64 {
+    let e = b.extent();
+    e[0] * e[1] * e[2]
+}
+
+/// Peak resident memory of this process in bytes (Linux `VmHWM`), if known.
+fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
+    if a.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    let pool = thread_pool(a.physics.threads)?;
+    let opts = options(&a.physics);
+    let mut p = match &a.input {
+        Some(path) => read_particles(path, opts.fixed_h)?.particles,
+        None => {
+            let unit = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+            let mut p = uniform_random(a.particles, unit, 1.0, a.seed)?;
+            // h for N_N: N_N = (32π/3) n h³ (support 2h), n = N in the unit box.
+            let h = 0.5 * (3.0 * opts.neighbours as f64 / (4.0 * std::f64::consts::PI * a.particles as f64)).cbrt();
+            p.smoothing_length.fill(h);
+            p
+        }
+    };
+    let n = p.len();
+    let threads = pool.current_num_threads();
+    let source = a.input.as_ref().map_or_else(|| format!("{n} uniform random particles"), |p| p.display().to_string());
+    rep.info(format!("bench density: {source}, N_N = {}, kernel {}, {} h, {threads} thread(s), best of {}", opts.neighbours, opts.kernel, if opts.fixed_h { "fixed" } else { "exact-N_N" }, a.repeat));
+    let pb = if rep.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(Some(a.repeat as u64), ProgressDrawTarget::stderr()) };
+    pb.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} runs [{elapsed}]").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let mut best = DensityTimings { index_seconds: f64::INFINITY, h_seconds: f64::INFINITY, density_seconds: f64::INFINITY };
+    let mut mean_count = 0.0;
+    for _ in 0..a.repeat {
+        // Every stage overwrites its outputs, so the same store is reused.
+        let t = pool.install(|| compute_density(&mut p, &opts))?;
+        best.index_seconds = best.index_seconds.min(t.index_seconds);
+        best.h_seconds = best.h_seconds.min(t.h_seconds);
+        best.density_seconds = best.density_seconds.min(t.density_seconds);
+        mean_count = p.neighbour_count.iter().map(|&c| c as f64).sum::<f64>() / n as f64;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let total = best.total_seconds();
+    let us_core = |s: f64| s * 1e6 * threads as f64 / n as f64;
+    let pairs = mean_count * n as f64;
+    let rss = peak_rss_bytes();
+    println!("particles            {n}");
+    println!("threads              {threads}");
+    println!("neighbours (N_N)     {} (mean gather count {mean_count:.2})", opts.neighbours);
+    println!("index build          {:.4} s  ({:.3} µs/particle/core)", best.index_seconds, us_core(best.index_seconds));
+    println!("h solve              {:.4} s  ({:.3} µs/particle/core)", best.h_seconds, us_core(best.h_seconds));
+    println!("density              {:.4} s  ({:.3} µs/particle/core, {:.3e} gather interactions/s)", best.density_seconds, us_core(best.density_seconds), pairs / best.density_seconds);
+    println!("total                {:.4} s  ({:.3} µs/particle/core)", total, us_core(total));
+    if let Some(r) = rss {
+        println!("peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)", r as f64 / 1048576.0, r as f64 / n as f64);
+    }
+    if a.json {
+        let mut w = std::io::stdout().lock();
+        writeln!(
+            w,
+            "{{\"particles\":{n},\"threads\":{threads},\"neighbours\":{},\"kernel\":\"{}\",\"fixed_h\":{},\"repeat\":{},\"index_seconds\":{},\"h_seconds\":{},\"density_seconds\":{},\"total_seconds\":{},\"us_per_particle_per_core\":{},\"mean_neighbour_count\":{mean_count},\"peak_rss_bytes\":{}}}",
+            opts.neighbours,
+            opts.kernel,
+            opts.fixed_h,
+            a.repeat,
+            best.index_seconds,
+            best.h_seconds,
+            best.density_seconds,
+            total,
+            us_core(total),
+            rss.map_or("null".to_string(), |r| r.to_string())
+        )?;
+    }
+    Ok(())
+}

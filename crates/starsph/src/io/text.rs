@@ -310,6 +310,43 @@ fn strip_fraction_zeros(s: &str) -> &str {
     }
 }
 
+/// A column that the text writers can emit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Column {
+    /// Position x.
+    X,
+    /// Position y.
+    Y,
+    /// Position z.
+    Z,
+    /// Mass.
+    M,
+    /// Smoothing length.
+    H,
+    /// Density.
+    Rho,
+    /// Gather neighbour count (an integer).
+    Nn,
+}
+
+impl Column {
+    /// The name written in the header line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Column::X => "x",
+            Column::Y => "y",
+            Column::Z => "z",
+            Column::M => "m",
+            Column::H => "h",
+            Column::Rho => "rho",
+            Column::Nn => "nn",
+        }
+    }
+}
+
+/// The columns of [`write_density_table`]: `x y z m h rho nn`.
+pub const DENSITY_COLUMNS: [Column; 7] = [Column::X, Column::Y, Column::Z, Column::M, Column::H, Column::Rho, Column::Nn];
+
 /// The header line of [`write_density_table`].
 pub const DENSITY_TABLE_HEADER: &str = "# x y z m h rho nn";
 
@@ -319,25 +356,50 @@ pub const DENSITY_TABLE_HEADER: &str = "# x y z m h rho nn";
 /// Errors: [`Error::LengthMismatch`] when a field has the wrong length, [`Error::Io`] when writing
 /// fails.
 pub fn write_density_table(path: &Path, p: &Particles) -> Result<()> {
+    write_columns(path, p, &DENSITY_COLUMNS)
+}
+
+/// Writes the given columns (header `# name name …`, then one line per particle) to `path`,
+/// atomically; reals as `%.17g`.
+pub fn write_columns(path: &Path, p: &Particles, columns: &[Column]) -> Result<()> {
     p.check_lengths()?;
-    atomic_write(path, |w| write_density_table_to(w, p))
+    atomic_write(path, |w| write_columns_to(w, p, columns))
 }
 
 /// [`write_density_table`] into any writer (buffered internally). The caller must make sure the
-/// field lengths agree (e.g. with [`Particles::check_lengths`]); extra entries are ignored.
+/// field lengths agree (e.g. with [`Particles::check_lengths`]).
 pub fn write_density_table_to<W: Write>(w: W, p: &Particles) -> Result<(), std::io::Error> {
+    write_columns_to(w, p, &DENSITY_COLUMNS)
+}
+
+/// [`write_columns`] into any writer (buffered internally). The caller must make sure the field
+/// lengths agree (e.g. with [`Particles::check_lengths`]).
+pub fn write_columns_to<W: Write>(w: W, p: &Particles, columns: &[Column]) -> Result<(), std::io::Error> {
     let mut w = std::io::BufWriter::with_capacity(1 << 16, w);
-    writeln!(w, "{DENSITY_TABLE_HEADER}")?;
+    let names: Vec<&str> = columns.iter().map(|c| c.name()).collect();
+    writeln!(w, "# {}", names.join(" "))?;
     let mut line = String::with_capacity(160);
     let mut scratch = String::with_capacity(32);
-    let rows = p.position.iter().zip(&p.mass).zip(&p.smoothing_length).zip(&p.density).zip(&p.neighbour_count);
-    for ((((r, &m), &h), &rho), &nn) in rows {
+    for i in 0..p.len() {
         line.clear();
-        for x in [r[0], r[1], r[2], m, h, rho] {
+        for (k, c) in columns.iter().enumerate() {
+            if k > 0 {
+                line.push(' ');
+            }
+            let x = match c {
+                Column::X => p.position[i][0],
+                Column::Y => p.position[i][1],
+                Column::Z => p.position[i][2],
+                Column::M => p.mass[i],
+                Column::H => p.smoothing_length[i],
+                Column::Rho => p.density[i],
+                Column::Nn => {
+                    let _ = write!(line, "{}", p.neighbour_count[i]);
+                    continue;
+                }
+            };
             push_g17(&mut line, &mut scratch, x);
-            line.push(' ');
         }
-        let _ = write!(line, "{nn}");
         line.push('\n');
         w.write_all(line.as_bytes())?;
     }
