@@ -9,6 +9,7 @@ use starsph::kernel::KernelChoice;
 use starsph::math::Aabb;
 use starsph::pipeline::{compute_density, DensityOptions, DensityTimings};
 use starsph::setup::lattice::{lattice, LatticeKind};
+use starsph::setup::clustered::{clumps, plummer};
 use starsph::setup::random::uniform_random;
 use starsph::Particles;
 use std::io::Write;
@@ -80,6 +81,12 @@ enum Distribution {
     Uniform,
     /// A lattice (see --lattice).
     Lattice,
+    /// A Plummer sphere (scale radius 0.1·box, cut at 100 scale radii, centred in the box, total
+    /// mass 1): strongly clustered, h spans over three decades.
+    Plummer,
+    /// Clumps, a sheet and coincident pairs over a uniform background (see the library's
+    /// `setup::clustered`).
+    Clumps,
 }
 
 #[derive(Args)]
@@ -93,7 +100,7 @@ struct GenerateArgs {
     #[arg(long, default_value = "fcc", value_parser = parse_lattice)]
     lattice: LatticeKind,
     /// Box: `L` (the cube [0,L]³) or `x0,y0,z0,x1,y1,z1`.
-    #[arg(long = "box", default_value = "1", value_parser = parse_box)]
+    #[arg(long = "box", default_value = "1", value_parser = parse_box, allow_hyphen_values = true)]
     bounds: Aabb,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -284,6 +291,8 @@ fn cmd_generate(a: GenerateArgs, rep: &Reporter) -> Result<()> {
     let p = match a.distribution {
         Distribution::Uniform => uniform_random(a.particles, a.bounds, volume(&a.bounds), a.seed)?,
         Distribution::Lattice => lattice(a.lattice, a.particles, a.bounds)?,
+        Distribution::Plummer => plummer_in_box(a.particles, &a.bounds, a.seed)?,
+        Distribution::Clumps => clumps(a.particles, a.bounds, a.seed)?,
     };
     match Format::from_path(&a.output) {
         Format::Sph => sph::write(&a.output, &SphSnapshot { header: SphHeader::default(), particles: p.clone(), cooling: None })?,
@@ -291,6 +300,20 @@ fn cmd_generate(a: GenerateArgs, rep: &Reporter) -> Result<()> {
     }
     rep.info(format!("wrote {} particles to {}", p.len(), a.output.display()));
     Ok(())
+}
+
+/// A Plummer sphere of total mass 1, scale radius 0.1 of the box's shortest edge, truncated at 100
+/// scale radii, centred in the box.
+fn plummer_in_box(n: usize, b: &Aabb, seed: u64) -> Result<Particles> {
+    let e = b.extent();
+    let a = 0.1 * e[0].min(e[1]).min(e[2]);
+    let mut p = plummer(n, a, 100.0, 1.0, seed)?;
+    for q in p.position.iter_mut() {
+        for k in 0..3 {
+            q[k] += 0.5 * (b.lo[k] + b.hi[k]);
+        }
+    }
+    Ok(p)
 }
 
 fn volume(b: &Aabb) -> f64 {

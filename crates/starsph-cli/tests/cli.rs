@@ -1020,7 +1020,6 @@ fn unwritable_outputs() {
 /// CLI's `{:#}` chain prints the operating-system message twice:
 /// `error: cannot read particles from x.txt: x.txt: No such file or directory (os error 2): No such file or directory (os error 2)`.
 #[test]
-#[ignore = "known bug: Error::Io prints its source twice (crates/starsph/src/error.rs)"]
 fn io_error_message_not_repeated() {
     let d = Dir::new("io-error-repeat");
     let e = d.fails(&["density", "x.txt"], 1, &["x.txt", "No such file or directory"]);
@@ -1029,7 +1028,6 @@ fn io_error_message_not_repeated() {
 
 /// `--box -1,-1,-1,1,1,1` is taken for an unknown flag `-1`; only `--box=-1,...` works.
 #[test]
-#[ignore = "known limitation: --box needs allow_hyphen_values (crates/starsph-cli/src/main.rs)"]
 fn negative_box_without_equals_sign() {
     let d = Dir::new("negative-box");
     d.ok(&["generate", "uniform", "-N", "10", "--box", "-1,-1,-1,1,1,1", "-o", "g.txt"]);

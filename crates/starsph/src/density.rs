@@ -23,7 +23,7 @@
 use crate::error::{Error, Result};
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
-use crate::tree::{NeighbourCache, PairRule, Tree, TreeRange};
+use crate::tree::{ranges_len, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT};
 
 /// The pair term of the gather-scatter density (Faber 2003, eq. 4): W(r_ij, h_i) for a pair at
 /// distance `r` and `h_inv = 1/h_i`. Half of it, times m_j, goes to ρ_i; half, times m_i, to ρ_j.
@@ -138,6 +138,25 @@ struct Scratch {
     h_inv: Vec<f64>,
 }
 
+impl Scratch {
+    /// Copies the particles of `self.ranges` into the contiguous candidate arrays.
+    fn load(&mut self, a: &TreeArrays) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.mass.clear();
+        self.h_inv.clear();
+        for &(b, e) in &self.ranges {
+            let r = b as usize..e as usize;
+            self.x.extend_from_slice(&a.x[r.clone()]);
+            self.y.extend_from_slice(&a.y[r.clone()]);
+            self.z.extend_from_slice(&a.z[r.clone()]);
+            self.mass.extend_from_slice(&a.mass[r.clone()]);
+            self.h_inv.extend_from_slice(&a.h_inv[r]);
+        }
+    }
+}
+
 /// Sum over the candidates j of m_j [W(r_ij,h_i) + W(r_ij,h_j)] and the count of j with
 /// r_ij² < `support2_i`, for particle i at (xi, yi, zi). Branch-free so that it vectorises; the
 /// sum is split over [`LANES`] accumulators, each summed in candidate order, then added in lane
@@ -210,21 +229,22 @@ pub fn density<K: Kernel>(
     let mut count_t = vec![0u32; n];
     let a = &arrays;
     tree.par_for_each_leaf((&mut rho_t[..], &mut count_t[..]), &|s: &mut Scratch, leaf, (rho, cnt): (&mut [f64], &mut [u32])| {
-        tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
-        s.x.clear();
-        s.y.clear();
-        s.z.clear();
-        s.mass.clear();
-        s.h_inv.clear();
-        for &(b, e) in &s.ranges {
-            let r = b as usize..e as usize;
-            s.x.extend_from_slice(&a.x[r.clone()]);
-            s.y.extend_from_slice(&a.y[r.clone()]);
-            s.z.extend_from_slice(&a.z[r.clone()]);
-            s.mass.extend_from_slice(&a.mass[r.clone()]);
-            s.h_inv.extend_from_slice(&a.h_inv[r]);
-        }
         let (start, end) = tree.leaf_range(leaf);
+        let per_particle = tree.leaf_needs_particle_lists(leaf) || {
+            tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
+            ranges_len(&s.ranges) > LEAF_LIST_LIMIT
+        };
+        if per_particle {
+            for t in start as usize..end as usize {
+                tree.particle_neighbours(t, PairRule::Symmetric, &mut s.ranges);
+                s.load(a);
+                let (sum, count) = row(kernel, s, a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
+                rho[t - start as usize] = 0.5 * sum;
+                cnt[t - start as usize] = count;
+            }
+            return;
+        }
+        s.load(a);
         for t in start as usize..end as usize {
             let (sum, count) = row(kernel, s, a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
             rho[t - start as usize] = 0.5 * sum;
@@ -353,6 +373,39 @@ mod tests {
         assert_eq!(c1, c2);
         assert_eq!(h1, h3);
         assert_eq!(c1, c3);
+    }
+
+    #[test]
+    fn plummer_halo_takes_the_per_particle_paths_and_stays_exact() {
+        // A Plummer sphere: sparse halo leaves whose boxes and supports are far larger than any of
+        // their particles needs, so both per-particle fallbacks (LEAF_LIST_LIMIT, mixed supports)
+        // run. h is checked against independent best-first k-nearest searches and ρ against the
+        // literal scatter.
+        let p = crate::setup::clustered::plummer(30_000, 0.1, 100.0, 1.0, 12).unwrap().position;
+        let m: Vec<f64> = (0..p.len()).map(|i| 1.0 + (i % 5) as f64).collect();
+        let mut tree = Tree::build(&p).unwrap();
+        let nn = 48;
+        let h = exact_smoothing_lengths(&tree, nn, 2.0).unwrap();
+        for i in (0..p.len()).step_by(97) {
+            let near = tree.nearest(&p[i], nn + 1);
+            assert_eq!(h[i], 0.25 * (near[nn - 1].0 + near[nn].0), "h of {i}");
+        }
+        let (mut rho, mut cnt) = (vec![0.0; p.len()], vec![0; p.len()]);
+        density(&M4, &mut tree, &m, &h, &mut rho, &mut cnt).unwrap();
+        let (mut rho_ref, mut cnt_ref) = (vec![0.0; p.len()], vec![0; p.len()]);
+        density_scatter_reference(&M4, &p, &m, &h, &mut rho_ref, &mut cnt_ref).unwrap();
+        for i in 0..p.len() {
+            assert!((rho[i] - rho_ref[i]).abs() <= 1e-13 * rho_ref[i], "{i}");
+        }
+        assert!(cnt.iter().all(|&c| c as usize == nn));
+        let mut ranges = Vec::new();
+        let (mut mixed, mut long) = (0, 0);
+        for l in 0..tree.leaf_count() {
+            mixed += tree.leaf_needs_particle_lists(l) as usize;
+            tree.leaf_neighbours(l, PairRule::Symmetric, &mut ranges);
+            long += (crate::tree::ranges_len(&ranges) > LEAF_LIST_LIMIT) as usize;
+        }
+        assert!(mixed > 0 && long > 0, "fallbacks not exercised: {mixed} mixed, {long} long lists");
     }
 
     #[test]

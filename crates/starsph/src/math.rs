@@ -67,6 +67,12 @@ impl Aabb {
         d2
     }
 
+    /// True when the closed boxes share a point (false if either is empty).
+    #[inline(always)]
+    pub fn intersects(&self, o: &Aabb) -> bool {
+        (0..3).all(|k| self.lo[k] <= o.hi[k] && o.lo[k] <= self.hi[k])
+    }
+
     /// Edge lengths.
     pub fn extent(&self) -> Vec3 {
         [self.hi[0] - self.lo[0], self.hi[1] - self.lo[1], self.hi[2] - self.lo[2]]

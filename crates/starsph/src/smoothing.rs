@@ -17,7 +17,7 @@
 //! the rest retry with a larger r.
 
 use crate::error::{Error, Result};
-use crate::tree::{NeighbourCache, PairRule, Tree, TreeRange};
+use crate::tree::{ranges_len, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT};
 
 /// Checks that `neighbours` (N_N) is usable for `particles` particles.
 pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()> {
@@ -36,7 +36,9 @@ pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()>
 /// First trial radius, in units of the density estimate of [`Tree::radius_estimate`].
 const RADIUS_FACTOR: f64 = 1.2;
 
-#[derive(Default)]
+/// A particle first tries this many times the d_{N+1} of the particle solved before it.
+const PREVIOUS_FACTOR: f64 = 1.2;
+
 struct Scratch {
     cache: NeighbourCache,
     ranges: Vec<TreeRange>,
@@ -46,6 +48,55 @@ struct Scratch {
     d2: Vec<f64>,
     pending: Vec<usize>,
     next: Vec<usize>,
+    /// d_{N+1} of the last particle solved (∞ before the first).
+    previous: f64,
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Scratch {
+            cache: NeighbourCache::default(),
+            ranges: Vec::new(),
+            cx: Vec::new(),
+            cy: Vec::new(),
+            cz: Vec::new(),
+            d2: Vec::new(),
+            pending: Vec::new(),
+            next: Vec::new(),
+            previous: f64::INFINITY,
+        }
+    }
+}
+
+impl Scratch {
+    /// Writes to `d2` the squared distances from (xi, yi, zi) of the candidates within
+    /// `r2` (branch-free compaction: every distance is written, kept if inside) and returns how
+    /// many.
+    fn compact(&mut self, xi: f64, yi: f64, zi: f64, r2: f64) -> usize {
+        self.d2.resize(self.cx.len() + 1, 0.0);
+        let mut kept = 0usize;
+        for ((&xj, &yj), &zj) in self.cx.iter().zip(&self.cy).zip(&self.cz) {
+            let (dx, dy, dz) = (xi - xj, yi - yj, zi - zj);
+            let q2 = dx * dx + dy * dy + dz * dz;
+            self.d2[kept] = q2;
+            kept += (q2 <= r2) as usize;
+        }
+        self.d2.truncate(kept);
+        kept
+    }
+
+    /// Copies the positions of the particles in `self.ranges` into the candidate arrays.
+    fn load(&mut self, x: &[f64], y: &[f64], z: &[f64]) {
+        self.cx.clear();
+        self.cy.clear();
+        self.cz.clear();
+        for &(a, b) in &self.ranges {
+            let r = a as usize..b as usize;
+            self.cx.extend_from_slice(&x[r.clone()]);
+            self.cy.extend_from_slice(&y[r.clone()]);
+            self.cz.extend_from_slice(&z[r]);
+        }
+    }
 }
 
 /// Exact smoothing lengths for N_N = `neighbours` (see the module docs), returned in original
@@ -71,39 +122,44 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
             r = diameter * 1e-6;
         }
         loop {
-            tree.leaf_neighbours_cached(leaf, PairRule::Radius(r), &mut s.cache, &mut s.ranges);
-            s.cx.clear();
-            s.cy.clear();
-            s.cz.clear();
-            for &(a, b) in &s.ranges {
-                s.cx.extend_from_slice(&x[a as usize..b as usize]);
-                s.cy.extend_from_slice(&y[a as usize..b as usize]);
-                s.cz.extend_from_slice(&z[a as usize..b as usize]);
+            // A spread-out leaf is searched particle by particle, otherwise one list serves all.
+            let loose = tree.leaf_is_loose(leaf, r) || {
+                tree.leaf_neighbours_cached(leaf, PairRule::Radius(r), &mut s.cache, &mut s.ranges);
+                ranges_len(&s.ranges) > LEAF_LIST_LIMIT
+            };
+            if !loose {
+                s.load(x, y, z);
             }
             let r2 = r * r;
             s.next.clear();
-            for &li in &s.pending {
+            let pending = std::mem::take(&mut s.pending);
+            for &li in &pending {
                 let t = start as usize + li;
                 let (xi, yi, zi) = (x[t], y[t], z[t]);
-                // Branch-free compaction of the candidates within r (each written, kept if inside).
-                s.d2.resize(s.cx.len() + 1, 0.0);
-                let mut kept = 0usize;
-                for ((&xj, &yj), &zj) in s.cx.iter().zip(&s.cy).zip(&s.cz) {
-                    let (dx, dy, dz) = (xi - xj, yi - yj, zi - zj);
-                    let q2 = dx * dx + dy * dy + dz * dz;
-                    s.d2[kept] = q2;
-                    kept += (q2 <= r2) as usize;
+                if loose {
+                    tree.particle_neighbours(t, PairRule::Radius(r), &mut s.ranges);
+                    s.load(x, y, z);
                 }
-                s.d2.truncate(kept);
-                if s.d2.len() < need {
+                // Try first the radius that the previous particle needed (neighbours in tree
+                // order are close and alike), then the full trial radius; both are exact, since
+                // the candidates hold every particle within r.
+                let r_try2 = (PREVIOUS_FACTOR * s.previous).powi(2).min(r2);
+                let mut kept = s.compact(xi, yi, zi, r_try2);
+                if kept < need && r_try2 < r2 {
+                    kept = s.compact(xi, yi, zi, r2);
+                }
+                if kept < need {
                     s.next.push(li);
                     continue;
                 }
                 // d_N is the N-th smallest (index N − 1), d_{N+1} the next one.
                 let (_, &mut dn2, rest) = s.d2.select_nth_unstable_by(neighbours - 1, f64::total_cmp);
                 let dn1_2 = rest.iter().copied().fold(f64::INFINITY, f64::min);
-                out[li] = 0.5 * (dn2.sqrt() + dn1_2.sqrt()) / support;
+                let dn1 = dn1_2.sqrt();
+                s.previous = dn1;
+                out[li] = 0.5 * (dn2.sqrt() + dn1) / support;
             }
+            s.pending = pending;
             if s.next.is_empty() {
                 break;
             }

@@ -60,6 +60,8 @@ pub struct Tree {
     bbox: Vec<Aabb>,
     /// Largest support radius in every node (0 until smoothing lengths are set).
     reach: Vec<f64>,
+    /// Box of every node holding the support spheres of its particles (EMPTY until set).
+    reach_box: Vec<Aabb>,
     /// Support radius of each particle, tree order (0 until smoothing lengths are set).
     support_radius: Vec<f64>,
 }
@@ -75,6 +77,21 @@ pub struct NeighbourCache {
     group: Option<usize>,
     rule: Option<PairRule>,
     leaves: Vec<u32>,
+}
+
+/// A leaf whose box diagonal exceeds this many search radii is searched particle by particle (see
+/// [`Tree::leaf_is_loose`]).
+pub const LOOSE_LEAF: f64 = 4.0;
+
+/// A per-leaf neighbour list holding more candidates than this is replaced by per-particle lists:
+/// the leaf's box and largest support then cover far more than any one particle needs (sparse
+/// haloes, where a leaf's few particles are spread over a volume much larger than their
+/// supports). Uniform sets at N_N = 48 give lists of 300–600.
+pub const LEAF_LIST_LIMIT: usize = 4096;
+
+/// Number of particles in a list of ranges.
+pub fn ranges_len(ranges: &[TreeRange]) -> usize {
+    ranges.iter().map(|&(a, b)| (b - a) as usize).sum()
 }
 
 /// A contiguous range of particles in tree order, `start..end`.
@@ -153,7 +170,7 @@ impl Tree {
         for k in (0..first_leaf).rev() {
             bbox[k] = bbox[2 * k + 1].union(&bbox[2 * k + 2]);
         }
-        Ok(Tree { depth, order, rank, x, y, z, leaf_start, bbox, reach: vec![0.0; nnodes], support_radius: vec![0.0; n] })
+        Ok(Tree { depth, order, rank, x, y, z, leaf_start, bbox, reach: vec![0.0; nnodes], reach_box: vec![Aabb::EMPTY; nnodes], support_radius: vec![0.0; n] })
     }
 
     /// Number of particles.
@@ -223,8 +240,18 @@ impl Tree {
         self.reach[first_leaf..].par_iter_mut().enumerate().for_each(|(l, r)| {
             *r = sr[starts[l] as usize..starts[l + 1] as usize].iter().fold(0.0f64, |a, &b| a.max(b));
         });
+        let (x, y, z) = (&self.x, &self.y, &self.z);
+        self.reach_box[first_leaf..].par_iter_mut().enumerate().for_each(|(l, b)| {
+            *b = Aabb::EMPTY;
+            for t in starts[l] as usize..starts[l + 1] as usize {
+                let s = sr[t];
+                b.grow(&[x[t] - s, y[t] - s, z[t] - s]);
+                b.grow(&[x[t] + s, y[t] + s, z[t] + s]);
+            }
+        });
         for k in (0..first_leaf).rev() {
             self.reach[k] = self.reach[2 * k + 1].max(self.reach[2 * k + 2]);
+            self.reach_box[k] = self.reach_box[2 * k + 1].union(&self.reach_box[2 * k + 2]);
         }
         self.support_radius = sr;
         Ok(())
@@ -235,17 +262,30 @@ impl Tree {
         &self.support_radius
     }
 
-    /// Whether the box of node `k` may hold a neighbour, under `rule`, of a particle in box `b` whose
-    /// support radii are at most `reach`.
+    /// Whether node `k` may hold a neighbour, under `rule`, of some particle of node `a`:
+    /// - gather: `k`'s box meets the box of `a`'s support spheres;
+    /// - symmetric: that, or `a`'s box meets the box of `k`'s support spheres (some j of `k`
+    ///   reaches into `a`);
+    /// - radius r: the boxes are within r.
     #[inline(always)]
-    fn accepts(&self, b: &Aabb, reach: f64, k: usize, rule: PairRule) -> bool {
-        let d2 = b.distance2_to_box(&self.bbox[k]);
+    fn accepts(&self, a: usize, k: usize, rule: PairRule) -> bool {
         match rule {
-            PairRule::Gather => d2 < reach * reach,
+            PairRule::Gather => self.reach_box[a].intersects(&self.bbox[k]),
             PairRule::Symmetric => {
-                let r = reach.max(self.reach[k]);
-                d2 < r * r
+                self.reach_box[a].intersects(&self.bbox[k]) || self.bbox[a].intersects(&self.reach_box[k])
             }
+            PairRule::Radius(r) => self.bbox[a].distance2_to_box(&self.bbox[k]) <= r * r,
+        }
+    }
+
+    /// Whether node `k` may hold a neighbour, under `rule`, of the particle at `p` with support
+    /// radius `ri`.
+    #[inline(always)]
+    fn accepts_point(&self, p: &Vec3, ri: f64, k: usize, rule: PairRule) -> bool {
+        let d2 = self.bbox[k].distance2_to_point(p);
+        match rule {
+            PairRule::Gather => d2 < ri * ri,
+            PairRule::Symmetric => d2 < ri * ri || self.reach_box[k].distance2_to_point(p) == 0.0,
             PairRule::Radius(r) => d2 <= r * r,
         }
     }
@@ -254,15 +294,13 @@ impl Tree {
     /// particle below `node`.
     fn node_candidates(&self, node: usize, rule: PairRule, out: &mut Vec<u32>) {
         out.clear();
-        let ba = self.bbox[node];
-        let ra = self.reach[node];
         let first_leaf = self.leaf_count() - 1;
         let mut stack: [usize; 64] = [0; 64];
         let mut top = 1usize;
         while top > 0 {
             top -= 1;
             let k = stack[top];
-            if !self.accepts(&ba, ra, k, rule) {
+            if !self.accepts(node, k, rule) {
                 continue;
             }
             if k >= first_leaf {
@@ -282,10 +320,9 @@ impl Tree {
     fn filter_candidates(&self, leaf: usize, rule: PairRule, candidates: &[u32], out: &mut Vec<TreeRange>) {
         out.clear();
         let a = self.leaf_node(leaf);
-        let (ba, ra) = (self.bbox[a], self.reach[a]);
         let first_leaf = self.leaf_count() - 1;
         for &c in candidates {
-            if !self.accepts(&ba, ra, first_leaf + c as usize, rule) {
+            if !self.accepts(a, first_leaf + c as usize, rule) {
                 continue;
             }
             let (s, e) = self.leaf_range(c as usize);
@@ -329,16 +366,72 @@ impl Tree {
         node
     }
 
-    /// Walks the tree for one point, calling `visit(t)` for every tree index t in a leaf whose box
-    /// passes `keep(box, reach)`.
-    fn walk_point(&self, keep: impl Fn(&Aabb, f64) -> bool, mut visit: impl FnMut(usize)) {
+    /// Lists, as merged tree-order ranges, the leaves that may hold a neighbour under `rule` of the
+    /// single particle at tree index `t` (its own support radius is the one last set). Used where a
+    /// leaf is too spread out for the per-leaf list ([`Tree::leaf_is_loose`]).
+    pub fn particle_neighbours(&self, t: usize, rule: PairRule, out: &mut Vec<TreeRange>) {
+        out.clear();
+        let p = self.point(t);
+        let ri = self.support_radius[t];
         let first_leaf = self.leaf_count() - 1;
         let mut stack: [usize; 64] = [0; 64];
         let mut top = 1usize;
         while top > 0 {
             top -= 1;
             let k = stack[top];
-            if !keep(&self.bbox[k], self.reach[k]) {
+            if !self.accepts_point(&p, ri, k, rule) {
+                continue;
+            }
+            if k >= first_leaf {
+                let (s, e) = self.leaf_range(k - first_leaf);
+                match out.last_mut() {
+                    Some(last) if last.1 == s => last.1 = e,
+                    _ => out.push((s, e)),
+                }
+            } else {
+                stack[top] = 2 * k + 2;
+                stack[top + 1] = 2 * k + 1;
+                top += 2;
+            }
+        }
+    }
+
+    /// True when the box of `leaf` is so much larger than the search radius `radius` of its
+    /// particles (its diagonal exceeds [`LOOSE_LEAF`] · radius) that one neighbour list for the
+    /// whole leaf would hold far more candidates than any of its particles needs: sparse haloes,
+    /// where a leaf's few particles are spread over a large volume. Such leaves are searched
+    /// particle by particle.
+    pub fn leaf_is_loose(&self, leaf: usize, radius: f64) -> bool {
+        let e = self.bbox[self.leaf_node(leaf)].extent();
+        (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) > (LOOSE_LEAF * radius) * (LOOSE_LEAF * radius)
+    }
+
+    /// Largest support radius among the particles of `leaf` (as last set).
+    pub fn leaf_reach(&self, leaf: usize) -> f64 {
+        self.reach[self.leaf_node(leaf)]
+    }
+
+    /// Whether the symmetric neighbour list of `leaf` should be built particle by particle: when
+    /// its box is loose ([`Tree::leaf_is_loose`]) for its smallest support radius, or its support
+    /// radii differ by more than a factor 2 (a leaf straddling a steep density gradient, whose
+    /// largest support would otherwise be applied to every particle of the leaf).
+    pub fn leaf_needs_particle_lists(&self, leaf: usize) -> bool {
+        let (s, e) = self.leaf_range(leaf);
+        let min = self.support_radius[s as usize..e as usize].iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let max = self.leaf_reach(leaf);
+        max > 2.0 * min || self.leaf_is_loose(leaf, min)
+    }
+
+    /// Walks the tree for one point, calling `visit(t)` for every tree index t in a leaf whose box
+    /// passes `keep(node)`.
+    fn walk_point(&self, keep: impl Fn(usize) -> bool, mut visit: impl FnMut(usize)) {
+        let first_leaf = self.leaf_count() - 1;
+        let mut stack: [usize; 64] = [0; 64];
+        let mut top = 1usize;
+        while top > 0 {
+            top -= 1;
+            let k = stack[top];
+            if !keep(k) {
                 continue;
             }
             if k >= first_leaf {
@@ -367,7 +460,7 @@ impl Tree {
         let r = self.support_radius[ti];
         let r2 = r * r;
         self.walk_point(
-            |b, _| b.distance2_to_point(&p) < r2,
+            |k| self.accepts_point(&p, r, k, PairRule::Gather),
             |t| {
                 if crate::math::distance2(&p, &self.point(t)) < r2 {
                     out.push(self.order[t] as usize);
@@ -384,10 +477,7 @@ impl Tree {
         let p = self.point(ti);
         let ri = self.support_radius[ti];
         self.walk_point(
-            |b, reach| {
-                let r = ri.max(reach);
-                b.distance2_to_point(&p) < r * r
-            },
+            |k| self.accepts_point(&p, ri, k, PairRule::Symmetric),
             |t| {
                 let r = ri.max(self.support_radius[t]);
                 if crate::math::distance2(&p, &self.point(t)) < r * r {
@@ -402,7 +492,7 @@ impl Tree {
         out.clear();
         let r2 = radius * radius;
         self.walk_point(
-            |b, _| b.distance2_to_point(p) <= r2,
+            |k| self.accepts_point(p, radius, k, PairRule::Radius(radius)),
             |t| {
                 if crate::math::distance2(p, &self.point(t)) <= r2 {
                     out.push(self.order[t] as usize);
@@ -454,12 +544,13 @@ impl Tree {
         best.into_iter().map(|(d2, o)| (d2.sqrt(), o)).collect()
     }
 
-    /// A lower bound on the radius, around any particle of `leaf`, that holds `count` particles,
-    /// estimated from the mean density of the smallest ancestor holding `2 · count` particles.
-    /// Returns 0 when the ancestors' boxes are degenerate (the caller grows the radius).
+    /// An estimate of the radius, around a particle of `leaf`, that holds `count` particles, from
+    /// the mean density in the box of the smallest node above the leaf holding at least `count/3`
+    /// particles (small nodes follow steep density gradients; measured, see `docs/PERFORMANCE.md`).
+    /// Returns 0 when that box is degenerate (the caller then grows the radius).
     pub fn radius_estimate(&self, leaf: usize, count: usize) -> f64 {
         let mut node = self.leaf_node(leaf);
-        while self.node_size(node) < 2 * count && node > 0 {
+        while self.node_size(node) < count.div_ceil(3) && node > 0 {
             node = (node - 1) / 2;
         }
         let e = self.bbox[node].extent();

@@ -679,7 +679,7 @@ fn atomic_write_replaces_only_on_success() {
     })
     .unwrap_err();
     match &err {
-        Error::Io { path: p, source } => {
+        Error::Io { path: p, error: source } => {
             assert_eq!(p, &path);
             assert_eq!(source.to_string(), "closure failed");
         }

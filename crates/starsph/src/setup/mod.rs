@@ -4,6 +4,7 @@
 //! |---|---|
 //! | [`lattice()`] / [`lattice_cells`] | simple cubic, bcc, fcc or hcp lattice filling a box, ρ = 1 |
 //! | [`uniform_random`] / [`uniform_random_density_one`] | Poisson (uniform random) points in a box |
+//! | [`plummer`] / [`clumps`] | strongly clustered sets (Plummer sphere; clumps, sheet, coincident pairs) |
 //!
 //! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
@@ -16,9 +17,11 @@
 //!
 //! Dependencies: [`error`](crate::error), [`math`](crate::math), [`particles`](crate::particles).
 
+pub mod clustered;
 pub mod lattice;
 pub mod random;
 
+pub use clustered::{clumps, plummer};
 pub use lattice::{lattice, lattice_cell_counts, lattice_cells, LatticeKind};
 pub use random::{uniform_random, uniform_random_density_one, Xoshiro256PlusPlus};
 
