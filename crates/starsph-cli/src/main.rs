@@ -82,7 +82,8 @@ enum Distribution {
     /// A lattice (see --lattice).
     Lattice,
     /// A Plummer sphere (scale radius 0.1·box, cut at 100 scale radii, centred in the box, total
-    /// mass 1): strongly clustered, h spans over three decades.
+    /// mass 1, with the hydrostatic u of a γ = 5/3 gas for G = 1): strongly clustered, h spans
+    /// over three decades.
     Plummer,
     /// Clumps, a sheet and coincident pairs over a uniform background (see the library's
     /// `setup::clustered`).
@@ -105,7 +106,7 @@ struct GenerateArgs {
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Output file (`.sph` or a text table `# x y z m`).
+    /// Output file (`.sph` or a text table `# x y z m`, plus `u` where the set has one: plummer).
     #[arg(short, long)]
     output: PathBuf,
 }
@@ -296,7 +297,11 @@ fn cmd_generate(a: GenerateArgs, rep: &Reporter) -> Result<()> {
     };
     match Format::from_path(&a.output) {
         Format::Sph => sph::write(&a.output, &SphSnapshot { header: SphHeader::default(), particles: p.clone(), cooling: None })?,
-        Format::Text => text::write_columns(&a.output, &p, &[text::Column::X, text::Column::Y, text::Column::Z, text::Column::M])?,
+        Format::Text => {
+            use text::Column::{M, U, X, Y, Z};
+            let with_u = p.internal_energy.iter().any(|&u| u != 0.0);
+            text::write_columns(&a.output, &p, if with_u { &[X, Y, Z, M, U] } else { &[X, Y, Z, M] })?
+        }
     }
     rep.info(format!("wrote {} particles to {}", p.len(), a.output.display()));
     Ok(())

@@ -327,6 +327,8 @@ pub enum Column {
     Rho,
     /// Gather neighbour count (an integer).
     Nn,
+    /// Specific internal energy.
+    U,
 }
 
 impl Column {
@@ -340,6 +342,7 @@ impl Column {
             Column::H => "h",
             Column::Rho => "rho",
             Column::Nn => "nn",
+            Column::U => "u",
         }
     }
 }
@@ -393,6 +396,7 @@ pub fn write_columns_to<W: Write>(w: W, p: &Particles, columns: &[Column]) -> Re
                 Column::M => p.mass[i],
                 Column::H => p.smoothing_length[i],
                 Column::Rho => p.density[i],
+                Column::U => p.internal_energy[i],
                 Column::Nn => {
                     let _ = write!(line, "{}", p.neighbour_count[i]);
                     continue;

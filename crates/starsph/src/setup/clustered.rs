@@ -4,7 +4,11 @@
 //! - [`plummer`]: the Plummer (1911, MNRAS 71, 460) sphere, ρ(r) = 3M/(4πa³) (1 + r²/a²)^{-5/2},
 //!   sampled by inverting its cumulative mass M(<r)/M = r³/(r² + a²)^{3/2} (Aarseth, Hénon &
 //!   Wielen 1974, A&A 37, 183, eq. A2), truncated at `cutoff · a`. With 10⁶ particles and a cutoff
-//!   of 100 a, h spans more than three decades.
+//!   of 100 a, h spans more than three decades. Each particle gets the specific internal energy
+//!   of a γ = 5/3 gas in hydrostatic equilibrium in the sphere's own gravity (G = 1): the isotropic
+//!   velocity dispersion of the Plummer model is σ²(r) = GM / (6 √(r² + a²)) (Dejonghe 1987,
+//!   MNRAS 224, 13; Binney & Tremaine 2008, §4.3), so P = ρσ² and u = P / ((γ − 1)ρ) =
+//!   GM / (4 √(r² + a²)).
 //! - [`clumps`]: a mixture in a box: a uniform background (40 %), eight tight Gaussian clumps
 //!   (30 %, σ = 2·10⁻⁴ of the box), a thin sheet (20 %, thickness 10⁻⁴ of the box), and pairs of
 //!   exactly coincident particles (10 %).
@@ -17,7 +21,8 @@ use crate::particles::Particles;
 
 /// A Plummer sphere of `n` equal-mass particles, total mass `total_mass`, scale radius `a`,
 /// centred on the origin and truncated at radius `cutoff · a` (the mass beyond is left out and the
-/// masses still sum to `total_mass`).
+/// masses still sum to `total_mass`), with the hydrostatic γ = 5/3 internal energy
+/// u = G M / (4 √(r² + a²)) (G = 1; see the module docs).
 ///
 /// Errors: `n == 0`, a non-positive or non-finite `a`, `cutoff` or `total_mass` (naming it).
 pub fn plummer(n: usize, a: f64, cutoff: f64, total_mass: f64, seed: u64) -> Result<Particles> {
@@ -42,6 +47,9 @@ pub fn plummer(n: usize, a: f64, cutoff: f64, total_mass: f64, seed: u64) -> Res
         let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
         let phi = 2.0 * std::f64::consts::PI * rng.uniform_f64();
         *pos = [r * sin_t * phi.cos(), r * sin_t * phi.sin(), r * cos_t];
+    }
+    for (u, q) in p.internal_energy.iter_mut().zip(&p.position) {
+        *u = total_mass / (4.0 * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + a * a).sqrt());
     }
     p.mass.fill(total_mass / n as f64);
     Ok(p)
@@ -113,6 +121,15 @@ mod tests {
         assert!((r[n / 2] - want).abs() < 0.05, "{} vs {want}", r[n / 2]);
         assert!(r[n - 1] <= 1000.0 * (1.0 + 1e-12));
         assert!((p.mass.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        // u = M/(4√(r²+a²)): M/(4a) at the centre, falling as 1/(4r) far out.
+        let i = (0..n).min_by(|&i, &j| r_of(&p, i).total_cmp(&r_of(&p, j))).unwrap();
+        assert!((p.internal_energy[i] - 0.25 / (r_of(&p, i).powi(2) + 1.0).sqrt()).abs() < 1e-15);
+        assert!(p.internal_energy.iter().all(|&u| u > 0.0 && u <= 0.25));
+    }
+
+    fn r_of(p: &Particles, i: usize) -> f64 {
+        let q = p.position[i];
+        (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()
     }
 
     #[test]
