@@ -234,9 +234,7 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
     let mut input = read_particles(&a.input, opts.fixed_h)?;
     let n = input.particles.len();
     pb.set_message(format!("density of {n} particles (N_N = {}, kernel {})", opts.neighbours, opts.kernel));
-    let timings = pool
-        .install(|| compute_density(&mut input.particles, &opts))
-        .with_context(|| format!("density of {}", a.input.display()))?;
+    let timings = pool.install(|| compute_density(&mut input.particles, &opts)).map_err(|e| located(e, &input, &a.input))?;
     pb.set_message("writing");
     match &a.output {
         Some(out) => write_output(out, &input, &opts).with_context(|| format!("cannot write {}", out.display()))?,
@@ -252,6 +250,16 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
     pb.finish_and_clear();
     summary(rep, &input.particles, &opts, &timings, pool.current_num_threads(), t0.elapsed().as_secs_f64(), a.output.as_deref());
     Ok(())
+}
+
+/// Adds to an error about one particle where that particle is in the input file.
+fn located(e: starsph::Error, input: &io::Input, path: &Path) -> anyhow::Error {
+    match e {
+        starsph::Error::InvalidParticle { index, .. } => {
+            anyhow::Error::new(e).context(format!("{}, {}", path.display(), input.locate(index)))
+        }
+        e => anyhow::Error::new(e).context(format!("density of {}", path.display())),
+    }
 }
 
 fn write_output(out: &Path, input: &io::Input, opts: &DensityOptions) -> Result<()> {
@@ -341,7 +349,11 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     let pool = thread_pool(a.physics.threads)?;
     let opts = options(&a.physics);
     let mut p = match &a.input {
-        Some(path) => read_particles(path, opts.fixed_h)?.particles,
+        Some(path) => {
+            let input = read_particles(path, opts.fixed_h)?;
+            input.particles.validate(opts.fixed_h).map_err(|e| located(e, &input, path))?;
+            input.particles
+        }
         None => {
             let unit = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
             let mut p = uniform_random(a.particles, unit, 1.0, a.seed)?;

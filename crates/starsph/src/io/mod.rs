@@ -102,6 +102,19 @@ pub struct Input {
     /// For a `.sph` file: its header and cooling columns, so that a snapshot can be written back
     /// without loss.
     pub sph: Option<(SphHeader, Option<Cooling>)>,
+    /// For a text table: the 1-based line number of each particle.
+    pub lines: Option<Vec<usize>>,
+}
+
+impl Input {
+    /// Where particle `index` (0-based) came from: `line L` for a text table, `record R` for a
+    /// `.sph` file (record 1 is the header).
+    pub fn locate(&self, index: usize) -> String {
+        match &self.lines {
+            Some(lines) => lines.get(index).map_or_else(|| format!("particle {index}"), |l| format!("line {l}")),
+            None => format!("record {}", index + 2),
+        }
+    }
 }
 
 /// Reads particles from `path`, choosing the reader with [`Format::from_path`].
@@ -109,11 +122,11 @@ pub fn read_input(path: &Path) -> Result<Input> {
     match Format::from_path(path) {
         Format::Sph => {
             let snap = sph::read(path)?;
-            Ok(Input { particles: snap.particles, has_h: true, sph: Some((snap.header, snap.cooling)) })
+            Ok(Input { particles: snap.particles, has_h: true, sph: Some((snap.header, snap.cooling)), lines: None })
         }
         Format::Text => {
             let table = text::read(path)?;
-            Ok(Input { particles: table.particles, has_h: table.has_h, sph: None })
+            Ok(Input { particles: table.particles, has_h: table.has_h, sph: None, lines: Some(table.lines) })
         }
     }
 }

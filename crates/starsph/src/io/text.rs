@@ -25,6 +25,9 @@ pub struct TextTable {
     pub has_h: bool,
     /// Column names as the header comment line gives them.
     pub columns: Vec<String>,
+    /// The 1-based line number of each particle, so that an error found later about particle i
+    /// can name its line.
+    pub lines: Vec<usize>,
 }
 
 /// The columns [`read`] stores, and where.
@@ -97,6 +100,7 @@ pub fn read(path: &Path) -> Result<TextTable> {
     let mut has = [false; 10];
     let mut p = Particles::new();
     let mut values: Vec<f64> = Vec::new();
+    let mut lines: Vec<usize> = Vec::new();
 
     for (index, raw_line) in bytes.split(|&b| b == b'\n').enumerate() {
         let line_no = index + 1;
@@ -149,6 +153,7 @@ pub fn read(path: &Path) -> Result<TextTable> {
             values.push(x);
         }
         push_particle(&mut p, &targets, &values);
+        lines.push(line_no);
     }
 
     let Some(columns) = columns else {
@@ -160,7 +165,7 @@ pub fn read(path: &Path) -> Result<TextTable> {
     if p.is_empty() {
         return Err(Error::File { path: path.to_path_buf(), message: "no data lines".to_string() });
     }
-    Ok(TextTable { particles: p, has_h: has[slot(Target::SmoothingLength)], columns })
+    Ok(TextTable { particles: p, has_h: has[slot(Target::SmoothingLength)], columns, lines })
 }
 
 /// Index of a target in the `has` array.
