@@ -797,7 +797,7 @@ fn zero_and_negative_mass() {
         lines[38] = f.join(" ");
         t = lines.join("\n") + "\n";
         d.write(name, &t);
-        d.density_fails(&[name, "-n", "10"], &[name, "particle 37", "m = ", "mass must be > 0"]);
+        d.density_fails(&[name, "-n", "10"], &[name, "line 39", "particle 37", "m = ", "mass must be > 0"]);
         d.density_fails(&[name, "-n", "10", "--fixed-h"], &[name, "'h' column"]);
     }
     // The same in a .sph input.
