@@ -12,7 +12,7 @@
 //! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density) |
 //! | L4 | [`setup`] (particle generators) |
-//! | L5 | [`pipeline`] (the density job: tree, h, density, timed) |
+//! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML) |
 //!
 //! The default build needs nothing but cargo; no C library is linked.
 #![warn(missing_docs)]
@@ -22,6 +22,7 @@ pub mod error;
 pub mod io;
 pub mod kernel;
 pub mod math;
+pub mod params;
 pub mod particles;
 pub mod pipeline;
 pub mod setup;

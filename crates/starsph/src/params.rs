@@ -1,0 +1,414 @@
+//! Run parameters: the TOML file that `starsph run` reads.
+//!
+//! Every table and key is checked: an unknown key, a wrong type or an out-of-range value is an
+//! error that names the key (and, for parse errors, the line). Defaults follow StarSmasher where it
+//! has one (N_N = 48, α = 1, β = 2, Courant factor 0.3).
+//!
+//! ```toml
+//! [run]
+//! end_time = 0.2           # required, ≥ 0
+//! output_interval = 0.05   # required, > 0
+//! courant = 0.3            # dt ≤ courant · h / v_sig
+//! acceleration = 0.3       # dt ≤ acceleration · √(h / |a|)
+//! max_steps = 100000
+//!
+//! [sph]
+//! neighbours = 48
+//! kernel = "m4"            # m4 | m4-table | wendland-c4
+//! smoothing = "exact"      # exact | starcrash
+//!
+//! [eos]
+//! kind = "ideal"           # ideal (gamma) | isothermal (sound_speed) | polytropic (k, gamma)
+//! gamma = 1.4
+//!
+//! [viscosity]
+//! kind = "balsara"         # balsara | monaghan | off
+//! alpha = 1.0
+//! beta = 2.0
+//!
+//! [boundary]
+//! lo = [0.0, 0.0, 0.0]
+//! hi = [1.0, 0.1, 0.1]
+//! periodic = [false, true, true]
+//!
+//! [initial]
+//! kind = "file"            # or a generator: lattice, ...
+//! path = "particles.sph"
+//! ```
+
+use crate::error::{Error, Result};
+use crate::kernel::KernelChoice;
+use crate::math::Vec3;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// The whole parameter file.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RunParameters {
+    /// Times, steps and time-step factors.
+    pub run: RunSection,
+    /// Kernel and smoothing lengths.
+    #[serde(default)]
+    pub sph: SphSection,
+    /// Equation of state.
+    pub eos: EosSection,
+    /// Artificial viscosity.
+    #[serde(default)]
+    pub viscosity: ViscositySection,
+    /// The box and which of its axes are periodic.
+    #[serde(default)]
+    pub boundary: BoundarySection,
+    /// Initial conditions.
+    pub initial: InitialSection,
+}
+
+/// `[run]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// End time (code units).
+    pub end_time: f64,
+    /// Interval between snapshots.
+    pub output_interval: f64,
+    /// Courant factor C: dt ≤ C h_i / v_sig,i.
+    #[serde(default = "default_courant")]
+    pub courant: f64,
+    /// Acceleration factor C_a: dt ≤ C_a √(h_i / |a_i|).
+    #[serde(default = "default_courant")]
+    pub acceleration: f64,
+    /// Largest number of steps before the run stops with an error.
+    #[serde(default = "default_max_steps")]
+    pub max_steps: u64,
+}
+
+fn default_courant() -> f64 {
+    0.3
+}
+fn default_max_steps() -> u64 {
+    1_000_000
+}
+
+/// How smoothing lengths follow the flow.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmoothingMode {
+    /// Exact N_N every step (see [`crate::smoothing`]).
+    #[default]
+    Exact,
+    /// The StarCrash update h·½[1 + (N_N/N_i)^{1/3}] every step.
+    Starcrash,
+}
+
+/// `[sph]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SphSection {
+    /// N_N.
+    #[serde(default = "default_neighbours")]
+    pub neighbours: usize,
+    /// Kernel name.
+    #[serde(default = "default_kernel")]
+    pub kernel: String,
+    /// Smoothing-length mode.
+    #[serde(default)]
+    pub smoothing: SmoothingMode,
+}
+
+fn default_neighbours() -> usize {
+    48
+}
+fn default_kernel() -> String {
+    "m4".into()
+}
+
+impl Default for SphSection {
+    fn default() -> Self {
+        SphSection { neighbours: default_neighbours(), kernel: default_kernel(), smoothing: SmoothingMode::Exact }
+    }
+}
+
+/// `[eos]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum EosSection {
+    /// P = (γ − 1) ρ u.
+    Ideal {
+        /// γ (> 1).
+        #[serde(default = "default_gamma")]
+        gamma: f64,
+    },
+    /// P = c² ρ.
+    Isothermal {
+        /// c (> 0).
+        sound_speed: f64,
+    },
+    /// P = K ρ^γ.
+    Polytropic {
+        /// K (> 0).
+        k: f64,
+        /// γ (> 1).
+        gamma: f64,
+    },
+}
+
+fn default_gamma() -> f64 {
+    5.0 / 3.0
+}
+
+/// `[viscosity]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ViscositySection {
+    /// Monaghan (1992) with the Balsara (1995) switch.
+    Balsara {
+        /// α.
+        #[serde(default = "default_alpha")]
+        alpha: f64,
+        /// β.
+        #[serde(default = "default_beta")]
+        beta: f64,
+    },
+    /// Monaghan (1992) without a switch.
+    Monaghan {
+        /// α.
+        #[serde(default = "default_alpha")]
+        alpha: f64,
+        /// β.
+        #[serde(default = "default_beta")]
+        beta: f64,
+    },
+    /// No artificial viscosity.
+    Off,
+}
+
+fn default_alpha() -> f64 {
+    1.0
+}
+fn default_beta() -> f64 {
+    2.0
+}
+
+impl Default for ViscositySection {
+    fn default() -> Self {
+        ViscositySection::Balsara { alpha: 1.0, beta: 2.0 }
+    }
+}
+
+/// `[boundary]`: open by default.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BoundarySection {
+    /// Lower corner of the box (needed when any axis is periodic).
+    pub lo: Option<Vec3>,
+    /// Upper corner.
+    pub hi: Option<Vec3>,
+    /// Periodic axes.
+    #[serde(default)]
+    pub periodic: [bool; 3],
+}
+
+/// `[initial]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum InitialSection {
+    /// Particles from a file (`.sph` or a text table, as `starsph density` reads them); a path
+    /// relative to the parameter file's folder.
+    File {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A lattice filling the boundary box (`[boundary] lo, hi` required), at rest, uniform density
+    /// and internal energy.
+    Lattice {
+        /// sc | bcc | fcc | hcp.
+        lattice: String,
+        /// Approximate particle count.
+        particles: usize,
+        /// Density.
+        #[serde(default = "one")]
+        density: f64,
+        /// Specific internal energy.
+        internal_energy: f64,
+    },
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl RunParameters {
+    /// Parses TOML text; `path` names the file in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
+        let params: RunParameters = toml::from_str(text).map_err(|e| {
+            let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            Error::Parse { path: path.to_path_buf(), line, message: e.message().to_string() }
+        })?;
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// Reads and parses a parameter file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// The kernel named in `[sph] kernel`.
+    pub fn kernel(&self) -> Result<KernelChoice> {
+        self.sph.kernel.parse::<KernelChoice>().map_err(|_| bad("sph.kernel", format!("unknown kernel '{}'; choices are m4, m4-table, wendland-c4", self.sph.kernel)))
+    }
+
+    /// Checks every value's range; the error names the key.
+    pub fn validate(&self) -> Result<()> {
+        let r = &self.run;
+        if !(r.end_time.is_finite() && r.end_time >= 0.0) {
+            return Err(bad("run.end_time", format!("must be a finite number ≥ 0, got {}", r.end_time)));
+        }
+        if !(r.output_interval.is_finite() && r.output_interval > 0.0) {
+            return Err(bad("run.output_interval", format!("must be > 0, got {}", r.output_interval)));
+        }
+        for (name, v) in [("run.courant", r.courant), ("run.acceleration", r.acceleration)] {
+            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                return Err(bad(name, format!("must be in (0, 1], got {v}")));
+            }
+        }
+        if r.max_steps == 0 {
+            return Err(bad("run.max_steps", "must be at least 1".into()));
+        }
+        if self.sph.neighbours < 2 {
+            return Err(bad("sph.neighbours", format!("must be at least 2, got {}", self.sph.neighbours)));
+        }
+        self.kernel()?;
+        match self.eos {
+            EosSection::Ideal { gamma } => positive_above("eos.gamma", gamma, 1.0)?,
+            EosSection::Isothermal { sound_speed } => positive_above("eos.sound_speed", sound_speed, 0.0)?,
+            EosSection::Polytropic { k, gamma } => {
+                positive_above("eos.k", k, 0.0)?;
+                positive_above("eos.gamma", gamma, 1.0)?;
+            }
+        }
+        if let ViscositySection::Balsara { alpha, beta } | ViscositySection::Monaghan { alpha, beta } = self.viscosity {
+            for (name, v) in [("viscosity.alpha", alpha), ("viscosity.beta", beta)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(bad(name, format!("must be a finite number ≥ 0, got {v}")));
+                }
+            }
+        }
+        let b = &self.boundary;
+        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. });
+        match (b.lo, b.hi) {
+            (Some(lo), Some(hi)) => {
+                for k in 0..3 {
+                    if !(lo[k].is_finite() && hi[k].is_finite() && hi[k] > lo[k]) {
+                        return Err(bad("boundary.hi", format!("every component must be finite and above boundary.lo (axis {k}: lo = {}, hi = {})", lo[k], hi[k])));
+                    }
+                }
+            }
+            (None, None) if !needs_box => {}
+            _ => return Err(bad("boundary", "periodic axes and lattice initial conditions need both boundary.lo and boundary.hi".into())),
+        }
+        if let InitialSection::Lattice { lattice, particles, density, internal_energy } = &self.initial {
+            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+            if *particles == 0 {
+                return Err(bad("initial.particles", "must be at least 1".into()));
+            }
+            positive_above("initial.density", *density, 0.0)?;
+            if !(internal_energy.is_finite() && *internal_energy >= 0.0) {
+                return Err(bad("initial.internal_energy", format!("must be a finite number ≥ 0, got {internal_energy}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn bad(name: &str, message: String) -> Error {
+    Error::InvalidParameter { name: name.into(), message }
+}
+
+fn positive_above(name: &str, v: f64, floor: f64) -> Result<()> {
+    if v.is_finite() && v > floor {
+        Ok(())
+    } else {
+        Err(bad(name, format!("must be a finite number > {floor}, got {v}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[run]
+end_time = 0.2
+output_interval = 0.05
+
+[eos]
+kind = "ideal"
+gamma = 1.4
+
+[boundary]
+lo = [0.0, 0.0, 0.0]
+hi = [1.0, 0.1, 0.1]
+periodic = [false, true, true]
+
+[initial]
+kind = "lattice"
+lattice = "fcc"
+particles = 1000
+internal_energy = 1.5
+"#;
+
+    fn parse(text: &str) -> Result<RunParameters> {
+        RunParameters::from_toml(text, Path::new("p.toml"))
+    }
+
+    #[test]
+    fn good_file_and_defaults() {
+        let p = parse(GOOD).unwrap();
+        assert_eq!(p.sph.neighbours, 48);
+        assert_eq!(p.run.courant, 0.3);
+        assert_eq!(p.viscosity, ViscositySection::Balsara { alpha: 1.0, beta: 2.0 });
+        assert_eq!(p.eos, EosSection::Ideal { gamma: 1.4 });
+        assert_eq!(p.kernel().unwrap(), KernelChoice::M4);
+    }
+
+    #[test]
+    fn unknown_key_names_key_and_line() {
+        let text = GOOD.replace("gamma = 1.4", "gamma = 1.4\ngama = 2");
+        match parse(&text) {
+            Err(Error::Parse { line, message, .. }) => {
+                assert!(message.contains("gama"), "{message}");
+                // Tables read through a `kind` tag report the line of their header, `[eos]`.
+                assert_eq!(line, 6);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn wrong_type_is_a_parse_error() {
+        let text = GOOD.replace("end_time = 0.2", "end_time = \"soon\"");
+        assert!(matches!(parse(&text), Err(Error::Parse { line: 3, .. })));
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_key() {
+        for (from, to, key) in [
+            ("end_time = 0.2", "end_time = -1.0", "run.end_time"),
+            ("gamma = 1.4", "gamma = 1.0", "eos.gamma"),
+            ("output_interval = 0.05", "output_interval = 0.0", "run.output_interval"),
+            ("internal_energy = 1.5", "internal_energy = -0.5", "initial.internal_energy"),
+            ("lattice = \"fcc\"", "lattice = \"diamond\"", "initial.lattice"),
+            ("hi = [1.0, 0.1, 0.1]", "hi = [1.0, 0.1, -0.1]", "boundary.hi"),
+        ] {
+            let text = GOOD.replace(from, to);
+            match parse(&text) {
+                Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key),
+                other => panic!("{to}: {other:?}"),
+            }
+        }
+        let text = GOOD.replace("[run]", "[sph]\nkernel = \"gauss\"\n\n[run]");
+        assert!(matches!(parse(&text), Err(Error::InvalidParameter { name, .. }) if name == "sph.kernel"));
+    }
+}
