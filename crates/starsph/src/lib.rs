@@ -12,11 +12,13 @@
 //! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density) |
 //! | L4 | [`setup`] (particle generators) |
+//! | L4 | [`boundary`] (periodic boundaries by ghost particles) |
 //! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML) |
 //!
 //! The default build needs nothing but cargo; no C library is linked.
 #![warn(missing_docs)]
 
+pub mod boundary;
 pub mod density;
 pub mod error;
 pub mod io;
