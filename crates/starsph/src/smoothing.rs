@@ -17,7 +17,7 @@
 //! the rest retry with a larger r.
 
 use crate::error::{Error, Result};
-use crate::tree::{ranges_len, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT};
+use crate::tree::{NeighbourCache, PairRule, Tree, TreeRange};
 
 /// Checks that `neighbours` (N_N) is usable for `particles` particles.
 pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()> {
@@ -39,6 +39,9 @@ const RADIUS_FACTOR: f64 = 1.2;
 /// A particle first tries this many times the d_{N+1} of the particle solved before it.
 const PREVIOUS_FACTOR: f64 = 1.2;
 
+/// A group list is walked for at most this many times the radius of the leaf that asks for it.
+const GROUP_FACTOR: f64 = 1.5;
+
 struct Scratch {
     cache: NeighbourCache,
     ranges: Vec<TreeRange>,
@@ -50,6 +53,9 @@ struct Scratch {
     next: Vec<usize>,
     /// d_{N+1} of the last particle solved (∞ before the first).
     previous: f64,
+    /// Largest first trial radius among the leaves of the group starting at `group_radius_for`.
+    group_radius: f64,
+    group_radius_for: Option<usize>,
 }
 
 impl Default for Scratch {
@@ -64,6 +70,8 @@ impl Default for Scratch {
             pending: Vec::new(),
             next: Vec::new(),
             previous: f64::INFINITY,
+            group_radius: 0.0,
+            group_radius_for: None,
         }
     }
 }
@@ -117,16 +125,25 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
         let (start, end) = tree.leaf_range(leaf);
         s.pending.clear();
         s.pending.extend(0..(end - start) as usize);
-        let mut r = tree.radius_estimate(leaf, need) * RADIUS_FACTOR;
-        if !(r > 0.0) {
-            r = diameter * 1e-6;
+        let first_radius = |l: usize| {
+            let r = tree.radius_estimate(l, need) * RADIUS_FACTOR;
+            if r > 0.0 {
+                r
+            } else {
+                diameter * 1e-6
+            }
+        };
+        let mut r = first_radius(leaf);
+        // The group's list is walked once for the largest first radius of its leaves.
+        let group = tree.group_leaves(leaf);
+        if s.group_radius_for != Some(group.start) {
+            s.group_radius = group.clone().map(first_radius).fold(0.0, f64::max);
+            s.group_radius_for = Some(group.start);
         }
         loop {
             // A spread-out leaf is searched particle by particle, otherwise one list serves all.
-            let loose = tree.leaf_is_loose(leaf, r) || {
-                tree.leaf_neighbours_cached(leaf, PairRule::Radius(r), &mut s.cache, &mut s.ranges);
-                ranges_len(&s.ranges) > LEAF_LIST_LIMIT
-            };
+            let loose = tree.leaf_is_loose(leaf, r)
+                || !tree.leaf_neighbours_within(leaf, r, s.group_radius.min(GROUP_FACTOR * r), &mut s.cache, &mut s.ranges);
             if !loose {
                 s.load(x, y, z);
             }

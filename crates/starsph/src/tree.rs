@@ -68,7 +68,7 @@ pub struct Tree {
 
 /// Leaves per group in [`Tree::leaf_neighbours_cached`] (a power of two; measured, see
 /// `docs/PERFORMANCE.md`).
-pub const GROUP_LEAVES: usize = 4;
+pub const GROUP_LEAVES: usize = 16;
 
 /// The candidate leaves of one group of leaves, kept between calls of
 /// [`Tree::leaf_neighbours_cached`].
@@ -77,6 +77,10 @@ pub struct NeighbourCache {
     group: Option<usize>,
     rule: Option<PairRule>,
     leaves: Vec<u32>,
+    /// A group found too large to list in [`Tree::leaf_neighbours_within`].
+    unlisted: Option<usize>,
+    /// Leaf-level candidates of [`Tree::leaf_neighbours_within`].
+    single: Vec<u32>,
 }
 
 /// A leaf whose box diagonal exceeds this many search radii is searched particle by particle (see
@@ -88,6 +92,11 @@ pub const LOOSE_LEAF: f64 = 4.0;
 /// haloes, where a leaf's few particles are spread over a volume much larger than their
 /// supports). Uniform sets at N_N = 48 give lists of 300–600.
 pub const LEAF_LIST_LIMIT: usize = 4096;
+
+/// A group list of [`Tree::leaf_neighbours_within`] holding more candidates than this is not
+/// built; the group's leaves are listed one by one. Uniform sets at N_N = 48 give group lists of
+/// about 1600.
+pub const GROUP_LIST_LIMIT: usize = 4 * LEAF_LIST_LIMIT;
 
 /// Number of particles in a list of ranges.
 pub fn ranges_len(ranges: &[TreeRange]) -> usize {
@@ -293,7 +302,14 @@ impl Tree {
     /// Appends to `out`, in tree order, the leaves that may hold a neighbour under `rule` of some
     /// particle below `node`.
     fn node_candidates(&self, node: usize, rule: PairRule, out: &mut Vec<u32>) {
+        self.node_candidates_limited(node, rule, usize::MAX, out);
+    }
+
+    /// [`node_candidates`](Self::node_candidates), stopping (and returning false, `out` then
+    /// incomplete) as soon as the listed leaves hold more than `limit` particles.
+    fn node_candidates_limited(&self, node: usize, rule: PairRule, limit: usize, out: &mut Vec<u32>) -> bool {
         out.clear();
+        let mut held = 0usize;
         let first_leaf = self.leaf_count() - 1;
         let mut stack: [usize; 64] = [0; 64];
         let mut top = 1usize;
@@ -304,7 +320,12 @@ impl Tree {
                 continue;
             }
             if k >= first_leaf {
-                out.push((k - first_leaf) as u32);
+                let leaf = k - first_leaf;
+                held += (self.leaf_start[leaf + 1] - self.leaf_start[leaf]) as usize;
+                if held > limit {
+                    return false;
+                }
+                out.push(leaf as u32);
             } else {
                 // Right child first on the stack so the left one is visited first: leaves come
                 // out in tree order.
@@ -313,6 +334,7 @@ impl Tree {
                 top += 2;
             }
         }
+        true
     }
 
     /// Keeps the candidate leaves that pass `rule` against `leaf` itself, merging adjacent ones
@@ -354,6 +376,68 @@ impl Tree {
             cache.rule = Some(rule);
         }
         self.filter_candidates(leaf, rule, &cache.leaves, out);
+    }
+
+    /// The same list as [`leaf_neighbours`](Self::leaf_neighbours) for `PairRule::Radius(radius)`,
+    /// if it holds at most [`LEAF_LIST_LIMIT`] particles (returns true); otherwise returns false
+    /// and `out` is unspecified (the caller then searches particle by particle).
+    ///
+    /// The list is filtered from a group list as in
+    /// [`leaf_neighbours_cached`](Self::leaf_neighbours_cached). A group list walked for a radius
+    /// R serves every radius up to R, so the cache is kept while `radius` does not exceed the
+    /// radius it was walked for; when it must be rebuilt it is walked for
+    /// `group_radius.max(radius)` (the caller's bound on the radii the group's other leaves will
+    /// ask for). A group whose list would hold more than [`GROUP_LIST_LIMIT`] particles (a sparse
+    /// group next to a dense region, where the group's list is far longer than its leaves') is
+    /// not listed: its leaves are walked one by one, stopping at [`LEAF_LIST_LIMIT`].
+    pub fn leaf_neighbours_within(
+        &self,
+        leaf: usize,
+        radius: f64,
+        group_radius: f64,
+        cache: &mut NeighbourCache,
+        out: &mut Vec<TreeRange>,
+    ) -> bool {
+        let group = self.group_node(leaf);
+        let listed = cache.group == Some(group) && matches!(cache.rule, Some(PairRule::Radius(r)) if r >= radius);
+        if !listed && cache.unlisted != Some(group) {
+            let walk = PairRule::Radius(group_radius.max(radius));
+            if self.node_candidates_limited(group, walk, GROUP_LIST_LIMIT, &mut cache.leaves) {
+                cache.group = Some(group);
+                cache.rule = Some(walk);
+            } else {
+                cache.group = None;
+                cache.rule = None;
+                cache.unlisted = Some(group);
+            }
+        }
+        if cache.group == Some(group) {
+            self.filter_candidates(leaf, PairRule::Radius(radius), &cache.leaves, out);
+            return ranges_len(out) <= LEAF_LIST_LIMIT;
+        }
+        let mut leaves = std::mem::take(&mut cache.single);
+        let node = self.leaf_node(leaf);
+        let complete = self.node_candidates_limited(node, PairRule::Radius(radius), LEAF_LIST_LIMIT, &mut leaves);
+        if complete {
+            out.clear();
+            for &c in &leaves {
+                let (s, e) = self.leaf_range(c as usize);
+                match out.last_mut() {
+                    Some(last) if last.1 == s => last.1 = e,
+                    _ => out.push((s, e)),
+                }
+            }
+        }
+        cache.single = leaves;
+        complete
+    }
+
+    /// The leaves of the group of [`GROUP_LEAVES`] leaves that `leaf` belongs to (see
+    /// [`group_node`](Self::group_node)).
+    pub fn group_leaves(&self, leaf: usize) -> std::ops::Range<usize> {
+        let levels = GROUP_LEAVES.trailing_zeros().min(self.depth);
+        let first = (leaf >> levels) << levels;
+        first..first + (1usize << levels)
     }
 
     /// The node holding the group of [`GROUP_LEAVES`] leaves that `leaf` belongs to.
@@ -789,6 +873,29 @@ mod tests {
                             assert!(ranges.iter().any(|&(a, b)| a <= tj && tj < b), "{rule:?}: pair {i},{j} missing");
                         }
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn radius_lists_from_groups_match_plain_lists() {
+        // Radii varying from leaf to leaf, group radii above and below them, and radii large
+        // enough that groups (and leaves) exceed the list limits.
+        let (p, _) = clustered(40_000, 13);
+        let t = Tree::build_with_leaf_size(&p, 6).unwrap();
+        let mut cache = NeighbourCache::default();
+        let (mut got, mut want) = (Vec::new(), Vec::new());
+        let mut s = 3u64;
+        for (round, scale) in [1e-3, 1e-2, 0.1].into_iter().enumerate() {
+            for l in 0..t.leaf_count() {
+                let r = scale * (0.2 + lcg(&mut s));
+                let group_r = r * (0.5 + 1.5 * lcg(&mut s));
+                let ok = t.leaf_neighbours_within(l, r, group_r, &mut cache, &mut got);
+                t.leaf_neighbours(l, PairRule::Radius(r), &mut want);
+                assert_eq!(ok, ranges_len(&want) <= LEAF_LIST_LIMIT, "round {round}, leaf {l}");
+                if ok {
+                    assert_eq!(got, want, "round {round}, leaf {l}");
                 }
             }
         }
