@@ -8,10 +8,10 @@
 //! | layer | modules |
 //! |---|---|
 //! | L0 | [`error`], [`math`] |
-//! | L1 | [`particles`], [`kernel`] |
+//! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
 //! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density) |
-//! | L4 | [`setup`] (particle generators) |
+//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt), [`setup`] (particle generators) |
 //! | L4 | [`boundary`] (periodic boundaries by ghost particles) |
 //! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML) |
 //!
@@ -20,7 +20,9 @@
 
 pub mod boundary;
 pub mod density;
+pub mod eos;
 pub mod error;
+pub mod hydro;
 pub mod io;
 pub mod kernel;
 pub mod math;
