@@ -79,6 +79,7 @@ pub struct NeighbourCache {
     leaves: Vec<u32>,
     /// A group found too large to list in [`Tree::leaf_neighbours_within`].
     unlisted: Option<usize>,
+    unlisted_rule: Option<PairRule>,
     /// Leaf-level candidates of [`Tree::leaf_neighbours_within`].
     single: Vec<u32>,
 }
@@ -302,12 +303,25 @@ impl Tree {
     /// Appends to `out`, in tree order, the leaves that may hold a neighbour under `rule` of some
     /// particle below `node`.
     fn node_candidates(&self, node: usize, rule: PairRule, out: &mut Vec<u32>) {
-        self.node_candidates_limited(node, rule, usize::MAX, out);
+        self.node_candidates_within(node, rule, usize::MAX, usize::MAX, out);
     }
 
     /// [`node_candidates`](Self::node_candidates), stopping (and returning false, `out` then
     /// incomplete) as soon as the listed leaves hold more than `limit` particles.
     fn node_candidates_limited(&self, node: usize, rule: PairRule, limit: usize, out: &mut Vec<u32>) -> bool {
+        if limit == usize::MAX {
+            self.node_candidates_within(node, rule, usize::MAX, usize::MAX, out)
+        } else {
+            // Leaves hold at most ⌈N / leaves⌉ particles: count leaves, and particles only once
+            // that many leaves could exceed the limit.
+            let most = self.len().div_ceil(self.leaf_count()).max(1);
+            self.node_candidates_within(node, rule, limit / most, limit, out)
+        }
+    }
+
+    /// The walk of [`node_candidates_limited`](Self::node_candidates_limited): particles are
+    /// counted only after `free` leaves have been listed.
+    fn node_candidates_within(&self, node: usize, rule: PairRule, free: usize, limit: usize, out: &mut Vec<u32>) -> bool {
         out.clear();
         let mut held = 0usize;
         let first_leaf = self.leaf_count() - 1;
@@ -321,9 +335,14 @@ impl Tree {
             }
             if k >= first_leaf {
                 let leaf = k - first_leaf;
-                held += (self.leaf_start[leaf + 1] - self.leaf_start[leaf]) as usize;
-                if held > limit {
-                    return false;
+                if out.len() >= free {
+                    if held == 0 {
+                        held = out.iter().map(|&c| (self.leaf_start[c as usize + 1] - self.leaf_start[c as usize]) as usize).sum();
+                    }
+                    held += (self.leaf_start[leaf + 1] - self.leaf_start[leaf]) as usize;
+                    if held > limit {
+                        return false;
+                    }
                 }
                 out.push(leaf as u32);
             } else {
@@ -400,7 +419,7 @@ impl Tree {
     ) -> bool {
         let group = self.group_node(leaf);
         let listed = cache.group == Some(group) && matches!(cache.rule, Some(PairRule::Radius(r)) if r >= radius);
-        if !listed && cache.unlisted != Some(group) {
+        if !listed && !(cache.unlisted == Some(group) && cache.unlisted_rule.is_none()) {
             let walk = PairRule::Radius(group_radius.max(radius));
             if self.node_candidates_limited(group, walk, GROUP_LIST_LIMIT, &mut cache.leaves) {
                 cache.group = Some(group);
@@ -409,15 +428,48 @@ impl Tree {
                 cache.group = None;
                 cache.rule = None;
                 cache.unlisted = Some(group);
+                cache.unlisted_rule = None;
             }
         }
         if cache.group == Some(group) {
             self.filter_candidates(leaf, PairRule::Radius(radius), &cache.leaves, out);
             return ranges_len(out) <= LEAF_LIST_LIMIT;
         }
+        self.leaf_walk_limited(leaf, PairRule::Radius(radius), cache, out)
+    }
+
+    /// The list of [`leaf_neighbours_cached`](Self::leaf_neighbours_cached) if it holds at most
+    /// [`LEAF_LIST_LIMIT`] particles (returns true); otherwise returns false and `out` is
+    /// unspecified. As in [`leaf_neighbours_within`](Self::leaf_neighbours_within), a group whose
+    /// list would exceed [`GROUP_LIST_LIMIT`] particles is not listed and its leaves are walked
+    /// one by one.
+    pub fn leaf_neighbours_limited(&self, leaf: usize, rule: PairRule, cache: &mut NeighbourCache, out: &mut Vec<TreeRange>) -> bool {
+        let group = self.group_node(leaf);
+        let listed = cache.group == Some(group) && cache.rule == Some(rule);
+        if !listed && !(cache.unlisted == Some(group) && cache.unlisted_rule == Some(rule)) {
+            if self.node_candidates_limited(group, rule, GROUP_LIST_LIMIT, &mut cache.leaves) {
+                cache.group = Some(group);
+                cache.rule = Some(rule);
+            } else {
+                cache.group = None;
+                cache.rule = None;
+                cache.unlisted = Some(group);
+                cache.unlisted_rule = Some(rule);
+            }
+        }
+        if cache.group == Some(group) {
+            self.filter_candidates(leaf, rule, &cache.leaves, out);
+            return ranges_len(out) <= LEAF_LIST_LIMIT;
+        }
+        self.leaf_walk_limited(leaf, rule, cache, out)
+    }
+
+    /// The list of [`leaf_neighbours`](Self::leaf_neighbours) walked from the leaf itself, if it
+    /// holds at most [`LEAF_LIST_LIMIT`] particles (returns true; false otherwise).
+    fn leaf_walk_limited(&self, leaf: usize, rule: PairRule, cache: &mut NeighbourCache, out: &mut Vec<TreeRange>) -> bool {
         let mut leaves = std::mem::take(&mut cache.single);
         let node = self.leaf_node(leaf);
-        let complete = self.node_candidates_limited(node, PairRule::Radius(radius), LEAF_LIST_LIMIT, &mut leaves);
+        let complete = self.node_candidates_limited(node, rule, LEAF_LIST_LIMIT, &mut leaves);
         if complete {
             out.clear();
             for &c in &leaves {
@@ -896,6 +948,25 @@ mod tests {
                 assert_eq!(ok, ranges_len(&want) <= LEAF_LIST_LIMIT, "round {round}, leaf {l}");
                 if ok {
                     assert_eq!(got, want, "round {round}, leaf {l}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn limited_lists_match_plain_lists() {
+        let (p, h) = clustered(40_000, 17);
+        let mut t = Tree::build_with_leaf_size(&p, 6).unwrap();
+        t.set_smoothing_lengths(&h, 2.0).unwrap();
+        let (mut got, mut want) = (Vec::new(), Vec::new());
+        for rule in [PairRule::Symmetric, PairRule::Gather, PairRule::Radius(0.02)] {
+            let mut cache = NeighbourCache::default();
+            for l in 0..t.leaf_count() {
+                let ok = t.leaf_neighbours_limited(l, rule, &mut cache, &mut got);
+                t.leaf_neighbours(l, rule, &mut want);
+                assert_eq!(ok, ranges_len(&want) <= LEAF_LIST_LIMIT, "{rule:?}, leaf {l}");
+                if ok {
+                    assert_eq!(got, want, "{rule:?}, leaf {l}");
                 }
             }
         }
