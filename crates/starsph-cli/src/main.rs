@@ -39,9 +39,41 @@ enum Command {
     Density(DensityArgs),
     /// Generate a particle set (uniform random or a lattice) of density 1 in a box.
     Generate(GenerateArgs),
+    /// Run a simulation described by a TOML parameter file (see the library's `params` module
+    /// and `examples/`): snapshots out0000.sph, out0001.sph, … and energy.csv go to the output folder.
+    Run(RunArgs),
+    /// Profile of a snapshot along x (binned ρ, v, P, u) beside the exact solution of the run's
+    /// problem where one is known (shock tubes), as a text table ready to plot.
+    Profile(ProfileArgs),
     /// Time the pipeline stages.
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+#[derive(Args)]
+struct ProfileArgs {
+    /// The run's parameter file (for γ, the box and the exact solution).
+    params: PathBuf,
+    /// The snapshot (`.sph`).
+    snapshot: PathBuf,
+    /// Number of bins along x across the box.
+    #[arg(long, default_value_t = 200)]
+    bins: usize,
+    /// Output table (standard output when absent).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// The parameter file.
+    params: PathBuf,
+    /// Output folder (created if missing; default: `<name of the parameter file>-out` here).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(short = 't', long)]
+    threads: Option<usize>,
 }
 
 #[derive(Args, Clone)]
@@ -192,6 +224,8 @@ fn main() {
     let result = match cli.command {
         Command::Density(a) => cmd_density(a, &rep),
         Command::Generate(a) => cmd_generate(a, &rep),
+        Command::Run(a) => cmd_run(a, &rep),
+        Command::Profile(a) => cmd_profile(a, &rep),
         Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, &rep),
     };
     if let Err(e) = result {
@@ -327,6 +361,75 @@ fn plummer_in_box(n: usize, b: &Aabb, seed: u64) -> Result<Particles> {
         }
     }
     Ok(p)
+}
+
+fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
+    let pool = thread_pool(a.threads)?;
+    let params = starsph::params::RunParameters::read(&a.params)?;
+    let base = a.params.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let out = a.output.clone().unwrap_or_else(|| {
+        let stem = a.params.file_stem().map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
+        PathBuf::from(format!("{stem}-out"))
+    });
+    let end = params.run.end_time;
+    const TICKS: u64 = 10_000;
+    let pb = if rep.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr()) };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t0 = Instant::now();
+    let summary = pool
+        .install(|| {
+            starsph::simulation::run(&params, &base, &out, |sim| {
+                pb.set_position(if end > 0.0 { ((sim.time / end) * TICKS as f64) as u64 } else { TICKS });
+                pb.set_message(format!("{:.5} / {end} (step {})", sim.time, sim.step));
+            })
+        })
+        .with_context(|| format!("run of {}", a.params.display()))?;
+    pb.finish_and_clear();
+    rep.info(format!(
+        "{} steps, t = {:.6}, {} snapshots in {}, wall {:.2} s; energy drift {:.3e} (E = {:.9e} → {:.9e}), momentum ({:.2e}, {:.2e}, {:.2e}){}",
+        summary.steps,
+        summary.last.time,
+        summary.snapshots,
+        out.display(),
+        t0.elapsed().as_secs_f64(),
+        summary.energy_drift(),
+        summary.first.total(),
+        summary.last.total(),
+        summary.last.momentum[0],
+        summary.last.momentum[1],
+        summary.last.momentum[2],
+        if summary.floored > 0 { format!(", u floored to 0 {} times", summary.floored) } else { String::new() }
+    ));
+    Ok(())
+}
+
+fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
+    use starsph::analysis::{exact_solution, profile_table, profile_x};
+    if a.bins == 0 {
+        bail!("--bins must be at least 1");
+    }
+    let params = starsph::params::RunParameters::read(&a.params)?;
+    let snap = sph::read(&a.snapshot)?;
+    let gamma = match params.eos {
+        starsph::params::EosSection::Ideal { gamma } | starsph::params::EosSection::Polytropic { gamma, .. } => gamma,
+        starsph::params::EosSection::Isothermal { .. } => 2.0,
+    };
+    let p = &snap.particles;
+    let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
+        (Some(lo), Some(hi)) => (lo[0], hi[0]),
+        _ => p.position.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| (a.min(q[0]), b.max(q[0] * (1.0 + 1e-12) + 1e-300))),
+    };
+    let table = profile_table(&profile_x(p, gamma, lo, hi, a.bins), exact_solution(&params), snap.header.t, gamma);
+    match &a.output {
+        Some(out) => {
+            io::atomic_write(out, |w| w.write_all(table.as_bytes()))?;
+            rep.info(format!("wrote {} (t = {})", out.display(), snap.header.t));
+        }
+        None => print!("{table}"),
+    }
+    Ok(())
 }
 
 fn volume(b: &Aabb) -> f64 {

@@ -73,6 +73,18 @@ pub enum Error {
         /// What is wrong with it.
         message: String,
     },
+    /// A run produced a value that is not finite.
+    #[error("step {step}: particle {index} (0-based) has {field} = {value}; the run stops here (outputs written so far are intact)")]
+    Diverged {
+        /// The step that produced it (1-based).
+        step: u64,
+        /// 0-based particle index.
+        index: usize,
+        /// The field (`x`, `vx`, `u`, `rho`, ...).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// Arrays passed together have different lengths (a programming error in the caller).
     #[error("length mismatch: {what} has {found} entries, expected {expected}")]
     LengthMismatch {

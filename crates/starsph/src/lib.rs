@@ -18,10 +18,12 @@
 //! The default build needs nothing but cargo; no C library is linked.
 #![warn(missing_docs)]
 
+pub mod analysis;
 pub mod boundary;
 pub mod density;
 pub mod eos;
 pub mod error;
+pub mod exact;
 pub mod hydro;
 pub mod io;
 pub mod kernel;
@@ -30,6 +32,7 @@ pub mod params;
 pub mod particles;
 pub mod pipeline;
 pub mod setup;
+pub mod simulation;
 pub mod smoothing;
 pub mod tree;
 

@@ -231,6 +231,37 @@ pub enum InitialSection {
         /// Specific internal energy.
         internal_energy: f64,
     },
+    /// A shock tube filling the boundary box (periodic in every axis), see
+    /// [`crate::setup::tube`]; needs an ideal-gas EOS. Defaults: Sod (1978).
+    ShockTube {
+        /// Interface position x₀.
+        #[serde(default = "half")]
+        interface: f64,
+        /// fcc cells per unit length on the left.
+        resolution: usize,
+        /// Left density.
+        #[serde(default = "one")]
+        rho_left: f64,
+        /// Left pressure.
+        #[serde(default = "one")]
+        p_left: f64,
+        /// Right density.
+        #[serde(default = "sod_rho_right")]
+        rho_right: f64,
+        /// Right pressure.
+        #[serde(default = "sod_p_right")]
+        p_right: f64,
+    },
+}
+
+fn half() -> f64 {
+    0.5
+}
+fn sod_rho_right() -> f64 {
+    0.125
+}
+fn sod_p_right() -> f64 {
+    0.1
 }
 
 fn one() -> f64 {
@@ -296,7 +327,15 @@ impl RunParameters {
             }
         }
         let b = &self.boundary;
-        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. });
+        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. } | InitialSection::ShockTube { .. });
+        if matches!(self.initial, InitialSection::ShockTube { .. }) {
+            if b.periodic != [true; 3] {
+                return Err(bad("boundary.periodic", "a shock tube needs a box periodic in every axis: periodic = [true, true, true]".into()));
+            }
+            if !matches!(self.eos, EosSection::Ideal { .. }) {
+                return Err(bad("eos.kind", "a shock tube needs kind = \"ideal\"".into()));
+            }
+        }
         match (b.lo, b.hi) {
             (Some(lo), Some(hi)) => {
                 for k in 0..3 {

@@ -20,6 +20,7 @@
 pub mod clustered;
 pub mod lattice;
 pub mod random;
+pub mod tube;
 
 pub use clustered::{clumps, plummer};
 pub use lattice::{lattice, lattice_cell_counts, lattice_cells, LatticeKind};

@@ -1,0 +1,493 @@
+//! The run: kick-drift-kick leapfrog of the SPH equations, with outputs and diagnostics.
+//!
+//! One step (DESIGN.md; StarSmasher's order), from t to t + Δt:
+//! 1. kick: v ← v + a Δt/2, u ← u + (du/dt) Δt/2;
+//! 2. drift: x ← x + v Δt (wrapped into the box on periodic axes);
+//! 3. rates at t + Δt ([`Simulation::compute_rates`]): smoothing lengths (exact N_N, or the StarCrash
+//!    update), density, pressure and sound speed, ∇·v and |∇×v|, Balsara factors, hydro
+//!    accelerations and du/dt — evaluated with the velocities and energies predicted to t + Δt,
+//!    ṽ = v + a_old Δt/2, ũ = u + (du/dt)_old Δt/2 (Springel 2005, MNRAS 364, 1105, §3);
+//! 4. kick: v ← v + a Δt/2, u ← u + (du/dt) Δt/2;
+//! 5. the next Δt = min_i [C h_i / v_sig,i, C_a √(h_i / |a_i|)] (Monaghan 1992, §10.3; Courant
+//!    factor C, acceleration factor C_a), clipped so that outputs and the end fall on a step;
+//! 6. diagnostics (energies, momentum, angular momentum) and outputs on schedule.
+//!
+//! Internal energy floor: a kick that would make u negative sets it to 0 (a cold particle; the
+//! number of such events is counted in [`Simulation::floored`]). A non-finite value anywhere stops
+//! the run with [`Error::Diverged`] naming the step and the particle.
+
+use crate::boundary::{make_ghosts, periodic_density, PeriodicBox, Smoothing};
+use crate::density::density;
+use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
+use crate::error::{Error, Result};
+use crate::hydro::{balsara_factors, hydro_forces, velocity_gradients, HydroInput, HydroOutput, Viscosity};
+use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
+use crate::math::Vec3;
+use crate::params::{EosSection, RunParameters, SmoothingMode, ViscositySection};
+use crate::particles::Particles;
+use crate::smoothing::{check_neighbour_number, exact_smoothing_lengths, starcrash_update};
+use crate::tree::Tree;
+
+/// Totals of one state.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Time.
+    pub time: f64,
+    /// Kinetic energy Σ ½ m v².
+    pub kinetic: f64,
+    /// Internal energy Σ m u.
+    pub internal: f64,
+    /// Potential energy (0 without gravity).
+    pub potential: f64,
+    /// Linear momentum Σ m v.
+    pub momentum: Vec3,
+    /// Angular momentum Σ m x × v.
+    pub angular_momentum: Vec3,
+}
+
+impl Diagnostics {
+    /// Total energy.
+    pub fn total(&self) -> f64 {
+        self.kinetic + self.internal + self.potential
+    }
+
+    /// Totals of `p` at time `time`.
+    pub fn of(p: &Particles, time: f64) -> Diagnostics {
+        let mut d = Diagnostics { time, ..Default::default() };
+        for i in 0..p.len() {
+            let (m, x, v) = (p.mass[i], p.position[i], p.velocity[i]);
+            d.kinetic += 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+            d.internal += m * p.internal_energy[i];
+            for k in 0..3 {
+                d.momentum[k] += m * v[k];
+            }
+            d.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
+            d.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
+            d.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
+        }
+        d
+    }
+}
+
+/// The physics of a run, from the parameters.
+pub struct Physics {
+    /// Kernel.
+    pub kernel: KernelChoice,
+    /// N_N.
+    pub neighbours: usize,
+    /// How h follows the flow.
+    pub smoothing: SmoothingMode,
+    /// Equation of state.
+    pub eos: Box<dyn EquationOfState>,
+    /// Artificial viscosity.
+    pub viscosity: Viscosity,
+    /// The box (all axes open when the parameters give none).
+    pub boundary: Option<PeriodicBox>,
+    /// Courant factor.
+    pub courant: f64,
+    /// Acceleration factor.
+    pub acceleration: f64,
+}
+
+impl Physics {
+    /// The physics named by `params`.
+    pub fn from_params(params: &RunParameters) -> Result<Physics> {
+        let eos: Box<dyn EquationOfState> = match params.eos {
+            EosSection::Ideal { gamma } => Box::new(IdealGas::new(gamma)?),
+            EosSection::Isothermal { sound_speed } => Box::new(Isothermal::new(sound_speed)?),
+            EosSection::Polytropic { k, gamma } => Box::new(Polytropic::new(k, gamma)?),
+        };
+        let viscosity = match params.viscosity {
+            ViscositySection::Balsara { alpha, beta } => Viscosity::MonaghanBalsara { alpha, beta },
+            ViscositySection::Monaghan { alpha, beta } => Viscosity::Monaghan { alpha, beta },
+            ViscositySection::Off => Viscosity::Off,
+        };
+        let b = &params.boundary;
+        let boundary = match (b.lo, b.hi) {
+            (Some(lo), Some(hi)) if b.periodic.iter().any(|&p| p) => Some(PeriodicBox::new(lo, hi, b.periodic)?),
+            _ => None,
+        };
+        Ok(Physics {
+            kernel: params.kernel()?,
+            neighbours: params.sph.neighbours,
+            smoothing: params.sph.smoothing,
+            eos,
+            viscosity,
+            boundary,
+            courant: params.run.courant,
+            acceleration: params.run.acceleration,
+        })
+    }
+}
+
+/// A simulation in progress.
+pub struct Simulation {
+    /// The physics.
+    pub physics: Physics,
+    /// The particles (accelerations and du/dt hold the rates of the current state).
+    pub particles: Particles,
+    /// Time.
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Largest signal speed of each particle in the last rate evaluation.
+    pub signal_speed: Vec<f64>,
+    /// Pressure of each particle in the last rate evaluation.
+    pub pressure: Vec<f64>,
+    /// Times a kick would have made u negative and the floor u = 0 was applied.
+    pub floored: u64,
+    initialised_h: bool,
+}
+
+impl Simulation {
+    /// A simulation of `particles`; computes the rates of the initial state. Checks the
+    /// particles (finite positions, m > 0, u ≥ 0, inside the box on periodic axes).
+    pub fn new(physics: Physics, particles: Particles) -> Result<Simulation> {
+        particles.validate(false)?;
+        for (i, &u) in particles.internal_energy.iter().enumerate() {
+            if !(u.is_finite() && u >= 0.0) {
+                return Err(Error::InvalidParticle { index: i, field: "u", value: u, reason: "internal energy must be finite and ≥ 0" });
+            }
+        }
+        if let Some(b) = &physics.boundary {
+            b.check_inside(&particles.position)?;
+        }
+        check_neighbour_number(physics.neighbours, particles.len())?;
+        let n = particles.len();
+        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, initialised_h: false };
+        let (v, u) = (sim.particles.velocity.clone(), sim.particles.internal_energy.clone());
+        sim.compute_rates(&v, &u)?;
+        Ok(sim)
+    }
+
+    /// Totals of the current state.
+    pub fn diagnostics(&self) -> Diagnostics {
+        Diagnostics::of(&self.particles, self.time)
+    }
+
+    /// The time step the current rates allow: min_i [C h_i / v_sig,i, C_a √(h_i/|a_i|)].
+    pub fn allowed_dt(&self) -> f64 {
+        let p = &self.particles;
+        let mut dt = f64::INFINITY;
+        for i in 0..p.len() {
+            let h = p.smoothing_length[i];
+            if self.signal_speed[i] > 0.0 {
+                dt = dt.min(self.physics.courant * h / self.signal_speed[i]);
+            }
+            let a = p.acceleration[i];
+            let a2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+            if a2 > 0.0 {
+                dt = dt.min(self.physics.acceleration * (h / a2.sqrt()).sqrt());
+            }
+        }
+        dt
+    }
+
+    /// Advances by one kick-drift-kick step of `dt` (see the module docs).
+    pub fn advance(&mut self, dt: f64) -> Result<()> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(Error::InvalidParameter { name: "dt".into(), message: format!("step {}: time step {dt} is not finite and > 0", self.step + 1) });
+        }
+        let n = self.particles.len();
+        let half = 0.5 * dt;
+        let mut v_pred = vec![[0.0; 3]; n];
+        let mut u_pred = vec![0.0; n];
+        {
+            let p = &mut self.particles;
+            for i in 0..n {
+                for k in 0..3 {
+                    p.velocity[i][k] += p.acceleration[i][k] * half;
+                    p.position[i][k] += p.velocity[i][k] * dt;
+                    v_pred[i][k] = p.velocity[i][k] + p.acceleration[i][k] * half;
+                }
+                let du = p.internal_energy_rate[i] * half;
+                p.internal_energy[i] = floor_u(p.internal_energy[i] + du, &mut self.floored);
+                u_pred[i] = (p.internal_energy[i] + du).max(0.0);
+                if let Some(b) = &self.physics.boundary {
+                    b.wrap(&mut p.position[i]);
+                }
+            }
+        }
+        self.step += 1;
+        self.compute_rates(&v_pred, &u_pred)?;
+        let p = &mut self.particles;
+        for i in 0..n {
+            for k in 0..3 {
+                p.velocity[i][k] += p.acceleration[i][k] * half;
+            }
+            p.internal_energy[i] = floor_u(p.internal_energy[i] + p.internal_energy_rate[i] * half, &mut self.floored);
+        }
+        self.time += dt;
+        self.check_finite()
+    }
+
+    fn check_finite(&self) -> Result<()> {
+        let p = &self.particles;
+        for i in 0..p.len() {
+            let fields: [(&'static str, f64); 8] = [
+                ("x", p.position[i][0]),
+                ("y", p.position[i][1]),
+                ("z", p.position[i][2]),
+                ("vx", p.velocity[i][0]),
+                ("vy", p.velocity[i][1]),
+                ("vz", p.velocity[i][2]),
+                ("u", p.internal_energy[i]),
+                ("rho", p.density[i]),
+            ];
+            for (field, value) in fields {
+                if !value.is_finite() {
+                    return Err(Error::Diverged { step: self.step, index: i, field, value });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Smoothing lengths, density, pressure, sound speed, velocity gradients, accelerations and
+    /// du/dt of the current positions, with velocities `v` and internal energies `u` (the values
+    /// predicted to the current time).
+    pub fn compute_rates(&mut self, v: &[Vec3], u: &[f64]) -> Result<()> {
+        match self.physics.kernel {
+            KernelChoice::M4 => self.rates(&M4, v, u),
+            KernelChoice::M4Table => self.rates(&Tabulated::default_for(M4), v, u),
+            KernelChoice::WendlandC4 => self.rates(&WendlandC4, v, u),
+        }
+    }
+
+    fn rates<K: Kernel>(&mut self, kernel: &K, v: &[Vec3], u: &[f64]) -> Result<()> {
+        let phys = &self.physics;
+        let p = &mut self.particles;
+        let n = p.len();
+        let exact = phys.smoothing == SmoothingMode::Exact || !self.initialised_h;
+        if !exact {
+            starcrash_update(&mut p.smoothing_length, &p.neighbour_count, phys.neighbours)?;
+        }
+        // Smoothing lengths and density.
+        let open_tree = match &phys.boundary {
+            Some(b) => {
+                let mode = if exact { Smoothing::Neighbours(phys.neighbours) } else { Smoothing::Fixed };
+                periodic_density(kernel, b, mode, &p.position, &p.mass, &mut p.smoothing_length, &mut p.density, &mut p.neighbour_count)?;
+                None
+            }
+            None => {
+                let mut tree = Tree::build(&p.position)?;
+                if exact {
+                    p.smoothing_length = exact_smoothing_lengths(&tree, phys.neighbours, kernel.support())?;
+                }
+                density(kernel, &mut tree, &p.mass, &p.smoothing_length, &mut p.density, &mut p.neighbour_count)?;
+                Some(tree)
+            }
+        };
+        self.initialised_h = true;
+        let mut pressure = vec![0.0; n];
+        let mut sound_speed = vec![0.0; n];
+        pressure_and_sound_speed(phys.eos.as_ref(), &p.density, u, &mut pressure, &mut sound_speed)?;
+
+        // Hydro pass, on the particles and (periodic) their images within the kernel support.
+        let (mut tree, ghosts) = match open_tree {
+            Some(t) => (t, None),
+            None => {
+                let b = phys.boundary.as_ref().ok_or_else(|| Error::InvalidParameter { name: "boundary".into(), message: "no box".into() })?;
+                let hmax = p.smoothing_length.iter().fold(0.0f64, |a, &h| a.max(h));
+                let g = make_ghosts(&p.position, b, kernel.support() * hmax * (1.0 + 1e-9))?;
+                (Tree::build(&g.extend_positions(&p.position)?)?, Some(g))
+            }
+        };
+        let ext = |x: &[f64]| -> Result<Vec<f64>> {
+            match &ghosts {
+                Some(g) => g.extend(x),
+                None => Ok(x.to_vec()),
+            }
+        };
+        let m = ext(&p.mass)?;
+        let h = ext(&p.smoothing_length)?;
+        let rho = ext(&p.density)?;
+        let vel = match &ghosts {
+            Some(g) => g.extend(v)?,
+            None => v.to_vec(),
+        };
+        let total = m.len();
+        let mut divergence = vec![0.0; total];
+        let mut curl = vec![0.0; total];
+        velocity_gradients(kernel, &mut tree, &m, &h, &rho, &vel, &mut divergence, &mut curl)?;
+        let mut balsara = vec![1.0; n];
+        if phys.viscosity.uses_balsara() {
+            balsara_factors(&divergence[..n], &curl[..n], &sound_speed, &p.smoothing_length, &mut balsara)?;
+        }
+        p.velocity_divergence.copy_from_slice(&divergence[..n]);
+        let (pe, ce, fe) = (ext(&pressure)?, ext(&sound_speed)?, ext(&balsara)?);
+        let mut acc = vec![[0.0; 3]; total];
+        let mut du = vec![0.0; total];
+        let mut vsig = vec![0.0; total];
+        let input = HydroInput { masses: &m, smoothing_length: &h, density: &rho, velocity: &vel, pressure: &pe, sound_speed: &ce, balsara: &fe };
+        let mut out = HydroOutput { acceleration: &mut acc, internal_energy_rate: &mut du, max_signal_speed: &mut vsig };
+        hydro_forces(kernel, &mut tree, &input, phys.viscosity, &mut out)?;
+        p.acceleration.copy_from_slice(&acc[..n]);
+        p.internal_energy_rate.copy_from_slice(&du[..n]);
+        self.signal_speed.copy_from_slice(&vsig[..n]);
+        self.pressure = pressure;
+        Ok(())
+    }
+}
+
+fn floor_u(u: f64, floored: &mut u64) -> f64 {
+    if u < 0.0 {
+        *floored += 1;
+        0.0
+    } else {
+        u
+    }
+}
+
+/// What a finished run did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSummary {
+    /// Steps taken.
+    pub steps: u64,
+    /// Snapshots written.
+    pub snapshots: usize,
+    /// Totals at the start and at the end.
+    pub first: Diagnostics,
+    /// Totals at the end.
+    pub last: Diagnostics,
+    /// Times the u ≥ 0 floor was applied.
+    pub floored: u64,
+}
+
+impl RunSummary {
+    /// Relative change of the total energy, (E_end − E_start)/|E_start| (absolute change when
+    /// E_start = 0).
+    pub fn energy_drift(&self) -> f64 {
+        let e0 = self.first.total();
+        let d = self.last.total() - e0;
+        if e0 != 0.0 {
+            d / e0.abs()
+        } else {
+            d
+        }
+    }
+}
+
+/// The initial particles that `params` asks for; `base` is the folder of the parameter file
+/// (relative paths start there).
+pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Result<Particles> {
+    use crate::params::InitialSection;
+    match &params.initial {
+        InitialSection::File { path } => {
+            let full = if path.is_absolute() { path.clone() } else { base.join(path) };
+            Ok(crate::io::read_input(&full)?.particles)
+        }
+        InitialSection::Lattice { lattice, particles, density, internal_energy } => {
+            let kind: crate::setup::lattice::LatticeKind =
+                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+            let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
+                (Some(lo), Some(hi)) => (lo, hi),
+                _ => return Err(Error::InvalidParameter { name: "boundary".into(), message: "a lattice needs boundary.lo and boundary.hi".into() }),
+            };
+            let mut p = crate::setup::lattice::lattice(kind, *particles, crate::math::Aabb { lo, hi })?;
+            for m in p.mass.iter_mut() {
+                *m *= density;
+            }
+            p.internal_energy.fill(*internal_energy);
+            Ok(p)
+        }
+        InitialSection::ShockTube { interface, resolution, rho_left, p_left, rho_right, p_right } => {
+            use crate::setup::tube::{shock_tube, TubeState};
+            let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
+                (Some(lo), Some(hi)) => (lo, hi),
+                _ => return Err(Error::InvalidParameter { name: "boundary".into(), message: "a shock tube needs boundary.lo and boundary.hi".into() }),
+            };
+            let gamma = match params.eos {
+                EosSection::Ideal { gamma } => gamma,
+                _ => return Err(Error::InvalidParameter { name: "eos.kind".into(), message: "a shock tube needs an ideal gas".into() }),
+            };
+            let left = TubeState { density: *rho_left, pressure: *p_left, velocity: 0.0 };
+            let right = TubeState { density: *rho_right, pressure: *p_right, velocity: 0.0 };
+            shock_tube(crate::math::Aabb { lo, hi }, *interface, left, right, *resolution, gamma)
+        }
+    }
+}
+
+/// The StarSmasher snapshot of the current state (header fields t, dt, nit, nnopt, nav, α, β, tf,
+/// dtout and nout filled in).
+pub fn snapshot(sim: &Simulation, params: &RunParameters, index: usize, dt: f64) -> Result<crate::io::SphSnapshot> {
+    let mut header = crate::io::SphHeader::default();
+    header.nnopt = i32::try_from(params.sph.neighbours).map_err(|_| Error::InvalidParameter { name: "sph.neighbours".into(), message: "too large for the snapshot header".into() })?;
+    header.tf = params.run.end_time;
+    header.dtout = params.run.output_interval;
+    header.nout = i32::try_from(index).unwrap_or(i32::MAX);
+    header.nit = i32::try_from(sim.step).unwrap_or(i32::MAX);
+    header.t = sim.time;
+    header.dt = dt;
+    let (alpha, beta) = sim.physics.viscosity.coefficients();
+    header.alpha = alpha;
+    header.beta = beta;
+    Ok(crate::io::SphSnapshot { header, particles: sim.particles.clone(), cooling: None })
+}
+
+/// The name of snapshot `index`: `out0000.sph` … (`%04d`, `%05d` past 9999, as StarSmasher).
+pub fn snapshot_name(index: usize) -> String {
+    format!("out{index:04}.sph")
+}
+
+/// Header of `energy.csv`.
+pub const ENERGY_HEADER: &str = "step,t,dt,ekin,eint,epot,etot,px,py,pz,lx,ly,lz";
+
+fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
+    use crate::io::text::format_g17 as g;
+    let values = [d.time, dt, d.kinetic, d.internal, d.potential, d.total(), d.momentum[0], d.momentum[1], d.momentum[2], d.angular_momentum[0], d.angular_momentum[1], d.angular_momentum[2]];
+    let mut row = step.to_string();
+    for v in values {
+        row.push(',');
+        row.push_str(&g(v));
+    }
+    row
+}
+
+/// Runs `params` to its end time, writing `out0000.sph`, `out0001.sph`, … at each output interval
+/// and `energy.csv` (a row per step) into `out_dir`. `base` is the parameter file's folder.
+/// `progress` is called after every step. Everything that can be checked before the first output
+/// (parameters, initial particles, the initial rates) is checked before anything is written.
+pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::Path, mut progress: impl FnMut(&Simulation)) -> Result<RunSummary> {
+    use std::io::Write;
+    let physics = Physics::from_params(params)?;
+    let particles = initial_particles(params, base)?;
+    let mut sim = Simulation::new(physics, particles)?;
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    let energy_path = out_dir.join("energy.csv");
+    let mut energy = std::io::BufWriter::new(std::fs::File::create(&energy_path).map_err(|e| Error::io(&energy_path, e))?);
+    let write_row = |w: &mut std::io::BufWriter<std::fs::File>, line: String| -> Result<()> {
+        writeln!(w, "{line}").and_then(|_| w.flush()).map_err(|e| Error::io(&energy_path, e))
+    };
+    write_row(&mut energy, ENERGY_HEADER.to_string())?;
+    let first = sim.diagnostics();
+    write_row(&mut energy, energy_row(0, 0.0, &first))?;
+    let mut snapshots = 0usize;
+    let write_snap = |sim: &Simulation, index: usize, dt: f64| -> Result<()> {
+        crate::io::sph::write(&out_dir.join(snapshot_name(index)), &snapshot(sim, params, index, dt)?)
+    };
+    write_snap(&sim, 0, 0.0)?;
+    snapshots += 1;
+    let end = params.run.end_time;
+    let interval = params.run.output_interval;
+    let mut next_output = interval.min(end);
+    // A time within this of a target counts as on it (round-off of the summed steps).
+    let tol = 1e-12 * end.max(interval);
+    while sim.time < end - tol {
+        if sim.step >= params.run.max_steps {
+            return Err(Error::InvalidParameter { name: "run.max_steps".into(), message: format!("{} steps taken and t = {} < end_time = {end}", sim.step, sim.time) });
+        }
+        let allowed = sim.allowed_dt();
+        let to_output = next_output - sim.time;
+        let dt = if allowed >= to_output - tol { to_output } else if allowed > 0.5 * to_output { 0.5 * to_output } else { allowed };
+        sim.advance(dt)?;
+        write_row(&mut energy, energy_row(sim.step, dt, &sim.diagnostics()))?;
+        if sim.time >= next_output - tol {
+            write_snap(&sim, snapshots, dt)?;
+            snapshots += 1;
+            next_output = (next_output + interval).min(end);
+        }
+        progress(&sim);
+    }
+    Ok(RunSummary { steps: sim.step, snapshots, first, last: sim.diagnostics(), floored: sim.floored })
+}
