@@ -252,6 +252,35 @@ pub enum InitialSection {
         #[serde(default = "sod_p_right")]
         p_right: f64,
     },
+    /// A Sedov–Taylor point explosion filling the boundary box, see [`crate::setup::blast`]; needs
+    /// an ideal-gas EOS. Defaults: E = 1 into ρ₀ = 1, P₀ = 10⁻⁶.
+    Sedov {
+        /// sc | bcc | fcc | hcp.
+        #[serde(default = "sedov_lattice")]
+        lattice: String,
+        /// Lattice cells per unit length.
+        resolution: usize,
+        /// Background density ρ₀.
+        #[serde(default = "one")]
+        density: f64,
+        /// Background pressure P₀.
+        #[serde(default = "sedov_background_pressure")]
+        background_pressure: f64,
+        /// Injected energy E.
+        #[serde(default = "one")]
+        energy: f64,
+        /// Support radius 2 h_inj of the M4 kernel that spreads E. Keep a few lattice spacings:
+        /// a narrower profile leaves cold particles beside hot ones, which the symmetric energy
+        /// equation drives below u = 0 (see [`crate::setup::blast`]).
+        injection_radius: f64,
+    },
+}
+
+fn sedov_lattice() -> String {
+    "fcc".into()
+}
+fn sedov_background_pressure() -> f64 {
+    1e-6
 }
 
 fn half() -> f64 {
@@ -327,7 +356,7 @@ impl RunParameters {
             }
         }
         let b = &self.boundary;
-        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. } | InitialSection::ShockTube { .. });
+        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. } | InitialSection::ShockTube { .. } | InitialSection::Sedov { .. });
         if matches!(self.initial, InitialSection::ShockTube { .. }) {
             if b.periodic != [true; 3] {
                 return Err(bad("boundary.periodic", "a shock tube needs a box periodic in every axis: periodic = [true, true, true]".into()));
@@ -335,6 +364,9 @@ impl RunParameters {
             if !matches!(self.eos, EosSection::Ideal { .. }) {
                 return Err(bad("eos.kind", "a shock tube needs kind = \"ideal\"".into()));
             }
+        }
+        if matches!(self.initial, InitialSection::Sedov { .. }) && !matches!(self.eos, EosSection::Ideal { .. }) {
+            return Err(bad("eos.kind", "a Sedov blast needs kind = \"ideal\"".into()));
         }
         match (b.lo, b.hi) {
             (Some(lo), Some(hi)) => {
@@ -356,6 +388,18 @@ impl RunParameters {
             if !(internal_energy.is_finite() && *internal_energy >= 0.0) {
                 return Err(bad("initial.internal_energy", format!("must be a finite number ≥ 0, got {internal_energy}")));
             }
+        }
+        if let InitialSection::Sedov { lattice, resolution, density, background_pressure, energy, injection_radius } = &self.initial {
+            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+            if *resolution == 0 {
+                return Err(bad("initial.resolution", "must be at least 1".into()));
+            }
+            positive_above("initial.density", *density, 0.0)?;
+            positive_above("initial.energy", *energy, 0.0)?;
+            if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
+                return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
+            }
+            positive_above("initial.injection_radius", *injection_radius, 0.0)?;
         }
         Ok(())
     }

@@ -405,6 +405,21 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
             let right = TubeState { density: *rho_right, pressure: *p_right, velocity: 0.0 };
             shock_tube(crate::math::Aabb { lo, hi }, *interface, left, right, *resolution, gamma)
         }
+        InitialSection::Sedov { lattice, resolution, density, background_pressure, energy, injection_radius } => {
+            use crate::setup::blast::{sedov_blast, Blast};
+            let kind: crate::setup::lattice::LatticeKind =
+                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+            let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
+                (Some(lo), Some(hi)) => (lo, hi),
+                _ => return Err(Error::InvalidParameter { name: "boundary".into(), message: "a Sedov blast needs boundary.lo and boundary.hi".into() }),
+            };
+            let gamma = match params.eos {
+                EosSection::Ideal { gamma } => gamma,
+                _ => return Err(Error::InvalidParameter { name: "eos.kind".into(), message: "a Sedov blast needs an ideal gas".into() }),
+            };
+            let blast = Blast { density: *density, background_pressure: *background_pressure, energy: *energy, injection_radius: *injection_radius };
+            sedov_blast(kind, *resolution, crate::math::Aabb { lo, hi }, &blast, gamma)
+        }
     }
 }
 

@@ -17,6 +17,7 @@
 //!
 //! Dependencies: [`error`](crate::error), [`math`](crate::math), [`particles`](crate::particles).
 
+pub mod blast;
 pub mod clustered;
 pub mod lattice;
 pub mod random;
