@@ -167,6 +167,32 @@ fn parse_box(s: &str) -> Result<Aabb, String> {
 enum BenchCommand {
     /// Time index build, h solve and density separately (best of --repeat).
     Density(BenchDensityArgs),
+    /// Time one full hydro step (h solve, density, EOS, velocity gradients, forces, kick and
+    /// drift) on uniform random particles, best of --repeat steps, split by stage.
+    Hydro(BenchHydroArgs),
+}
+
+#[derive(Args)]
+struct BenchHydroArgs {
+    /// Uniform random particles in the unit box (ideal gas γ = 5/3, u = 1, random velocities of
+    /// amplitude 0.1 so that the viscosity is active; open boundaries).
+    #[arg(short = 'N', long, default_value_t = 1_000_000)]
+    particles: usize,
+    /// Target neighbour number N_N.
+    #[arg(short = 'n', long, default_value_t = 48)]
+    neighbours: usize,
+    /// Worker threads (default: all cores).
+    #[arg(short = 't', long)]
+    threads: Option<usize>,
+    /// Steps timed; the fastest is reported.
+    #[arg(short, long, default_value_t = 3)]
+    repeat: usize,
+    /// Print a JSON object as the last line.
+    #[arg(long)]
+    json: bool,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
 #[derive(Args)]
@@ -227,6 +253,7 @@ fn main() {
         Command::Run(a) => cmd_run(a, &rep),
         Command::Profile(a) => cmd_profile(a, &rep),
         Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, &rep),
+        Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, &rep),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
@@ -443,6 +470,61 @@ fn peak_rss_bytes() -> Option<u64> {
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
+    use starsph::simulation::{Physics, Simulation, StepTimings};
+    if a.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    let pool = thread_pool(a.threads)?;
+    let threads = pool.current_num_threads();
+    let unit = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+    let mut p = uniform_random(a.particles, unit, 1.0, a.seed)?;
+    let mut rng = starsph::setup::random::Xoshiro256PlusPlus::seed_from_u64(a.seed ^ 0x5eed);
+    for v in p.velocity.iter_mut() {
+        *v = [0.1 * (rng.uniform_f64() - 0.5), 0.1 * (rng.uniform_f64() - 0.5), 0.1 * (rng.uniform_f64() - 0.5)];
+    }
+    p.internal_energy.fill(1.0);
+    let physics = Physics {
+        kernel: KernelChoice::M4,
+        neighbours: a.neighbours,
+        smoothing: starsph::params::SmoothingMode::Exact,
+        eos: Box::new(starsph::eos::IdealGas::new(5.0 / 3.0)?),
+        viscosity: starsph::hydro::Viscosity::default(),
+        boundary: None,
+        courant: 0.3,
+        acceleration: 0.3,
+    };
+    rep.info(format!("bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps", a.particles, a.neighbours, a.repeat));
+    let mut sim = pool.install(|| Simulation::new(physics, p))?;
+    let mut best = StepTimings { density: f64::INFINITY, ..Default::default() };
+    let mut best_wall = f64::INFINITY;
+    for _ in 0..a.repeat {
+        let dt = sim.allowed_dt();
+        let t0 = Instant::now();
+        pool.install(|| sim.advance(dt))?;
+        let wall = t0.elapsed().as_secs_f64();
+        if wall < best_wall {
+            best_wall = wall;
+            best = sim.timings;
+        }
+    }
+    let n = a.particles as f64;
+    let us_core = |s: f64| s * 1e6 * threads as f64 / n;
+    println!("particles            {}", a.particles);
+    println!("threads              {threads}");
+    for (name, s) in [("h + density", best.density), ("eos", best.eos), ("velocity gradients", best.gradients), ("forces", best.forces), ("kick + drift", best.kick_drift)] {
+        println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(s));
+    }
+    println!("step                 {best_wall:.4} s  ({:.3} µs/particle/core)", us_core(best_wall));
+    if a.json {
+        println!(
+            "{{\"particles\":{},\"threads\":{threads},\"neighbours\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"kick_drift_seconds\":{},\"us_per_particle_per_core\":{}}}",
+            a.particles, a.neighbours, best.density, best.eos, best.gradients, best.forces, best.kick_drift, us_core(best_wall)
+        );
+    }
+    Ok(())
 }
 
 fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {

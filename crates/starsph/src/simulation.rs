@@ -136,7 +136,33 @@ pub struct Simulation {
     pub pressure: Vec<f64>,
     /// Times a kick would have made u negative and the floor u = 0 was applied.
     pub floored: u64,
+    /// Wall-clock seconds of the stages of the last rate evaluation and step.
+    pub timings: StepTimings,
     initialised_h: bool,
+}
+
+/// Wall-clock seconds of the stages of one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTimings {
+    /// Tree build(s), smoothing lengths and density (with the periodic images where used).
+    pub density: f64,
+    /// Equation of state.
+    pub eos: f64,
+    /// Ghosts and tree for the force pass (periodic boxes only).
+    pub ghosts: f64,
+    /// ∇·v, |∇×v| and the Balsara factors.
+    pub gradients: f64,
+    /// Hydro accelerations and du/dt.
+    pub forces: f64,
+    /// Kicks, drift and checks.
+    pub kick_drift: f64,
+}
+
+impl StepTimings {
+    /// Sum of the stages.
+    pub fn total(&self) -> f64 {
+        self.density + self.eos + self.ghosts + self.gradients + self.forces + self.kick_drift
+    }
 }
 
 impl Simulation {
@@ -154,7 +180,7 @@ impl Simulation {
         }
         check_neighbour_number(physics.neighbours, particles.len())?;
         let n = particles.len();
-        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, initialised_h: false };
+        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, timings: StepTimings::default(), initialised_h: false };
         let (v, u) = (sim.particles.velocity.clone(), sim.particles.internal_energy.clone());
         sim.compute_rates(&v, &u)?;
         Ok(sim)
@@ -190,6 +216,7 @@ impl Simulation {
         }
         let n = self.particles.len();
         let half = 0.5 * dt;
+        let clock = std::time::Instant::now();
         let mut v_pred = vec![[0.0; 3]; n];
         let mut u_pred = vec![0.0; n];
         {
@@ -202,14 +229,25 @@ impl Simulation {
                 }
                 let du = p.internal_energy_rate[i] * half;
                 p.internal_energy[i] = floor_u(p.internal_energy[i] + du, &mut self.floored);
-                u_pred[i] = (p.internal_energy[i] + du).max(0.0);
+                // Not f64::max, which would turn a NaN into 0 and hide it.
+                let predicted = p.internal_energy[i] + du;
+                u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
                 if let Some(b) = &self.physics.boundary {
                     b.wrap(&mut p.position[i]);
                 }
             }
         }
         self.step += 1;
-        self.compute_rates(&v_pred, &u_pred)?;
+        self.check_finite()?;
+        let drift_seconds = clock.elapsed().as_secs_f64();
+        let step = self.step;
+        // A value the rates cannot take (a NaN, an overflowing pressure) is the run diverging at
+        // this step.
+        self.compute_rates(&v_pred, &u_pred).map_err(|e| match e {
+            Error::InvalidParticle { index, field, value, .. } => Error::Diverged { step, index, field, value },
+            e => e,
+        })?;
+        let clock = std::time::Instant::now();
         let p = &mut self.particles;
         for i in 0..n {
             for k in 0..3 {
@@ -218,7 +256,9 @@ impl Simulation {
             p.internal_energy[i] = floor_u(p.internal_energy[i] + p.internal_energy_rate[i] * half, &mut self.floored);
         }
         self.time += dt;
-        self.check_finite()
+        let checked = self.check_finite();
+        self.timings.kick_drift = drift_seconds + clock.elapsed().as_secs_f64();
+        checked
     }
 
     fn check_finite(&self) -> Result<()> {
@@ -258,6 +298,14 @@ impl Simulation {
         let phys = &self.physics;
         let p = &mut self.particles;
         let n = p.len();
+        let mut timings = StepTimings::default();
+        let mut clock = std::time::Instant::now();
+        let mut lap = || {
+            let now = std::time::Instant::now();
+            let s = (now - clock).as_secs_f64();
+            clock = now;
+            s
+        };
         let exact = phys.smoothing == SmoothingMode::Exact || !self.initialised_h;
         if !exact {
             starcrash_update(&mut p.smoothing_length, &p.neighbour_count, phys.neighbours)?;
@@ -279,9 +327,11 @@ impl Simulation {
             }
         };
         self.initialised_h = true;
+        timings.density = lap();
         let mut pressure = vec![0.0; n];
         let mut sound_speed = vec![0.0; n];
         pressure_and_sound_speed(phys.eos.as_ref(), &p.density, u, &mut pressure, &mut sound_speed)?;
+        timings.eos = lap();
 
         // Hydro pass, on the particles and (periodic) their images within the kernel support.
         let (mut tree, ghosts) = match open_tree {
@@ -307,6 +357,7 @@ impl Simulation {
             None => v.to_vec(),
         };
         let total = m.len();
+        timings.ghosts = lap();
         let mut divergence = vec![0.0; total];
         let mut curl = vec![0.0; total];
         velocity_gradients(kernel, &mut tree, &m, &h, &rho, &vel, &mut divergence, &mut curl)?;
@@ -315,6 +366,7 @@ impl Simulation {
             balsara_factors(&divergence[..n], &curl[..n], &sound_speed, &p.smoothing_length, &mut balsara)?;
         }
         p.velocity_divergence.copy_from_slice(&divergence[..n]);
+        timings.gradients = lap();
         let (pe, ce, fe) = (ext(&pressure)?, ext(&sound_speed)?, ext(&balsara)?);
         let mut acc = vec![[0.0; 3]; total];
         let mut du = vec![0.0; total];
@@ -326,6 +378,8 @@ impl Simulation {
         p.internal_energy_rate.copy_from_slice(&du[..n]);
         self.signal_speed.copy_from_slice(&vsig[..n]);
         self.pressure = pressure;
+        timings.forces = lap();
+        self.timings = timings;
         Ok(())
     }
 }

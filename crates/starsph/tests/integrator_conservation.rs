@@ -369,7 +369,6 @@ fn non_finite_state_stops_with_diverged() {
 /// contrary to the `simulation` module docs. A check of x, v and u right after the drift in
 /// `Simulation::advance` (`self.check_finite()?` after `self.step += 1`) makes this pass.
 #[test]
-#[ignore = "library bug: a non-finite drift is reported as InvalidParticle, not Diverged (see doc comment)"]
 fn non_finite_drift_stops_with_diverged() {
     let mut sim = box_after_two_steps();
     let bad = 17;
