@@ -68,7 +68,7 @@ pub struct Tree {
 
 /// Leaves per group in [`Tree::leaf_neighbours_cached`] (a power of two; measured, see
 /// `docs/PERFORMANCE.md`).
-pub const GROUP_LEAVES: usize = 16;
+pub const GROUP_LEAVES: usize = 4;
 
 /// The candidate leaves of one group of leaves, kept between calls of
 /// [`Tree::leaf_neighbours_cached`].
