@@ -44,8 +44,34 @@ fn crossing(x: &[f64], q: &[f64], a: f64, b: f64, dx: f64, level: f64) -> f64 {
 #[test]
 fn sod_tube_matches_the_exact_solution() {
     let params = RunParameters::read(&example()).unwrap();
-    let out = std::env::temp_dir().join(format!("starsph-sod-{}", std::process::id()));
-    let summary = run(&params, example().parent().unwrap(), &out, |_| {}).unwrap();
+    let l1 = check_sod(&params, "shipped");
+    // Pinned at the measured values (+10 %) of the shipped resolution; see docs/VALIDATION.md.
+    let pinned = [PIN_RHO, PIN_V, PIN_P];
+    for k in 0..3 {
+        assert!(l1[k] <= 1.1 * pinned[k], "L1[{k}] = {} regressed (pinned {})", l1[k], pinned[k]);
+    }
+}
+
+/// The second resolution of docs/VALIDATION.md (8× the particles, ~5 min):
+/// `cargo test --release -p starsph --test sod -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn sod_tube_at_double_resolution() {
+    let mut params = RunParameters::read(&example()).unwrap();
+    if let starsph::params::InitialSection::ShockTube { resolution, .. } = &mut params.initial {
+        *resolution *= 2;
+    }
+    let l1 = check_sod(&params, "double");
+    let pinned = [PIN_RHO, PIN_V, PIN_P];
+    for k in 0..3 {
+        assert!(l1[k] < pinned[k], "L1[{k}] = {} does not fall with resolution (shipped {})", l1[k], pinned[k]);
+    }
+}
+
+/// Runs `params`, checks positions, plateaus and conservation, and returns the L1 errors of ρ, v, P.
+fn check_sod(params: &RunParameters, tag: &str) -> [f64; 3] {
+    let out = std::env::temp_dir().join(format!("starsph-sod-{tag}-{}", std::process::id()));
+    let summary = run(params, example().parent().unwrap(), &out, |_| {}).unwrap();
     let snap = sph::read(&out.join(snapshot_name(summary.snapshots - 1))).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
     let t = snap.header.t;
@@ -106,16 +132,12 @@ fn sod_tube_matches_the_exact_solution() {
         }
     }
     let l1 = l1.map(|s| s / count as f64);
-    println!("L1 ({:?}): rho {:.5}, v {:.5}, P {:.5}; energy drift {:.2e}", params.initial, l1[0], l1[1], l1[2], summary.energy_drift());
-    // Pinned at the measured values (+10 %) of the shipped resolution; see docs/VALIDATION.md.
-    let pinned = [PIN_RHO, PIN_V, PIN_P];
-    for k in 0..3 {
-        assert!(l1[k] <= 1.1 * pinned[k], "L1[{k}] = {} regressed (pinned {})", l1[k], pinned[k]);
-    }
+    println!("L1 ({:?}, {} particles, {} steps): rho {:.5}, v {:.5}, P {:.5}; energy drift {:.2e}", params.initial, p.len(), summary.steps, l1[0], l1[1], l1[2], summary.energy_drift());
     // Conservation: momentum to round-off of its scale Σ m |v|; energy to the integrator's accuracy.
     let scale: f64 = (0..p.len()).map(|i| p.mass[i] * v[i].abs()).sum();
     assert!(summary.last.momentum.iter().all(|&q| q.abs() <= 1e-12 * scale), "{:?} vs scale {scale}", summary.last.momentum);
     assert!(summary.energy_drift().abs() < 1e-3);
+    l1
 }
 
 /// L1 errors measured at the shipped resolution (32 fcc cells per unit length on the left,
