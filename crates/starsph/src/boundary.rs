@@ -410,16 +410,10 @@ pub fn periodic_density<K: Kernel>(
     neighbour_count: &mut [u32],
 ) -> Result<PeriodicSummary> {
     let n = positions.len();
-    for (what, len) in [
-        ("masses", masses.len()),
-        ("smoothing_length", smoothing_length.len()),
-        ("density", density_out.len()),
-        ("neighbour_count", neighbour_count.len()),
-    ] {
-        if len != n {
-            return Err(Error::LengthMismatch { what, found: len, expected: n });
-        }
-    }
+    crate::error::check_lengths(
+        n,
+        &[("masses", masses.len()), ("smoothing_length", smoothing_length.len()), ("density", density_out.len()), ("neighbour_count", neighbour_count.len())],
+    )?;
     bx.check_inside(positions)?;
     if let Some(i) = masses.iter().position(|&m| !(m.is_finite() && m > 0.0)) {
         return Err(Error::InvalidParticle { index: i, field: "m", value: masses[i], reason: "mass must be finite and > 0" });

@@ -20,7 +20,7 @@
 //!
 //! Each also reports the gather count N_i: the particles (i included) with r_ij < 2 h_i.
 
-use crate::error::{Error, Result};
+use crate::error::{check_lengths, Error, Result};
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
 use crate::tree::{ranges_len, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT};
@@ -33,16 +33,10 @@ pub fn density_pair<K: Kernel>(kernel: &K, r: f64, h_inv: f64) -> f64 {
 }
 
 fn check_inputs(n: usize, masses: &[f64], smoothing_length: &[f64], density: &[f64], counts: &[u32]) -> Result<()> {
-    for (what, len) in [
-        ("masses", masses.len()),
-        ("smoothing_length", smoothing_length.len()),
-        ("density", density.len()),
-        ("neighbour_count", counts.len()),
-    ] {
-        if len != n {
-            return Err(Error::LengthMismatch { what, found: len, expected: n });
-        }
-    }
+    check_lengths(
+        n,
+        &[("masses", masses.len()), ("smoothing_length", smoothing_length.len()), ("density", density.len()), ("neighbour_count", counts.len())],
+    )?;
     if let Some(i) = smoothing_length.iter().position(|&h| !(h > 0.0 && h.is_finite())) {
         return Err(Error::InvalidParticle {
             index: i,

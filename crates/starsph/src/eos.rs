@@ -195,15 +195,7 @@ pub fn pressure_and_sound_speed<E: EquationOfState + ?Sized>(
     sound_speed: &mut [f64],
 ) -> Result<()> {
     let n = density.len();
-    for (what, len) in [
-        ("internal_energy", internal_energy.len()),
-        ("pressure", pressure.len()),
-        ("sound_speed", sound_speed.len()),
-    ] {
-        if len != n {
-            return Err(Error::LengthMismatch { what, found: len, expected: n });
-        }
-    }
+    crate::error::check_lengths(n, &[("internal_energy", internal_energy.len()), ("pressure", pressure.len()), ("sound_speed", sound_speed.len())])?;
     if let Some(i) = density.iter().position(|&rho| !(rho.is_finite() && rho > 0.0)) {
         return Err(Error::InvalidParticle {
             index: i,

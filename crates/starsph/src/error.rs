@@ -100,6 +100,15 @@ pub enum Error {
 /// `Result` with the library's [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// Checks that each `(name, length)` has `expected` entries; the error names the first that does
+/// not.
+pub fn check_lengths(expected: usize, lengths: &[(&'static str, usize)]) -> Result<()> {
+    match lengths.iter().find(|&&(_, found)| found != expected) {
+        Some(&(what, found)) => Err(Error::LengthMismatch { what, found, expected }),
+        None => Ok(()),
+    }
+}
+
 impl Error {
     /// Wraps an I/O error with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {

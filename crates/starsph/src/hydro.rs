@@ -71,7 +71,7 @@
 //! Dependencies: [`error`](crate::error), [`math`](crate::math), [`kernel`](crate::kernel),
 //! [`tree`](crate::tree).
 
-use crate::error::{Error, Result};
+use crate::error::{check_lengths, Error, Result};
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
 use crate::tree::{ranges_len, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT};
@@ -314,15 +314,6 @@ pub struct HydroOutput<'a> {
     /// max_j v_sig,ij of (H7) over the pairs of each particle (i included): the Courant step is
     /// C h_i / this.
     pub max_signal_speed: &'a mut [f64],
-}
-
-fn check_lengths(n: usize, lens: &[(&'static str, usize)]) -> Result<()> {
-    for &(what, found) in lens {
-        if found != n {
-            return Err(Error::LengthMismatch { what, found, expected: n });
-        }
-    }
-    Ok(())
 }
 
 /// Checks that every value of `values` satisfies `ok`, naming the first that does not.

@@ -434,10 +434,7 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
         InitialSection::Lattice { lattice, particles, density, internal_energy } => {
             let kind: crate::setup::lattice::LatticeKind =
                 lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
-            let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
-                (Some(lo), Some(hi)) => (lo, hi),
-                _ => return Err(Error::InvalidParameter { name: "boundary".into(), message: "a lattice needs boundary.lo and boundary.hi".into() }),
-            };
+            let (lo, hi) = boundary_corners(params, "a lattice")?;
             let mut p = crate::setup::lattice::lattice(kind, *particles, crate::math::Aabb { lo, hi })?;
             for m in p.mass.iter_mut() {
                 *m *= density;
@@ -447,14 +444,8 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
         }
         InitialSection::ShockTube { interface, resolution, rho_left, p_left, rho_right, p_right } => {
             use crate::setup::tube::{shock_tube, TubeState};
-            let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
-                (Some(lo), Some(hi)) => (lo, hi),
-                _ => return Err(Error::InvalidParameter { name: "boundary".into(), message: "a shock tube needs boundary.lo and boundary.hi".into() }),
-            };
-            let gamma = match params.eos {
-                EosSection::Ideal { gamma } => gamma,
-                _ => return Err(Error::InvalidParameter { name: "eos.kind".into(), message: "a shock tube needs an ideal gas".into() }),
-            };
+            let (lo, hi) = boundary_corners(params, "a shock tube")?;
+            let gamma = ideal_gamma(params, "a shock tube")?;
             let left = TubeState { density: *rho_left, pressure: *p_left, velocity: 0.0 };
             let right = TubeState { density: *rho_right, pressure: *p_right, velocity: 0.0 };
             shock_tube(crate::math::Aabb { lo, hi }, *interface, left, right, *resolution, gamma)
@@ -463,17 +454,27 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
             use crate::setup::blast::{sedov_blast, Blast};
             let kind: crate::setup::lattice::LatticeKind =
                 lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
-            let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
-                (Some(lo), Some(hi)) => (lo, hi),
-                _ => return Err(Error::InvalidParameter { name: "boundary".into(), message: "a Sedov blast needs boundary.lo and boundary.hi".into() }),
-            };
-            let gamma = match params.eos {
-                EosSection::Ideal { gamma } => gamma,
-                _ => return Err(Error::InvalidParameter { name: "eos.kind".into(), message: "a Sedov blast needs an ideal gas".into() }),
-            };
+            let (lo, hi) = boundary_corners(params, "a Sedov blast")?;
+            let gamma = ideal_gamma(params, "a Sedov blast")?;
             let blast = Blast { density: *density, background_pressure: *background_pressure, energy: *energy, injection_radius: *injection_radius };
             sedov_blast(kind, *resolution, crate::math::Aabb { lo, hi }, &blast, gamma)
         }
+    }
+}
+
+/// The `[boundary]` corners, which the generator `what` needs.
+fn boundary_corners(params: &RunParameters, what: &str) -> Result<(Vec3, Vec3)> {
+    match (params.boundary.lo, params.boundary.hi) {
+        (Some(lo), Some(hi)) => Ok((lo, hi)),
+        _ => Err(Error::InvalidParameter { name: "boundary".into(), message: format!("{what} needs boundary.lo and boundary.hi") }),
+    }
+}
+
+/// γ of the ideal-gas EOS, which the generator `what` needs.
+fn ideal_gamma(params: &RunParameters, what: &str) -> Result<f64> {
+    match params.eos {
+        EosSection::Ideal { gamma } => Ok(gamma),
+        _ => Err(Error::InvalidParameter { name: "eos.kind".into(), message: format!("{what} needs an ideal gas") }),
     }
 }
 
