@@ -660,6 +660,29 @@ fn text_parse_errors() {
     assert_eq!(parse_line(&text::read(&path).unwrap_err()), 2);
 }
 
+/// Regression: `-o /dev/null` once replaced the machine's /dev/null with a regular file (rename
+/// over a device). A named pipe stands in for the device here.
+#[test]
+fn atomic_write_writes_devices_and_pipes_in_place() {
+    let dir = TempDir::new("fifo");
+    let fifo = dir.path("pipe");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    if !matches!(made, Ok(s) if s.success()) {
+        eprintln!("mkfifo not available; skipped");
+        return;
+    }
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read(&fifo).unwrap())
+    };
+    io::atomic_write(&fifo, |w| std::io::Write::write_all(w, b"through the pipe")).unwrap();
+    assert_eq!(reader.join().unwrap(), b"through the pipe");
+    use std::os::unix::fs::FileTypeExt;
+    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo(), "the pipe was replaced");
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path(".")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+    assert!(leftovers.is_empty());
+}
+
 #[test]
 fn atomic_write_replaces_only_on_success() {
     let dir = TempDir::new("atomic");

@@ -31,10 +31,25 @@ const BUFFER_BYTES: usize = 1 << 20;
 ///
 /// On any error the temporary file is removed, an existing file at `path` is left untouched, and
 /// the error is returned as [`Error::Io`] naming `path`.
+///
+/// A `path` that exists and is neither a regular file nor a directory (`/dev/null`, `/dev/stdout`,
+/// a named pipe) is written in place instead: renaming over it would replace the device.
 pub fn atomic_write<F>(path: &Path, f: F) -> Result<()>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
+    // A target that exists and is not a regular file (`/dev/null`, `/dev/stdout`, a fifo) is
+    // written in place: renaming over it would replace the device with a file.
+    if let Ok(meta) = std::fs::metadata(path) {
+        if !meta.is_file() && !meta.is_dir() {
+            let result = File::options().write(true).open(path).and_then(|file| {
+                let mut w = BufWriter::with_capacity(BUFFER_BYTES, file);
+                f(&mut w)?;
+                w.flush()
+            });
+            return result.map_err(|source| Error::io(path, source));
+        }
+    }
     let tmp = temp_path(path)?;
     let result = write_and_rename(&tmp, path, f);
     if result.is_err() {
