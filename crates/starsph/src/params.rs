@@ -274,6 +274,29 @@ pub enum InitialSection {
         /// equation drives below u = 0 (see [`crate::setup::blast`]).
         injection_radius: f64,
     },
+    /// A Gresho–Chan vortex about the z axis through the centre of the boundary box (a thin slab,
+    /// periodic in every axis), see [`crate::setup::vortex`]; needs an ideal-gas EOS. Defaults:
+    /// ρ = 1, P₀ = 5 (Liska & Wendroff 2003), simple cubic lattice.
+    Gresho {
+        /// sc | bcc | fcc | hcp.
+        #[serde(default = "gresho_lattice")]
+        lattice: String,
+        /// Lattice cells per unit length.
+        resolution: usize,
+        /// Density ρ.
+        #[serde(default = "one")]
+        density: f64,
+        /// Pressure P₀ on the axis.
+        #[serde(default = "gresho_background_pressure")]
+        background_pressure: f64,
+    },
+}
+
+fn gresho_lattice() -> String {
+    "sc".into()
+}
+fn gresho_background_pressure() -> f64 {
+    crate::setup::vortex::GRESHO_BACKGROUND_PRESSURE
 }
 
 fn sedov_lattice() -> String {
@@ -356,7 +379,7 @@ impl RunParameters {
             }
         }
         let b = &self.boundary;
-        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. } | InitialSection::ShockTube { .. } | InitialSection::Sedov { .. });
+        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. } | InitialSection::ShockTube { .. } | InitialSection::Sedov { .. } | InitialSection::Gresho { .. });
         if matches!(self.initial, InitialSection::ShockTube { .. }) {
             if b.periodic != [true; 3] {
                 return Err(bad("boundary.periodic", "a shock tube needs a box periodic in every axis: periodic = [true, true, true]".into()));
@@ -367,6 +390,14 @@ impl RunParameters {
         }
         if matches!(self.initial, InitialSection::Sedov { .. }) && !matches!(self.eos, EosSection::Ideal { .. }) {
             return Err(bad("eos.kind", "a Sedov blast needs kind = \"ideal\"".into()));
+        }
+        if matches!(self.initial, InitialSection::Gresho { .. }) {
+            if b.periodic != [true; 3] {
+                return Err(bad("boundary.periodic", "a Gresho vortex needs a box periodic in every axis: periodic = [true, true, true]".into()));
+            }
+            if !matches!(self.eos, EosSection::Ideal { .. }) {
+                return Err(bad("eos.kind", "a Gresho vortex needs kind = \"ideal\"".into()));
+            }
         }
         match (b.lo, b.hi) {
             (Some(lo), Some(hi)) => {
@@ -400,6 +431,16 @@ impl RunParameters {
                 return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
             }
             positive_above("initial.injection_radius", *injection_radius, 0.0)?;
+        }
+        if let InitialSection::Gresho { lattice, resolution, density, background_pressure } = &self.initial {
+            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+            if *resolution == 0 {
+                return Err(bad("initial.resolution", "must be at least 1".into()));
+            }
+            positive_above("initial.density", *density, 0.0)?;
+            if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
+                return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
+            }
         }
         Ok(())
     }

@@ -459,6 +459,15 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
             let blast = Blast { density: *density, background_pressure: *background_pressure, energy: *energy, injection_radius: *injection_radius };
             sedov_blast(kind, *resolution, crate::math::Aabb { lo, hi }, &blast, gamma)
         }
+        InitialSection::Gresho { lattice, resolution, density, background_pressure } => {
+            use crate::setup::vortex::{gresho_vortex, Vortex};
+            let kind: crate::setup::lattice::LatticeKind =
+                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+            let (lo, hi) = boundary_corners(params, "a Gresho vortex")?;
+            let gamma = ideal_gamma(params, "a Gresho vortex")?;
+            let vortex = Vortex { density: *density, background_pressure: *background_pressure };
+            gresho_vortex(kind, *resolution, crate::math::Aabb { lo, hi }, &vortex, gamma)
+        }
     }
 }
 

@@ -5,6 +5,7 @@
 //! | [`lattice()`] / [`lattice_cells`] | simple cubic, bcc, fcc or hcp lattice filling a box, ρ = 1 |
 //! | [`uniform_random`] / [`uniform_random_density_one`] | Poisson (uniform random) points in a box |
 //! | [`plummer`] / [`clumps`] | strongly clustered sets (Plummer sphere; clumps, sheet, coincident pairs) |
+//! | [`vortex::gresho_vortex`] | the Gresho–Chan vortex in a thin periodic slab |
 //!
 //! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
@@ -22,6 +23,7 @@ pub mod clustered;
 pub mod lattice;
 pub mod random;
 pub mod tube;
+pub mod vortex;
 
 pub use clustered::{clumps, plummer};
 pub use lattice::{lattice, lattice_cell_counts, lattice_cells, LatticeKind};
