@@ -77,6 +77,23 @@ impl Particles {
         Ok(p)
     }
 
+    /// Appends every particle of `other` (all fields), after this store's particles.
+    pub fn append(&mut self, other: Particles) {
+        self.position.extend(other.position);
+        self.velocity.extend(other.velocity);
+        self.acceleration.extend(other.acceleration);
+        self.mass.extend(other.mass);
+        self.smoothing_length.extend(other.smoothing_length);
+        self.density.extend(other.density);
+        self.internal_energy.extend(other.internal_energy);
+        self.internal_energy_rate.extend(other.internal_energy_rate);
+        self.potential.extend(other.potential);
+        self.mean_molecular_weight.extend(other.mean_molecular_weight);
+        self.star.extend(other.star);
+        self.velocity_divergence.extend(other.velocity_divergence);
+        self.neighbour_count.extend(other.neighbour_count);
+    }
+
     /// Number of particles.
     pub fn len(&self) -> usize {
         self.position.len()
@@ -159,6 +176,20 @@ mod tests {
         p.mass[1] = 1.0;
         p.position[1][2] = f64::NAN;
         assert!(matches!(p.validate(false), Err(Error::InvalidParticle { index: 1, field: "z", .. })));
+    }
+
+    #[test]
+    fn append_keeps_every_field() {
+        let mut a = Particles::zeroed(2);
+        let mut b = Particles::zeroed(3);
+        b.star.fill(7);
+        b.neighbour_count.fill(5);
+        b.internal_energy.fill(2.0);
+        a.append(b);
+        assert_eq!(a.len(), 5);
+        assert!(a.check_lengths().is_ok());
+        assert_eq!(a.star, vec![0, 0, 7, 7, 7]);
+        assert_eq!(a.internal_energy[4], 2.0);
     }
 
     #[test]

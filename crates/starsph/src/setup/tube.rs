@@ -73,22 +73,8 @@ pub fn shock_tube(bounds: Aabb, interface: f64, left: TubeState, right: TubeStat
             v[0] = s.velocity;
         }
     }
-    let mut p = Particles::zeroed(0);
-    for part in [l, r] {
-        p.position.extend(part.position);
-        p.velocity.extend(part.velocity);
-        p.acceleration.extend(part.acceleration);
-        p.mass.extend(part.mass);
-        p.smoothing_length.extend(part.smoothing_length);
-        p.density.extend(part.density);
-        p.internal_energy.extend(part.internal_energy);
-        p.internal_energy_rate.extend(part.internal_energy_rate);
-        p.potential.extend(part.potential);
-        p.mean_molecular_weight.extend(part.mean_molecular_weight);
-        p.star.extend(part.star);
-        p.velocity_divergence.extend(part.velocity_divergence);
-        p.neighbour_count.extend(part.neighbour_count);
-    }
+    let mut p = l;
+    p.append(r);
     Ok(p)
 }
 
