@@ -184,13 +184,20 @@ struct BenchHydroArgs {
     /// Worker threads (default: all cores).
     #[arg(short = 't', long)]
     threads: Option<usize>,
-    /// Steps timed; the fastest is reported.
+    #[command(flatten)]
+    bench: BenchOptions,
+}
+
+/// Options every benchmark takes.
+#[derive(Args)]
+struct BenchOptions {
+    /// Repetitions (runs, or steps for `bench hydro`); the fastest times are reported.
     #[arg(short, long, default_value_t = 3)]
     repeat: usize,
     /// Print a JSON object as the last line.
     #[arg(long)]
     json: bool,
-    /// Random seed.
+    /// Random seed of the generated particles.
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
@@ -206,15 +213,8 @@ struct BenchDensityArgs {
     particles: usize,
     #[command(flatten)]
     physics: PhysicsArgs,
-    /// Repetitions; the best time of each stage is reported.
-    #[arg(short, long, default_value_t = 3)]
-    repeat: usize,
-    /// Print a JSON object as the last line.
-    #[arg(long)]
-    json: bool,
-    /// Random seed for --particles.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    bench: BenchOptions,
 }
 
 /// Where status messages go.
@@ -474,14 +474,14 @@ fn peak_rss_bytes() -> Option<u64> {
 
 fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
     use starsph::simulation::{Physics, Simulation, StepTimings};
-    if a.repeat == 0 {
+    if a.bench.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
     let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let unit = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
-    let mut p = uniform_random(a.particles, unit, 1.0, a.seed)?;
-    let mut rng = starsph::setup::random::Xoshiro256PlusPlus::seed_from_u64(a.seed ^ 0x5eed);
+    let mut p = uniform_random(a.particles, unit, 1.0, a.bench.seed)?;
+    let mut rng = starsph::setup::random::Xoshiro256PlusPlus::seed_from_u64(a.bench.seed ^ 0x5eed);
     for v in p.velocity.iter_mut() {
         *v = [0.1 * (rng.uniform_f64() - 0.5), 0.1 * (rng.uniform_f64() - 0.5), 0.1 * (rng.uniform_f64() - 0.5)];
     }
@@ -496,11 +496,11 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         courant: 0.3,
         acceleration: 0.3,
     };
-    rep.info(format!("bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps", a.particles, a.neighbours, a.repeat));
+    rep.info(format!("bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps", a.particles, a.neighbours, a.bench.repeat));
     let mut sim = pool.install(|| Simulation::new(physics, p))?;
     let mut best = StepTimings { density: f64::INFINITY, ..Default::default() };
     let mut best_wall = f64::INFINITY;
-    for _ in 0..a.repeat {
+    for _ in 0..a.bench.repeat {
         let dt = sim.allowed_dt();
         let t0 = Instant::now();
         pool.install(|| sim.advance(dt))?;
@@ -518,7 +518,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(s));
     }
     println!("step                 {best_wall:.4} s  ({:.3} µs/particle/core)", us_core(best_wall));
-    if a.json {
+    if a.bench.json {
         println!(
             "{{\"particles\":{},\"threads\":{threads},\"neighbours\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"kick_drift_seconds\":{},\"us_per_particle_per_core\":{}}}",
             a.particles, a.neighbours, best.density, best.eos, best.gradients, best.forces, best.kick_drift, us_core(best_wall)
@@ -528,7 +528,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
 }
 
 fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
-    if a.repeat == 0 {
+    if a.bench.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
     let pool = thread_pool(a.physics.threads)?;
@@ -541,7 +541,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
         }
         None => {
             let unit = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
-            let mut p = uniform_random(a.particles, unit, 1.0, a.seed)?;
+            let mut p = uniform_random(a.particles, unit, 1.0, a.bench.seed)?;
             // h for N_N: N_N = (32π/3) n h³ (support 2h), n = N in the unit box.
             let h = 0.5 * (3.0 * opts.neighbours as f64 / (4.0 * std::f64::consts::PI * a.particles as f64)).cbrt();
             p.smoothing_length.fill(h);
@@ -551,12 +551,12 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     let n = p.len();
     let threads = pool.current_num_threads();
     let source = a.input.as_ref().map_or_else(|| format!("{n} uniform random particles"), |p| p.display().to_string());
-    rep.info(format!("bench density: {source}, N_N = {}, kernel {}, {} h, {threads} thread(s), best of {}", opts.neighbours, opts.kernel, if opts.fixed_h { "fixed" } else { "exact-N_N" }, a.repeat));
-    let pb = if rep.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(Some(a.repeat as u64), ProgressDrawTarget::stderr()) };
+    rep.info(format!("bench density: {source}, N_N = {}, kernel {}, {} h, {threads} thread(s), best of {}", opts.neighbours, opts.kernel, if opts.fixed_h { "fixed" } else { "exact-N_N" }, a.bench.repeat));
+    let pb = if rep.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(Some(a.bench.repeat as u64), ProgressDrawTarget::stderr()) };
     pb.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} runs [{elapsed}]").unwrap_or_else(|_| ProgressStyle::default_bar()));
     let mut best = DensityTimings { index_seconds: f64::INFINITY, h_seconds: f64::INFINITY, density_seconds: f64::INFINITY };
     let mut mean_count = 0.0;
-    for _ in 0..a.repeat {
+    for _ in 0..a.bench.repeat {
         // Every stage overwrites its outputs, so the same store is reused.
         let t = pool.install(|| compute_density(&mut p, &opts))?;
         best.index_seconds = best.index_seconds.min(t.index_seconds);
@@ -580,7 +580,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     if let Some(r) = rss {
         println!("peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)", r as f64 / 1048576.0, r as f64 / n as f64);
     }
-    if a.json {
+    if a.bench.json {
         let mut w = std::io::stdout().lock();
         writeln!(
             w,
@@ -588,7 +588,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
             opts.neighbours,
             opts.kernel,
             opts.fixed_h,
-            a.repeat,
+            a.bench.repeat,
             best.index_seconds,
             best.h_seconds,
             best.density_seconds,
