@@ -56,7 +56,8 @@ struct ProfileArgs {
     params: PathBuf,
     /// The snapshot (`.sph`).
     snapshot: PathBuf,
-    /// Number of bins along x across the box.
+    /// Number of bins: along x across the box (shock tubes), or spherical shells from the origin
+    /// out to the outermost particle (Sedov, Noh).
     #[arg(long, default_value_t = 200)]
     bins: usize,
     /// Output table (standard output when absent).
@@ -433,7 +434,7 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
 }
 
 fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
-    use starsph::analysis::{exact_solution, profile_table, profile_x};
+    use starsph::analysis::{exact_solution, is_radial, profile_r, profile_table, profile_x};
     if a.bins == 0 {
         bail!("--bins must be at least 1");
     }
@@ -444,11 +445,17 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
         starsph::params::EosSection::Isothermal { .. } => 2.0,
     };
     let p = &snap.particles;
-    let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
-        (Some(lo), Some(hi)) => (lo[0], hi[0]),
-        _ => p.position.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| (a.min(q[0]), b.max(q[0] * (1.0 + 1e-12) + 1e-300))),
+    let exact = exact_solution(&params);
+    let table = if is_radial(&params) {
+        let r_max = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).fold(0.0, f64::max) * (1.0 + 1e-12) + 1e-300;
+        profile_table(&profile_r(p, gamma, r_max, a.bins), "r", exact.as_ref(), snap.header.t, gamma)
+    } else {
+        let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
+            (Some(lo), Some(hi)) => (lo[0], hi[0]),
+            _ => p.position.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| (a.min(q[0]), b.max(q[0] * (1.0 + 1e-12) + 1e-300))),
+        };
+        profile_table(&profile_x(p, gamma, lo, hi, a.bins), "x", exact.as_ref(), snap.header.t, gamma)
     };
-    let table = profile_table(&profile_x(p, gamma, lo, hi, a.bins), exact_solution(&params), snap.header.t, gamma);
     match &a.output {
         Some(out) => {
             io::atomic_write(out, |w| w.write_all(table.as_bytes()))?;

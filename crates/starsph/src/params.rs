@@ -290,6 +290,28 @@ pub enum InitialSection {
         #[serde(default = "gresho_background_pressure")]
         background_pressure: f64,
     },
+    /// The spherical Noh implosion (Noh 1987): a sphere of radius R₀ about the origin, cut from a
+    /// lattice, falling in radially at speed v₀, see [`crate::setup::implosion`]; open boundaries
+    /// (no periodic axis), an ideal-gas EOS. Defaults: ρ₀ = 1, v₀ = 1, P₀ = 10⁻⁶, R₀ = 1, fcc.
+    Noh {
+        /// sc | bcc | fcc | hcp.
+        #[serde(default = "sedov_lattice")]
+        lattice: String,
+        /// Lattice cells per unit length.
+        resolution: usize,
+        /// Radius R₀ of the sphere.
+        #[serde(default = "one")]
+        radius: f64,
+        /// Density ρ₀.
+        #[serde(default = "one")]
+        density: f64,
+        /// Inflow speed v₀.
+        #[serde(default = "one")]
+        speed: f64,
+        /// Pressure P₀ of the cold gas.
+        #[serde(default = "sedov_background_pressure")]
+        background_pressure: f64,
+    },
 }
 
 fn gresho_lattice() -> String {
@@ -399,6 +421,14 @@ impl RunParameters {
                 return Err(bad("eos.kind", "a Gresho vortex needs kind = \"ideal\"".into()));
             }
         }
+        if matches!(self.initial, InitialSection::Noh { .. }) {
+            if b.periodic.iter().any(|&p| p) {
+                return Err(bad("boundary.periodic", "a Noh implosion has open boundaries: leave out [boundary] periodic (or set it to [false, false, false])".into()));
+            }
+            if !matches!(self.eos, EosSection::Ideal { .. }) {
+                return Err(bad("eos.kind", "a Noh implosion needs kind = \"ideal\"".into()));
+            }
+        }
         match (b.lo, b.hi) {
             (Some(lo), Some(hi)) => {
                 for k in 0..3 {
@@ -438,6 +468,18 @@ impl RunParameters {
                 return Err(bad("initial.resolution", "must be at least 1".into()));
             }
             positive_above("initial.density", *density, 0.0)?;
+            if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
+                return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
+            }
+        }
+        if let InitialSection::Noh { lattice, resolution, radius, density, speed, background_pressure } = &self.initial {
+            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+            if *resolution == 0 {
+                return Err(bad("initial.resolution", "must be at least 1".into()));
+            }
+            positive_above("initial.radius", *radius, 0.0)?;
+            positive_above("initial.density", *density, 0.0)?;
+            positive_above("initial.speed", *speed, 0.0)?;
             if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
                 return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
             }

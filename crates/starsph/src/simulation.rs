@@ -468,6 +468,14 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
             let vortex = Vortex { density: *density, background_pressure: *background_pressure };
             gresho_vortex(kind, *resolution, crate::math::Aabb { lo, hi }, &vortex, gamma)
         }
+        InitialSection::Noh { lattice, resolution, radius, density, speed, background_pressure } => {
+            use crate::setup::implosion::{noh_implosion, Implosion};
+            let kind: crate::setup::lattice::LatticeKind =
+                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+            let gamma = ideal_gamma(params, "a Noh implosion")?;
+            let imp = Implosion { density: *density, background_pressure: *background_pressure, speed: *speed, radius: *radius };
+            noh_implosion(kind, *resolution, &imp, gamma)
+        }
     }
 }
 

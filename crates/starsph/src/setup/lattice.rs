@@ -215,6 +215,42 @@ pub fn lattice_cell_counts(kind: LatticeKind, n_target: usize, bounds: Aabb) -> 
     best.map(|(cells, _, _)| cells).ok_or_else(too_many)
 }
 
+/// The sites of a `kind` lattice of `resolution` unit cells per unit length within `radius` of the
+/// origin (r ≤ radius), equal masses for ρ = 1, every other field zeroed. The lattice is built in a
+/// box [−L, L]³ with the origin at a cell corner, so sc, bcc and fcc spheres are symmetric under
+/// x → −x (each axis) and their centre of mass is the origin to round-off.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `initial.resolution` (0, or too many cells) or
+/// `initial.radius` (not finite and > 0, or too small to hold a site).
+pub fn lattice_sphere(kind: LatticeKind, resolution: usize, radius: f64) -> Result<Particles> {
+    let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(bad("initial.radius", format!("must be a finite number > 0, got {radius}")));
+    }
+    if resolution == 0 {
+        return Err(bad("initial.resolution", "must be at least 1".into()));
+    }
+    // Half the cells on either side of the origin, one more than the radius needs, so that the
+    // origin is a cell corner and every site within the radius has its mirror image in the box.
+    let aspect = kind.cell_aspect();
+    let edge: [f64; 3] = std::array::from_fn(|k| aspect[k] / resolution as f64);
+    let half_cells: [f64; 3] = std::array::from_fn(|k| (radius / edge[k]).ceil() + 1.0);
+    if half_cells.iter().any(|&c| !(c.is_finite() && c < 1e6)) {
+        return Err(bad("initial.resolution", format!("{resolution} cells per unit length over radius {radius} is too many")));
+    }
+    let cells: [usize; 3] = std::array::from_fn(|k| 2 * half_cells[k] as usize);
+    let half: [f64; 3] = std::array::from_fn(|k| half_cells[k] * edge[k]);
+    let cube = lattice_cells(kind, cells, Aabb { lo: half.map(|h| -h), hi: half })?;
+    let r2_max = radius * radius;
+    let (position, mass): (Vec<_>, Vec<_>) =
+        cube.position.iter().zip(&cube.mass).filter(|(x, _)| x.iter().map(|c| c * c).sum::<f64>() <= r2_max).map(|(x, m)| (*x, *m)).unzip();
+    if position.is_empty() {
+        return Err(bad("initial.radius", format!("the sphere of radius {radius} holds no lattice site; make it larger than the lattice spacing")));
+    }
+    Particles::from_positions_masses(position, mass)
+}
+
 /// A lattice of about `n_target` sites filling `bounds`, ρ = 1: [`lattice_cells`] with the cell
 /// counts of [`lattice_cell_counts`]. The exact count is `particles.len()`.
 ///
