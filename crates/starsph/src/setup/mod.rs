@@ -6,6 +6,9 @@
 //! | [`uniform_random`] / [`uniform_random_density_one`] | Poisson (uniform random) points in a box |
 //! | [`plummer`] / [`clumps`] | strongly clustered sets (Plummer sphere; clumps, sheet, coincident pairs) |
 //! | [`vortex::gresho_vortex`] | the Gresho–Chan vortex in a thin periodic slab |
+//! | [`implosion::noh_implosion`] | the spherical Noh implosion: a cold sphere falling in at speed v₀ |
+//! | [`collapse::evrard_sphere`] | the Evrard collapse: a cold sphere at rest with ρ ∝ 1/r |
+//! | [`lattice::lattice_sphere`] | the sites of a lattice inside a sphere about the origin |
 //!
 //! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
@@ -20,6 +23,8 @@
 
 pub mod blast;
 pub mod clustered;
+pub mod collapse;
+pub mod implosion;
 pub mod lattice;
 pub mod random;
 pub mod tube;
