@@ -10,7 +10,7 @@
 //! | L0 | [`error`], [`math`] |
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
 //! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
-//! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density) |
+//! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum) |
 //! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt), [`setup`] (particle generators) |
 //! | L4 | [`boundary`] (periodic boundaries by ghost particles) |
 //! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML) |
@@ -24,6 +24,7 @@ pub mod density;
 pub mod eos;
 pub mod error;
 pub mod exact;
+pub mod gravity;
 pub mod hydro;
 pub mod io;
 pub mod kernel;

@@ -223,6 +223,34 @@ impl Tree {
         self.bbox[0]
     }
 
+    /// Depth of the tree: every leaf sits at this depth, and node `k` of depth `d` (heap order,
+    /// `2^d − 1 ≤ k < 2^{d+1} − 1`) has children `2k + 1` and `2k + 2`.
+    pub fn depth(&self) -> u32 {
+        self.depth
+    }
+
+    /// Number of nodes, `2 · leaf_count() − 1` (heap order; the leaves are the last `leaf_count()`).
+    pub fn node_count(&self) -> usize {
+        self.bbox.len()
+    }
+
+    /// Tight bounding box of node `node` (heap order) around its particles' positions.
+    pub fn node_bounds(&self, node: usize) -> Aabb {
+        self.bbox[node]
+    }
+
+    /// Particles of node `node` (heap order), as a tree-order range.
+    pub fn node_range(&self, node: usize) -> TreeRange {
+        let mut lo = node;
+        let mut hi = node;
+        let first_leaf = self.leaf_count() - 1;
+        while lo < first_leaf {
+            lo = 2 * lo + 1;
+            hi = 2 * hi + 2;
+        }
+        (self.leaf_start[lo - first_leaf], self.leaf_start[hi - first_leaf + 1])
+    }
+
     fn leaf_node(&self, leaf: usize) -> usize {
         self.leaf_count() - 1 + leaf
     }

@@ -6,6 +6,7 @@
 //! | [`uniform_random`] / [`uniform_random_density_one`] | Poisson (uniform random) points in a box |
 //! | [`plummer`] / [`clumps`] | strongly clustered sets (Plummer sphere; clumps, sheet, coincident pairs) |
 //! | [`vortex::gresho_vortex`] | the Gresho–Chan vortex in a thin periodic slab |
+//! | [`spherical::uniform_sphere`] / [`spherical::polytrope_n1`] | random spheres with analytic potentials (uniform; n = 1 polytrope) |
 //!
 //! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
@@ -22,6 +23,7 @@ pub mod blast;
 pub mod clustered;
 pub mod lattice;
 pub mod random;
+pub mod spherical;
 pub mod tube;
 pub mod vortex;
 

@@ -1,0 +1,361 @@
+//! [`BarnesHut`]: a tree code (Barnes & Hut 1986, Nature 324, 446) on the balanced k-d tree of
+//! [`crate::tree`], with monopole and quadrupole moments and a group walk.
+//!
+//! # Moments
+//! Every node stores its mass M, centre of mass c, traceless quadrupole Q_ab = Σ m (3 d_a d_b −
+//! d² δ_ab) (d = x − c), and the largest h inside it. Leaves sum their particles; a parent adds its
+//! children's Q shifted to its own centre (parallel-axis theorem: Q += M_child (3 s_a s_b − s² δ_ab),
+//! s = c_child − c), level by level from the leaves up.
+//!
+//! # Opening criterion
+//! The targets are walked in groups: the nodes of the depth where a node holds at most
+//! [`BarnesHut::group_size`] particles. For a group with box G, a node with box B, centre of mass c,
+//! longest edge l and offset δ = |c − centre of B| is used as a multipole cell when both
+//!
+//! 1. dist(c, G) > l/θ + δ (the Barnes–Hut criterion measured from the centre of mass, grown by the
+//!    offset as in Salmon & Warren 1994, J. Comput. Phys. 111, 136, and Barnes 1994; for every
+//!    target of the group, not only its centre), and
+//! 2. dist(G, B) > 2 max(h_max(G), h_max(B)) (every pair between them is beyond both supports, so
+//!    their interaction is exactly Newtonian and the multipole expansion of 1/r applies; a target
+//!    inside a node's box grown by the node's largest 2h therefore always opens it).
+//!
+//! Otherwise the node is opened; an opened leaf contributes its particles one by one, as plain
+//! Newtonian point masses when condition 2 holds, and as softened symmetrised pairs otherwise.
+//! This yields, per group, three interaction lists (cells, far particles, near particles),
+//! evaluated by the loops of [`super::interact`] (the inner loop over the group's targets).
+//!
+//! # Determinism
+//! The tree depends only on the positions; each group's lists are built in a fixed depth-first
+//! order and each target's sums run over them in that order; a group writes only its own targets.
+//! The result is therefore bit-identical for any number of threads.
+
+use super::interact::{cells, far, near, Cells, Sources, Sums, Targets};
+use super::softening::Softening;
+use super::{check_constant, check_inputs, GravitySolver};
+use crate::error::{check_lengths, Error, Result};
+use crate::kernel::M4;
+use crate::math::{Aabb, Vec3};
+use crate::tree::{Tree, TreeRange};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Default opening angle θ.
+pub const DEFAULT_OPENING_ANGLE: f64 = 0.5;
+
+/// Default maximum number of particles in a leaf of the gravity tree (measured: `docs/PERFORMANCE.md`).
+pub const DEFAULT_GRAVITY_LEAF_SIZE: usize = 16;
+
+/// Default maximum number of targets in a group (measured: `docs/PERFORMANCE.md`).
+pub const DEFAULT_GROUP_SIZE: usize = 64;
+
+/// The tree code. Fields are public so that a caller can set what it needs.
+#[derive(Clone, Copy, Debug)]
+pub struct BarnesHut<S: Softening = M4> {
+    /// The kernel whose mass distribution softens gravity.
+    pub kernel: S,
+    /// G (code units: 1).
+    pub gravitational_constant: f64,
+    /// Opening angle θ (≥ 0; 0 opens every node, giving the direct sum).
+    pub opening_angle: f64,
+    /// Maximum particles per leaf.
+    pub leaf_size: usize,
+    /// Maximum targets per group of the walk.
+    pub group_size: usize,
+}
+
+impl Default for BarnesHut<M4> {
+    fn default() -> Self {
+        BarnesHut::new(M4, 1.0, DEFAULT_OPENING_ANGLE)
+    }
+}
+
+/// What one tree-gravity evaluation did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TreeGravityStats {
+    /// Seconds for the tree and its moments.
+    pub build_seconds: f64,
+    /// Seconds for the walks and interactions (including the reordering of the results).
+    pub walk_seconds: f64,
+    /// Target–cell interactions.
+    pub cell_interactions: u64,
+    /// Target–particle interactions, Newtonian.
+    pub far_interactions: u64,
+    /// Target–particle interactions, softened.
+    pub near_interactions: u64,
+}
+
+impl TreeGravityStats {
+    /// Build plus walk.
+    pub fn total_seconds(&self) -> f64 {
+        self.build_seconds + self.walk_seconds
+    }
+}
+
+#[derive(Clone, Copy, Default)]
+struct Node {
+    mass: f64,
+    com: Vec3,
+    quad: [f64; 6],
+    h_max: f64,
+    /// (l/θ + δ)², the squared distance from the centre of mass beyond which a target may use it.
+    open2: f64,
+}
+
+impl<S: Softening> BarnesHut<S> {
+    /// A tree code with `kernel` softening, G = `gravitational_constant` and opening angle
+    /// `opening_angle`, default leaf and group sizes.
+    pub fn new(kernel: S, gravitational_constant: f64, opening_angle: f64) -> Self {
+        BarnesHut {
+            kernel,
+            gravitational_constant,
+            opening_angle,
+            leaf_size: DEFAULT_GRAVITY_LEAF_SIZE,
+            group_size: DEFAULT_GROUP_SIZE,
+        }
+    }
+
+    /// As [`GravitySolver::accelerations`], returning the timings and interaction counts.
+    pub fn compute(
+        &self,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<TreeGravityStats> {
+        check_constant(self.gravitational_constant)?;
+        let theta = self.opening_angle;
+        if !(theta.is_finite() && theta >= 0.0) {
+            return Err(Error::InvalidParameter { name: "theta".into(), message: format!("opening angle must be a finite number ≥ 0, got {theta}") });
+        }
+        if self.group_size == 0 {
+            return Err(Error::InvalidParameter { name: "group_size".into(), message: "must be at least 1".into() });
+        }
+        check_inputs(positions, masses, smoothing_lengths)?;
+        let n = positions.len();
+        check_lengths(n, &[("acceleration", acceleration.len()), ("potential", potential.len())])?;
+        let mut stats = TreeGravityStats::default();
+
+        let t0 = Instant::now();
+        let tree = Tree::build_with_leaf_size(positions, self.leaf_size)?;
+        let m = tree.to_tree_order(masses);
+        let h = tree.to_tree_order(smoothing_lengths);
+        let h_inv: Vec<f64> = h.par_iter().map(|&h| 1.0 / h).collect();
+        let nodes = moments(&tree, &m, &h, theta);
+        stats.build_seconds = t0.elapsed().as_secs_f64();
+
+        let t1 = Instant::now();
+        let (x, y, z) = tree.coordinates();
+        let sources = Sources { x, y, z, m: &m, h_inv: &h_inv, first_id: 0 };
+        let mut group_depth = 0u32;
+        while group_depth < tree.depth() && n.div_ceil(1usize << group_depth) > self.group_size {
+            group_depth += 1;
+        }
+        let first_group = (1usize << group_depth) - 1;
+        let groups = 1usize << group_depth;
+        let walk = Walk { solver: self, tree: &tree, nodes: &nodes, sources: &sources, support: self.kernel.support() };
+        let mut acc_tree = vec![[0.0; 3]; n];
+        let mut pot_tree = vec![0.0; n];
+        let counts = walk.groups(first_group, first_group + groups, &mut acc_tree, &mut pot_tree);
+        tree.scatter_to_original(&acc_tree, acceleration);
+        tree.scatter_to_original(&pot_tree, potential);
+        stats.walk_seconds = t1.elapsed().as_secs_f64();
+        stats.cell_interactions = counts[0];
+        stats.far_interactions = counts[1];
+        stats.near_interactions = counts[2];
+        Ok(stats)
+    }
+}
+
+impl<S: Softening> GravitySolver for BarnesHut<S> {
+    fn accelerations(
+        &self,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        self.compute(positions, masses, smoothing_lengths, acceleration, potential).map(|_| ())
+    }
+}
+
+/// Moments of every node (heap order), from tree-order masses and smoothing lengths.
+fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
+    let (x, y, z) = tree.coordinates();
+    let nleaves = tree.leaf_count();
+    let first_leaf = nleaves - 1;
+    let mut nodes = vec![Node::default(); tree.node_count()];
+    nodes[first_leaf..].par_iter_mut().enumerate().for_each(|(l, node)| {
+        let (s, e) = tree.leaf_range(l);
+        let (s, e) = (s as usize, e as usize);
+        let mut mass = 0.0;
+        let mut mx = [0.0; 3];
+        let mut h_max = 0.0f64;
+        for t in s..e {
+            mass += m[t];
+            mx[0] += m[t] * x[t];
+            mx[1] += m[t] * y[t];
+            mx[2] += m[t] * z[t];
+            h_max = h_max.max(h[t]);
+        }
+        let com = if mass > 0.0 { [mx[0] / mass, mx[1] / mass, mx[2] / mass] } else { [x[s], y[s], z[s]] };
+        let mut quad = [0.0; 6];
+        for t in s..e {
+            add_quadrupole(&mut quad, m[t], [x[t] - com[0], y[t] - com[1], z[t] - com[2]]);
+        }
+        *node = Node { mass, com, quad, h_max, open2: 0.0 };
+    });
+    for depth in (0..tree.depth()).rev() {
+        let start = (1usize << depth) - 1;
+        let end = (1usize << (depth + 1)) - 1;
+        let (upper, lower) = nodes.split_at_mut(end);
+        upper[start..].par_iter_mut().enumerate().for_each(|(i, node)| {
+            let k = start + i;
+            let a = &lower[2 * k + 1 - end];
+            let b = &lower[2 * k + 2 - end];
+            let mass = a.mass + b.mass;
+            let com = if mass > 0.0 {
+                [
+                    (a.mass * a.com[0] + b.mass * b.com[0]) / mass,
+                    (a.mass * a.com[1] + b.mass * b.com[1]) / mass,
+                    (a.mass * a.com[2] + b.mass * b.com[2]) / mass,
+                ]
+            } else {
+                a.com
+            };
+            let mut quad = [0.0; 6];
+            for c in [a, b] {
+                for (q, &qc) in quad.iter_mut().zip(&c.quad) {
+                    *q += qc;
+                }
+                add_quadrupole(&mut quad, c.mass, [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]]);
+            }
+            *node = Node { mass, com, quad, h_max: a.h_max.max(b.h_max), open2: 0.0 };
+        });
+    }
+    nodes.par_iter_mut().enumerate().for_each(|(k, node)| {
+        let b = tree.node_bounds(k);
+        let e = b.extent();
+        let l = e[0].max(e[1]).max(e[2]);
+        let delta = ((0..3).map(|a| (node.com[a] - 0.5 * (b.lo[a] + b.hi[a])).powi(2)).sum::<f64>()).sqrt();
+        // θ = 0 gives l/θ = ∞ (or NaN for a single point, l = 0): never accepted.
+        let open = l / theta + delta;
+        node.open2 = if open.is_nan() { f64::INFINITY } else { open * open };
+    });
+    nodes
+}
+
+/// Adds m (3 d_a d_b − d² δ_ab) to a traceless quadrupole (xx, xy, xz, yy, yz, zz).
+#[inline]
+fn add_quadrupole(q: &mut [f64; 6], m: f64, d: Vec3) {
+    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    q[0] += m * (3.0 * d[0] * d[0] - d2);
+    q[1] += m * 3.0 * d[0] * d[1];
+    q[2] += m * 3.0 * d[0] * d[2];
+    q[3] += m * (3.0 * d[1] * d[1] - d2);
+    q[4] += m * 3.0 * d[1] * d[2];
+    q[5] += m * (3.0 * d[2] * d[2] - d2);
+}
+
+/// Scratch of one run of groups.
+#[derive(Default)]
+struct Scratch {
+    stack: Vec<usize>,
+    cells: Cells,
+    far: Vec<TreeRange>,
+    near: Vec<TreeRange>,
+    sums: Sums,
+    id: Vec<u32>,
+    counts: [u64; 3],
+}
+
+struct Walk<'a, S: Softening> {
+    solver: &'a BarnesHut<S>,
+    tree: &'a Tree,
+    nodes: &'a [Node],
+    sources: &'a Sources<'a>,
+    support: f64,
+}
+
+impl<S: Softening> Walk<'_, S> {
+    /// Groups `g0..g1` (heap node numbers of one depth) in parallel; `acc`, `pot` are their
+    /// targets' outputs (tree order). Returns the interaction counts.
+    fn groups(&self, g0: usize, g1: usize, acc: &mut [Vec3], pot: &mut [f64]) -> [u64; 3] {
+        const GRAIN: usize = 4;
+        if g1 - g0 <= GRAIN {
+            let mut scratch = Scratch::default();
+            let base = self.tree.node_range(g0).0 as usize;
+            for g in g0..g1 {
+                let (s, e) = self.tree.node_range(g);
+                let (s, e) = (s as usize - base, e as usize - base);
+                self.group(g, &mut scratch, &mut acc[s..e], &mut pot[s..e]);
+            }
+            scratch.counts
+        } else {
+            let mid = (g0 + g1) / 2;
+            let split = (self.tree.node_range(mid).0 - self.tree.node_range(g0).0) as usize;
+            let (a0, a1) = acc.split_at_mut(split);
+            let (p0, p1) = pot.split_at_mut(split);
+            let (c0, c1) = rayon::join(|| self.groups(g0, mid, a0, p0), || self.groups(mid, g1, a1, p1));
+            [c0[0] + c1[0], c0[1] + c1[1], c0[2] + c1[2]]
+        }
+    }
+
+    /// Builds the interaction lists of group node `g` and evaluates them for its targets.
+    fn group(&self, g: usize, sc: &mut Scratch, acc: &mut [Vec3], pot: &mut [f64]) {
+        let tree = self.tree;
+        let first_leaf = tree.leaf_count() - 1;
+        let group_box: Aabb = tree.node_bounds(g);
+        let group_soft = self.support * self.nodes[g].h_max;
+        sc.cells.clear();
+        sc.far.clear();
+        sc.near.clear();
+        sc.stack.clear();
+        sc.stack.push(0);
+        while let Some(k) = sc.stack.pop() {
+            let node = &self.nodes[k];
+            let soft = group_soft.max(self.support * node.h_max);
+            let separated = group_box.distance2_to_box(&tree.node_bounds(k)) > soft * soft;
+            if separated && group_box.distance2_to_point(&node.com) > node.open2 {
+                sc.cells.push(node.com, node.mass, &node.quad);
+            } else if k >= first_leaf {
+                let range = tree.leaf_range(k - first_leaf);
+                let list = if separated { &mut sc.far } else { &mut sc.near };
+                // Adjacent leaves join into one range.
+                match list.last_mut() {
+                    Some(last) if last.1 == range.0 => last.1 = range.1,
+                    _ => list.push(range),
+                }
+            } else {
+                sc.stack.push(2 * k + 2);
+                sc.stack.push(2 * k + 1);
+            }
+        }
+
+        let (s, e) = tree.node_range(g);
+        let (s, e) = (s as usize, e as usize);
+        let src = self.sources;
+        sc.id.clear();
+        sc.id.extend(s as u32..e as u32);
+        let targets = Targets { x: &src.x[s..e], y: &src.y[s..e], z: &src.z[s..e], h_inv: &src.h_inv[s..e], id: &sc.id };
+        let n = e - s;
+        sc.sums.reset(n);
+        cells(&targets, &sc.cells, &mut sc.sums);
+        for &(a, b) in &sc.far {
+            far(&targets, &src.range(a as usize, b as usize), &mut sc.sums);
+        }
+        for &(a, b) in &sc.near {
+            near(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), &mut sc.sums);
+        }
+        let nt = n as u64;
+        sc.counts[0] += nt * sc.cells.len() as u64;
+        sc.counts[1] += nt * crate::tree::ranges_len(&sc.far) as u64;
+        sc.counts[2] += nt * crate::tree::ranges_len(&sc.near) as u64;
+        let gc = self.solver.gravitational_constant;
+        for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
+            *a = [gc * sc.sums.ax[i], gc * sc.sums.ay[i], gc * sc.sums.az[i]];
+            *p = gc * sc.sums.pot[i];
+        }
+    }
+}

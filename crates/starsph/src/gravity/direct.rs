@@ -1,0 +1,135 @@
+//! [`DirectSum`]: the O(N²) oracle. Every target sums every other particle, in index order, with
+//! the same symmetrised softened pair as the tree's near field.
+
+use super::interact::{near, Sources, Sums, Targets};
+use super::softening::Softening;
+use super::{check_inputs, check_constant, GravitySolver};
+use crate::error::{check_lengths, Result};
+use crate::kernel::M4;
+use crate::math::Vec3;
+use rayon::prelude::*;
+
+/// Targets per parallel block (the inner loop runs over them).
+const BLOCK: usize = 64;
+
+/// Direct summation over all pairs: a_i = −G Σ_{j≠i} m_j K_ij (x_i − x_j), φ_i = −G Σ_{j≠i} m_j P_ij
+/// (see [`super::softening`]). Parallel over blocks of targets; each target's sum runs over j in
+/// index order, so the result is bit-identical for any number of threads.
+#[derive(Clone, Copy, Debug)]
+pub struct DirectSum<S: Softening = M4> {
+    /// The kernel whose mass distribution softens gravity.
+    pub kernel: S,
+    /// G (code units: 1).
+    pub gravitational_constant: f64,
+}
+
+impl Default for DirectSum<M4> {
+    fn default() -> Self {
+        DirectSum { kernel: M4, gravitational_constant: 1.0 }
+    }
+}
+
+impl<S: Softening> DirectSum<S> {
+    /// A direct sum with `kernel` softening and G = `gravitational_constant`.
+    pub fn new(kernel: S, gravitational_constant: f64) -> Self {
+        DirectSum { kernel, gravitational_constant }
+    }
+
+    /// Accelerations and potentials of the particles `targets` only (indices into `positions`),
+    /// from all particles: `acceleration[k]`, `potential[k]` belong to `targets[k]`. Cost
+    /// O(targets · N); used to measure the tree's error on a sample.
+    ///
+    /// Errors as [`GravitySolver::accelerations`], and [`crate::Error::InvalidParameter`] for a
+    /// target index out of range.
+    pub fn accelerations_at(
+        &self,
+        targets: &[usize],
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        check_constant(self.gravitational_constant)?;
+        check_inputs(positions, masses, smoothing_lengths)?;
+        check_lengths(targets.len(), &[("acceleration", acceleration.len()), ("potential", potential.len())])?;
+        let n = positions.len();
+        if let Some(&bad) = targets.iter().find(|&&t| t >= n) {
+            return Err(crate::Error::InvalidParameter {
+                name: "targets".into(),
+                message: format!("index {bad} is out of range for {n} particles"),
+            });
+        }
+        let soa = SoA::new(positions, smoothing_lengths);
+        let sources = soa.sources(masses);
+        acceleration.par_chunks_mut(BLOCK).zip(potential.par_chunks_mut(BLOCK)).zip(targets.par_chunks(BLOCK)).for_each(
+            |((acc, pot), block)| {
+                let pick = |v: &[f64]| block.iter().map(|&t| v[t]).collect::<Vec<f64>>();
+                let (x, y, z, h_inv) = (pick(&soa.x), pick(&soa.y), pick(&soa.z), pick(&soa.h_inv));
+                let id: Vec<u32> = block.iter().map(|&t| t as u32).collect();
+                let t = Targets { x: &x, y: &y, z: &z, h_inv: &h_inv, id: &id };
+                self.block(&t, &sources, acc, pot);
+            },
+        );
+        Ok(())
+    }
+
+    fn block(&self, t: &Targets, sources: &Sources, acc: &mut [Vec3], pot: &mut [f64]) {
+        let mut sums = Sums::default();
+        sums.reset(t.x.len());
+        near(&self.kernel, t, sources, &mut sums);
+        let g = self.gravitational_constant;
+        for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
+            *a = [g * sums.ax[i], g * sums.ay[i], g * sums.az[i]];
+            *p = g * sums.pot[i];
+        }
+    }
+}
+
+impl<S: Softening> GravitySolver for DirectSum<S> {
+    fn accelerations(
+        &self,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        check_constant(self.gravitational_constant)?;
+        check_inputs(positions, masses, smoothing_lengths)?;
+        let n = positions.len();
+        check_lengths(n, &[("acceleration", acceleration.len()), ("potential", potential.len())])?;
+        let soa = SoA::new(positions, smoothing_lengths);
+        let sources = soa.sources(masses);
+        let id: Vec<u32> = (0..n as u32).collect();
+        acceleration.par_chunks_mut(BLOCK).zip(potential.par_chunks_mut(BLOCK)).enumerate().for_each(|(b, (acc, pot))| {
+            let (s, e) = (b * BLOCK, b * BLOCK + acc.len());
+            let t = Targets { x: &soa.x[s..e], y: &soa.y[s..e], z: &soa.z[s..e], h_inv: &soa.h_inv[s..e], id: &id[s..e] };
+            self.block(&t, &sources, acc, pot);
+        });
+        Ok(())
+    }
+}
+
+/// Positions and 1/h as structure of arrays.
+struct SoA {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    h_inv: Vec<f64>,
+}
+
+impl SoA {
+    fn new(positions: &[Vec3], smoothing_lengths: &[f64]) -> SoA {
+        SoA {
+            x: positions.iter().map(|p| p[0]).collect(),
+            y: positions.iter().map(|p| p[1]).collect(),
+            z: positions.iter().map(|p| p[2]).collect(),
+            h_inv: smoothing_lengths.iter().map(|&h| 1.0 / h).collect(),
+        }
+    }
+
+    fn sources<'a>(&'a self, masses: &'a [f64]) -> Sources<'a> {
+        Sources { x: &self.x, y: &self.y, z: &self.z, m: masses, h_inv: &self.h_inv, first_id: 0 }
+    }
+}

@@ -1,0 +1,216 @@
+//! Self-gravity, softened by the SPH kernel: a direct-sum oracle and a Barnes–Hut tree code.
+//!
+//! Each particle's mass is spread as the smoothing kernel W(r, h), so that gravity acts on the same
+//! mass distribution as the hydrodynamics (Hernquist & Katz 1989, ApJS 70, 419; Price & Monaghan
+//! 2007, MNRAS 374, 1347). The pair interaction uses both smoothing lengths symmetrically,
+//!
+//! a_i = −G Σ_{j≠i} m_j ½[K(r_ij, h_i) + K(r_ij, h_j)] (x_i − x_j),
+//! φ_i = −G Σ_{j≠i} m_j ½[P(r_ij, h_i) + P(r_ij, h_j)],
+//!
+//! with K = m(<r)/r³ and P = −φ/(G m) of one kernel-spread unit mass ([`softening`]), so the pair
+//! force is antisymmetric (momentum is conserved) and exactly Newtonian for
+//! r_ij ≥ 2 max(h_i, h_j). The self-pair is left out of φ_i (it is a constant that would only
+//! shift the energy). Every solver uses this same pair.
+//!
+//! | item | what it is |
+//! |---|---|
+//! | [`GravitySolver`] | the interface: positions, masses, h → accelerations and potentials |
+//! | [`DirectSum`] | O(N²) over all pairs, parallel and deterministic: the oracle |
+//! | [`BarnesHut`] | tree code, monopole + quadrupole, group walk, θ = 0.5 by default |
+//! | [`compute_gravity`] / [`GravityOptions`] | the run-time choice (solver, θ, G, kernel) |
+//! | [`potential_energy`] | E_pot = ½ Σ m_i φ_i |
+//! | [`rms_relative_error`] | √⟨\|Δa\|²/\|a\|²⟩ of one force field against another |
+//! | [`softening::Softening`] | K and P for [`M4`](crate::kernel::M4) and [`WendlandC4`] |
+//!
+//! Both solvers are bit-identical for any number of threads. Accelerations are *written*, not
+//! added: a caller combining gravity with hydrodynamics sums them itself.
+//!
+//! Units: code units with G a parameter (G = 1 for M☉, R☉ stellar runs in code units).
+//!
+//! Dependencies: [`error`](crate::error), [`math`](crate::math), [`kernel`](crate::kernel),
+//! [`tree`](crate::tree).
+
+mod barnes_hut;
+mod direct;
+mod interact;
+pub mod softening;
+
+pub use barnes_hut::{BarnesHut, TreeGravityStats, DEFAULT_GRAVITY_LEAF_SIZE, DEFAULT_GROUP_SIZE, DEFAULT_OPENING_ANGLE};
+pub use direct::DirectSum;
+pub use softening::Softening;
+
+use crate::error::{check_lengths, Error, Result};
+use crate::kernel::{KernelChoice, WendlandC4, M4};
+use crate::math::Vec3;
+use std::fmt;
+use std::str::FromStr;
+
+/// A self-gravity solver.
+pub trait GravitySolver {
+    /// Writes the acceleration a_i and the potential φ_i (per unit mass, `grpot`) of every particle
+    /// (see the module docs for the pair law), overwriting `acceleration` and `potential`. All
+    /// slices are in the same particle order and of the same length. Runs on the current rayon
+    /// pool; the result does not depend on its size.
+    ///
+    /// Errors: [`Error::LengthMismatch`] for slices of different lengths;
+    /// [`Error::InvalidParticle`] for a non-finite position, a mass that is not finite and > 0, or
+    /// a smoothing length that is not finite and > 0; [`Error::InvalidParameter`] for no particles
+    /// or a bad solver parameter (G, θ).
+    fn accelerations(
+        &self,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()>;
+}
+
+/// Which solver [`compute_gravity`] runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum SolverKind {
+    /// [`BarnesHut`] (`tree`, the default).
+    #[default]
+    Tree,
+    /// [`DirectSum`] (`direct`).
+    Direct,
+}
+
+impl SolverKind {
+    /// The name a user writes (`tree`, `direct`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            SolverKind::Tree => "tree",
+            SolverKind::Direct => "direct",
+        }
+    }
+}
+
+impl fmt::Display for SolverKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for SolverKind {
+    type Err = Error;
+
+    /// Parses `tree` or `direct`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "tree" => Ok(SolverKind::Tree),
+            "direct" => Ok(SolverKind::Direct),
+            _ => Err(Error::InvalidParameter { name: "solver".into(), message: format!("unknown solver '{s}'; choices are: tree, direct") }),
+        }
+    }
+}
+
+/// The run-time choice of a gravity solver.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GravityOptions {
+    /// Tree or direct sum.
+    pub solver: SolverKind,
+    /// Opening angle θ of the tree.
+    pub opening_angle: f64,
+    /// G.
+    pub gravitational_constant: f64,
+    /// The kernel whose mass distribution softens gravity (`m4-table` softens as `m4`).
+    pub kernel: KernelChoice,
+}
+
+impl Default for GravityOptions {
+    fn default() -> Self {
+        GravityOptions { solver: SolverKind::Tree, opening_angle: DEFAULT_OPENING_ANGLE, gravitational_constant: 1.0, kernel: KernelChoice::M4 }
+    }
+}
+
+/// Runs the solver of `options` (see [`GravitySolver::accelerations`]; same errors). Returns the
+/// tree's statistics (all zero for the direct sum, but for its time in `walk_seconds`).
+pub fn compute_gravity(
+    options: &GravityOptions,
+    positions: &[Vec3],
+    masses: &[f64],
+    smoothing_lengths: &[f64],
+    acceleration: &mut [Vec3],
+    potential: &mut [f64],
+) -> Result<TreeGravityStats> {
+    fn tree<S: Softening>(o: &GravityOptions, kernel: S, x: &[Vec3], m: &[f64], h: &[f64], a: &mut [Vec3], p: &mut [f64]) -> Result<TreeGravityStats> {
+        BarnesHut::new(kernel, o.gravitational_constant, o.opening_angle).compute(x, m, h, a, p)
+    }
+    fn direct<S: Softening>(o: &GravityOptions, kernel: S, x: &[Vec3], m: &[f64], h: &[f64], a: &mut [Vec3], p: &mut [f64]) -> Result<TreeGravityStats> {
+        let t0 = std::time::Instant::now();
+        DirectSum::new(kernel, o.gravitational_constant).accelerations(x, m, h, a, p)?;
+        Ok(TreeGravityStats { walk_seconds: t0.elapsed().as_secs_f64(), ..Default::default() })
+    }
+    let (x, m, h, a, p) = (positions, masses, smoothing_lengths, acceleration, potential);
+    match (options.solver, options.kernel) {
+        (SolverKind::Tree, KernelChoice::M4 | KernelChoice::M4Table) => tree(options, M4, x, m, h, a, p),
+        (SolverKind::Tree, KernelChoice::WendlandC4) => tree(options, WendlandC4, x, m, h, a, p),
+        (SolverKind::Direct, KernelChoice::M4 | KernelChoice::M4Table) => direct(options, M4, x, m, h, a, p),
+        (SolverKind::Direct, KernelChoice::WendlandC4) => direct(options, WendlandC4, x, m, h, a, p),
+    }
+}
+
+/// The total gravitational energy E_pot = ½ Σ m_i φ_i (each pair counted once), summed in index
+/// order.
+pub fn potential_energy(masses: &[f64], potential: &[f64]) -> Result<f64> {
+    check_lengths(masses.len(), &[("potential", potential.len())])?;
+    Ok(0.5 * masses.iter().zip(potential).map(|(&m, &phi)| m * phi).sum::<f64>())
+}
+
+/// The rms relative error of `approx` against `exact`, √(mean_i |a_i − e_i|² / |e_i|²), over the
+/// particles with e_i ≠ 0.
+pub fn rms_relative_error(approx: &[Vec3], exact: &[Vec3]) -> Result<f64> {
+    check_lengths(exact.len(), &[("approx", approx.len())])?;
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (a, e) in approx.iter().zip(exact) {
+        let e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+        if e2 > 0.0 {
+            let d = [a[0] - e[0], a[1] - e[1], a[2] - e[2]];
+            sum += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / e2;
+            count += 1;
+        }
+    }
+    Ok(if count > 0 { (sum / count as f64).sqrt() } else { 0.0 })
+}
+
+/// Checks G.
+fn check_constant(g: f64) -> Result<()> {
+    if g.is_finite() && g > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter { name: "G".into(), message: format!("gravitational constant must be a finite number > 0, got {g}") })
+    }
+}
+
+/// Checks lengths, finite positions, finite m > 0 and finite h > 0; the error names the first bad
+/// particle.
+fn check_inputs(positions: &[Vec3], masses: &[f64], smoothing_lengths: &[f64]) -> Result<()> {
+    let n = positions.len();
+    if n == 0 {
+        return Err(Error::InvalidParameter { name: "particles".into(), message: "no particles".into() });
+    }
+    if n > u32::MAX as usize / 2 {
+        return Err(Error::InvalidParameter { name: "particles".into(), message: format!("{n} particles exceed 32-bit indices") });
+    }
+    check_lengths(n, &[("masses", masses.len()), ("smoothing_lengths", smoothing_lengths.len())])?;
+    for (index, p) in positions.iter().enumerate() {
+        for (k, field) in ["x", "y", "z"].into_iter().enumerate() {
+            if !p[k].is_finite() {
+                return Err(Error::InvalidParticle { index, field, value: p[k], reason: "not a finite number" });
+            }
+        }
+    }
+    for (index, (&m, &h)) in masses.iter().zip(smoothing_lengths).enumerate() {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(Error::InvalidParticle { index, field: "m", value: m, reason: "mass must be a finite number > 0" });
+        }
+        if !(h.is_finite() && h > 0.0) {
+            return Err(Error::InvalidParticle { index, field: "h", value: h, reason: "smoothing length must be a finite number > 0" });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;
