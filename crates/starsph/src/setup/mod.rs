@@ -9,6 +9,7 @@
 //! | [`implosion::noh_implosion`] | the spherical Noh implosion: a cold sphere falling in at speed v₀ |
 //! | [`collapse::evrard_sphere`] | the Evrard collapse: a cold sphere at rest with ρ ∝ 1/r |
 //! | [`lattice::lattice_sphere`] | the sites of a lattice inside a sphere about the origin |
+//! | [`spherical::uniform_sphere`] / [`spherical::polytrope_n1`] | random spheres with analytic potentials (uniform; n = 1 polytrope) |
 //!
 //! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
@@ -27,6 +28,7 @@ pub mod collapse;
 pub mod implosion;
 pub mod lattice;
 pub mod random;
+pub mod spherical;
 pub mod tube;
 pub mod vortex;
 
