@@ -502,6 +502,8 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         boundary: None,
         courant: 0.3,
         acceleration: 0.3,
+        gravity: None,
+        relaxation: None,
     };
     rep.info(format!("bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps", a.particles, a.neighbours, a.bench.repeat));
     let mut sim = pool.install(|| Simulation::new(physics, p))?;

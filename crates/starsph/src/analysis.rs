@@ -162,6 +162,107 @@ pub fn profile_table(bins: &[ProfileBin], coordinate: &str, exact: Option<&Exact
     s
 }
 
+/// Masses of the remnants of a collision and of the ejecta.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BoundMasses {
+    /// For each star id found in the particles (ascending), the mass bound to the remnant that
+    /// carries that id.
+    pub remnants: Vec<(i32, f64)>,
+    /// Unbound mass: ½|v − v_cm|² + φ + u > 0.
+    pub ejected: f64,
+}
+
+/// The mass bound to each remnant and the mass ejected, from the particles' velocities, potentials
+/// (`grpot`, which a run with gravity fills in) and internal energies.
+///
+/// A particle is **ejected** when its specific energy in the centre-of-mass frame,
+/// ½|v − v_cm|² + φ + u, is positive (the criterion of Lombardi et al. 2006, ApJ 640, 441, §2.4).
+/// The others are shared between the remnants, one per star id, by iteration (as in Lombardi et
+/// al. 2006 and StarSmasher's diagnostics): each remnant k starts with the bound particles of
+/// star k; then, for its mass M_k, centre X_k and velocity V_k, a particle belongs to the remnant
+/// with the lowest ½|v − V_k|² + u − G M_k/|x − X_k|, if that is negative, else to no remnant (it
+/// is then bound to the pair but counted with the remnant of its own star); repeated until no
+/// particle changes hands (at most 50 rounds). When the stars have merged every bound particle
+/// ends in one remnant.
+pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
+    let n = p.len();
+    let mut out = BoundMasses::default();
+    if n == 0 {
+        return out;
+    }
+    let total: f64 = p.mass.iter().sum();
+    let mut v_cm = [0.0; 3];
+    for i in 0..n {
+        for k in 0..3 {
+            v_cm[k] += p.mass[i] * p.velocity[i][k] / total;
+        }
+    }
+    let mut ids: Vec<i32> = p.star.clone();
+    ids.sort_unstable();
+    ids.dedup();
+    let energy = |i: usize, w: &[f64; 3]| -> f64 {
+        let v = p.velocity[i];
+        0.5 * ((v[0] - w[0]).powi(2) + (v[1] - w[1]).powi(2) + (v[2] - w[2]).powi(2)) + p.internal_energy[i]
+    };
+    let bound: Vec<bool> = (0..n).map(|i| !(energy(i, &v_cm) + p.potential[i] > 0.0)).collect();
+    out.ejected = (0..n).filter(|&i| !bound[i]).map(|i| p.mass[i]).sum();
+    // Remnant index of each bound particle (usize::MAX: ejected).
+    let mut owner: Vec<usize> = (0..n).map(|i| if bound[i] { ids.binary_search(&p.star[i]).unwrap_or(0) } else { usize::MAX }).collect();
+    for _ in 0..50 {
+        let mut m = vec![0.0; ids.len()];
+        let mut x = vec![[0.0; 3]; ids.len()];
+        let mut w = vec![[0.0; 3]; ids.len()];
+        for i in 0..n {
+            let k = owner[i];
+            if k == usize::MAX {
+                continue;
+            }
+            m[k] += p.mass[i];
+            for a in 0..3 {
+                x[k][a] += p.mass[i] * p.position[i][a];
+                w[k][a] += p.mass[i] * p.velocity[i][a];
+            }
+        }
+        for k in 0..ids.len() {
+            if m[k] > 0.0 {
+                x[k] = x[k].map(|c| c / m[k]);
+                w[k] = w[k].map(|c| c / m[k]);
+            }
+        }
+        let mut changed = false;
+        for i in 0..n {
+            if owner[i] == usize::MAX {
+                continue;
+            }
+            let mut best = (f64::INFINITY, owner[i]);
+            for k in 0..ids.len() {
+                if m[k] <= 0.0 {
+                    continue;
+                }
+                let d = ((p.position[i][0] - x[k][0]).powi(2) + (p.position[i][1] - x[k][1]).powi(2) + (p.position[i][2] - x[k][2]).powi(2)).sqrt();
+                let e = energy(i, &w[k]) - gravitational_constant * m[k] / d.max(1e-300);
+                if e < best.0 {
+                    best = (e, k);
+                }
+            }
+            if best.0 < 0.0 && best.1 != owner[i] {
+                owner[i] = best.1;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    out.remnants = ids.iter().map(|&id| (id, 0.0)).collect();
+    for i in 0..n {
+        if owner[i] != usize::MAX {
+            out.remnants[owner[i]].1 += p.mass[i];
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,6 +295,30 @@ mod tests {
         assert!((b[0].x - 0.625).abs() < 1e-15);
         assert!((b[0].velocity + 1.0).abs() < 1e-15, "v·r̂ = −1 for both");
         assert_eq!(b[0].density, 2.0);
+    }
+
+    #[test]
+    fn bound_masses_of_two_stars_and_a_runaway() {
+        // Two clumps of 10 particles with the potential of two point masses 1 apart, at rest
+        // relative to each other except one particle of star 2 flying off at 10.
+        let mut p = Particles::zeroed(21);
+        for i in 0..21 {
+            let star = if i < 10 { 1 } else { 2 };
+            let c = if star == 1 { -0.5 } else { 0.5 };
+            p.position[i] = [c + 0.01 * (i % 5) as f64, 0.01 * (i % 3) as f64, 0.0];
+            p.mass[i] = 0.1;
+            p.star[i] = star;
+            p.potential[i] = -1.0 / 0.01 - 1.0;
+        }
+        p.velocity[20] = [10.0, 0.0, 0.0];
+        p.potential[20] = -1.0;
+        p.mass[20] = 0.05;
+        let b = bound_masses(&p, 1.0);
+        assert!((b.ejected - 0.05).abs() < 1e-15, "{b:?}");
+        assert_eq!(b.remnants.len(), 2);
+        assert!((b.remnants[0].1 - 1.0).abs() < 1e-12 && (b.remnants[1].1 - 1.0).abs() < 1e-12, "{b:?}");
+        let total: f64 = b.remnants.iter().map(|r| r.1).sum::<f64>() + b.ejected;
+        assert!((total - p.mass.iter().sum::<f64>()).abs() < 1e-12);
     }
 
     #[test]

@@ -59,8 +59,56 @@ pub struct RunParameters {
     /// The box and which of its axes are periodic.
     #[serde(default)]
     pub boundary: BoundarySection,
+    /// Self-gravity (none when the section is absent).
+    #[serde(default)]
+    pub gravity: Option<GravitySection>,
+    /// Drag relaxation toward equilibrium (a free run when the section is absent).
+    #[serde(default)]
+    pub relaxation: Option<RelaxationSection>,
     /// Initial conditions.
     pub initial: InitialSection,
+}
+
+/// `[gravity]`: kernel-softened self-gravity (see [`crate::gravity`]), softened by the `[sph]`
+/// kernel with each particle's h.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GravitySection {
+    /// `tree` (Barnes–Hut, the default) or `direct` (O(N²)).
+    #[serde(default = "default_gravity_solver")]
+    pub solver: String,
+    /// Opening angle θ of the tree.
+    #[serde(default = "default_theta")]
+    pub theta: f64,
+    /// The gravitational constant G (1 in code units).
+    #[serde(default = "one")]
+    pub constant: f64,
+}
+
+fn default_gravity_solver() -> String {
+    "tree".into()
+}
+fn default_theta() -> f64 {
+    crate::gravity::DEFAULT_OPENING_ANGLE
+}
+
+impl GravitySection {
+    /// The solver options, with the `[sph]` kernel as the softening.
+    pub fn options(&self, kernel: KernelChoice) -> Result<crate::gravity::GravityOptions> {
+        let solver = self.solver.parse::<crate::gravity::SolverKind>().map_err(|_| bad("gravity.solver", format!("unknown solver '{}'; choices are tree, direct", self.solver)))?;
+        Ok(crate::gravity::GravityOptions { solver, opening_angle: self.theta, gravitational_constant: self.constant, kernel })
+    }
+}
+
+/// `[relaxation]`: StarSmasher's drag relaxation (nrelax = 1): each particle feels −v/t_relax
+/// besides its hydro and gravity accelerations, and its u is held on the entropy it started with,
+/// u = A ρ^{γ−1}/(γ − 1), A = (γ − 1) u₀ / ρ₀^{γ−1} from the initial u₀ and ρ₀ (Rasio & Shapiro
+/// 1992, §2.3; Lombardi et al. 1999, §2.1). Needs an ideal-gas EOS.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RelaxationSection {
+    /// The drag time t_relax (code units).
+    pub damping_time: f64,
 }
 
 /// `[run]`.
@@ -290,6 +338,25 @@ pub enum InitialSection {
         #[serde(default = "gresho_background_pressure")]
         background_pressure: f64,
     },
+    /// The Evrard (1988) collapse: a cold sphere at rest with ρ ∝ 1/r, see
+    /// [`crate::setup::collapse`]; open boundaries, ideal gas, `[gravity]` needed. Defaults:
+    /// M = R = 1, u = 0.05, fcc.
+    Evrard {
+        /// sc | bcc | fcc | hcp.
+        #[serde(default = "sedov_lattice")]
+        lattice: String,
+        /// Lattice cells per unit length of the unit sphere before the stretch.
+        resolution: usize,
+        /// Mass M.
+        #[serde(default = "one")]
+        mass: f64,
+        /// Radius R.
+        #[serde(default = "one")]
+        radius: f64,
+        /// Specific internal energy u.
+        #[serde(default = "evrard_internal_energy")]
+        internal_energy: f64,
+    },
     /// The spherical Noh implosion (Noh 1987): a sphere of radius R₀ about the origin, cut from a
     /// lattice, falling in radially at speed v₀, see [`crate::setup::implosion`]; open boundaries
     /// (no periodic axis), an ideal-gas EOS. Defaults: ρ₀ = 1, v₀ = 1, P₀ = 10⁻⁶, R₀ = 1, fcc.
@@ -340,6 +407,9 @@ fn sod_p_right() -> f64 {
 
 fn one() -> f64 {
     1.0
+}
+fn evrard_internal_energy() -> f64 {
+    0.05
 }
 
 impl RunParameters {
@@ -398,6 +468,39 @@ impl RunParameters {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(bad(name, format!("must be a finite number ≥ 0, got {v}")));
                 }
+            }
+        }
+        if let Some(g) = &self.gravity {
+            g.options(KernelChoice::M4)?;
+            if !(g.theta.is_finite() && g.theta >= 0.0 && g.theta < 1.5) {
+                return Err(bad("gravity.theta", format!("must be in [0, 1.5), got {}", g.theta)));
+            }
+            positive_above("gravity.constant", g.constant, 0.0)?;
+            if self.boundary.periodic.iter().any(|&p| p) {
+                return Err(bad("gravity", "self-gravity needs open boundaries: periodic gravity (Ewald sums) is not implemented".into()));
+            }
+        }
+        if let Some(r) = &self.relaxation {
+            positive_above("relaxation.damping_time", r.damping_time, 0.0)?;
+            if !matches!(self.eos, EosSection::Ideal { .. }) {
+                return Err(bad("eos.kind", "relaxation holds u on each particle's entropy, which needs kind = \"ideal\"".into()));
+            }
+        }
+        if let InitialSection::Evrard { lattice, resolution, mass, radius, internal_energy } = &self.initial {
+            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+            if *resolution == 0 {
+                return Err(bad("initial.resolution", "must be at least 1".into()));
+            }
+            positive_above("initial.mass", *mass, 0.0)?;
+            positive_above("initial.radius", *radius, 0.0)?;
+            if !(internal_energy.is_finite() && *internal_energy >= 0.0) {
+                return Err(bad("initial.internal_energy", format!("must be a finite number ≥ 0, got {internal_energy}")));
+            }
+            if self.gravity.is_none() {
+                return Err(bad("gravity", "an Evrard collapse needs self-gravity: add a [gravity] section".into()));
+            }
+            if !matches!(self.eos, EosSection::Ideal { .. }) {
+                return Err(bad("eos.kind", "an Evrard collapse needs kind = \"ideal\"".into()));
             }
         }
         let b = &self.boundary;

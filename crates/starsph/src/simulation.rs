@@ -12,6 +12,12 @@
 //!    factor C, acceleration factor C_a), clipped so that outputs and the end fall on a step;
 //! 6. diagnostics (energies, momentum, angular momentum) and outputs on schedule.
 //!
+//! Self-gravity (`[gravity]`, [`crate::gravity`]): after the hydro pass of step 3 the softened
+//! gravitational accelerations and potentials of the current positions are added (DESIGN.md step
+//! 4); E_pot = ½ Σ m_i φ_i enters the energy. Relaxation (`[relaxation]`, StarSmasher's
+//! nrelax = 1; Rasio & Shapiro 1992, §2.3): a drag −ṽ/t_relax joins the acceleration and u is held
+//! on each particle's entropy A_i, u_i = A_i ρ_i^{γ−1}/(γ − 1), with du/dt = 0.
+//!
 //! Internal energy floor: a kick that would make u negative sets it to 0 (a cold particle; the
 //! number of such events is counted in [`Simulation::floored`]). A non-finite value anywhere stops
 //! the run with [`Error::Diverged`] naming the step and the particle.
@@ -21,6 +27,7 @@ use crate::density::density;
 use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
 use crate::error::{Error, Result};
 use crate::hydro::{balsara_factors, hydro_forces, velocity_gradients, HydroInput, HydroOutput, Viscosity};
+use crate::gravity::{compute_gravity, potential_energy, GravityOptions};
 use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::Vec3;
 use crate::params::{EosSection, RunParameters, SmoothingMode, ViscositySection};
@@ -37,7 +44,7 @@ pub struct Diagnostics {
     pub kinetic: f64,
     /// Internal energy Σ m u.
     pub internal: f64,
-    /// Potential energy (0 without gravity).
+    /// Gravitational energy ½ Σ m φ (0 without gravity).
     pub potential: f64,
     /// Linear momentum Σ m v.
     pub momentum: Vec3,
@@ -65,6 +72,7 @@ impl Diagnostics {
             d.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
             d.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
         }
+        d.potential = potential_energy(&p.mass, &p.potential).unwrap_or(f64::NAN);
         d
     }
 }
@@ -87,6 +95,10 @@ pub struct Physics {
     pub courant: f64,
     /// Acceleration factor.
     pub acceleration: f64,
+    /// Self-gravity, if any.
+    pub gravity: Option<GravityOptions>,
+    /// Relaxation: the drag time t_relax and the γ of the entropy u = A ρ^{γ−1}/(γ − 1).
+    pub relaxation: Option<(f64, f64)>,
 }
 
 impl Physics {
@@ -107,8 +119,15 @@ impl Physics {
             (Some(lo), Some(hi)) if b.periodic.iter().any(|&p| p) => Some(PeriodicBox::new(lo, hi, b.periodic)?),
             _ => None,
         };
+        let kernel = params.kernel()?;
+        let gravity = params.gravity.as_ref().map(|g| g.options(kernel)).transpose()?;
+        let relaxation = match (&params.relaxation, &params.eos) {
+            (Some(r), EosSection::Ideal { gamma }) => Some((r.damping_time, *gamma)),
+            (Some(_), _) => return Err(Error::InvalidParameter { name: "eos.kind".into(), message: "relaxation needs an ideal gas".into() }),
+            (None, _) => None,
+        };
         Ok(Physics {
-            kernel: params.kernel()?,
+            kernel,
             neighbours: params.sph.neighbours,
             smoothing: params.sph.smoothing,
             eos,
@@ -116,6 +135,8 @@ impl Physics {
             boundary,
             courant: params.run.courant,
             acceleration: params.run.acceleration,
+            gravity,
+            relaxation,
         })
     }
 }
@@ -138,6 +159,9 @@ pub struct Simulation {
     pub floored: u64,
     /// Wall-clock seconds of the stages of the last rate evaluation and step.
     pub timings: StepTimings,
+    /// The entropy A_i = (γ − 1) u_i / ρ_i^{γ−1} each particle is held on while relaxing (empty
+    /// otherwise).
+    pub entropy: Vec<f64>,
     initialised_h: bool,
 }
 
@@ -154,6 +178,8 @@ pub struct StepTimings {
     pub gradients: f64,
     /// Hydro accelerations and du/dt.
     pub forces: f64,
+    /// Self-gravity (tree build and walk, or the direct sum).
+    pub gravity: f64,
     /// Kicks, drift and checks.
     pub kick_drift: f64,
 }
@@ -161,13 +187,15 @@ pub struct StepTimings {
 impl StepTimings {
     /// Sum of the stages.
     pub fn total(&self) -> f64 {
-        self.density + self.eos + self.ghosts + self.gradients + self.forces + self.kick_drift
+        self.density + self.eos + self.ghosts + self.gradients + self.forces + self.gravity + self.kick_drift
     }
 }
 
 impl Simulation {
     /// A simulation of `particles`; computes the rates of the initial state. Checks the
-    /// particles (finite positions, m > 0, u ≥ 0, inside the box on periodic axes).
+    /// particles (finite positions, m > 0, u ≥ 0, inside the box on periodic axes). When relaxing,
+    /// each particle's entropy A_i comes from its initial u and ρ as given (a star set-up gives
+    /// the profile's ρ; where ρ ≤ 0, the SPH density of the first evaluation is used).
     pub fn new(physics: Physics, particles: Particles) -> Result<Simulation> {
         particles.validate(false)?;
         for (i, &u) in particles.internal_energy.iter().enumerate() {
@@ -180,8 +208,22 @@ impl Simulation {
         }
         check_neighbour_number(physics.neighbours, particles.len())?;
         let n = particles.len();
-        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, timings: StepTimings::default(), initialised_h: false };
+        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, timings: StepTimings::default(), entropy: Vec::new(), initialised_h: false };
+        let given_density = sim.particles.density.clone();
         let (v, u) = (sim.particles.velocity.clone(), sim.particles.internal_energy.clone());
+        if let Some((_, gamma)) = sim.physics.relaxation {
+            // A first pass for the SPH density where the input has none.
+            if given_density.iter().any(|&rho| !(rho > 0.0)) {
+                sim.compute_rates(&v, &u)?;
+            }
+            let p = &sim.particles;
+            sim.entropy = (0..n)
+                .map(|i| {
+                    let rho = if given_density[i] > 0.0 && given_density[i].is_finite() { given_density[i] } else { p.density[i] };
+                    (gamma - 1.0) * p.internal_energy[i] / rho.powf(gamma - 1.0)
+                })
+                .collect();
+        }
         sim.compute_rates(&v, &u)?;
         Ok(sim)
     }
@@ -328,6 +370,16 @@ impl Simulation {
         };
         self.initialised_h = true;
         timings.density = lap();
+        // Relaxation: u on each particle's entropy at the new density (Rasio & Shapiro 1992, §2.3).
+        let held_u: Vec<f64>;
+        let u = match phys.relaxation {
+            Some((_, gamma)) if self.entropy.len() == n => {
+                held_u = (0..n).map(|i| self.entropy[i] * p.density[i].powf(gamma - 1.0) / (gamma - 1.0)).collect();
+                p.internal_energy.copy_from_slice(&held_u);
+                &held_u[..]
+            }
+            _ => u,
+        };
         let mut pressure = vec![0.0; n];
         let mut sound_speed = vec![0.0; n];
         pressure_and_sound_speed(phys.eos.as_ref(), &p.density, u, &mut pressure, &mut sound_speed)?;
@@ -379,6 +431,25 @@ impl Simulation {
         self.signal_speed.copy_from_slice(&vsig[..n]);
         self.pressure = pressure;
         timings.forces = lap();
+        if let Some(g) = &phys.gravity {
+            let mut acc_g = vec![[0.0; 3]; n];
+            compute_gravity(g, &p.position, &p.mass, &p.smoothing_length, &mut acc_g, &mut p.potential)?;
+            for (a, ag) in p.acceleration.iter_mut().zip(&acc_g) {
+                for k in 0..3 {
+                    a[k] += ag[k];
+                }
+            }
+        }
+        timings.gravity = lap();
+        if let Some((damping_time, _)) = phys.relaxation {
+            // StarSmasher's drag (nrelax = 1): a_i ← a_i − ṽ_i / t_relax; u is held, du/dt = 0.
+            for i in 0..n {
+                for k in 0..3 {
+                    p.acceleration[i][k] -= v[i][k] / damping_time;
+                }
+            }
+            p.internal_energy_rate.fill(0.0);
+        }
         self.timings = timings;
         Ok(())
     }
@@ -468,6 +539,11 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
             let vortex = Vortex { density: *density, background_pressure: *background_pressure };
             gresho_vortex(kind, *resolution, crate::math::Aabb { lo, hi }, &vortex, gamma)
         }
+        InitialSection::Evrard { lattice, resolution, mass, radius, internal_energy } => {
+            let kind: crate::setup::lattice::LatticeKind =
+                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+            crate::setup::collapse::evrard_sphere(kind, *resolution, *mass, *radius, *internal_energy)
+        }
         InitialSection::Noh { lattice, resolution, radius, density, speed, background_pressure } => {
             use crate::setup::implosion::{noh_implosion, Implosion};
             let kind: crate::setup::lattice::LatticeKind =
@@ -531,8 +607,9 @@ fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
     row
 }
 
-/// Runs `params` to its end time, writing `out0000.sph`, `out0001.sph`, … at each output interval
-/// and `energy.csv` (a row per step) into `out_dir`. `base` is the parameter file's folder.
+/// Runs `params` to its end time, writing `out0000.sph`, `out0001.sph`, … at each output interval,
+/// `energy.csv` (a row per step) and, with self-gravity, `bound.csv` (a row per snapshot: t, the
+/// mass bound to each remnant, the ejected mass; [`crate::analysis::bound_masses`]) into `out_dir`. `base` is the parameter file's folder.
 /// `progress` is called after every step. Everything that can be checked before the first output
 /// (parameters, initial particles, the initial rates) is checked before anything is written.
 pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::Path, mut progress: impl FnMut(&Simulation)) -> Result<RunSummary> {
@@ -553,7 +630,30 @@ pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::
     let write_snap = |sim: &Simulation, index: usize, dt: f64| -> Result<()> {
         crate::io::sph::write(&out_dir.join(snapshot_name(index)), &snapshot(sim, params, index, dt)?)
     };
+    // Self-gravitating runs: bound.csv, a row per snapshot with the mass bound to each remnant
+    // (one per star id) and the ejected mass (analysis::bound_masses).
+    let bound_path = out_dir.join("bound.csv");
+    let mut bound = match &sim.physics.gravity {
+        Some(g) => {
+            let b = crate::analysis::bound_masses(&sim.particles, g.gravitational_constant);
+            let mut w = std::io::BufWriter::new(std::fs::File::create(&bound_path).map_err(|e| Error::io(&bound_path, e))?);
+            let header: String = std::iter::once("t".to_string()).chain(b.remnants.iter().map(|(id, _)| format!("bound_star{id}"))).chain(std::iter::once("ejected".to_string())).collect::<Vec<_>>().join(",");
+            writeln!(w, "{header}").map_err(|e| Error::io(&bound_path, e))?;
+            Some((w, g.gravitational_constant))
+        }
+        None => None,
+    };
+    let mut write_bound = |sim: &Simulation| -> Result<()> {
+        use crate::io::text::format_g17 as g;
+        if let Some((w, constant)) = bound.as_mut() {
+            let b = crate::analysis::bound_masses(&sim.particles, *constant);
+            let row: Vec<String> = std::iter::once(g(sim.time)).chain(b.remnants.iter().map(|(_, m)| g(*m))).chain(std::iter::once(g(b.ejected))).collect();
+            writeln!(w, "{}", row.join(",")).and_then(|_| w.flush()).map_err(|e| Error::io(&bound_path, e))?;
+        }
+        Ok(())
+    };
     write_snap(&sim, 0, 0.0)?;
+    write_bound(&sim)?;
     snapshots += 1;
     let end = params.run.end_time;
     let interval = params.run.output_interval;
@@ -571,6 +671,7 @@ pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::
         write_row(&mut energy, energy_row(sim.step, dt, &sim.diagnostics()))?;
         if sim.time >= next_output - tol {
             write_snap(&sim, snapshots, dt)?;
+            write_bound(&sim)?;
             snapshots += 1;
             next_output = (next_output + interval).min(end);
         }

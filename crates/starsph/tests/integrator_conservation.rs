@@ -52,6 +52,8 @@ fn physics(neighbours: usize, viscosity: Viscosity, boundary: Option<PeriodicBox
         boundary,
         courant: 0.3,
         acceleration: 0.3,
+        gravity: None,
+        relaxation: None,
     }
 }
 

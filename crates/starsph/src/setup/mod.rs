@@ -7,6 +7,7 @@
 //! | [`plummer`] / [`clumps`] | strongly clustered sets (Plummer sphere; clumps, sheet, coincident pairs) |
 //! | [`vortex::gresho_vortex`] | the Gresho–Chan vortex in a thin periodic slab |
 //! | [`implosion::noh_implosion`] | the spherical Noh implosion: a cold sphere falling in at speed v₀ |
+//! | [`collision::two_stars`] | two stars on a Keplerian orbit (parabolic, hyperbolic, elliptic, circular) |
 //! | [`collapse::evrard_sphere`] | the Evrard collapse: a cold sphere at rest with ρ ∝ 1/r |
 //! | [`lattice::lattice_sphere`] | the sites of a lattice inside a sphere about the origin |
 //! | [`spherical::uniform_sphere`] / [`spherical::polytrope_n1`] | random spheres with analytic potentials (uniform; n = 1 polytrope) |
@@ -25,6 +26,7 @@
 pub mod blast;
 pub mod clustered;
 pub mod collapse;
+pub mod collision;
 pub mod implosion;
 pub mod lattice;
 pub mod random;

@@ -1,0 +1,218 @@
+//! Two stars on a Keplerian two-body orbit: the initial conditions of a collision or a binary.
+//!
+//! The relative orbit of two point masses M = m₁ + m₂ with periastron r_p and eccentricity e
+//! (Murray & Dermott 1999, *Solar System Dynamics*, §2.4–2.5): semi-latus rectum p = r_p (1 + e),
+//! r(f) = p / (1 + e cos f), and at true anomaly f the relative velocity has components
+//! v_r = √(GM/p) e sin f, v_φ = √(GM/p) (1 + e cos f) (eqs. 2.31–2.32). A parabolic orbit
+//! (e = 1, the default of a collision) comes from infinity at rest; a hyperbolic one with speed
+//! v_∞ at infinity has e = 1 + r_p v_∞² / (GM) (from the energy ½ v_∞² = GM (e − 1)/(2 r_p)·… i.e.
+//! a = −GM/v_∞², r_p = a (1 − e)). The stars start at separation D on the incoming branch (f < 0),
+//! each moved rigidly: star 1 to −(m₂/M) r, star 2 to +(m₁/M) r (r the relative position),
+//! velocities likewise, so the centre of mass is at rest at the origin. The orbit lies in the x–y
+//! plane, periastron on the +x axis.
+//!
+//! A circular binary: e = 0 and D = r_p = the separation.
+//!
+//! Dependencies: [`particles`](crate::particles), [`error`](crate::error).
+
+use crate::error::{Error, Result};
+use crate::math::Vec3;
+use crate::particles::Particles;
+
+/// The orbit of the two stars.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Orbit {
+    /// Periastron separation r_p (> 0).
+    pub periastron: f64,
+    /// Eccentricity e ≥ 0 (1: parabolic).
+    pub eccentricity: f64,
+    /// Separation D at the start (r_p ≤ D, and D ≤ apoastron for e < 1).
+    pub separation: f64,
+    /// G.
+    pub gravitational_constant: f64,
+}
+
+impl Orbit {
+    /// A parabolic (e = 1) or hyperbolic orbit with speed `v_inf` at infinity, for total mass
+    /// `mass`: e = 1 + r_p v_∞² / (G M).
+    pub fn from_speed_at_infinity(periastron: f64, v_inf: f64, separation: f64, mass: f64, g: f64) -> Orbit {
+        Orbit { periastron, eccentricity: 1.0 + periastron * v_inf * v_inf / (g * mass), separation, gravitational_constant: g }
+    }
+
+    /// A circular orbit at `separation`.
+    pub fn circular(separation: f64, g: f64) -> Orbit {
+        Orbit { periastron: separation, eccentricity: 0.0, separation, gravitational_constant: g }
+    }
+
+    /// The relative position and velocity (star 2 − star 1) at the start, for total mass `mass`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `periastron`, `eccentricity` or `separation` when they are
+    /// out of range (D < r_p, or D beyond the apoastron of an ellipse).
+    pub fn relative_state(&self, mass: f64) -> Result<(Vec3, Vec3)> {
+        let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+        let (rp, e, d) = (self.periastron, self.eccentricity, self.separation);
+        if !(rp.is_finite() && rp > 0.0) {
+            return Err(bad("periastron", format!("must be a finite number > 0, got {rp}")));
+        }
+        if !(e.is_finite() && e >= 0.0) {
+            return Err(bad("eccentricity", format!("must be a finite number ≥ 0, got {e}")));
+        }
+        if !(d.is_finite() && d >= rp * (1.0 - 1e-12)) {
+            return Err(bad("separation", format!("the start separation {d} must be at least the periastron {rp}")));
+        }
+        if e < 1.0 {
+            let apo = rp * (1.0 + e) / (1.0 - e);
+            if d > apo * (1.0 + 1e-12) {
+                return Err(bad("separation", format!("the start separation {d} is beyond the apoastron {apo} of an orbit with e = {e}")));
+            }
+        }
+        if !(mass.is_finite() && mass > 0.0) || !(self.gravitational_constant.is_finite() && self.gravitational_constant > 0.0) {
+            return Err(bad("mass", format!("the total mass {mass} and G {} must be finite and > 0", self.gravitational_constant)));
+        }
+        let p = rp * (1.0 + e);
+        // True anomaly at r = D on the incoming branch: cos f = (p/D − 1)/e (Murray & Dermott eq.
+        // 2.20); f = 0 at periastron (and for a circle).
+        let f = if e > 0.0 { -((p / d - 1.0) / e).clamp(-1.0, 1.0).acos() } else { 0.0 };
+        let (s, c) = f.sin_cos();
+        let r = p / (1.0 + e * c);
+        let k = (self.gravitational_constant * mass / p).sqrt();
+        let (v_r, v_phi) = (k * e * s, k * (1.0 + e * c));
+        Ok(([r * c, r * s, 0.0], [v_r * c - v_phi * s, v_r * s + v_phi * c, 0.0]))
+    }
+}
+
+/// Mass, centre of mass and mean velocity of a star.
+fn centre(p: &Particles) -> (f64, Vec3, Vec3) {
+    let mut m = 0.0;
+    let mut x = [0.0; 3];
+    let mut v = [0.0; 3];
+    for i in 0..p.len() {
+        m += p.mass[i];
+        for k in 0..3 {
+            x[k] += p.mass[i] * p.position[i][k];
+            v[k] += p.mass[i] * p.velocity[i][k];
+        }
+    }
+    (m, x.map(|c| c / m), v.map(|c| c / m))
+}
+
+/// Largest distance of a particle of `p` from `centre`.
+fn extent(p: &Particles, c: &Vec3) -> f64 {
+    p.position.iter().map(|x| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()).fold(0.0, f64::max)
+}
+
+/// The two stars on `orbit` in the centre-of-mass frame (module doc): each is moved rigidly (its
+/// own centre of mass and mean velocity removed first), star 1's particles first, their `star`
+/// field set to 1 and 2.
+///
+/// # Errors
+/// Those of [`Orbit::relative_state`]; [`Error::InvalidParameter`] naming `separation` when the
+/// stars would overlap at the start (D ≤ R₁ + R₂, the radii of their outermost particles) and
+/// `star1`/`star2` when one has no particles or no mass.
+pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<Particles> {
+    for (name, s) in [("star1", star1), ("star2", star2)] {
+        if s.is_empty() || !(s.mass.iter().sum::<f64>() > 0.0) {
+            return Err(Error::InvalidParameter { name: name.into(), message: "a star needs particles of positive mass".into() });
+        }
+        s.check_lengths()?;
+    }
+    let (m1, x1, v1) = centre(star1);
+    let (m2, x2, v2) = centre(star2);
+    let (r1, r2) = (extent(star1, &x1), extent(star2, &x2));
+    if orbit.separation <= r1 + r2 {
+        return Err(Error::InvalidParameter {
+            name: "separation".into(),
+            message: format!("the stars (radii {r1:.6} and {r2:.6}) overlap at the start separation {}; start them at least {:.6} apart", orbit.separation, r1 + r2),
+        });
+    }
+    let total = m1 + m2;
+    let (rel_x, rel_v) = orbit.relative_state(total)?;
+    let place = |s: &Particles, c: &Vec3, w: &Vec3, sign: f64, share: f64, id: i32| -> Particles {
+        let mut out = s.clone();
+        for i in 0..out.len() {
+            for k in 0..3 {
+                out.position[i][k] += sign * share * rel_x[k] - c[k];
+                out.velocity[i][k] += sign * share * rel_v[k] - w[k];
+            }
+        }
+        out.star.fill(id);
+        out
+    };
+    let mut p = place(star1, &x1, &v1, -1.0, m2 / total, 1);
+    p.append(place(star2, &x2, &v2, 1.0, m1 / total, 2));
+    Ok(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn energy_and_momentum(x: Vec3, v: Vec3, gm: f64) -> (f64, f64) {
+        let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
+        (0.5 * (v[0] * v[0] + v[1] * v[1]) - gm / r, x[0] * v[1] - x[1] * v[0])
+    }
+
+    #[test]
+    fn orbits_have_their_energy_and_angular_momentum() {
+        let (gm, rp) = (2.0, 0.3);
+        for (e, d) in [(1.0, 5.0), (1.7, 4.0), (0.5, 0.6), (0.0, 0.3)] {
+            let o = Orbit { periastron: rp, eccentricity: e, separation: d, gravitational_constant: 1.0 };
+            let (x, v) = o.relative_state(gm).unwrap();
+            let (energy, l) = energy_and_momentum(x, v, gm);
+            // E = GM (e − 1) / (2 r_p), L = √(GM r_p (1 + e)) (Murray & Dermott eqs. 2.26–2.27).
+            assert!((energy - gm * (e - 1.0) / (2.0 * rp)).abs() < 1e-12, "e = {e}: E = {energy}");
+            assert!((l - (gm * rp * (1.0 + e)).sqrt()).abs() < 1e-12, "e = {e}: L = {l}");
+            assert!(((x[0] * x[0] + x[1] * x[1]).sqrt() - d).abs() < 1e-12);
+            if e > 0.0 {
+                assert!(x[0] * v[0] + x[1] * v[1] < 0.0, "approaching");
+            }
+        }
+        let o = Orbit::from_speed_at_infinity(rp, 0.5, 10.0, gm, 1.0);
+        let (x, v) = o.relative_state(gm).unwrap();
+        assert!((energy_and_momentum(x, v, gm).0 - 0.125).abs() < 1e-12, "½ v∞²");
+    }
+
+    #[test]
+    fn bad_orbits_name_the_parameter() {
+        let cases = [(0.0, 1.0, 1.0, "periastron"), (0.3, -1.0, 1.0, "eccentricity"), (0.3, 1.0, 0.2, "separation"), (0.3, 0.5, 1.0, "separation")];
+        for (rp, e, d, key) in cases {
+            let o = Orbit { periastron: rp, eccentricity: e, separation: d, gravitational_constant: 1.0 };
+            match o.relative_state(1.0) {
+                Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key),
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+
+    fn blob(n: usize, m: f64) -> Particles {
+        let mut p = Particles::zeroed(n);
+        for i in 0..n {
+            let t = i as f64 / n as f64 * std::f64::consts::TAU;
+            p.position[i] = [0.5 * t.cos() + 3.0, 0.5 * t.sin(), 0.1 * (i % 3) as f64];
+            p.velocity[i] = [1.0, 0.0, 0.0];
+            p.mass[i] = m / n as f64;
+        }
+        p
+    }
+
+    #[test]
+    fn two_stars_in_the_centre_of_mass_frame() {
+        let (s1, s2) = (blob(30, 1.0), blob(20, 0.5));
+        let o = Orbit { periastron: 0.25, eccentricity: 1.0, separation: 4.0, gravitational_constant: 1.0 };
+        let p = two_stars(&s1, &s2, &o).unwrap();
+        assert_eq!(p.len(), 50);
+        let (m, x, v) = centre(&p);
+        assert!((m - 1.5).abs() < 1e-12);
+        assert!(x.iter().chain(&v).all(|c| c.abs() < 1e-12), "{x:?} {v:?}");
+        let (_, c1, w1) = centre(&Particles { position: p.position[..30].to_vec(), velocity: p.velocity[..30].to_vec(), mass: p.mass[..30].to_vec(), ..Particles::zeroed(0) });
+        let (_, c2, w2) = centre(&Particles { position: p.position[30..].to_vec(), velocity: p.velocity[30..].to_vec(), mass: p.mass[30..].to_vec(), ..Particles::zeroed(0) });
+        let (rx, rv) = o.relative_state(1.5).unwrap();
+        for k in 0..3 {
+            assert!((c2[k] - c1[k] - rx[k]).abs() < 1e-12 && (w2[k] - w1[k] - rv[k]).abs() < 1e-12);
+        }
+        assert!(p.star[..30].iter().all(|&s| s == 1) && p.star[30..].iter().all(|&s| s == 2));
+        let touching = Orbit { separation: 0.9, ..o };
+        assert!(matches!(two_stars(&s1, &s2, &touching), Err(Error::InvalidParameter { name, .. }) if name == "separation"));
+    }
+}
