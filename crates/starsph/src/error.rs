@@ -85,6 +85,15 @@ pub enum Error {
         /// Its value.
         value: f64,
     },
+    /// A generated particle set fails a check made before any run (`check`: `finite`, `mass`,
+    /// `radius`, `coincident`, …).
+    #[error("set-up check '{check}' failed: {message}")]
+    SetupCheck {
+        /// Which check failed.
+        check: &'static str,
+        /// What was found.
+        message: String,
+    },
     /// Arrays passed together have different lengths (a programming error in the caller).
     #[error("length mismatch: {what} has {found} entries, expected {expected}")]
     LengthMismatch {

@@ -115,7 +115,7 @@ impl LatticeKind {
 
     /// Fractional coordinates of the sites in one cell, already offset so that the box faces lie
     /// midway between lattice planes (see the module docs).
-    fn basis(self) -> &'static [Vec3] {
+    pub(crate) fn basis(self) -> &'static [Vec3] {
         const SC: [Vec3; 1] = [[0.5, 0.5, 0.5]];
         const BCC: [Vec3; 2] = [[0.25, 0.25, 0.25], [0.75, 0.75, 0.75]];
         const FCC: [Vec3; 4] = [[0.25, 0.25, 0.25], [0.75, 0.75, 0.25], [0.75, 0.25, 0.75], [0.25, 0.75, 0.75]];

@@ -6,6 +6,7 @@
 //! | [`uniform_random`] / [`uniform_random_density_one`] | Poisson (uniform random) points in a box |
 //! | [`plummer`] / [`clumps`] | strongly clustered sets (Plummer sphere; clumps, sheet, coincident pairs) |
 //! | [`vortex::gresho_vortex`] | the Gresho–Chan vortex in a thin periodic slab |
+//! | [`star`] | stars: Lane–Emden polytropes, text and MESA profiles, hcp placement (stretch or equal spacing), the pre-run check |
 //!
 //! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
@@ -22,6 +23,7 @@ pub mod blast;
 pub mod clustered;
 pub mod lattice;
 pub mod random;
+pub mod star;
 pub mod tube;
 pub mod vortex;
 

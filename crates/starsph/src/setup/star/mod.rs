@@ -1,0 +1,595 @@
+//! Stars: a spherical profile (polytrope, text table or MESA model) and SPH particles placed on it.
+//!
+//! | item | what it does |
+//! |---|---|
+//! | [`LaneEmden`] | θ(ξ) of a polytrope of index 0 < n < 5, its zero ξ₁ and constants |
+//! | [`StellarProfile`] | ρ(r), P(r), m(r) in code units; r(m), A(r) = P/ρ^γ, u(r); homologous scaling |
+//! | [`read_table`] / [`read_mesa`] | tabulated profiles: plain text (`# r rho P`) or MESA `profile*.data` |
+//! | [`hcp_sphere`] | the sites of a hexagonal close-packed lattice inside a sphere, ≈ N of them |
+//! | [`place_star`] | particles on the profile: [`PlacementMode::Stretch`] or [`PlacementMode::EqualSpacing`] |
+//! | [`check_star`] | the check before a run: finite values, no coincident particles, mass and radius |
+//! | [`set_smoothing_lengths`] | exact h for N_N neighbours ([`crate::smoothing`]) |
+//! | [`StarSpec`] | the serde description of a star (`[initial] kind = "star"`), validated key by key |
+//!
+//! ## Placement
+//! Both modes start from an hcp lattice (StarSmasher's choice: Gaburov, Lombardi & Portegies Zwart
+//! 2010, MNRAS 402, 105, §2; Lombardi et al. 2006, ApJ 640, 441, §2.1) cut to a sphere.
+//! - **stretch** (equal masses M/N, as Phantom's `set_star`, Price et al. 2018, PASA 35, e031,
+//!   §3.2.2): the lattice fills the uniform sphere of radius R, and a site at radius r_u moves
+//!   radially to the r with m(r)/M = (r_u/R)³, so the number density follows ρ.
+//! - **equal spacing** (StarSmasher's default, Lombardi et al. 2006, §2.1): the lattice sites keep
+//!   their positions and each carries a mass m_i ∝ ρ(r_i), normalised so that Σ m_i = M.
+//!
+//! In both, u_i = P(r_i)/((γ − 1) ρ(r_i)), velocities zero, `star` = the given id; h, ρ and the
+//! other fields are zero (h from [`set_smoothing_lengths`] or the run's own solve).
+//!
+//! The lattice spacing is chosen by bisection so that the number of sites inside R is as close to
+//! the requested N as the lattice allows; the actual N is `particles.len()`.
+
+pub mod lane_emden;
+pub mod profile;
+pub mod read;
+pub mod units;
+
+pub use lane_emden::LaneEmden;
+pub use profile::{Polytrope, StellarProfile};
+pub use read::{read_mesa, read_table};
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use serde::Deserialize;
+
+use super::check_particle_count;
+use super::lattice::LatticeKind;
+use crate::error::{Error, Result};
+use crate::kernel::{Kernel, M4};
+use crate::math::Vec3;
+use crate::particles::Particles;
+use crate::smoothing::exact_smoothing_lengths;
+use crate::tree::Tree;
+
+/// The ratio of specific heats used when none is given: 5/3, a monatomic ideal gas.
+pub const DEFAULT_GAMMA: f64 = 5.0 / 3.0;
+
+/// How particles sample the profile (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlacementMode {
+    /// Equal masses; a uniform hcp sphere stretched radially so that m(r)/M = (r_u/R)³.
+    #[default]
+    Stretch,
+    /// An hcp lattice of uniform spacing with masses m_i ∝ ρ(r_i).
+    EqualSpacing,
+}
+
+impl PlacementMode {
+    /// The name on the command line and in parameter files: `stretch`, `equal-spacing`.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlacementMode::Stretch => "stretch",
+            PlacementMode::EqualSpacing => "equal-spacing",
+        }
+    }
+}
+
+impl fmt::Display for PlacementMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for PlacementMode {
+    type Err = Error;
+
+    /// Parses `stretch` or `equal-spacing` (any case; `equal_spacing` too).
+    fn from_str(s: &str) -> Result<Self> {
+        let t = s.trim().replace('_', "-");
+        [PlacementMode::Stretch, PlacementMode::EqualSpacing].into_iter().find(|m| m.name().eq_ignore_ascii_case(&t)).ok_or_else(|| {
+            Error::InvalidParameter { name: "mode".into(), message: format!("unknown placement mode '{s}'; choose stretch or equal-spacing") }
+        })
+    }
+}
+
+/// What [`place_star`] makes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlacementOptions {
+    /// Requested particle count N (the lattice gives the nearest count it can).
+    pub particles: usize,
+    /// Stretch or equal spacing.
+    pub mode: PlacementMode,
+    /// Ratio of specific heats γ of u = P/((γ − 1)ρ).
+    pub gamma: f64,
+    /// The value of the particles' `star` field.
+    pub star_id: i32,
+}
+
+impl PlacementOptions {
+    /// `particles` particles, stretch mode, γ = 5/3, star id 1.
+    pub fn new(particles: usize) -> Self {
+        PlacementOptions { particles, mode: PlacementMode::Stretch, gamma: DEFAULT_GAMMA, star_id: 1 }
+    }
+}
+
+/// Particles placed on a profile, with what [`check_star`] needs to know about the lattice.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlacedStar {
+    /// The particles, centred on the origin.
+    pub particles: Particles,
+    /// Nearest-neighbour distance a of the hcp lattice (of the uniform sphere, before any stretch).
+    pub spacing: f64,
+    /// How far inside R the outermost particle may lie: √2 a for equal spacing (the hcp lattice
+    /// leaves no hole wider than a/√2), R − r(M ((R − √2 a)/R)³) for stretch.
+    pub outer_tolerance: f64,
+}
+
+/// Calls `f` for every site of the hcp lattice of nearest-neighbour distance `spacing` strictly
+/// inside the sphere of radius `radius` about the origin. The lattice is the orthorhombic hcp cell
+/// of [`LatticeKind::Hcp`] tiled symmetrically about the origin (no site on the origin).
+fn for_each_hcp_site(spacing: f64, radius: f64, mut f: impl FnMut(Vec3)) {
+    let aspect = LatticeKind::Hcp.cell_aspect();
+    let edge: Vec3 = std::array::from_fn(|k| aspect[k] * spacing);
+    // An even number of cells per axis, at least one cell beyond the sphere on each side.
+    let cells: [usize; 3] = std::array::from_fn(|k| 2 * ((radius / edge[k]).ceil() as usize + 1));
+    let lo: Vec3 = std::array::from_fn(|k| -0.5 * cells[k] as f64 * edge[k]);
+    let r2_max = radius * radius;
+    for iz in 0..cells[2] {
+        for iy in 0..cells[1] {
+            for ix in 0..cells[0] {
+                let index = [ix as f64, iy as f64, iz as f64];
+                for site in LatticeKind::Hcp.basis() {
+                    let p: Vec3 = std::array::from_fn(|k| lo[k] + (index[k] + site[k]) * edge[k]);
+                    if p[0] * p[0] + p[1] * p[1] + p[2] * p[2] < r2_max {
+                        f(p);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The sites of an hcp lattice strictly inside the sphere of radius `radius` about the origin,
+/// with the spacing (nearest-neighbour distance, returned second) whose site count is nearest to
+/// `n_target`: starting from a = (√2 V/N)^{1/3} (hcp number density √2/a³), a bisection on a of at
+/// most 60 steps, stopping early on an exact hit.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `particles` (0, or too many to store) or `radius` (not
+/// finite and > 0).
+pub fn hcp_sphere(n_target: usize, radius: f64) -> Result<(Vec<Vec3>, f64)> {
+    if n_target == 0 {
+        return Err(Error::InvalidParameter { name: "particles".into(), message: "need at least one particle".into() });
+    }
+    check_particle_count(n_target.saturating_mul(2), "particles")?;
+    profile::check_positive("radius", radius)?;
+    let count = |a: f64| {
+        let mut c = 0usize;
+        for_each_hcp_site(a, radius, |_| c += 1);
+        c
+    };
+    let volume = 4.0 / 3.0 * std::f64::consts::PI * radius.powi(3);
+    let a0 = (std::f64::consts::SQRT_2 * volume / n_target as f64).cbrt();
+    let mut best = (usize::MAX, a0);
+    let consider = |best: &mut (usize, f64), a: f64, c: usize| {
+        let miss = c.abs_diff(n_target);
+        if miss < best.0 {
+            *best = (miss, a);
+        }
+    };
+    // Bracket: count(lo) ≥ N > count(hi) (the count falls as a grows).
+    let (mut lo, mut hi) = (0.9 * a0, 1.1 * a0);
+    let mut c_lo = count(lo);
+    consider(&mut best, lo, c_lo);
+    for _ in 0..20 {
+        if c_lo >= n_target {
+            break;
+        }
+        lo *= 0.9;
+        c_lo = count(lo);
+        consider(&mut best, lo, c_lo);
+    }
+    let mut c_hi = count(hi);
+    consider(&mut best, hi, c_hi);
+    for _ in 0..20 {
+        if c_hi < n_target || c_hi == 0 {
+            break;
+        }
+        hi *= 1.1;
+        c_hi = count(hi);
+        consider(&mut best, hi, c_hi);
+    }
+    for _ in 0..60 {
+        if best.0 == 0 {
+            break;
+        }
+        let mid = 0.5 * (lo + hi);
+        let c = count(mid);
+        consider(&mut best, mid, c);
+        if c >= n_target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let spacing = best.1;
+    let mut sites = Vec::with_capacity(n_target + best.0);
+    for_each_hcp_site(spacing, radius, |p| sites.push(p));
+    if sites.is_empty() {
+        return Err(Error::InvalidParameter { name: "particles".into(), message: format!("{n_target} particles give no lattice site inside the sphere") });
+    }
+    Ok((sites, spacing))
+}
+
+/// Places particles on `profile` (see the module docs), centred on the origin.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `particles` (0 or too many), `gamma` (not finite and > 1), or
+/// `profile` when a particle would fall where ρ = 0.
+pub fn place_star(profile: &StellarProfile, options: &PlacementOptions) -> Result<PlacedStar> {
+    if !(options.gamma.is_finite() && options.gamma > 1.0) {
+        return Err(Error::InvalidParameter { name: "gamma".into(), message: format!("γ = {}: must be finite and > 1", options.gamma) });
+    }
+    let (radius, mass) = (profile.radius(), profile.total_mass());
+    let (mut sites, spacing) = hcp_sphere(options.particles, radius)?;
+    let n = sites.len();
+    let masses = match options.mode {
+        PlacementMode::Stretch => {
+            for p in sites.iter_mut() {
+                let r_u = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                if r_u > 0.0 {
+                    // m(r)/M = (r_u/R)³: equal-mass shells of the uniform sphere map to equal-mass shells of the star.
+                    let r = profile.radius_of_mass(mass * (r_u / radius).powi(3));
+                    let f = r / r_u;
+                    *p = [p[0] * f, p[1] * f, p[2] * f];
+                }
+            }
+            vec![mass / n as f64; n]
+        }
+        PlacementMode::EqualSpacing => {
+            let rho: Vec<f64> = sites.iter().map(|p| profile.density((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())).collect();
+            let total: f64 = rho.iter().sum();
+            rho.iter().map(|&d| d * mass / total).collect()
+        }
+    };
+    let mut internal_energy = Vec::with_capacity(n);
+    for (i, p) in sites.iter().enumerate() {
+        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        let rho = profile.density(r);
+        if !(rho > 0.0 && masses[i] > 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "profile".into(),
+                message: format!("particle {i} at r = {r} falls where the density is {rho}; the profile needs ρ > 0 inside R"),
+            });
+        }
+        // u = P/((γ − 1)ρ), the ideal-gas energy of the profile's pressure (Kippenhahn et al. 2012, eq. 13.9).
+        internal_energy.push(profile.pressure(r) / ((options.gamma - 1.0) * rho));
+    }
+    let outer_tolerance = match options.mode {
+        PlacementMode::EqualSpacing => std::f64::consts::SQRT_2 * spacing,
+        PlacementMode::Stretch => {
+            let inner = (radius - std::f64::consts::SQRT_2 * spacing).max(0.0);
+            radius - profile.radius_of_mass(mass * (inner / radius).powi(3))
+        }
+    };
+    let mut particles = Particles::from_positions_masses(sites, masses)?;
+    particles.internal_energy = internal_energy;
+    particles.star.fill(options.star_id);
+    Ok(PlacedStar { particles, spacing, outer_tolerance })
+}
+
+/// The check before a run (Phantom-style): every field the right length; positions, velocities, u
+/// and masses finite; m > 0 and u ≥ 0; no two particles at one position; Σ m = `mass` to 10⁻⁹
+/// relative; the outermost particle within [`radius` − `outer_tolerance`, `radius` (1 + 10⁻⁹)] of the
+/// origin.
+///
+/// # Errors
+/// [`Error::InvalidParticle`] naming the particle and field for a bad value; [`Error::SetupCheck`]
+/// naming the check (`particles`, `coincident`, `mass`, `radius`).
+pub fn check_star(p: &Particles, mass: f64, radius: f64, outer_tolerance: f64) -> Result<()> {
+    p.check_lengths()?;
+    if p.is_empty() {
+        return Err(Error::SetupCheck { check: "particles", message: "no particles".into() });
+    }
+    p.validate(false)?;
+    for (i, v) in p.velocity.iter().enumerate() {
+        for (k, name) in ["vx", "vy", "vz"].into_iter().enumerate() {
+            if !v[k].is_finite() {
+                return Err(Error::InvalidParticle { index: i, field: name, value: v[k], reason: "not a finite number" });
+            }
+        }
+    }
+    for (i, &u) in p.internal_energy.iter().enumerate() {
+        if !(u.is_finite() && u >= 0.0) {
+            return Err(Error::InvalidParticle { index: i, field: "u", value: u, reason: "internal energy must be finite and ≥ 0" });
+        }
+    }
+    // Coincident particles: sort by position (exact comparison) and compare neighbours in that order.
+    let mut order: Vec<usize> = (0..p.len()).collect();
+    let key = |i: usize| p.position[i];
+    order.sort_by(|&a, &b| {
+        let (pa, pb) = (key(a), key(b));
+        pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1])).then(pa[2].total_cmp(&pb[2]))
+    });
+    for w in order.windows(2) {
+        if p.position[w[0]] == p.position[w[1]] {
+            let (i, j) = (w[0].min(w[1]), w[0].max(w[1]));
+            return Err(Error::SetupCheck { check: "coincident", message: format!("particles {i} and {j} (0-based) are both at {:?}", p.position[i]) });
+        }
+    }
+    let total: f64 = p.mass.iter().sum();
+    if !((total - mass).abs() <= 1e-9 * mass.abs()) {
+        return Err(Error::SetupCheck { check: "mass", message: format!("the particles hold {total}, the star should hold {mass}") });
+    }
+    let r_max = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).fold(0.0, f64::max);
+    if r_max > radius * (1.0 + 1e-9) || r_max < radius - outer_tolerance {
+        return Err(Error::SetupCheck {
+            check: "radius",
+            message: format!("the outermost particle is at r = {r_max}; the star's radius is {radius} (allowed {} .. {radius})", radius - outer_tolerance),
+        });
+    }
+    Ok(())
+}
+
+/// Sets exact smoothing lengths for N_N = `neighbours` (M4 support 2h) with
+/// [`smoothing::exact_smoothing_lengths`](crate::smoothing::exact_smoothing_lengths).
+///
+/// # Errors
+/// Those of [`Tree::build`] and of the solve (N_N < 2, fewer than N_N + 1 particles, N_N + 1
+/// coincident particles).
+pub fn set_smoothing_lengths(p: &mut Particles, neighbours: usize) -> Result<()> {
+    let tree = Tree::build(&p.position)?;
+    p.smoothing_length = exact_smoothing_lengths(&tree, neighbours, M4.support())?;
+    Ok(())
+}
+
+/// Where a star's profile comes from (`profile = { kind = "polytrope", n = 1.5 }`,
+/// `{ kind = "table", path = "star.txt" }`, `{ kind = "mesa", path = "profile1.data" }`).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ProfileSource {
+    /// A polytrope of index n (0 < n < 5).
+    Polytrope {
+        /// Polytropic index.
+        n: f64,
+    },
+    /// A text table (see [`read_table`]).
+    Table {
+        /// The file; relative paths are taken from the parameter file's folder.
+        path: PathBuf,
+    },
+    /// A MESA `profile*.data` file (see [`read_mesa`]).
+    Mesa {
+        /// The file; relative paths are taken from the parameter file's folder.
+        path: PathBuf,
+    },
+}
+
+fn default_gamma() -> f64 {
+    DEFAULT_GAMMA
+}
+
+/// The description of one star, e.g. under `[initial]` with `kind = "star"`:
+///
+/// ```toml
+/// particles = 20000
+/// mass = 1.0                 # M☉ (code units); default 1 for a polytrope, the table's own mass otherwise
+/// radius = 1.0               # R☉; default 1 for a polytrope, the table's own radius otherwise
+/// mode = "stretch"           # stretch | equal-spacing
+/// gamma = 1.6666666666666667 # u = P/((γ − 1)ρ)
+/// profile = { kind = "polytrope", n = 1.5 }
+/// ```
+///
+/// Every key but `profile` and `particles` has a default; unknown keys are rejected.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StarSpec {
+    /// Where the profile comes from.
+    pub profile: ProfileSource,
+    /// Total mass; a table is scaled homologously to it ([`StellarProfile::scaled`]).
+    #[serde(default)]
+    pub mass: Option<f64>,
+    /// Outer radius; a table is scaled homologously to it.
+    #[serde(default)]
+    pub radius: Option<f64>,
+    /// Requested particle count.
+    pub particles: usize,
+    /// Placement mode.
+    #[serde(default)]
+    pub mode: PlacementMode,
+    /// Ratio of specific heats γ.
+    #[serde(default = "default_gamma")]
+    pub gamma: f64,
+    /// The particles' `star` field (default 1).
+    #[serde(default = "default_star_id")]
+    pub star_id: i32,
+}
+
+fn default_star_id() -> i32 {
+    1
+}
+
+/// A star built by [`StarSpec::build`]: its profile and its particles.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Star {
+    /// The profile the particles sample (scaled to the requested mass and radius).
+    pub profile: StellarProfile,
+    /// The particles and lattice facts.
+    pub placed: PlacedStar,
+}
+
+impl StarSpec {
+    /// A polytrope of index `n`, mass and radius 1, `particles` particles, stretch mode, γ = 5/3.
+    pub fn polytrope(n: f64, particles: usize) -> Self {
+        StarSpec {
+            profile: ProfileSource::Polytrope { n },
+            mass: None,
+            radius: None,
+            particles,
+            mode: PlacementMode::Stretch,
+            gamma: DEFAULT_GAMMA,
+            star_id: 1,
+        }
+    }
+
+    /// Checks every value; the error names the key as `prefix.key` (just `key` when `prefix` is
+    /// empty): `particles` ≥ 1, `mass` and `radius` finite and > 0 when given, `gamma` finite and
+    /// > 1, `profile.n` in (0, 5), `profile.path` not empty.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the key.
+    pub fn validate(&self, prefix: &str) -> Result<()> {
+        let key = |k: &str| if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+        let bad = |k: &str, message: String| Error::InvalidParameter { name: key(k), message };
+        if self.particles == 0 {
+            return Err(bad("particles", "need at least one particle".into()));
+        }
+        check_particle_count(self.particles.saturating_mul(2), &key("particles"))?;
+        for (k, v) in [("mass", self.mass), ("radius", self.radius)] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(k, format!("{v}: must be finite and > 0")));
+                }
+            }
+        }
+        if !(self.gamma.is_finite() && self.gamma > 1.0) {
+            return Err(bad("gamma", format!("γ = {}: must be finite and > 1", self.gamma)));
+        }
+        match &self.profile {
+            ProfileSource::Polytrope { n } => {
+                if !(n.is_finite() && *n > 0.0 && *n < 5.0) {
+                    return Err(bad("profile.n", format!("polytropic index n = {n}: must satisfy 0 < n < 5 (n ≥ 5 has no surface)")));
+                }
+            }
+            ProfileSource::Table { path } | ProfileSource::Mesa { path } => {
+                if path.as_os_str().is_empty() {
+                    return Err(bad("profile.path", "empty path".into()));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The profile, read (relative paths from `base_dir`) or integrated, scaled to `mass` and
+    /// `radius` where given. Does not validate: call [`validate`](Self::validate) first.
+    ///
+    /// # Errors
+    /// Those of [`StellarProfile::polytrope`], [`read_table`], [`read_mesa`] and
+    /// [`StellarProfile::scaled`].
+    pub fn profile(&self, base_dir: &Path) -> Result<StellarProfile> {
+        let resolve = |p: &Path| if p.is_absolute() { p.to_path_buf() } else { base_dir.join(p) };
+        let profile = match &self.profile {
+            ProfileSource::Polytrope { n } => return StellarProfile::polytrope(*n, self.mass.unwrap_or(1.0), self.radius.unwrap_or(1.0)),
+            ProfileSource::Table { path } => read_table(&resolve(path), self.gamma)?,
+            ProfileSource::Mesa { path } => read_mesa(&resolve(path))?,
+        };
+        if self.mass.is_none() && self.radius.is_none() {
+            return Ok(profile);
+        }
+        profile.scaled(self.mass.unwrap_or(profile.total_mass()), self.radius.unwrap_or(profile.radius()))
+    }
+
+    /// Validates (keys named as `prefix.key`), builds the profile, places the particles and runs
+    /// [`check_star`] on them.
+    ///
+    /// # Errors
+    /// Those of [`validate`](Self::validate), [`profile`](Self::profile), [`place_star`] and
+    /// [`check_star`].
+    pub fn build(&self, base_dir: &Path, prefix: &str) -> Result<Star> {
+        self.validate(prefix)?;
+        let profile = self.profile(base_dir)?;
+        let options = PlacementOptions { particles: self.particles, mode: self.mode, gamma: self.gamma, star_id: self.star_id };
+        let placed = place_star(&profile, &options)?;
+        check_star(&placed.particles, profile.total_mass(), profile.radius(), placed.outer_tolerance)?;
+        Ok(Star { profile, placed })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hcp_sphere_hits_the_count_and_has_hcp_spacing() {
+        for n in [100, 1000, 5000] {
+            let (sites, a) = hcp_sphere(n, 2.0).unwrap();
+            let miss = sites.len().abs_diff(n) as f64 / n as f64;
+            assert!(miss < 0.01, "N = {n}: got {}", sites.len());
+            assert!(sites.iter().all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < 2.0));
+            let tree = Tree::build(&sites).unwrap();
+            let centre = tree.nearest(&[0.0; 3], 1)[0].1;
+            let near = tree.nearest(&sites[centre], 13);
+            assert!((near[1].0 / a - 1.0).abs() < 1e-9 && (near[12].0 / a - 1.0).abs() < 1e-9, "{near:?}");
+        }
+    }
+
+    #[test]
+    fn both_modes_pass_the_check() {
+        let profile = StellarProfile::polytrope(1.5, 1.0, 1.0).unwrap();
+        for mode in [PlacementMode::Stretch, PlacementMode::EqualSpacing] {
+            let options = PlacementOptions { mode, star_id: 3, ..PlacementOptions::new(2000) };
+            let star = place_star(&profile, &options).unwrap();
+            check_star(&star.particles, 1.0, 1.0, star.outer_tolerance).unwrap();
+            assert!(star.particles.star.iter().all(|&s| s == 3));
+            assert!(star.particles.internal_energy.iter().all(|&u| u > 0.0));
+        }
+    }
+
+    #[test]
+    fn check_names_what_is_wrong() {
+        let profile = StellarProfile::polytrope(1.0, 1.0, 1.0).unwrap();
+        let star = place_star(&profile, &PlacementOptions::new(500)).unwrap();
+        let tol = star.outer_tolerance;
+        let mut p = star.particles.clone();
+        p.position[7] = p.position[3];
+        assert!(matches!(check_star(&p, 1.0, 1.0, tol), Err(Error::SetupCheck { check: "coincident", .. })));
+        let mut p = star.particles.clone();
+        p.position[2][1] = f64::NAN;
+        assert!(matches!(check_star(&p, 1.0, 1.0, tol), Err(Error::InvalidParticle { index: 2, field: "y", .. })));
+        let mut p = star.particles.clone();
+        p.internal_energy[4] = f64::INFINITY;
+        assert!(matches!(check_star(&p, 1.0, 1.0, tol), Err(Error::InvalidParticle { index: 4, field: "u", .. })));
+        assert!(matches!(check_star(&star.particles, 1.1, 1.0, tol), Err(Error::SetupCheck { check: "mass", .. })));
+        assert!(matches!(check_star(&star.particles, 1.0, 0.5, tol), Err(Error::SetupCheck { check: "radius", .. })));
+        assert!(matches!(check_star(&star.particles, 1.0, 2.0, tol), Err(Error::SetupCheck { check: "radius", .. })));
+    }
+
+    #[test]
+    fn mode_parses() {
+        assert_eq!("stretch".parse::<PlacementMode>().unwrap(), PlacementMode::Stretch);
+        assert_eq!("Equal_Spacing".parse::<PlacementMode>().unwrap(), PlacementMode::EqualSpacing);
+        assert!(matches!("grid".parse::<PlacementMode>(), Err(Error::InvalidParameter { name, .. }) if name == "mode"));
+    }
+
+    /// How the integrator will embed it: `[initial] kind = "star"` as a variant of a tagged enum.
+    #[derive(Debug, Deserialize)]
+    #[serde(tag = "kind", rename_all = "kebab-case")]
+    enum Initial {
+        Star(StarSpec),
+    }
+
+    #[test]
+    fn spec_deserialises_and_validates_each_key() {
+        let text = "kind = \"star\"\nparticles = 500\nmass = 2.0\nmode = \"equal-spacing\"\nprofile = { kind = \"polytrope\", n = 3.0 }\n";
+        let Initial::Star(spec) = toml::from_str::<Initial>(text).unwrap();
+        assert_eq!(spec.mode, PlacementMode::EqualSpacing);
+        assert_eq!(spec.gamma, DEFAULT_GAMMA);
+        let star = spec.build(Path::new("."), "initial").unwrap();
+        assert_eq!(star.profile.total_mass(), 2.0);
+        assert!((star.placed.particles.mass.iter().sum::<f64>() - 2.0).abs() < 1e-12);
+        assert!(toml::from_str::<Initial>(&format!("{text}colour = 1\n")).is_err());
+
+        let base = StarSpec::polytrope(1.5, 100);
+        let cases: [(StarSpec, &str); 6] = [
+            (StarSpec { particles: 0, ..base.clone() }, "initial.particles"),
+            (StarSpec { mass: Some(-1.0), ..base.clone() }, "initial.mass"),
+            (StarSpec { radius: Some(f64::NAN), ..base.clone() }, "initial.radius"),
+            (StarSpec { gamma: 1.0, ..base.clone() }, "initial.gamma"),
+            (StarSpec { profile: ProfileSource::Polytrope { n: 5.0 }, ..base.clone() }, "initial.profile.n"),
+            (StarSpec { profile: ProfileSource::Mesa { path: PathBuf::new() }, ..base.clone() }, "initial.profile.path"),
+        ];
+        for (spec, key) in cases {
+            assert!(matches!(spec.validate("initial"), Err(Error::InvalidParameter { name, .. }) if name == key), "{key}");
+        }
+    }
+}
