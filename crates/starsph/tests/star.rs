@@ -242,10 +242,13 @@ fn density_ratios(profile: &StellarProfile, mode: PlacementMode, particles: usiz
         .collect()
 }
 
-/// ~20k particles, N_N = 48: in 0.1 R ≤ r ≤ 0.8 R the binned SPH density follows the profile to a
-/// few per cent. Outside that range it cannot: near the centre the kernel averages over the peak
-/// (bias 0.3 h² ρ″ < 0, and few particles per bin); near the surface the kernel sphere reaches
-/// beyond the last particles (a missing half-neighbourhood) and h grows where ρ → 0.
+/// ~20k particles, N_N = 48, n = 1.5: in 0.1 R ≤ r ≤ 0.8 R the binned SPH density follows the
+/// profile to a few per cent (measured: stretch 0.992–1.022, equal spacing 0.983–0.998). Not beyond:
+/// near the centre the kernel averages over the peak (the smoothing bias 0.3 h² ∇²ρ is negative
+/// there, −0.8 % in the central bin) and a bin holds few particles; near the surface ρ falls to 0
+/// within a kernel width, so the kernel average takes in the denser gas inside (ρ_SPH/ρ = 1.08 and
+/// 1.46 in the outer two bins with stretch, 1.02 and 1.10 with equal spacing, whose h stays small
+/// there), only partly offset by the empty half of the neighbourhood beyond the last particles.
 #[test]
 fn placed_particles_have_the_profile_density() {
     let profile = StellarProfile::polytrope(1.5, 1.0, 1.0).unwrap();
