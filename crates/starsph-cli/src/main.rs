@@ -16,6 +16,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+mod setup_cmd;
+
 #[derive(Parser)]
 #[command(name = "starsph", version, about = "Smoothed particle hydrodynamics for stellar collisions", propagate_version = true)]
 struct Cli {
@@ -48,6 +50,10 @@ enum Command {
     /// Time the pipeline stages.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Make initial conditions from a physical model (`setup star`: a polytrope, text or MESA
+    /// profile sampled by particles).
+    #[command(subcommand)]
+    Setup(setup_cmd::SetupCommand),
 }
 
 #[derive(Args)]
@@ -254,6 +260,7 @@ fn main() {
         Command::Profile(a) => cmd_profile(a, &rep),
         Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, &rep),
         Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, &rep),
+        Command::Setup(c) => setup_cmd::run(c, &rep),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

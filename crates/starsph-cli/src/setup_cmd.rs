@@ -1,0 +1,121 @@
+//! `starsph setup …`: initial conditions that need a physical model, written as a snapshot.
+//!
+//! `starsph setup star` builds a star ([`starsph::setup::star`]): a profile (polytrope, text
+//! table or MESA file), particles on an hcp lattice (stretched or equal-spacing), the pre-run
+//! check, then smoothing lengths and SPH densities for N_N neighbours, and writes a StarSmasher
+//! `.sph` snapshot or a text table (`# x y z m h rho u`) by the output's extension.
+
+use anyhow::{Context, Result};
+use clap::{ArgGroup, Args, Subcommand};
+use starsph::io::{sph, text, Format, SphHeader, SphSnapshot};
+use starsph::pipeline::{compute_density, DensityOptions};
+use starsph::setup::star::{PlacementMode, ProfileSource, StarSpec, DEFAULT_GAMMA};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::Reporter;
+
+/// The `setup` subcommands.
+#[derive(Subcommand)]
+pub(crate) enum SetupCommand {
+    /// A star in hydrostatic equilibrium: a profile (give one of --polytrope, --table, --mesa)
+    /// sampled by SPH particles on an hcp lattice, u = P/((γ − 1)ρ), at rest, centred on the
+    /// origin, with h and ρ for N_N neighbours. Units: G = 1 (M☉ and R☉ for MESA models).
+    Star(StarArgs),
+}
+
+#[derive(Args)]
+#[command(group(ArgGroup::new("profile").required(true).args(["polytrope", "table", "mesa"])), allow_negative_numbers = true)]
+pub(crate) struct StarArgs {
+    /// A polytrope of index N (0 < N < 5), e.g. 1.5 (convective star) or 3 (Eddington standard model).
+    #[arg(long, value_name = "N")]
+    polytrope: Option<f64>,
+    /// A text profile table: first comment line names the columns, `r rho P` or `r rho u`
+    /// (optional `m`), code units, centre first.
+    #[arg(long, value_name = "FILE")]
+    table: Option<PathBuf>,
+    /// A MESA `profile*.data` file (columns radius or logR, rho or logRho, pressure or logP, optional mass).
+    #[arg(long, value_name = "FILE")]
+    mesa: Option<PathBuf>,
+    /// Total mass (default: 1 for a polytrope, the file's own mass otherwise; a file is scaled homologously).
+    #[arg(long, value_name = "M")]
+    mass: Option<f64>,
+    /// Outer radius (default: 1 for a polytrope, the file's own radius otherwise).
+    #[arg(long, value_name = "R")]
+    radius: Option<f64>,
+    /// Requested particle count (the lattice gives the nearest count it can; the actual one is printed).
+    #[arg(short = 'N', long, default_value_t = 10_000)]
+    particles: usize,
+    /// Placement: `stretch` (equal masses, stretched uniform lattice) or `equal-spacing`
+    /// (uniform lattice, masses ∝ ρ).
+    #[arg(long, default_value = "stretch", value_parser = parse_mode)]
+    mode: PlacementMode,
+    /// Ratio of specific heats γ of u = P/((γ − 1)ρ).
+    #[arg(long, default_value_t = DEFAULT_GAMMA)]
+    gamma: f64,
+    /// Target neighbour number N_N for the smoothing lengths.
+    #[arg(long, default_value_t = 48)]
+    nn: usize,
+    /// The particles' `star` id.
+    #[arg(long, default_value_t = 1)]
+    star_id: i32,
+    /// Output: `.sph` (StarSmasher snapshot) or a text table `# x y z m h rho u`.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+fn parse_mode(s: &str) -> Result<PlacementMode, String> {
+    s.parse::<PlacementMode>().map_err(|e| e.to_string())
+}
+
+/// Runs a `setup` subcommand.
+pub(crate) fn run(command: SetupCommand, rep: &Reporter) -> Result<()> {
+    match command {
+        SetupCommand::Star(a) => cmd_star(a, rep),
+    }
+}
+
+fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
+    let t0 = Instant::now();
+    let (profile, described) = match (a.polytrope, &a.table, &a.mesa) {
+        (Some(n), _, _) => (ProfileSource::Polytrope { n }, format!("polytrope n = {n}")),
+        (_, Some(path), _) => (ProfileSource::Table { path: path.clone() }, format!("table {}", path.display())),
+        (_, _, Some(path)) => (ProfileSource::Mesa { path: path.clone() }, format!("MESA profile {}", path.display())),
+        (None, None, None) => anyhow::bail!("give one of --polytrope, --table, --mesa"),
+    };
+    let spec = StarSpec { profile, mass: a.mass, radius: a.radius, particles: a.particles, mode: a.mode, gamma: a.gamma, star_id: a.star_id };
+    let star = spec.build(Path::new("."), "").with_context(|| format!("cannot set up the star ({described})"))?;
+    let mut particles = star.placed.particles;
+    let options = DensityOptions { neighbours: a.nn, ..Default::default() };
+    compute_density(&mut particles, &options).context("smoothing lengths and density of the star")?;
+    let (m, r) = (star.profile.total_mass(), star.profile.radius());
+    rep.info(format!(
+        "star: {described}, M = {m}, R = {r}: {} particles (asked {}), {}, hcp spacing {:.6e}, N_N = {}",
+        particles.len(),
+        a.particles,
+        a.mode,
+        star.placed.spacing,
+        a.nn
+    ));
+    if let Some(p) = star.profile.polytrope_constants() {
+        rep.detail(format!("polytrope: K = {:.9e}, ρ_c = {:.9e}, α = R/ξ₁ = {:.9e}", p.k, p.central_density, p.alpha));
+    }
+    let (hmin, hmax) = particles.smoothing_length.iter().fold((f64::INFINITY, 0.0f64), |(x, y), &h| (x.min(h), y.max(h)));
+    let rho_max = particles.density.iter().fold(0.0f64, |x, &d| x.max(d));
+    rep.detail(format!(
+        "profile ρ_c = {:.6e}, particles' largest ρ = {rho_max:.6e}; h {hmin:.6e} .. {hmax:.6e}",
+        star.profile.density(0.0)
+    ));
+    match Format::from_path(&a.output) {
+        Format::Sph => {
+            let header = SphHeader { nnopt: i32::try_from(a.nn).context("N_N does not fit the header's i32")?, ..SphHeader::default() };
+            sph::write(&a.output, &SphSnapshot { header, particles, cooling: None })?;
+        }
+        Format::Text => {
+            use text::Column::{Rho, H, M, U, X, Y, Z};
+            text::write_columns(&a.output, &particles, &[X, Y, Z, M, H, Rho, U])?;
+        }
+    }
+    rep.info(format!("wrote {} ({:.2} s)", a.output.display(), t0.elapsed().as_secs_f64()));
+    Ok(())
+}

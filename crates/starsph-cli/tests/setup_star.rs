@@ -1,0 +1,154 @@
+//! End-to-end tests of `starsph setup star`: each runs the real executable in its own scratch
+//! folder and checks the snapshot it writes, its messages and exit codes, and that a failed set-up
+//! leaves no output file.
+
+use starsph::io::sph;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_starsph");
+
+/// A scratch folder of one test, removed when the test passes.
+struct Dir(PathBuf);
+
+impl Dir {
+    fn new(name: &str) -> Dir {
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-setup-star").join(format!("{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&path);
+        fs::create_dir_all(&path).unwrap();
+        Dir(path)
+    }
+
+    fn join(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+
+    fn run(&self, args: &[&str]) -> Output {
+        Command::new(BIN).args(args).current_dir(&self.0).output().expect("cannot start starsph")
+    }
+
+    fn ok(&self, args: &[&str]) -> Output {
+        let out = self.run(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "starsph {args:?} failed:\n{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        out
+    }
+
+    /// Runs `setup star ARGS -o OUT` for a new .sph and a new text output; both must fail with exit
+    /// code `code`, stderr naming every needle, and neither output may appear.
+    fn fails(&self, args: &[&str], code: i32, needles: &[&str]) {
+        for out_name in ["new.sph", "new.txt"] {
+            let mut a = vec!["setup", "star"];
+            a.extend_from_slice(args);
+            a.extend_from_slice(&["-o", out_name]);
+            let out = self.run(&a);
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(code), "starsph {a:?}:\n{stderr}");
+            assert!(!stderr.contains("panicked"), "{stderr}");
+            for n in needles {
+                assert!(stderr.contains(n), "starsph {a:?}: stderr lacks {n:?}:\n{stderr}");
+            }
+            assert!(!self.join(out_name).exists(), "starsph {a:?} failed but wrote {out_name}");
+        }
+        let leftovers: Vec<String> = fs::read_dir(&self.0).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.contains(".tmp-")).collect();
+        assert!(leftovers.is_empty(), "{leftovers:?}");
+    }
+}
+
+impl Drop for Dir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn mesa_fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../starsph/tests/data/polytrope_n3.data")
+}
+
+#[test]
+fn polytrope_to_sph_snapshot() {
+    let d = Dir::new("poly-sph");
+    let out = d.ok(&["setup", "star", "--polytrope", "1.5", "-N", "3000", "--mass", "2", "--radius", "0.5", "--nn", "40", "-o", "star.sph"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("particles (asked 3000)") && stderr.contains("wrote star.sph"), "{stderr}");
+    let snap = sph::read(&d.join("star.sph")).unwrap();
+    let p = &snap.particles;
+    assert!(p.len().abs_diff(3000) < 30, "N = {}", p.len());
+    assert_eq!(snap.header.nnopt, 40);
+    assert!((p.mass.iter().sum::<f64>() - 2.0).abs() < 1e-12);
+    assert!(p.mass.iter().all(|&m| m == p.mass[0]), "stretch mode: equal masses");
+    assert!(p.smoothing_length.iter().all(|&h| h > 0.0) && p.density.iter().all(|&r| r > 0.0));
+    assert!(p.internal_energy.iter().all(|&u| u > 0.0) && p.star.iter().all(|&s| s == 1));
+    let r_max = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).fold(0.0, f64::max);
+    assert!(r_max < 0.5 && r_max > 0.4, "r_max = {r_max}");
+}
+
+#[test]
+fn equal_spacing_to_text_and_quiet() {
+    let d = Dir::new("poly-text");
+    let out = d.ok(&["-q", "setup", "star", "--polytrope", "3", "-N", "2000", "--mode", "equal-spacing", "--gamma", "1.4", "-o", "star.txt"]);
+    assert!(out.stderr.is_empty() && out.stdout.is_empty(), "-q printed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = fs::read_to_string(d.join("star.txt")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("# x y z m h rho u"));
+    let masses: Vec<f64> = lines.map(|l| l.split_whitespace().nth(3).unwrap().parse().unwrap()).collect();
+    assert!((masses.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    let (min, max) = masses.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+    assert!(max / min > 100.0, "masses ∝ ρ: {min} .. {max}");
+}
+
+#[test]
+fn mesa_and_table_profiles() {
+    let d = Dir::new("files");
+    let mesa = mesa_fixture();
+    let out = d.ok(&["setup", "star", "--mesa", mesa.to_str().unwrap(), "-N", "2000", "--mass", "1.5", "-v", "-o", "mesa.sph"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("MESA profile"));
+    let p = sph::read(&d.join("mesa.sph")).unwrap().particles;
+    assert!((p.mass.iter().sum::<f64>() - 1.5).abs() < 1e-12);
+
+    // r rho P of a uniform-ish star, no mass column (integrated).
+    let mut table = String::from("# r rho P\n");
+    for k in 0..=50 {
+        let r = k as f64 / 50.0;
+        table.push_str(&format!("{r} {} {}\n", 1.0 - 0.5 * r * r, 0.1 * (1.0 - r * r)));
+    }
+    fs::write(d.join("profile.txt"), table).unwrap();
+    d.ok(&["setup", "star", "--table", "profile.txt", "-N", "1500", "-o", "table.sph"]);
+    let p = sph::read(&d.join("table.sph")).unwrap().particles;
+    let mass = 4.0 * std::f64::consts::PI * (1.0 / 3.0 - 0.5 / 5.0);
+    assert!((p.mass.iter().sum::<f64>() / mass - 1.0).abs() < 1e-3, "{}", p.mass.iter().sum::<f64>());
+}
+
+#[test]
+fn bad_requests_fail_without_output() {
+    let d = Dir::new("bad");
+    d.fails(&["--polytrope", "5"], 1, &["profile.n", "0 < n < 5"]);
+    d.fails(&["--polytrope", "7.5"], 1, &["profile.n"]);
+    d.fails(&["--polytrope", "1", "--gamma", "1"], 1, &["gamma"]);
+    d.fails(&["--polytrope", "1", "--mass", "-1"], 1, &["mass"]);
+    d.fails(&["--polytrope", "1", "-N", "0"], 1, &["particles"]);
+    d.fails(&["--polytrope", "1", "-N", "100", "--nn", "200"], 1, &["neighbours"]);
+    fs::write(d.join("bad.txt"), "# r rho P\n0 1 1\n0.5 -0.5 0.5\n1 0 0\n").unwrap();
+    d.fails(&["--table", "bad.txt"], 1, &["bad.txt", "line 3", "rho"]);
+    fs::write(d.join("cut.data"), fs::read_to_string(mesa_fixture()).unwrap().lines().take(5).collect::<Vec<_>>().join("\n")).unwrap();
+    d.fails(&["--mesa", "cut.data"], 1, &["cut.data", "cut short"]);
+    d.fails(&["--table", "missing.txt"], 1, &["missing.txt"]);
+    // clap: no profile, or two of them.
+    d.fails(&[], 2, &["--polytrope"]);
+    d.fails(&["--polytrope", "1", "--table", "x.txt"], 2, &["cannot be used with"]);
+    d.fails(&["--polytrope", "1", "--mode", "grid"], 2, &["stretch"]);
+}
+
+#[test]
+fn help_lists_the_options() {
+    let d = Dir::new("help");
+    let out = d.ok(&["setup", "star", "--help"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    for opt in ["--polytrope", "--table", "--mesa", "--mass", "--radius", "--particles", "--mode", "--gamma", "--nn", "--output"] {
+        assert!(text.contains(opt), "--help lacks {opt}:\n{text}");
+    }
+}
