@@ -160,7 +160,7 @@ fn mesa_bad_inputs_name_file_and_line() {
     assert_parse_error(read_mesa(&p), &p, 206, "cut short");
     let p = dir.write("cut_header.data", &(lines[..5].join("\n") + "\n"));
     assert_parse_error(read_mesa(&p), &p, 6, "cut short");
-    let p = dir.write("header_mismatch.data", &with_line(3, &|l: &str| l.rsplitn(2, ' ').nth(1).unwrap_or("").to_string()));
+    let p = dir.write("header_mismatch.data", &with_line(3, &|l: &str| l.rsplit_once(' ').map_or("", |(a, _)| a).to_string()));
     assert_parse_error(read_mesa(&p), &p, 3, "header values");
     let p = dir.write("empty.data", "");
     assert!(matches!(read_mesa(&p), Err(Error::File { .. })));

@@ -318,7 +318,7 @@ pub fn check_star(p: &Particles, mass: f64, radius: f64, outer_tolerance: f64) -
         }
     }
     let total: f64 = p.mass.iter().sum();
-    if !((total - mass).abs() <= 1e-9 * mass.abs()) {
+    if !total.is_finite() || (total - mass).abs() > 1e-9 * mass.abs() {
         return Err(Error::SetupCheck { check: "mass", message: format!("the particles hold {total}, the star should hold {mass}") });
     }
     let r_max = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).fold(0.0, f64::max);

@@ -30,7 +30,7 @@ pub const PRESSURE_CGS: f64 =
 pub const SPECIFIC_ENERGY_CGS: f64 = G_CGS * SOLAR_MASS_G / SOLAR_RADIUS_CM;
 
 /// The code unit of time, √(R☉³/(G M☉)), in s (≈ 1594).
-pub const TIME_S: f64 = 1593.613_83;
+pub const TIME_S: f64 = 1_593.613_83;
 
 #[cfg(test)]
 mod tests {
