@@ -28,6 +28,9 @@ pub const STEP: f64 = 2e-4;
 /// Where the series start hands over to the integration.
 const XI_START: f64 = 1e-2;
 
+/// Points tabulated from the series on [0, ξ₀).
+const SERIES_POINTS: usize = 8;
+
 /// ξ beyond which the integration gives up (n so close to 5 that the star is practically infinite).
 const XI_MAX: f64 = 1e8;
 
@@ -74,9 +77,18 @@ impl LaneEmden {
         let x0 = XI_START;
         let series_theta = 1.0 - x0 * x0 / 6.0 + n * x0.powi(4) / 120.0 - n * (8.0 * n - 5.0) * x0.powi(6) / 15120.0;
         let series_dtheta = -x0 / 3.0 + n * x0.powi(3) / 30.0 - 6.0 * n * (8.0 * n - 5.0) * x0.powi(5) / 15120.0;
-        let mut xi = vec![0.0, x0];
-        let mut theta = vec![1.0, series_theta];
-        let mut dtheta = vec![0.0, series_dtheta];
+        // Table the series itself on [0, ξ₀] too, so that linear interpolation there is as fine as
+        // beyond (ξ₀/8 apart: error ≈ (ξ₀/8)²/24 of θ).
+        let (mut xi, mut theta, mut dtheta) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..SERIES_POINTS {
+            let x = x0 * k as f64 / SERIES_POINTS as f64;
+            xi.push(x);
+            theta.push(1.0 - x * x / 6.0 + n * x.powi(4) / 120.0 - n * (8.0 * n - 5.0) * x.powi(6) / 15120.0);
+            dtheta.push(-x / 3.0 + n * x.powi(3) / 30.0 - 6.0 * n * (8.0 * n - 5.0) * x.powi(5) / 15120.0);
+        }
+        xi.push(x0);
+        theta.push(series_theta);
+        dtheta.push(series_dtheta);
         let (mut x, mut t, mut dt) = (x0, series_theta, series_dtheta);
         loop {
             let h = STEP * (1.0 + x);

@@ -13,7 +13,8 @@
 //! linear in r between rows (the integral of 4πr²ρ is then exact per interval).
 //!
 //! ## Interpolation
-//! ρ, P and m are linear in r between rows; r(m) is the inverse of the piecewise-linear m(r).
+//! ρ and P are linear in r between rows, m is linear in r³ (exact where ρ is uniform, so m ∝ r³
+//! near the centre comes out right); r(m) is its exact inverse.
 //! Beyond the surface ρ = P = 0 and m = M; below r = 0 the centre values. The entropy function
 //! A = P/ρ^γ (Kippenhahn et al. 2012, eq. 19.1: P = A ρ^γ along an adiabat) is evaluated at the
 //! rows and interpolated in ln A (so a polytrope with γ = 1 + 1/n gives A = K exactly); a row with
@@ -286,9 +287,20 @@ impl StellarProfile {
         lerp(&self.radius, &self.pressure, r)
     }
 
-    /// m(r), the mass inside r, linear between rows; M beyond R, 0 at and below the centre.
+    /// m(r), the mass inside r, linear in r³ between rows (exact for uniform density, so accurate
+    /// near the centre where m ∝ r³); M beyond R, 0 at and below the centre.
     pub fn enclosed_mass(&self, r: f64) -> f64 {
-        lerp(&self.radius, &self.mass, r)
+        let n = self.radius.len();
+        if n < 2 || r <= 0.0 {
+            return 0.0;
+        }
+        if r >= self.radius() {
+            return self.total_mass();
+        }
+        let i = interval(&self.radius, r);
+        let (a3, b3) = (self.radius[i].powi(3), self.radius[i + 1].powi(3));
+        let t = (r.powi(3) - a3) / (b3 - a3);
+        self.mass[i] + t * (self.mass[i + 1] - self.mass[i])
     }
 
     /// r(m), the inverse of [`enclosed_mass`](Self::enclosed_mass): the smallest radius holding
@@ -307,7 +319,8 @@ impl StellarProfile {
         let k = self.mass.partition_point(|&v| v <= m).clamp(1, n - 1);
         let (m0, m1) = (self.mass[k - 1], self.mass[k]);
         let t = if m1 > m0 { (m - m0) / (m1 - m0) } else { 0.0 };
-        self.radius[k - 1] + t * (self.radius[k] - self.radius[k - 1])
+        let (a3, b3) = (self.radius[k - 1].powi(3), self.radius[k].powi(3));
+        (a3 + t * (b3 - a3)).cbrt()
     }
 
     /// The entropy function A(r) = P/ρ^γ, interpolated in ln A between rows (see the module docs).
@@ -387,15 +400,18 @@ mod tests {
         let k = p.polytropic_constant().unwrap();
         assert!((k - 2.0 / PI).abs() < 1e-10, "K = {k}");
         assert!((p.density(0.0) - PI / 4.0).abs() < 1e-12);
-        for i in 1..100 {
-            let r = i as f64 / 100.0;
+        for i in 1..1000 {
+            let r = i as f64 / 1000.0;
             let exact = PI / 4.0 * (PI * r).sin() / (PI * r);
-            assert!((p.density(r) - exact).abs() < 1e-7, "r = {r}: {} vs {exact}", p.density(r));
+            assert!((p.density(r) - exact).abs() < 1e-7 * p.density(0.0), "r = {r}: {} vs {exact}", p.density(r));
             assert!((p.pressure(r) - k * exact * exact).abs() < 1e-7, "r = {r}");
             // m(r) = (sin πr − πr cos πr)/π for this star.
             let m = ((PI * r).sin() - PI * r * (PI * r).cos()) / PI;
             assert!((p.enclosed_mass(r) - m).abs() < 1e-7, "r = {r}: {} vs {m}", p.enclosed_mass(r));
-            assert!((p.radius_of_mass(m) - r).abs() < 1e-6, "r(m) at r = {r}");
+            // r(m) is ill-conditioned where ρ → 0 (δr = δm / 4πr²ρ); near the centre it is exact to
+            // the table's accuracy thanks to the r³ interpolation.
+            let tolerance = if r < 0.1 { 1e-6 * r } else { 1e-5 };
+            assert!((p.radius_of_mass(m) - r).abs() < tolerance, "r(m) at r = {r}: {}", p.radius_of_mass(m));
             // A = P/ρ² = K for γ = 2 = 1 + 1/n.
             assert!((p.entropy(r, 2.0) / k - 1.0).abs() < 1e-12, "A({r}) = {}", p.entropy(r, 2.0));
         }
