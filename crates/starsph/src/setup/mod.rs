@@ -11,6 +11,7 @@
 //! | [`collapse::evrard_sphere`] | the Evrard collapse: a cold sphere at rest with ρ ∝ 1/r |
 //! | [`lattice::lattice_sphere`] | the sites of a lattice inside a sphere about the origin |
 //! | [`spherical::uniform_sphere`] / [`spherical::polytrope_n1`] | random spheres with analytic potentials (uniform; n = 1 polytrope) |
+//! | [`star`] | stars: Lane–Emden polytropes, text and MESA profiles, hcp placement (stretch or equal spacing), the pre-run check |
 //!
 //! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
@@ -31,6 +32,7 @@ pub mod implosion;
 pub mod lattice;
 pub mod random;
 pub mod spherical;
+pub mod star;
 pub mod tube;
 pub mod vortex;
 
