@@ -5,6 +5,7 @@
 
 use crate::exact::{Primitive, RiemannProblem};
 use crate::params::{EosSection, InitialSection, RunParameters};
+use crate::math::Vec3;
 use crate::particles::Particles;
 
 /// One bin of a profile (x, or r with the radial velocity, for [`profile_r`]).
@@ -182,8 +183,9 @@ pub struct BoundMasses {
 /// star k; then, for its mass M_k, centre X_k and velocity V_k, a particle belongs to the remnant
 /// with the lowest ½|v − V_k|² + u − G M_k/|x − X_k|, if that is negative, else to no remnant (it
 /// is then bound to the pair but counted with the remnant of its own star); repeated until no
-/// particle changes hands (at most 50 rounds). When the stars have merged every bound particle
-/// ends in one remnant.
+/// particle changes hands (at most 50 rounds). Two remnants whose centres of mass are closer than
+/// the larger of their half-mass radii have merged: they count as one (under one of the ids; the
+/// other remnant then holds 0).
 pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
     let n = p.len();
     let mut out = BoundMasses::default();
@@ -205,7 +207,7 @@ pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
         0.5 * ((v[0] - w[0]).powi(2) + (v[1] - w[1]).powi(2) + (v[2] - w[2]).powi(2)) + p.internal_energy[i]
     };
     let bound: Vec<bool> = (0..n).map(|i| !(energy(i, &v_cm) + p.potential[i] > 0.0)).collect();
-    out.ejected = (0..n).filter(|&i| !bound[i]).map(|i| p.mass[i]).sum();
+    out.ejected = (0..n).filter(|&i| !bound[i]).map(|i| p.mass[i]).fold(0.0, |a, m| a + m);
     // Remnant index of each bound particle (usize::MAX: ejected).
     let mut owner: Vec<usize> = (0..n).map(|i| if bound[i] { ids.binary_search(&p.star[i]).unwrap_or(0) } else { usize::MAX }).collect();
     for _ in 0..50 {
@@ -252,6 +254,45 @@ pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
         }
         if !changed {
             break;
+        }
+    }
+    // Merged remnants: two whose centres are closer than the larger of their half-mass radii are
+    // one object (their cores have coalesced); the pair's mass goes to the first of the two.
+    loop {
+        let own = &owner;
+        let members = |k: usize| (0..n).filter(move |&i| own[i] == k);
+        let stats: Vec<(f64, Vec3, f64)> = (0..ids.len())
+            .map(|k| {
+                let m: f64 = members(k).map(|i| p.mass[i]).fold(0.0, |a, b| a + b);
+                if m <= 0.0 {
+                    return (0.0, [0.0; 3], 0.0);
+                }
+                let mut c = [0.0; 3];
+                for i in members(k) {
+                    for a in 0..3 {
+                        c[a] += p.mass[i] * p.position[i][a] / m;
+                    }
+                }
+                let mut d: Vec<f64> = members(k).map(|i| ((p.position[i][0] - c[0]).powi(2) + (p.position[i][1] - c[1]).powi(2) + (p.position[i][2] - c[2]).powi(2)).sqrt()).collect();
+                d.sort_by(f64::total_cmp);
+                (m, c, d[d.len() / 2])
+            })
+            .collect();
+        let mut merge = None;
+        'pairs: for k in 0..ids.len() {
+            for l in k + 1..ids.len() {
+                let ((mk, ck, rk), (ml, cl, rl)) = (stats[k], stats[l]);
+                if mk > 0.0 && ml > 0.0 && ((ck[0] - cl[0]).powi(2) + (ck[1] - cl[1]).powi(2) + (ck[2] - cl[2]).powi(2)).sqrt() < rk.max(rl) {
+                    merge = Some((k, l));
+                    break 'pairs;
+                }
+            }
+        }
+        let Some((k, l)) = merge else { break };
+        for o in owner.iter_mut() {
+            if *o == l {
+                *o = k;
+            }
         }
     }
     out.remnants = ids.iter().map(|&id| (id, 0.0)).collect();
@@ -319,6 +360,13 @@ mod tests {
         assert!((b.remnants[0].1 - 1.0).abs() < 1e-12 && (b.remnants[1].1 - 1.0).abs() < 1e-12, "{b:?}");
         let total: f64 = b.remnants.iter().map(|r| r.1).sum::<f64>() + b.ejected;
         assert!((total - p.mass.iter().sum::<f64>()).abs() < 1e-12);
+        // Move star 2 onto star 1: one merged remnant under id 1.
+        for i in 10..20 {
+            p.position[i][0] -= 1.0;
+        }
+        let b = bound_masses(&p, 1.0);
+        let (big, small) = if b.remnants[0].1 > b.remnants[1].1 { (b.remnants[0].1, b.remnants[1].1) } else { (b.remnants[1].1, b.remnants[0].1) };
+        assert!((big - 2.0).abs() < 1e-12 && small == 0.0, "{b:?}");
     }
 
     #[test]

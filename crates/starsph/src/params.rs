@@ -338,6 +338,42 @@ pub enum InitialSection {
         #[serde(default = "gresho_background_pressure")]
         background_pressure: f64,
     },
+    /// One star from a profile (polytrope, text table or MESA file), centred at the origin and at
+    /// rest, see [`crate::setup::star::StarSpec`] for the keys; open boundaries, ideal gas (its γ
+    /// is the star's `gamma`). With `[relaxation]` the run is StarSmasher's relaxation.
+    Star(crate::setup::star::StarSpec),
+    /// Two stars on a Keplerian orbit ([`crate::setup::collision`]), each relaxed first for
+    /// `relax_time` dynamical times t_dyn = √(R³/GM) with the drag of `[relaxation]`
+    /// (`damping_time` in units of t_dyn here); open boundaries, ideal gas, `[gravity]` needed.
+    /// Parabolic unless `vinf` (hyperbolic) or `eccentricity` is given; `circular = true` puts
+    /// them on a circular orbit of radius `separation`.
+    Collision {
+        /// The first star (and the second, unless `star2` is given).
+        star: crate::setup::star::StarSpec,
+        /// The second star.
+        #[serde(default)]
+        star2: Option<crate::setup::star::StarSpec>,
+        /// Dynamical times of relaxation for each star before they are placed (0: none).
+        #[serde(default)]
+        relax_time: f64,
+        /// Drag time of the relaxation, in t_dyn.
+        #[serde(default = "one")]
+        damping_time: f64,
+        /// Periastron separation r_p (ignored when circular).
+        #[serde(default)]
+        periastron: f64,
+        /// Separation D at the start.
+        separation: f64,
+        /// Speed at infinity (hyperbolic orbit).
+        #[serde(default)]
+        vinf: Option<f64>,
+        /// Eccentricity.
+        #[serde(default)]
+        eccentricity: Option<f64>,
+        /// A circular binary.
+        #[serde(default)]
+        circular: bool,
+    },
     /// The Evrard (1988) collapse: a cold sphere at rest with ρ ∝ 1/r, see
     /// [`crate::setup::collapse`]; open boundaries, ideal gas, `[gravity]` needed. Defaults:
     /// M = R = 1, u = 0.05, fcc.
@@ -484,6 +520,47 @@ impl RunParameters {
             positive_above("relaxation.damping_time", r.damping_time, 0.0)?;
             if !matches!(self.eos, EosSection::Ideal { .. }) {
                 return Err(bad("eos.kind", "relaxation holds u on each particle's entropy, which needs kind = \"ideal\"".into()));
+            }
+        }
+        if let InitialSection::Star(spec) = &self.initial {
+            spec.validate("initial")?;
+            if !matches!(self.eos, EosSection::Ideal { gamma } if gamma == spec.gamma) {
+                return Err(bad("eos.gamma", format!("a star needs kind = \"ideal\" with the star's gamma = {}", spec.gamma)));
+            }
+        }
+        if let InitialSection::Collision { star, star2, relax_time, damping_time, periastron, separation, vinf, eccentricity, circular } = &self.initial {
+            star.validate("initial.star")?;
+            if let Some(s2) = star2 {
+                s2.validate("initial.star2")?;
+                if s2.gamma != star.gamma {
+                    return Err(bad("initial.star2.gamma", "both stars need the same gamma (one EOS)".into()));
+                }
+            }
+            if !matches!(self.eos, EosSection::Ideal { gamma } if gamma == star.gamma) {
+                return Err(bad("eos.gamma", format!("a collision needs kind = \"ideal\" with the stars' gamma = {}", star.gamma)));
+            }
+            if self.gravity.is_none() {
+                return Err(bad("gravity", "a collision needs self-gravity: add a [gravity] section".into()));
+            }
+            if !(relax_time.is_finite() && *relax_time >= 0.0) {
+                return Err(bad("initial.relax_time", format!("must be a finite number ≥ 0, got {relax_time}")));
+            }
+            positive_above("initial.damping_time", *damping_time, 0.0)?;
+            positive_above("initial.separation", *separation, 0.0)?;
+            if vinf.is_some() && eccentricity.is_some() {
+                return Err(bad("initial.vinf", "give vinf or eccentricity, not both".into()));
+            }
+            if *circular {
+                if vinf.is_some() || eccentricity.is_some() {
+                    return Err(bad("initial.circular", "a circular orbit takes neither vinf nor eccentricity".into()));
+                }
+            } else {
+                positive_above("initial.periastron", *periastron, 0.0)?;
+                if let Some(v) = vinf {
+                    if !(v.is_finite() && *v >= 0.0) {
+                        return Err(bad("initial.vinf", format!("must be a finite number ≥ 0, got {v}")));
+                    }
+                }
             }
         }
         if let InitialSection::Evrard { lattice, resolution, mass, radius, internal_energy } = &self.initial {

@@ -539,6 +539,33 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
             let vortex = Vortex { density: *density, background_pressure: *background_pressure };
             gresho_vortex(kind, *resolution, crate::math::Aabb { lo, hi }, &vortex, gamma)
         }
+        InitialSection::Star(spec) => {
+            let mut star = build_star(spec, base, "initial", params.sph.neighbours)?;
+            star.star.fill(spec.star_id);
+            Ok(star)
+        }
+        InitialSection::Collision { star, star2, relax_time, damping_time, periastron, separation, vinf, eccentricity, circular } => {
+            use crate::setup::collision::{two_stars, Orbit};
+            let g = params.gravity.as_ref().map_or(1.0, |g| g.constant);
+            let first = relaxed_star(params, star, base, "initial.star", *relax_time, *damping_time)?;
+            let second = match star2 {
+                Some(s2) => relaxed_star(params, s2, base, "initial.star2", *relax_time, *damping_time)?,
+                None => first.clone(),
+            };
+            let total = first.mass.iter().sum::<f64>() + second.mass.iter().sum::<f64>();
+            let orbit = if *circular {
+                Orbit::circular(*separation, g)
+            } else {
+                match (vinf, eccentricity) {
+                    (_, Some(e)) => Orbit { periastron: *periastron, eccentricity: *e, separation: *separation, gravitational_constant: g },
+                    (v, None) => Orbit::from_speed_at_infinity(*periastron, v.unwrap_or(0.0), *separation, total, g),
+                }
+            };
+            two_stars(&first, &second, &orbit).map_err(|e| match e {
+                Error::InvalidParameter { name, message } if !name.contains('.') => Error::InvalidParameter { name: format!("initial.{name}"), message },
+                e => e,
+            })
+        }
         InitialSection::Evrard { lattice, resolution, mass, radius, internal_energy } => {
             let kind: crate::setup::lattice::LatticeKind =
                 lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
@@ -561,6 +588,55 @@ fn boundary_corners(params: &RunParameters, what: &str) -> Result<(Vec3, Vec3)> 
         (Some(lo), Some(hi)) => Ok((lo, hi)),
         _ => Err(Error::InvalidParameter { name: "boundary".into(), message: format!("{what} needs boundary.lo and boundary.hi") }),
     }
+}
+
+/// A star of `spec` (keys named `prefix.key`) whose particles carry the profile's entropy: ρ_i the
+/// profile's ρ(r_i) and u_i = A(r_i) ρ_i^{γ−1}/(γ − 1) with A = P/ρ^γ interpolated in ln A, so that
+/// a relaxation holds each particle on A(r_i) (see [`Simulation::new`]). (P/ρ of the linearly
+/// interpolated P and ρ would make A diverge at the surface, where both go to 0.)
+fn build_star(spec: &crate::setup::star::StarSpec, base: &std::path::Path, prefix: &str, neighbours: usize) -> Result<Particles> {
+    let star = spec.build(base, prefix)?;
+    let mut p = star.placed.particles;
+    check_neighbour_number(neighbours, p.len())?;
+    let gamma = spec.gamma;
+    for i in 0..p.len() {
+        let x = p.position[i];
+        let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+        let rho = star.profile.density(r);
+        if rho > 0.0 {
+            p.density[i] = rho;
+            p.internal_energy[i] = star.profile.entropy(r, gamma) * rho.powf(gamma - 1.0) / (gamma - 1.0);
+        }
+    }
+    Ok(p)
+}
+
+/// A star of `spec` relaxed for `relax_time` dynamical times √(R³/GM) by the drag of
+/// [`Simulation`] with t_relax = `damping_time` t_dyn and the physics of `params`, then put at rest
+/// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1).
+fn relaxed_star(params: &RunParameters, spec: &crate::setup::star::StarSpec, base: &std::path::Path, prefix: &str, relax_time: f64, damping_time: f64) -> Result<Particles> {
+    let p = build_star(spec, base, prefix, params.sph.neighbours)?;
+    if relax_time <= 0.0 {
+        return Ok(p);
+    }
+    let g = params.gravity.as_ref().map_or(1.0, |g| g.constant);
+    let mass: f64 = p.mass.iter().sum();
+    let radius = p.position.iter().map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()).fold(0.0, f64::max);
+    let t_dyn = (radius.powi(3) / (g * mass)).sqrt();
+    let mut physics = Physics::from_params(params)?;
+    physics.relaxation = Some((damping_time * t_dyn, spec.gamma));
+    let mut sim = Simulation::new(physics, p)?;
+    let end = relax_time * t_dyn;
+    while sim.time < end * (1.0 - 1e-12) {
+        if sim.step >= params.run.max_steps {
+            return Err(Error::InvalidParameter { name: "run.max_steps".into(), message: format!("relaxation of {prefix}: {} steps and t = {} < {end}", sim.step, sim.time) });
+        }
+        let dt = sim.allowed_dt().min(end - sim.time);
+        sim.advance(dt)?;
+    }
+    let mut p = sim.particles;
+    p.velocity.fill([0.0; 3]);
+    Ok(p)
 }
 
 /// γ of the ideal-gas EOS, which the generator `what` needs.
