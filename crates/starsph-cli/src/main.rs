@@ -435,7 +435,7 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
         summary.last.momentum[0],
         summary.last.momentum[1],
         summary.last.momentum[2],
-        if summary.floored > 0 { format!(", u floored to 0 {} times", summary.floored) } else { String::new() }
+        if summary.floored > 0 { format!(", u floored to 0 {} times (creating energy {:.3e})", summary.floored, summary.floor_energy) } else { String::new() }
     ));
     Ok(())
 }

@@ -22,6 +22,40 @@ pub(crate) enum SetupCommand {
     /// sampled by SPH particles on an hcp lattice, u = P/((γ − 1)ρ), at rest, centred on the
     /// origin, with h and ρ for N_N neighbours. Units: G = 1 (M☉ and R☉ for MESA models).
     Star(StarArgs),
+    /// Two stars (snapshots or text tables, e.g. relaxed stars) on a Keplerian orbit in their
+    /// centre-of-mass frame: parabolic by default, hyperbolic with --vinf, any conic with
+    /// --eccentricity, or a circular binary with --circular; the orbit lies in the x–y plane.
+    Collision(CollisionArgs),
+}
+
+#[derive(Args)]
+#[command(group(ArgGroup::new("orbit").args(["vinf", "eccentricity", "circular"])))]
+pub(crate) struct CollisionArgs {
+    /// The first star.
+    star1: PathBuf,
+    /// The second star.
+    star2: PathBuf,
+    /// Periastron separation r_p (required unless --circular).
+    #[arg(long, value_name = "RP", required_unless_present = "circular")]
+    periastron: Option<f64>,
+    /// Relative speed at infinity (a hyperbolic orbit, e = 1 + r_p v∞²/(GM)).
+    #[arg(long, value_name = "V")]
+    vinf: Option<f64>,
+    /// Eccentricity of the orbit (1: parabolic).
+    #[arg(long, value_name = "E")]
+    eccentricity: Option<f64>,
+    /// A circular binary of radius --separation.
+    #[arg(long, requires = "separation")]
+    circular: bool,
+    /// Separation D at the start (default 1.5 (R₁ + R₂), the stars' outermost particles).
+    #[arg(long, value_name = "D")]
+    separation: Option<f64>,
+    /// The gravitational constant.
+    #[arg(short = 'G', long, default_value_t = 1.0)]
+    gravitational_constant: f64,
+    /// Output: `.sph` (StarSmasher snapshot) or a text table `# x y z m h rho u vx vy vz`.
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(Args)]
@@ -72,7 +106,54 @@ fn parse_mode(s: &str) -> Result<PlacementMode, String> {
 pub(crate) fn run(command: SetupCommand, rep: &Reporter) -> Result<()> {
     match command {
         SetupCommand::Star(a) => cmd_star(a, rep),
+        SetupCommand::Collision(a) => cmd_collision(a, rep),
     }
+}
+
+fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
+    use starsph::setup::collision::{two_stars, Orbit};
+    let read = |path: &Path| -> Result<starsph::Particles> {
+        let input = starsph::io::read_input(path).with_context(|| format!("cannot read the star {}", path.display()))?;
+        input.particles.validate(false).with_context(|| format!("star {}", path.display()))?;
+        Ok(input.particles)
+    };
+    let (s1, s2) = (read(&a.star1)?, read(&a.star2)?);
+    let extent = |p: &starsph::Particles| {
+        let m: f64 = p.mass.iter().sum();
+        let c: [f64; 3] = std::array::from_fn(|k| p.mass.iter().zip(&p.position).map(|(mi, x)| mi * x[k]).sum::<f64>() / m);
+        (m, p.position.iter().map(|x| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()).fold(0.0, f64::max))
+    };
+    let ((m1, r1), (m2, r2)) = (extent(&s1), extent(&s2));
+    let g = a.gravitational_constant;
+    let separation = a.separation.unwrap_or(1.5 * (r1 + r2));
+    let orbit = if a.circular {
+        Orbit::circular(separation, g)
+    } else {
+        let rp = a.periastron.context("--periastron is needed unless --circular")?;
+        match (a.vinf, a.eccentricity) {
+            (_, Some(e)) => Orbit { periastron: rp, eccentricity: e, separation, gravitational_constant: g },
+            (v, None) => Orbit::from_speed_at_infinity(rp, v.unwrap_or(0.0), separation, m1 + m2, g),
+        }
+    };
+    let particles = two_stars(&s1, &s2, &orbit).map_err(|e| match e {
+        starsph::Error::InvalidParameter { name, message } => anyhow::anyhow!("--{name}: {message}"),
+        e => anyhow::Error::new(e),
+    })?;
+    rep.info(format!(
+        "collision: M₁ = {m1}, R₁ = {r1:.4}, M₂ = {m2}, R₂ = {r2:.4}; r_p = {}, e = {}, start separation {separation} ({} particles)",
+        orbit.periastron,
+        orbit.eccentricity,
+        particles.len()
+    ));
+    match Format::from_path(&a.output) {
+        Format::Sph => sph::write(&a.output, &SphSnapshot { header: SphHeader::default(), particles, cooling: None })?,
+        Format::Text => {
+            use text::Column::{Rho, Vx, Vy, Vz, H, M, U, X, Y, Z};
+            text::write_columns(&a.output, &particles, &[X, Y, Z, M, H, Rho, U, Vx, Vy, Vz])?;
+        }
+    }
+    rep.info(format!("wrote {}", a.output.display()));
+    Ok(())
 }
 
 fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {

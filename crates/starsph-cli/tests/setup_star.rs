@@ -152,3 +152,59 @@ fn help_lists_the_options() {
         assert!(text.contains(opt), "--help lacks {opt}:\n{text}");
     }
 }
+
+#[test]
+fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
+    let d = Dir::new("collision");
+    d.ok(&["setup", "star", "--polytrope", "1.5", "-N", "300", "-o", "a.sph", "-q"]);
+    d.ok(&["setup", "star", "--polytrope", "3", "--mass", "0.5", "--radius", "0.6", "-N", "200", "-o", "b.sph", "-q"]);
+    d.ok(&["setup", "collision", "a.sph", "b.sph", "--periastron", "0.4", "--separation", "4", "-o", "pair.sph", "-q"]);
+    let (a, b) = (sph::read(&d.join("a.sph")).unwrap().particles, sph::read(&d.join("b.sph")).unwrap().particles);
+    let pair = sph::read(&d.join("pair.sph")).unwrap().particles;
+    assert_eq!(pair.len(), a.len() + b.len());
+    let (m1, m2): (f64, f64) = (a.mass.iter().sum(), b.mass.iter().sum());
+    let centre = |range: std::ops::Range<usize>, m: f64| -> ([f64; 3], [f64; 3]) {
+        let mut x = [0.0; 3];
+        let mut v = [0.0; 3];
+        for i in range {
+            for k in 0..3 {
+                x[k] += pair.mass[i] * pair.position[i][k] / m;
+                v[k] += pair.mass[i] * pair.velocity[i][k] / m;
+            }
+        }
+        (x, v)
+    };
+    let (x1, v1) = centre(0..a.len(), m1);
+    let (x2, v2) = centre(a.len()..pair.len(), m2);
+    // Centre of mass at rest at the origin; separation 4; the relative orbit parabolic with
+    // periastron 0.4: E = ½v² − GM/r = 0 and L = √(2 G M r_p) (Murray & Dermott eqs. 2.26–2.27).
+    let (rx, rv): ([f64; 3], [f64; 3]) = (std::array::from_fn(|k| x2[k] - x1[k]), std::array::from_fn(|k| v2[k] - v1[k]));
+    for k in 0..3 {
+        assert!((m1 * x1[k] + m2 * x2[k]).abs() < 1e-12 && (m1 * v1[k] + m2 * v2[k]).abs() < 1e-12);
+    }
+    let r = (rx[0] * rx[0] + rx[1] * rx[1] + rx[2] * rx[2]).sqrt();
+    let v2_rel = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2];
+    let l = rx[0] * rv[1] - rx[1] * rv[0];
+    assert!((r - 4.0).abs() < 1e-12);
+    assert!((0.5 * v2_rel - (m1 + m2) / r).abs() < 1e-12);
+    assert!((l - (2.0 * (m1 + m2) * 0.4f64).sqrt()).abs() < 1e-12);
+    assert!(pair.star[..a.len()].iter().all(|&s| s == 1) && pair.star[a.len()..].iter().all(|&s| s == 2));
+
+    // Overlapping at the start (R₁ + R₂ = 1.6 > 1.2), a missing star, a NaN: exit ≠ 0, nothing written.
+    for (args, needle) in [
+        (vec!["a.sph", "b.sph", "--periastron", "0.4", "--separation", "1.2"], "--separation"),
+        (vec!["a.sph", "missing.sph", "--periastron", "0.4"], "missing.sph"),
+        (vec!["a.sph", "b.sph", "--periastron", "NaN"], "periastron"),
+        (vec!["a.sph", "b.sph", "--circular"], "--separation"),
+    ] {
+        let mut full = vec!["setup", "collision"];
+        full.extend(&args);
+        full.extend(["-o", "bad.sph"]);
+        let out = d.run(&full);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{full:?} succeeded");
+        assert!(stderr.contains(needle), "{full:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!d.join("bad.sph").exists());
+    }
+}

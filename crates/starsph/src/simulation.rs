@@ -157,6 +157,8 @@ pub struct Simulation {
     pub pressure: Vec<f64>,
     /// Times a kick would have made u negative and the floor u = 0 was applied.
     pub floored: u64,
+    /// Energy the floor has created, Σ m_i |u_i| over the floored kicks.
+    pub floor_energy: f64,
     /// Wall-clock seconds of the stages of the last rate evaluation and step.
     pub timings: StepTimings,
     /// The entropy A_i = (γ − 1) u_i / ρ_i^{γ−1} each particle is held on while relaxing (empty
@@ -208,7 +210,7 @@ impl Simulation {
         }
         check_neighbour_number(physics.neighbours, particles.len())?;
         let n = particles.len();
-        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, timings: StepTimings::default(), entropy: Vec::new(), initialised_h: false };
+        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, floor_energy: 0.0, timings: StepTimings::default(), entropy: Vec::new(), initialised_h: false };
         let given_density = sim.particles.density.clone();
         let (v, u) = (sim.particles.velocity.clone(), sim.particles.internal_energy.clone());
         if let Some((_, gamma)) = sim.physics.relaxation {
@@ -270,7 +272,7 @@ impl Simulation {
                     v_pred[i][k] = p.velocity[i][k] + p.acceleration[i][k] * half;
                 }
                 let du = p.internal_energy_rate[i] * half;
-                p.internal_energy[i] = floor_u(p.internal_energy[i] + du, &mut self.floored);
+                p.internal_energy[i] = floor_u(p.internal_energy[i] + du, p.mass[i], &mut self.floored, &mut self.floor_energy);
                 // Not f64::max, which would turn a NaN into 0 and hide it.
                 let predicted = p.internal_energy[i] + du;
                 u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
@@ -295,7 +297,7 @@ impl Simulation {
             for k in 0..3 {
                 p.velocity[i][k] += p.acceleration[i][k] * half;
             }
-            p.internal_energy[i] = floor_u(p.internal_energy[i] + p.internal_energy_rate[i] * half, &mut self.floored);
+            p.internal_energy[i] = floor_u(p.internal_energy[i] + p.internal_energy_rate[i] * half, p.mass[i], &mut self.floored, &mut self.floor_energy);
         }
         self.time += dt;
         let checked = self.check_finite();
@@ -455,9 +457,10 @@ impl Simulation {
     }
 }
 
-fn floor_u(u: f64, floored: &mut u64) -> f64 {
+fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut f64) -> f64 {
     if u < 0.0 {
         *floored += 1;
+        *created -= mass * u;
         0.0
     } else {
         u
@@ -477,6 +480,8 @@ pub struct RunSummary {
     pub last: Diagnostics,
     /// Times the u ≥ 0 floor was applied.
     pub floored: u64,
+    /// Energy the floor created (Σ m |u| of the floored kicks).
+    pub floor_energy: f64,
 }
 
 impl RunSummary {
@@ -753,5 +758,5 @@ pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::
         }
         progress(&sim);
     }
-    Ok(RunSummary { steps: sim.step, snapshots, first, last: sim.diagnostics(), floored: sim.floored })
+    Ok(RunSummary { steps: sim.step, snapshots, first, last: sim.diagnostics(), floored: sim.floored, floor_energy: sim.floor_energy })
 }

@@ -334,6 +334,12 @@ pub enum Column {
     Nn,
     /// Specific internal energy.
     U,
+    /// Velocity x.
+    Vx,
+    /// Velocity y.
+    Vy,
+    /// Velocity z.
+    Vz,
 }
 
 impl Column {
@@ -348,6 +354,9 @@ impl Column {
             Column::Rho => "rho",
             Column::Nn => "nn",
             Column::U => "u",
+            Column::Vx => "vx",
+            Column::Vy => "vy",
+            Column::Vz => "vz",
         }
     }
 }
@@ -402,6 +411,9 @@ pub fn write_columns_to<W: Write>(w: W, p: &Particles, columns: &[Column]) -> Re
                 Column::H => p.smoothing_length[i],
                 Column::Rho => p.density[i],
                 Column::U => p.internal_energy[i],
+                Column::Vx => p.velocity[i][0],
+                Column::Vy => p.velocity[i][1],
+                Column::Vz => p.velocity[i][2],
                 Column::Nn => {
                     let _ = write!(line, "{}", p.neighbour_count[i]);
                     continue;
