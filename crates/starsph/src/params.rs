@@ -757,4 +757,66 @@ internal_energy = 1.5
         let text = GOOD.replace("[run]", "[sph]\nkernel = \"gauss\"\n\n[run]");
         assert!(matches!(parse(&text), Err(Error::InvalidParameter { name, .. }) if name == "sph.kernel"));
     }
+
+    const COLLISION: &str = r#"
+[run]
+end_time = 1.0
+output_interval = 0.5
+
+[eos]
+kind = "ideal"
+gamma = 1.6666666666666667
+
+[gravity]
+solver = "tree"
+
+[initial]
+kind = "collision"
+star = { profile = { kind = "polytrope", n = 1.5 }, particles = 500 }
+periastron = 0.25
+separation = 3.0
+"#;
+
+    #[test]
+    fn gravity_relaxation_star_and_collision_sections() {
+        let p = parse(COLLISION).unwrap();
+        let g = p.gravity.as_ref().unwrap();
+        assert_eq!((g.theta, g.constant), (0.5, 1.0));
+        match &p.initial {
+            InitialSection::Collision { star, star2, relax_time, damping_time, vinf, eccentricity, circular, .. } => {
+                assert_eq!(star.particles, 500);
+                assert!(star2.is_none() && *relax_time == 0.0 && *damping_time == 1.0 && vinf.is_none() && eccentricity.is_none() && !circular);
+            }
+            other => panic!("{other:?}"),
+        }
+        let star = COLLISION.replace("kind = \"collision\"\nstar = { profile = { kind = \"polytrope\", n = 1.5 }, particles = 500 }\nperiastron = 0.25\nseparation = 3.0", "kind = \"star\"\nparticles = 500\nprofile = { kind = \"polytrope\", n = 3.0 }");
+        let star = star.replace("[initial]", "[relaxation]\ndamping_time = 0.5\n\n[initial]");
+        let p = parse(&star).unwrap();
+        assert_eq!(p.relaxation, Some(RelaxationSection { damping_time: 0.5 }));
+        assert!(matches!(p.initial, InitialSection::Star(_)));
+        for (from, to, key) in [
+            ("solver = \"tree\"", "solver = \"fmm\"", "gravity.solver"),
+            ("solver = \"tree\"", "theta = -0.1", "gravity.theta"),
+            ("solver = \"tree\"", "constant = 0.0", "gravity.constant"),
+            ("n = 1.5", "n = 5.0", "initial.star.profile.n"),
+            ("particles = 500", "particles = 0", "initial.star.particles"),
+            ("separation = 3.0", "separation = -3.0", "initial.separation"),
+            ("periastron = 0.25", "periastron = 0.25\nvinf = 0.1\neccentricity = 1.2", "initial.vinf"),
+            ("gamma = 1.6666666666666667", "gamma = 1.4", "eos.gamma"),
+        ] {
+            let text = COLLISION.replace(from, to);
+            match parse(&text) {
+                Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key, "{to}"),
+                other => panic!("{to}: {other:?}"),
+            }
+        }
+        let no_gravity = COLLISION.replace("[gravity]\nsolver = \"tree\"\n", "");
+        assert!(matches!(parse(&no_gravity), Err(Error::InvalidParameter { name, .. }) if name == "gravity"));
+        let periodic = COLLISION.replace("[initial]", "[boundary]\nlo = [-5.0, -5.0, -5.0]\nhi = [5.0, 5.0, 5.0]\nperiodic = [true, false, false]\n\n[initial]");
+        assert!(matches!(parse(&periodic), Err(Error::InvalidParameter { name, .. }) if name == "gravity"));
+        let relax = COLLISION.replace("[initial]", "[relaxation]\ndamping_time = 0.0\n\n[initial]");
+        assert!(matches!(parse(&relax), Err(Error::InvalidParameter { name, .. }) if name == "relaxation.damping_time"));
+        let unknown = COLLISION.replace("solver = \"tree\"", "solver = \"tree\"\nopening = 0.3");
+        assert!(matches!(parse(&unknown), Err(Error::Parse { .. })));
+    }
 }
