@@ -16,6 +16,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+mod bench_collision;
 mod setup_cmd;
 
 #[derive(Parser)]
@@ -177,6 +178,9 @@ enum BenchCommand {
     /// Time one full hydro step (h solve, density, EOS, velocity gradients, forces, kick and
     /// drift) on uniform random particles, best of --repeat steps, split by stage.
     Hydro(BenchHydroArgs),
+    /// Time one full step of a stellar collision (h, density, hydro forces, tree gravity, kick
+    /// and drift) on two polytropes just before contact, best of --repeat steps, split by stage.
+    Collision(bench_collision::BenchCollisionArgs),
 }
 
 #[derive(Args)]
@@ -261,6 +265,7 @@ fn main() {
         Command::Profile(a) => cmd_profile(a, &rep),
         Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, &rep),
         Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, &rep),
+        Command::Bench(BenchCommand::Collision(a)) => bench_collision::run(a, &rep),
         Command::Setup(c) => setup_cmd::run(c, &rep),
     };
     if let Err(e) = result {

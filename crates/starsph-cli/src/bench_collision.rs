@@ -1,0 +1,83 @@
+//! `starsph bench collision`: one full step of a stellar collision (hydro + self-gravity), split by
+//! stage. Two unrelaxed n = 1.5 polytropes (M = R = 1, γ = 5/3) of N/2 particles each, 2.2 apart on
+//! a parabolic orbit of periastron 0.25 (just before contact), N_N = 48, tree gravity at --theta.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use starsph::params::RunParameters;
+use starsph::simulation::{initial_particles, Physics, Simulation, StepTimings};
+use std::path::Path;
+use std::time::Instant;
+
+use crate::{BenchOptions, Reporter};
+
+#[derive(Args)]
+pub(crate) struct BenchCollisionArgs {
+    /// Total particles (half in each star).
+    #[arg(short = 'N', long, default_value_t = 100_000)]
+    particles: usize,
+    /// Opening angle of the gravity tree.
+    #[arg(long, default_value_t = 0.5)]
+    theta: f64,
+    /// Worker threads (default: all cores).
+    #[arg(short = 't', long)]
+    threads: Option<usize>,
+    #[command(flatten)]
+    bench: BenchOptions,
+}
+
+pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = a.threads {
+        builder = builder.num_threads(t);
+    }
+    let pool = builder.build().context("cannot start the thread pool")?;
+    let threads = pool.current_num_threads();
+    let per_star = (a.particles / 2).max(1);
+    let toml = format!(
+        "[run]\nend_time = 1.0\noutput_interval = 1.0\n[sph]\nneighbours = 48\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\
+         [gravity]\nsolver = \"tree\"\ntheta = {}\n[initial]\nkind = \"collision\"\nstar = {{ profile = {{ kind = \"polytrope\", n = 1.5 }}, particles = {per_star} }}\n\
+         periastron = 0.25\nseparation = 2.2\n",
+        a.theta
+    );
+    let params = RunParameters::from_toml(&toml, Path::new("bench-collision.toml"))?;
+    let particles = initial_particles(&params, Path::new("."))?;
+    let n = particles.len();
+    rep.info(format!("bench collision: {n} particles (two n = 1.5 polytropes), θ = {}, {threads} thread(s), best of {} steps", a.theta, a.bench.repeat));
+    let physics = Physics::from_params(&params)?;
+    let mut sim = pool.install(|| Simulation::new(physics, particles))?;
+    let mut best = StepTimings::default();
+    let mut best_wall = f64::INFINITY;
+    for _ in 0..a.bench.repeat.max(1) {
+        let dt = sim.allowed_dt();
+        let t0 = Instant::now();
+        pool.install(|| sim.advance(dt))?;
+        let wall = t0.elapsed().as_secs_f64();
+        if wall < best_wall {
+            best_wall = wall;
+            best = sim.timings;
+        }
+    }
+    let us_core = |s: f64| s * 1e6 * threads as f64 / n as f64;
+    println!("particles            {n}");
+    println!("threads              {threads}");
+    let stages = [
+        ("h + density", best.density),
+        ("eos", best.eos),
+        ("velocity gradients", best.gradients),
+        ("forces", best.forces),
+        ("gravity", best.gravity),
+        ("kick + drift", best.kick_drift),
+    ];
+    for (name, s) in stages {
+        println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(s));
+    }
+    println!("step                 {best_wall:.4} s  ({:.3} µs/particle/core)", us_core(best_wall));
+    if a.bench.json {
+        println!(
+            "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"gravity_seconds\":{},\"kick_drift_seconds\":{}}}",
+            a.theta, best.density, best.eos, best.gradients, best.forces, best.gravity, best.kick_drift
+        );
+    }
+    Ok(())
+}
