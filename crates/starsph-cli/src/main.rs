@@ -16,6 +16,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+mod gravity_cmd;
+
 #[derive(Parser)]
 #[command(name = "starsph", version, about = "Smoothed particle hydrodynamics for stellar collisions", propagate_version = true)]
 struct Cli {
@@ -37,6 +39,10 @@ enum Command {
     /// else a text table whose first comment line names the columns (x y z m required, h for
     /// --fixed-h). The text output is `# x y z m h rho nn`, one line per particle in input order.
     Density(DensityArgs),
+    /// Kernel-softened self-gravity of a particle set: accelerations and potentials (tree or direct
+    /// sum). Smoothing lengths come from the input, or are solved for N_N when it has none. The text
+    /// output is `# x y z m h ax ay az phi`, one line per particle in input order.
+    Gravity(gravity_cmd::GravityArgs),
     /// Generate a particle set (uniform random or a lattice) of density 1 in a box.
     Generate(GenerateArgs),
     /// Run a simulation described by a TOML parameter file (see the library's `params` module
@@ -170,6 +176,9 @@ enum BenchCommand {
     /// Time one full hydro step (h solve, density, EOS, velocity gradients, forces, kick and
     /// drift) on uniform random particles, best of --repeat steps, split by stage.
     Hydro(BenchHydroArgs),
+    /// Time the tree gravity (build + walk) on an n = 1 polytrope and measure its error against
+    /// the direct sum on a random sample of particles (best of --repeat).
+    Gravity(gravity_cmd::BenchGravityArgs),
 }
 
 #[derive(Args)]
@@ -254,6 +263,8 @@ fn main() {
         Command::Profile(a) => cmd_profile(a, &rep),
         Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, &rep),
         Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, &rep),
+        Command::Gravity(a) => gravity_cmd::cmd_gravity(a, &rep),
+        Command::Bench(BenchCommand::Gravity(a)) => gravity_cmd::cmd_bench_gravity(a, &rep),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -29,7 +29,7 @@
 //! order and each target's sums run over them in that order; a group writes only its own targets.
 //! The result is therefore bit-identical for any number of threads.
 
-use super::interact::{cells, far, near, Cells, Sources, Sums, Targets};
+use super::interact::{cells, cells_f32, far, near, near_f32, near_f32_fits, Cells, F32Scratch, Sources, Sums, Targets, F32_RANGE};
 use super::softening::Softening;
 use super::{check_constant, check_inputs, GravitySolver};
 use crate::error::{check_lengths, Error, Result};
@@ -43,7 +43,7 @@ use std::time::Instant;
 pub const DEFAULT_OPENING_ANGLE: f64 = 0.5;
 
 /// Default maximum number of particles in a leaf of the gravity tree (measured: `docs/PERFORMANCE.md`).
-pub const DEFAULT_GRAVITY_LEAF_SIZE: usize = 16;
+pub const DEFAULT_GRAVITY_LEAF_SIZE: usize = 4;
 
 /// Default maximum number of targets in a group (measured: `docs/PERFORMANCE.md`).
 pub const DEFAULT_GROUP_SIZE: usize = 64;
@@ -61,6 +61,11 @@ pub struct BarnesHut<S: Softening = M4> {
     pub leaf_size: usize,
     /// Maximum targets per group of the walk.
     pub group_size: usize,
+    /// Evaluate multipole cells and softened near pairs in f32 on scaled coordinates, with f64
+    /// sums every 64 sources (the default; ~10⁻⁷ relative rounding, far below the truncation
+    /// error at θ ≳ 0.1, and about twice as fast). Off: every interaction in f64 (with θ = 0 the
+    /// result then equals [`super::DirectSum`] to round-off).
+    pub single_precision: bool,
 }
 
 impl Default for BarnesHut<M4> {
@@ -97,6 +102,7 @@ struct Node {
     com: Vec3,
     quad: [f64; 6],
     h_max: f64,
+    h_min: f64,
     /// (l/θ + δ)², the squared distance from the centre of mass beyond which a target may use it.
     open2: f64,
 }
@@ -111,6 +117,7 @@ impl<S: Softening> BarnesHut<S> {
             opening_angle,
             leaf_size: DEFAULT_GRAVITY_LEAF_SIZE,
             group_size: DEFAULT_GROUP_SIZE,
+            single_precision: true,
         }
     }
 
@@ -153,7 +160,10 @@ impl<S: Softening> BarnesHut<S> {
         }
         let first_group = (1usize << group_depth) - 1;
         let groups = 1usize << group_depth;
-        let walk = Walk { solver: self, tree: &tree, nodes: &nodes, sources: &sources, support: self.kernel.support() };
+        let (m_min, m_max) = masses.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+        let e = tree.bounds().extent();
+        let diagonal = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
+        let walk = Walk { solver: self, tree: &tree, nodes: &nodes, sources: &sources, support: self.kernel.support(), diagonal, mass_ratio: m_max / m_min };
         let mut acc_tree = vec![[0.0; 3]; n];
         let mut pot_tree = vec![0.0; n];
         let counts = walk.groups(first_group, first_group + groups, &mut acc_tree, &mut pot_tree);
@@ -192,7 +202,9 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
         let mut mass = 0.0;
         let mut mx = [0.0; 3];
         let mut h_max = 0.0f64;
+        let mut h_min = f64::INFINITY;
         for t in s..e {
+            h_min = h_min.min(h[t]);
             mass += m[t];
             mx[0] += m[t] * x[t];
             mx[1] += m[t] * y[t];
@@ -204,7 +216,7 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
         for t in s..e {
             add_quadrupole(&mut quad, m[t], [x[t] - com[0], y[t] - com[1], z[t] - com[2]]);
         }
-        *node = Node { mass, com, quad, h_max, open2: 0.0 };
+        *node = Node { mass, com, quad, h_max, h_min, open2: 0.0 };
     });
     for depth in (0..tree.depth()).rev() {
         let start = (1usize << depth) - 1;
@@ -231,7 +243,7 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
                 }
                 add_quadrupole(&mut quad, c.mass, [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]]);
             }
-            *node = Node { mass, com, quad, h_max: a.h_max.max(b.h_max), open2: 0.0 };
+            *node = Node { mass, com, quad, h_max: a.h_max.max(b.h_max), h_min: a.h_min.min(b.h_min), open2: 0.0 };
         });
     }
     nodes.par_iter_mut().enumerate().for_each(|(k, node)| {
@@ -266,6 +278,7 @@ struct Scratch {
     far: Vec<TreeRange>,
     near: Vec<TreeRange>,
     sums: Sums,
+    f32: F32Scratch,
     id: Vec<u32>,
     counts: [u64; 3],
 }
@@ -276,6 +289,10 @@ struct Walk<'a, S: Softening> {
     nodes: &'a [Node],
     sources: &'a Sources<'a>,
     support: f64,
+    /// Diagonal of the root box (the largest distance of any pair).
+    diagonal: f64,
+    /// Largest over smallest mass.
+    mass_ratio: f64,
 }
 
 impl<S: Softening> Walk<'_, S> {
@@ -313,14 +330,21 @@ impl<S: Softening> Walk<'_, S> {
         sc.near.clear();
         sc.stack.clear();
         sc.stack.push(0);
+        let mut nearest_cell2 = f64::INFINITY;
+        let mut h_min = self.nodes[g].h_min;
         while let Some(k) = sc.stack.pop() {
             let node = &self.nodes[k];
             let soft = group_soft.max(self.support * node.h_max);
             let separated = group_box.distance2_to_box(&tree.node_bounds(k)) > soft * soft;
-            if separated && group_box.distance2_to_point(&node.com) > node.open2 {
+            let d2 = group_box.distance2_to_point(&node.com);
+            if separated && d2 > node.open2 {
                 sc.cells.push(node.com, node.mass, &node.quad);
+                nearest_cell2 = nearest_cell2.min(d2);
             } else if k >= first_leaf {
                 let range = tree.leaf_range(k - first_leaf);
+                if !separated {
+                    h_min = h_min.min(node.h_min);
+                }
                 let list = if separated { &mut sc.far } else { &mut sc.near };
                 // Adjacent leaves join into one range.
                 match list.last_mut() {
@@ -341,12 +365,29 @@ impl<S: Softening> Walk<'_, S> {
         let targets = Targets { x: &src.x[s..e], y: &src.y[s..e], z: &src.z[s..e], h_inv: &src.h_inv[s..e], id: &sc.id };
         let n = e - s;
         sc.sums.reset(n);
-        cells(&targets, &sc.cells, &mut sc.sums);
+        let single = self.solver.single_precision;
+        let centre = [0.5 * (group_box.lo[0] + group_box.hi[0]), 0.5 * (group_box.lo[1] + group_box.hi[1]), 0.5 * (group_box.lo[2] + group_box.hi[2])];
+        // Cells in f32 (see `cells_f32`) unless their distances span too many decades.
+        let scale = nearest_cell2.sqrt();
+        if single && sc.cells.len() > 0 && scale > 0.0 && self.diagonal <= F32_RANGE * scale {
+            cells_f32(&targets, &sc.cells, centre, scale, &mut sc.f32, &mut sc.sums);
+        } else {
+            cells(&targets, &sc.cells, &mut sc.sums);
+        }
         for &(a, b) in &sc.far {
             far(&targets, &src.range(a as usize, b as usize), &mut sc.sums);
         }
-        for &(a, b) in &sc.near {
-            near(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), &mut sc.sums);
+        let ge = group_box.extent();
+        let near_scale = ge[0].max(ge[1]).max(ge[2]) + group_soft;
+        let mass_scale = self.nodes[g].mass / n as f64;
+        if single && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
+            for &(a, b) in &sc.near {
+                near_f32(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), centre, near_scale, mass_scale, &mut sc.f32, &mut sc.sums);
+            }
+        } else {
+            for &(a, b) in &sc.near {
+                near(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), &mut sc.sums);
+            }
         }
         let nt = n as u64;
         sc.counts[0] += nt * sc.cells.len() as u64;

@@ -181,3 +181,180 @@ pub(crate) fn cells(t: &Targets, c: &Cells, sums: &mut Sums) {
         }
     }
 }
+
+/// Sources per chunk of [`cells_f32`]: each chunk is summed in f32, then added to the f64 sums, so
+/// that the f32 rounding of a sum grows with the chunk, not with the list (≤ 64 · 2⁻²⁴ ≈ 4·10⁻⁶
+/// relative in the worst case, ~10⁻⁷ typically).
+const F32_CHUNK: usize = 64;
+
+/// Largest ratio of the farthest to the nearest cell distance that [`cells_f32`] accepts: then
+/// (r/scale)⁻⁷ ≥ 10⁻³⁵ stays a normal f32 (≥ 1.2·10⁻³⁸).
+pub(crate) const F32_RANGE: f64 = 1e5;
+
+/// Multipole cells in single precision: the same formulas as [`cells`], on positions relative to
+/// `centre` and divided by `scale` (so that every number stays far from the f32 range limits:
+/// the caller takes `scale` ≤ the distance of every cell from every target, and uses [`cells`]
+/// instead where the farthest cell is more than [`F32_RANGE`] `scale` away), with partial sums
+/// added to the f64 sums every [`F32_CHUNK`] cells. Multipole terms are already approximations
+/// at the 10⁻⁴–10⁻³ level for θ ~ 0.5, so f32 costs no accuracy that matters, and it doubles the
+/// vector width and speeds up √ and ÷ several-fold. Deterministic like every loop here.
+#[inline(never)]
+pub(crate) fn cells_f32(t: &Targets, c: &Cells, centre: [f64; 3], scale: f64, sc: &mut F32Scratch, sums: &mut Sums) {
+    let n = t.x.len();
+    let s_inv = 1.0 / scale;
+    sc.load(t, centre, s_inv);
+    let (tx, ty, tz) = (&sc.tx[..n], &sc.ty[..n], &sc.tz[..n]);
+    let (bx, by, bz, bp) = (&mut sc.ax[..n], &mut sc.ay[..n], &mut sc.az[..n], &mut sc.pot[..n]);
+    let (ax, ay, az, pot) = (&mut sums.ax[..n], &mut sums.ay[..n], &mut sums.az[..n], &mut sums.pot[..n]);
+    // Physical a = ã m_scale / s², φ = φ̃ m_scale / s, with masses in units of the largest cell mass.
+    let m_scale = c.m.iter().fold(0.0f64, |a, &b| a.max(b));
+    if m_scale <= 0.0 {
+        return;
+    }
+    let m_inv = 1.0 / m_scale;
+    let q_scale = m_inv * s_inv * s_inv;
+    let a_back = m_scale * s_inv * s_inv;
+    let p_back = m_scale * s_inv;
+    let mut start = 0;
+    while start < c.len() {
+        let end = (start + F32_CHUNK).min(c.len());
+        bx.fill(0.0);
+        by.fill(0.0);
+        bz.fill(0.0);
+        bp.fill(0.0);
+        for j in start..end {
+            let xj = ((c.x[j] - centre[0]) * s_inv) as f32;
+            let yj = ((c.y[j] - centre[1]) * s_inv) as f32;
+            let zj = ((c.z[j] - centre[2]) * s_inv) as f32;
+            let mj = (c.m[j] * m_inv) as f32;
+            let qxx = (c.q[0][j] * q_scale) as f32;
+            let qxy = (c.q[1][j] * q_scale) as f32;
+            let qxz = (c.q[2][j] * q_scale) as f32;
+            let qyy = (c.q[3][j] * q_scale) as f32;
+            let qyz = (c.q[4][j] * q_scale) as f32;
+            let qzz = (c.q[5][j] * q_scale) as f32;
+            for i in 0..n {
+                let dx = tx[i] - xj;
+                let dy = ty[i] - yj;
+                let dz = tz[i] - zj;
+                let r2 = dx * dx + dy * dy + dz * dz;
+                let r_inv = 1.0 / r2.sqrt();
+                let r_inv2 = r_inv * r_inv;
+                let r_inv3 = r_inv * r_inv2;
+                let r_inv5 = r_inv3 * r_inv2;
+                let qx = qxx * dx + qxy * dy + qxz * dz;
+                let qy = qxy * dx + qyy * dy + qyz * dz;
+                let qz = qxz * dx + qyz * dy + qzz * dz;
+                let dqd = dx * qx + dy * qy + dz * qz;
+                let radial = mj * r_inv3 + 2.5 * dqd * r_inv5 * r_inv2;
+                bx[i] += qx * r_inv5 - radial * dx;
+                by[i] += qy * r_inv5 - radial * dy;
+                bz[i] += qz * r_inv5 - radial * dz;
+                bp[i] -= mj * r_inv + 0.5 * dqd * r_inv5;
+            }
+        }
+        for i in 0..n {
+            ax[i] += a_back * bx[i] as f64;
+            ay[i] += a_back * by[i] as f64;
+            az[i] += a_back * bz[i] as f64;
+            pot[i] += p_back * bp[i] as f64;
+        }
+        start = end;
+    }
+}
+
+/// Scratch of [`cells_f32`]: scaled target positions and chunk sums.
+#[derive(Default)]
+pub(crate) struct F32Scratch {
+    th: Vec<f32>,
+    tx: Vec<f32>,
+    ty: Vec<f32>,
+    tz: Vec<f32>,
+    ax: Vec<f32>,
+    ay: Vec<f32>,
+    az: Vec<f32>,
+    pot: Vec<f32>,
+}
+
+impl F32Scratch {
+    fn load(&mut self, t: &Targets, centre: [f64; 3], s_inv: f64) {
+        let n = t.x.len();
+        for (v, (src, c)) in [&mut self.tx, &mut self.ty, &mut self.tz].into_iter().zip([(t.x, centre[0]), (t.y, centre[1]), (t.z, centre[2])]) {
+            v.clear();
+            v.extend(src.iter().map(|&x| ((x - c) * s_inv) as f32));
+        }
+        for v in [&mut self.ax, &mut self.ay, &mut self.az, &mut self.pot] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+    }
+}
+
+/// [`near`] in single precision, on coordinates relative to `centre` divided by `scale`, masses
+/// divided by `mass_scale` (1/h times `scale`), with partial sums added to the f64 sums every
+/// [`F32_CHUNK`] sources. The caller checks that the scaled quantities stay well inside the f32
+/// range ([`near_f32_fits`]). Relative rounding ~10⁻⁷ per pair, far below the tree's truncation
+/// error; deterministic like every loop here.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn near_f32<S: Softening>(kernel: &S, t: &Targets, s: &Sources, centre: [f64; 3], scale: f64, mass_scale: f64, sc: &mut F32Scratch, sums: &mut Sums) {
+    let n = t.x.len();
+    let s_inv = 1.0 / scale;
+    sc.load(t, centre, s_inv);
+    sc.th.clear();
+    sc.th.extend(t.h_inv.iter().map(|&h| (h * scale) as f32));
+    let (tx, ty, tz, th, tid) = (&sc.tx[..n], &sc.ty[..n], &sc.tz[..n], &sc.th[..n], &t.id[..n]);
+    let (bx, by, bz, bp) = (&mut sc.ax[..n], &mut sc.ay[..n], &mut sc.az[..n], &mut sc.pot[..n]);
+    let (ax, ay, az, pot) = (&mut sums.ax[..n], &mut sums.ay[..n], &mut sums.az[..n], &mut sums.pot[..n]);
+    let m_inv = 1.0 / mass_scale;
+    let a_back = mass_scale * s_inv * s_inv;
+    let p_back = mass_scale * s_inv;
+    let mut start = 0;
+    while start < s.m.len() {
+        let end = (start + F32_CHUNK).min(s.m.len());
+        bx.fill(0.0);
+        by.fill(0.0);
+        bz.fill(0.0);
+        bp.fill(0.0);
+        for j in start..end {
+            let xj = ((s.x[j] - centre[0]) * s_inv) as f32;
+            let yj = ((s.y[j] - centre[1]) * s_inv) as f32;
+            let zj = ((s.z[j] - centre[2]) * s_inv) as f32;
+            let mj = (s.m[j] * m_inv) as f32;
+            let hj = (s.h_inv[j] * scale) as f32;
+            let id_j = s.first_id + j as u32;
+            for i in 0..n {
+                let dx = tx[i] - xj;
+                let dy = ty[i] - yj;
+                let dz = tz[i] - zj;
+                let r2 = dx * dx + dy * dy + dz * dz;
+                let r = r2.sqrt();
+                let r_inv = 1.0 / r;
+                let (k_i, p_i) = kernel.factors_f32(r, r_inv, th[i]);
+                let (k_j, p_j) = kernel.factors_f32(r, r_inv, hj);
+                let mk = mj * 0.5 * (k_i + k_j);
+                let mp = if tid[i] == id_j { 0.0 } else { mj * 0.5 * (p_i + p_j) };
+                bx[i] -= mk * dx;
+                by[i] -= mk * dy;
+                bz[i] -= mk * dz;
+                bp[i] -= mp;
+            }
+        }
+        for i in 0..n {
+            ax[i] += a_back * bx[i] as f64;
+            ay[i] += a_back * by[i] as f64;
+            az[i] += a_back * bz[i] as f64;
+            pot[i] += p_back * bp[i] as f64;
+        }
+        start = end;
+    }
+}
+
+/// Whether [`near_f32`] may run with these scales: the smallest scaled h and the largest scaled
+/// distance and mass ratio keep K ~ (h/scale)⁻³, r⁻³ and the masses normal f32 numbers with room
+/// to spare (|values| within 10^±25).
+pub(crate) fn near_f32_fits(scale: f64, h_min: f64, extent: f64, mass_ratio: f64) -> bool {
+    let h = h_min / scale;
+    let d = extent / scale;
+    h > 1e-8 && d < 1e8 && mass_ratio < 1e20 && scale.is_finite() && scale > 0.0
+}

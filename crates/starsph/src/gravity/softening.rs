@@ -49,6 +49,13 @@ pub trait Softening: Kernel {
     /// exactly Newtonian (r_inv³, r_inv) for r ≥ support · h.
     fn factors(&self, r: f64, r_inv: f64, h_inv: f64) -> (f64, f64);
 
+    /// [`factors`](Self::factors) in single precision (the tree's near field, on scaled
+    /// coordinates; see `gravity::interact::near_f32`). The default converts to f64 and back.
+    fn factors_f32(&self, r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
+        let (k, p) = self.factors(r as f64, r_inv as f64, h_inv as f64);
+        (k as f32, p as f32)
+    }
+
     /// K(r, h) = m(<r)/r³: the acceleration is −G m K (x_i − x_j).
     fn force_factor(&self, r: f64, h: f64) -> f64 {
         self.factors(r, 1.0 / r, 1.0 / h).0
@@ -82,10 +89,49 @@ impl Softening for M4 {
         // The 1/(15 q³) and 1/(15 q) terms are r_inv³/15 and r_inv/15 in physical units; they are
         // only selected where q ≥ 1, i.e. r > 0.
         let r_inv3 = r_inv * r_inv * r_inv;
-        let k_outer_poly = 8.0 / 3.0 + q * (-3.0 + q * (1.2 - q / 6.0));
-        let p_outer_poly = 1.6 + q2 * (-4.0 / 3.0 + q * (1.0 + q * (-0.3 + q / 30.0)));
-        let k_outer = k_outer_poly * h_inv3 - r_inv3 / 15.0;
-        let p_outer = p_outer_poly * h_inv - r_inv / 15.0;
+        let k_outer_poly = 8.0 / 3.0 + q * (-3.0 + q * (1.2 - q * (1.0 / 6.0)));
+        let p_outer_poly = 1.6 + q2 * (-4.0 / 3.0 + q * (1.0 + q * (-0.3 + q * (1.0 / 30.0))));
+        // Constants as reciprocals: a division by a constant is not turned into a multiplication
+        // by the compiler (it would change the rounding), and divisions are slow.
+        let k_outer = k_outer_poly * h_inv3 - r_inv3 * (1.0 / 15.0);
+        let p_outer = p_outer_poly * h_inv - r_inv * (1.0 / 15.0);
+        let k = if q < 1.0 {
+            k_inner * h_inv3
+        } else if q < 2.0 {
+            k_outer
+        } else {
+            r_inv3
+        };
+        let p = if q < 1.0 {
+            p_inner * h_inv
+        } else if q < 2.0 {
+            p_outer
+        } else {
+            r_inv
+        };
+        (k, p)
+    }
+
+    #[inline(always)]
+    fn factors_f32(&self, r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
+        M4::factors_single(r, r_inv, h_inv)
+    }
+}
+
+impl M4 {
+    /// The M4 factors in f32: the same polynomials as [`Softening::factors`].
+    #[inline(always)]
+    fn factors_single(r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
+        let q = r * h_inv;
+        let q2 = q * q;
+        let h_inv3 = h_inv * h_inv * h_inv;
+        let k_inner = 4.0 / 3.0 + q2 * (-1.2 + 0.5 * q);
+        let p_inner = 1.4 + q2 * (-2.0 / 3.0 + q2 * (0.3 - 0.1 * q));
+        let r_inv3 = r_inv * r_inv * r_inv;
+        let k_outer_poly = 8.0 / 3.0 + q * (-3.0 + q * (1.2 - q * (1.0 / 6.0)));
+        let p_outer_poly = 1.6 + q2 * (-4.0 / 3.0 + q * (1.0 + q * (-0.3 + q * (1.0 / 30.0))));
+        let k_outer = k_outer_poly * h_inv3 - r_inv3 * (1.0 / 15.0);
+        let p_outer = p_outer_poly * h_inv - r_inv * (1.0 / 15.0);
         let k = if q < 1.0 {
             k_inner * h_inv3
         } else if q < 2.0 {
@@ -123,12 +169,34 @@ impl Softening for WendlandC4 {
         let p = if inside { p_poly * h_inv } else { r_inv };
         (k, p)
     }
+
+    #[inline(always)]
+    fn factors_f32(&self, r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
+        let q = (r * h_inv).min(2.0);
+        let q2 = q * q;
+        let h_inv3 = h_inv * h_inv * h_inv;
+        let k_poly = 165.0 / 64.0
+            + q2 * (-231.0 / 64.0
+                + q2 * (2475.0 / 512.0 + q * (-1155.0 / 256.0 + q * (1925.0 / 1024.0 + q * (-99.0 / 256.0 + q * (525.0 / 16384.0))))));
+        let p_poly = 55.0 / 32.0
+            + q2 * (-165.0 / 128.0
+                + q2 * (231.0 / 256.0
+                    + q2 * (-825.0 / 1024.0 + q * (165.0 / 256.0 + q * (-1925.0 / 8192.0 + q * (11.0 / 256.0 + q * (-105.0 / 32768.0)))))));
+        let inside = r * h_inv < 2.0;
+        let k = if inside { k_poly * h_inv3 } else { r_inv * r_inv * r_inv };
+        let p = if inside { p_poly * h_inv } else { r_inv };
+        (k, p)
+    }
 }
 
 impl<K: Softening> Softening for Tabulated<K> {
     #[inline(always)]
     fn factors(&self, r: f64, r_inv: f64, h_inv: f64) -> (f64, f64) {
         self.inner().factors(r, r_inv, h_inv)
+    }
+    #[inline(always)]
+    fn factors_f32(&self, r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
+        self.inner().factors_f32(r, r_inv, h_inv)
     }
 }
 

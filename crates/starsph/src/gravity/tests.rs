@@ -53,18 +53,20 @@ fn two_particles_match_the_analytic_pair() {
                 let mut a = vec![[0.0; 3]; 2];
                 let mut p = vec![0.0; 2];
                 compute_gravity(&opts, &x, &[m0, m1], &[h0, h1], &mut a, &mut p).unwrap();
-                // Particle 0 is pulled towards 1 along (0.6, 0.8).
+                // Particle 0 is pulled towards 1 along (0.6, 0.8). The tree evaluates the near
+                // field in f32 (relative rounding ~10⁻⁷), the direct sum in f64.
+                let tol = if solver == SolverKind::Direct { 1e-12 } else { 1e-6 };
                 let want0 = [g * m1 * field * 0.6, g * m1 * field * 0.8, 0.0];
                 for k in 0..3 {
-                    assert!((a[0][k] - want0[k]).abs() <= 1e-12 * norm(&want0), "{solver} r = {r}: {:?} vs {want0:?}", a[0]);
+                    assert!((a[0][k] - want0[k]).abs() <= tol * norm(&want0), "{solver} r = {r}: {:?} vs {want0:?}", a[0]);
                     // Antisymmetric pair force: m0 a0 = −m1 a1.
-                    assert!((m0 * a[0][k] + m1 * a[1][k]).abs() <= 1e-14 * m0 * norm(&a[0]));
+                    assert!((m0 * a[0][k] + m1 * a[1][k]).abs() <= tol * 0.1 * m0 * norm(&a[0]));
                 }
-                assert!((p[0] - g * m1 * pot).abs() <= 1e-12 * (g * m1 * pot).abs(), "{solver} r = {r}");
-                assert!((p[1] - g * m0 * pot).abs() <= 1e-12 * (g * m0 * pot).abs(), "{solver} r = {r}");
+                assert!((p[0] - g * m1 * pot).abs() <= tol * (g * m1 * pot).abs(), "{solver} r = {r}");
+                assert!((p[1] - g * m0 * pot).abs() <= tol * (g * m0 * pot).abs(), "{solver} r = {r}");
                 if r >= 2.0 * h0.max(h1) {
-                    assert!((norm(&a[0]) - g * m1 / (r * r)).abs() <= 1e-14 * norm(&a[0]));
-                    assert!((p[0] + g * m1 / r).abs() <= 1e-14 * p[0].abs());
+                    assert!((norm(&a[0]) - g * m1 / (r * r)).abs() <= tol * norm(&a[0]));
+                    assert!((p[0] + g * m1 / r).abs() <= tol * p[0].abs());
                 }
             }
         }
@@ -135,6 +137,12 @@ fn tree_matches_direct_on_clustered_sets() {
             let bh = BarnesHut::new(M4, 1.0, theta);
             let (a, pot) = solve(&bh, &p.position, &p.mass, &h);
             let err = rms_relative_error(&a, &a_direct).unwrap();
+            // The same walk all in f64: single precision adds rounding that matters only where
+            // the net force is a small remainder of large contributions (near a centre).
+            let (a64, _) = solve(&BarnesHut { single_precision: false, ..bh }, &p.position, &p.mass, &h);
+            let err64 = rms_relative_error(&a64, &a_direct).unwrap();
+            eprintln!("{name} θ = {theta}: all-f64 rms |Δa|/|a| = {err64:.3e}");
+            assert!(err <= 1.01 * err64 + 1e-6, "{name} θ = {theta}: f32 {err:e} vs f64 {err64:e}");
             let pot_err = (pot.iter().zip(&p_direct).map(|(x, y)| ((x - y) / y).powi(2)).sum::<f64>() / pot.len() as f64).sqrt();
             let (mut total, mut scale) = ([0.0; 3], 0.0);
             for (ai, &m) in a.iter().zip(&p.mass) {
@@ -161,10 +169,20 @@ fn zero_opening_angle_is_the_direct_sum() {
     let p = plummer(2000, 0.1, 20.0, 1.0, 2).unwrap();
     let h = smoothing(&p.position);
     let (a_direct, p_direct) = solve(&DirectSum::default(), &p.position, &p.mass, &h);
-    let (a, pot) = solve(&BarnesHut::new(M4, 1.0, 0.0), &p.position, &p.mass, &h);
+    // All in f64: the same pairs as the direct sum, in another order.
+    let exact = BarnesHut { single_precision: false, ..BarnesHut::new(M4, 1.0, 0.0) };
+    let (a, pot) = solve(&exact, &p.position, &p.mass, &h);
     assert!(rms_relative_error(&a, &a_direct).unwrap() < 1e-13);
     for (x, y) in pot.iter().zip(&p_direct) {
         assert!((x - y).abs() < 1e-13 * y.abs());
+    }
+    // The default near field in f32 with f64 sums every 64 sources: ~10⁻⁷.
+    let (a, pot) = solve(&BarnesHut::new(M4, 1.0, 0.0), &p.position, &p.mass, &h);
+    let err = rms_relative_error(&a, &a_direct).unwrap();
+    eprintln!("θ = 0, f32 near field: rms error {err:.3e}");
+    assert!(err < 1e-6, "{err:e}");
+    for (x, y) in pot.iter().zip(&p_direct) {
+        assert!((x - y).abs() < 1e-6 * y.abs());
     }
 }
 

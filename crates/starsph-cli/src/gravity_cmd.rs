@@ -1,0 +1,262 @@
+//! `starsph gravity` (accelerations and potentials of a particle file) and `starsph bench gravity`
+//! (tree build + walk on an n = 1 polytrope, error against the direct sum on a sample).
+
+use super::{parse_kernel, peak_rss_bytes, read_particles, thread_pool, BenchOptions, Reporter};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use starsph::gravity::{compute_gravity, potential_energy, rms_relative_error, BarnesHut, DirectSum, GravityOptions, GravitySolver, SolverKind, TreeGravityStats};
+use starsph::io::{self, sph, text, Format, SphHeader, SphSnapshot};
+use starsph::kernel::{KernelChoice, M4};
+use starsph::pipeline::{compute_density, DensityOptions};
+use starsph::setup::random::Xoshiro256PlusPlus;
+use starsph::setup::spherical::polytrope_n1;
+use starsph::smoothing::exact_smoothing_lengths;
+use starsph::tree::Tree;
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+fn parse_solver(s: &str) -> Result<SolverKind, String> {
+    s.parse::<SolverKind>().map_err(|e| e.to_string())
+}
+
+/// Arguments of `starsph gravity`.
+#[derive(Args)]
+pub(crate) struct GravityArgs {
+    /// Input particles (`.sph` or a text table with x y z m, and h if known).
+    input: std::path::PathBuf,
+    /// Output file: `.sph` (the input's fields with vxdot… and grpot set) or a text table
+    /// `# x y z m h ax ay az phi`; standard output (text) when absent.
+    #[arg(short, long)]
+    output: Option<std::path::PathBuf>,
+    /// Solver: `tree` (Barnes–Hut, quadrupole) or `direct` (O(N²) sum).
+    #[arg(long, default_value = "tree", value_parser = parse_solver)]
+    solver: SolverKind,
+    /// Opening angle θ of the tree.
+    #[arg(long, default_value_t = starsph::gravity::DEFAULT_OPENING_ANGLE)]
+    theta: f64,
+    /// Neighbour number N_N for the smoothing lengths when the input has none (h softens gravity).
+    #[arg(long = "nn", short = 'n', default_value_t = 48)]
+    neighbours: usize,
+    /// Kernel whose mass distribution softens gravity (and that solves h when the input has none).
+    #[arg(long, default_value = "m4", value_parser = parse_kernel)]
+    kernel: KernelChoice,
+    /// Gravitational constant G (code units: 1).
+    #[arg(short = 'G', long = "gravitational-constant", default_value_t = 1.0)]
+    gravitational_constant: f64,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(short = 't', long)]
+    threads: Option<usize>,
+}
+
+/// Arguments of `starsph bench gravity`.
+#[derive(Args)]
+pub(crate) struct BenchGravityArgs {
+    /// Particles of an n = 1 polytrope (M = R = 1, sampled by inverting M(<r), seeded), h for N_N.
+    #[arg(short = 'N', long, default_value_t = 1_000_000)]
+    particles: usize,
+    /// Opening angle θ.
+    #[arg(long, default_value_t = starsph::gravity::DEFAULT_OPENING_ANGLE)]
+    theta: f64,
+    /// Neighbour number N_N of the smoothing lengths (solved once, not timed).
+    #[arg(long = "nn", short = 'n', default_value_t = 48)]
+    neighbours: usize,
+    /// Random particles whose direct-sum forces measure the tree's error (0: none).
+    #[arg(long, default_value_t = 1000)]
+    targets: usize,
+    /// Also time the full O(N²) direct sum and measure the error on every particle.
+    #[arg(long)]
+    direct: bool,
+    /// Maximum particles per leaf of the gravity tree.
+    #[arg(long, default_value_t = starsph::gravity::DEFAULT_GRAVITY_LEAF_SIZE)]
+    leaf_size: usize,
+    /// Maximum targets per group of the tree walk.
+    #[arg(long, default_value_t = starsph::gravity::DEFAULT_GROUP_SIZE)]
+    group_size: usize,
+    /// Worker threads (default: all cores).
+    #[arg(short = 't', long)]
+    threads: Option<usize>,
+    #[command(flatten)]
+    bench: BenchOptions,
+}
+
+pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
+    let pool = thread_pool(a.threads)?;
+    let t0 = Instant::now();
+    let mut input = read_particles(&a.input, false)?;
+    let n = input.particles.len();
+    input.particles.validate(input.has_h).map_err(|e| located(e, &input, &a.input))?;
+    let mut h_note = "h from the input";
+    if !input.has_h {
+        let opts = DensityOptions { neighbours: a.neighbours, fixed_h: false, kernel: a.kernel, ..Default::default() };
+        pool.install(|| compute_density(&mut input.particles, &opts)).map_err(|e| located(e, &input, &a.input))?;
+        h_note = "h for N_N";
+    }
+    let options = GravityOptions { solver: a.solver, opening_angle: a.theta, gravitational_constant: a.gravitational_constant, kernel: a.kernel };
+    let p = &mut input.particles;
+    let stats = pool
+        .install(|| compute_gravity(&options, &p.position, &p.mass, &p.smoothing_length, &mut p.acceleration, &mut p.potential))
+        .map_err(|e| located(e, &input, &a.input))?;
+    let p = &input.particles;
+    match &a.output {
+        Some(out) => write_gravity(out, &input, a.neighbours).with_context(|| format!("cannot write {}", out.display()))?,
+        None => match write_gravity_table_to(std::io::stdout().lock(), p) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+            Err(e) => return Err(e).context("cannot write to standard output"),
+        },
+    }
+    let e_pot = potential_energy(&p.mass, &p.potential)?;
+    let theta = if a.solver == SolverKind::Tree { format!(", θ = {}", a.theta) } else { String::new() };
+    rep.info(format!(
+        "{n} particles, solver {}{theta}, kernel {}, {h_note}, G = {}, {} thread(s): E_pot = {e_pot:.9e}",
+        a.solver,
+        a.kernel,
+        a.gravitational_constant,
+        pool.current_num_threads()
+    ));
+    rep.detail(format!("tree {:.3} s, walk {:.3} s, wall {:.3} s (with I/O)", stats.build_seconds, stats.walk_seconds, t0.elapsed().as_secs_f64()));
+    if let Some(o) = &a.output {
+        rep.info(format!("wrote {}", o.display()));
+    }
+    Ok(())
+}
+
+/// Adds where a bad particle is in the input file, or which file the job was about.
+fn located(e: starsph::Error, input: &io::Input, path: &Path) -> anyhow::Error {
+    match e {
+        starsph::Error::InvalidParticle { index, .. } => anyhow::Error::new(e).context(format!("{}, {}", path.display(), input.locate(index))),
+        e => anyhow::Error::new(e).context(format!("gravity of {}", path.display())),
+    }
+}
+
+fn write_gravity(out: &Path, input: &io::Input, neighbours: usize) -> Result<()> {
+    match Format::from_path(out) {
+        Format::Sph => {
+            let (mut header, cooling) = input.sph.clone().unwrap_or((SphHeader::default(), None));
+            if input.sph.is_none() {
+                header.nnopt = i32::try_from(neighbours).context("N_N does not fit the header's i32")?;
+            }
+            sph::write(out, &SphSnapshot { header, particles: input.particles.clone(), cooling })?;
+        }
+        Format::Text => io::atomic_write(out, |w| write_gravity_table_to(w, &input.particles))?,
+    }
+    Ok(())
+}
+
+/// `# x y z m h ax ay az phi`, one line per particle, reals as `%.17g`.
+fn write_gravity_table_to<W: Write>(w: W, p: &starsph::Particles) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::with_capacity(1 << 16, w);
+    writeln!(w, "# x y z m h ax ay az phi")?;
+    let mut line = String::with_capacity(200);
+    for i in 0..p.len() {
+        line.clear();
+        let (x, a) = (p.position[i], p.acceleration[i]);
+        for (k, v) in [x[0], x[1], x[2], p.mass[i], p.smoothing_length[i], a[0], a[1], a[2], p.potential[i]].into_iter().enumerate() {
+            if k > 0 {
+                line.push(' ');
+            }
+            line.push_str(&text::format_g17(v));
+        }
+        writeln!(w, "{line}")?;
+    }
+    w.flush()
+}
+
+pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<()> {
+    if a.bench.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    let pool = thread_pool(a.threads)?;
+    let threads = pool.current_num_threads();
+    let mut p = polytrope_n1(a.particles, a.bench.seed)?;
+    let n = p.len();
+    starsph::smoothing::check_neighbour_number(a.neighbours, n)?;
+    rep.info(format!(
+        "bench gravity: {n} particles of an n = 1 polytrope, θ = {}, N_N = {}, {threads} thread(s), best of {}",
+        a.theta, a.neighbours, a.bench.repeat
+    ));
+    p.smoothing_length = pool.install(|| -> starsph::Result<Vec<f64>> {
+        let tree = Tree::build(&p.position)?;
+        exact_smoothing_lengths(&tree, a.neighbours, 2.0)
+    })?;
+    let solver = BarnesHut { leaf_size: a.leaf_size, group_size: a.group_size, ..BarnesHut::new(M4, 1.0, a.theta) };
+    let mut best: Option<TreeGravityStats> = None;
+    for _ in 0..a.bench.repeat {
+        let s = pool.install(|| solver.compute(&p.position, &p.mass, &p.smoothing_length, &mut p.acceleration, &mut p.potential))?;
+        if best.map_or(true, |b| s.total_seconds() < b.total_seconds()) {
+            best = Some(s);
+        }
+    }
+    let best = best.unwrap_or_default();
+    // The error against the direct sum: on every particle with --direct, else on a random sample.
+    let direct = DirectSum::default();
+    let (direct_targets, direct_seconds, rms_error) = if a.direct {
+        let mut acc = vec![[0.0; 3]; n];
+        let mut pot = vec![0.0; n];
+        let t0 = Instant::now();
+        pool.install(|| direct.accelerations(&p.position, &p.mass, &p.smoothing_length, &mut acc, &mut pot))?;
+        let s = t0.elapsed().as_secs_f64();
+        (n, Some(s), Some(rms_relative_error(&p.acceleration, &acc)?))
+    } else if a.targets > 0 {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(a.bench.seed ^ 0x6ea1);
+        let sample: Vec<usize> = (0..a.targets).map(|_| ((rng.uniform_f64() * n as f64) as usize).min(n - 1)).collect();
+        let mut acc = vec![[0.0; 3]; sample.len()];
+        let mut pot = vec![0.0; sample.len()];
+        let t0 = Instant::now();
+        pool.install(|| direct.accelerations_at(&sample, &p.position, &p.mass, &p.smoothing_length, &mut acc, &mut pot))?;
+        let s = t0.elapsed().as_secs_f64();
+        let tree_acc: Vec<[f64; 3]> = sample.iter().map(|&i| p.acceleration[i]).collect();
+        (sample.len(), Some(s), Some(rms_relative_error(&tree_acc, &acc)?))
+    } else {
+        (0, None, None)
+    };
+    let total = best.total_seconds();
+    let us_core = |s: f64| s * 1e6 * threads as f64 / n as f64;
+    let per_particle = |c: u64| c as f64 / n as f64;
+    let e_pot = potential_energy(&p.mass, &p.potential)?;
+    let rss = peak_rss_bytes();
+    println!("particles            {n}");
+    println!("threads              {threads}");
+    println!("theta                {}", a.theta);
+    println!("tree build           {:.4} s  ({:.3} µs/particle/core)", best.build_seconds, us_core(best.build_seconds));
+    println!("walk + forces        {:.4} s  ({:.3} µs/particle/core)", best.walk_seconds, us_core(best.walk_seconds));
+    println!("tree total           {total:.4} s  ({:.3} µs/particle/core, {:.3e} particles/s/core)", us_core(total), n as f64 / (total * threads as f64));
+    println!(
+        "interactions         {:.0} cells + {:.0} far + {:.0} near per particle",
+        per_particle(best.cell_interactions),
+        per_particle(best.far_interactions),
+        per_particle(best.near_interactions)
+    );
+    println!("E_pot                {e_pot:.9e} (analytic −0.75 for the continuous polytrope)");
+    if let (Some(s), Some(e)) = (direct_seconds, rms_error) {
+        println!("direct sum           {s:.4} s for {direct_targets} target(s)");
+        println!("rms relative error   {e:.3e} (|Δa|/|a| against the direct sum)");
+    }
+    if let Some(r) = rss {
+        println!("peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)", r as f64 / 1048576.0, r as f64 / n as f64);
+    }
+    if a.bench.json {
+        let opt = |v: Option<f64>| v.map_or("null".to_string(), |x| x.to_string());
+        let mut w = std::io::stdout().lock();
+        writeln!(
+            w,
+            "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"neighbours\":{},\"leaf_size\":{},\"group_size\":{},\"repeat\":{},\"build_seconds\":{},\"walk_seconds\":{},\"tree_seconds\":{total},\"us_per_particle_per_core\":{},\"cell_interactions\":{},\"far_interactions\":{},\"near_interactions\":{},\"direct_targets\":{direct_targets},\"direct_seconds\":{},\"rms_error\":{},\"potential_energy\":{e_pot},\"peak_rss_bytes\":{}}}",
+            a.theta,
+            a.neighbours,
+            a.leaf_size,
+            a.group_size,
+            a.bench.repeat,
+            best.build_seconds,
+            best.walk_seconds,
+            us_core(total),
+            best.cell_interactions,
+            best.far_interactions,
+            best.near_interactions,
+            opt(direct_seconds),
+            opt(rms_error),
+            rss.map_or("null".to_string(), |r| r.to_string())
+        )?;
+    }
+    Ok(())
+}
