@@ -184,8 +184,9 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
     let mut best: Option<TreeGravityStats> = None;
     for _ in 0..a.bench.repeat {
         let s = pool.install(|| solver.compute(&p.position, &p.mass, &p.smoothing_length, &mut p.acceleration, &mut p.potential))?;
-        if best.map_or(true, |b| s.total_seconds() < b.total_seconds()) {
-            best = Some(s);
+        match best {
+            Some(b) if b.total_seconds() <= s.total_seconds() => {}
+            _ => best = Some(s),
         }
     }
     let best = best.unwrap_or_default();
