@@ -15,7 +15,7 @@
 //! Both are finite at r = 0 (k(0) = 4π w(0)/3, p(0) the central potential), so coincident
 //! particles feel no force and a finite potential.
 //!
-//! [`M4`]: Hernquist & Katz (1989, ApJS 70, 419, eqs. A1–A2 with ε = h) and Price & Monaghan
+//! [`M4`]: Hernquist & Katz (1989, ApJS 70, 419, appendix, with ε = h) and Price & Monaghan
 //! (2007, MNRAS 374, 1347, eqs. A1–A3), for our normalisation W = w(q)/h³, support 2h:
 //!
 //! | range | k(q) = m(<q)/q³ | p(q) = −φ h/(G m) |
@@ -80,7 +80,7 @@ pub trait Softening: Kernel {
 impl Softening for M4 {
     #[inline(always)]
     fn factors(&self, r: f64, r_inv: f64, h_inv: f64) -> (f64, f64) {
-        // Hernquist & Katz (1989) eqs. A1–A2; Price & Monaghan (2007) eqs. A1–A3 (table above).
+        // Hernquist & Katz (1989) appendix; Price & Monaghan (2007) appendix A, eqs. A1–A3 (table above).
         let q = r * h_inv;
         let q2 = q * q;
         let h_inv3 = h_inv * h_inv * h_inv;
