@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 mod bench_collision;
+mod gravity_cmd;
 mod setup_cmd;
 
 #[derive(Parser)]
@@ -40,6 +41,10 @@ enum Command {
     /// else a text table whose first comment line names the columns (x y z m required, h for
     /// --fixed-h). The text output is `# x y z m h rho nn`, one line per particle in input order.
     Density(DensityArgs),
+    /// Kernel-softened self-gravity of a particle set: accelerations and potentials (tree or direct
+    /// sum). Smoothing lengths come from the input, or are solved for N_N when it has none. The text
+    /// output is `# x y z m h ax ay az phi`, one line per particle in input order.
+    Gravity(gravity_cmd::GravityArgs),
     /// Generate a particle set (uniform random or a lattice) of density 1 in a box.
     Generate(GenerateArgs),
     /// Run a simulation described by a TOML parameter file (see the library's `params` module
@@ -181,6 +186,9 @@ enum BenchCommand {
     /// Time one full step of a stellar collision (h, density, hydro forces, tree gravity, kick
     /// and drift) on two polytropes just before contact, best of --repeat steps, split by stage.
     Collision(bench_collision::BenchCollisionArgs),
+    /// Time the tree gravity (build + walk) on an n = 1 polytrope and measure its error against
+    /// the direct sum on a random sample of particles (best of --repeat).
+    Gravity(gravity_cmd::BenchGravityArgs),
 }
 
 #[derive(Args)]
@@ -267,6 +275,8 @@ fn main() {
         Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, &rep),
         Command::Bench(BenchCommand::Collision(a)) => bench_collision::run(a, &rep),
         Command::Setup(c) => setup_cmd::run(c, &rep),
+        Command::Gravity(a) => gravity_cmd::cmd_gravity(a, &rep),
+        Command::Bench(BenchCommand::Gravity(a)) => gravity_cmd::cmd_bench_gravity(a, &rep),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
