@@ -28,10 +28,25 @@ pub struct ProfileBin {
 /// Means of ρ, v_x, P = (γ − 1)ρu and u in `bins` equal bins of x over [lo, hi) (empty bins are
 /// left out). `gamma` converts u to P.
 pub fn profile_x(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize) -> Vec<ProfileBin> {
+    binned(p, gamma, lo, hi, bins, |x, v| (x[0], v[0]))
+}
+
+/// Means of ρ, the radial velocity v·r̂, P = (γ − 1)ρu and u in `bins` spherical shells of equal
+/// width about the origin over 0 ≤ r < `r_max` (empty shells are left out).
+pub fn profile_r(p: &Particles, gamma: f64, r_max: f64, bins: usize) -> Vec<ProfileBin> {
+    binned(p, gamma, 0.0, r_max, bins, |x, v| {
+        let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+        (r, if r > 0.0 { (v[0] * x[0] + v[1] * x[1] + v[2] * x[2]) / r } else { 0.0 })
+    })
+}
+
+/// The bins of [`profile_x`] and [`profile_r`]: `coordinate(x, v)` gives each particle's binned
+/// coordinate and velocity component.
+fn binned(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize, coordinate: impl Fn(&Vec3, &Vec3) -> (f64, f64)) -> Vec<ProfileBin> {
     let mut acc = vec![(0usize, 0.0, 0.0, 0.0, 0.0); bins];
     let dx = (hi - lo) / bins as f64;
     for i in 0..p.len() {
-        let x = p.position[i][0];
+        let (x, v) = coordinate(&p.position[i], &p.velocity[i]);
         if !(x >= lo && x < hi) {
             continue;
         }
@@ -39,7 +54,7 @@ pub fn profile_x(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize) -> Ve
         let a = &mut acc[k];
         a.0 += 1;
         a.1 += p.density[i];
-        a.2 += p.velocity[i][0];
+        a.2 += v;
         a.3 += (gamma - 1.0) * p.density[i] * p.internal_energy[i];
         a.4 += p.internal_energy[i];
     }
@@ -49,37 +64,6 @@ pub fn profile_x(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize) -> Ve
         .map(|(k, a)| {
             let n = a.0 as f64;
             ProfileBin { x: lo + (k as f64 + 0.5) * dx, count: a.0, density: a.1 / n, velocity: a.2 / n, pressure: a.3 / n, internal_energy: a.4 / n }
-        })
-        .collect()
-}
-
-/// Means of ρ, the radial velocity v·r̂, P = (γ − 1)ρu and u in `bins` spherical shells of equal
-/// width about the origin over 0 ≤ r < `r_max` (empty shells are left out).
-pub fn profile_r(p: &Particles, gamma: f64, r_max: f64, bins: usize) -> Vec<ProfileBin> {
-    let mut acc = vec![(0usize, 0.0, 0.0, 0.0, 0.0); bins];
-    let dr = r_max / bins as f64;
-    for i in 0..p.len() {
-        let x = p.position[i];
-        let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-        if !(r < r_max) {
-            continue;
-        }
-        let k = ((r / dr) as usize).min(bins - 1);
-        let v = p.velocity[i];
-        let v_r = if r > 0.0 { (v[0] * x[0] + v[1] * x[1] + v[2] * x[2]) / r } else { 0.0 };
-        let a = &mut acc[k];
-        a.0 += 1;
-        a.1 += p.density[i];
-        a.2 += v_r;
-        a.3 += (gamma - 1.0) * p.density[i] * p.internal_energy[i];
-        a.4 += p.internal_energy[i];
-    }
-    acc.iter()
-        .enumerate()
-        .filter(|(_, a)| a.0 > 0)
-        .map(|(k, a)| {
-            let n = a.0 as f64;
-            ProfileBin { x: (k as f64 + 0.5) * dr, count: a.0, density: a.1 / n, velocity: a.2 / n, pressure: a.3 / n, internal_energy: a.4 / n }
         })
         .collect()
 }

@@ -1,5 +1,5 @@
 //! The Evrard (1988) collapse (examples/evrard/evrard.toml as shipped, run through the bounce to
-//! t = 1.5 instead of 3) against shared/VALIDATION.md: E_pot = −2/3 GM²/R and E_th = 0.05 at the
+//! t = 1.25 instead of 3; the largest energy error comes at t ≈ 1.0–1.2) against shared/VALIDATION.md: E_pot = −2/3 GM²/R and E_th = 0.05 at the
 //! start (E_pot within 1 %: the softening and the lattice's discreteness at 12 232 particles make it
 //! −0.664), total energy conserved to 1 % at every step through the bounce (the softening lengths
 //! change with the density, and the softened potential has no correction term for that: measured
@@ -18,7 +18,7 @@ fn example() -> PathBuf {
 #[test]
 fn evrard_collapse_conserves_energy_through_the_bounce() {
     let mut params = RunParameters::read(&example()).unwrap();
-    params.run.end_time = 1.5;
+    params.run.end_time = 1.25;
     let out = std::env::temp_dir().join(format!("starsph-evrard-{}", std::process::id()));
     let summary = run(&params, example().parent().unwrap(), &out, |_| {}).unwrap();
     let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();

@@ -10,6 +10,7 @@
 //! the pre-shock density against (1 + t/r)², and the wall heating at the centre (u and ρ of the innermost particles against 0.5
 //! and 64).
 
+use starsph::analysis::profile_r;
 use starsph::io::sph;
 use starsph::params::RunParameters;
 use starsph::setup::implosion::{noh_post_shock_density, noh_pre_shock_density, noh_shock_radius};
@@ -22,22 +23,6 @@ fn example() -> PathBuf {
 
 fn radius(x: &[f64; 3]) -> f64 {
     (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
-}
-
-/// Mean of `value` over the particles in shells of width `dr` about the origin out to `r_max`:
-/// (shell centre, mean) for every non-empty shell.
-fn radial_mean(position: &[[f64; 3]], value: &[f64], dr: f64, r_max: f64) -> Vec<(f64, f64)> {
-    let bins = (r_max / dr).round() as usize;
-    let mut sum = vec![0.0; bins];
-    let mut count = vec![0usize; bins];
-    for (x, v) in position.iter().zip(value) {
-        let k = (radius(x) / dr) as usize;
-        if k < bins {
-            sum[k] += v;
-            count[k] += 1;
-        }
-    }
-    (0..bins).filter(|&k| count[k] > 0).map(|k| ((k as f64 + 0.5) * dr, sum[k] / count[k] as f64)).collect()
 }
 
 #[test]
@@ -57,8 +42,10 @@ fn noh_implosion_shock_radius_and_conservation() {
     let rho2 = noh_post_shock_density(gamma);
 
     let dr = 0.01;
-    let profile = radial_mean(&p.position, &p.density, dr, 0.4);
-    let u_profile = radial_mean(&p.position, &p.internal_energy, dr, 0.4);
+    // Shells of width dr = 0.01 out to 0.4.
+    let bins = profile_r(p, gamma, 0.4, 40);
+    let profile: Vec<(f64, f64)> = bins.iter().map(|b| (b.x, b.density)).collect();
+    let u_profile: Vec<(f64, f64)> = bins.iter().map(|b| (b.x, b.internal_energy)).collect();
     // The plateau: the mean binned density over 0.25 r_s < r < 0.6 r_s, clear of the wall heating
     // at the centre and of the smeared shock.
     let plateau_bins: Vec<f64> = profile.iter().filter(|(r, _)| *r > 0.25 * exact && *r < 0.6 * exact).map(|(_, rho)| *rho).collect();

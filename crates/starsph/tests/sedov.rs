@@ -5,6 +5,7 @@
 //! lengths behind it; total energy conserved to 1 % (and no u = 0 floor used), momentum to
 //! round-off.
 
+use starsph::analysis::profile_r;
 use starsph::io::sph;
 use starsph::params::RunParameters;
 use starsph::setup::blast::{sedov_taylor_radius, SEDOV_XI0_GAMMA_5_3};
@@ -13,23 +14,6 @@ use std::path::PathBuf;
 
 fn example() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/sedov/sedov.toml")
-}
-
-/// Mean SPH density of the particles in shells of width `dr` about the origin out to `r_max`:
-/// (shell centre, mean density) for every non-empty shell.
-fn radial_density(position: &[[f64; 3]], density: &[f64], dr: f64, r_max: f64) -> Vec<(f64, f64)> {
-    let bins = (r_max / dr).round() as usize;
-    let mut sum = vec![0.0; bins];
-    let mut count = vec![0usize; bins];
-    for (x, rho) in position.iter().zip(density) {
-        let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-        let k = (r / dr) as usize;
-        if k < bins {
-            sum[k] += rho;
-            count[k] += 1;
-        }
-    }
-    (0..bins).filter(|&k| count[k] > 0).map(|k| ((k as f64 + 0.5) * dr, sum[k] / count[k] as f64)).collect()
 }
 
 /// The radius of the largest binned density, refined by the vertex of the parabola through it and
@@ -70,7 +54,8 @@ fn sedov_blast_shock_radius_and_conservation() {
     let p = &snap.particles;
 
     let exact = sedov_taylor_radius(1.0, 1.0, t, SEDOV_XI0_GAMMA_5_3);
-    let profile = radial_density(&p.position, &p.density, 0.01, 0.5);
+    // Shells of width 0.01 out to 0.5.
+    let profile: Vec<(f64, f64)> = profile_r(p, 5.0 / 3.0, 0.5, 50).iter().map(|b| (b.x, b.density)).collect();
     let (r_peak, rho_peak) = peak_radius(&profile);
     let r_drop = steepest_drop_radius(&profile, r_peak);
     let h_shock = {
