@@ -427,6 +427,12 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
     pb.set_style(
         ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    if let starsph::params::InitialSection::Collision { relax_time, star2, .. } = &params.initial {
+        if *relax_time > 0.0 {
+            let stars = if star2.is_some() { "each star" } else { "the star (both are copies of it)" };
+            rep.info(format!("relaxing {stars} for {relax_time} dynamical times before the collision starts"));
+        }
+    }
     let t0 = Instant::now();
     let summary = pool
         .install(|| {
