@@ -521,7 +521,8 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
     let us_core = |s: f64| s * 1e6 * threads as f64 / n;
     println!("particles            {}", a.particles);
     println!("threads              {threads}");
-    for (name, s) in [("h + density", best.density), ("eos", best.eos), ("velocity gradients", best.gradients), ("forces", best.forces), ("kick + drift", best.kick_drift)] {
+    // With open boundaries ∇·v and |∇×v| are summed in the density pass: "balsara" is the rest.
+    for (name, s) in [("h + density + ∇v", best.density), ("eos", best.eos), ("balsara", best.gradients), ("forces", best.forces), ("kick + drift", best.kick_drift)] {
         println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(s));
     }
     println!("step                 {best_wall:.4} s  ({:.3} µs/particle/core)", us_core(best_wall));

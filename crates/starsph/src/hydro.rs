@@ -71,6 +71,7 @@
 //! Dependencies: [`error`](crate::error), [`math`](crate::math), [`kernel`](crate::kernel),
 //! [`tree`](crate::tree).
 
+use crate::density::density_pair;
 use crate::error::{check_lengths, Error, Result};
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
@@ -664,6 +665,140 @@ pub fn velocity_gradients<K: Kernel>(
     Ok(())
 }
 
+/// Sums of one particle's row of [`density_and_velocity_gradients`].
+struct DensityGradientSums {
+    /// Σ_j m_j [W(r_ij, h_i) + W(r_ij, h_j)] (twice ρ_i).
+    density: f64,
+    /// Gather count N_i.
+    count: u32,
+    /// Σ_j m_j v_ij·∇_i W̄_ij.
+    divergence: f64,
+    /// Σ_j m_j v_ij×∇_i W̄_ij.
+    curl: Vec3,
+}
+
+/// The density (Faber 2003, eq. 4), the gather count and (H6) for particle t (tree order) over
+/// the candidates `c`, in one walk over the pairs. Every term is the one of
+/// [`density`](crate::density::density) and [`gradient_row`], split over the same lanes in the
+/// same order, so each sum has the bits of the separate pass.
+#[inline(always)]
+fn density_gradient_row<K: Kernel>(kernel: &K, c: &Columns<GRADIENT_COLUMNS>, a: &Columns<GRADIENT_COLUMNS>, t: usize, support2_i: f64) -> DensityGradientSums {
+    let xi = [a.col[X][t], a.col[Y][t], a.col[Z][t]];
+    let vi = [a.col[VX][t], a.col[VY][t], a.col[VZ][t]];
+    let h_inv_i = a.col[H_INV][t];
+    let mut rho = [0.0f64; LANES];
+    let mut cnt = [0u32; LANES];
+    let mut div = [0.0f64; LANES];
+    let mut rot = [[0.0f64; LANES]; 3];
+    // `get(q)` reads column q of the candidate.
+    let term = |get: &dyn Fn(usize) -> f64| {
+        let dx = [xi[0] - get(X), xi[1] - get(Y), xi[2] - get(Z)];
+        let dv = [vi[0] - get(VX), vi[1] - get(VY), vi[2] - get(VZ)];
+        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+        let h_inv_j = get(H_INV);
+        let r = r2.sqrt();
+        let w = density_pair(kernel, r, h_inv_i) + density_pair(kernel, r, h_inv_j);
+        let (d, rt) = velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, h_inv_j);
+        let m = get(M);
+        (m * w, (r2 < support2_i) as u32, m * d, [m * rt[0], m * rt[1], m * rt[2]])
+    };
+    let n = c.len();
+    let chunks = n / LANES;
+    for k in 0..chunks {
+        let Some(j) = lanes(c, k * LANES) else { break };
+        for l in 0..LANES {
+            let (w, inside, d, r) = term(&|q| j[q][l]);
+            rho[l] += w;
+            cnt[l] += inside;
+            div[l] += d;
+            for (lane, d) in rot.iter_mut().zip(r) {
+                lane[l] += d;
+            }
+        }
+    }
+    for (l, o) in (chunks * LANES..n).enumerate() {
+        let (w, inside, d, r) = term(&|q| c.col[q][o]);
+        rho[l] += w;
+        cnt[l] += inside;
+        div[l] += d;
+        for (lane, d) in rot.iter_mut().zip(r) {
+            lane[l] += d;
+        }
+    }
+    let mut sums = DensityGradientSums { density: 0.0, count: 0, divergence: 0.0, curl: [0.0; 3] };
+    for l in 0..LANES {
+        sums.density += rho[l];
+        sums.count += cnt[l];
+        sums.divergence += div[l];
+        for (sum, lane) in sums.curl.iter_mut().zip(&rot) {
+            *sum += lane[l];
+        }
+    }
+    sums
+}
+
+/// The density and gather counts of [`density`](crate::density::density) and the velocity
+/// divergence and curl magnitude of [`velocity_gradients`], in one walk over the pairs: (H6)
+/// divides by ρ_i only, so its sums need no density of the neighbours and are taken beside
+/// ρ_i = ½ Σ_j m_j [W(r_ij, h_i) + W(r_ij, h_j)], then divided by it. Each output has the bits of
+/// the separate passes (same candidates, terms and lanes), so it is bit-identical for any number
+/// of threads. Outputs in original order; sets the tree's smoothing lengths to
+/// `smoothing_length`.
+///
+/// # Errors
+/// [`Error::LengthMismatch`] for a slice not of the tree's length; [`Error::InvalidParticle`]
+/// naming `h` for a smoothing length that is not finite and > 0.
+#[allow(clippy::too_many_arguments)]
+pub fn density_and_velocity_gradients<K: Kernel>(
+    kernel: &K,
+    tree: &mut Tree,
+    masses: &[f64],
+    smoothing_length: &[f64],
+    velocity: &[Vec3],
+    density: &mut [f64],
+    neighbour_count: &mut [u32],
+    divergence: &mut [f64],
+    curl: &mut [f64],
+) -> Result<()> {
+    let n = tree.len();
+    check_lengths(
+        n,
+        &[
+            ("masses", masses.len()),
+            ("smoothing_length", smoothing_length.len()),
+            ("velocity", velocity.len()),
+            ("density", density.len()),
+            ("neighbour_count", neighbour_count.len()),
+            ("divergence", divergence.len()),
+            ("curl", curl.len()),
+        ],
+    )?;
+    check_values(smoothing_length, "h", "smoothing length must be finite and > 0", |h| h.is_finite() && h > 0.0)?;
+    let support = kernel.support();
+    tree.set_smoothing_lengths(smoothing_length, support)?;
+    let tree = &*tree;
+    let a = base_columns::<GRADIENT_COLUMNS>(tree, masses, smoothing_length, velocity);
+    let support2: Vec<f64> = tree.support_radii().iter().map(|s| s * s).collect();
+    let (mut rho_t, mut count_t) = (vec![0.0f64; n], vec![0u32; n]);
+    let (mut div_t, mut curl_t) = (vec![0.0f64; n], vec![0.0f64; n]);
+    type Out<'s> = ((&'s mut [f64], &'s mut [u32]), (&'s mut [f64], &'s mut [f64]));
+    let out = ((&mut rho_t[..], &mut count_t[..]), (&mut div_t[..], &mut curl_t[..]));
+    for_each_row(tree, &a, out, &|c, t, o, ((rho, cnt), (div, rot)): &mut Out| {
+        let sums = density_gradient_row(kernel, c, &a, t, support2[t]);
+        let rho_i = 0.5 * sums.density;
+        let r = sums.curl;
+        rho[o] = rho_i;
+        cnt[o] = sums.count;
+        div[o] = -sums.divergence / rho_i;
+        rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_i;
+    });
+    tree.scatter_to_original(&rho_t, density);
+    tree.scatter_to_original(&count_t, neighbour_count);
+    tree.scatter_to_original(&div_t, divergence);
+    tree.scatter_to_original(&curl_t, curl);
+    Ok(())
+}
+
 /// Sums of one particle's force row.
 struct ForceSums {
     acceleration: Vec3,
@@ -1027,5 +1162,104 @@ mod tests {
             assert!((d_fast[i] - d_brute[i]).abs() <= 1e-12 * scale);
             assert!((c_fast[i] - c_brute[i]).abs() <= 1e-12 * scale);
         }
+    }
+
+    /// Clustered positions (background, a tight clump, a thin sheet), masses, velocities and
+    /// smoothing lengths from N_N = 40 perturbed by up to ×2 either way, so that neighbourhoods
+    /// are far from reflexive and the per-particle list fallbacks run.
+    fn clustered_set(n: usize, seed: u64) -> (Vec<Vec3>, Vec<f64>, Vec<Vec3>, Vec<f64>) {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let p: Vec<Vec3> = (0..n)
+            .map(|i| match i % 3 {
+                0 => std::array::from_fn(|_| rng.uniform_f64()),
+                1 => std::array::from_fn(|_| 0.3 + 1e-3 * rng.uniform_f64()),
+                _ => [rng.uniform_f64(), 0.5 + 1e-4 * rng.uniform_f64(), rng.uniform_f64()],
+            })
+            .collect();
+        let m: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.5, 1.5)).collect();
+        let v: Vec<Vec3> = (0..n).map(|_| random_vec(&mut rng, 1.0)).collect();
+        let tree = Tree::build(&p).unwrap();
+        let mut h = crate::smoothing::exact_smoothing_lengths(&tree, 40, 2.0).unwrap();
+        for h in h.iter_mut() {
+            *h *= uniform(&mut rng, 0.5, 2.0);
+        }
+        (p, m, v, h)
+    }
+
+    /// ρ, N_i, ∇·v, |∇×v| of the fused pass on a fresh tree, on a pool of `threads` threads.
+    fn fused(threads: usize, p: &[Vec3], m: &[f64], v: &[Vec3], h: &[f64]) -> (Vec<f64>, Vec<u32>, Vec<f64>, Vec<f64>) {
+        let n = p.len();
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
+            let mut tree = Tree::build(p).unwrap();
+            let (mut rho, mut cnt, mut div, mut curl) = (vec![0.0; n], vec![0; n], vec![0.0; n], vec![0.0; n]);
+            density_and_velocity_gradients(&M4, &mut tree, m, h, v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap();
+            (rho, cnt, div, curl)
+        })
+    }
+
+    fn bits(x: &[f64]) -> Vec<u64> {
+        x.iter().map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn fused_density_and_gradients_equal_the_separate_passes_bit_for_bit() {
+        let (p, m, v, h) = clustered_set(6000, 7);
+        let n = p.len();
+        let (rho, cnt, div, curl) = fused(1, &p, &m, &v, &h);
+        let mut tree = Tree::build(&p).unwrap();
+        let (mut rho_ref, mut cnt_ref) = (vec![0.0; n], vec![0; n]);
+        crate::density::density(&M4, &mut tree, &m, &h, &mut rho_ref, &mut cnt_ref).unwrap();
+        let (mut div_ref, mut curl_ref) = (vec![0.0; n], vec![0.0; n]);
+        velocity_gradients(&M4, &mut tree, &m, &h, &rho_ref, &v, &mut div_ref, &mut curl_ref).unwrap();
+        assert_eq!(bits(&rho), bits(&rho_ref));
+        assert_eq!(cnt, cnt_ref);
+        assert_eq!(bits(&div), bits(&div_ref));
+        assert_eq!(bits(&curl), bits(&curl_ref));
+        let mixed = (0..tree.leaf_count()).filter(|&l| tree.leaf_needs_particle_lists(l)).count();
+        assert!(mixed > 0, "the per-particle lists were not exercised");
+    }
+
+    #[test]
+    fn fused_density_and_gradients_match_brute_force() {
+        let (p, m, v, h) = clustered_set(1500, 8);
+        let n = p.len();
+        let (rho, cnt, div, curl) = fused(2, &p, &m, &v, &h);
+        let (mut rho_bf, mut cnt_bf) = (vec![0.0; n], vec![0; n]);
+        crate::density::density_brute_force(&M4, &p, &m, &h, &mut rho_bf, &mut cnt_bf).unwrap();
+        let (mut div_bf, mut curl_bf) = (vec![0.0; n], vec![0.0; n]);
+        velocity_gradients_brute_force(&M4, &p, &m, &h, &rho_bf, &v, &mut div_bf, &mut curl_bf).unwrap();
+        assert_eq!(cnt, cnt_bf);
+        let scale = div_bf.iter().chain(&curl_bf).fold(0.0f64, |s, x| s.max(x.abs()));
+        for i in 0..n {
+            assert!((rho[i] - rho_bf[i]).abs() <= 1e-13 * rho_bf[i], "ρ of {i}: {} vs {}", rho[i], rho_bf[i]);
+            assert!((div[i] - div_bf[i]).abs() <= 1e-12 * scale, "∇·v of {i}: {} vs {}", div[i], div_bf[i]);
+            assert!((curl[i] - curl_bf[i]).abs() <= 1e-12 * scale, "|∇×v| of {i}: {} vs {}", curl[i], curl_bf[i]);
+        }
+    }
+
+    #[test]
+    fn fused_density_and_gradients_are_bit_identical_for_one_two_and_three_threads() {
+        let (p, m, v, h) = clustered_set(60_000, 9);
+        let one = fused(1, &p, &m, &v, &h);
+        for threads in [2, 3] {
+            let other = fused(threads, &p, &m, &v, &h);
+            assert_eq!(bits(&one.0), bits(&other.0), "ρ, {threads} threads");
+            assert_eq!(one.1, other.1, "N_i, {threads} threads");
+            assert_eq!(bits(&one.2), bits(&other.2), "∇·v, {threads} threads");
+            assert_eq!(bits(&one.3), bits(&other.3), "|∇×v|, {threads} threads");
+        }
+    }
+
+    #[test]
+    fn fused_pass_rejects_bad_inputs() {
+        let p = vec![[0.0; 3], [0.5, 0.0, 0.0], [0.0, 0.7, 0.0]];
+        let mut tree = Tree::build(&p).unwrap();
+        let v = [[0.0; 3]; 3];
+        let (mut rho, mut cnt, mut div, mut curl) = ([0.0; 3], [0; 3], [0.0; 3], [0.0; 2]);
+        let err = density_and_velocity_gradients(&M4, &mut tree, &[1.0; 3], &[1.0; 3], &v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap_err();
+        assert!(matches!(err, Error::LengthMismatch { what: "curl", found: 2, expected: 3 }));
+        let mut curl = [0.0; 3];
+        let err = density_and_velocity_gradients(&M4, &mut tree, &[1.0; 3], &[1.0, f64::NAN, 1.0], &v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap_err();
+        assert!(matches!(err, Error::InvalidParticle { index: 1, field: "h", .. }));
     }
 }

@@ -17,10 +17,9 @@
 //! the run with [`Error::Diverged`] naming the step and the particle.
 
 use crate::boundary::{make_ghosts, periodic_density, PeriodicBox, Smoothing};
-use crate::density::density;
 use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
 use crate::error::{Error, Result};
-use crate::hydro::{balsara_factors, hydro_forces, velocity_gradients, HydroInput, HydroOutput, Viscosity};
+use crate::hydro::{balsara_factors, density_and_velocity_gradients, hydro_forces, velocity_gradients, HydroInput, HydroOutput, Viscosity};
 use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::Vec3;
 use crate::params::{EosSection, RunParameters, SmoothingMode, ViscositySection};
@@ -322,8 +321,10 @@ impl Simulation {
                 if exact {
                     p.smoothing_length = exact_smoothing_lengths(&tree, phys.neighbours, kernel.support())?;
                 }
-                density(kernel, &mut tree, &p.mass, &p.smoothing_length, &mut p.density, &mut p.neighbour_count)?;
-                Some(tree)
+                // ∇·v and |∇×v| need ρ_i only, so they are summed in the density's walk over the pairs.
+                let (mut divergence, mut curl) = (vec![0.0; n], vec![0.0; n]);
+                density_and_velocity_gradients(kernel, &mut tree, &p.mass, &p.smoothing_length, v, &mut p.density, &mut p.neighbour_count, &mut divergence, &mut curl)?;
+                Some((tree, divergence, curl))
             }
         };
         self.initialised_h = true;
@@ -334,13 +335,13 @@ impl Simulation {
         timings.eos = lap();
 
         // Hydro pass, on the particles and (periodic) their images within the kernel support.
-        let (mut tree, ghosts) = match open_tree {
-            Some(t) => (t, None),
+        let (mut tree, ghosts, gradients) = match open_tree {
+            Some((t, divergence, curl)) => (t, None, Some((divergence, curl))),
             None => {
                 let b = phys.boundary.as_ref().ok_or_else(|| Error::InvalidParameter { name: "boundary".into(), message: "no box".into() })?;
                 let hmax = p.smoothing_length.iter().fold(0.0f64, |a, &h| a.max(h));
                 let g = make_ghosts(&p.position, b, kernel.support() * hmax * (1.0 + 1e-9))?;
-                (Tree::build(&g.extend_positions(&p.position)?)?, Some(g))
+                (Tree::build(&g.extend_positions(&p.position)?)?, Some(g), None)
             }
         };
         let ext = |x: &[f64]| -> Result<Vec<f64>> {
@@ -358,9 +359,14 @@ impl Simulation {
         };
         let total = m.len();
         timings.ghosts = lap();
-        let mut divergence = vec![0.0; total];
-        let mut curl = vec![0.0; total];
-        velocity_gradients(kernel, &mut tree, &m, &h, &rho, &vel, &mut divergence, &mut curl)?;
+        let (divergence, curl) = match gradients {
+            Some(g) => g,
+            None => {
+                let (mut divergence, mut curl) = (vec![0.0; total], vec![0.0; total]);
+                velocity_gradients(kernel, &mut tree, &m, &h, &rho, &vel, &mut divergence, &mut curl)?;
+                (divergence, curl)
+            }
+        };
         let mut balsara = vec![1.0; n];
         if phys.viscosity.uses_balsara() {
             balsara_factors(&divergence[..n], &curl[..n], &sound_speed, &p.smoothing_length, &mut balsara)?;
