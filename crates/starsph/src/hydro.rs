@@ -492,7 +492,66 @@ impl<const C: usize> Columns<C> {
     fn len(&self) -> usize {
         self.col[0].len()
     }
+
+    /// Copies the particles of `ranges` of `source` (tree order) that may interact with some
+    /// particle of `leaf` into these columns, each in its lane.
+    ///
+    /// A leaf's candidate list (the leaves whose boxes may hold a neighbour of one of its
+    /// particles) holds about 450 particles at N_N = 48, of which about 60 interact with any one
+    /// particle. The candidates j beyond both supports for every particle of the leaf (distance to
+    /// the leaf's box ≥ max(reach, s_j), reach the leaf's largest support radius) have pair terms
+    /// that are all exactly zero, and are dropped; every other one keeps its lane: the candidate at
+    /// position o of the full list goes to row k·[`LANES`] + o mod [`LANES`], k its rank among the
+    /// kept candidates of its lane. Shorter lanes are padded with a sentinel row (zero mass, beyond
+    /// every support) whose terms are exactly zero. Each lane then adds the same non-zero terms in
+    /// the same order as over the full list, so every sum keeps its bits, with about half the
+    /// pairs to evaluate.
+    fn load_near(&mut self, source: &Columns<C>, ranges: &[TreeRange], tree: &Tree, leaf: usize, picks: &mut Vec<u32>) {
+        let bounds = tree.leaf_bounds(leaf);
+        let reach = tree.leaf_reach(leaf);
+        let support = tree.support_radii();
+        let per_lane = ranges_len(ranges).div_ceil(LANES);
+        picks.clear();
+        picks.resize(per_lane * LANES, u32::MAX);
+        let mut kept = [0usize; LANES];
+        let mut o = 0usize;
+        for &(b, e) in ranges {
+            for t in b as usize..e as usize {
+                let d2 = bounds.distance2_to_point(&[source.col[X][t], source.col[Y][t], source.col[Z][t]]);
+                let s = reach.max(support[t]);
+                let l = o % LANES;
+                if let Some(slot) = picks.get_mut(kept[l] * LANES + l) {
+                    *slot = t as u32;
+                }
+                kept[l] += (d2 < KEEP_MARGIN * (s * s)) as usize;
+                o += 1;
+            }
+        }
+        let rows = kept.iter().copied().max().unwrap_or(0);
+        for (l, &count) in kept.iter().enumerate() {
+            for k in count..rows {
+                picks[k * LANES + l] = u32::MAX;
+            }
+        }
+        // The sentinel: the leaf's first particle with zero mass, moved along x by 4 reach (and
+        // the box's coordinates, against rounding) beyond the box, outside every support.
+        let first = tree.leaf_range(leaf).0 as usize;
+        let mut sentinel: [f64; C] = std::array::from_fn(|q| source.col[q][first]);
+        sentinel[X] = bounds.hi[0] + (4.0 * reach + 2.0 * (bounds.hi[0].abs() + bounds.lo[0].abs()));
+        sentinel[M] = 0.0;
+        let picks = &picks[..rows * LANES];
+        for (dst, (src, &pad)) in self.col.iter_mut().zip(source.col.iter().zip(&sentinel)) {
+            dst.clear();
+            dst.extend(picks.iter().map(|&t| src.get(t as usize).copied().unwrap_or(pad)));
+        }
+    }
 }
+
+/// A candidate j is kept for a leaf if its distance² to the leaf's box is below this ·
+/// max(reach, s_j)², reach the largest support radius in the leaf: a margin over rounding, so
+/// that every pair with a non-zero kernel term is kept.
+const KEEP_MARGIN: f64 = 1.0 + 1e-9;
+
 
 // Column indices.
 const X: usize = 0;
@@ -520,11 +579,12 @@ struct Scratch<const C: usize> {
     cache: NeighbourCache,
     ranges: Vec<TreeRange>,
     candidates: Columns<C>,
+    picks: Vec<u32>,
 }
 
 impl<const C: usize> Default for Scratch<C> {
     fn default() -> Self {
-        Scratch { cache: NeighbourCache::default(), ranges: Vec::new(), candidates: Columns::default() }
+        Scratch { cache: NeighbourCache::default(), ranges: Vec::new(), candidates: Columns::default(), picks: Vec::new() }
     }
 }
 
@@ -558,7 +618,7 @@ where
             ranges_len(&s.ranges) > LEAF_LIST_LIMIT
         };
         if !per_particle {
-            s.candidates.load(a, &s.ranges);
+            s.candidates.load_near(a, &s.ranges, tree, leaf, &mut s.picks);
         }
         for t in start as usize..end as usize {
             if per_particle {
@@ -876,6 +936,19 @@ fn force_row<K: Kernel>(kernel: &K, c: &Columns<FORCE_COLUMNS>, a: &Columns<FORC
     sums
 }
 
+/// The columns of the force loop in tree order.
+fn force_columns(tree: &Tree, input: &HydroInput, viscosity: Viscosity, support: f64) -> Columns<FORCE_COLUMNS> {
+    let mut a = base_columns::<FORCE_COLUMNS>(tree, input.masses, input.smoothing_length, input.velocity);
+    a.col[H] = tree.to_tree_order(input.smoothing_length);
+    let rho = tree.to_tree_order(input.density);
+    a.col[PT] = tree.to_tree_order(input.pressure).iter().zip(&rho).map(|(p, r)| p / (r * r)).collect();
+    a.col[CS] = tree.to_tree_order(input.sound_speed);
+    a.col[F] = if viscosity.uses_balsara() { tree.to_tree_order(input.balsara) } else { vec![1.0; tree.len()] };
+    a.col[S2] = a.col[H].iter().map(|h| (support * h) * (support * h)).collect();
+    a.col[RHO] = rho;
+    a
+}
+
 /// The hydrodynamic accelerations (H2), internal-energy rates (H3) and maximum signal speeds (H7),
 /// in original order, for the particles the `tree` was built on, with viscosity `viscosity`.
 ///
@@ -901,14 +974,7 @@ pub fn hydro_forces<K: Kernel>(
     tree.set_smoothing_lengths(input.smoothing_length, support)?;
     let tree = &*tree;
     let (alpha, beta) = viscosity.coefficients();
-    let mut a = base_columns::<FORCE_COLUMNS>(tree, input.masses, input.smoothing_length, input.velocity);
-    a.col[H] = tree.to_tree_order(input.smoothing_length);
-    let rho = tree.to_tree_order(input.density);
-    a.col[PT] = tree.to_tree_order(input.pressure).iter().zip(&rho).map(|(p, r)| p / (r * r)).collect();
-    a.col[CS] = tree.to_tree_order(input.sound_speed);
-    a.col[F] = if viscosity.uses_balsara() { tree.to_tree_order(input.balsara) } else { vec![1.0; n] };
-    a.col[S2] = a.col[H].iter().map(|h| (support * h) * (support * h)).collect();
-    a.col[RHO] = rho;
+    let a = force_columns(tree, input, viscosity, support);
     let mut acc_t = vec![[0.0f64; 3]; n];
     let mut du_t = vec![0.0f64; n];
     let mut v_sig_t = vec![0.0f64; n];
@@ -1261,5 +1327,48 @@ mod tests {
         let mut curl = [0.0; 3];
         let err = density_and_velocity_gradients(&M4, &mut tree, &[1.0; 3], &[1.0, f64::NAN, 1.0], &v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap_err();
         assert!(matches!(err, Error::InvalidParticle { index: 1, field: "h", .. }));
+    }
+
+    #[test]
+    fn dropping_the_far_candidates_keeps_every_row_bit_for_bit() {
+        // Every force and fused row over the kept candidates of load_near equals, bit for bit, the
+        // row over the leaf's full candidate list.
+        let (p, m, v, h) = clustered_set(6000, 10);
+        let n = p.len();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        let rho: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.5, 2.0)).collect();
+        let pr: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.1, 1.0)).collect();
+        let c: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.3, 1.0)).collect();
+        let f: Vec<f64> = (0..n).map(|_| rng.uniform_f64()).collect();
+        let input = HydroInput { masses: &m, smoothing_length: &h, density: &rho, velocity: &v, pressure: &pr, sound_speed: &c, balsara: &f };
+        let mut tree = Tree::build(&p).unwrap();
+        tree.set_smoothing_lengths(&h, 2.0).unwrap();
+        let a = force_columns(&tree, &input, Viscosity::default(), 2.0);
+        let g = base_columns::<GRADIENT_COLUMNS>(&tree, &m, &h, &v);
+        let s2: Vec<f64> = tree.support_radii().iter().map(|s| s * s).collect();
+        let (mut ranges, mut picks) = (Vec::new(), Vec::new());
+        let (mut full, mut near) = (Columns::<FORCE_COLUMNS>::default(), Columns::<FORCE_COLUMNS>::default());
+        let (mut g_full, mut g_near) = (Columns::<GRADIENT_COLUMNS>::default(), Columns::<GRADIENT_COLUMNS>::default());
+        let (mut all, mut kept) = (0, 0);
+        for leaf in 0..tree.leaf_count() {
+            tree.leaf_neighbours(leaf, PairRule::Symmetric, &mut ranges);
+            full.load(&a, &ranges);
+            near.load_near(&a, &ranges, &tree, leaf, &mut picks);
+            g_full.load(&g, &ranges);
+            g_near.load_near(&g, &ranges, &tree, leaf, &mut picks);
+            all += full.len();
+            kept += near.len();
+            let (start, end) = tree.leaf_range(leaf);
+            for t in start as usize..end as usize {
+                let (x, y) = (force_row(&M4, &full, &a, t, 1.0, 2.0), force_row(&M4, &near, &a, t, 1.0, 2.0));
+                assert_eq!(x.acceleration.map(f64::to_bits), y.acceleration.map(f64::to_bits), "a of {t}");
+                assert_eq!(x.work.to_bits(), y.work.to_bits(), "du/dt of {t}");
+                assert_eq!(x.signal_speed.to_bits(), y.signal_speed.to_bits(), "v_sig of {t}");
+                let (x, y) = (density_gradient_row(&M4, &g_full, &g, t, s2[t]), density_gradient_row(&M4, &g_near, &g, t, s2[t]));
+                assert_eq!((x.density.to_bits(), x.count, x.divergence.to_bits()), (y.density.to_bits(), y.count, y.divergence.to_bits()), "ρ, N, ∇·v of {t}");
+                assert_eq!(x.curl.map(f64::to_bits), y.curl.map(f64::to_bits), "∇×v of {t}");
+            }
+        }
+        assert!(kept < all, "{kept} of {all} candidates kept: none dropped");
     }
 }

@@ -542,6 +542,11 @@ impl Tree {
         (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) > (LOOSE_LEAF * radius) * (LOOSE_LEAF * radius)
     }
 
+    /// Bounding box of the particles of `leaf`.
+    pub fn leaf_bounds(&self, leaf: usize) -> Aabb {
+        self.bbox[self.leaf_node(leaf)]
+    }
+
     /// Largest support radius among the particles of `leaf` (as last set).
     pub fn leaf_reach(&self, leaf: usize) -> f64 {
         self.reach[self.leaf_node(leaf)]
