@@ -502,49 +502,67 @@ impl<const C: usize> Columns<C> {
     /// the leaf's box ≥ max(reach, s_j), reach the leaf's largest support radius) have pair terms
     /// that are all exactly zero, and are dropped; every other one keeps its lane: the candidate at
     /// position o of the full list goes to row k·[`LANES`] + o mod [`LANES`], k its rank among the
-    /// kept candidates of its lane. Shorter lanes are padded with a sentinel row (zero mass, beyond
-    /// every support) whose terms are exactly zero. Each lane then adds the same non-zero terms in
-    /// the same order as over the full list, so every sum keeps its bits, with about half the
-    /// pairs to evaluate.
-    fn load_near(&mut self, source: &Columns<C>, ranges: &[TreeRange], tree: &Tree, leaf: usize, picks: &mut Vec<u32>) {
+    /// kept candidates of its lane. Shorter lanes are padded with dropped candidates, whose terms
+    /// are exactly zero. Each lane then adds the same non-zero terms in the same order as over the
+    /// full list, so every sum keeps its bits, with about half the pairs to evaluate. Where no
+    /// candidate can be dropped the full list is loaded.
+    fn load_near(&mut self, source: &Columns<C>, ranges: &[TreeRange], tree: &Tree, leaf: usize, picks: &mut Picks) {
         let bounds = tree.leaf_bounds(leaf);
         let reach = tree.leaf_reach(leaf);
         let support = tree.support_radii();
-        let per_lane = ranges_len(ranges).div_ceil(LANES);
-        picks.clear();
-        picks.resize(per_lane * LANES, u32::MAX);
-        let mut kept = [0usize; LANES];
-        let mut o = 0usize;
+        let (x, y, z) = (&source.col[X], &source.col[Y], &source.col[Z]);
+        picks.candidates.clear();
+        picks.keep.clear();
         for &(b, e) in ranges {
-            for t in b as usize..e as usize {
-                let d2 = bounds.distance2_to_point(&[source.col[X][t], source.col[Y][t], source.col[Z][t]]);
-                let s = reach.max(support[t]);
-                let l = o % LANES;
-                if let Some(slot) = picks.get_mut(kept[l] * LANES + l) {
-                    *slot = t as u32;
+            let r = b as usize..e as usize;
+            picks.candidates.extend(b..e);
+            let near = x[r.clone()].iter().zip(&y[r.clone()]).zip(&z[r.clone()]).zip(&support[r]).map(|(((&xj, &yj), &zj), &s_j)| {
+                let d = |lo: f64, p: f64, hi: f64| (lo - p).max(0.0).max(p - hi);
+                let (dx, dy, dz) = (d(bounds.lo[0], xj, bounds.hi[0]), d(bounds.lo[1], yj, bounds.hi[1]), d(bounds.lo[2], zj, bounds.hi[2]));
+                let s = reach.max(s_j);
+                (dx * dx + dy * dy + dz * dz < KEEP_MARGIN * (s * s)) as u8
+            });
+            picks.keep.extend(near);
+        }
+        // Any dropped candidate pads the short lanes: its terms are zero for every particle here.
+        let Some(pad) = picks.keep.iter().position(|&k| k == 0) else {
+            self.load(source, ranges);
+            return;
+        };
+        let pad = picks.candidates[pad];
+        let n = picks.candidates.len();
+        let per_lane = n.div_ceil(LANES);
+        picks.rows.clear();
+        picks.rows.resize(per_lane * LANES, pad);
+        let mut rows = 0;
+        for l in 0..LANES {
+            let mut k = 0;
+            for o in (l..n).step_by(LANES) {
+                if let Some(slot) = picks.rows.get_mut(k * LANES + l) {
+                    *slot = picks.candidates[o];
                 }
-                kept[l] += (d2 < KEEP_MARGIN * (s * s)) as usize;
-                o += 1;
+                k += picks.keep[o] as usize;
             }
+            rows = rows.max(k);
         }
-        let rows = kept.iter().copied().max().unwrap_or(0);
-        for (l, &count) in kept.iter().enumerate() {
-            for k in count..rows {
-                picks[k * LANES + l] = u32::MAX;
-            }
-        }
-        // The sentinel: the leaf's first particle with zero mass, moved along x by 4 reach (and
-        // the box's coordinates, against rounding) beyond the box, outside every support.
-        let first = tree.leaf_range(leaf).0 as usize;
-        let mut sentinel: [f64; C] = std::array::from_fn(|q| source.col[q][first]);
-        sentinel[X] = bounds.hi[0] + (4.0 * reach + 2.0 * (bounds.hi[0].abs() + bounds.lo[0].abs()));
-        sentinel[M] = 0.0;
-        let picks = &picks[..rows * LANES];
-        for (dst, (src, &pad)) in self.col.iter_mut().zip(source.col.iter().zip(&sentinel)) {
+        // Past a lane's last kept candidate, its rows hold a dropped candidate or `pad`.
+        let picks = &picks.rows[..rows * LANES];
+        for (dst, src) in self.col.iter_mut().zip(&source.col) {
             dst.clear();
-            dst.extend(picks.iter().map(|&t| src.get(t as usize).copied().unwrap_or(pad)));
+            dst.extend(picks.iter().map(|&t| src[t as usize]));
         }
     }
+}
+
+/// Scratch space of [`Columns::load_near`].
+#[derive(Default)]
+struct Picks {
+    /// Tree indices of the full candidate list.
+    candidates: Vec<u32>,
+    /// Whether each candidate is kept.
+    keep: Vec<u8>,
+    /// Tree index of each row of the kept list.
+    rows: Vec<u32>,
 }
 
 /// A candidate j is kept for a leaf if its distance² to the leaf's box is below this ·
@@ -579,12 +597,12 @@ struct Scratch<const C: usize> {
     cache: NeighbourCache,
     ranges: Vec<TreeRange>,
     candidates: Columns<C>,
-    picks: Vec<u32>,
+    picks: Picks,
 }
 
 impl<const C: usize> Default for Scratch<C> {
     fn default() -> Self {
-        Scratch { cache: NeighbourCache::default(), ranges: Vec::new(), candidates: Columns::default(), picks: Vec::new() }
+        Scratch { cache: NeighbourCache::default(), ranges: Vec::new(), candidates: Columns::default(), picks: Picks::default() }
     }
 }
 
@@ -1346,7 +1364,7 @@ mod tests {
         let a = force_columns(&tree, &input, Viscosity::default(), 2.0);
         let g = base_columns::<GRADIENT_COLUMNS>(&tree, &m, &h, &v);
         let s2: Vec<f64> = tree.support_radii().iter().map(|s| s * s).collect();
-        let (mut ranges, mut picks) = (Vec::new(), Vec::new());
+        let (mut ranges, mut picks) = (Vec::new(), Picks::default());
         let (mut full, mut near) = (Columns::<FORCE_COLUMNS>::default(), Columns::<FORCE_COLUMNS>::default());
         let (mut g_full, mut g_near) = (Columns::<GRADIENT_COLUMNS>::default(), Columns::<GRADIENT_COLUMNS>::default());
         let (mut all, mut kept) = (0, 0);
