@@ -49,7 +49,14 @@
 //!   gather over every j with r_ij < 2 max(h_i, h_j), with the pair terms evaluated as above; tree
 //!   leaves run in parallel, each writing only its own particles, and every sum runs over the
 //!   candidates in tree order with a fixed split into lanes, so the result is bit-identical for any
-//!   number of threads (as [`density`](crate::density::density));
+//!   number of threads (as [`density`](crate::density::density)). Each leaf drops the candidates
+//!   beyond every support of its particles and keeps the others in their lanes, which leaves every
+//!   sum's bits unchanged with about half the pairs to evaluate;
+//! - [`density_and_velocity_gradients`]: the density of [`density`](crate::density::density) and
+//!   (H6) in one walk over the pairs ((H6) divides by ρ_i only, so its sums are taken beside ρ_i
+//!   and divided by it at the end), bit-identical to the two separate passes. It returns its
+//!   per-leaf pair lists ([`LeafPairs`]), which [`hydro_forces_with_pairs`] walks instead of
+//!   searching the tree again;
 //! - [`hydro_forces_brute_force`] and [`velocity_gradients_brute_force`]: serial O(N²) references.
 //!
 //! # Symbols
@@ -931,7 +938,7 @@ pub fn density_and_velocity_gradients<K: Kernel>(
     Ok(LeafPairs::new(tree, lists))
 }
 
-/// The kept candidates of every leaf (see [`Columns::load_near`]) from one pass over a tree, for a
+/// The candidates each leaf kept (see the module docs) in one pass over a tree, for a
 /// later pass on the same tree and smoothing lengths: [`density_and_velocity_gradients`] returns
 /// them and [`hydro_forces_with_pairs`] walks them instead of searching the tree again. They hold
 /// copies of the tree's coordinates and support radii, and are used only where both still match.
