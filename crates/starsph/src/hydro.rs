@@ -54,9 +54,7 @@
 //!   sum's bits unchanged with about half the pairs to evaluate;
 //! - [`density_and_velocity_gradients`]: the density of [`density`](crate::density::density) and
 //!   (H6) in one walk over the pairs ((H6) divides by ρ_i only, so its sums are taken beside ρ_i
-//!   and divided by it at the end), bit-identical to the two separate passes. It returns its
-//!   per-leaf pair lists ([`LeafPairs`]), which [`hydro_forces_with_pairs`] walks instead of
-//!   searching the tree again;
+//!   and divided by it at the end), bit-identical to the two separate passes;
 //! - [`hydro_forces_brute_force`] and [`velocity_gradients_brute_force`]: serial O(N²) references.
 //!
 //! # Symbols
@@ -513,7 +511,7 @@ impl<const C: usize> Columns<C> {
     /// are exactly zero. Each lane then adds the same non-zero terms in the same order as over the
     /// full list, so every sum keeps its bits, with about half the pairs to evaluate. Where no
     /// candidate can be dropped the full list is loaded.
-    fn load_near<'p>(&mut self, source: &Columns<C>, ranges: &[TreeRange], tree: &Tree, leaf: usize, picks: &'p mut Picks) -> &'p [u32] {
+    fn load_near(&mut self, source: &Columns<C>, ranges: &[TreeRange], tree: &Tree, leaf: usize, picks: &mut Picks) {
         let bounds = tree.leaf_bounds(leaf);
         let reach = tree.leaf_reach(leaf);
         let support = tree.support_radii();
@@ -534,7 +532,7 @@ impl<const C: usize> Columns<C> {
         // Any dropped candidate pads the short lanes: its terms are zero for every particle here.
         let Some(pad) = picks.keep.iter().position(|&k| k == 0) else {
             self.load(source, ranges);
-            return &picks.candidates;
+            return;
         };
         let pad = picks.candidates[pad];
         let n = picks.candidates.len();
@@ -553,16 +551,10 @@ impl<const C: usize> Columns<C> {
             rows = rows.max(k);
         }
         // Past a lane's last kept candidate, its rows hold a dropped candidate or `pad`.
-        let rows = &picks.rows[..rows * LANES];
-        self.load_rows(source, rows);
-        rows
-    }
-
-    /// Copies the particles `rows` (tree indices) of `source` into these columns.
-    fn load_rows(&mut self, source: &Columns<C>, rows: &[u32]) {
+        let picks = &picks.rows[..rows * LANES];
         for (dst, src) in self.col.iter_mut().zip(&source.col) {
             dst.clear();
-            dst.extend(rows.iter().map(|&t| src[t as usize]));
+            dst.extend(picks.iter().map(|&t| src[t as usize]));
         }
     }
 }
@@ -637,41 +629,20 @@ fn base_columns<const C: usize>(tree: &Tree, masses: &[f64], smoothing_length: &
 
 /// Runs `row(candidates, t, out_index)` for every particle t of every leaf, on the symmetric
 /// candidates of its leaf (or its own, where the leaf needs per-particle lists), in parallel.
-///
-/// With `lists` recording, the kept candidates of each leaf are stored for a later pass; with
-/// `lists` reusing, a leaf's stored candidates replace its search.
-fn for_each_row<const C: usize, O, R>(tree: &Tree, a: &Columns<C>, lists: Lists, out: O, row: &R)
+fn for_each_row<const C: usize, O, R>(tree: &Tree, a: &Columns<C>, out: O, row: &R)
 where
     O: crate::tree::LeafOutput,
     R: Fn(&Columns<C>, usize, usize, &mut O) + Sync,
 {
-    let (record, reuse) = match lists {
-        Lists::None => (None, None),
-        Lists::Record(r) => (Some(r), None),
-        Lists::Reuse(r) => (None, Some(r)),
-    };
-    tree.par_for_each_leaf((out, Record(record)), &|s: &mut Scratch<C>, leaf, (mut o, rec): (O, Record)| {
+    tree.par_for_each_leaf(out, &|s: &mut Scratch<C>, leaf, mut o: O| {
         let (start, end) = tree.leaf_range(leaf);
-        let stored = reuse.and_then(|r| r.get(start as usize)).filter(|rows| !rows.is_empty());
-        let per_particle = match stored {
-            Some(rows) => {
-                s.candidates.load_rows(a, rows);
-                false
-            }
-            None => {
-                let per_particle = tree.leaf_needs_particle_lists(leaf) || {
-                    tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
-                    ranges_len(&s.ranges) > LEAF_LIST_LIMIT
-                };
-                if !per_particle {
-                    let rows = s.candidates.load_near(a, &s.ranges, tree, leaf, &mut s.picks);
-                    if let Some(first) = rec.0.and_then(|r| r.first_mut()) {
-                        *first = rows.to_vec();
-                    }
-                }
-                per_particle
-            }
+        let per_particle = tree.leaf_needs_particle_lists(leaf) || {
+            tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
+            ranges_len(&s.ranges) > LEAF_LIST_LIMIT
         };
+        if !per_particle {
+            s.candidates.load_near(a, &s.ranges, tree, leaf, &mut s.picks);
+        }
         for t in start as usize..end as usize {
             if per_particle {
                 tree.particle_neighbours(t, PairRule::Symmetric, &mut s.ranges);
@@ -680,32 +651,6 @@ where
             row(&s.candidates, t, t - start as usize, &mut o);
         }
     });
-}
-
-/// What [`for_each_row`] does with the leaves' kept candidate lists.
-enum Lists<'a> {
-    /// Nothing.
-    None,
-    /// Stores each leaf's list at its first particle (tree order); leaves searched particle by
-    /// particle store nothing.
-    Record(&'a mut [Vec<u32>]),
-    /// Uses the lists stored by a pass on the same tree and smoothing lengths.
-    Reuse(&'a [Vec<u32>]),
-}
-
-/// The per-particle slots of [`Lists::Record`], split along with a pass's outputs.
-struct Record<'a>(Option<&'a mut [Vec<u32>]>);
-
-impl crate::tree::LeafOutput for Record<'_> {
-    fn split_at(self, mid: usize) -> (Self, Self) {
-        match self.0 {
-            Some(r) => {
-                let (a, b) = r.split_at_mut(mid);
-                (Record(Some(a)), Record(Some(b)))
-            }
-            None => (Record(None), Record(None)),
-        }
-    }
 }
 
 /// The columns of candidates `o..o + LANES` as arrays (so that the lane loops need no bounds
@@ -793,7 +738,7 @@ pub fn velocity_gradients<K: Kernel>(
     let a = base_columns::<GRADIENT_COLUMNS>(tree, masses, smoothing_length, velocity);
     let rho_t = tree.to_tree_order(density);
     let (mut div_t, mut curl_t) = (vec![0.0f64; n], vec![0.0f64; n]);
-    for_each_row(tree, &a, Lists::None, (&mut div_t[..], &mut curl_t[..]), &|c, t, o, (div, rot): &mut (&mut [f64], &mut [f64])| {
+    for_each_row(tree, &a, (&mut div_t[..], &mut curl_t[..]), &|c, t, o, (div, rot): &mut (&mut [f64], &mut [f64])| {
         let (d, r) = gradient_row(kernel, c, &a, t);
         div[o] = -d / rho_t[t];
         rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_t[t];
@@ -881,7 +826,7 @@ fn density_gradient_row<K: Kernel>(kernel: &K, c: &Columns<GRADIENT_COLUMNS>, a:
 /// ρ_i = ½ Σ_j m_j [W(r_ij, h_i) + W(r_ij, h_j)], then divided by it. Each output has the bits of
 /// the separate passes (same candidates, terms and lanes), so it is bit-identical for any number
 /// of threads. Outputs in original order; sets the tree's smoothing lengths to
-/// `smoothing_length`. Returns the pair lists it walked, for [`hydro_forces_with_pairs`].
+/// `smoothing_length`.
 ///
 /// # Errors
 /// [`Error::LengthMismatch`] for a slice not of the tree's length; [`Error::InvalidParticle`]
@@ -897,7 +842,7 @@ pub fn density_and_velocity_gradients<K: Kernel>(
     neighbour_count: &mut [u32],
     divergence: &mut [f64],
     curl: &mut [f64],
-) -> Result<LeafPairs> {
+) -> Result<()> {
     let n = tree.len();
     check_lengths(
         n,
@@ -921,8 +866,7 @@ pub fn density_and_velocity_gradients<K: Kernel>(
     let (mut div_t, mut curl_t) = (vec![0.0f64; n], vec![0.0f64; n]);
     type Out<'s> = ((&'s mut [f64], &'s mut [u32]), (&'s mut [f64], &'s mut [f64]));
     let out = ((&mut rho_t[..], &mut count_t[..]), (&mut div_t[..], &mut curl_t[..]));
-    let mut lists = vec![Vec::new(); n];
-    for_each_row(tree, &a, Lists::Record(&mut lists), out, &|c, t, o, ((rho, cnt), (div, rot)): &mut Out| {
+    for_each_row(tree, &a, out, &|c, t, o, ((rho, cnt), (div, rot)): &mut Out| {
         let sums = density_gradient_row(kernel, c, &a, t, support2[t]);
         let rho_i = 0.5 * sums.density;
         let r = sums.curl;
@@ -935,38 +879,7 @@ pub fn density_and_velocity_gradients<K: Kernel>(
     tree.scatter_to_original(&count_t, neighbour_count);
     tree.scatter_to_original(&div_t, divergence);
     tree.scatter_to_original(&curl_t, curl);
-    Ok(LeafPairs::new(tree, lists))
-}
-
-/// The candidates each leaf kept (see the module docs) in one pass over a tree, for a
-/// later pass on the same tree and smoothing lengths: [`density_and_velocity_gradients`] returns
-/// them and [`hydro_forces_with_pairs`] walks them instead of searching the tree again. They hold
-/// copies of the tree's coordinates and support radii, and are used only where both still match.
-pub struct LeafPairs {
-    lists: Vec<Vec<u32>>,
-    coordinates: [Vec<f64>; 3],
-    support: Vec<f64>,
-}
-
-impl std::fmt::Debug for LeafPairs {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let pairs: usize = self.lists.iter().map(Vec::len).sum();
-        f.debug_struct("LeafPairs").field("particles", &self.support.len()).field("candidate_rows", &pairs).finish()
-    }
-}
-
-impl LeafPairs {
-    fn new(tree: &Tree, lists: Vec<Vec<u32>>) -> Self {
-        let (x, y, z) = tree.coordinates();
-        LeafPairs { lists, coordinates: [x.to_vec(), y.to_vec(), z.to_vec()], support: tree.support_radii().to_vec() }
-    }
-
-    /// Whether these lists were made on a tree with the positions and support radii of `tree`.
-    pub fn matches(&self, tree: &Tree) -> bool {
-        let (x, y, z) = tree.coordinates();
-        let same = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits());
-        same(&self.coordinates[0], x) && same(&self.coordinates[1], y) && same(&self.coordinates[2], z) && same(&self.support, tree.support_radii())
-    }
+    Ok(())
 }
 
 /// Sums of one particle's force row.
@@ -1078,34 +991,6 @@ pub fn hydro_forces<K: Kernel>(
     viscosity: Viscosity,
     out: &mut HydroOutput,
 ) -> Result<()> {
-    forces(kernel, tree, input, viscosity, None, out)
-}
-
-/// [`hydro_forces`] walking the pair lists `pairs` of an earlier pass on the same tree
-/// ([`density_and_velocity_gradients`]) instead of searching the tree: the same results, bit for
-/// bit. Where `pairs` do not match the tree and `input.smoothing_length`, it searches the tree.
-///
-/// # Errors
-/// As [`hydro_forces`].
-pub fn hydro_forces_with_pairs<K: Kernel>(
-    kernel: &K,
-    tree: &mut Tree,
-    input: &HydroInput,
-    viscosity: Viscosity,
-    pairs: &LeafPairs,
-    out: &mut HydroOutput,
-) -> Result<()> {
-    forces(kernel, tree, input, viscosity, Some(pairs), out)
-}
-
-fn forces<K: Kernel>(
-    kernel: &K,
-    tree: &mut Tree,
-    input: &HydroInput,
-    viscosity: Viscosity,
-    pairs: Option<&LeafPairs>,
-    out: &mut HydroOutput,
-) -> Result<()> {
     let n = tree.len();
     check_hydro(n, input, &viscosity, out)?;
     let support = kernel.support();
@@ -1117,11 +1002,7 @@ fn forces<K: Kernel>(
     let mut du_t = vec![0.0f64; n];
     let mut v_sig_t = vec![0.0f64; n];
     type Out<'s> = ((&'s mut [Vec3], &'s mut [f64]), &'s mut [f64]);
-    let lists = match pairs {
-        Some(p) if p.matches(tree) => Lists::Reuse(&p.lists),
-        _ => Lists::None,
-    };
-    for_each_row(tree, &a, lists, ((&mut acc_t[..], &mut du_t[..]), &mut v_sig_t[..]), &|c, t, o, ((acc, du), v_sig): &mut Out| {
+    for_each_row(tree, &a, ((&mut acc_t[..], &mut du_t[..]), &mut v_sig_t[..]), &|c, t, o, ((acc, du), v_sig): &mut Out| {
         let sums = force_row(kernel, c, &a, t, alpha, beta);
         acc[o] = sums.acceleration;
         du[o] = 0.5 * sums.work;
@@ -1512,36 +1393,5 @@ mod tests {
             }
         }
         assert!(kept < all, "{kept} of {all} candidates kept: none dropped");
-    }
-
-    #[test]
-    fn forces_on_the_density_pass_pairs_equal_the_searched_forces_bit_for_bit() {
-        let (p, m, v, h) = clustered_set(6000, 12);
-        let n = p.len();
-        let mut tree = Tree::build(&p).unwrap();
-        let (mut rho, mut cnt, mut div, mut curl) = (vec![0.0; n], vec![0; n], vec![0.0; n], vec![0.0; n]);
-        let pairs = density_and_velocity_gradients(&M4, &mut tree, &m, &h, &v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap();
-        assert!(pairs.matches(&tree));
-        let pr: Vec<f64> = rho.iter().map(|r| r.powf(5.0 / 3.0)).collect();
-        let c: Vec<f64> = pr.iter().zip(&rho).map(|(p, r)| (5.0 / 3.0 * p / r).sqrt()).collect();
-        let mut f = vec![0.0; n];
-        balsara_factors(&div, &curl, &c, &h, &mut f).unwrap();
-        let run = |tree: &mut Tree, h: &[f64], pairs: Option<&LeafPairs>| {
-            let input = HydroInput { masses: &m, smoothing_length: h, density: &rho, velocity: &v, pressure: &pr, sound_speed: &c, balsara: &f };
-            let (mut a, mut du, mut vs) = (vec![[0.0; 3]; n], vec![0.0; n], vec![0.0; n]);
-            let mut out = HydroOutput { acceleration: &mut a, internal_energy_rate: &mut du, max_signal_speed: &mut vs };
-            match pairs {
-                Some(pairs) => hydro_forces_with_pairs(&M4, tree, &input, Viscosity::default(), pairs, &mut out).unwrap(),
-                None => hydro_forces(&M4, tree, &input, Viscosity::default(), &mut out).unwrap(),
-            }
-            (a.iter().flat_map(|a| a.map(f64::to_bits)).collect::<Vec<_>>(), bits(&du), bits(&vs))
-        };
-        let searched = run(&mut Tree::build(&p).unwrap(), &h, None);
-        assert_eq!(run(&mut tree, &h, Some(&pairs)), searched);
-        // Other smoothing lengths: the lists no longer match, and the tree is searched.
-        let h2: Vec<f64> = h.iter().map(|h| 1.1 * h).collect();
-        let searched = run(&mut Tree::build(&p).unwrap(), &h2, None);
-        assert_eq!(run(&mut tree, &h2, Some(&pairs)), searched);
-        assert!(!pairs.matches(&tree));
     }
 }

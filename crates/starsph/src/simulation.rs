@@ -19,7 +19,7 @@
 use crate::boundary::{make_ghosts, periodic_density, PeriodicBox, Smoothing};
 use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
 use crate::error::{Error, Result};
-use crate::hydro::{balsara_factors, density_and_velocity_gradients, hydro_forces, hydro_forces_with_pairs, velocity_gradients, HydroInput, HydroOutput, Viscosity};
+use crate::hydro::{balsara_factors, density_and_velocity_gradients, hydro_forces, velocity_gradients, HydroInput, HydroOutput, Viscosity};
 use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::Vec3;
 use crate::params::{EosSection, RunParameters, SmoothingMode, ViscositySection};
@@ -323,8 +323,8 @@ impl Simulation {
                 }
                 // ∇·v and |∇×v| need ρ_i only, so they are summed in the density's walk over the pairs.
                 let (mut divergence, mut curl) = (vec![0.0; n], vec![0.0; n]);
-                let pairs = density_and_velocity_gradients(kernel, &mut tree, &p.mass, &p.smoothing_length, v, &mut p.density, &mut p.neighbour_count, &mut divergence, &mut curl)?;
-                Some((tree, (divergence, curl), pairs))
+                density_and_velocity_gradients(kernel, &mut tree, &p.mass, &p.smoothing_length, v, &mut p.density, &mut p.neighbour_count, &mut divergence, &mut curl)?;
+                Some((tree, divergence, curl))
             }
         };
         self.initialised_h = true;
@@ -335,13 +335,13 @@ impl Simulation {
         timings.eos = lap();
 
         // Hydro pass, on the particles and (periodic) their images within the kernel support.
-        let (mut tree, ghosts, gradients, pairs) = match open_tree {
-            Some((t, gradients, pairs)) => (t, None, Some(gradients), Some(pairs)),
+        let (mut tree, ghosts, gradients) = match open_tree {
+            Some((t, divergence, curl)) => (t, None, Some((divergence, curl))),
             None => {
                 let b = phys.boundary.as_ref().ok_or_else(|| Error::InvalidParameter { name: "boundary".into(), message: "no box".into() })?;
                 let hmax = p.smoothing_length.iter().fold(0.0f64, |a, &h| a.max(h));
                 let g = make_ghosts(&p.position, b, kernel.support() * hmax * (1.0 + 1e-9))?;
-                (Tree::build(&g.extend_positions(&p.position)?)?, Some(g), None, None)
+                (Tree::build(&g.extend_positions(&p.position)?)?, Some(g), None)
             }
         };
         let ext = |x: &[f64]| -> Result<Vec<f64>> {
@@ -379,10 +379,7 @@ impl Simulation {
         let mut vsig = vec![0.0; total];
         let input = HydroInput { masses: &m, smoothing_length: &h, density: &rho, velocity: &vel, pressure: &pe, sound_speed: &ce, balsara: &fe };
         let mut out = HydroOutput { acceleration: &mut acc, internal_energy_rate: &mut du, max_signal_speed: &mut vsig };
-        match &pairs {
-            Some(pairs) => hydro_forces_with_pairs(kernel, &mut tree, &input, phys.viscosity, pairs, &mut out)?,
-            None => hydro_forces(kernel, &mut tree, &input, phys.viscosity, &mut out)?,
-        }
+        hydro_forces(kernel, &mut tree, &input, phys.viscosity, &mut out)?;
         p.acceleration.copy_from_slice(&acc[..n]);
         p.internal_energy_rate.copy_from_slice(&du[..n]);
         self.signal_speed.copy_from_slice(&vsig[..n]);
