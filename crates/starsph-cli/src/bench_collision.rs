@@ -58,21 +58,19 @@ pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
             best = sim.timings;
         }
     }
-    let us_core = |s: f64| s * 1e6 * threads as f64 / n as f64;
-    println!("particles            {n}");
-    println!("threads              {threads}");
-    let stages = [
-        ("h + density", best.density),
-        ("eos", best.eos),
-        ("velocity gradients", best.gradients),
-        ("forces", best.forces),
-        ("gravity", best.gravity),
-        ("kick + drift", best.kick_drift),
-    ];
-    for (name, s) in stages {
-        println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(s));
-    }
-    println!("step                 {best_wall:.4} s  ({:.3} µs/particle/core)", us_core(best_wall));
+    crate::print_step_split(
+        n,
+        threads,
+        &[
+            ("h + density + ∇v", best.density),
+            ("eos", best.eos),
+            ("balsara", best.gradients),
+            ("forces", best.forces),
+            ("gravity", best.gravity),
+            ("kick + drift", best.kick_drift),
+        ],
+        best_wall,
+    );
     if a.bench.json {
         println!(
             "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"gravity_seconds\":{},\"kick_drift_seconds\":{}}}",

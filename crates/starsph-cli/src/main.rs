@@ -499,6 +499,17 @@ fn volume(b: &Aabb) -> f64 {
     e[0] * e[1] * e[2]
 }
 
+/// Prints a step's wall time per stage and in total, in seconds and µs per particle per core.
+pub(crate) fn print_step_split(particles: usize, threads: usize, stages: &[(&str, f64)], step_seconds: f64) {
+    let us_core = |s: f64| s * 1e6 * threads as f64 / particles as f64;
+    println!("particles            {particles}");
+    println!("threads              {threads}");
+    for (name, s) in stages {
+        println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(*s));
+    }
+    println!("step                 {step_seconds:.4} s  ({:.3} µs/particle/core)", us_core(step_seconds));
+}
+
 /// Peak resident memory of this process in bytes (Linux `VmHWM`), if known.
 fn peak_rss_bytes() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -549,12 +560,12 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
     }
     let n = a.particles as f64;
     let us_core = |s: f64| s * 1e6 * threads as f64 / n;
-    println!("particles            {}", a.particles);
-    println!("threads              {threads}");
-    for (name, s) in [("h + density", best.density), ("eos", best.eos), ("velocity gradients", best.gradients), ("forces", best.forces), ("kick + drift", best.kick_drift)] {
-        println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(s));
-    }
-    println!("step                 {best_wall:.4} s  ({:.3} µs/particle/core)", us_core(best_wall));
+    print_step_split(
+        a.particles,
+        threads,
+        &[("h + density + ∇v", best.density), ("eos", best.eos), ("balsara", best.gradients), ("forces", best.forces), ("kick + drift", best.kick_drift)],
+        best_wall,
+    );
     if a.bench.json {
         println!(
             "{{\"particles\":{},\"threads\":{threads},\"neighbours\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"kick_drift_seconds\":{},\"us_per_particle_per_core\":{}}}",
