@@ -224,10 +224,11 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
     println!("walk + forces        {:.4} s  ({:.3} µs/particle/core)", best.walk_seconds, us_core(best.walk_seconds));
     println!("tree total           {total:.4} s  ({:.3} µs/particle/core, {:.3e} particles/s/core)", us_core(total), n as f64 / (total * threads as f64));
     println!(
-        "interactions         {:.0} cells + {:.0} far + {:.0} near per particle",
+        "interactions         {:.0} cells + {:.0} far + {:.0} near per particle ({:.0} of them softened)",
         per_particle(best.cell_interactions),
         per_particle(best.far_interactions),
-        per_particle(best.near_interactions)
+        per_particle(best.near_interactions),
+        per_particle(best.softened_interactions)
     );
     println!("E_pot                {e_pot:.9e} (analytic −0.75 for the continuous polytrope)");
     if let (Some(s), Some(e)) = (direct_seconds, rms_error) {
@@ -242,7 +243,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         let mut w = std::io::stdout().lock();
         writeln!(
             w,
-            "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"neighbours\":{},\"leaf_size\":{},\"group_size\":{},\"repeat\":{},\"build_seconds\":{},\"walk_seconds\":{},\"tree_seconds\":{total},\"us_per_particle_per_core\":{},\"cell_interactions\":{},\"far_interactions\":{},\"near_interactions\":{},\"direct_targets\":{direct_targets},\"direct_seconds\":{},\"rms_error\":{},\"potential_energy\":{e_pot},\"peak_rss_bytes\":{}}}",
+            "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"neighbours\":{},\"leaf_size\":{},\"group_size\":{},\"repeat\":{},\"build_seconds\":{},\"walk_seconds\":{},\"tree_seconds\":{total},\"us_per_particle_per_core\":{},\"cell_interactions\":{},\"far_interactions\":{},\"near_interactions\":{},\"softened_interactions\":{},\"direct_targets\":{direct_targets},\"direct_seconds\":{},\"rms_error\":{},\"potential_energy\":{e_pot},\"peak_rss_bytes\":{}}}",
             a.theta,
             a.neighbours,
             a.leaf_size,
@@ -254,6 +255,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
             best.cell_interactions,
             best.far_interactions,
             best.near_interactions,
+            best.softened_interactions,
             opt(direct_seconds),
             opt(rms_error),
             rss.map_or("null".to_string(), |r| r.to_string())

@@ -85,8 +85,13 @@ pub struct TreeGravityStats {
     pub cell_interactions: u64,
     /// Target–particle interactions, Newtonian.
     pub far_interactions: u64,
-    /// Target–particle interactions, softened.
+    /// Target–particle interactions of the near field (within reach of a kernel support of the
+    /// group).
     pub near_interactions: u64,
+    /// Of those, the pairs evaluated with the softened formula (whole lanes of 16 targets where
+    /// any pair of the lane may be softened; the rest of the near field is evaluated as plain
+    /// Newtonian pairs).
+    pub softened_interactions: u64,
 }
 
 impl TreeGravityStats {
@@ -173,6 +178,7 @@ impl<S: Softening> BarnesHut<S> {
         stats.cell_interactions = counts[0];
         stats.far_interactions = counts[1];
         stats.near_interactions = counts[2];
+        stats.softened_interactions = counts[3];
         Ok(stats)
     }
 }
@@ -280,7 +286,7 @@ struct Scratch {
     sums: Sums,
     f32: F32Scratch,
     id: Vec<u32>,
-    counts: [u64; 3],
+    counts: [u64; 4],
 }
 
 struct Walk<'a, S: Softening> {
@@ -298,7 +304,7 @@ struct Walk<'a, S: Softening> {
 impl<S: Softening> Walk<'_, S> {
     /// Groups `g0..g1` (heap node numbers of one depth) in parallel; `acc`, `pot` are their
     /// targets' outputs (tree order). Returns the interaction counts.
-    fn groups(&self, g0: usize, g1: usize, acc: &mut [Vec3], pot: &mut [f64]) -> [u64; 3] {
+    fn groups(&self, g0: usize, g1: usize, acc: &mut [Vec3], pot: &mut [f64]) -> [u64; 4] {
         const GRAIN: usize = 4;
         if g1 - g0 <= GRAIN {
             let mut scratch = Scratch::default();
@@ -315,7 +321,7 @@ impl<S: Softening> Walk<'_, S> {
             let (a0, a1) = acc.split_at_mut(split);
             let (p0, p1) = pot.split_at_mut(split);
             let (c0, c1) = rayon::join(|| self.groups(g0, mid, a0, p0), || self.groups(mid, g1, a1, p1));
-            [c0[0] + c1[0], c0[1] + c1[1], c0[2] + c1[2]]
+            [c0[0] + c1[0], c0[1] + c1[1], c0[2] + c1[2], c0[3] + c1[3]]
         }
     }
 
@@ -380,19 +386,19 @@ impl<S: Softening> Walk<'_, S> {
         let ge = group_box.extent();
         let near_scale = ge[0].max(ge[1]).max(ge[2]) + group_soft;
         let mass_scale = self.nodes[g].mass / n as f64;
-        if single && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
-            for &(a, b) in &sc.near {
-                near_f32(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), centre, near_scale, mass_scale, &mut sc.f32, &mut sc.sums);
-            }
+        let nt = n as u64;
+        let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
+        if single && sc.near.len() > 0 && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
+            sc.counts[3] += near_f32(&self.solver.kernel, &targets, src, &sc.near, centre, near_scale, mass_scale, &mut sc.f32, &mut sc.sums);
         } else {
             for &(a, b) in &sc.near {
                 near(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), &mut sc.sums);
             }
+            sc.counts[3] += near_pairs;
         }
-        let nt = n as u64;
         sc.counts[0] += nt * sc.cells.len() as u64;
         sc.counts[1] += nt * crate::tree::ranges_len(&sc.far) as u64;
-        sc.counts[2] += nt * crate::tree::ranges_len(&sc.near) as u64;
+        sc.counts[2] += near_pairs;
         let gc = self.solver.gravitational_constant;
         for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
             *a = [gc * sc.sums.ax[i], gc * sc.sums.ay[i], gc * sc.sums.az[i]];

@@ -6,6 +6,7 @@
 //! (see [`super::softening`]); the caller multiplies by G at the end.
 
 use super::softening::{pair_factors, Softening};
+use crate::tree::TreeRange;
 
 /// Targets of one block: positions, 1/h, and an identifier per target (its index in the
 /// sources' numbering, so that the self-pair can be left out).
@@ -191,6 +192,14 @@ const F32_CHUNK: usize = 64;
 /// (r/scale)⁻⁷ ≥ 10⁻³⁵ stays a normal f32 (≥ 1.2·10⁻³⁸).
 pub(crate) const F32_RANGE: f64 = 1e5;
 
+/// Lanes of the f32 loops: targets are padded to a multiple of this (one AVX-512 vector of f32),
+/// so that every inner loop runs whole vectors, and the near field tests each source against
+/// blocks of this many targets.
+pub(crate) const LANES: usize = 16;
+
+/// One block of [`LANES`] targets, scaled coordinates.
+type Lane = [f32; LANES];
+
 /// Multipole cells in single precision: the same formulas as [`cells`], on positions relative to
 /// `centre` and divided by `scale` (so that every number stays far from the f32 range limits:
 /// the caller takes `scale` ≤ the distance of every cell from every target, and uses [`cells`]
@@ -200,12 +209,8 @@ pub(crate) const F32_RANGE: f64 = 1e5;
 /// vector width and speeds up √ and ÷ several-fold. Deterministic like every loop here.
 #[inline(never)]
 pub(crate) fn cells_f32(t: &Targets, c: &Cells, centre: [f64; 3], scale: f64, sc: &mut F32Scratch, sums: &mut Sums) {
-    let n = t.x.len();
     let s_inv = 1.0 / scale;
     sc.load(t, centre, s_inv);
-    let (tx, ty, tz) = (&sc.tx[..n], &sc.ty[..n], &sc.tz[..n]);
-    let (bx, by, bz, bp) = (&mut sc.ax[..n], &mut sc.ay[..n], &mut sc.az[..n], &mut sc.pot[..n]);
-    let (ax, ay, az, pot) = (&mut sums.ax[..n], &mut sums.ay[..n], &mut sums.az[..n], &mut sums.pot[..n]);
     // Physical a = ã m_scale / s², φ = φ̃ m_scale / s, with masses in units of the largest cell mass.
     let m_scale = c.m.iter().fold(0.0f64, |a, &b| a.max(b));
     if m_scale <= 0.0 {
@@ -218,135 +223,244 @@ pub(crate) fn cells_f32(t: &Targets, c: &Cells, centre: [f64; 3], scale: f64, sc
     let mut start = 0;
     while start < c.len() {
         let end = (start + F32_CHUNK).min(c.len());
-        bx.fill(0.0);
-        by.fill(0.0);
-        bz.fill(0.0);
-        bp.fill(0.0);
+        sc.clear_chunk();
         for j in start..end {
             let xj = ((c.x[j] - centre[0]) * s_inv) as f32;
             let yj = ((c.y[j] - centre[1]) * s_inv) as f32;
             let zj = ((c.z[j] - centre[2]) * s_inv) as f32;
             let mj = (c.m[j] * m_inv) as f32;
-            let qxx = (c.q[0][j] * q_scale) as f32;
-            let qxy = (c.q[1][j] * q_scale) as f32;
-            let qxz = (c.q[2][j] * q_scale) as f32;
-            let qyy = (c.q[3][j] * q_scale) as f32;
-            let qyz = (c.q[4][j] * q_scale) as f32;
-            let qzz = (c.q[5][j] * q_scale) as f32;
-            for i in 0..n {
-                let dx = tx[i] - xj;
-                let dy = ty[i] - yj;
-                let dz = tz[i] - zj;
-                let r2 = dx * dx + dy * dy + dz * dz;
-                let r_inv = 1.0 / r2.sqrt();
-                let r_inv2 = r_inv * r_inv;
-                let r_inv3 = r_inv * r_inv2;
-                let r_inv5 = r_inv3 * r_inv2;
-                let qx = qxx * dx + qxy * dy + qxz * dz;
-                let qy = qxy * dx + qyy * dy + qyz * dz;
-                let qz = qxz * dx + qyz * dy + qzz * dz;
-                let dqd = dx * qx + dy * qy + dz * qz;
-                let radial = mj * r_inv3 + 2.5 * dqd * r_inv5 * r_inv2;
-                bx[i] += qx * r_inv5 - radial * dx;
-                by[i] += qy * r_inv5 - radial * dy;
-                bz[i] += qz * r_inv5 - radial * dz;
-                bp[i] -= mj * r_inv + 0.5 * dqd * r_inv5;
+            let q = [0, 1, 2, 3, 4, 5].map(|k| (c.q[k][j] * q_scale) as f32);
+            for b in 0..sc.tx.len() {
+                cell_lane(&sc.tx[b], &sc.ty[b], &sc.tz[b], [xj, yj, zj], mj, &q, &mut sc.ax[b], &mut sc.ay[b], &mut sc.az[b], &mut sc.pot[b]);
             }
         }
-        for i in 0..n {
-            ax[i] += a_back * bx[i] as f64;
-            ay[i] += a_back * by[i] as f64;
-            az[i] += a_back * bz[i] as f64;
-            pot[i] += p_back * bp[i] as f64;
-        }
+        sc.flush(a_back, p_back, sums);
         start = end;
     }
 }
 
-/// Scratch of [`cells_f32`]: scaled target positions and chunk sums.
+/// One cell against one lane of targets ([`cells_f32`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn cell_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, q: &[f32; 6], bx: &mut Lane, by: &mut Lane, bz: &mut Lane, bp: &mut Lane) {
+    let [qxx, qxy, qxz, qyy, qyz, qzz] = *q;
+    for i in 0..LANES {
+        let dx = tx[i] - xj[0];
+        let dy = ty[i] - xj[1];
+        let dz = tz[i] - xj[2];
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let r_inv = 1.0 / r2.sqrt();
+        let r_inv2 = r_inv * r_inv;
+        let r_inv3 = r_inv * r_inv2;
+        let r_inv5 = r_inv3 * r_inv2;
+        let qx = qxx * dx + qxy * dy + qxz * dz;
+        let qy = qxy * dx + qyy * dy + qyz * dz;
+        let qz = qxz * dx + qyz * dy + qzz * dz;
+        let dqd = dx * qx + dy * qy + dz * qz;
+        let radial = mj * r_inv3 + 2.5 * dqd * r_inv5 * r_inv2;
+        bx[i] += qx * r_inv5 - radial * dx;
+        by[i] += qy * r_inv5 - radial * dy;
+        bz[i] += qz * r_inv5 - radial * dz;
+        bp[i] -= mj * r_inv + 0.5 * dqd * r_inv5;
+    }
+}
+
+/// Scratch of the f32 loops: scaled targets padded to whole [`LANES`] (the padding repeats the
+/// last target; its sums are dropped), chunk sums, and per lane the box and largest support of
+/// its targets (for [`near_f32`]).
 #[derive(Default)]
 pub(crate) struct F32Scratch {
-    th: Vec<f32>,
-    tx: Vec<f32>,
-    ty: Vec<f32>,
-    tz: Vec<f32>,
-    ax: Vec<f32>,
-    ay: Vec<f32>,
-    az: Vec<f32>,
-    pot: Vec<f32>,
+    n: usize,
+    th: Vec<Lane>,
+    tx: Vec<Lane>,
+    ty: Vec<Lane>,
+    tz: Vec<Lane>,
+    id: Vec<[u32; LANES]>,
+    ax: Vec<Lane>,
+    ay: Vec<Lane>,
+    az: Vec<Lane>,
+    pot: Vec<Lane>,
+    /// Per lane: lo x, y, z, hi x, y, z, and the largest support radius, scaled.
+    lane_box: Vec<[f32; 7]>,
 }
 
 impl F32Scratch {
     fn load(&mut self, t: &Targets, centre: [f64; 3], s_inv: f64) {
         let n = t.x.len();
+        self.n = n;
+        let lanes = n.div_ceil(LANES);
+        let pad = |i: usize| i.min(n - 1);
         for (v, (src, c)) in [&mut self.tx, &mut self.ty, &mut self.tz].into_iter().zip([(t.x, centre[0]), (t.y, centre[1]), (t.z, centre[2])]) {
             v.clear();
-            v.extend(src.iter().map(|&x| ((x - c) * s_inv) as f32));
+            v.extend((0..lanes).map(|b| std::array::from_fn(|i| ((src[pad(b * LANES + i)] - c) * s_inv) as f32)));
         }
+        self.id.clear();
+        self.id.extend((0..lanes).map(|b| std::array::from_fn(|i| if b * LANES + i < n { t.id[b * LANES + i] } else { u32::MAX })));
         for v in [&mut self.ax, &mut self.ay, &mut self.az, &mut self.pot] {
             v.clear();
-            v.resize(n, 0.0);
+            v.resize(lanes, [0.0; LANES]);
+        }
+    }
+
+    /// Loads 1/h × `scale` of the targets and each lane's box and largest support × `support`.
+    fn load_near(&mut self, t: &Targets, scale: f64, support: f32) {
+        let n = self.n;
+        let lanes = self.tx.len();
+        self.th.clear();
+        self.th.extend((0..lanes).map(|b| std::array::from_fn(|i| (t.h_inv[(b * LANES + i).min(n - 1)] * scale) as f32)));
+        self.lane_box.clear();
+        for b in 0..lanes {
+            let (x, y, z, h) = (&self.tx[b], &self.ty[b], &self.tz[b], &self.th[b]);
+            let lo = |v: &Lane| v.iter().fold(f32::INFINITY, |a, &b| a.min(b));
+            let hi = |v: &Lane| v.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+            let h_inv_min = lo(h);
+            self.lane_box.push([lo(x), lo(y), lo(z), hi(x), hi(y), hi(z), support / h_inv_min]);
+        }
+    }
+
+    fn clear_chunk(&mut self) {
+        for v in [&mut self.ax, &mut self.ay, &mut self.az, &mut self.pot] {
+            v.fill([0.0; LANES]);
+        }
+    }
+
+    /// Adds the chunk sums, times `a_back` and `p_back`, to the f64 sums of the real targets.
+    fn flush(&self, a_back: f64, p_back: f64, sums: &mut Sums) {
+        let n = self.n;
+        let flat = |v: &[Lane], i: usize| v[i / LANES][i % LANES] as f64;
+        for i in 0..n {
+            sums.ax[i] += a_back * flat(&self.ax, i);
+            sums.ay[i] += a_back * flat(&self.ay, i);
+            sums.az[i] += a_back * flat(&self.az, i);
+            sums.pot[i] += p_back * flat(&self.pot, i);
         }
     }
 }
 
-/// [`near`] in single precision, on coordinates relative to `centre` divided by `scale`, masses
-/// divided by `mass_scale` (1/h times `scale`), with partial sums added to the f64 sums every
-/// [`F32_CHUNK`] sources. The caller checks that the scaled quantities stay well inside the f32
-/// range ([`near_f32_fits`]). Relative rounding ~10⁻⁷ per pair, far below the tree's truncation
-/// error; deterministic like every loop here.
+/// [`near`] in single precision over the sources of `ranges`, on coordinates relative to
+/// `centre` divided by `scale`, masses divided by `mass_scale` (1/h times `scale`), with partial
+/// sums added to the f64 sums every [`F32_CHUNK`] sources. The caller checks that the scaled
+/// quantities stay well inside the f32 range ([`near_f32_fits`]).
+///
+/// Each source is tested against each lane of targets: where the lane's box lies beyond
+/// support · max(h_j, largest h of the lane) from the source, every pair of the lane is
+/// Newtonian (module docs of [`super`]) and takes the plain m/r³ loop, which gives the same bits
+/// as the softened formula there (½(K + K) = K exactly); otherwise the softened loop. Most near
+/// pairs are Newtonian: a group's near list reaches 2 max h beyond the whole group, a lane's
+/// softened region only beyond its 16 targets. Relative rounding ~10⁻⁷ per pair, far below the
+/// tree's truncation error; deterministic like every loop here.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn near_f32<S: Softening>(kernel: &S, t: &Targets, s: &Sources, centre: [f64; 3], scale: f64, mass_scale: f64, sc: &mut F32Scratch, sums: &mut Sums) {
-    let n = t.x.len();
+pub(crate) fn near_f32<S: Softening>(
+    kernel: &S,
+    t: &Targets,
+    s: &Sources,
+    ranges: &[TreeRange],
+    centre: [f64; 3],
+    scale: f64,
+    mass_scale: f64,
+    sc: &mut F32Scratch,
+    sums: &mut Sums,
+) -> u64 {
     let s_inv = 1.0 / scale;
+    let support = kernel.support() as f32;
     sc.load(t, centre, s_inv);
-    sc.th.clear();
-    sc.th.extend(t.h_inv.iter().map(|&h| (h * scale) as f32));
-    let (tx, ty, tz, th, tid) = (&sc.tx[..n], &sc.ty[..n], &sc.tz[..n], &sc.th[..n], &t.id[..n]);
-    let (bx, by, bz, bp) = (&mut sc.ax[..n], &mut sc.ay[..n], &mut sc.az[..n], &mut sc.pot[..n]);
-    let (ax, ay, az, pot) = (&mut sums.ax[..n], &mut sums.ay[..n], &mut sums.az[..n], &mut sums.pot[..n]);
+    sc.load_near(t, scale, support);
     let m_inv = 1.0 / mass_scale;
     let a_back = mass_scale * s_inv * s_inv;
     let p_back = mass_scale * s_inv;
-    let mut start = 0;
-    while start < s.m.len() {
-        let end = (start + F32_CHUNK).min(s.m.len());
-        bx.fill(0.0);
-        by.fill(0.0);
-        bz.fill(0.0);
-        bp.fill(0.0);
-        for j in start..end {
+    // Margin on the squared support: a lane is only taken as Newtonian when it is clearly so
+    // (f32 rounding of the box distance is ~10⁻⁷; a softened pair beyond the support is exact).
+    const MARGIN: f32 = 1.0 + 1e-4;
+    let mut softened = 0u64;
+    let mut in_chunk = 0;
+    sc.clear_chunk();
+    for &(a, b) in ranges {
+        for j in a as usize..b as usize {
             let xj = ((s.x[j] - centre[0]) * s_inv) as f32;
             let yj = ((s.y[j] - centre[1]) * s_inv) as f32;
             let zj = ((s.z[j] - centre[2]) * s_inv) as f32;
             let mj = (s.m[j] * m_inv) as f32;
             let hj = (s.h_inv[j] * scale) as f32;
+            let soft_j = support / hj;
             let id_j = s.first_id + j as u32;
-            for i in 0..n {
-                let dx = tx[i] - xj;
-                let dy = ty[i] - yj;
-                let dz = tz[i] - zj;
-                let r2 = dx * dx + dy * dy + dz * dz;
-                let r = r2.sqrt();
-                let r_inv = 1.0 / r;
-                let (k_i, p_i) = kernel.factors_f32(r, r_inv, th[i]);
-                let (k_j, p_j) = kernel.factors_f32(r, r_inv, hj);
-                let mk = mj * 0.5 * (k_i + k_j);
-                let mp = if tid[i] == id_j { 0.0 } else { mj * 0.5 * (p_i + p_j) };
-                bx[i] -= mk * dx;
-                by[i] -= mk * dy;
-                bz[i] -= mk * dz;
-                bp[i] -= mp;
+            for l in 0..sc.tx.len() {
+                let bb = &sc.lane_box[l];
+                let ddx = (bb[0] - xj).max(0.0).max(xj - bb[3]);
+                let ddy = (bb[1] - yj).max(0.0).max(yj - bb[4]);
+                let ddz = (bb[2] - zj).max(0.0).max(zj - bb[5]);
+                let soft = bb[6].max(soft_j);
+                let (bx, by, bz, bp) = (&mut sc.ax[l], &mut sc.ay[l], &mut sc.az[l], &mut sc.pot[l]);
+                if ddx * ddx + ddy * ddy + ddz * ddz > soft * soft * MARGIN {
+                    newton_lane(&sc.tx[l], &sc.ty[l], &sc.tz[l], [xj, yj, zj], mj, bx, by, bz, bp);
+                } else {
+                    softened += 1;
+                    let lane = (&sc.tx[l], &sc.ty[l], &sc.tz[l], &sc.th[l], &sc.id[l]);
+                    softened_lane(kernel, lane, [xj, yj, zj], mj, hj, id_j, bx, by, bz, bp);
+                }
+            }
+            in_chunk += 1;
+            if in_chunk == F32_CHUNK {
+                sc.flush(a_back, p_back, sums);
+                sc.clear_chunk();
+                in_chunk = 0;
             }
         }
-        for i in 0..n {
-            ax[i] += a_back * bx[i] as f64;
-            ay[i] += a_back * by[i] as f64;
-            az[i] += a_back * bz[i] as f64;
-            pot[i] += p_back * bp[i] as f64;
-        }
-        start = end;
+    }
+    if in_chunk > 0 {
+        sc.flush(a_back, p_back, sums);
+    }
+    softened * LANES as u64
+}
+
+/// One source against one lane of targets, every pair Newtonian ([`near_f32`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn newton_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, bx: &mut Lane, by: &mut Lane, bz: &mut Lane, bp: &mut Lane) {
+    for i in 0..LANES {
+        let dx = tx[i] - xj[0];
+        let dy = ty[i] - xj[1];
+        let dz = tz[i] - xj[2];
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let r_inv = 1.0 / r2.sqrt();
+        let mk = mj * (r_inv * r_inv * r_inv);
+        bx[i] -= mk * dx;
+        by[i] -= mk * dy;
+        bz[i] -= mk * dz;
+        bp[i] -= mj * r_inv;
+    }
+}
+
+/// One source against one lane of targets, softened symmetrised pairs ([`near_f32`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn softened_lane<S: Softening>(
+    kernel: &S,
+    (tx, ty, tz, th, tid): (&Lane, &Lane, &Lane, &Lane, &[u32; LANES]),
+    xj: [f32; 3],
+    mj: f32,
+    hj: f32,
+    id_j: u32,
+    bx: &mut Lane,
+    by: &mut Lane,
+    bz: &mut Lane,
+    bp: &mut Lane,
+) {
+    for i in 0..LANES {
+        let dx = tx[i] - xj[0];
+        let dy = ty[i] - xj[1];
+        let dz = tz[i] - xj[2];
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let r = r2.sqrt();
+        let r_inv = 1.0 / r;
+        let (k_i, p_i) = kernel.factors_f32(r, r_inv, th[i]);
+        let (k_j, p_j) = kernel.factors_f32(r, r_inv, hj);
+        let mk = mj * 0.5 * (k_i + k_j);
+        let mp = if tid[i] == id_j { 0.0 } else { mj * 0.5 * (p_i + p_j) };
+        bx[i] -= mk * dx;
+        by[i] -= mk * dy;
+        bz[i] -= mk * dz;
+        bp[i] -= mp;
     }
 }
 
