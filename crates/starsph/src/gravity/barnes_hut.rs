@@ -9,15 +9,22 @@
 //!
 //! # Opening criterion
 //! The targets are walked in groups: the nodes of the depth where a node holds at most
-//! [`BarnesHut::group_size`] particles. For a group with box G, a node with box B, centre of mass c,
-//! longest edge l and offset δ = |c − centre of B| is used as a multipole cell when both
+//! [`BarnesHut::group_size`] particles. For a group with box G, a node with box B, centre of mass c
+//! and b_max = the distance from c to the farthest corner of B (≥ the distance from c to any of its
+//! particles) is used as a multipole cell when both
 //!
-//! 1. dist(c, G) > l/θ + δ (the Barnes–Hut criterion measured from the centre of mass, grown by the
-//!    offset as in Salmon & Warren 1994, J. Comput. Phys. 111, 136, and Barnes 1994; for every
-//!    target of the group, not only its centre), and
+//! 1. dist(c, G) > b_max/θ (the "b_max" criterion of Salmon & Warren 1994, J. Comput. Phys. 111,
+//!    136, and Barnes 1994, whose multipole error bound grows with b_max/d; here for every target
+//!    of the group, not only its centre), and
 //! 2. dist(G, B) > 2 max(h_max(G), h_max(B)) (every pair between them is beyond both supports, so
 //!    their interaction is exactly Newtonian and the multipole expansion of 1/r applies; a target
 //!    inside a node's box grown by the node's largest 2h therefore always opens it).
+//!
+//! θ is thus b_max/d, not the classical l/d (l the longest edge of B): for a cube with c at its
+//! centre b_max = 0.87 l, for the 2:1:1 boxes of the k-d tree ~0.6 l, so a given θ opens fewer
+//! cells than the classical criterion (earlier versions used dist(c, G) > l/θ + δ, δ = |c − centre
+//! of B|). Measured on the n = 1 polytrope (docs/PERFORMANCE.md): θ = 0.5 here gives an rms
+//! force error of ~4·10⁻⁴, as l/θ + δ does at θ ≈ 0.7.
 //!
 //! Otherwise the node is opened; an opened leaf contributes its particles one by one, as plain
 //! Newtonian point masses when condition 2 holds, and as softened symmetrised pairs otherwise.
@@ -108,7 +115,7 @@ struct Node {
     quad: [f64; 6],
     h_max: f64,
     h_min: f64,
-    /// (l/θ + δ)², the squared distance from the centre of mass beyond which a target may use it.
+    /// (b_max/θ)², the squared distance from the centre of mass beyond which a target may use it.
     open2: f64,
 }
 
@@ -254,11 +261,9 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
     }
     nodes.par_iter_mut().enumerate().for_each(|(k, node)| {
         let b = tree.node_bounds(k);
-        let e = b.extent();
-        let l = e[0].max(e[1]).max(e[2]);
-        let delta = ((0..3).map(|a| (node.com[a] - 0.5 * (b.lo[a] + b.hi[a])).powi(2)).sum::<f64>()).sqrt();
-        // θ = 0 gives l/θ = ∞ (or NaN for a single point, l = 0): never accepted.
-        let open = l / theta + delta;
+        let b_max = ((0..3).map(|a| (node.com[a] - b.lo[a]).abs().max((b.hi[a] - node.com[a]).abs()).powi(2)).sum::<f64>()).sqrt();
+        // θ = 0 gives b_max/θ = ∞ (or NaN for a single point, b_max = 0): never accepted.
+        let open = b_max / theta;
         node.open2 = if open.is_nan() { f64::INFINITY } else { open * open };
     });
     nodes
