@@ -282,6 +282,7 @@ pub(crate) struct F32Scratch {
     pot: Vec<Lane>,
     /// Per lane: lo x, y, z, hi x, y, z, and the largest support radius, scaled.
     lane_box: Vec<[f32; 7]>,
+    sources: NearSources,
 }
 
 impl F32Scratch {
@@ -342,13 +343,16 @@ impl F32Scratch {
 /// sums added to the f64 sums every [`F32_CHUNK`] sources. The caller checks that the scaled
 /// quantities stay well inside the f32 range ([`near_f32_fits`]).
 ///
-/// Each source is tested against each lane of targets: where the lane's box lies beyond
+/// Each lane of targets is tested against each source: where the lane's box lies beyond
 /// support · max(h_j, largest h of the lane) from the source, every pair of the lane is
-/// Newtonian (module docs of [`super`]) and takes the plain m/r³ loop, which gives the same bits
-/// as the softened formula there (½(K + K) = K exactly); otherwise the softened loop. Most near
-/// pairs are Newtonian: a group's near list reaches 2 max h beyond the whole group, a lane's
-/// softened region only beyond its 16 targets. Relative rounding ~10⁻⁷ per pair, far below the
-/// tree's truncation error; deterministic like every loop here.
+/// Newtonian (module docs of [`super`]) and takes the plain m/r³ loop, which gives the same
+/// value as the softened formula there (½(K + K) = K exactly); otherwise the softened loop. Most
+/// near pairs are Newtonian: a group's near list reaches 2 max h beyond the whole group, a lane's
+/// softened region only beyond its 16 targets. Per lane, the sources are first split into the two
+/// lists (in list order, without branches), then each list is summed with the lane's sums held in
+/// registers: a target's sum runs over its lane's Newtonian sources, then its softened ones.
+/// Relative rounding ~10⁻⁷ per pair, far below the tree's truncation error; deterministic like
+/// every loop here.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn near_f32<S: Softening>(
@@ -369,54 +373,116 @@ pub(crate) fn near_f32<S: Softening>(
     let m_inv = 1.0 / mass_scale;
     let a_back = mass_scale * s_inv * s_inv;
     let p_back = mass_scale * s_inv;
+    let src = &mut sc.sources;
+    src.clear();
+    for &(a, b) in ranges {
+        for j in a as usize..b as usize {
+            src.x.push(((s.x[j] - centre[0]) * s_inv) as f32);
+            src.y.push(((s.y[j] - centre[1]) * s_inv) as f32);
+            src.z.push(((s.z[j] - centre[2]) * s_inv) as f32);
+            src.m.push((s.m[j] * m_inv) as f32);
+            let hj = (s.h_inv[j] * scale) as f32;
+            src.h_inv.push(hj);
+            src.support.push(support / hj);
+            src.id.push(s.first_id + j as u32);
+        }
+    }
+    let ns = src.x.len();
+    src.newtonian.resize(ns, 0);
+    src.softened.resize(ns, 0);
     // Margin on the squared support: a lane is only taken as Newtonian when it is clearly so
     // (f32 rounding of the box distance is ~10⁻⁷; a softened pair beyond the support is exact).
     const MARGIN: f32 = 1.0 + 1e-4;
     let mut softened = 0u64;
-    let mut in_chunk = 0;
-    sc.clear_chunk();
-    for &(a, b) in ranges {
-        for j in a as usize..b as usize {
-            let xj = ((s.x[j] - centre[0]) * s_inv) as f32;
-            let yj = ((s.y[j] - centre[1]) * s_inv) as f32;
-            let zj = ((s.z[j] - centre[2]) * s_inv) as f32;
-            let mj = (s.m[j] * m_inv) as f32;
-            let hj = (s.h_inv[j] * scale) as f32;
-            let soft_j = support / hj;
-            let id_j = s.first_id + j as u32;
-            for l in 0..sc.tx.len() {
-                let bb = &sc.lane_box[l];
-                let ddx = (bb[0] - xj).max(0.0).max(xj - bb[3]);
-                let ddy = (bb[1] - yj).max(0.0).max(yj - bb[4]);
-                let ddz = (bb[2] - zj).max(0.0).max(zj - bb[5]);
-                let soft = bb[6].max(soft_j);
-                let (bx, by, bz, bp) = (&mut sc.ax[l], &mut sc.ay[l], &mut sc.az[l], &mut sc.pot[l]);
-                if ddx * ddx + ddy * ddy + ddz * ddz > soft * soft * MARGIN {
-                    newton_lane(&sc.tx[l], &sc.ty[l], &sc.tz[l], [xj, yj, zj], mj, bx, by, bz, bp);
-                } else {
-                    softened += 1;
-                    let lane = (&sc.tx[l], &sc.ty[l], &sc.tz[l], &sc.th[l], &sc.id[l]);
-                    softened_lane(kernel, lane, [xj, yj, zj], mj, hj, id_j, bx, by, bz, bp);
-                }
+    for l in 0..sc.tx.len() {
+        let bb = sc.lane_box[l];
+        let (mut n_newton, mut n_soft) = (0, 0);
+        for j in 0..ns {
+            let (xj, yj, zj) = (src.x[j], src.y[j], src.z[j]);
+            let ddx = (bb[0] - xj).max(0.0).max(xj - bb[3]);
+            let ddy = (bb[1] - yj).max(0.0).max(yj - bb[4]);
+            let ddz = (bb[2] - zj).max(0.0).max(zj - bb[5]);
+            let soft = bb[6].max(src.support[j]);
+            let newton = ddx * ddx + ddy * ddy + ddz * ddz > soft * soft * MARGIN;
+            src.newtonian[n_newton] = j as u32;
+            src.softened[n_soft] = j as u32;
+            n_newton += newton as usize;
+            n_soft += !newton as usize;
+        }
+        softened += n_soft as u64;
+        let (tx, ty, tz, th, tid) = (&sc.tx[l], &sc.ty[l], &sc.tz[l], &sc.th[l], &sc.id[l]);
+        let mut acc = LaneSums::default();
+        for chunk in src.newtonian[..n_newton].chunks(F32_CHUNK) {
+            for &j in chunk {
+                let j = j as usize;
+                newton_lane(tx, ty, tz, [src.x[j], src.y[j], src.z[j]], src.m[j], &mut acc);
             }
-            in_chunk += 1;
-            if in_chunk == F32_CHUNK {
-                sc.flush(a_back, p_back, sums);
-                sc.clear_chunk();
-                in_chunk = 0;
+            acc.flush(l, sc.n, a_back, p_back, sums);
+        }
+        for chunk in src.softened[..n_soft].chunks(F32_CHUNK) {
+            for &j in chunk {
+                let j = j as usize;
+                softened_lane(kernel, (tx, ty, tz, th, tid), [src.x[j], src.y[j], src.z[j]], src.m[j], src.h_inv[j], src.id[j], &mut acc);
             }
+            acc.flush(l, sc.n, a_back, p_back, sums);
         }
     }
-    if in_chunk > 0 {
-        sc.flush(a_back, p_back, sums);
-    }
     softened * LANES as u64
+}
+
+/// The f32 sums of one lane of targets (a/G and φ/G, scaled).
+#[derive(Default)]
+struct LaneSums {
+    ax: Lane,
+    ay: Lane,
+    az: Lane,
+    pot: Lane,
+}
+
+impl LaneSums {
+    /// Adds the sums, times `a_back` and `p_back`, to the f64 sums of lane `lane`'s real targets
+    /// (of `n`), and zeroes them.
+    #[inline(always)]
+    fn flush(&mut self, lane: usize, n: usize, a_back: f64, p_back: f64, sums: &mut Sums) {
+        let first = lane * LANES;
+        for i in 0..LANES.min(n - first) {
+            sums.ax[first + i] += a_back * self.ax[i] as f64;
+            sums.ay[first + i] += a_back * self.ay[i] as f64;
+            sums.az[first + i] += a_back * self.az[i] as f64;
+            sums.pot[first + i] += p_back * self.pot[i] as f64;
+        }
+        *self = LaneSums::default();
+    }
+}
+
+/// The near field's sources in scaled f32 ([`near_f32`]) and, per lane, their split.
+#[derive(Default)]
+pub(crate) struct NearSources {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    m: Vec<f32>,
+    h_inv: Vec<f32>,
+    support: Vec<f32>,
+    id: Vec<u32>,
+    newtonian: Vec<u32>,
+    softened: Vec<u32>,
+}
+
+impl NearSources {
+    fn clear(&mut self) {
+        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.m, &mut self.h_inv, &mut self.support] {
+            v.clear();
+        }
+        self.id.clear();
+    }
 }
 
 /// One source against one lane of targets, every pair Newtonian ([`near_f32`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn newton_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, bx: &mut Lane, by: &mut Lane, bz: &mut Lane, bp: &mut Lane) {
+fn newton_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, acc: &mut LaneSums) {
+    let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
     for i in 0..LANES {
         let dx = tx[i] - xj[0];
         let dy = ty[i] - xj[1];
@@ -441,11 +507,9 @@ fn softened_lane<S: Softening>(
     mj: f32,
     hj: f32,
     id_j: u32,
-    bx: &mut Lane,
-    by: &mut Lane,
-    bz: &mut Lane,
-    bp: &mut Lane,
+    acc: &mut LaneSums,
 ) {
+    let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
     for i in 0..LANES {
         let dx = tx[i] - xj[0];
         let dy = ty[i] - xj[1];
