@@ -220,34 +220,43 @@ pub(crate) fn cells_f32(t: &Targets, c: &Cells, centre: [f64; 3], scale: f64, sc
     let q_scale = m_inv * s_inv * s_inv;
     let a_back = m_scale * s_inv * s_inv;
     let p_back = m_scale * s_inv;
-    let mut start = 0;
-    while start < c.len() {
-        let end = (start + F32_CHUNK).min(c.len());
-        sc.clear_chunk();
-        for j in start..end {
-            let xj = ((c.x[j] - centre[0]) * s_inv) as f32;
-            let yj = ((c.y[j] - centre[1]) * s_inv) as f32;
-            let zj = ((c.z[j] - centre[2]) * s_inv) as f32;
-            let mj = (c.m[j] * m_inv) as f32;
-            let q = [0, 1, 2, 3, 4, 5].map(|k| (c.q[k][j] * q_scale) as f32);
-            for b in 0..sc.tx.len() {
-                cell_lane(&sc.tx[b], &sc.ty[b], &sc.tz[b], [xj, yj, zj], mj, &q, &mut sc.ax[b], &mut sc.ay[b], &mut sc.az[b], &mut sc.pot[b]);
+    let cs = &mut sc.cells;
+    cs.clear();
+    for j in 0..c.len() {
+        cs.push([
+            ((c.x[j] - centre[0]) * s_inv) as f32,
+            ((c.y[j] - centre[1]) * s_inv) as f32,
+            ((c.z[j] - centre[2]) * s_inv) as f32,
+            (c.m[j] * m_inv) as f32,
+            (c.q[0][j] * q_scale) as f32,
+            (c.q[1][j] * q_scale) as f32,
+            (c.q[2][j] * q_scale) as f32,
+            (c.q[3][j] * q_scale) as f32,
+            (c.q[4][j] * q_scale) as f32,
+            (c.q[5][j] * q_scale) as f32,
+        ]);
+    }
+    for l in 0..sc.tx.len() {
+        let mut acc = LaneSums::default();
+        for chunk in sc.cells.chunks(F32_CHUNK) {
+            for cell in chunk {
+                cell_lane(&sc.tx[l], &sc.ty[l], &sc.tz[l], cell, &mut acc);
             }
+            acc.flush(l, sc.n, a_back, p_back, sums);
         }
-        sc.flush(a_back, p_back, sums);
-        start = end;
     }
 }
 
 /// One cell against one lane of targets ([`cells_f32`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn cell_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, q: &[f32; 6], bx: &mut Lane, by: &mut Lane, bz: &mut Lane, bp: &mut Lane) {
-    let [qxx, qxy, qxz, qyy, qyz, qzz] = *q;
+fn cell_lane(tx: &Lane, ty: &Lane, tz: &Lane, cell: &[f32; 10], acc: &mut LaneSums) {
+    let [xj, yj, zj, mj, qxx, qxy, qxz, qyy, qyz, qzz] = *cell;
+    let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
     for i in 0..LANES {
-        let dx = tx[i] - xj[0];
-        let dy = ty[i] - xj[1];
-        let dz = tz[i] - xj[2];
+        let dx = tx[i] - xj;
+        let dy = ty[i] - yj;
+        let dz = tz[i] - zj;
         let r2 = dx * dx + dy * dy + dz * dz;
         let r_inv = 1.0 / r2.sqrt();
         let r_inv2 = r_inv * r_inv;
@@ -266,8 +275,8 @@ fn cell_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, q: &[f32; 6
 }
 
 /// Scratch of the f32 loops: scaled targets padded to whole [`LANES`] (the padding repeats the
-/// last target; its sums are dropped), chunk sums, and per lane the box and largest support of
-/// its targets (for [`near_f32`]).
+/// last target; its sums are dropped), per lane the box and largest support of its targets, and
+/// the scaled sources of [`near_f32`] and [`cells_f32`].
 #[derive(Default)]
 pub(crate) struct F32Scratch {
     n: usize,
@@ -276,13 +285,11 @@ pub(crate) struct F32Scratch {
     ty: Vec<Lane>,
     tz: Vec<Lane>,
     id: Vec<[u32; LANES]>,
-    ax: Vec<Lane>,
-    ay: Vec<Lane>,
-    az: Vec<Lane>,
-    pot: Vec<Lane>,
     /// Per lane: lo x, y, z, hi x, y, z, and the largest support radius, scaled.
     lane_box: Vec<[f32; 7]>,
     sources: NearSources,
+    /// Cells of [`cells_f32`]: x, y, z, m, Q_xx, Q_xy, Q_xz, Q_yy, Q_yz, Q_zz, scaled.
+    cells: Vec<[f32; 10]>,
 }
 
 impl F32Scratch {
@@ -297,10 +304,6 @@ impl F32Scratch {
         }
         self.id.clear();
         self.id.extend((0..lanes).map(|b| std::array::from_fn(|i| if b * LANES + i < n { t.id[b * LANES + i] } else { u32::MAX })));
-        for v in [&mut self.ax, &mut self.ay, &mut self.az, &mut self.pot] {
-            v.clear();
-            v.resize(lanes, [0.0; LANES]);
-        }
     }
 
     /// Loads 1/h × `scale` of the targets and each lane's box and largest support × `support`.
@@ -316,24 +319,6 @@ impl F32Scratch {
             let hi = |v: &Lane| v.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
             let h_inv_min = lo(h);
             self.lane_box.push([lo(x), lo(y), lo(z), hi(x), hi(y), hi(z), support / h_inv_min]);
-        }
-    }
-
-    fn clear_chunk(&mut self) {
-        for v in [&mut self.ax, &mut self.ay, &mut self.az, &mut self.pot] {
-            v.fill([0.0; LANES]);
-        }
-    }
-
-    /// Adds the chunk sums, times `a_back` and `p_back`, to the f64 sums of the real targets.
-    fn flush(&self, a_back: f64, p_back: f64, sums: &mut Sums) {
-        let n = self.n;
-        let flat = |v: &[Lane], i: usize| v[i / LANES][i % LANES] as f64;
-        for i in 0..n {
-            sums.ax[i] += a_back * flat(&self.ax, i);
-            sums.ay[i] += a_back * flat(&self.ay, i);
-            sums.az[i] += a_back * flat(&self.az, i);
-            sums.pot[i] += p_back * flat(&self.pot, i);
         }
     }
 }
