@@ -393,7 +393,7 @@ impl<S: Softening> Walk<'_, S> {
         let mass_scale = self.nodes[g].mass / n as f64;
         let nt = n as u64;
         let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
-        if single && sc.near.len() > 0 && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
+        if single && !sc.near.is_empty() && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
             sc.counts[3] += near_f32(&self.solver.kernel, &targets, src, &sc.near, centre, near_scale, mass_scale, &mut sc.f32, &mut sc.sums);
         } else {
             for &(a, b) in &sc.near {

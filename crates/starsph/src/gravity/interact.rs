@@ -249,7 +249,6 @@ pub(crate) fn cells_f32(t: &Targets, c: &Cells, centre: [f64; 3], scale: f64, sc
 
 /// One cell against one lane of targets ([`cells_f32`]).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn cell_lane(tx: &Lane, ty: &Lane, tz: &Lane, cell: &[f32; 10], acc: &mut LaneSums) {
     let [xj, yj, zj, mj, qxx, qxy, qxz, qyy, qyz, qzz] = *cell;
     let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
@@ -465,7 +464,6 @@ impl NearSources {
 
 /// One source against one lane of targets, every pair Newtonian ([`near_f32`]).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn newton_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, acc: &mut LaneSums) {
     let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
     for i in 0..LANES {
@@ -484,7 +482,6 @@ fn newton_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, acc: &mut
 
 /// One source against one lane of targets, softened symmetrised pairs ([`near_f32`]).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn softened_lane<S: Softening>(
     kernel: &S,
     (tx, ty, tz, th, tid): (&Lane, &Lane, &Lane, &Lane, &[u32; LANES]),
