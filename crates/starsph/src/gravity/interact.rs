@@ -518,3 +518,58 @@ pub(crate) fn near_f32_fits(scale: f64, h_min: f64, extent: f64, mass_ratio: f64
     let d = extent / scale;
     h > 1e-8 && d < 1e8 && mass_ratio < 1e20 && scale.is_finite() && scale > 0.0
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::M4;
+    use crate::setup::random::Xoshiro256PlusPlus;
+
+    /// The f32 near field with its per-lane split against the f64 loop over the same pairs: 61
+    /// targets in a small cube (4 lanes, the last one padded), sources from inside it to 4
+    /// supports away, h varying 2× (so that both Newtonian and softened lanes occur), and two of
+    /// the sources being targets themselves (the self-pair adds nothing).
+    #[test]
+    fn near_f32_matches_the_f64_pairs() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        let n_t = 61;
+        let n = n_t + 900;
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        let mut z = Vec::new();
+        let mut h_inv = Vec::new();
+        let mut m = Vec::new();
+        for i in 0..n {
+            let half = if i < n_t { 0.5 } else { 4.0 };
+            x.push(half * (2.0 * rng.uniform_f64() - 1.0));
+            y.push(half * (2.0 * rng.uniform_f64() - 1.0));
+            z.push(half * (2.0 * rng.uniform_f64() - 1.0));
+            h_inv.push(1.0 / (0.25 + 0.25 * rng.uniform_f64()));
+            m.push(0.5 + rng.uniform_f64());
+        }
+        let id: Vec<u32> = (0..n_t as u32).collect();
+        let t = Targets { x: &x[..n_t], y: &y[..n_t], z: &z[..n_t], h_inv: &h_inv[..n_t], id: &id };
+        let s = Sources { x: &x, y: &y, z: &z, m: &m, h_inv: &h_inv, first_id: 0 };
+        // Sources: two targets, then the far ones, in two ranges.
+        let ranges: Vec<TreeRange> = vec![(3, 5), (n_t as u32, n as u32)];
+        let mut exact = Sums::default();
+        exact.reset(n_t);
+        for &(a, b) in &ranges {
+            near(&M4, &t, &s.range(a as usize, b as usize), &mut exact);
+        }
+        let mut sums = Sums::default();
+        sums.reset(n_t);
+        let mut sc = F32Scratch::default();
+        let softened = near_f32(&M4, &t, &s, &ranges, [0.0; 3], 1.0, 1.0, &mut sc, &mut sums);
+        let pairs = 4 * LANES as u64 * crate::tree::ranges_len(&ranges) as u64;
+        assert!(softened > 0 && softened < pairs / 2, "softened {softened} of {pairs} lane pairs");
+        for i in 0..n_t {
+            let e = [exact.ax[i], exact.ay[i], exact.az[i]];
+            let a = [sums.ax[i], sums.ay[i], sums.az[i]];
+            let norm = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
+            let d = ((a[0] - e[0]).powi(2) + (a[1] - e[1]).powi(2) + (a[2] - e[2]).powi(2)).sqrt();
+            assert!(d <= 1e-5 * norm, "target {i}: |Δa| {d:e} vs |a| {norm:e}");
+            assert!((sums.pot[i] - exact.pot[i]).abs() <= 1e-6 * exact.pot[i].abs(), "target {i}: φ {} vs {}", sums.pot[i], exact.pot[i]);
+        }
+    }
+}
