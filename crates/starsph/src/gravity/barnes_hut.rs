@@ -9,15 +9,22 @@
 //!
 //! # Opening criterion
 //! The targets are walked in groups: the nodes of the depth where a node holds at most
-//! [`BarnesHut::group_size`] particles. For a group with box G, a node with box B, centre of mass c,
-//! longest edge l and offset δ = |c − centre of B| is used as a multipole cell when both
+//! [`BarnesHut::group_size`] particles. For a group with box G, a node with box B, centre of mass c
+//! and b_max = the distance from c to the farthest corner of B (≥ the distance from c to any of its
+//! particles) is used as a multipole cell when both
 //!
-//! 1. dist(c, G) > l/θ + δ (the Barnes–Hut criterion measured from the centre of mass, grown by the
-//!    offset as in Salmon & Warren 1994, J. Comput. Phys. 111, 136, and Barnes 1994; for every
-//!    target of the group, not only its centre), and
+//! 1. dist(c, G) > b_max/θ (the "b_max" criterion of Salmon & Warren 1994, J. Comput. Phys. 111,
+//!    136, and Barnes 1994, whose multipole error bound grows with b_max/d; here for every target
+//!    of the group, not only its centre), and
 //! 2. dist(G, B) > 2 max(h_max(G), h_max(B)) (every pair between them is beyond both supports, so
 //!    their interaction is exactly Newtonian and the multipole expansion of 1/r applies; a target
 //!    inside a node's box grown by the node's largest 2h therefore always opens it).
+//!
+//! θ is thus b_max/d, not the classical l/d (l the longest edge of B): for a cube with c at its
+//! centre b_max = 0.87 l, for the 2:1:1 boxes of the k-d tree ~0.6 l, so a given θ opens fewer
+//! cells than the classical criterion (earlier versions used dist(c, G) > l/θ + δ, δ = |c − centre
+//! of B|). Measured on the n = 1 polytrope (docs/PERFORMANCE.md): θ = 0.5 here gives an rms
+//! force error of ~4·10⁻⁴, as l/θ + δ does at θ ≈ 0.7.
 //!
 //! Otherwise the node is opened; an opened leaf contributes its particles one by one, as plain
 //! Newtonian point masses when condition 2 holds, and as softened symmetrised pairs otherwise.
@@ -85,8 +92,13 @@ pub struct TreeGravityStats {
     pub cell_interactions: u64,
     /// Target–particle interactions, Newtonian.
     pub far_interactions: u64,
-    /// Target–particle interactions, softened.
+    /// Target–particle interactions of the near field (within reach of a kernel support of the
+    /// group).
     pub near_interactions: u64,
+    /// Of those, the pairs evaluated with the softened formula (whole lanes of 16 targets where
+    /// any pair of the lane may be softened; the rest of the near field is evaluated as plain
+    /// Newtonian pairs).
+    pub softened_interactions: u64,
 }
 
 impl TreeGravityStats {
@@ -103,7 +115,7 @@ struct Node {
     quad: [f64; 6],
     h_max: f64,
     h_min: f64,
-    /// (l/θ + δ)², the squared distance from the centre of mass beyond which a target may use it.
+    /// (b_max/θ)², the squared distance from the centre of mass beyond which a target may use it.
     open2: f64,
 }
 
@@ -173,6 +185,7 @@ impl<S: Softening> BarnesHut<S> {
         stats.cell_interactions = counts[0];
         stats.far_interactions = counts[1];
         stats.near_interactions = counts[2];
+        stats.softened_interactions = counts[3];
         Ok(stats)
     }
 }
@@ -248,11 +261,9 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
     }
     nodes.par_iter_mut().enumerate().for_each(|(k, node)| {
         let b = tree.node_bounds(k);
-        let e = b.extent();
-        let l = e[0].max(e[1]).max(e[2]);
-        let delta = ((0..3).map(|a| (node.com[a] - 0.5 * (b.lo[a] + b.hi[a])).powi(2)).sum::<f64>()).sqrt();
-        // θ = 0 gives l/θ = ∞ (or NaN for a single point, l = 0): never accepted.
-        let open = l / theta + delta;
+        let b_max = ((0..3).map(|a| (node.com[a] - b.lo[a]).abs().max((b.hi[a] - node.com[a]).abs()).powi(2)).sum::<f64>()).sqrt();
+        // θ = 0 gives b_max/θ = ∞ (or NaN for a single point, b_max = 0): never accepted.
+        let open = b_max / theta;
         node.open2 = if open.is_nan() { f64::INFINITY } else { open * open };
     });
     nodes
@@ -280,7 +291,7 @@ struct Scratch {
     sums: Sums,
     f32: F32Scratch,
     id: Vec<u32>,
-    counts: [u64; 3],
+    counts: [u64; 4],
 }
 
 struct Walk<'a, S: Softening> {
@@ -298,7 +309,7 @@ struct Walk<'a, S: Softening> {
 impl<S: Softening> Walk<'_, S> {
     /// Groups `g0..g1` (heap node numbers of one depth) in parallel; `acc`, `pot` are their
     /// targets' outputs (tree order). Returns the interaction counts.
-    fn groups(&self, g0: usize, g1: usize, acc: &mut [Vec3], pot: &mut [f64]) -> [u64; 3] {
+    fn groups(&self, g0: usize, g1: usize, acc: &mut [Vec3], pot: &mut [f64]) -> [u64; 4] {
         const GRAIN: usize = 4;
         if g1 - g0 <= GRAIN {
             let mut scratch = Scratch::default();
@@ -315,7 +326,7 @@ impl<S: Softening> Walk<'_, S> {
             let (a0, a1) = acc.split_at_mut(split);
             let (p0, p1) = pot.split_at_mut(split);
             let (c0, c1) = rayon::join(|| self.groups(g0, mid, a0, p0), || self.groups(mid, g1, a1, p1));
-            [c0[0] + c1[0], c0[1] + c1[1], c0[2] + c1[2]]
+            [c0[0] + c1[0], c0[1] + c1[1], c0[2] + c1[2], c0[3] + c1[3]]
         }
     }
 
@@ -380,19 +391,19 @@ impl<S: Softening> Walk<'_, S> {
         let ge = group_box.extent();
         let near_scale = ge[0].max(ge[1]).max(ge[2]) + group_soft;
         let mass_scale = self.nodes[g].mass / n as f64;
-        if single && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
-            for &(a, b) in &sc.near {
-                near_f32(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), centre, near_scale, mass_scale, &mut sc.f32, &mut sc.sums);
-            }
+        let nt = n as u64;
+        let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
+        if single && !sc.near.is_empty() && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
+            sc.counts[3] += near_f32(&self.solver.kernel, &targets, src, &sc.near, centre, near_scale, mass_scale, &mut sc.f32, &mut sc.sums);
         } else {
             for &(a, b) in &sc.near {
                 near(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), &mut sc.sums);
             }
+            sc.counts[3] += near_pairs;
         }
-        let nt = n as u64;
         sc.counts[0] += nt * sc.cells.len() as u64;
         sc.counts[1] += nt * crate::tree::ranges_len(&sc.far) as u64;
-        sc.counts[2] += nt * crate::tree::ranges_len(&sc.near) as u64;
+        sc.counts[2] += near_pairs;
         let gc = self.solver.gravitational_constant;
         for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
             *a = [gc * sc.sums.ax[i], gc * sc.sums.ay[i], gc * sc.sums.az[i]];
