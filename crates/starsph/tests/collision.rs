@@ -1,9 +1,10 @@
 //! A stellar collision (examples/collision/collision.toml at a lower resolution: 800 particles
-//! per star, 2 t_dyn of relaxation, to t = 5): two n = 1.5 polytropes on a parabolic orbit with
+//! per star, 2 t_dyn of relaxation, to t = 7: after the first passage at t ≈ 2 the cores swing apart, fall
+//! back and coalesce between t ≈ 5 and 6, the exact moment depending on 10⁻⁴-level force errors): two n = 1.5 polytropes on a parabolic orbit with
 //! periastron 0.25 R merge. Asserted: bound.csv accounts for the whole mass at every snapshot (the
 //! remnants plus the ejecta, to round-off), starts with each star bound to itself and nothing
 //! ejected, and ends with one remnant holding at least 85 % of the mass; total energy conserved to
-//! 2.5 % (measured 1.74 % here, 0.54 % with the example's 2 000 particles per star to t = 8: the
+//! 2.5 % (measured 1.20 % here, 0.5 % with the example's 2 000 particles per star to t = 8: the
 //! softened potential changes with h, which no force term accounts for — see
 //! docs/VALIDATION.md; the u ≥ 0 floor creates only 4·10⁻⁵); momentum within the tree's error, |Σ m v| ≤ 10⁻³ Σ m |v|. And a start separation at which
 //! the stars overlap is an error naming `initial.separation`, with nothing written.
@@ -17,7 +18,7 @@ fn example() -> PathBuf {
 }
 
 fn small(mut params: RunParameters) -> RunParameters {
-    params.run.end_time = 5.0;
+    params.run.end_time = 7.0;
     params.run.output_interval = 1.0;
     if let InitialSection::Collision { star, relax_time, .. } = &mut params.initial {
         star.particles = 800;

@@ -3,7 +3,7 @@
 //! start (E_pot within 1 %: the softening and the lattice's discreteness at 12 232 particles make it
 //! −0.664), total energy conserved to 1 % at every step through the bounce (the softening lengths
 //! change with the density, and the softened potential has no correction term for that: measured
-//! largest drift 0.82 % at this resolution, 1.3 % at 5 578 particles), and the kinetic energy
+//! largest drift 0.81 % at this resolution, 1.3 % at 5 578 particles), and the kinetic energy
 //! peaking near t ≈ 0.9 (measured 0.881; asserted within [0.8, 1.0]).
 
 use starsph::params::RunParameters;

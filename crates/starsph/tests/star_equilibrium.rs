@@ -3,8 +3,8 @@
 //! (`[relaxation]`, t_relax = 1 t_dyn) for 5 dynamical times t_dyn = √(R³/GM) = 1, then evolved
 //! freely for 10 t_dyn. Asserted between the relaxed state and every later snapshot: the central
 //! density (mean SPH ρ of the 32 particles nearest the centre of mass) and the radius holding 90 % of
-//! the mass within 5 % ("a few per cent"; measured at most +2.8 % and −2.6 %, a slow contraction
-//! of a star relaxed for only 5 t_dyn), total energy within 0.5 % (measured −4.9·10⁻⁵; see
+//! the mass within 5 % ("a few per cent"; measured at most +3.0 % and −2.8 %, a slow contraction
+//! of a star relaxed for only 5 t_dyn), total energy within 0.5 % (measured −5.0·10⁻⁵; see
 //! docs/VALIDATION.md), and the relaxed central density within 10 % of the
 //! profile's ρ_c = 5.99070 ρ̄ (SPH smooths the peak over ~2h).
 
