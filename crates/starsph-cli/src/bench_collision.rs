@@ -2,12 +2,11 @@
 //! stage. Two unrelaxed n = 1.5 polytropes (M = R = 1, γ = 5/3) of N/2 particles each, 2.2 apart on
 //! a parabolic orbit of periastron 0.25 (just before contact), N_N = 48, tree gravity at --theta.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use starsph::params::RunParameters;
-use starsph::simulation::{initial_particles, Physics, Simulation, StepTimings};
+use starsph::simulation::{initial_particles, Physics, Simulation};
 use std::path::Path;
-use std::time::Instant;
 
 use crate::{BenchOptions, Reporter};
 
@@ -27,11 +26,7 @@ pub(crate) struct BenchCollisionArgs {
 }
 
 pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(t) = a.threads {
-        builder = builder.num_threads(t);
-    }
-    let pool = builder.build().context("cannot start the thread pool")?;
+    let pool = crate::thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let per_star = (a.particles / 2).max(1);
     let toml = format!(
@@ -46,18 +41,7 @@ pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
     rep.info(format!("bench collision: {n} particles (two n = 1.5 polytropes), θ = {}, {threads} thread(s), best of {} steps", a.theta, a.bench.repeat));
     let physics = Physics::from_params(&params)?;
     let mut sim = pool.install(|| Simulation::new(physics, particles))?;
-    let mut best = StepTimings::default();
-    let mut best_wall = f64::INFINITY;
-    for _ in 0..a.bench.repeat.max(1) {
-        let dt = sim.allowed_dt();
-        let t0 = Instant::now();
-        pool.install(|| sim.advance(dt))?;
-        let wall = t0.elapsed().as_secs_f64();
-        if wall < best_wall {
-            best_wall = wall;
-            best = sim.timings;
-        }
-    }
+    let (best, best_wall) = crate::best_step(&pool, &mut sim, a.bench.repeat)?;
     crate::print_step_split(
         n,
         threads,

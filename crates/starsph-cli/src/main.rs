@@ -284,7 +284,7 @@ fn main() {
     }
 }
 
-fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(t) = threads {
         if t == 0 {
@@ -499,6 +499,24 @@ fn volume(b: &Aabb) -> f64 {
     e[0] * e[1] * e[2]
 }
 
+/// Advances `sim` by `repeat` (at least 1) steps of its allowed dt on `pool`; the stage timings and
+/// the wall time of the fastest step.
+pub(crate) fn best_step(pool: &rayon::ThreadPool, sim: &mut starsph::simulation::Simulation, repeat: usize) -> Result<(starsph::simulation::StepTimings, f64)> {
+    let mut best = starsph::simulation::StepTimings::default();
+    let mut best_wall = f64::INFINITY;
+    for _ in 0..repeat.max(1) {
+        let dt = sim.allowed_dt();
+        let t0 = Instant::now();
+        pool.install(|| sim.advance(dt))?;
+        let wall = t0.elapsed().as_secs_f64();
+        if wall < best_wall {
+            best_wall = wall;
+            best = sim.timings;
+        }
+    }
+    Ok((best, best_wall))
+}
+
 /// Prints a step's wall time per stage and in total, in seconds and µs per particle per core.
 pub(crate) fn print_step_split(particles: usize, threads: usize, stages: &[(&str, f64)], step_seconds: f64) {
     let us_core = |s: f64| s * 1e6 * threads as f64 / particles as f64;
@@ -519,7 +537,7 @@ fn peak_rss_bytes() -> Option<u64> {
 }
 
 fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
-    use starsph::simulation::{Physics, Simulation, StepTimings};
+    use starsph::simulation::{Physics, Simulation};
     if a.bench.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
@@ -546,18 +564,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
     };
     rep.info(format!("bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps", a.particles, a.neighbours, a.bench.repeat));
     let mut sim = pool.install(|| Simulation::new(physics, p))?;
-    let mut best = StepTimings { density: f64::INFINITY, ..Default::default() };
-    let mut best_wall = f64::INFINITY;
-    for _ in 0..a.bench.repeat {
-        let dt = sim.allowed_dt();
-        let t0 = Instant::now();
-        pool.install(|| sim.advance(dt))?;
-        let wall = t0.elapsed().as_secs_f64();
-        if wall < best_wall {
-            best_wall = wall;
-            best = sim.timings;
-        }
-    }
+    let (best, best_wall) = best_step(&pool, &mut sim, a.bench.repeat)?;
     let n = a.particles as f64;
     let us_core = |s: f64| s * 1e6 * threads as f64 / n;
     print_step_split(

@@ -10,16 +10,10 @@
 //! the pre-shock density against (1 + t/r)², and the wall heating at the centre (u and ρ of the innermost particles against 0.5
 //! and 64).
 
-use starsph::analysis::profile_r;
-use starsph::io::sph;
-use starsph::params::RunParameters;
-use starsph::setup::implosion::{noh_post_shock_density, noh_pre_shock_density, noh_shock_radius};
-use starsph::simulation::{run, snapshot_name};
-use std::path::PathBuf;
+mod common;
 
-fn example() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/noh/noh.toml")
-}
+use starsph::analysis::profile_r;
+use starsph::setup::implosion::{noh_post_shock_density, noh_pre_shock_density, noh_shock_radius};
 
 fn radius(x: &[f64; 3]) -> f64 {
     (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
@@ -27,13 +21,7 @@ fn radius(x: &[f64; 3]) -> f64 {
 
 #[test]
 fn noh_implosion_shock_radius_and_conservation() {
-    let params = RunParameters::read(&example()).unwrap();
-    let out = std::env::temp_dir().join(format!("starsph-noh-{}", std::process::id()));
-    let start = std::time::Instant::now();
-    let summary = run(&params, example().parent().unwrap(), &out, |_| {}).unwrap();
-    let wall = start.elapsed().as_secs_f64();
-    let snap = sph::read(&out.join(snapshot_name(summary.snapshots - 1))).unwrap();
-    std::fs::remove_dir_all(&out).unwrap();
+    let (summary, snap, wall) = common::run_example("noh");
     let t = snap.header.t;
     assert!((t - 0.6).abs() < 1e-12);
     let p = &snap.particles;

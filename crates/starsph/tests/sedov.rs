@@ -5,16 +5,10 @@
 //! lengths behind it; total energy conserved to 1 % (and no u = 0 floor used), momentum to
 //! round-off.
 
-use starsph::analysis::profile_r;
-use starsph::io::sph;
-use starsph::params::RunParameters;
-use starsph::setup::blast::{sedov_taylor_radius, SEDOV_XI0_GAMMA_5_3};
-use starsph::simulation::{run, snapshot_name};
-use std::path::PathBuf;
+mod common;
 
-fn example() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/sedov/sedov.toml")
-}
+use starsph::analysis::profile_r;
+use starsph::setup::blast::{sedov_taylor_radius, SEDOV_XI0_GAMMA_5_3};
 
 /// The radius of the largest binned density, refined by the vertex of the parabola through it and
 /// its two neighbouring bins.
@@ -42,13 +36,7 @@ fn steepest_drop_radius(profile: &[(f64, f64)], r_peak: f64) -> f64 {
 
 #[test]
 fn sedov_blast_shock_radius_and_conservation() {
-    let params = RunParameters::read(&example()).unwrap();
-    let out = std::env::temp_dir().join(format!("starsph-sedov-{}", std::process::id()));
-    let start = std::time::Instant::now();
-    let summary = run(&params, example().parent().unwrap(), &out, |_| {}).unwrap();
-    let wall = start.elapsed().as_secs_f64();
-    let snap = sph::read(&out.join(snapshot_name(summary.snapshots - 1))).unwrap();
-    std::fs::remove_dir_all(&out).unwrap();
+    let (summary, snap, wall) = common::run_example("sedov");
     let t = snap.header.t;
     assert!((t - 0.1).abs() < 1e-12);
     let p = &snap.particles;
