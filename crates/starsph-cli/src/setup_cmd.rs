@@ -111,19 +111,18 @@ pub(crate) fn run(command: SetupCommand, rep: &Reporter) -> Result<()> {
 }
 
 fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
-    use starsph::setup::collision::{two_stars, Orbit};
+    use starsph::setup::collision::{centre_of_mass, extent, two_stars, Orbit};
     let read = |path: &Path| -> Result<starsph::Particles> {
         let input = starsph::io::read_input(path).with_context(|| format!("cannot read the star {}", path.display()))?;
         input.particles.validate(false).with_context(|| format!("star {}", path.display()))?;
         Ok(input.particles)
     };
     let (s1, s2) = (read(&a.star1)?, read(&a.star2)?);
-    let extent = |p: &starsph::Particles| {
-        let m: f64 = p.mass.iter().sum();
-        let c: [f64; 3] = std::array::from_fn(|k| p.mass.iter().zip(&p.position).map(|(mi, x)| mi * x[k]).sum::<f64>() / m);
-        (m, p.position.iter().map(|x| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()).fold(0.0, f64::max))
+    let mass_and_radius = |p: &starsph::Particles| {
+        let (m, c, _) = centre_of_mass(p);
+        (m, extent(p, &c))
     };
-    let ((m1, r1), (m2, r2)) = (extent(&s1), extent(&s2));
+    let ((m1, r1), (m2, r2)) = (mass_and_radius(&s1), mass_and_radius(&s2));
     let g = a.gravitational_constant;
     let separation = a.separation.unwrap_or(1.5 * (r1 + r2));
     let orbit = if a.circular {

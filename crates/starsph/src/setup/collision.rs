@@ -82,8 +82,8 @@ impl Orbit {
     }
 }
 
-/// Mass, centre of mass and mean velocity of a star.
-fn centre(p: &Particles) -> (f64, Vec3, Vec3) {
+/// Mass, centre of mass and mean (mass-weighted) velocity of a star.
+pub fn centre_of_mass(p: &Particles) -> (f64, Vec3, Vec3) {
     let mut m = 0.0;
     let mut x = [0.0; 3];
     let mut v = [0.0; 3];
@@ -97,8 +97,9 @@ fn centre(p: &Particles) -> (f64, Vec3, Vec3) {
     (m, x.map(|c| c / m), v.map(|c| c / m))
 }
 
-/// Largest distance of a particle of `p` from `centre`.
-fn extent(p: &Particles, c: &Vec3) -> f64 {
+/// Largest distance of a particle of `p` from `centre` (the star's radius about its centre of mass,
+/// with `centre` from [`centre_of_mass`]).
+pub fn extent(p: &Particles, c: &Vec3) -> f64 {
     p.position.iter().map(|x| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()).fold(0.0, f64::max)
 }
 
@@ -117,8 +118,8 @@ pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<
         }
         s.check_lengths()?;
     }
-    let (m1, x1, v1) = centre(star1);
-    let (m2, x2, v2) = centre(star2);
+    let (m1, x1, v1) = centre_of_mass(star1);
+    let (m2, x2, v2) = centre_of_mass(star2);
     let (r1, r2) = (extent(star1, &x1), extent(star2, &x2));
     if orbit.separation <= r1 + r2 {
         return Err(Error::InvalidParameter {
@@ -202,11 +203,11 @@ mod tests {
         let o = Orbit { periastron: 0.25, eccentricity: 1.0, separation: 4.0, gravitational_constant: 1.0 };
         let p = two_stars(&s1, &s2, &o).unwrap();
         assert_eq!(p.len(), 50);
-        let (m, x, v) = centre(&p);
+        let (m, x, v) = centre_of_mass(&p);
         assert!((m - 1.5).abs() < 1e-12);
         assert!(x.iter().chain(&v).all(|c| c.abs() < 1e-12), "{x:?} {v:?}");
-        let (_, c1, w1) = centre(&Particles { position: p.position[..30].to_vec(), velocity: p.velocity[..30].to_vec(), mass: p.mass[..30].to_vec(), ..Particles::zeroed(0) });
-        let (_, c2, w2) = centre(&Particles { position: p.position[30..].to_vec(), velocity: p.velocity[30..].to_vec(), mass: p.mass[30..].to_vec(), ..Particles::zeroed(0) });
+        let (_, c1, w1) = centre_of_mass(&Particles { position: p.position[..30].to_vec(), velocity: p.velocity[..30].to_vec(), mass: p.mass[..30].to_vec(), ..Particles::zeroed(0) });
+        let (_, c2, w2) = centre_of_mass(&Particles { position: p.position[30..].to_vec(), velocity: p.velocity[30..].to_vec(), mass: p.mass[30..].to_vec(), ..Particles::zeroed(0) });
         let (rx, rv) = o.relative_state(1.5).unwrap();
         for k in 0..3 {
             assert!((c2[k] - c1[k] - rx[k]).abs() < 1e-12 && (w2[k] - w1[k] - rv[k]).abs() < 1e-12);
