@@ -4,7 +4,10 @@
 use super::{parse_kernel, peak_rss_bytes, read_particles, thread_pool, BenchOptions, Reporter};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use starsph::gravity::{compute_gravity, potential_energy, rms_relative_error, BarnesHut, DirectSum, GravityOptions, GravitySolver, SolverKind, TreeGravityStats};
+use starsph::gravity::{
+    compute_gravity, potential_energy, rms_relative_error, BarnesHut, DirectSum, GravityOptions,
+    GravitySolver, SolverKind, TreeGravityStats,
+};
 use starsph::io::{self, sph, text, Format, SphHeader, SphSnapshot};
 use starsph::kernel::{KernelChoice, M4};
 use starsph::pipeline::{compute_density, DensityOptions};
@@ -85,21 +88,45 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
     let t0 = Instant::now();
     let mut input = read_particles(&a.input, false)?;
     let n = input.particles.len();
-    input.particles.validate(input.has_h).map_err(|e| located(e, &input, &a.input))?;
+    input
+        .particles
+        .validate(input.has_h)
+        .map_err(|e| located(e, &input, &a.input))?;
     let mut h_note = "h from the input";
     if !input.has_h {
-        let opts = DensityOptions { neighbours: a.neighbours, fixed_h: false, kernel: a.kernel, ..Default::default() };
-        pool.install(|| compute_density(&mut input.particles, &opts)).map_err(|e| located(e, &input, &a.input))?;
+        let opts = DensityOptions {
+            neighbours: a.neighbours,
+            fixed_h: false,
+            kernel: a.kernel,
+            ..Default::default()
+        };
+        pool.install(|| compute_density(&mut input.particles, &opts))
+            .map_err(|e| located(e, &input, &a.input))?;
         h_note = "h for N_N";
     }
-    let options = GravityOptions { solver: a.solver, opening_angle: a.theta, gravitational_constant: a.gravitational_constant, kernel: a.kernel };
+    let options = GravityOptions {
+        solver: a.solver,
+        opening_angle: a.theta,
+        gravitational_constant: a.gravitational_constant,
+        kernel: a.kernel,
+    };
     let p = &mut input.particles;
     let stats = pool
-        .install(|| compute_gravity(&options, &p.position, &p.mass, &p.smoothing_length, &mut p.acceleration, &mut p.potential))
+        .install(|| {
+            compute_gravity(
+                &options,
+                &p.position,
+                &p.mass,
+                &p.smoothing_length,
+                &mut p.acceleration,
+                &mut p.potential,
+            )
+        })
         .map_err(|e| located(e, &input, &a.input))?;
     let p = &input.particles;
     match &a.output {
-        Some(out) => write_gravity(out, &input, a.neighbours).with_context(|| format!("cannot write {}", out.display()))?,
+        Some(out) => write_gravity(out, &input, a.neighbours)
+            .with_context(|| format!("cannot write {}", out.display()))?,
         None => match write_gravity_table_to(std::io::stdout().lock(), p) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
@@ -107,7 +134,11 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
         },
     }
     let e_pot = potential_energy(&p.mass, &p.potential)?;
-    let theta = if a.solver == SolverKind::Tree { format!(", θ = {}", a.theta) } else { String::new() };
+    let theta = if a.solver == SolverKind::Tree {
+        format!(", θ = {}", a.theta)
+    } else {
+        String::new()
+    };
     rep.info(format!(
         "{n} particles, solver {}{theta}, kernel {}, {h_note}, G = {}, {} thread(s): E_pot = {e_pot:.9e}",
         a.solver,
@@ -115,7 +146,12 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
         a.gravitational_constant,
         pool.current_num_threads()
     ));
-    rep.detail(format!("tree {:.3} s, walk {:.3} s, wall {:.3} s (with I/O)", stats.build_seconds, stats.walk_seconds, t0.elapsed().as_secs_f64()));
+    rep.detail(format!(
+        "tree {:.3} s, walk {:.3} s, wall {:.3} s (with I/O)",
+        stats.build_seconds,
+        stats.walk_seconds,
+        t0.elapsed().as_secs_f64()
+    ));
     if let Some(o) = &a.output {
         rep.info(format!("wrote {}", o.display()));
     }
@@ -125,7 +161,9 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
 /// Adds where a bad particle is in the input file, or which file the job was about.
 fn located(e: starsph::Error, input: &io::Input, path: &Path) -> anyhow::Error {
     match e {
-        starsph::Error::InvalidParticle { index, .. } => anyhow::Error::new(e).context(format!("{}, {}", path.display(), input.locate(index))),
+        starsph::Error::InvalidParticle { index, .. } => {
+            anyhow::Error::new(e).context(format!("{}, {}", path.display(), input.locate(index)))
+        }
         e => anyhow::Error::new(e).context(format!("gravity of {}", path.display())),
     }
 }
@@ -135,9 +173,17 @@ fn write_gravity(out: &Path, input: &io::Input, neighbours: usize) -> Result<()>
         Format::Sph => {
             let (mut header, cooling) = input.sph.clone().unwrap_or((SphHeader::default(), None));
             if input.sph.is_none() {
-                header.nnopt = i32::try_from(neighbours).context("N_N does not fit the header's i32")?;
+                header.nnopt =
+                    i32::try_from(neighbours).context("N_N does not fit the header's i32")?;
             }
-            sph::write(out, &SphSnapshot { header, particles: input.particles.clone(), cooling })?;
+            sph::write(
+                out,
+                &SphSnapshot {
+                    header,
+                    particles: input.particles.clone(),
+                    cooling,
+                },
+            )?;
         }
         Format::Text => io::atomic_write(out, |w| write_gravity_table_to(w, &input.particles))?,
     }
@@ -152,7 +198,20 @@ fn write_gravity_table_to<W: Write>(w: W, p: &starsph::Particles) -> std::io::Re
     for i in 0..p.len() {
         line.clear();
         let (x, a) = (p.position[i], p.acceleration[i]);
-        for (k, v) in [x[0], x[1], x[2], p.mass[i], p.smoothing_length[i], a[0], a[1], a[2], p.potential[i]].into_iter().enumerate() {
+        for (k, v) in [
+            x[0],
+            x[1],
+            x[2],
+            p.mass[i],
+            p.smoothing_length[i],
+            a[0],
+            a[1],
+            a[2],
+            p.potential[i],
+        ]
+        .into_iter()
+        .enumerate()
+        {
             if k > 0 {
                 line.push(' ');
             }
@@ -180,10 +239,22 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         let tree = Tree::build(&p.position)?;
         exact_smoothing_lengths(&tree, a.neighbours, 2.0)
     })?;
-    let solver = BarnesHut { leaf_size: a.leaf_size, group_size: a.group_size, ..BarnesHut::new(M4, 1.0, a.theta) };
+    let solver = BarnesHut {
+        leaf_size: a.leaf_size,
+        group_size: a.group_size,
+        ..BarnesHut::new(M4, 1.0, a.theta)
+    };
     let mut best: Option<TreeGravityStats> = None;
     for _ in 0..a.bench.repeat {
-        let s = pool.install(|| solver.compute(&p.position, &p.mass, &p.smoothing_length, &mut p.acceleration, &mut p.potential))?;
+        let s = pool.install(|| {
+            solver.compute(
+                &p.position,
+                &p.mass,
+                &p.smoothing_length,
+                &mut p.acceleration,
+                &mut p.potential,
+            )
+        })?;
         match best {
             Some(b) if b.total_seconds() <= s.total_seconds() => {}
             _ => best = Some(s),
@@ -196,19 +267,42 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         let mut acc = vec![[0.0; 3]; n];
         let mut pot = vec![0.0; n];
         let t0 = Instant::now();
-        pool.install(|| direct.accelerations(&p.position, &p.mass, &p.smoothing_length, &mut acc, &mut pot))?;
+        pool.install(|| {
+            direct.accelerations(
+                &p.position,
+                &p.mass,
+                &p.smoothing_length,
+                &mut acc,
+                &mut pot,
+            )
+        })?;
         let s = t0.elapsed().as_secs_f64();
         (n, Some(s), Some(rms_relative_error(&p.acceleration, &acc)?))
     } else if a.targets > 0 {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(a.bench.seed ^ 0x6ea1);
-        let sample: Vec<usize> = (0..a.targets).map(|_| ((rng.uniform_f64() * n as f64) as usize).min(n - 1)).collect();
+        let sample: Vec<usize> = (0..a.targets)
+            .map(|_| ((rng.uniform_f64() * n as f64) as usize).min(n - 1))
+            .collect();
         let mut acc = vec![[0.0; 3]; sample.len()];
         let mut pot = vec![0.0; sample.len()];
         let t0 = Instant::now();
-        pool.install(|| direct.accelerations_at(&sample, &p.position, &p.mass, &p.smoothing_length, &mut acc, &mut pot))?;
+        pool.install(|| {
+            direct.accelerations_at(
+                &sample,
+                &p.position,
+                &p.mass,
+                &p.smoothing_length,
+                &mut acc,
+                &mut pot,
+            )
+        })?;
         let s = t0.elapsed().as_secs_f64();
         let tree_acc: Vec<[f64; 3]> = sample.iter().map(|&i| p.acceleration[i]).collect();
-        (sample.len(), Some(s), Some(rms_relative_error(&tree_acc, &acc)?))
+        (
+            sample.len(),
+            Some(s),
+            Some(rms_relative_error(&tree_acc, &acc)?),
+        )
     } else {
         (0, None, None)
     };
@@ -220,9 +314,21 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
     println!("particles            {n}");
     println!("threads              {threads}");
     println!("theta                {}", a.theta);
-    println!("tree build           {:.4} s  ({:.3} µs/particle/core)", best.build_seconds, us_core(best.build_seconds));
-    println!("walk + forces        {:.4} s  ({:.3} µs/particle/core)", best.walk_seconds, us_core(best.walk_seconds));
-    println!("tree total           {total:.4} s  ({:.3} µs/particle/core, {:.3e} particles/s/core)", us_core(total), n as f64 / (total * threads as f64));
+    println!(
+        "tree build           {:.4} s  ({:.3} µs/particle/core)",
+        best.build_seconds,
+        us_core(best.build_seconds)
+    );
+    println!(
+        "walk + forces        {:.4} s  ({:.3} µs/particle/core)",
+        best.walk_seconds,
+        us_core(best.walk_seconds)
+    );
+    println!(
+        "tree total           {total:.4} s  ({:.3} µs/particle/core, {:.3e} particles/s/core)",
+        us_core(total),
+        n as f64 / (total * threads as f64)
+    );
     println!(
         "interactions         {:.0} cells + {:.0} far + {:.0} near per particle ({:.0} of them softened)",
         per_particle(best.cell_interactions),
@@ -236,7 +342,11 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         println!("rms relative error   {e:.3e} (|Δa|/|a| against the direct sum)");
     }
     if let Some(r) = rss {
-        println!("peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)", r as f64 / 1048576.0, r as f64 / n as f64);
+        println!(
+            "peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)",
+            r as f64 / 1048576.0,
+            r as f64 / n as f64
+        );
     }
     if a.bench.json {
         let opt = |v: Option<f64>| v.map_or("null".to_string(), |x| x.to_string());

@@ -8,8 +8,8 @@ use starsph::io::{self, sph, text, Format, SphHeader, SphSnapshot};
 use starsph::kernel::KernelChoice;
 use starsph::math::Aabb;
 use starsph::pipeline::{compute_density, DensityOptions, DensityTimings};
-use starsph::setup::lattice::{lattice, LatticeKind};
 use starsph::setup::clustered::{clumps, plummer};
+use starsph::setup::lattice::{lattice, LatticeKind};
 use starsph::setup::random::uniform_random;
 use starsph::Particles;
 use std::io::Write;
@@ -21,7 +21,12 @@ mod gravity_cmd;
 mod setup_cmd;
 
 #[derive(Parser)]
-#[command(name = "starsph", version, about = "Smoothed particle hydrodynamics for stellar collisions", propagate_version = true)]
+#[command(
+    name = "starsph",
+    version,
+    about = "Smoothed particle hydrodynamics for stellar collisions",
+    propagate_version = true
+)]
 struct Cli {
     /// Print nothing but errors (and the requested output).
     #[arg(short, long, global = true, conflicts_with = "verbose")]
@@ -163,11 +168,21 @@ fn parse_lattice(s: &str) -> Result<LatticeKind, String> {
 fn parse_box(s: &str) -> Result<Aabb, String> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|t| t.trim().parse::<f64>().map_err(|_| format!("'{t}' is not a number")))
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("'{t}' is not a number"))
+        })
         .collect::<Result<_, _>>()?;
     let b = match v.as_slice() {
-        [l] => Aabb { lo: [0.0; 3], hi: [*l; 3] },
-        [x0, y0, z0, x1, y1, z1] => Aabb { lo: [*x0, *y0, *z0], hi: [*x1, *y1, *z1] },
+        [l] => Aabb {
+            lo: [0.0; 3],
+            hi: [*l; 3],
+        },
+        [x0, y0, z0, x1, y1, z1] => Aabb {
+            lo: [*x0, *y0, *z0],
+            hi: [*x1, *y1, *z1],
+        },
         _ => return Err("give L or x0,y0,z0,x1,y1,z1".into()),
     };
     if (0..3).any(|k| !(b.hi[k] > b.lo[k]) || !b.lo[k].is_finite() || !b.hi[k].is_finite()) {
@@ -255,8 +270,15 @@ impl Reporter {
     }
     /// A spinner with a message per stage (hidden with -q or when stderr is not a terminal).
     fn spinner(&self, msg: &str) -> ProgressBar {
-        let pb = if self.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr()) };
-        pb.set_style(ProgressStyle::with_template("{spinner} {msg} [{elapsed}]").unwrap_or_else(|_| ProgressStyle::default_spinner()));
+        let pb = if self.quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr())
+        };
+        pb.set_style(
+            ProgressStyle::with_template("{spinner} {msg} [{elapsed}]")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        );
         pb.set_message(msg.to_string());
         pb.enable_steady_tick(Duration::from_millis(120));
         pb
@@ -265,7 +287,10 @@ impl Reporter {
 
 fn main() {
     let cli = Cli::parse();
-    let rep = Reporter { quiet: cli.quiet, verbose: cli.verbose };
+    let rep = Reporter {
+        quiet: cli.quiet,
+        verbose: cli.verbose,
+    };
     let result = match cli.command {
         Command::Density(a) => cmd_density(a, &rep),
         Command::Generate(a) => cmd_generate(a, &rep),
@@ -296,16 +321,25 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 }
 
 fn options(p: &PhysicsArgs) -> DensityOptions {
-    DensityOptions { neighbours: p.neighbours, fixed_h: p.fixed_h, kernel: p.kernel, ..Default::default() }
+    DensityOptions {
+        neighbours: p.neighbours,
+        fixed_h: p.fixed_h,
+        kernel: p.kernel,
+        ..Default::default()
+    }
 }
 
 fn read_particles(path: &Path, fixed_h: bool) -> Result<io::Input> {
-    let input = io::read_input(path).with_context(|| format!("cannot read particles from {}", path.display()))?;
+    let input = io::read_input(path)
+        .with_context(|| format!("cannot read particles from {}", path.display()))?;
     if input.particles.is_empty() {
         bail!("{}: no particles", path.display());
     }
     if fixed_h && !input.has_h {
-        bail!("{}: --fixed-h needs smoothing lengths, but the table has no 'h' column", path.display());
+        bail!(
+            "{}: --fixed-h needs smoothing lengths, but the table has no 'h' column",
+            path.display()
+        );
     }
     Ok(input)
 }
@@ -317,11 +351,17 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
     let pb = rep.spinner(&format!("reading {}", a.input.display()));
     let mut input = read_particles(&a.input, opts.fixed_h)?;
     let n = input.particles.len();
-    pb.set_message(format!("density of {n} particles (N_N = {}, kernel {})", opts.neighbours, opts.kernel));
-    let timings = pool.install(|| compute_density(&mut input.particles, &opts)).map_err(|e| located(e, &input, &a.input))?;
+    pb.set_message(format!(
+        "density of {n} particles (N_N = {}, kernel {})",
+        opts.neighbours, opts.kernel
+    ));
+    let timings = pool
+        .install(|| compute_density(&mut input.particles, &opts))
+        .map_err(|e| located(e, &input, &a.input))?;
     pb.set_message("writing");
     match &a.output {
-        Some(out) => write_output(out, &input, &opts).with_context(|| format!("cannot write {}", out.display()))?,
+        Some(out) => write_output(out, &input, &opts)
+            .with_context(|| format!("cannot write {}", out.display()))?,
         None => {
             let stdout = std::io::stdout();
             match text::write_density_table_to(stdout.lock(), &input.particles) {
@@ -332,7 +372,15 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
         }
     }
     pb.finish_and_clear();
-    summary(rep, &input.particles, &opts, &timings, pool.current_num_threads(), t0.elapsed().as_secs_f64(), a.output.as_deref());
+    summary(
+        rep,
+        &input.particles,
+        &opts,
+        &timings,
+        pool.current_num_threads(),
+        t0.elapsed().as_secs_f64(),
+        a.output.as_deref(),
+    );
     Ok(())
 }
 
@@ -350,8 +398,13 @@ fn write_output(out: &Path, input: &io::Input, opts: &DensityOptions) -> Result<
     match Format::from_path(out) {
         Format::Sph => {
             let (mut header, cooling) = input.sph.clone().unwrap_or((SphHeader::default(), None));
-            header.nnopt = i32::try_from(opts.neighbours).context("N_N does not fit the header's i32")?;
-            let snap = SphSnapshot { header, particles: input.particles.clone(), cooling };
+            header.nnopt =
+                i32::try_from(opts.neighbours).context("N_N does not fit the header's i32")?;
+            let snap = SphSnapshot {
+                header,
+                particles: input.particles.clone(),
+                cooling,
+            };
             sph::write(out, &snap)?;
         }
         Format::Text => text::write_density_table(out, &input.particles)?,
@@ -359,11 +412,28 @@ fn write_output(out: &Path, input: &io::Input, opts: &DensityOptions) -> Result<
     Ok(())
 }
 
-fn summary(rep: &Reporter, p: &Particles, opts: &DensityOptions, t: &DensityTimings, threads: usize, wall: f64, out: Option<&Path>) {
+fn summary(
+    rep: &Reporter,
+    p: &Particles,
+    opts: &DensityOptions,
+    t: &DensityTimings,
+    threads: usize,
+    wall: f64,
+    out: Option<&Path>,
+) {
     let n = p.len();
-    let (hmin, hmax) = p.smoothing_length.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
-    let (rmin, rmax) = p.density.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
-    let (cmin, cmax) = p.neighbour_count.iter().fold((u32::MAX, 0u32), |(a, b), &c| (a.min(c), b.max(c)));
+    let (hmin, hmax) = p
+        .smoothing_length
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
+    let (rmin, rmax) = p
+        .density
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+    let (cmin, cmax) = p
+        .neighbour_count
+        .iter()
+        .fold((u32::MAX, 0u32), |(a, b), &c| (a.min(c), b.max(c)));
     let mean_count = p.neighbour_count.iter().map(|&c| c as f64).sum::<f64>() / n as f64;
     rep.info(format!(
         "{n} particles, N_N = {}, kernel {}, {} h, {threads} thread(s): density {rmin:.6e} .. {rmax:.6e}, h {hmin:.6e} .. {hmax:.6e}, neighbours {cmin} .. {cmax} (mean {mean_count:.2})",
@@ -388,14 +458,33 @@ fn cmd_generate(a: GenerateArgs, rep: &Reporter) -> Result<()> {
         Distribution::Clumps => clumps(a.particles, a.bounds, a.seed)?,
     };
     match Format::from_path(&a.output) {
-        Format::Sph => sph::write(&a.output, &SphSnapshot { header: SphHeader::default(), particles: p.clone(), cooling: None })?,
+        Format::Sph => sph::write(
+            &a.output,
+            &SphSnapshot {
+                header: SphHeader::default(),
+                particles: p.clone(),
+                cooling: None,
+            },
+        )?,
         Format::Text => {
             use text::Column::{M, U, X, Y, Z};
             let with_u = p.internal_energy.iter().any(|&u| u != 0.0);
-            text::write_columns(&a.output, &p, if with_u { &[X, Y, Z, M, U] } else { &[X, Y, Z, M] })?
+            text::write_columns(
+                &a.output,
+                &p,
+                if with_u {
+                    &[X, Y, Z, M, U]
+                } else {
+                    &[X, Y, Z, M]
+                },
+            )?
         }
     }
-    rep.info(format!("wrote {} particles to {}", p.len(), a.output.display()));
+    rep.info(format!(
+        "wrote {} particles to {}",
+        p.len(),
+        a.output.display()
+    ));
     Ok(())
 }
 
@@ -416,28 +505,52 @@ fn plummer_in_box(n: usize, b: &Aabb, seed: u64) -> Result<Particles> {
 fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
     let pool = thread_pool(a.threads)?;
     let params = starsph::params::RunParameters::read(&a.params)?;
-    let base = a.params.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let base = a
+        .params
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
     let out = a.output.clone().unwrap_or_else(|| {
-        let stem = a.params.file_stem().map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
+        let stem = a
+            .params
+            .file_stem()
+            .map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
         PathBuf::from(format!("{stem}-out"))
     });
     let end = params.run.end_time;
     const TICKS: u64 = 10_000;
-    let pb = if rep.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr()) };
+    let pb = if rep.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr())
+    };
     pb.set_style(
-        ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    if let starsph::params::InitialSection::Collision { relax_time, star2, .. } = &params.initial {
+    if let starsph::params::InitialSection::Collision {
+        relax_time, star2, ..
+    } = &params.initial
+    {
         if *relax_time > 0.0 {
-            let stars = if star2.is_some() { "each star" } else { "the star (both are copies of it)" };
-            rep.info(format!("relaxing {stars} for {relax_time} dynamical times before the collision starts"));
+            let stars = if star2.is_some() {
+                "each star"
+            } else {
+                "the star (both are copies of it)"
+            };
+            rep.info(format!(
+                "relaxing {stars} for {relax_time} dynamical times before the collision starts"
+            ));
         }
     }
     let t0 = Instant::now();
     let summary = pool
         .install(|| {
             starsph::simulation::run(&params, &base, &out, |sim| {
-                pb.set_position(if end > 0.0 { ((sim.time / end) * TICKS as f64) as u64 } else { TICKS });
+                pb.set_position(if end > 0.0 {
+                    ((sim.time / end) * TICKS as f64) as u64
+                } else {
+                    TICKS
+                });
                 pb.set_message(format!("{:.5} / {end} (step {})", sim.time, sim.step));
             })
         })
@@ -469,20 +582,44 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
     let params = starsph::params::RunParameters::read(&a.params)?;
     let snap = sph::read(&a.snapshot)?;
     let gamma = match params.eos {
-        starsph::params::EosSection::Ideal { gamma } | starsph::params::EosSection::Polytropic { gamma, .. } => gamma,
+        starsph::params::EosSection::Ideal { gamma }
+        | starsph::params::EosSection::Polytropic { gamma, .. } => gamma,
         starsph::params::EosSection::Isothermal { .. } => 2.0,
     };
     let p = &snap.particles;
     let exact = exact_solution(&params);
     let table = if is_radial(&params) {
-        let r_max = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).fold(0.0, f64::max) * (1.0 + 1e-12) + 1e-300;
-        profile_table(&profile_r(p, gamma, r_max, a.bins), "r", exact.as_ref(), snap.header.t, gamma)
+        let r_max = p
+            .position
+            .iter()
+            .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
+            .fold(0.0, f64::max)
+            * (1.0 + 1e-12)
+            + 1e-300;
+        profile_table(
+            &profile_r(p, gamma, r_max, a.bins),
+            "r",
+            exact.as_ref(),
+            snap.header.t,
+            gamma,
+        )
     } else {
         let (lo, hi) = match (params.boundary.lo, params.boundary.hi) {
             (Some(lo), Some(hi)) => (lo[0], hi[0]),
-            _ => p.position.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| (a.min(q[0]), b.max(q[0] * (1.0 + 1e-12) + 1e-300))),
+            _ => p
+                .position
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| {
+                    (a.min(q[0]), b.max(q[0] * (1.0 + 1e-12) + 1e-300))
+                }),
         };
-        profile_table(&profile_x(p, gamma, lo, hi, a.bins), "x", exact.as_ref(), snap.header.t, gamma)
+        profile_table(
+            &profile_x(p, gamma, lo, hi, a.bins),
+            "x",
+            exact.as_ref(),
+            snap.header.t,
+            gamma,
+        )
     };
     match &a.output {
         Some(out) => {
@@ -501,7 +638,11 @@ fn volume(b: &Aabb) -> f64 {
 
 /// Advances `sim` by `repeat` (at least 1) steps of its allowed dt on `pool`; the stage timings and
 /// the wall time of the fastest step.
-pub(crate) fn best_step(pool: &rayon::ThreadPool, sim: &mut starsph::simulation::Simulation, repeat: usize) -> Result<(starsph::simulation::StepTimings, f64)> {
+pub(crate) fn best_step(
+    pool: &rayon::ThreadPool,
+    sim: &mut starsph::simulation::Simulation,
+    repeat: usize,
+) -> Result<(starsph::simulation::StepTimings, f64)> {
     let mut best = starsph::simulation::StepTimings::default();
     let mut best_wall = f64::INFINITY;
     for _ in 0..repeat.max(1) {
@@ -518,14 +659,22 @@ pub(crate) fn best_step(pool: &rayon::ThreadPool, sim: &mut starsph::simulation:
 }
 
 /// Prints a step's wall time per stage and in total, in seconds and µs per particle per core.
-pub(crate) fn print_step_split(particles: usize, threads: usize, stages: &[(&str, f64)], step_seconds: f64) {
+pub(crate) fn print_step_split(
+    particles: usize,
+    threads: usize,
+    stages: &[(&str, f64)],
+    step_seconds: f64,
+) {
     let us_core = |s: f64| s * 1e6 * threads as f64 / particles as f64;
     println!("particles            {particles}");
     println!("threads              {threads}");
     for (name, s) in stages {
         println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(*s));
     }
-    println!("step                 {step_seconds:.4} s  ({:.3} µs/particle/core)", us_core(step_seconds));
+    println!(
+        "step                 {step_seconds:.4} s  ({:.3} µs/particle/core)",
+        us_core(step_seconds)
+    );
 }
 
 /// Peak resident memory of this process in bytes (Linux `VmHWM`), if known.
@@ -543,11 +692,18 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
     }
     let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
-    let unit = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+    let unit = Aabb {
+        lo: [0.0; 3],
+        hi: [1.0; 3],
+    };
     let mut p = uniform_random(a.particles, unit, 1.0, a.bench.seed)?;
     let mut rng = starsph::setup::random::Xoshiro256PlusPlus::seed_from_u64(a.bench.seed ^ 0x5eed);
     for v in p.velocity.iter_mut() {
-        *v = [0.1 * (rng.uniform_f64() - 0.5), 0.1 * (rng.uniform_f64() - 0.5), 0.1 * (rng.uniform_f64() - 0.5)];
+        *v = [
+            0.1 * (rng.uniform_f64() - 0.5),
+            0.1 * (rng.uniform_f64() - 0.5),
+            0.1 * (rng.uniform_f64() - 0.5),
+        ];
     }
     p.internal_energy.fill(1.0);
     let physics = Physics {
@@ -562,7 +718,10 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         gravity: None,
         relaxation: None,
     };
-    rep.info(format!("bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps", a.particles, a.neighbours, a.bench.repeat));
+    rep.info(format!(
+        "bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps",
+        a.particles, a.neighbours, a.bench.repeat
+    ));
     let mut sim = pool.install(|| Simulation::new(physics, p))?;
     let (best, best_wall) = best_step(&pool, &mut sim, a.bench.repeat)?;
     let n = a.particles as f64;
@@ -570,7 +729,13 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
     print_step_split(
         a.particles,
         threads,
-        &[("h + density + ∇v", best.density), ("eos", best.eos), ("balsara", best.gradients), ("forces", best.forces), ("kick + drift", best.kick_drift)],
+        &[
+            ("h + density + ∇v", best.density),
+            ("eos", best.eos),
+            ("balsara", best.gradients),
+            ("forces", best.forces),
+            ("kick + drift", best.kick_drift),
+        ],
         best_wall,
     );
     if a.bench.json {
@@ -591,25 +756,54 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     let mut p = match &a.input {
         Some(path) => {
             let input = read_particles(path, opts.fixed_h)?;
-            input.particles.validate(opts.fixed_h).map_err(|e| located(e, &input, path))?;
+            input
+                .particles
+                .validate(opts.fixed_h)
+                .map_err(|e| located(e, &input, path))?;
             input.particles
         }
         None => {
-            let unit = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+            let unit = Aabb {
+                lo: [0.0; 3],
+                hi: [1.0; 3],
+            };
             let mut p = uniform_random(a.particles, unit, 1.0, a.bench.seed)?;
             // h for N_N: N_N = (32π/3) n h³ (support 2h), n = N in the unit box.
-            let h = 0.5 * (3.0 * opts.neighbours as f64 / (4.0 * std::f64::consts::PI * a.particles as f64)).cbrt();
+            let h = 0.5
+                * (3.0 * opts.neighbours as f64
+                    / (4.0 * std::f64::consts::PI * a.particles as f64))
+                    .cbrt();
             p.smoothing_length.fill(h);
             p
         }
     };
     let n = p.len();
     let threads = pool.current_num_threads();
-    let source = a.input.as_ref().map_or_else(|| format!("{n} uniform random particles"), |p| p.display().to_string());
-    rep.info(format!("bench density: {source}, N_N = {}, kernel {}, {} h, {threads} thread(s), best of {}", opts.neighbours, opts.kernel, if opts.fixed_h { "fixed" } else { "exact-N_N" }, a.bench.repeat));
-    let pb = if rep.quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(Some(a.bench.repeat as u64), ProgressDrawTarget::stderr()) };
-    pb.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} runs [{elapsed}]").unwrap_or_else(|_| ProgressStyle::default_bar()));
-    let mut best = DensityTimings { index_seconds: f64::INFINITY, h_seconds: f64::INFINITY, density_seconds: f64::INFINITY };
+    let source = a.input.as_ref().map_or_else(
+        || format!("{n} uniform random particles"),
+        |p| p.display().to_string(),
+    );
+    rep.info(format!(
+        "bench density: {source}, N_N = {}, kernel {}, {} h, {threads} thread(s), best of {}",
+        opts.neighbours,
+        opts.kernel,
+        if opts.fixed_h { "fixed" } else { "exact-N_N" },
+        a.bench.repeat
+    ));
+    let pb = if rep.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::with_draw_target(Some(a.bench.repeat as u64), ProgressDrawTarget::stderr())
+    };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} runs [{elapsed}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut best = DensityTimings {
+        index_seconds: f64::INFINITY,
+        h_seconds: f64::INFINITY,
+        density_seconds: f64::INFINITY,
+    };
     let mut mean_count = 0.0;
     for _ in 0..a.bench.repeat {
         // Every stage overwrites its outputs, so the same store is reused.
@@ -627,13 +821,37 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     let rss = peak_rss_bytes();
     println!("particles            {n}");
     println!("threads              {threads}");
-    println!("neighbours (N_N)     {} (mean gather count {mean_count:.2})", opts.neighbours);
-    println!("index build          {:.4} s  ({:.3} µs/particle/core)", best.index_seconds, us_core(best.index_seconds));
-    println!("h solve              {:.4} s  ({:.3} µs/particle/core)", best.h_seconds, us_core(best.h_seconds));
-    println!("density              {:.4} s  ({:.3} µs/particle/core, {:.3e} gather interactions/s)", best.density_seconds, us_core(best.density_seconds), pairs / best.density_seconds);
-    println!("total                {:.4} s  ({:.3} µs/particle/core)", total, us_core(total));
+    println!(
+        "neighbours (N_N)     {} (mean gather count {mean_count:.2})",
+        opts.neighbours
+    );
+    println!(
+        "index build          {:.4} s  ({:.3} µs/particle/core)",
+        best.index_seconds,
+        us_core(best.index_seconds)
+    );
+    println!(
+        "h solve              {:.4} s  ({:.3} µs/particle/core)",
+        best.h_seconds,
+        us_core(best.h_seconds)
+    );
+    println!(
+        "density              {:.4} s  ({:.3} µs/particle/core, {:.3e} gather interactions/s)",
+        best.density_seconds,
+        us_core(best.density_seconds),
+        pairs / best.density_seconds
+    );
+    println!(
+        "total                {:.4} s  ({:.3} µs/particle/core)",
+        total,
+        us_core(total)
+    );
     if let Some(r) = rss {
-        println!("peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)", r as f64 / 1048576.0, r as f64 / n as f64);
+        println!(
+            "peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)",
+            r as f64 / 1048576.0,
+            r as f64 / n as f64
+        );
     }
     if a.bench.json {
         let mut w = std::io::stdout().lock();

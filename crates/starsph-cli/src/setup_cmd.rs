@@ -113,8 +113,12 @@ pub(crate) fn run(command: SetupCommand, rep: &Reporter) -> Result<()> {
 fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
     use starsph::setup::collision::{centre_of_mass, extent, two_stars, Orbit};
     let read = |path: &Path| -> Result<starsph::Particles> {
-        let input = starsph::io::read_input(path).with_context(|| format!("cannot read the star {}", path.display()))?;
-        input.particles.validate(false).with_context(|| format!("star {}", path.display()))?;
+        let input = starsph::io::read_input(path)
+            .with_context(|| format!("cannot read the star {}", path.display()))?;
+        input
+            .particles
+            .validate(false)
+            .with_context(|| format!("star {}", path.display()))?;
         Ok(input.particles)
     };
     let (s1, s2) = (read(&a.star1)?, read(&a.star2)?);
@@ -128,14 +132,25 @@ fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
     let orbit = if a.circular {
         Orbit::circular(separation, g)
     } else {
-        let rp = a.periastron.context("--periastron is needed unless --circular")?;
+        let rp = a
+            .periastron
+            .context("--periastron is needed unless --circular")?;
         match (a.vinf, a.eccentricity) {
-            (_, Some(e)) => Orbit { periastron: rp, eccentricity: e, separation, gravitational_constant: g },
-            (v, None) => Orbit::from_speed_at_infinity(rp, v.unwrap_or(0.0), separation, m1 + m2, g),
+            (_, Some(e)) => Orbit {
+                periastron: rp,
+                eccentricity: e,
+                separation,
+                gravitational_constant: g,
+            },
+            (v, None) => {
+                Orbit::from_speed_at_infinity(rp, v.unwrap_or(0.0), separation, m1 + m2, g)
+            }
         }
     };
     let particles = two_stars(&s1, &s2, &orbit).map_err(|e| match e {
-        starsph::Error::InvalidParameter { name, message } => anyhow::anyhow!("--{name}: {message}"),
+        starsph::Error::InvalidParameter { name, message } => {
+            anyhow::anyhow!("--{name}: {message}")
+        }
         e => anyhow::Error::new(e),
     })?;
     rep.info(format!(
@@ -145,7 +160,14 @@ fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
         particles.len()
     ));
     match Format::from_path(&a.output) {
-        Format::Sph => sph::write(&a.output, &SphSnapshot { header: SphHeader::default(), particles, cooling: None })?,
+        Format::Sph => sph::write(
+            &a.output,
+            &SphSnapshot {
+                header: SphHeader::default(),
+                particles,
+                cooling: None,
+            },
+        )?,
         Format::Text => {
             use text::Column::{Rho, Vx, Vy, Vz, H, M, U, X, Y, Z};
             text::write_columns(&a.output, &particles, &[X, Y, Z, M, H, Rho, U, Vx, Vy, Vz])?;
@@ -159,15 +181,35 @@ fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
     let t0 = Instant::now();
     let (profile, described) = match (a.polytrope, &a.table, &a.mesa) {
         (Some(n), _, _) => (ProfileSource::Polytrope { n }, format!("polytrope n = {n}")),
-        (_, Some(path), _) => (ProfileSource::Table { path: path.clone() }, format!("table {}", path.display())),
-        (_, _, Some(path)) => (ProfileSource::Mesa { path: path.clone() }, format!("MESA profile {}", path.display())),
+        (_, Some(path), _) => (
+            ProfileSource::Table { path: path.clone() },
+            format!("table {}", path.display()),
+        ),
+        (_, _, Some(path)) => (
+            ProfileSource::Mesa { path: path.clone() },
+            format!("MESA profile {}", path.display()),
+        ),
         (None, None, None) => anyhow::bail!("give one of --polytrope, --table, --mesa"),
     };
-    let spec = StarSpec { profile, mass: a.mass, radius: a.radius, particles: a.particles, mode: a.mode, gamma: a.gamma, star_id: a.star_id };
-    let star = spec.build(Path::new("."), "").with_context(|| format!("cannot set up the star ({described})"))?;
+    let spec = StarSpec {
+        profile,
+        mass: a.mass,
+        radius: a.radius,
+        particles: a.particles,
+        mode: a.mode,
+        gamma: a.gamma,
+        star_id: a.star_id,
+    };
+    let star = spec
+        .build(Path::new("."), "")
+        .with_context(|| format!("cannot set up the star ({described})"))?;
     let mut particles = star.placed.particles;
-    let options = DensityOptions { neighbours: a.nn, ..Default::default() };
-    compute_density(&mut particles, &options).context("smoothing lengths and density of the star")?;
+    let options = DensityOptions {
+        neighbours: a.nn,
+        ..Default::default()
+    };
+    compute_density(&mut particles, &options)
+        .context("smoothing lengths and density of the star")?;
     let (m, r) = (star.profile.total_mass(), star.profile.radius());
     rep.info(format!(
         "star: {described}, M = {m}, R = {r}: {} particles (asked {}), {}, hcp spacing {:.6e}, N_N = {}",
@@ -178,9 +220,15 @@ fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
         a.nn
     ));
     if let Some(p) = star.profile.polytrope_constants() {
-        rep.detail(format!("polytrope: K = {:.9e}, ρ_c = {:.9e}, α = R/ξ₁ = {:.9e}", p.k, p.central_density, p.alpha));
+        rep.detail(format!(
+            "polytrope: K = {:.9e}, ρ_c = {:.9e}, α = R/ξ₁ = {:.9e}",
+            p.k, p.central_density, p.alpha
+        ));
     }
-    let (hmin, hmax) = particles.smoothing_length.iter().fold((f64::INFINITY, 0.0f64), |(x, y), &h| (x.min(h), y.max(h)));
+    let (hmin, hmax) = particles
+        .smoothing_length
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(x, y), &h| (x.min(h), y.max(h)));
     let rho_max = particles.density.iter().fold(0.0f64, |x, &d| x.max(d));
     rep.detail(format!(
         "profile ρ_c = {:.6e}, particles' largest ρ = {rho_max:.6e}; h {hmin:.6e} .. {hmax:.6e}",
@@ -188,14 +236,28 @@ fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
     ));
     match Format::from_path(&a.output) {
         Format::Sph => {
-            let header = SphHeader { nnopt: i32::try_from(a.nn).context("N_N does not fit the header's i32")?, ..SphHeader::default() };
-            sph::write(&a.output, &SphSnapshot { header, particles, cooling: None })?;
+            let header = SphHeader {
+                nnopt: i32::try_from(a.nn).context("N_N does not fit the header's i32")?,
+                ..SphHeader::default()
+            };
+            sph::write(
+                &a.output,
+                &SphSnapshot {
+                    header,
+                    particles,
+                    cooling: None,
+                },
+            )?;
         }
         Format::Text => {
             use text::Column::{Rho, H, M, U, X, Y, Z};
             text::write_columns(&a.output, &particles, &[X, Y, Z, M, H, Rho, U])?;
         }
     }
-    rep.info(format!("wrote {} ({:.2} s)", a.output.display(), t0.elapsed().as_secs_f64()));
+    rep.info(format!(
+        "wrote {} ({:.2} s)",
+        a.output.display(),
+        t0.elapsed().as_secs_f64()
+    ));
     Ok(())
 }

@@ -14,7 +14,9 @@ struct Dir {
 
 impl Dir {
     fn new(name: &str) -> Dir {
-        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-gravity-tests").join(format!("{name}-{}", std::process::id()));
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join("cli-gravity-tests")
+            .join(format!("{name}-{}", std::process::id()));
         let _ = fs::remove_dir_all(&path);
         fs::create_dir_all(&path).unwrap();
         Dir { path }
@@ -25,13 +27,21 @@ impl Dir {
     }
 
     fn run(&self, args: &[&str]) -> Output {
-        Command::new(BIN).args(args).current_dir(&self.path).output().expect("cannot start starsph")
+        Command::new(BIN)
+            .args(args)
+            .current_dir(&self.path)
+            .output()
+            .expect("cannot start starsph")
     }
 
     fn ok(&self, args: &[&str]) -> Output {
         let out = self.run(args);
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(out.status.success(), "starsph {args:?} failed ({:?})\nstderr:\n{stderr}", out.status);
+        assert!(
+            out.status.success(),
+            "starsph {args:?} failed ({:?})\nstderr:\n{stderr}",
+            out.status
+        );
         assert!(!stderr.contains("panicked"), "panic:\n{stderr}");
         out
     }
@@ -46,14 +56,31 @@ impl Dir {
             }
             let out = self.run(&a);
             let stderr = String::from_utf8_lossy(&out.stderr);
-            assert_eq!(out.status.code(), Some(1), "starsph {a:?}: status {:?}\n{stderr}", out.status);
+            assert_eq!(
+                out.status.code(),
+                Some(1),
+                "starsph {a:?}: status {:?}\n{stderr}",
+                out.status
+            );
             assert!(!stderr.contains("panicked"), "panic:\n{stderr}");
-            assert!(out.stdout.is_empty(), "starsph {a:?} printed to stdout on failure");
-            assert!(stderr.lines().last().unwrap_or("").starts_with("error: "), "{stderr}");
+            assert!(
+                out.stdout.is_empty(),
+                "starsph {a:?} printed to stdout on failure"
+            );
+            assert!(
+                stderr.lines().last().unwrap_or("").starts_with("error: "),
+                "{stderr}"
+            );
             for n in needles {
-                assert!(stderr.contains(n), "starsph {a:?}: stderr lacks {n:?}:\n{stderr}");
+                assert!(
+                    stderr.contains(n),
+                    "starsph {a:?}: stderr lacks {n:?}:\n{stderr}"
+                );
             }
-            assert!(!self.join("new.txt").exists(), "starsph {a:?} failed but wrote its output");
+            assert!(
+                !self.join("new.txt").exists(),
+                "starsph {a:?} failed but wrote its output"
+            );
         }
     }
 }
@@ -69,14 +96,29 @@ impl Drop for Dir {
 /// Columns of a `# a b c` table.
 fn table(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
     let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap_or("").trim_start_matches('#').split_whitespace().map(String::from).collect();
-    let rows = lines.map(|l| l.split_whitespace().map(|v| v.parse::<f64>().unwrap()).collect()).collect();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap_or("")
+        .trim_start_matches('#')
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    let rows = lines
+        .map(|l| {
+            l.split_whitespace()
+                .map(|v| v.parse::<f64>().unwrap())
+                .collect()
+        })
+        .collect();
     (header, rows)
 }
 
 fn json_value<'a>(line: &'a str, key: &str) -> &'a str {
     let k = format!("\"{key}\":");
-    let start = line.find(&k).unwrap_or_else(|| panic!("no {key} in {line}")) + k.len();
+    let start = line
+        .find(&k)
+        .unwrap_or_else(|| panic!("no {key} in {line}"))
+        + k.len();
     let rest = &line[start..];
     let end = rest.find([',', '}']).unwrap_or(rest.len());
     &rest[..end]
@@ -90,9 +132,19 @@ fn gravity_writes_accelerations_and_potentials() {
     let (header, rows) = table(&String::from_utf8_lossy(&tree.stdout));
     assert_eq!(header, ["x", "y", "z", "m", "h", "ax", "ay", "az", "phi"]);
     assert_eq!(rows.len(), 400);
-    assert!(rows.iter().all(|r| r.len() == 9 && r.iter().all(|v| v.is_finite()) && r[8] < 0.0 && r[4] > 0.0));
+    assert!(rows
+        .iter()
+        .all(|r| r.len() == 9 && r.iter().all(|v| v.is_finite()) && r[8] < 0.0 && r[4] > 0.0));
     // The tree at θ = 0.5 against the direct sum, and the total momentum.
-    d.ok(&["gravity", "p.txt", "--solver", "direct", "-o", "direct.txt", "-q"]);
+    d.ok(&[
+        "gravity",
+        "p.txt",
+        "--solver",
+        "direct",
+        "-o",
+        "direct.txt",
+        "-q",
+    ]);
     let (_, direct) = table(&fs::read_to_string(d.join("direct.txt")).unwrap());
     let mut sum = 0.0;
     let mut momentum = [0.0; 3];
@@ -117,7 +169,10 @@ fn gravity_writes_accelerations_and_potentials() {
     // The summary names E_pot.
     let out = d.ok(&["gravity", "p.txt", "-o", "g.txt"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("E_pot") && stderr.contains("wrote g.txt"), "{stderr}");
+    assert!(
+        stderr.contains("E_pot") && stderr.contains("wrote g.txt"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -126,7 +181,12 @@ fn gravity_keeps_input_h_and_writes_sph() {
     let mut text = String::from("# x y z m h\n");
     for i in 0..60 {
         let f = i as f64;
-        text.push_str(&format!("{} {} {} 0.5 0.3\n", (f * 0.37).sin(), (f * 0.61).cos(), 0.01 * f));
+        text.push_str(&format!(
+            "{} {} {} 0.5 0.3\n",
+            (f * 0.37).sin(),
+            (f * 0.61).cos(),
+            0.01 * f
+        ));
     }
     fs::write(d.join("in.txt"), text).unwrap();
     d.ok(&["gravity", "in.txt", "-o", "out.sph", "-q"]);
@@ -149,11 +209,28 @@ fn gravity_keeps_input_h_and_writes_sph() {
 #[test]
 fn gravity_rejects_bad_input() {
     let d = Dir::new("gravity-bad");
-    d.fails(&["gravity", "does-not-exist.txt"], &["does-not-exist.txt", "No such file or directory"]);
-    fs::write(d.join("nan.txt"), "# x y z m h\n0 0 0 1 0.1\n1 0 0 NaN 0.1\n0 1 0 1 0.1\n").unwrap();
-    d.fails(&["gravity", "nan.txt"], &["nan.txt", "line 3", "column m", "NaN is not finite"]);
-    fs::write(d.join("nanx.txt"), "# x y z m h\n0 0 0 1 0.1\n1 nan 0 1 0.1\n").unwrap();
-    d.fails(&["gravity", "nanx.txt"], &["nanx.txt", "line 3", "column y"]);
+    d.fails(
+        &["gravity", "does-not-exist.txt"],
+        &["does-not-exist.txt", "No such file or directory"],
+    );
+    fs::write(
+        d.join("nan.txt"),
+        "# x y z m h\n0 0 0 1 0.1\n1 0 0 NaN 0.1\n0 1 0 1 0.1\n",
+    )
+    .unwrap();
+    d.fails(
+        &["gravity", "nan.txt"],
+        &["nan.txt", "line 3", "column m", "NaN is not finite"],
+    );
+    fs::write(
+        d.join("nanx.txt"),
+        "# x y z m h\n0 0 0 1 0.1\n1 nan 0 1 0.1\n",
+    )
+    .unwrap();
+    d.fails(
+        &["gravity", "nanx.txt"],
+        &["nanx.txt", "line 3", "column y"],
+    );
     // A snapshot can carry NaN; the gravity job names the particle and its record.
     let mut p = starsph::Particles::zeroed(10);
     for (i, x) in p.position.iter_mut().enumerate() {
@@ -162,12 +239,31 @@ fn gravity_rejects_bad_input() {
     p.mass.fill(1.0);
     p.smoothing_length.fill(0.5);
     p.mass[7] = f64::NAN;
-    let snap = starsph::io::SphSnapshot { header: Default::default(), particles: p, cooling: None };
+    let snap = starsph::io::SphSnapshot {
+        header: Default::default(),
+        particles: p,
+        cooling: None,
+    };
     sph::write(&d.join("nan.sph"), &snap).unwrap();
-    d.fails(&["gravity", "nan.sph"], &["nan.sph", "record 9", "particle 7", "m = NaN", "not a finite number"]);
+    d.fails(
+        &["gravity", "nan.sph"],
+        &[
+            "nan.sph",
+            "record 9",
+            "particle 7",
+            "m = NaN",
+            "not a finite number",
+        ],
+    );
     fs::write(d.join("ok.txt"), "# x y z m h\n0 0 0 1 0.1\n1 0 0 1 0.1\n").unwrap();
-    d.fails(&["gravity", "ok.txt", "--theta=-1"], &["theta", "opening angle"]);
-    d.fails(&["gravity", "ok.txt", "-G", "0"], &["G", "gravitational constant"]);
+    d.fails(
+        &["gravity", "ok.txt", "--theta=-1"],
+        &["theta", "opening angle"],
+    );
+    d.fails(
+        &["gravity", "ok.txt", "-G", "0"],
+        &["G", "gravitational constant"],
+    );
     // Without h the smoothing lengths need N_N + 1 particles.
     fs::write(d.join("few.txt"), "# x y z m\n0 0 0 1\n1 0 0 1\n").unwrap();
     d.fails(&["gravity", "few.txt"], &["few.txt", "N_N = 48"]);
@@ -179,15 +275,34 @@ fn gravity_rejects_bad_input() {
 #[test]
 fn bench_gravity_json() {
     let d = Dir::new("gravity-bench");
-    let out = d.ok(&["bench", "gravity", "-N", "20000", "--repeat", "1", "--threads", "2", "--targets", "200", "--json"]);
+    let out = d.ok(&[
+        "bench",
+        "gravity",
+        "-N",
+        "20000",
+        "--repeat",
+        "1",
+        "--threads",
+        "2",
+        "--targets",
+        "200",
+        "--json",
+    ]);
     let text = String::from_utf8_lossy(&out.stdout);
     let last = text.lines().last().expect("no output");
     assert_eq!(json_value(last, "particles"), "20000");
     assert_eq!(json_value(last, "threads"), "2");
     assert_eq!(json_value(last, "theta"), "0.5");
     assert_eq!(json_value(last, "direct_targets"), "200");
-    for key in ["tree_seconds", "direct_seconds", "build_seconds", "walk_seconds"] {
-        let v: f64 = json_value(last, key).parse().unwrap_or_else(|_| panic!("{key} in {last}"));
+    for key in [
+        "tree_seconds",
+        "direct_seconds",
+        "build_seconds",
+        "walk_seconds",
+    ] {
+        let v: f64 = json_value(last, key)
+            .parse()
+            .unwrap_or_else(|_| panic!("{key} in {last}"));
         assert!(v > 0.0 && v.is_finite(), "{key} = {v}");
     }
     let rms: f64 = json_value(last, "rms_error").parse().unwrap();
@@ -196,10 +311,29 @@ fn bench_gravity_json() {
     assert!((e_pot + 0.75).abs() < 0.02, "E_pot = {e_pot}");
     assert!(text.contains("rms relative error"), "{text}");
     // --direct times the full direct sum; --targets 0 leaves the error out.
-    let out = d.ok(&["bench", "gravity", "-N", "3000", "--repeat", "1", "--direct", "--json", "-q"]);
+    let out = d.ok(&[
+        "bench", "gravity", "-N", "3000", "--repeat", "1", "--direct", "--json", "-q",
+    ]);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(json_value(text.lines().last().unwrap(), "direct_targets"), "3000");
-    let out = d.ok(&["bench", "gravity", "-N", "3000", "--repeat", "1", "--targets", "0", "--json", "-q"]);
+    assert_eq!(
+        json_value(text.lines().last().unwrap(), "direct_targets"),
+        "3000"
+    );
+    let out = d.ok(&[
+        "bench",
+        "gravity",
+        "-N",
+        "3000",
+        "--repeat",
+        "1",
+        "--targets",
+        "0",
+        "--json",
+        "-q",
+    ]);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(json_value(text.lines().last().unwrap(), "rms_error"), "null");
+    assert_eq!(
+        json_value(text.lines().last().unwrap(), "rms_error"),
+        "null"
+    );
 }

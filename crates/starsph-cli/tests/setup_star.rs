@@ -14,7 +14,9 @@ struct Dir(PathBuf);
 
 impl Dir {
     fn new(name: &str) -> Dir {
-        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-setup-star").join(format!("{name}-{}", std::process::id()));
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join("cli-setup-star")
+            .join(format!("{name}-{}", std::process::id()));
         let _ = fs::remove_dir_all(&path);
         fs::create_dir_all(&path).unwrap();
         Dir(path)
@@ -25,7 +27,11 @@ impl Dir {
     }
 
     fn run(&self, args: &[&str]) -> Output {
-        Command::new(BIN).args(args).current_dir(&self.0).output().expect("cannot start starsph")
+        Command::new(BIN)
+            .args(args)
+            .current_dir(&self.0)
+            .output()
+            .expect("cannot start starsph")
     }
 
     fn ok(&self, args: &[&str]) -> Output {
@@ -48,11 +54,21 @@ impl Dir {
             assert_eq!(out.status.code(), Some(code), "starsph {a:?}:\n{stderr}");
             assert!(!stderr.contains("panicked"), "{stderr}");
             for n in needles {
-                assert!(stderr.contains(n), "starsph {a:?}: stderr lacks {n:?}:\n{stderr}");
+                assert!(
+                    stderr.contains(n),
+                    "starsph {a:?}: stderr lacks {n:?}:\n{stderr}"
+                );
             }
-            assert!(!self.join(out_name).exists(), "starsph {a:?} failed but wrote {out_name}");
+            assert!(
+                !self.join(out_name).exists(),
+                "starsph {a:?} failed but wrote {out_name}"
+            );
         }
-        let leftovers: Vec<String> = fs::read_dir(&self.0).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.contains(".tmp-")).collect();
+        let leftovers: Vec<String> = fs::read_dir(&self.0)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains(".tmp-"))
+            .collect();
         assert!(leftovers.is_empty(), "{leftovers:?}");
     }
 }
@@ -72,32 +88,79 @@ fn mesa_fixture() -> PathBuf {
 #[test]
 fn polytrope_to_sph_snapshot() {
     let d = Dir::new("poly-sph");
-    let out = d.ok(&["setup", "star", "--polytrope", "1.5", "-N", "3000", "--mass", "2", "--radius", "0.5", "--nn", "40", "-o", "star.sph"]);
+    let out = d.ok(&[
+        "setup",
+        "star",
+        "--polytrope",
+        "1.5",
+        "-N",
+        "3000",
+        "--mass",
+        "2",
+        "--radius",
+        "0.5",
+        "--nn",
+        "40",
+        "-o",
+        "star.sph",
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("particles (asked 3000)") && stderr.contains("wrote star.sph"), "{stderr}");
+    assert!(
+        stderr.contains("particles (asked 3000)") && stderr.contains("wrote star.sph"),
+        "{stderr}"
+    );
     let snap = sph::read(&d.join("star.sph")).unwrap();
     let p = &snap.particles;
     assert!(p.len().abs_diff(3000) < 30, "N = {}", p.len());
     assert_eq!(snap.header.nnopt, 40);
     assert!((p.mass.iter().sum::<f64>() - 2.0).abs() < 1e-12);
-    assert!(p.mass.iter().all(|&m| m == p.mass[0]), "stretch mode: equal masses");
+    assert!(
+        p.mass.iter().all(|&m| m == p.mass[0]),
+        "stretch mode: equal masses"
+    );
     assert!(p.smoothing_length.iter().all(|&h| h > 0.0) && p.density.iter().all(|&r| r > 0.0));
     assert!(p.internal_energy.iter().all(|&u| u > 0.0) && p.star.iter().all(|&s| s == 1));
-    let r_max = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).fold(0.0, f64::max);
+    let r_max = p
+        .position
+        .iter()
+        .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
+        .fold(0.0, f64::max);
     assert!(r_max < 0.5 && r_max > 0.4, "r_max = {r_max}");
 }
 
 #[test]
 fn equal_spacing_to_text_and_quiet() {
     let d = Dir::new("poly-text");
-    let out = d.ok(&["-q", "setup", "star", "--polytrope", "3", "-N", "2000", "--mode", "equal-spacing", "--gamma", "1.4", "-o", "star.txt"]);
-    assert!(out.stderr.is_empty() && out.stdout.is_empty(), "-q printed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = d.ok(&[
+        "-q",
+        "setup",
+        "star",
+        "--polytrope",
+        "3",
+        "-N",
+        "2000",
+        "--mode",
+        "equal-spacing",
+        "--gamma",
+        "1.4",
+        "-o",
+        "star.txt",
+    ]);
+    assert!(
+        out.stderr.is_empty() && out.stdout.is_empty(),
+        "-q printed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = fs::read_to_string(d.join("star.txt")).unwrap();
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("# x y z m h rho u"));
-    let masses: Vec<f64> = lines.map(|l| l.split_whitespace().nth(3).unwrap().parse().unwrap()).collect();
+    let masses: Vec<f64> = lines
+        .map(|l| l.split_whitespace().nth(3).unwrap().parse().unwrap())
+        .collect();
     assert!((masses.iter().sum::<f64>() - 1.0).abs() < 1e-12);
-    let (min, max) = masses.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+    let (min, max) = masses
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
     assert!(max / min > 100.0, "masses ∝ ρ: {min} .. {max}");
 }
 
@@ -105,7 +168,19 @@ fn equal_spacing_to_text_and_quiet() {
 fn mesa_and_table_profiles() {
     let d = Dir::new("files");
     let mesa = mesa_fixture();
-    let out = d.ok(&["setup", "star", "--mesa", mesa.to_str().unwrap(), "-N", "2000", "--mass", "1.5", "-v", "-o", "mesa.sph"]);
+    let out = d.ok(&[
+        "setup",
+        "star",
+        "--mesa",
+        mesa.to_str().unwrap(),
+        "-N",
+        "2000",
+        "--mass",
+        "1.5",
+        "-v",
+        "-o",
+        "mesa.sph",
+    ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("MESA profile"));
     let p = sph::read(&d.join("mesa.sph")).unwrap().particles;
     assert!((p.mass.iter().sum::<f64>() - 1.5).abs() < 1e-12);
@@ -114,13 +189,30 @@ fn mesa_and_table_profiles() {
     let mut table = String::from("# r rho P\n");
     for k in 0..=50 {
         let r = k as f64 / 50.0;
-        table.push_str(&format!("{r} {} {}\n", 1.0 - 0.5 * r * r, 0.1 * (1.0 - r * r)));
+        table.push_str(&format!(
+            "{r} {} {}\n",
+            1.0 - 0.5 * r * r,
+            0.1 * (1.0 - r * r)
+        ));
     }
     fs::write(d.join("profile.txt"), table).unwrap();
-    d.ok(&["setup", "star", "--table", "profile.txt", "-N", "1500", "-o", "table.sph"]);
+    d.ok(&[
+        "setup",
+        "star",
+        "--table",
+        "profile.txt",
+        "-N",
+        "1500",
+        "-o",
+        "table.sph",
+    ]);
     let p = sph::read(&d.join("table.sph")).unwrap().particles;
     let mass = 4.0 * std::f64::consts::PI * (1.0 / 3.0 - 0.5 / 5.0);
-    assert!((p.mass.iter().sum::<f64>() / mass - 1.0).abs() < 1e-3, "{}", p.mass.iter().sum::<f64>());
+    assert!(
+        (p.mass.iter().sum::<f64>() / mass - 1.0).abs() < 1e-3,
+        "{}",
+        p.mass.iter().sum::<f64>()
+    );
 }
 
 #[test]
@@ -131,15 +223,32 @@ fn bad_requests_fail_without_output() {
     d.fails(&["--polytrope", "1", "--gamma", "1"], 1, &["gamma"]);
     d.fails(&["--polytrope", "1", "--mass", "-1"], 1, &["mass"]);
     d.fails(&["--polytrope", "1", "-N", "0"], 1, &["particles"]);
-    d.fails(&["--polytrope", "1", "-N", "100", "--nn", "200"], 1, &["neighbours"]);
+    d.fails(
+        &["--polytrope", "1", "-N", "100", "--nn", "200"],
+        1,
+        &["neighbours"],
+    );
     fs::write(d.join("bad.txt"), "# r rho P\n0 1 1\n0.5 -0.5 0.5\n1 0 0\n").unwrap();
     d.fails(&["--table", "bad.txt"], 1, &["bad.txt", "line 3", "rho"]);
-    fs::write(d.join("cut.data"), fs::read_to_string(mesa_fixture()).unwrap().lines().take(5).collect::<Vec<_>>().join("\n")).unwrap();
+    fs::write(
+        d.join("cut.data"),
+        fs::read_to_string(mesa_fixture())
+            .unwrap()
+            .lines()
+            .take(5)
+            .collect::<Vec<_>>()
+            .join("\n"),
+    )
+    .unwrap();
     d.fails(&["--mesa", "cut.data"], 1, &["cut.data", "cut short"]);
     d.fails(&["--table", "missing.txt"], 1, &["missing.txt"]);
     // clap: no profile, or two of them.
     d.fails(&[], 2, &["--polytrope"]);
-    d.fails(&["--polytrope", "1", "--table", "x.txt"], 2, &["cannot be used with"]);
+    d.fails(
+        &["--polytrope", "1", "--table", "x.txt"],
+        2,
+        &["cannot be used with"],
+    );
     d.fails(&["--polytrope", "1", "--mode", "grid"], 2, &["stretch"]);
 }
 
@@ -148,7 +257,18 @@ fn help_lists_the_options() {
     let d = Dir::new("help");
     let out = d.ok(&["setup", "star", "--help"]);
     let text = String::from_utf8_lossy(&out.stdout);
-    for opt in ["--polytrope", "--table", "--mesa", "--mass", "--radius", "--particles", "--mode", "--gamma", "--nn", "--output"] {
+    for opt in [
+        "--polytrope",
+        "--table",
+        "--mesa",
+        "--mass",
+        "--radius",
+        "--particles",
+        "--mode",
+        "--gamma",
+        "--nn",
+        "--output",
+    ] {
         assert!(text.contains(opt), "--help lacks {opt}:\n{text}");
     }
 }
@@ -156,10 +276,49 @@ fn help_lists_the_options() {
 #[test]
 fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
     let d = Dir::new("collision");
-    d.ok(&["setup", "star", "--polytrope", "1.5", "-N", "300", "-o", "a.sph", "-q"]);
-    d.ok(&["setup", "star", "--polytrope", "3", "--mass", "0.5", "--radius", "0.6", "-N", "200", "-o", "b.sph", "-q"]);
-    d.ok(&["setup", "collision", "a.sph", "b.sph", "--periastron", "0.4", "--separation", "4", "-o", "pair.sph", "-q"]);
-    let (a, b) = (sph::read(&d.join("a.sph")).unwrap().particles, sph::read(&d.join("b.sph")).unwrap().particles);
+    d.ok(&[
+        "setup",
+        "star",
+        "--polytrope",
+        "1.5",
+        "-N",
+        "300",
+        "-o",
+        "a.sph",
+        "-q",
+    ]);
+    d.ok(&[
+        "setup",
+        "star",
+        "--polytrope",
+        "3",
+        "--mass",
+        "0.5",
+        "--radius",
+        "0.6",
+        "-N",
+        "200",
+        "-o",
+        "b.sph",
+        "-q",
+    ]);
+    d.ok(&[
+        "setup",
+        "collision",
+        "a.sph",
+        "b.sph",
+        "--periastron",
+        "0.4",
+        "--separation",
+        "4",
+        "-o",
+        "pair.sph",
+        "-q",
+    ]);
+    let (a, b) = (
+        sph::read(&d.join("a.sph")).unwrap().particles,
+        sph::read(&d.join("b.sph")).unwrap().particles,
+    );
     let pair = sph::read(&d.join("pair.sph")).unwrap().particles;
     assert_eq!(pair.len(), a.len() + b.len());
     let (m1, m2): (f64, f64) = (a.mass.iter().sum(), b.mass.iter().sum());
@@ -178,7 +337,10 @@ fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
     let (x2, v2) = centre(a.len()..pair.len(), m2);
     // Centre of mass at rest at the origin; separation 4; the relative orbit parabolic with
     // periastron 0.4: E = ½v² − GM/r = 0 and L = √(2 G M r_p) (Murray & Dermott eqs. 2.26–2.27).
-    let (rx, rv): ([f64; 3], [f64; 3]) = (std::array::from_fn(|k| x2[k] - x1[k]), std::array::from_fn(|k| v2[k] - v1[k]));
+    let (rx, rv): ([f64; 3], [f64; 3]) = (
+        std::array::from_fn(|k| x2[k] - x1[k]),
+        std::array::from_fn(|k| v2[k] - v1[k]),
+    );
     for k in 0..3 {
         assert!((m1 * x1[k] + m2 * x2[k]).abs() < 1e-12 && (m1 * v1[k] + m2 * v2[k]).abs() < 1e-12);
     }
@@ -188,12 +350,28 @@ fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
     assert!((r - 4.0).abs() < 1e-12);
     assert!((0.5 * v2_rel - (m1 + m2) / r).abs() < 1e-12);
     assert!((l - (2.0 * (m1 + m2) * 0.4f64).sqrt()).abs() < 1e-12);
-    assert!(pair.star[..a.len()].iter().all(|&s| s == 1) && pair.star[a.len()..].iter().all(|&s| s == 2));
+    assert!(
+        pair.star[..a.len()].iter().all(|&s| s == 1)
+            && pair.star[a.len()..].iter().all(|&s| s == 2)
+    );
 
     // Overlapping at the start (R₁ + R₂ = 1.6 > 1.2), a missing star, a NaN: exit ≠ 0, nothing written.
     for (args, needle) in [
-        (vec!["a.sph", "b.sph", "--periastron", "0.4", "--separation", "1.2"], "--separation"),
-        (vec!["a.sph", "missing.sph", "--periastron", "0.4"], "missing.sph"),
+        (
+            vec![
+                "a.sph",
+                "b.sph",
+                "--periastron",
+                "0.4",
+                "--separation",
+                "1.2",
+            ],
+            "--separation",
+        ),
+        (
+            vec!["a.sph", "missing.sph", "--periastron", "0.4"],
+            "missing.sph",
+        ),
         (vec!["a.sph", "b.sph", "--periastron", "NaN"], "periastron"),
         (vec!["a.sph", "b.sph", "--circular"], "--separation"),
     ] {

@@ -4,8 +4,8 @@
 //! v is the radial velocity).
 
 use crate::exact::{Primitive, RiemannProblem};
-use crate::params::{EosSection, InitialSection, RunParameters};
 use crate::math::Vec3;
+use crate::params::{EosSection, InitialSection, RunParameters};
 use crate::particles::Particles;
 
 /// One bin of a profile (x, or r with the radial velocity, for [`profile_r`]).
@@ -36,13 +36,27 @@ pub fn profile_x(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize) -> Ve
 pub fn profile_r(p: &Particles, gamma: f64, r_max: f64, bins: usize) -> Vec<ProfileBin> {
     binned(p, gamma, 0.0, r_max, bins, |x, v| {
         let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-        (r, if r > 0.0 { (v[0] * x[0] + v[1] * x[1] + v[2] * x[2]) / r } else { 0.0 })
+        (
+            r,
+            if r > 0.0 {
+                (v[0] * x[0] + v[1] * x[1] + v[2] * x[2]) / r
+            } else {
+                0.0
+            },
+        )
     })
 }
 
 /// The bins of [`profile_x`] and [`profile_r`]: `coordinate(x, v)` gives each particle's binned
 /// coordinate and velocity component.
-fn binned(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize, coordinate: impl Fn(&Vec3, &Vec3) -> (f64, f64)) -> Vec<ProfileBin> {
+fn binned(
+    p: &Particles,
+    gamma: f64,
+    lo: f64,
+    hi: f64,
+    bins: usize,
+    coordinate: impl Fn(&Vec3, &Vec3) -> (f64, f64),
+) -> Vec<ProfileBin> {
     let mut acc = vec![(0usize, 0.0, 0.0, 0.0, 0.0); bins];
     let dx = (hi - lo) / bins as f64;
     for i in 0..p.len() {
@@ -63,7 +77,14 @@ fn binned(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize, coordinate: 
         .filter(|(_, a)| a.0 > 0)
         .map(|(k, a)| {
             let n = a.0 as f64;
-            ProfileBin { x: lo + (k as f64 + 0.5) * dx, count: a.0, density: a.1 / n, velocity: a.2 / n, pressure: a.3 / n, internal_energy: a.4 / n }
+            ProfileBin {
+                x: lo + (k as f64 + 0.5) * dx,
+                count: a.0,
+                density: a.1 / n,
+                velocity: a.2 / n,
+                pressure: a.3 / n,
+                internal_energy: a.4 / n,
+            }
         })
         .collect()
 }
@@ -96,8 +117,13 @@ impl ExactSolution {
                 }
             }
             ExactSolution::Noh(imp, gamma) => {
-                let (density, velocity, pressure) = crate::setup::implosion::noh_exact(&imp, gamma, x, t);
-                Primitive { density, velocity, pressure }
+                let (density, velocity, pressure) =
+                    crate::setup::implosion::noh_exact(&imp, gamma, x, t);
+                Primitive {
+                    density,
+                    velocity,
+                    pressure,
+                }
             }
         }
     }
@@ -106,20 +132,60 @@ impl ExactSolution {
 /// Whether a run's profile is radial (spherical problems: Sedov blast, Noh implosion) rather than
 /// along x.
 pub fn is_radial(params: &RunParameters) -> bool {
-    matches!(params.initial, InitialSection::Sedov { .. } | InitialSection::Noh { .. })
+    matches!(
+        params.initial,
+        InitialSection::Sedov { .. } | InitialSection::Noh { .. }
+    )
 }
 
 /// The exact solution that a run's parameters have, where there is one (shock tubes, by
 /// [`RiemannProblem`]; the Noh implosion).
 pub fn exact_solution(params: &RunParameters) -> Option<ExactSolution> {
     match (&params.initial, &params.eos) {
-        (InitialSection::ShockTube { interface, rho_left, p_left, rho_right, p_right, .. }, EosSection::Ideal { gamma }) => {
-            let l = Primitive { density: *rho_left, velocity: 0.0, pressure: *p_left };
-            let r = Primitive { density: *rho_right, velocity: 0.0, pressure: *p_right };
-            RiemannProblem::new(l, r, *gamma).ok().map(|problem| ExactSolution::Riemann { problem, interface: *interface })
+        (
+            InitialSection::ShockTube {
+                interface,
+                rho_left,
+                p_left,
+                rho_right,
+                p_right,
+                ..
+            },
+            EosSection::Ideal { gamma },
+        ) => {
+            let l = Primitive {
+                density: *rho_left,
+                velocity: 0.0,
+                pressure: *p_left,
+            };
+            let r = Primitive {
+                density: *rho_right,
+                velocity: 0.0,
+                pressure: *p_right,
+            };
+            RiemannProblem::new(l, r, *gamma)
+                .ok()
+                .map(|problem| ExactSolution::Riemann {
+                    problem,
+                    interface: *interface,
+                })
         }
-        (InitialSection::Noh { radius, density, speed, background_pressure, .. }, EosSection::Ideal { gamma }) => {
-            let imp = crate::setup::implosion::Implosion { density: *density, background_pressure: *background_pressure, speed: *speed, radius: *radius };
+        (
+            InitialSection::Noh {
+                radius,
+                density,
+                speed,
+                background_pressure,
+                ..
+            },
+            EosSection::Ideal { gamma },
+        ) => {
+            let imp = crate::setup::implosion::Implosion {
+                density: *density,
+                background_pressure: *background_pressure,
+                speed: *speed,
+                radius: *radius,
+            };
             Some(ExactSolution::Noh(imp, *gamma))
         }
         _ => None,
@@ -128,7 +194,13 @@ pub fn exact_solution(params: &RunParameters) -> Option<ExactSolution> {
 
 /// The profile table: a header line naming the coordinate (`x` or `r`), then one line per bin,
 /// `%.17g` reals; exact columns where `exact` is given, at time `t`.
-pub fn profile_table(bins: &[ProfileBin], coordinate: &str, exact: Option<&ExactSolution>, t: f64, gamma: f64) -> String {
+pub fn profile_table(
+    bins: &[ProfileBin],
+    coordinate: &str,
+    exact: Option<&ExactSolution>,
+    t: f64,
+    gamma: f64,
+) -> String {
     use crate::io::text::format_g17 as g;
     let mut s = format!("# {coordinate} n rho v P u");
     if exact.is_some() {
@@ -136,11 +208,25 @@ pub fn profile_table(bins: &[ProfileBin], coordinate: &str, exact: Option<&Exact
     }
     s.push('\n');
     for b in bins {
-        s.push_str(&format!("{} {} {} {} {} {}", g(b.x), b.count, g(b.density), g(b.velocity), g(b.pressure), g(b.internal_energy)));
+        s.push_str(&format!(
+            "{} {} {} {} {} {}",
+            g(b.x),
+            b.count,
+            g(b.density),
+            g(b.velocity),
+            g(b.pressure),
+            g(b.internal_energy)
+        ));
         if let Some(exact) = exact {
             let e = exact.state(b.x, t);
             let u = e.pressure / ((gamma - 1.0) * e.density);
-            s.push_str(&format!(" {} {} {} {}", g(e.density), g(e.velocity), g(e.pressure), g(u)));
+            s.push_str(&format!(
+                " {} {} {} {}",
+                g(e.density),
+                g(e.velocity),
+                g(e.pressure),
+                g(u)
+            ));
         }
         s.push('\n');
     }
@@ -188,12 +274,26 @@ pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
     ids.dedup();
     let energy = |i: usize, w: &[f64; 3]| -> f64 {
         let v = p.velocity[i];
-        0.5 * ((v[0] - w[0]).powi(2) + (v[1] - w[1]).powi(2) + (v[2] - w[2]).powi(2)) + p.internal_energy[i]
+        0.5 * ((v[0] - w[0]).powi(2) + (v[1] - w[1]).powi(2) + (v[2] - w[2]).powi(2))
+            + p.internal_energy[i]
     };
-    let bound: Vec<bool> = (0..n).map(|i| !(energy(i, &v_cm) + p.potential[i] > 0.0)).collect();
-    out.ejected = (0..n).filter(|&i| !bound[i]).map(|i| p.mass[i]).fold(0.0, |a, m| a + m);
+    let bound: Vec<bool> = (0..n)
+        .map(|i| !(energy(i, &v_cm) + p.potential[i] > 0.0))
+        .collect();
+    out.ejected = (0..n)
+        .filter(|&i| !bound[i])
+        .map(|i| p.mass[i])
+        .fold(0.0, |a, m| a + m);
     // Remnant index of each bound particle (usize::MAX: ejected).
-    let mut owner: Vec<usize> = (0..n).map(|i| if bound[i] { ids.binary_search(&p.star[i]).unwrap_or(0) } else { usize::MAX }).collect();
+    let mut owner: Vec<usize> = (0..n)
+        .map(|i| {
+            if bound[i] {
+                ids.binary_search(&p.star[i]).unwrap_or(0)
+            } else {
+                usize::MAX
+            }
+        })
+        .collect();
     for _ in 0..50 {
         let mut m = vec![0.0; ids.len()];
         let mut x = vec![[0.0; 3]; ids.len()];
@@ -225,7 +325,10 @@ pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
                 if m[k] <= 0.0 {
                     continue;
                 }
-                let d = ((p.position[i][0] - x[k][0]).powi(2) + (p.position[i][1] - x[k][1]).powi(2) + (p.position[i][2] - x[k][2]).powi(2)).sqrt();
+                let d = ((p.position[i][0] - x[k][0]).powi(2)
+                    + (p.position[i][1] - x[k][1]).powi(2)
+                    + (p.position[i][2] - x[k][2]).powi(2))
+                .sqrt();
                 let e = energy(i, &w[k]) - gravitational_constant * m[k] / d.max(1e-300);
                 if e < best.0 {
                     best = (e, k);
@@ -257,7 +360,14 @@ pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
                         c[a] += p.mass[i] * p.position[i][a] / m;
                     }
                 }
-                let mut d: Vec<f64> = members(k).map(|i| ((p.position[i][0] - c[0]).powi(2) + (p.position[i][1] - c[1]).powi(2) + (p.position[i][2] - c[2]).powi(2)).sqrt()).collect();
+                let mut d: Vec<f64> = members(k)
+                    .map(|i| {
+                        ((p.position[i][0] - c[0]).powi(2)
+                            + (p.position[i][1] - c[1]).powi(2)
+                            + (p.position[i][2] - c[2]).powi(2))
+                        .sqrt()
+                    })
+                    .collect();
                 d.sort_by(f64::total_cmp);
                 (m, c, d[d.len() / 2])
             })
@@ -266,7 +376,12 @@ pub fn bound_masses(p: &Particles, gravitational_constant: f64) -> BoundMasses {
         'pairs: for k in 0..ids.len() {
             for l in k + 1..ids.len() {
                 let ((mk, ck, rk), (ml, cl, rl)) = (stats[k], stats[l]);
-                if mk > 0.0 && ml > 0.0 && ((ck[0] - cl[0]).powi(2) + (ck[1] - cl[1]).powi(2) + (ck[2] - cl[2]).powi(2)).sqrt() < rk.max(rl) {
+                if mk > 0.0
+                    && ml > 0.0
+                    && ((ck[0] - cl[0]).powi(2) + (ck[1] - cl[1]).powi(2) + (ck[2] - cl[2]).powi(2))
+                        .sqrt()
+                        < rk.max(rl)
+                {
                     merge = Some((k, l));
                     break 'pairs;
                 }
@@ -341,7 +456,10 @@ mod tests {
         let b = bound_masses(&p, 1.0);
         assert!((b.ejected - 0.05).abs() < 1e-15, "{b:?}");
         assert_eq!(b.remnants.len(), 2);
-        assert!((b.remnants[0].1 - 1.0).abs() < 1e-12 && (b.remnants[1].1 - 1.0).abs() < 1e-12, "{b:?}");
+        assert!(
+            (b.remnants[0].1 - 1.0).abs() < 1e-12 && (b.remnants[1].1 - 1.0).abs() < 1e-12,
+            "{b:?}"
+        );
         let total: f64 = b.remnants.iter().map(|r| r.1).sum::<f64>() + b.ejected;
         assert!((total - p.mass.iter().sum::<f64>()).abs() < 1e-12);
         // Move star 2 onto star 1: one merged remnant under id 1.
@@ -349,19 +467,46 @@ mod tests {
             p.position[i][0] -= 1.0;
         }
         let b = bound_masses(&p, 1.0);
-        let (big, small) = if b.remnants[0].1 > b.remnants[1].1 { (b.remnants[0].1, b.remnants[1].1) } else { (b.remnants[1].1, b.remnants[0].1) };
+        let (big, small) = if b.remnants[0].1 > b.remnants[1].1 {
+            (b.remnants[0].1, b.remnants[1].1)
+        } else {
+            (b.remnants[1].1, b.remnants[0].1)
+        };
         assert!((big - 2.0).abs() < 1e-12 && small == 0.0, "{b:?}");
     }
 
     #[test]
     fn noh_exact_columns_jump_at_the_shock() {
-        let imp = crate::setup::implosion::Implosion { density: 1.0, background_pressure: 0.0, speed: 1.0, radius: 1.0 };
+        let imp = crate::setup::implosion::Implosion {
+            density: 1.0,
+            background_pressure: 0.0,
+            speed: 1.0,
+            radius: 1.0,
+        };
         let e = ExactSolution::Noh(imp, 5.0 / 3.0);
-        let bins = [0.1, 0.3].map(|x| ProfileBin { x, count: 1, density: 1.0, velocity: 0.0, pressure: 0.0, internal_energy: 0.0 });
+        let bins = [0.1, 0.3].map(|x| ProfileBin {
+            x,
+            count: 1,
+            density: 1.0,
+            velocity: 0.0,
+            pressure: 0.0,
+            internal_energy: 0.0,
+        });
         let table = profile_table(&bins, "r", Some(&e), 0.6, 5.0 / 3.0);
-        let rows: Vec<Vec<f64>> = table.lines().skip(1).map(|l| l.split_whitespace().map(|w| w.parse().unwrap()).collect()).collect();
+        let rows: Vec<Vec<f64>> = table
+            .lines()
+            .skip(1)
+            .map(|l| l.split_whitespace().map(|w| w.parse().unwrap()).collect())
+            .collect();
         assert!(table.starts_with("# r n rho v P u rho_exact"));
-        assert!((rows[0][6] - 64.0).abs() < 1e-12 && rows[0][7] == 0.0 && (rows[0][9] - 0.5).abs() < 1e-12);
-        assert!((rows[1][6] - 9.0).abs() < 1e-12 && rows[1][7] == -1.0, "(1 + 0.6/0.3)² = 9, v = −1");
+        assert!(
+            (rows[0][6] - 64.0).abs() < 1e-12
+                && rows[0][7] == 0.0
+                && (rows[0][9] - 0.5).abs() < 1e-12
+        );
+        assert!(
+            (rows[1][6] - 9.0).abs() < 1e-12 && rows[1][7] == -1.0,
+            "(1 + 0.6/0.3)² = 9, v = −1"
+        );
     }
 }

@@ -134,7 +134,10 @@ impl PeriodicBox {
 
     /// The shortest periodic edge (∞ when no axis is periodic).
     pub fn shortest_periodic_length(&self) -> f64 {
-        (0..3).filter(|&k| self.periodic[k]).map(|k| self.length(k)).fold(f64::INFINITY, f64::min)
+        (0..3)
+            .filter(|&k| self.periodic[k])
+            .map(|k| self.length(k))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Moves `p` into [lo, hi) along every periodic axis by a whole number of periods; open axes and
@@ -178,7 +181,12 @@ impl PeriodicBox {
         for (i, p) in positions.iter().enumerate() {
             for k in 0..3 {
                 if !p[k].is_finite() {
-                    return Err(Error::InvalidParticle { index: i, field: AXES[k], value: p[k], reason: "not a finite number" });
+                    return Err(Error::InvalidParticle {
+                        index: i,
+                        field: AXES[k],
+                        value: p[k],
+                        reason: "not a finite number",
+                    });
                 }
                 if self.periodic[k] && !(self.lo[k] <= p[k] && p[k] < self.hi[k]) {
                     return Err(Error::InvalidParticle {
@@ -224,13 +232,23 @@ impl Ghosts {
 
     fn check_real<T>(&self, real: &[T], what: &'static str) -> Result<()> {
         if real.len() != self.real || self.shift.len() != self.source.len() {
-            return Err(Error::LengthMismatch { what, found: real.len(), expected: self.real });
+            return Err(Error::LengthMismatch {
+                what,
+                found: real.len(),
+                expected: self.real,
+            });
         }
         Ok(())
     }
 
     fn source_value<T: Copy>(real: &[T], source: u32, what: &'static str) -> Result<T> {
-        real.get(source as usize).copied().ok_or(Error::LengthMismatch { what, found: real.len(), expected: source as usize + 1 })
+        real.get(source as usize)
+            .copied()
+            .ok_or(Error::LengthMismatch {
+                what,
+                found: real.len(),
+                expected: source as usize + 1,
+            })
     }
 
     /// The extended positions: the real ones, then each ghost at `real[source] + shift`.
@@ -276,7 +294,10 @@ impl Ghosts {
 /// - [`Error::InvalidParameter`] naming `particles` when there are more than `u32::MAX`.
 pub fn make_ghosts(positions: &[Vec3], bx: &PeriodicBox, margin: f64) -> Result<Ghosts> {
     if !(margin.is_finite() && margin >= 0.0) {
-        return Err(Error::InvalidParameter { name: "margin".into(), message: format!("must be finite and ≥ 0, got {margin}") });
+        return Err(Error::InvalidParameter {
+            name: "margin".into(),
+            message: format!("must be finite and ≥ 0, got {margin}"),
+        });
     }
     for k in 0..3 {
         if bx.periodic[k] && margin >= bx.length(k) {
@@ -294,11 +315,19 @@ pub fn make_ghosts(positions: &[Vec3], bx: &PeriodicBox, margin: f64) -> Result<
     if u32::try_from(positions.len()).is_err() {
         return Err(Error::InvalidParameter {
             name: "particles".into(),
-            message: format!("{} particles are more than ghosts can index (at most {})", positions.len(), u32::MAX),
+            message: format!(
+                "{} particles are more than ghosts can index (at most {})",
+                positions.len(),
+                u32::MAX
+            ),
         });
     }
     bx.check_inside(positions)?;
-    let mut ghosts = Ghosts { source: Vec::new(), shift: Vec::new(), real: positions.len() };
+    let mut ghosts = Ghosts {
+        source: Vec::new(),
+        shift: Vec::new(),
+        real: positions.len(),
+    };
     if !bx.any_periodic() {
         return Ok(ghosts);
     }
@@ -331,7 +360,9 @@ pub fn make_ghosts(positions: &[Vec3], bx: &PeriodicBox, margin: f64) -> Result<
                     }
                     // `i` fits in u32: checked above.
                     ghosts.source.push(i as u32);
-                    ghosts.shift.push([options[0][ix], options[1][iy], options[2][iz]]);
+                    ghosts
+                        .shift
+                        .push([options[0][ix], options[1][iy], options[2][iz]]);
                 }
             }
         }
@@ -412,16 +443,34 @@ pub fn periodic_density<K: Kernel>(
     let n = positions.len();
     crate::error::check_lengths(
         n,
-        &[("masses", masses.len()), ("smoothing_length", smoothing_length.len()), ("density", density_out.len()), ("neighbour_count", neighbour_count.len())],
+        &[
+            ("masses", masses.len()),
+            ("smoothing_length", smoothing_length.len()),
+            ("density", density_out.len()),
+            ("neighbour_count", neighbour_count.len()),
+        ],
     )?;
     bx.check_inside(positions)?;
     if let Some(i) = masses.iter().position(|&m| !(m.is_finite() && m > 0.0)) {
-        return Err(Error::InvalidParticle { index: i, field: "m", value: masses[i], reason: "mass must be finite and > 0" });
+        return Err(Error::InvalidParticle {
+            index: i,
+            field: "m",
+            value: masses[i],
+            reason: "mass must be finite and > 0",
+        });
     }
     let support = kernel.support();
-    let Extended { mut tree, ghosts, margin, rounds } = match smoothing {
+    let Extended {
+        mut tree,
+        ghosts,
+        margin,
+        rounds,
+    } = match smoothing {
         Smoothing::Fixed => {
-            if let Some(i) = smoothing_length.iter().position(|&h| !(h.is_finite() && h > 0.0)) {
+            if let Some(i) = smoothing_length
+                .iter()
+                .position(|&h| !(h.is_finite() && h > 0.0))
+            {
                 return Err(Error::InvalidParticle {
                     index: i,
                     field: "h",
@@ -429,10 +478,19 @@ pub fn periodic_density<K: Kernel>(
                     reason: "smoothing length must be finite and > 0",
                 });
             }
-            let margin = if bx.any_periodic() { padded(support * max_of(smoothing_length)) } else { 0.0 };
+            let margin = if bx.any_periodic() {
+                padded(support * max_of(smoothing_length))
+            } else {
+                0.0
+            };
             let ghosts = make_ghosts(positions, bx, margin)?;
             let tree = Tree::build(&ghosts.extend_positions(positions)?)?;
-            Extended { tree, ghosts, margin, rounds: 1 }
+            Extended {
+                tree,
+                ghosts,
+                margin,
+                rounds: 1,
+            }
         }
         Smoothing::Neighbours(neighbours) => {
             check_neighbour_number(neighbours, n)?;
@@ -444,10 +502,21 @@ pub fn periodic_density<K: Kernel>(
     let total = n + ghosts.len();
     let mut rho = vec![0.0; total];
     let mut counts = vec![0u32; total];
-    density(kernel, &mut tree, &masses_ext, &h_ext, &mut rho, &mut counts)?;
+    density(
+        kernel,
+        &mut tree,
+        &masses_ext,
+        &h_ext,
+        &mut rho,
+        &mut counts,
+    )?;
     density_out.copy_from_slice(&rho[..n]);
     neighbour_count.copy_from_slice(&counts[..n]);
-    Ok(PeriodicSummary { margin, ghosts: ghosts.len(), rounds })
+    Ok(PeriodicSummary {
+        margin,
+        ghosts: ghosts.len(),
+        rounds,
+    })
 }
 
 /// The extended set of [`periodic_density`]: its tree, the ghosts, their margin, the rounds taken.
@@ -469,14 +538,23 @@ fn solve_exact(
 ) -> Result<Extended> {
     let n = positions.len();
     let shortest = bx.shortest_periodic_length();
-    let mut margin = if bx.any_periodic() { first_margin(bx, positions, neighbours).min(0.5 * shortest) } else { 0.0 };
+    let mut margin = if bx.any_periodic() {
+        first_margin(bx, positions, neighbours).min(0.5 * shortest)
+    } else {
+        0.0
+    };
     for round in 1..=MAX_ROUNDS {
         let ghosts = make_ghosts(positions, bx, margin)?;
         let tree = Tree::build(&ghosts.extend_positions(positions)?)?;
         let h = exact_smoothing_lengths(&tree, neighbours, support)?;
         smoothing_length.copy_from_slice(&h[..n]);
         if !bx.any_periodic() {
-            return Ok(Extended { tree, ghosts, margin, rounds: round });
+            return Ok(Extended {
+                tree,
+                ghosts,
+                margin,
+                rounds: round,
+            });
         }
         // The radius the margin must hold: support · max h for the symmetric sum, and d_{N+1} of
         // every real particle whose N_N + 1 nearest may reach beyond a periodic face.
@@ -486,13 +564,21 @@ fn solve_exact(
             if reach <= margin || face_distance(bx, p) >= reach {
                 continue;
             }
-            let d_next = tree.nearest(p, neighbours + 1).last().map_or(f64::INFINITY, |&(d, _)| d);
+            let d_next = tree
+                .nearest(p, neighbours + 1)
+                .last()
+                .map_or(f64::INFINITY, |&(d, _)| d);
             if d_next > margin {
                 needed = needed.max(d_next);
             }
         }
         if needed <= margin {
-            return Ok(Extended { tree, ghosts, margin, rounds: round });
+            return Ok(Extended {
+                tree,
+                ghosts,
+                margin,
+                rounds: round,
+            });
         }
         margin = padded(needed);
         if margin >= shortest {
@@ -508,7 +594,9 @@ fn solve_exact(
     }
     Err(Error::InvalidParameter {
         name: "box".into(),
-        message: format!("the ghost margin did not settle after {MAX_ROUNDS} rounds (last {margin})"),
+        message: format!(
+            "the ghost margin did not settle after {MAX_ROUNDS} rounds (last {margin})"
+        ),
     })
 }
 
@@ -523,7 +611,10 @@ fn max_of(values: &[f64]) -> f64 {
 
 /// Distance from `p` to the nearest periodic face (∞ when no axis is periodic).
 fn face_distance(bx: &PeriodicBox, p: &Vec3) -> f64 {
-    (0..3).filter(|&k| bx.periodic[k]).map(|k| (p[k] - bx.lo[k]).min(bx.hi[k] - p[k])).fold(f64::INFINITY, f64::min)
+    (0..3)
+        .filter(|&k| bx.periodic[k])
+        .map(|k| (p[k] - bx.lo[k]).min(bx.hi[k] - p[k]))
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// [`MARGIN_ESTIMATE_FACTOR`] times the (N_N + 1)-th neighbour distance at the mean number density,
@@ -535,7 +626,9 @@ fn first_margin(bx: &PeriodicBox, positions: &[Vec3], neighbours: usize) -> f64 
         extent.grow(p);
     }
     let e = extent.extent();
-    let volume: f64 = (0..3).map(|k| if bx.periodic[k] { bx.length(k) } else { e[k] }).product();
+    let volume: f64 = (0..3)
+        .map(|k| if bx.periodic[k] { bx.length(k) } else { e[k] })
+        .product();
     let number_density = positions.len() as f64 / volume;
     let d = (3.0 * (neighbours + 1) as f64 / (4.0 * std::f64::consts::PI * number_density)).cbrt();
     let margin = MARGIN_ESTIMATE_FACTOR * d;
@@ -556,7 +649,12 @@ mod tests {
 
     #[test]
     fn bad_boxes_are_rejected_naming_box() {
-        for (lo, hi) in [([0.0; 3], [1.0, 0.0, 1.0]), ([0.0; 3], [1.0, -1.0, 1.0]), ([f64::NAN, 0.0, 0.0], [1.0; 3]), ([0.0; 3], [1.0, 1.0, f64::INFINITY])] {
+        for (lo, hi) in [
+            ([0.0; 3], [1.0, 0.0, 1.0]),
+            ([0.0; 3], [1.0, -1.0, 1.0]),
+            ([f64::NAN, 0.0, 0.0], [1.0; 3]),
+            ([0.0; 3], [1.0, 1.0, f64::INFINITY]),
+        ] {
             match PeriodicBox::new(lo, hi, [true; 3]) {
                 Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, "box"),
                 other => panic!("{lo:?} {hi:?}: {other:?}"),
@@ -596,14 +694,22 @@ mod tests {
     fn ghost_counts_faces_edges_corners() {
         let bx = unit([true; 3]);
         // Interior, face, edge, corner; margin 0.2.
-        let p = [[0.5, 0.5, 0.5], [0.1, 0.5, 0.5], [0.1, 0.95, 0.5], [0.05, 0.05, 0.99]];
+        let p = [
+            [0.5, 0.5, 0.5],
+            [0.1, 0.5, 0.5],
+            [0.1, 0.95, 0.5],
+            [0.05, 0.05, 0.99],
+        ];
         let g = make_ghosts(&p, &bx, 0.2).unwrap();
         let count = |i: u32| g.source.iter().filter(|&&s| s == i).count();
         assert_eq!([count(0), count(1), count(2), count(3)], [0, 1, 3, 7]);
         assert_eq!(g.len(), 11);
         // Order: by source, then x fastest with per-axis order 0, +L, −L.
         assert_eq!(g.source, vec![1, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3]);
-        assert_eq!(g.shift[1..4], [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1.0, -1.0, 0.0]]);
+        assert_eq!(
+            g.shift[1..4],
+            [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1.0, -1.0, 0.0]]
+        );
         assert_eq!(g.shift[4], [1.0, 0.0, 0.0]);
         assert_eq!(g.shift[10], [1.0, 1.0, -1.0]);
         // A margin above half the box gives images on both sides: 3³ − 1 = 26 for the centre.
@@ -623,11 +729,14 @@ mod tests {
         // but harmless), and none may be missing.
         let bx = PeriodicBox::new([-0.5, 0.0, 1.0], [0.5, 2.0, 1.7], [true, true, true]).unwrap();
         let mut rng = crate::setup::random::Xoshiro256PlusPlus::seed_from_u64(5);
-        let p: Vec<Vec3> = (0..300).map(|_| std::array::from_fn(|k| bx.lo[k] + rng.uniform_f64() * bx.length(k))).collect();
+        let p: Vec<Vec3> = (0..300)
+            .map(|_| std::array::from_fn(|k| bx.lo[k] + rng.uniform_f64() * bx.length(k)))
+            .collect();
         for margin in [0.1, 0.4, 0.69] {
             let g = make_ghosts(&p, &bx, margin).unwrap();
             let ext = g.extend_positions(&p).unwrap();
-            let present: std::collections::HashSet<[u64; 3]> = ext.iter().map(|q| q.map(f64::to_bits)).collect();
+            let present: std::collections::HashSet<[u64; 3]> =
+                ext.iter().map(|q| q.map(f64::to_bits)).collect();
             for j in 0..p.len() {
                 for n in 0..27 {
                     let m = [n % 3, (n / 3) % 3, n / 9].map(|c| c as f64 - 1.0);
@@ -635,10 +744,15 @@ mod tests {
                         continue;
                     }
                     let img: Vec3 = std::array::from_fn(|k| p[j][k] + m[k] * bx.length(k));
-                    let near = p.iter().any(|q| crate::math::distance2(q, &img) < margin * margin);
+                    let near = p
+                        .iter()
+                        .any(|q| crate::math::distance2(q, &img) < margin * margin);
                     if near {
                         // The ghost's shift adds exactly ±L or 0, as here.
-                        assert!(present.contains(&img.map(f64::to_bits)), "margin {margin}: image {m:?} of {j} missing");
+                        assert!(
+                            present.contains(&img.map(f64::to_bits)),
+                            "margin {margin}: image {m:?} of {j} missing"
+                        );
                     }
                 }
             }
@@ -650,9 +764,19 @@ mod tests {
         let bx = unit([true, false, false]);
         let p = [[0.05, 0.0, 0.0], [0.5, 0.0, 0.0], [0.97, 3.0, 0.0]];
         let g = make_ghosts(&p, &bx, 0.1).unwrap();
-        assert_eq!(g.extend_positions(&p).unwrap(), vec![p[0], p[1], p[2], [1.05, 0.0, 0.0], [0.97 - 1.0, 3.0, 0.0]]);
+        assert_eq!(
+            g.extend_positions(&p).unwrap(),
+            vec![p[0], p[1], p[2], [1.05, 0.0, 0.0], [0.97 - 1.0, 3.0, 0.0]]
+        );
         assert_eq!(g.extend(&[10, 20, 30]).unwrap(), vec![10, 20, 30, 10, 30]);
-        assert!(matches!(g.extend(&[1.0, 2.0]), Err(Error::LengthMismatch { found: 2, expected: 3, .. })));
+        assert!(matches!(
+            g.extend(&[1.0, 2.0]),
+            Err(Error::LengthMismatch {
+                found: 2,
+                expected: 3,
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -661,14 +785,22 @@ mod tests {
         match make_ghosts(&[[0.2, 0.2, 0.2]], &bx, 0.5) {
             Err(Error::InvalidParameter { name, message }) => {
                 assert_eq!(name, "box");
-                assert!(message.contains("along y") && message.contains("not larger"), "{message}");
+                assert!(
+                    message.contains("along y") && message.contains("not larger"),
+                    "{message}"
+                );
             }
             other => panic!("{other:?}"),
         }
         // The same margin is fine when y is open.
-        let open_y = PeriodicBox { periodic: [true, false, true], ..bx };
+        let open_y = PeriodicBox {
+            periodic: [true, false, true],
+            ..bx
+        };
         assert!(make_ghosts(&[[0.2, 0.2, 0.2]], &open_y, 0.5).is_ok());
-        assert!(matches!(make_ghosts(&[[0.2; 3]], &bx, f64::NAN), Err(Error::InvalidParameter { ref name, .. }) if name == "margin"));
+        assert!(
+            matches!(make_ghosts(&[[0.2; 3]], &bx, f64::NAN), Err(Error::InvalidParameter { ref name, .. }) if name == "margin")
+        );
     }
 
     #[test]
@@ -676,10 +808,22 @@ mod tests {
         let bx = unit([true, true, false]);
         let p = [[0.5; 3], [0.5, 0.5, 7.0], [0.5, 1.0, 0.5]];
         match make_ghosts(&p, &bx, 0.1) {
-            Err(Error::InvalidParticle { index: 2, field: "y", value, .. }) => assert_eq!(value, 1.0),
+            Err(Error::InvalidParticle {
+                index: 2,
+                field: "y",
+                value,
+                ..
+            }) => assert_eq!(value, 1.0),
             other => panic!("{other:?}"),
         }
         let q = [[0.5; 3], [f64::NAN, 0.5, 0.5]];
-        assert!(matches!(make_ghosts(&q, &bx, 0.1), Err(Error::InvalidParticle { index: 1, field: "x", .. })));
+        assert!(matches!(
+            make_ghosts(&q, &bx, 0.1),
+            Err(Error::InvalidParticle {
+                index: 1,
+                field: "x",
+                ..
+            })
+        ));
     }
 }

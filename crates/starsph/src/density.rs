@@ -32,12 +32,26 @@ pub fn density_pair<K: Kernel>(kernel: &K, r: f64, h_inv: f64) -> f64 {
     kernel.w_q(r * h_inv) * h_inv * h_inv * h_inv
 }
 
-fn check_inputs(n: usize, masses: &[f64], smoothing_length: &[f64], density: &[f64], counts: &[u32]) -> Result<()> {
+fn check_inputs(
+    n: usize,
+    masses: &[f64],
+    smoothing_length: &[f64],
+    density: &[f64],
+    counts: &[u32],
+) -> Result<()> {
     check_lengths(
         n,
-        &[("masses", masses.len()), ("smoothing_length", smoothing_length.len()), ("density", density.len()), ("neighbour_count", counts.len())],
+        &[
+            ("masses", masses.len()),
+            ("smoothing_length", smoothing_length.len()),
+            ("density", density.len()),
+            ("neighbour_count", counts.len()),
+        ],
     )?;
-    if let Some(i) = smoothing_length.iter().position(|&h| !(h > 0.0 && h.is_finite())) {
+    if let Some(i) = smoothing_length
+        .iter()
+        .position(|&h| !(h > 0.0 && h.is_finite()))
+    {
         return Err(Error::InvalidParticle {
             index: i,
             field: "h",
@@ -59,7 +73,13 @@ pub fn density_scatter_reference<K: Kernel>(
     density: &mut [f64],
     neighbour_count: &mut [u32],
 ) -> Result<()> {
-    check_inputs(positions.len(), masses, smoothing_length, density, neighbour_count)?;
+    check_inputs(
+        positions.len(),
+        masses,
+        smoothing_length,
+        density,
+        neighbour_count,
+    )?;
     let mut tree = Tree::build(positions)?;
     tree.set_smoothing_lengths(smoothing_length, kernel.support())?;
     density.fill(0.0);
@@ -69,7 +89,11 @@ pub fn density_scatter_reference<K: Kernel>(
         neighbour_count[i] = nb.len() as u32;
         let h_inv = 1.0 / smoothing_length[i];
         for &j in &nb {
-            let w = density_pair(kernel, distance2(&positions[i], &positions[j]).sqrt(), h_inv);
+            let w = density_pair(
+                kernel,
+                distance2(&positions[i], &positions[j]).sqrt(),
+                h_inv,
+            );
             density[i] += 0.5 * masses[j] * w;
             density[j] += 0.5 * masses[i] * w;
         }
@@ -87,7 +111,13 @@ pub fn density_brute_force<K: Kernel>(
     density: &mut [f64],
     neighbour_count: &mut [u32],
 ) -> Result<()> {
-    check_inputs(positions.len(), masses, smoothing_length, density, neighbour_count)?;
+    check_inputs(
+        positions.len(),
+        masses,
+        smoothing_length,
+        density,
+        neighbour_count,
+    )?;
     for i in 0..positions.len() {
         let hi = smoothing_length[i];
         let mut rho = 0.0;
@@ -156,7 +186,15 @@ impl Scratch {
 /// sum is split over [`LANES`] accumulators, each summed in candidate order, then added in lane
 /// order, so the result depends only on the candidate order.
 #[inline(always)]
-fn row<K: Kernel>(kernel: &K, c: &Scratch, xi: f64, yi: f64, zi: f64, h_inv_i: f64, support2_i: f64) -> (f64, u32) {
+fn row<K: Kernel>(
+    kernel: &K,
+    c: &Scratch,
+    xi: f64,
+    yi: f64,
+    zi: f64,
+    h_inv_i: f64,
+    support2_i: f64,
+) -> (f64, u32) {
     let mut acc = [0.0f64; LANES];
     let mut cnt = [0u32; LANES];
     let term = |xj: f64, yj: f64, zj: f64, mj: f64, h_inv_j: f64| {
@@ -222,7 +260,12 @@ pub fn density<K: Kernel>(
     let mut rho_t = vec![0.0f64; n];
     let mut count_t = vec![0u32; n];
     let a = &arrays;
-    tree.par_for_each_leaf((&mut rho_t[..], &mut count_t[..]), &|s: &mut Scratch, leaf, (rho, cnt): (&mut [f64], &mut [u32])| {
+    tree.par_for_each_leaf((&mut rho_t[..], &mut count_t[..]), &|s: &mut Scratch,
+                                                                 leaf,
+                                                                 (rho, cnt): (
+        &mut [f64],
+        &mut [u32],
+    )| {
         let (start, end) = tree.leaf_range(leaf);
         let per_particle = tree.leaf_needs_particle_lists(leaf) || {
             tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
@@ -232,7 +275,8 @@ pub fn density<K: Kernel>(
             for t in start as usize..end as usize {
                 tree.particle_neighbours(t, PairRule::Symmetric, &mut s.ranges);
                 s.load(a);
-                let (sum, count) = row(kernel, s, a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
+                let (sum, count) =
+                    row(kernel, s, a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
                 rho[t - start as usize] = 0.5 * sum;
                 cnt[t - start as usize] = count;
             }
@@ -257,7 +301,9 @@ mod tests {
     use crate::smoothing::exact_smoothing_lengths;
 
     fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (*seed >> 11) as f64 / (1u64 << 53) as f64
     }
 
@@ -268,7 +314,11 @@ mod tests {
         for i in 0..n {
             p.push(match i % 3 {
                 0 => [lcg(&mut s), lcg(&mut s), lcg(&mut s)],
-                1 => [0.3 + 1e-3 * lcg(&mut s), 0.3 + 1e-3 * lcg(&mut s), 0.3 + 1e-3 * lcg(&mut s)],
+                1 => [
+                    0.3 + 1e-3 * lcg(&mut s),
+                    0.3 + 1e-3 * lcg(&mut s),
+                    0.3 + 1e-3 * lcg(&mut s),
+                ],
                 _ => [lcg(&mut s), 0.5 + 1e-4 * lcg(&mut s), lcg(&mut s)],
             });
             m.push(0.5 + lcg(&mut s));
@@ -278,7 +328,11 @@ mod tests {
 
     fn run_all(p: &[Vec3], m: &[f64], h: &[f64]) -> [(Vec<f64>, Vec<u32>); 3] {
         let n = p.len();
-        let mut out = [(vec![0.0; n], vec![0; n]), (vec![0.0; n], vec![0; n]), (vec![0.0; n], vec![0; n])];
+        let mut out = [
+            (vec![0.0; n], vec![0; n]),
+            (vec![0.0; n], vec![0; n]),
+            (vec![0.0; n], vec![0; n]),
+        ];
         let mut tree = Tree::build(p).unwrap();
         density(&M4, &mut tree, m, h, &mut out[0].0, &mut out[0].1).unwrap();
         density_scatter_reference(&M4, p, m, h, &mut out[1].0, &mut out[1].1).unwrap();
@@ -298,8 +352,18 @@ mod tests {
         }
         let [fast, scatter, brute] = run_all(&p, &m, &h);
         for i in 0..p.len() {
-            assert!((fast.0[i] - scatter.0[i]).abs() <= 1e-13 * scatter.0[i], "{i}: {} vs {}", fast.0[i], scatter.0[i]);
-            assert!((fast.0[i] - brute.0[i]).abs() <= 1e-13 * brute.0[i], "{i}: {} vs {}", fast.0[i], brute.0[i]);
+            assert!(
+                (fast.0[i] - scatter.0[i]).abs() <= 1e-13 * scatter.0[i],
+                "{i}: {} vs {}",
+                fast.0[i],
+                scatter.0[i]
+            );
+            assert!(
+                (fast.0[i] - brute.0[i]).abs() <= 1e-13 * brute.0[i],
+                "{i}: {} vs {}",
+                fast.0[i],
+                brute.0[i]
+            );
             assert_eq!(fast.1[i], scatter.1[i]);
             assert_eq!(fast.1[i], brute.1[i]);
         }
@@ -323,7 +387,9 @@ mod tests {
         let (mut rho, mut cnt) = (vec![0.0; p.len()], vec![0; p.len()]);
         density(&M4, &mut tree, &m, &h, &mut rho, &mut cnt).unwrap();
         for i in 0..p.len() {
-            let plain: f64 = (0..p.len()).map(|j| m[j] * M4.w(distance2(&p[i], &p[j]).sqrt(), 0.03)).sum();
+            let plain: f64 = (0..p.len())
+                .map(|j| m[j] * M4.w(distance2(&p[i], &p[j]).sqrt(), 0.03))
+                .sum();
             assert!((rho[i] - plain).abs() <= 1e-13 * plain);
         }
     }
@@ -333,7 +399,9 @@ mod tests {
         // Σ_i ρ_i/… is not a conserved quantity, but the scatter adds each W to both ends with the
         // other's mass, so Σ_i m_i ρ_i equals Σ_i Σ_j m_i m_j W̄_ij computed pairwise.
         let (p, m) = clustered(800, 5);
-        let h: Vec<f64> = (0..p.len()).map(|i| 0.02 + 0.001 * (i % 17) as f64).collect();
+        let h: Vec<f64> = (0..p.len())
+            .map(|i| 0.02 + 0.001 * (i % 17) as f64)
+            .collect();
         let [fast, _, _] = run_all(&p, &m, &h);
         let lhs: f64 = (0..p.len()).map(|i| m[i] * fast.0[i]).sum();
         let mut rhs = 0.0;
@@ -350,13 +418,17 @@ mod tests {
     fn bit_identical_for_one_and_two_threads() {
         let (p, m) = clustered(60_000, 6);
         let go = |threads: usize| {
-            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
-                let mut tree = Tree::build(&p).unwrap();
-                let h = exact_smoothing_lengths(&tree, 48, 2.0).unwrap();
-                let (mut rho, mut cnt) = (vec![0.0; p.len()], vec![0; p.len()]);
-                density(&M4, &mut tree, &m, &h, &mut rho, &mut cnt).unwrap();
-                (h, rho, cnt)
-            })
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    let mut tree = Tree::build(&p).unwrap();
+                    let h = exact_smoothing_lengths(&tree, 48, 2.0).unwrap();
+                    let (mut rho, mut cnt) = (vec![0.0; p.len()], vec![0; p.len()]);
+                    density(&M4, &mut tree, &m, &h, &mut rho, &mut cnt).unwrap();
+                    (h, rho, cnt)
+                })
         };
         let (h1, r1, c1) = go(1);
         let (h2, r2, c2) = go(2);
@@ -375,7 +447,9 @@ mod tests {
         // their particles needs, so both per-particle fallbacks (LEAF_LIST_LIMIT, mixed supports)
         // run. h is checked against independent best-first k-nearest searches and ρ against the
         // literal scatter.
-        let p = crate::setup::clustered::plummer(30_000, 0.1, 100.0, 1.0, 12).unwrap().position;
+        let p = crate::setup::clustered::plummer(30_000, 0.1, 100.0, 1.0, 12)
+            .unwrap()
+            .position;
         let m: Vec<f64> = (0..p.len()).map(|i| 1.0 + (i % 5) as f64).collect();
         let mut tree = Tree::build(&p).unwrap();
         let nn = 48;
@@ -399,7 +473,10 @@ mod tests {
             tree.leaf_neighbours(l, PairRule::Symmetric, &mut ranges);
             long += (crate::tree::ranges_len(&ranges) > LEAF_LIST_LIMIT) as usize;
         }
-        assert!(mixed > 0 && long > 0, "fallbacks not exercised: {mixed} mixed, {long} long lists");
+        assert!(
+            mixed > 0 && long > 0,
+            "fallbacks not exercised: {mixed} mixed, {long} long lists"
+        );
     }
 
     #[test]
@@ -407,8 +484,23 @@ mod tests {
         let p = vec![[0.0; 3], [1.0, 0.0, 0.0]];
         let mut tree = Tree::build(&p).unwrap();
         let (mut rho, mut cnt) = (vec![0.0; 2], vec![0; 2]);
-        let err = density(&M4, &mut tree, &[1.0, 1.0], &[1.0, -1.0], &mut rho, &mut cnt).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 1, field: "h", .. }));
+        let err = density(
+            &M4,
+            &mut tree,
+            &[1.0, 1.0],
+            &[1.0, -1.0],
+            &mut rho,
+            &mut cnt,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 1,
+                field: "h",
+                ..
+            }
+        ));
         let err = density(&M4, &mut tree, &[1.0], &[1.0, 1.0], &mut rho, &mut cnt).unwrap_err();
         assert!(matches!(err, Error::LengthMismatch { what: "masses", .. }));
     }

@@ -39,7 +39,10 @@ pub trait EquationOfState: Send + Sync {
 }
 
 fn invalid(name: &str, message: String) -> Error {
-    Error::InvalidParameter { name: name.to_string(), message }
+    Error::InvalidParameter {
+        name: name.to_string(),
+        message,
+    }
 }
 
 /// The ideal gas: P = (γ − 1) ρ u (Monaghan 1992; Price 2012; Rasio & Shapiro 1992).
@@ -56,7 +59,10 @@ impl IdealGas {
     /// pressure vanish for every u; the isothermal limit is [`Isothermal`]).
     pub fn new(gamma: f64) -> Result<Self> {
         if !(gamma.is_finite() && gamma > 1.0) {
-            return Err(invalid("gamma", format!("{gamma} given; an ideal gas needs a finite γ > 1")));
+            return Err(invalid(
+                "gamma",
+                format!("{gamma} given; an ideal gas needs a finite γ > 1"),
+            ));
         }
         Ok(IdealGas { gamma })
     }
@@ -102,7 +108,10 @@ impl Isothermal {
     /// [`Error::InvalidParameter`] naming `sound_speed` unless it is finite and > 0.
     pub fn new(sound_speed: f64) -> Result<Self> {
         if !(sound_speed.is_finite() && sound_speed > 0.0) {
-            return Err(invalid("sound_speed", format!("{sound_speed} given; it must be finite and > 0")));
+            return Err(invalid(
+                "sound_speed",
+                format!("{sound_speed} given; it must be finite and > 0"),
+            ));
         }
         Ok(Isothermal { sound_speed })
     }
@@ -144,10 +153,16 @@ impl Polytropic {
     /// finite and > 0.
     pub fn new(k: f64, gamma: f64) -> Result<Self> {
         if !(k.is_finite() && k > 0.0) {
-            return Err(invalid("k", format!("{k} given; the polytropic constant must be finite and > 0")));
+            return Err(invalid(
+                "k",
+                format!("{k} given; the polytropic constant must be finite and > 0"),
+            ));
         }
         if !(gamma.is_finite() && gamma > 0.0) {
-            return Err(invalid("gamma", format!("{gamma} given; a polytrope needs a finite γ > 0")));
+            return Err(invalid(
+                "gamma",
+                format!("{gamma} given; a polytrope needs a finite γ > 0"),
+            ));
         }
         Ok(Polytropic { k, gamma })
     }
@@ -195,8 +210,18 @@ pub fn pressure_and_sound_speed<E: EquationOfState + ?Sized>(
     sound_speed: &mut [f64],
 ) -> Result<()> {
     let n = density.len();
-    crate::error::check_lengths(n, &[("internal_energy", internal_energy.len()), ("pressure", pressure.len()), ("sound_speed", sound_speed.len())])?;
-    if let Some(i) = density.iter().position(|&rho| !(rho.is_finite() && rho > 0.0)) {
+    crate::error::check_lengths(
+        n,
+        &[
+            ("internal_energy", internal_energy.len()),
+            ("pressure", pressure.len()),
+            ("sound_speed", sound_speed.len()),
+        ],
+    )?;
+    if let Some(i) = density
+        .iter()
+        .position(|&rho| !(rho.is_finite() && rho > 0.0))
+    {
         return Err(Error::InvalidParticle {
             index: i,
             field: "rho",
@@ -204,7 +229,10 @@ pub fn pressure_and_sound_speed<E: EquationOfState + ?Sized>(
             reason: "density must be finite and > 0",
         });
     }
-    if let Some(i) = internal_energy.iter().position(|&u| !(u.is_finite() && u >= 0.0)) {
+    if let Some(i) = internal_energy
+        .iter()
+        .position(|&u| !(u.is_finite() && u >= 0.0))
+    {
         return Err(Error::InvalidParticle {
             index: i,
             field: "u",
@@ -242,7 +270,11 @@ mod tests {
                 let p_along = |rho: f64| eos.pressure(rho, u0 * (rho / rho0).powf(gamma - 1.0));
                 let c2_fd = central(p_along, rho0, 1e-5);
                 let c = eos.sound_speed(rho0, u0);
-                assert!((c * c - c2_fd).abs() <= 1e-8 * c2_fd, "γ = {gamma}, ρ = {rho0}: {} vs {c2_fd}", c * c);
+                assert!(
+                    (c * c - c2_fd).abs() <= 1e-8 * c2_fd,
+                    "γ = {gamma}, ρ = {rho0}: {} vs {c2_fd}",
+                    c * c
+                );
                 assert!((c * c - gamma * (gamma - 1.0) * u0).abs() <= 1e-14 * c * c);
             }
         }
@@ -255,7 +287,10 @@ mod tests {
             for rho in [1e-4, 0.3, 1.0, 80.0] {
                 let c2_fd = central(|r| eos.pressure(r, 0.0), rho, 1e-5);
                 let c = eos.sound_speed(rho, 123.0);
-                assert!((c * c - c2_fd).abs() <= 1e-8 * c2_fd, "K = {k}, γ = {gamma}, ρ = {rho}");
+                assert!(
+                    (c * c - c2_fd).abs() <= 1e-8 * c2_fd,
+                    "K = {k}, γ = {gamma}, ρ = {rho}"
+                );
             }
         }
     }
@@ -275,23 +310,35 @@ mod tests {
         let poly = Polytropic::new(2.0, 2.0).unwrap();
         assert_eq!(poly.pressure(3.0, 0.0), 18.0);
         assert_eq!((poly.k(), poly.gamma()), (2.0, 2.0));
-        assert_eq!([gas.name(), iso.name(), poly.name()], ["ideal-gas", "isothermal", "polytropic"]);
+        assert_eq!(
+            [gas.name(), iso.name(), poly.name()],
+            ["ideal-gas", "isothermal", "polytropic"]
+        );
     }
 
     #[test]
     fn constructors_reject_bad_parameters() {
         for gamma in [1.0, 0.5, -2.0, f64::NAN, f64::INFINITY] {
             let err = IdealGas::new(gamma).unwrap_err();
-            assert!(matches!(&err, Error::InvalidParameter { name, .. } if name == "gamma"), "γ = {gamma}: {err}");
+            assert!(
+                matches!(&err, Error::InvalidParameter { name, .. } if name == "gamma"),
+                "γ = {gamma}: {err}"
+            );
         }
         for c in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert!(matches!(Isothermal::new(c), Err(Error::InvalidParameter { name, .. }) if name == "sound_speed"));
+            assert!(
+                matches!(Isothermal::new(c), Err(Error::InvalidParameter { name, .. }) if name == "sound_speed")
+            );
         }
         for k in [0.0, -1.0, f64::NAN] {
-            assert!(matches!(Polytropic::new(k, 2.0), Err(Error::InvalidParameter { name, .. }) if name == "k"));
+            assert!(
+                matches!(Polytropic::new(k, 2.0), Err(Error::InvalidParameter { name, .. }) if name == "k")
+            );
         }
         for gamma in [0.0, -1.0, f64::NAN, f64::NEG_INFINITY] {
-            assert!(matches!(Polytropic::new(1.0, gamma), Err(Error::InvalidParameter { name, .. }) if name == "gamma"));
+            assert!(
+                matches!(Polytropic::new(1.0, gamma), Err(Error::InvalidParameter { name, .. }) if name == "gamma")
+            );
         }
     }
 
@@ -308,11 +355,33 @@ mod tests {
         }
         let dynamic: &dyn EquationOfState = &eos;
         pressure_and_sound_speed(dynamic, &rho, &u, &mut p, &mut c).unwrap();
-        let err = pressure_and_sound_speed(&eos, &rho, &[1.0, -1.0, 1.0], &mut p, &mut c).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 1, field: "u", .. }));
+        let err =
+            pressure_and_sound_speed(&eos, &rho, &[1.0, -1.0, 1.0], &mut p, &mut c).unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 1,
+                field: "u",
+                ..
+            }
+        ));
         let err = pressure_and_sound_speed(&eos, &[1.0, 1.0, 0.0], &u, &mut p, &mut c).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 2, field: "rho", .. }));
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 2,
+                field: "rho",
+                ..
+            }
+        ));
         let err = pressure_and_sound_speed(&eos, &rho, &u, &mut p[..2], &mut c).unwrap_err();
-        assert!(matches!(err, Error::LengthMismatch { what: "pressure", found: 2, expected: 3 }));
+        assert!(matches!(
+            err,
+            Error::LengthMismatch {
+                what: "pressure",
+                found: 2,
+                expected: 3
+            }
+        ));
     }
 }

@@ -113,7 +113,11 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 /// not.
 pub fn check_lengths(expected: usize, lengths: &[(&'static str, usize)]) -> Result<()> {
     match lengths.iter().find(|&&(_, found)| found != expected) {
-        Some(&(what, found)) => Err(Error::LengthMismatch { what, found, expected }),
+        Some(&(what, found)) => Err(Error::LengthMismatch {
+            what,
+            found,
+            expected,
+        }),
         None => Ok(()),
     }
 }
@@ -121,6 +125,9 @@ pub fn check_lengths(expected: usize, lengths: &[(&'static str, usize)]) -> Resu
 impl Error {
     /// Wraps an I/O error with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), error: source }
+        Error::Io {
+            path: path.into(),
+            error: source,
+        }
     }
 }

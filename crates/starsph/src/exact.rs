@@ -38,8 +38,15 @@ impl RiemannProblem {
     /// Solves for p* and u*. Errors: non-positive densities or pressures, γ ≤ 1, or a vacuum-
     /// generating pair of states (Toro eq. 4.40), none of which the tests need.
     pub fn new(left: Primitive, right: Primitive, gamma: f64) -> Result<Self> {
-        let bad = |m: String| Error::InvalidParameter { name: "riemann".into(), message: m };
-        if !(gamma > 1.0) || [left.density, left.pressure, right.density, right.pressure].iter().any(|&v| !(v > 0.0 && v.is_finite())) {
+        let bad = |m: String| Error::InvalidParameter {
+            name: "riemann".into(),
+            message: m,
+        };
+        if !(gamma > 1.0)
+            || [left.density, left.pressure, right.density, right.pressure]
+                .iter()
+                .any(|&v| !(v > 0.0 && v.is_finite()))
+        {
             return Err(bad("densities and pressures must be > 0 and γ > 1".into()));
         }
         let (cl, cr) = (sound(left, gamma), sound(right, gamma));
@@ -48,7 +55,9 @@ impl RiemannProblem {
         }
         // Starting guess: the two-rarefaction approximation (Toro eq. 4.46), then Newton–Raphson.
         let z = (gamma - 1.0) / (2.0 * gamma);
-        let mut p = ((cl + cr - 0.5 * (gamma - 1.0) * (right.velocity - left.velocity)) / (cl / left.pressure.powf(z) + cr / right.pressure.powf(z))).powf(1.0 / z);
+        let mut p = ((cl + cr - 0.5 * (gamma - 1.0) * (right.velocity - left.velocity))
+            / (cl / left.pressure.powf(z) + cr / right.pressure.powf(z)))
+        .powf(1.0 / z);
         for _ in 0..100 {
             let (fl, dl) = f_k(p, left, gamma);
             let (fr, dr) = f_k(p, right, gamma);
@@ -60,8 +69,15 @@ impl RiemannProblem {
                 break;
             }
         }
-        let u = 0.5 * (left.velocity + right.velocity) + 0.5 * (f_k(p, right, gamma).0 - f_k(p, left, gamma).0);
-        Ok(RiemannProblem { left, right, gamma, p_star: p, u_star: u })
+        let u = 0.5 * (left.velocity + right.velocity)
+            + 0.5 * (f_k(p, right, gamma).0 - f_k(p, left, gamma).0);
+        Ok(RiemannProblem {
+            left,
+            right,
+            gamma,
+            p_star: p,
+            u_star: u,
+        })
     }
 
     /// The solution at ξ = (x − x₀)/t (Toro §4.5).
@@ -73,11 +89,16 @@ impl RiemannProblem {
             let w = self.left;
             let c = sound(w, g);
             if ps > w.pressure {
-                let s = w.velocity - c * ((g + 1.0) / (2.0 * g) * ps / w.pressure + (g - 1.0) / (2.0 * g)).sqrt();
+                let s = w.velocity
+                    - c * ((g + 1.0) / (2.0 * g) * ps / w.pressure + (g - 1.0) / (2.0 * g)).sqrt();
                 if xi <= s {
                     w
                 } else {
-                    Primitive { density: w.density * (ps / w.pressure + g6) / (g6 * ps / w.pressure + 1.0), velocity: us, pressure: ps }
+                    Primitive {
+                        density: w.density * (ps / w.pressure + g6) / (g6 * ps / w.pressure + 1.0),
+                        velocity: us,
+                        pressure: ps,
+                    }
                 }
             } else {
                 let head = w.velocity - c;
@@ -85,22 +106,35 @@ impl RiemannProblem {
                 if xi <= head {
                     w
                 } else if xi >= tail {
-                    Primitive { density: w.density * (ps / w.pressure).powf(1.0 / g), velocity: us, pressure: ps }
+                    Primitive {
+                        density: w.density * (ps / w.pressure).powf(1.0 / g),
+                        velocity: us,
+                        pressure: ps,
+                    }
                 } else {
                     let u = 2.0 / (g + 1.0) * (c + 0.5 * (g - 1.0) * w.velocity + xi);
                     let cf = 2.0 / (g + 1.0) * (c + 0.5 * (g - 1.0) * (w.velocity - xi));
-                    Primitive { density: w.density * (cf / c).powf(2.0 / (g - 1.0)), velocity: u, pressure: w.pressure * (cf / c).powf(2.0 * g / (g - 1.0)) }
+                    Primitive {
+                        density: w.density * (cf / c).powf(2.0 / (g - 1.0)),
+                        velocity: u,
+                        pressure: w.pressure * (cf / c).powf(2.0 * g / (g - 1.0)),
+                    }
                 }
             }
         } else {
             let w = self.right;
             let c = sound(w, g);
             if ps > w.pressure {
-                let s = w.velocity + c * ((g + 1.0) / (2.0 * g) * ps / w.pressure + (g - 1.0) / (2.0 * g)).sqrt();
+                let s = w.velocity
+                    + c * ((g + 1.0) / (2.0 * g) * ps / w.pressure + (g - 1.0) / (2.0 * g)).sqrt();
                 if xi >= s {
                     w
                 } else {
-                    Primitive { density: w.density * (ps / w.pressure + g6) / (g6 * ps / w.pressure + 1.0), velocity: us, pressure: ps }
+                    Primitive {
+                        density: w.density * (ps / w.pressure + g6) / (g6 * ps / w.pressure + 1.0),
+                        velocity: us,
+                        pressure: ps,
+                    }
                 }
             } else {
                 let head = w.velocity + c;
@@ -108,11 +142,19 @@ impl RiemannProblem {
                 if xi >= head {
                     w
                 } else if xi <= tail {
-                    Primitive { density: w.density * (ps / w.pressure).powf(1.0 / g), velocity: us, pressure: ps }
+                    Primitive {
+                        density: w.density * (ps / w.pressure).powf(1.0 / g),
+                        velocity: us,
+                        pressure: ps,
+                    }
                 } else {
                     let u = 2.0 / (g + 1.0) * (-c + 0.5 * (g - 1.0) * w.velocity + xi);
                     let cf = 2.0 / (g + 1.0) * (c - 0.5 * (g - 1.0) * (w.velocity - xi));
-                    Primitive { density: w.density * (cf / c).powf(2.0 / (g - 1.0)), velocity: u, pressure: w.pressure * (cf / c).powf(2.0 * g / (g - 1.0)) }
+                    Primitive {
+                        density: w.density * (cf / c).powf(2.0 / (g - 1.0)),
+                        velocity: u,
+                        pressure: w.pressure * (cf / c).powf(2.0 * g / (g - 1.0)),
+                    }
                 }
             }
         }
@@ -125,17 +167,29 @@ impl RiemannProblem {
         let (l, r) = (self.left, self.right);
         let (cl, cr) = (sound(l, g), sound(r, g));
         let left = if self.p_star > l.pressure {
-            let s = l.velocity - cl * ((g + 1.0) / (2.0 * g) * self.p_star / l.pressure + (g - 1.0) / (2.0 * g)).sqrt();
+            let s = l.velocity
+                - cl * ((g + 1.0) / (2.0 * g) * self.p_star / l.pressure + (g - 1.0) / (2.0 * g))
+                    .sqrt();
             (s, s)
         } else {
-            (l.velocity - cl, self.u_star - cl * (self.p_star / l.pressure).powf((g - 1.0) / (2.0 * g)))
+            (
+                l.velocity - cl,
+                self.u_star - cl * (self.p_star / l.pressure).powf((g - 1.0) / (2.0 * g)),
+            )
         };
         let right = if self.p_star > r.pressure {
-            r.velocity + cr * ((g + 1.0) / (2.0 * g) * self.p_star / r.pressure + (g - 1.0) / (2.0 * g)).sqrt()
+            r.velocity
+                + cr * ((g + 1.0) / (2.0 * g) * self.p_star / r.pressure + (g - 1.0) / (2.0 * g))
+                    .sqrt()
         } else {
             r.velocity + cr
         };
-        WaveSpeeds { left_head: left.0, left_tail: left.1, contact: self.u_star, right: right }
+        WaveSpeeds {
+            left_head: left.0,
+            left_tail: left.1,
+            contact: self.u_star,
+            right: right,
+        }
     }
 }
 
@@ -162,11 +216,17 @@ fn f_k(p: f64, w: Primitive, g: f64) -> (f64, f64) {
         let a = 2.0 / ((g + 1.0) * w.density);
         let b = (g - 1.0) / (g + 1.0) * w.pressure;
         let q = (a / (p + b)).sqrt();
-        ((p - w.pressure) * q, q * (1.0 - 0.5 * (p - w.pressure) / (b + p)))
+        (
+            (p - w.pressure) * q,
+            q * (1.0 - 0.5 * (p - w.pressure) / (b + p)),
+        )
     } else {
         let c = sound(w, g);
         let e = (g - 1.0) / (2.0 * g);
-        (2.0 * c / (g - 1.0) * ((p / w.pressure).powf(e) - 1.0), (p / w.pressure).powf(-(g + 1.0) / (2.0 * g)) / (w.density * c))
+        (
+            2.0 * c / (g - 1.0) * ((p / w.pressure).powf(e) - 1.0),
+            (p / w.pressure).powf(-(g + 1.0) / (2.0 * g)) / (w.density * c),
+        )
     }
 }
 
@@ -176,8 +236,16 @@ mod tests {
 
     fn sod(gamma: f64) -> RiemannProblem {
         RiemannProblem::new(
-            Primitive { density: 1.0, velocity: 0.0, pressure: 1.0 },
-            Primitive { density: 0.125, velocity: 0.0, pressure: 0.1 },
+            Primitive {
+                density: 1.0,
+                velocity: 0.0,
+                pressure: 1.0,
+            },
+            Primitive {
+                density: 0.125,
+                velocity: 0.0,
+                pressure: 0.1,
+            },
             gamma,
         )
         .unwrap()
@@ -187,8 +255,20 @@ mod tests {
     fn sod_matches_the_reference_table() {
         // shared/VALIDATION.md, x₀ = 0.5, t = 0.2; the table has 6 decimals.
         for (gamma, ps, us, rl, rr, head, tail, contact, shock) in [
-            (1.4, 0.303130, 0.927453, 0.426319, 0.265574, 0.263357, 0.485945, 0.685491, 0.850431),
-            (5.0 / 3.0, 0.293945, 0.841195, 0.479689, 0.229806, 0.241801, 0.466120, 0.668239, 0.868895),
+            (
+                1.4, 0.303130, 0.927453, 0.426319, 0.265574, 0.263357, 0.485945, 0.685491, 0.850431,
+            ),
+            (
+                5.0 / 3.0,
+                0.293945,
+                0.841195,
+                0.479689,
+                0.229806,
+                0.241801,
+                0.466120,
+                0.668239,
+                0.868895,
+            ),
         ] {
             let r = sod(gamma);
             let tol = 1.5e-6;

@@ -114,7 +114,10 @@ pub enum Viscosity {
 impl Default for Viscosity {
     /// StarSmasher's default: Monaghan with Balsara switch, α = 1, β = 2.
     fn default() -> Self {
-        Viscosity::MonaghanBalsara { alpha: 1.0, beta: 2.0 }
+        Viscosity::MonaghanBalsara {
+            alpha: 1.0,
+            beta: 2.0,
+        }
     }
 }
 
@@ -123,7 +126,9 @@ impl Viscosity {
     pub fn coefficients(&self) -> (f64, f64) {
         match *self {
             Viscosity::Off => (0.0, 0.0),
-            Viscosity::Monaghan { alpha, beta } | Viscosity::MonaghanBalsara { alpha, beta } => (alpha, beta),
+            Viscosity::Monaghan { alpha, beta } | Viscosity::MonaghanBalsara { alpha, beta } => {
+                (alpha, beta)
+            }
         }
     }
 
@@ -142,7 +147,9 @@ impl Viscosity {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(Error::InvalidParameter {
                     name: name.to_string(),
-                    message: format!("{value} given; viscosity coefficients must be finite and ≥ 0"),
+                    message: format!(
+                        "{value} given; viscosity coefficients must be finite and ≥ 0"
+                    ),
                 });
             }
         }
@@ -172,7 +179,14 @@ impl ForceSide {
     /// sound speed `sound_speed` and Balsara factor `balsara`.
     #[inline]
     pub fn new(h: f64, density: f64, pressure: f64, sound_speed: f64, balsara: f64) -> Self {
-        ForceSide { h, h_inv: 1.0 / h, pressure_term: pressure / (density * density), sound_speed, density, balsara }
+        ForceSide {
+            h,
+            h_inv: 1.0 / h,
+            pressure_term: pressure / (density * density),
+            sound_speed,
+            density,
+            balsara,
+        }
     }
 }
 
@@ -201,7 +215,10 @@ fn dw_dr<K: Kernel>(kernel: &K, r: f64, h_inv: f64) -> f64 {
 fn gradient_scalar<K: Kernel>(kernel: &K, r2: f64, h_inv_i: f64, h_inv_j: f64) -> (f64, f64) {
     let r = r2.sqrt();
     let r_inv = if r2 > 0.0 { 1.0 / r } else { 0.0 };
-    (0.5 * (dw_dr(kernel, r, h_inv_i) + dw_dr(kernel, r, h_inv_j)) * r_inv, r_inv)
+    (
+        0.5 * (dw_dr(kernel, r, h_inv_i) + dw_dr(kernel, r, h_inv_j)) * r_inv,
+        r_inv,
+    )
 }
 
 /// The force pair term of (H1)–(H4) and the signal speed (H7), as SWIFT's `runner_iact_force`:
@@ -237,7 +254,11 @@ pub fn force_pair<K: Kernel>(
     let factor = (side_i.pressure_term + side_j.pressure_term + viscosity) * grad;
     // (H7), Monaghan (1997) as in Springel (2005): v_sig = c_i + c_j − 3 w_ij.
     let signal_speed = side_i.sound_speed + side_j.sound_speed - 3.0 * approach * r_inv;
-    ForcePair { factor, work: factor * v_dot_x, signal_speed }
+    ForcePair {
+        factor,
+        work: factor * v_dot_x,
+        signal_speed,
+    }
 }
 
 /// The velocity-derivative pair term of (H6): for separation `dx` = x_i − x_j (`r2` = |dx|²) and
@@ -245,7 +266,14 @@ pub fn force_pair<K: Kernel>(
 /// −m_j/ρ_i times the first to (∇·v)_i and m_j/ρ_i times the second to (∇×v)_i. Symmetric in i and
 /// j, bit for bit.
 #[inline(always)]
-pub fn velocity_gradient_pair<K: Kernel>(kernel: &K, dx: Vec3, dv: Vec3, r2: f64, h_inv_i: f64, h_inv_j: f64) -> (f64, Vec3) {
+pub fn velocity_gradient_pair<K: Kernel>(
+    kernel: &K,
+    dx: Vec3,
+    dv: Vec3,
+    r2: f64,
+    h_inv_i: f64,
+    h_inv_j: f64,
+) -> (f64, Vec3) {
     let (grad, _) = gradient_scalar(kernel, r2, h_inv_i, h_inv_j);
     let div = grad * (dv[0] * dx[0] + dv[1] * dx[1] + dv[2] * dx[2]);
     let curl = [
@@ -283,7 +311,15 @@ pub fn balsara_factors(
     balsara: &mut [f64],
 ) -> Result<()> {
     let n = divergence.len();
-    check_lengths(n, &[("curl", curl.len()), ("sound_speed", sound_speed.len()), ("smoothing_length", smoothing_length.len()), ("balsara", balsara.len())])?;
+    check_lengths(
+        n,
+        &[
+            ("curl", curl.len()),
+            ("sound_speed", sound_speed.len()),
+            ("smoothing_length", smoothing_length.len()),
+            ("balsara", balsara.len()),
+        ],
+    )?;
     for i in 0..n {
         balsara[i] = balsara_switch(divergence[i], curl[i], sound_speed[i], smoothing_length[i]);
     }
@@ -323,19 +359,41 @@ pub struct HydroOutput<'a> {
 }
 
 /// Checks that every value of `values` satisfies `ok`, naming the first that does not.
-fn check_values(values: &[f64], field: &'static str, reason: &'static str, ok: impl Fn(f64) -> bool) -> Result<()> {
+fn check_values(
+    values: &[f64],
+    field: &'static str,
+    reason: &'static str,
+    ok: impl Fn(f64) -> bool,
+) -> Result<()> {
     match values.iter().position(|&v| !ok(v)) {
-        Some(index) => Err(Error::InvalidParticle { index, field, value: values[index], reason }),
+        Some(index) => Err(Error::InvalidParticle {
+            index,
+            field,
+            value: values[index],
+            reason,
+        }),
         None => Ok(()),
     }
 }
 
 fn check_h_rho(smoothing_length: &[f64], density: &[f64]) -> Result<()> {
-    check_values(smoothing_length, "h", "smoothing length must be finite and > 0", |h| h.is_finite() && h > 0.0)?;
-    check_values(density, "rho", "density must be finite and > 0", |rho| rho.is_finite() && rho > 0.0)
+    check_values(
+        smoothing_length,
+        "h",
+        "smoothing length must be finite and > 0",
+        |h| h.is_finite() && h > 0.0,
+    )?;
+    check_values(density, "rho", "density must be finite and > 0", |rho| {
+        rho.is_finite() && rho > 0.0
+    })
 }
 
-fn check_hydro(n: usize, input: &HydroInput, viscosity: &Viscosity, out: &HydroOutput) -> Result<()> {
+fn check_hydro(
+    n: usize,
+    input: &HydroInput,
+    viscosity: &Viscosity,
+    out: &HydroOutput,
+) -> Result<()> {
     check_lengths(
         n,
         &[
@@ -353,15 +411,38 @@ fn check_hydro(n: usize, input: &HydroInput, viscosity: &Viscosity, out: &HydroO
     )?;
     viscosity.validate()?;
     check_h_rho(input.smoothing_length, input.density)?;
-    check_values(input.pressure, "P", "pressure must be finite", f64::is_finite)?;
-    check_values(input.sound_speed, "c", "sound speed must be finite and ≥ 0", |c| c.is_finite() && c >= 0.0)?;
+    check_values(
+        input.pressure,
+        "P",
+        "pressure must be finite",
+        f64::is_finite,
+    )?;
+    check_values(
+        input.sound_speed,
+        "c",
+        "sound speed must be finite and ≥ 0",
+        |c| c.is_finite() && c >= 0.0,
+    )?;
     if viscosity.uses_balsara() {
-        check_values(input.balsara, "balsara", "Balsara factor must be finite and ≥ 0", |f| f.is_finite() && f >= 0.0)?;
+        check_values(
+            input.balsara,
+            "balsara",
+            "Balsara factor must be finite and ≥ 0",
+            |f| f.is_finite() && f >= 0.0,
+        )?;
     }
     Ok(())
 }
 
-fn check_gradients(n: usize, masses: &[f64], smoothing_length: &[f64], density: &[f64], velocity: &[Vec3], divergence: &[f64], curl: &[f64]) -> Result<()> {
+fn check_gradients(
+    n: usize,
+    masses: &[f64],
+    smoothing_length: &[f64],
+    density: &[f64],
+    velocity: &[Vec3],
+    divergence: &[f64],
+    curl: &[f64],
+) -> Result<()> {
     check_lengths(
         n,
         &[
@@ -379,7 +460,13 @@ fn check_gradients(n: usize, masses: &[f64], smoothing_length: &[f64], density: 
 /// The side of original particle `i` in [`force_pair`].
 fn side(input: &HydroInput, balsara: bool, i: usize) -> ForceSide {
     let f = if balsara { input.balsara[i] } else { 1.0 };
-    ForceSide::new(input.smoothing_length[i], input.density[i], input.pressure[i], input.sound_speed[i], f)
+    ForceSide::new(
+        input.smoothing_length[i],
+        input.density[i],
+        input.pressure[i],
+        input.sound_speed[i],
+        f,
+    )
 }
 
 #[inline(always)]
@@ -416,7 +503,16 @@ pub fn hydro_forces_brute_force<K: Kernel>(
                 continue;
             }
             let dv = sub(&input.velocity[i], &input.velocity[j]);
-            let pair = force_pair(kernel, dx, dv, r2, &side_i, &side(input, balsara, j), alpha, beta);
+            let pair = force_pair(
+                kernel,
+                dx,
+                dv,
+                r2,
+                &side_i,
+                &side(input, balsara, j),
+                alpha,
+                beta,
+            );
             let s = input.masses[j] * pair.factor;
             for k in 0..3 {
                 acc[k] -= s * dx[k];
@@ -447,7 +543,15 @@ pub fn velocity_gradients_brute_force<K: Kernel>(
     curl: &mut [f64],
 ) -> Result<()> {
     let n = positions.len();
-    check_gradients(n, masses, smoothing_length, density, velocity, divergence, curl)?;
+    check_gradients(
+        n,
+        masses,
+        smoothing_length,
+        density,
+        velocity,
+        divergence,
+        curl,
+    )?;
     for i in 0..n {
         let h_inv_i = 1.0 / smoothing_length[i];
         let (mut div, mut rot) = (0.0, [0.0; 3]);
@@ -455,7 +559,8 @@ pub fn velocity_gradients_brute_force<K: Kernel>(
             let dx = sub(&positions[i], &positions[j]);
             let r2 = distance2(&positions[i], &positions[j]);
             let dv = sub(&velocity[i], &velocity[j]);
-            let (d, c) = velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, 1.0 / smoothing_length[j]);
+            let (d, c) =
+                velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, 1.0 / smoothing_length[j]);
             div += masses[j] * d;
             for k in 0..3 {
                 rot[k] += masses[j] * c[k];
@@ -479,7 +584,9 @@ struct Columns<const C: usize> {
 
 impl<const C: usize> Default for Columns<C> {
     fn default() -> Self {
-        Columns { col: std::array::from_fn(|_| Vec::new()) }
+        Columns {
+            col: std::array::from_fn(|_| Vec::new()),
+        }
     }
 }
 
@@ -511,7 +618,14 @@ impl<const C: usize> Columns<C> {
     /// are exactly zero. Each lane then adds the same non-zero terms in the same order as over the
     /// full list, so every sum keeps its bits, with about half the pairs to evaluate. Where no
     /// candidate can be dropped the full list is loaded.
-    fn load_near(&mut self, source: &Columns<C>, ranges: &[TreeRange], tree: &Tree, leaf: usize, picks: &mut Picks) {
+    fn load_near(
+        &mut self,
+        source: &Columns<C>,
+        ranges: &[TreeRange],
+        tree: &Tree,
+        leaf: usize,
+        picks: &mut Picks,
+    ) {
         let bounds = tree.leaf_bounds(leaf);
         let reach = tree.leaf_reach(leaf);
         let support = tree.support_radii();
@@ -521,12 +635,21 @@ impl<const C: usize> Columns<C> {
         for &(b, e) in ranges {
             let r = b as usize..e as usize;
             picks.candidates.extend(b..e);
-            let near = x[r.clone()].iter().zip(&y[r.clone()]).zip(&z[r.clone()]).zip(&support[r]).map(|(((&xj, &yj), &zj), &s_j)| {
-                let d = |lo: f64, p: f64, hi: f64| (lo - p).max(0.0).max(p - hi);
-                let (dx, dy, dz) = (d(bounds.lo[0], xj, bounds.hi[0]), d(bounds.lo[1], yj, bounds.hi[1]), d(bounds.lo[2], zj, bounds.hi[2]));
-                let s = reach.max(s_j);
-                (dx * dx + dy * dy + dz * dz < KEEP_MARGIN * (s * s)) as u8
-            });
+            let near = x[r.clone()]
+                .iter()
+                .zip(&y[r.clone()])
+                .zip(&z[r.clone()])
+                .zip(&support[r])
+                .map(|(((&xj, &yj), &zj), &s_j)| {
+                    let d = |lo: f64, p: f64, hi: f64| (lo - p).max(0.0).max(p - hi);
+                    let (dx, dy, dz) = (
+                        d(bounds.lo[0], xj, bounds.hi[0]),
+                        d(bounds.lo[1], yj, bounds.hi[1]),
+                        d(bounds.lo[2], zj, bounds.hi[2]),
+                    );
+                    let s = reach.max(s_j);
+                    (dx * dx + dy * dy + dz * dz < KEEP_MARGIN * (s * s)) as u8
+                });
             picks.keep.extend(near);
         }
         // Any dropped candidate pads the short lanes: its terms are zero for every particle here.
@@ -575,7 +698,6 @@ struct Picks {
 /// that every pair with a non-zero kernel term is kept.
 const KEEP_MARGIN: f64 = 1.0 + 1e-9;
 
-
 // Column indices.
 const X: usize = 0;
 const Y: usize = 1;
@@ -607,12 +729,22 @@ struct Scratch<const C: usize> {
 
 impl<const C: usize> Default for Scratch<C> {
     fn default() -> Self {
-        Scratch { cache: NeighbourCache::default(), ranges: Vec::new(), candidates: Columns::default(), picks: Picks::default() }
+        Scratch {
+            cache: NeighbourCache::default(),
+            ranges: Vec::new(),
+            candidates: Columns::default(),
+            picks: Picks::default(),
+        }
     }
 }
 
 /// Columns x, y, z, vx, vy, vz, m, 1/h in tree order.
-fn base_columns<const C: usize>(tree: &Tree, masses: &[f64], smoothing_length: &[f64], velocity: &[Vec3]) -> Columns<C> {
+fn base_columns<const C: usize>(
+    tree: &Tree,
+    masses: &[f64],
+    smoothing_length: &[f64],
+    velocity: &[Vec3],
+) -> Columns<C> {
     let mut a = Columns::<C>::default();
     let (x, y, z) = tree.coordinates();
     a.col[X] = x.to_vec();
@@ -623,7 +755,11 @@ fn base_columns<const C: usize>(tree: &Tree, masses: &[f64], smoothing_length: &
         a.col[VX + k] = v.iter().map(|v| v[k]).collect();
     }
     a.col[M] = tree.to_tree_order(masses);
-    a.col[H_INV] = tree.to_tree_order(smoothing_length).iter().map(|h| 1.0 / h).collect();
+    a.col[H_INV] = tree
+        .to_tree_order(smoothing_length)
+        .iter()
+        .map(|h| 1.0 / h)
+        .collect();
     a
 }
 
@@ -641,7 +777,8 @@ where
             ranges_len(&s.ranges) > LEAF_LIST_LIMIT
         };
         if !per_particle {
-            s.candidates.load_near(a, &s.ranges, tree, leaf, &mut s.picks);
+            s.candidates
+                .load_near(a, &s.ranges, tree, leaf, &mut s.picks);
         }
         for t in start as usize..end as usize {
             if per_particle {
@@ -666,7 +803,12 @@ fn lanes<const C: usize>(c: &Columns<C>, o: usize) -> Option<[&[f64; LANES]; C]>
 
 /// (H6) for particle t (tree order) over the candidates `c`: (Σ_j m_j v_ij·∇W̄, Σ_j m_j v_ij×∇W̄).
 #[inline(always)]
-fn gradient_row<K: Kernel>(kernel: &K, c: &Columns<GRADIENT_COLUMNS>, a: &Columns<GRADIENT_COLUMNS>, t: usize) -> (f64, Vec3) {
+fn gradient_row<K: Kernel>(
+    kernel: &K,
+    c: &Columns<GRADIENT_COLUMNS>,
+    a: &Columns<GRADIENT_COLUMNS>,
+    t: usize,
+) -> (f64, Vec3) {
     let xi = [a.col[X][t], a.col[Y][t], a.col[Z][t]];
     let vi = [a.col[VX][t], a.col[VY][t], a.col[VZ][t]];
     let h_inv_i = a.col[H_INV][t];
@@ -732,17 +874,30 @@ pub fn velocity_gradients<K: Kernel>(
     curl: &mut [f64],
 ) -> Result<()> {
     let n = tree.len();
-    check_gradients(n, masses, smoothing_length, density, velocity, divergence, curl)?;
+    check_gradients(
+        n,
+        masses,
+        smoothing_length,
+        density,
+        velocity,
+        divergence,
+        curl,
+    )?;
     tree.set_smoothing_lengths(smoothing_length, kernel.support())?;
     let tree = &*tree;
     let a = base_columns::<GRADIENT_COLUMNS>(tree, masses, smoothing_length, velocity);
     let rho_t = tree.to_tree_order(density);
     let (mut div_t, mut curl_t) = (vec![0.0f64; n], vec![0.0f64; n]);
-    for_each_row(tree, &a, (&mut div_t[..], &mut curl_t[..]), &|c, t, o, (div, rot): &mut (&mut [f64], &mut [f64])| {
-        let (d, r) = gradient_row(kernel, c, &a, t);
-        div[o] = -d / rho_t[t];
-        rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_t[t];
-    });
+    for_each_row(
+        tree,
+        &a,
+        (&mut div_t[..], &mut curl_t[..]),
+        &|c, t, o, (div, rot): &mut (&mut [f64], &mut [f64])| {
+            let (d, r) = gradient_row(kernel, c, &a, t);
+            div[o] = -d / rho_t[t];
+            rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_t[t];
+        },
+    );
     tree.scatter_to_original(&div_t, divergence);
     tree.scatter_to_original(&curl_t, curl);
     Ok(())
@@ -765,7 +920,13 @@ struct DensityGradientSums {
 /// [`density`](crate::density::density) and [`gradient_row`], split over the same lanes in the
 /// same order, so each sum has the bits of the separate pass.
 #[inline(always)]
-fn density_gradient_row<K: Kernel>(kernel: &K, c: &Columns<GRADIENT_COLUMNS>, a: &Columns<GRADIENT_COLUMNS>, t: usize, support2_i: f64) -> DensityGradientSums {
+fn density_gradient_row<K: Kernel>(
+    kernel: &K,
+    c: &Columns<GRADIENT_COLUMNS>,
+    a: &Columns<GRADIENT_COLUMNS>,
+    t: usize,
+    support2_i: f64,
+) -> DensityGradientSums {
     let xi = [a.col[X][t], a.col[Y][t], a.col[Z][t]];
     let vi = [a.col[VX][t], a.col[VY][t], a.col[VZ][t]];
     let h_inv_i = a.col[H_INV][t];
@@ -783,7 +944,12 @@ fn density_gradient_row<K: Kernel>(kernel: &K, c: &Columns<GRADIENT_COLUMNS>, a:
         let w = density_pair(kernel, r, h_inv_i) + density_pair(kernel, r, h_inv_j);
         let (d, rt) = velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, h_inv_j);
         let m = get(M);
-        (m * w, (r2 < support2_i) as u32, m * d, [m * rt[0], m * rt[1], m * rt[2]])
+        (
+            m * w,
+            (r2 < support2_i) as u32,
+            m * d,
+            [m * rt[0], m * rt[1], m * rt[2]],
+        )
     };
     let n = c.len();
     let chunks = n / LANES;
@@ -808,7 +974,12 @@ fn density_gradient_row<K: Kernel>(kernel: &K, c: &Columns<GRADIENT_COLUMNS>, a:
             lane[l] += d;
         }
     }
-    let mut sums = DensityGradientSums { density: 0.0, count: 0, divergence: 0.0, curl: [0.0; 3] };
+    let mut sums = DensityGradientSums {
+        density: 0.0,
+        count: 0,
+        divergence: 0.0,
+        curl: [0.0; 3],
+    };
     for l in 0..LANES {
         sums.density += rho[l];
         sums.count += cnt[l];
@@ -856,7 +1027,12 @@ pub fn density_and_velocity_gradients<K: Kernel>(
             ("curl", curl.len()),
         ],
     )?;
-    check_values(smoothing_length, "h", "smoothing length must be finite and > 0", |h| h.is_finite() && h > 0.0)?;
+    check_values(
+        smoothing_length,
+        "h",
+        "smoothing length must be finite and > 0",
+        |h| h.is_finite() && h > 0.0,
+    )?;
     let support = kernel.support();
     tree.set_smoothing_lengths(smoothing_length, support)?;
     let tree = &*tree;
@@ -864,17 +1040,28 @@ pub fn density_and_velocity_gradients<K: Kernel>(
     let support2: Vec<f64> = tree.support_radii().iter().map(|s| s * s).collect();
     let (mut rho_t, mut count_t) = (vec![0.0f64; n], vec![0u32; n]);
     let (mut div_t, mut curl_t) = (vec![0.0f64; n], vec![0.0f64; n]);
-    type Out<'s> = ((&'s mut [f64], &'s mut [u32]), (&'s mut [f64], &'s mut [f64]));
-    let out = ((&mut rho_t[..], &mut count_t[..]), (&mut div_t[..], &mut curl_t[..]));
-    for_each_row(tree, &a, out, &|c, t, o, ((rho, cnt), (div, rot)): &mut Out| {
-        let sums = density_gradient_row(kernel, c, &a, t, support2[t]);
-        let rho_i = 0.5 * sums.density;
-        let r = sums.curl;
-        rho[o] = rho_i;
-        cnt[o] = sums.count;
-        div[o] = -sums.divergence / rho_i;
-        rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_i;
-    });
+    type Out<'s> = (
+        (&'s mut [f64], &'s mut [u32]),
+        (&'s mut [f64], &'s mut [f64]),
+    );
+    let out = (
+        (&mut rho_t[..], &mut count_t[..]),
+        (&mut div_t[..], &mut curl_t[..]),
+    );
+    for_each_row(
+        tree,
+        &a,
+        out,
+        &|c, t, o, ((rho, cnt), (div, rot)): &mut Out| {
+            let sums = density_gradient_row(kernel, c, &a, t, support2[t]);
+            let rho_i = 0.5 * sums.density;
+            let r = sums.curl;
+            rho[o] = rho_i;
+            cnt[o] = sums.count;
+            div[o] = -sums.divergence / rho_i;
+            rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_i;
+        },
+    );
     tree.scatter_to_original(&rho_t, density);
     tree.scatter_to_original(&count_t, neighbour_count);
     tree.scatter_to_original(&div_t, divergence);
@@ -892,7 +1079,14 @@ struct ForceSums {
 /// (H2), (H3), (H7) for particle t (tree order) over the candidates `c`: −Σ m_j F_ij x_ij,
 /// Σ m_j F_ij v_ij·x_ij and max v_sig,ij over the pairs with r_ij² < max(s_i², s_j²).
 #[inline(always)]
-fn force_row<K: Kernel>(kernel: &K, c: &Columns<FORCE_COLUMNS>, a: &Columns<FORCE_COLUMNS>, t: usize, alpha: f64, beta: f64) -> ForceSums {
+fn force_row<K: Kernel>(
+    kernel: &K,
+    c: &Columns<FORCE_COLUMNS>,
+    a: &Columns<FORCE_COLUMNS>,
+    t: usize,
+    alpha: f64,
+    beta: f64,
+) -> ForceSums {
     let xi = [a.col[X][t], a.col[Y][t], a.col[Z][t]];
     let vi = [a.col[VX][t], a.col[VY][t], a.col[VZ][t]];
     let side_i = ForceSide {
@@ -925,7 +1119,11 @@ fn force_row<K: Kernel>(kernel: &K, c: &Columns<FORCE_COLUMNS>, a: &Columns<FORC
         let s = m * pair.factor;
         let inside = r2 < s2_i || r2 < get(S2);
         let signal = if inside { pair.signal_speed } else { 0.0 };
-        ([-(s * dx[0]), -(s * dx[1]), -(s * dx[2])], m * pair.work, signal)
+        (
+            [-(s * dx[0]), -(s * dx[1]), -(s * dx[2])],
+            m * pair.work,
+            signal,
+        )
     };
     let n = c.len();
     let chunks = n / LANES;
@@ -948,7 +1146,11 @@ fn force_row<K: Kernel>(kernel: &K, c: &Columns<FORCE_COLUMNS>, a: &Columns<FORC
         work[l] += dw;
         v_sig[l] = v_sig[l].max(vs);
     }
-    let mut sums = ForceSums { acceleration: [0.0; 3], work: 0.0, signal_speed: 0.0 };
+    let mut sums = ForceSums {
+        acceleration: [0.0; 3],
+        work: 0.0,
+        signal_speed: 0.0,
+    };
     for l in 0..LANES {
         for (sum, lane) in sums.acceleration.iter_mut().zip(&acc) {
             *sum += lane[l];
@@ -960,14 +1162,32 @@ fn force_row<K: Kernel>(kernel: &K, c: &Columns<FORCE_COLUMNS>, a: &Columns<FORC
 }
 
 /// The columns of the force loop in tree order.
-fn force_columns(tree: &Tree, input: &HydroInput, viscosity: Viscosity, support: f64) -> Columns<FORCE_COLUMNS> {
-    let mut a = base_columns::<FORCE_COLUMNS>(tree, input.masses, input.smoothing_length, input.velocity);
+fn force_columns(
+    tree: &Tree,
+    input: &HydroInput,
+    viscosity: Viscosity,
+    support: f64,
+) -> Columns<FORCE_COLUMNS> {
+    let mut a =
+        base_columns::<FORCE_COLUMNS>(tree, input.masses, input.smoothing_length, input.velocity);
     a.col[H] = tree.to_tree_order(input.smoothing_length);
     let rho = tree.to_tree_order(input.density);
-    a.col[PT] = tree.to_tree_order(input.pressure).iter().zip(&rho).map(|(p, r)| p / (r * r)).collect();
+    a.col[PT] = tree
+        .to_tree_order(input.pressure)
+        .iter()
+        .zip(&rho)
+        .map(|(p, r)| p / (r * r))
+        .collect();
     a.col[CS] = tree.to_tree_order(input.sound_speed);
-    a.col[F] = if viscosity.uses_balsara() { tree.to_tree_order(input.balsara) } else { vec![1.0; tree.len()] };
-    a.col[S2] = a.col[H].iter().map(|h| (support * h) * (support * h)).collect();
+    a.col[F] = if viscosity.uses_balsara() {
+        tree.to_tree_order(input.balsara)
+    } else {
+        vec![1.0; tree.len()]
+    };
+    a.col[S2] = a.col[H]
+        .iter()
+        .map(|h| (support * h) * (support * h))
+        .collect();
     a.col[RHO] = rho;
     a
 }
@@ -1002,12 +1222,17 @@ pub fn hydro_forces<K: Kernel>(
     let mut du_t = vec![0.0f64; n];
     let mut v_sig_t = vec![0.0f64; n];
     type Out<'s> = ((&'s mut [Vec3], &'s mut [f64]), &'s mut [f64]);
-    for_each_row(tree, &a, ((&mut acc_t[..], &mut du_t[..]), &mut v_sig_t[..]), &|c, t, o, ((acc, du), v_sig): &mut Out| {
-        let sums = force_row(kernel, c, &a, t, alpha, beta);
-        acc[o] = sums.acceleration;
-        du[o] = 0.5 * sums.work;
-        v_sig[o] = sums.signal_speed;
-    });
+    for_each_row(
+        tree,
+        &a,
+        ((&mut acc_t[..], &mut du_t[..]), &mut v_sig_t[..]),
+        &|c, t, o, ((acc, du), v_sig): &mut Out| {
+            let sums = force_row(kernel, c, &a, t, alpha, beta);
+            acc[o] = sums.acceleration;
+            du[o] = 0.5 * sums.work;
+            v_sig[o] = sums.signal_speed;
+        },
+    );
     tree.scatter_to_original(&acc_t, out.acceleration);
     tree.scatter_to_original(&du_t, out.internal_energy_rate);
     tree.scatter_to_original(&v_sig_t, out.max_signal_speed);
@@ -1029,7 +1254,13 @@ mod tests {
     }
 
     fn random_side(rng: &mut Xoshiro256PlusPlus) -> ForceSide {
-        ForceSide::new(uniform(rng, 0.3, 1.0), uniform(rng, 0.5, 3.0), uniform(rng, 0.0, 2.0), uniform(rng, 0.1, 1.5), uniform(rng, 0.0, 1.0))
+        ForceSide::new(
+            uniform(rng, 0.3, 1.0),
+            uniform(rng, 0.5, 3.0),
+            uniform(rng, 0.0, 2.0),
+            uniform(rng, 0.1, 1.5),
+            uniform(rng, 0.0, 1.0),
+        )
     }
 
     fn neg(v: Vec3) -> Vec3 {
@@ -1065,13 +1296,28 @@ mod tests {
     fn gradient_matches_finite_differences_of_the_symmetrised_kernel() {
         // With P_i/ρ_i² = 1, P_j = 0 and no viscosity, F_ij x_ij = ∇_i W̄_ij (H1). Central
         // differences with step 1e-6 h: truncation ~1e-12 and rounding ~1e-10 of max|W'|.
-        let kernels: Vec<Box<dyn Fn(f64, f64) -> f64>> = vec![Box::new(|r, h| M4.w(r, h)), Box::new(|r, h| WendlandC4.w(r, h))];
+        let kernels: Vec<Box<dyn Fn(f64, f64) -> f64>> = vec![
+            Box::new(|r, h| M4.w(r, h)),
+            Box::new(|r, h| WendlandC4.w(r, h)),
+        ];
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
         for (k, w) in kernels.iter().enumerate() {
             for _ in 0..2000 {
                 let (h_i, h_j) = (uniform(&mut rng, 0.3, 1.0), uniform(&mut rng, 0.3, 1.0));
-                let side_i = ForceSide { h: h_i, h_inv: 1.0 / h_i, pressure_term: 1.0, sound_speed: 1.0, density: 1.0, balsara: 1.0 };
-                let side_j = ForceSide { h: h_j, h_inv: 1.0 / h_j, pressure_term: 0.0, ..side_i };
+                let side_i = ForceSide {
+                    h: h_i,
+                    h_inv: 1.0 / h_i,
+                    pressure_term: 1.0,
+                    sound_speed: 1.0,
+                    density: 1.0,
+                    balsara: 1.0,
+                };
+                let side_j = ForceSide {
+                    h: h_j,
+                    h_inv: 1.0 / h_j,
+                    pressure_term: 0.0,
+                    ..side_i
+                };
                 let dx = random_vec(&mut rng, 1.2);
                 let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
                 let factor = if k == 0 {
@@ -1090,7 +1336,11 @@ mod tests {
                     plus[q] += step;
                     minus[q] -= step;
                     let fd = (w_bar(plus) - w_bar(minus)) / (2.0 * step);
-                    assert!((factor * dx[q] - fd).abs() <= 1e-8 * scale, "kernel {k}, axis {q}: {} vs {fd}", factor * dx[q]);
+                    assert!(
+                        (factor * dx[q] - fd).abs() <= 1e-8 * scale,
+                        "kernel {k}, axis {q}: {} vs {fd}",
+                        factor * dx[q]
+                    );
                 }
             }
         }
@@ -1108,12 +1358,15 @@ mod tests {
             let (alpha, beta) = (0.7, 1.6);
             let with = force_pair(&kernel, dx, dv, r2, &a, &b, alpha, beta);
             let without = force_pair(&kernel, dx, dv, r2, &a, &b, 0.0, 0.0);
-            let grad = 0.5 * (kernel.dw_dr(r2.sqrt(), a.h) + kernel.dw_dr(r2.sqrt(), b.h)) / r2.sqrt();
+            let grad =
+                0.5 * (kernel.dw_dr(r2.sqrt(), a.h) + kernel.dw_dr(r2.sqrt(), b.h)) / r2.sqrt();
             let v_dot_x: f64 = (0..3).map(|k| dv[k] * dx[k]).sum();
             let h = 0.5 * (a.h + b.h);
             let expected_pi = if v_dot_x < 0.0 {
                 let mu = h * v_dot_x / (r2 + 0.01 * h * h);
-                0.5 * (a.balsara + b.balsara) * (-alpha * 0.5 * (a.sound_speed + b.sound_speed) * mu + beta * mu * mu) / (0.5 * (a.density + b.density))
+                0.5 * (a.balsara + b.balsara)
+                    * (-alpha * 0.5 * (a.sound_speed + b.sound_speed) * mu + beta * mu * mu)
+                    / (0.5 * (a.density + b.density))
             } else {
                 0.0
             };
@@ -1125,7 +1378,10 @@ mod tests {
             }
             let pi = (with.factor - without.factor) / grad;
             let scale = (a.pressure_term + b.pressure_term + expected_pi).abs();
-            assert!((pi - expected_pi).abs() <= 1e-10 * scale.max(1e-300), "Π = {pi}, expected {expected_pi}");
+            assert!(
+                (pi - expected_pi).abs() <= 1e-10 * scale.max(1e-300),
+                "Π = {pi}, expected {expected_pi}"
+            );
             assert!(expected_pi >= 0.0);
             // (H7): c_i + c_j − 3 min(0, v_ij·x_ij / r).
             let expected_sig = a.sound_speed + b.sound_speed - 3.0 * v_dot_x.min(0.0) / r2.sqrt();
@@ -1140,9 +1396,21 @@ mod tests {
         let s = ForceSide::new(0.5, 1.0, 1.0, 1.0, 1.0);
         let pair = force_pair(&M4, [0.0; 3], [1.0, -2.0, 0.5], 0.0, &s, &s, 1.0, 2.0);
         assert_eq!((pair.factor, pair.work, pair.signal_speed), (0.0, 0.0, 2.0));
-        assert_eq!(velocity_gradient_pair(&M4, [0.0; 3], [1.0, 0.0, 0.0], 0.0, 2.0, 2.0), (0.0, [0.0; 3]));
+        assert_eq!(
+            velocity_gradient_pair(&M4, [0.0; 3], [1.0, 0.0, 0.0], 0.0, 2.0, 2.0),
+            (0.0, [0.0; 3])
+        );
         // Beyond both supports.
-        let far = force_pair(&M4, [1.1, 0.0, 0.0], [-1.0, 0.0, 0.0], 1.21, &s, &s, 1.0, 2.0);
+        let far = force_pair(
+            &M4,
+            [1.1, 0.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            1.21,
+            &s,
+            &s,
+            1.0,
+            2.0,
+        );
         assert_eq!((far.factor, far.work), (0.0, 0.0));
     }
 
@@ -1155,20 +1423,48 @@ mod tests {
         let mut f = [0.0; 2];
         balsara_factors(&[1.0, 0.0], &[0.0, 1.0], &[0.0, 0.0], &[1.0, 1.0], &mut f).unwrap();
         assert_eq!(f, [1.0, 0.0]);
-        let err = balsara_factors(&[1.0, 0.0], &[0.0], &[0.0, 0.0], &[1.0, 1.0], &mut f).unwrap_err();
-        assert!(matches!(err, Error::LengthMismatch { what: "curl", found: 1, expected: 2 }));
+        let err =
+            balsara_factors(&[1.0, 0.0], &[0.0], &[0.0, 0.0], &[1.0, 1.0], &mut f).unwrap_err();
+        assert!(matches!(
+            err,
+            Error::LengthMismatch {
+                what: "curl",
+                found: 1,
+                expected: 2
+            }
+        ));
     }
 
     #[test]
     fn viscosity_choices() {
-        assert_eq!(Viscosity::default(), Viscosity::MonaghanBalsara { alpha: 1.0, beta: 2.0 });
+        assert_eq!(
+            Viscosity::default(),
+            Viscosity::MonaghanBalsara {
+                alpha: 1.0,
+                beta: 2.0
+            }
+        );
         assert_eq!(Viscosity::Off.coefficients(), (0.0, 0.0));
-        assert!(!Viscosity::Monaghan { alpha: 1.0, beta: 2.0 }.uses_balsara());
+        assert!(!Viscosity::Monaghan {
+            alpha: 1.0,
+            beta: 2.0
+        }
+        .uses_balsara());
         assert!(Viscosity::default().uses_balsara());
         assert!(Viscosity::default().validate().is_ok());
-        let err = Viscosity::Monaghan { alpha: -1.0, beta: 2.0 }.validate().unwrap_err();
+        let err = Viscosity::Monaghan {
+            alpha: -1.0,
+            beta: 2.0,
+        }
+        .validate()
+        .unwrap_err();
         assert!(matches!(&err, Error::InvalidParameter { name, .. } if name == "alpha"));
-        let err = Viscosity::MonaghanBalsara { alpha: 1.0, beta: f64::NAN }.validate().unwrap_err();
+        let err = Viscosity::MonaghanBalsara {
+            alpha: 1.0,
+            beta: f64::NAN,
+        }
+        .validate()
+        .unwrap_err();
         assert!(matches!(&err, Error::InvalidParameter { name, .. } if name == "beta"));
     }
 
@@ -1180,39 +1476,191 @@ mod tests {
         let mut bad_h = ones;
         bad_h[2] = 0.0;
         let v = [[0.0; 3]; 3];
-        let input = HydroInput { masses: &ones, smoothing_length: &ones, density: &ones, velocity: &v, pressure: &ones, sound_speed: &ones, balsara: &ones };
+        let input = HydroInput {
+            masses: &ones,
+            smoothing_length: &ones,
+            density: &ones,
+            velocity: &v,
+            pressure: &ones,
+            sound_speed: &ones,
+            balsara: &ones,
+        };
         let (mut a, mut du, mut vs) = ([[0.0; 3]; 3], [0.0; 3], [0.0; 3]);
-        let mut out = HydroOutput { acceleration: &mut a, internal_energy_rate: &mut du, max_signal_speed: &mut vs };
+        let mut out = HydroOutput {
+            acceleration: &mut a,
+            internal_energy_rate: &mut du,
+            max_signal_speed: &mut vs,
+        };
         assert!(hydro_forces(&M4, &mut tree, &input, Viscosity::default(), &mut out).is_ok());
-        let err = hydro_forces(&M4, &mut tree, &HydroInput { smoothing_length: &bad_h, ..input }, Viscosity::Off, &mut out).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 2, field: "h", .. }));
-        let err = hydro_forces(&M4, &mut tree, &HydroInput { density: &[1.0, -1.0, 1.0], ..input }, Viscosity::Off, &mut out).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 1, field: "rho", .. }));
-        let err = hydro_forces(&M4, &mut tree, &HydroInput { pressure: &[f64::NAN, 1.0, 1.0], ..input }, Viscosity::Off, &mut out).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 0, field: "P", .. }));
-        let err = hydro_forces(&M4, &mut tree, &HydroInput { sound_speed: &[1.0, 1.0, -1.0], ..input }, Viscosity::Off, &mut out).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 2, field: "c", .. }));
-        let err = hydro_forces(&M4, &mut tree, &HydroInput { balsara: &[1.0, f64::NAN, 1.0], ..input }, Viscosity::default(), &mut out).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 1, field: "balsara", .. }));
-        let err = hydro_forces(&M4, &mut tree, &HydroInput { masses: &[1.0; 2], ..input }, Viscosity::Off, &mut out).unwrap_err();
-        assert!(matches!(err, Error::LengthMismatch { what: "masses", found: 2, expected: 3 }));
-        let err = hydro_forces(&M4, &mut tree, &input, Viscosity::Monaghan { alpha: 1.0, beta: -2.0 }, &mut out).unwrap_err();
+        let err = hydro_forces(
+            &M4,
+            &mut tree,
+            &HydroInput {
+                smoothing_length: &bad_h,
+                ..input
+            },
+            Viscosity::Off,
+            &mut out,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 2,
+                field: "h",
+                ..
+            }
+        ));
+        let err = hydro_forces(
+            &M4,
+            &mut tree,
+            &HydroInput {
+                density: &[1.0, -1.0, 1.0],
+                ..input
+            },
+            Viscosity::Off,
+            &mut out,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 1,
+                field: "rho",
+                ..
+            }
+        ));
+        let err = hydro_forces(
+            &M4,
+            &mut tree,
+            &HydroInput {
+                pressure: &[f64::NAN, 1.0, 1.0],
+                ..input
+            },
+            Viscosity::Off,
+            &mut out,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 0,
+                field: "P",
+                ..
+            }
+        ));
+        let err = hydro_forces(
+            &M4,
+            &mut tree,
+            &HydroInput {
+                sound_speed: &[1.0, 1.0, -1.0],
+                ..input
+            },
+            Viscosity::Off,
+            &mut out,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 2,
+                field: "c",
+                ..
+            }
+        ));
+        let err = hydro_forces(
+            &M4,
+            &mut tree,
+            &HydroInput {
+                balsara: &[1.0, f64::NAN, 1.0],
+                ..input
+            },
+            Viscosity::default(),
+            &mut out,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 1,
+                field: "balsara",
+                ..
+            }
+        ));
+        let err = hydro_forces(
+            &M4,
+            &mut tree,
+            &HydroInput {
+                masses: &[1.0; 2],
+                ..input
+            },
+            Viscosity::Off,
+            &mut out,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::LengthMismatch {
+                what: "masses",
+                found: 2,
+                expected: 3
+            }
+        ));
+        let err = hydro_forces(
+            &M4,
+            &mut tree,
+            &input,
+            Viscosity::Monaghan {
+                alpha: 1.0,
+                beta: -2.0,
+            },
+            &mut out,
+        )
+        .unwrap_err();
         assert!(matches!(&err, Error::InvalidParameter { name, .. } if name == "beta"));
-        let err = hydro_forces_brute_force(&M4, &p[..2], &input, Viscosity::Off, &mut out).unwrap_err();
-        assert!(matches!(err, Error::LengthMismatch { what: "masses", found: 3, expected: 2 }));
+        let err =
+            hydro_forces_brute_force(&M4, &p[..2], &input, Viscosity::Off, &mut out).unwrap_err();
+        assert!(matches!(
+            err,
+            Error::LengthMismatch {
+                what: "masses",
+                found: 3,
+                expected: 2
+            }
+        ));
         let (mut div, mut curl) = ([0.0; 3], [0.0; 2]);
-        let err = velocity_gradients(&M4, &mut tree, &ones, &ones, &ones, &v, &mut div, &mut curl).unwrap_err();
-        assert!(matches!(err, Error::LengthMismatch { what: "curl", found: 2, expected: 3 }));
+        let err = velocity_gradients(&M4, &mut tree, &ones, &ones, &ones, &v, &mut div, &mut curl)
+            .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::LengthMismatch {
+                what: "curl",
+                found: 2,
+                expected: 3
+            }
+        ));
         let mut curl = [0.0; 3];
-        let err = velocity_gradients(&M4, &mut tree, &ones, &bad_h, &ones, &v, &mut div, &mut curl).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 2, field: "h", .. }));
+        let err = velocity_gradients(
+            &M4, &mut tree, &ones, &bad_h, &ones, &v, &mut div, &mut curl,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 2,
+                field: "h",
+                ..
+            }
+        ));
     }
 
     #[test]
     fn small_set_matches_brute_force() {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
         let n = 400;
-        let p: Vec<Vec3> = (0..n).map(|_| std::array::from_fn(|_| rng.uniform_f64())).collect();
+        let p: Vec<Vec3> = (0..n)
+            .map(|_| std::array::from_fn(|_| rng.uniform_f64()))
+            .collect();
         let m: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.5, 1.5)).collect();
         let h: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.05, 0.2)).collect();
         let rho: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.5, 2.0)).collect();
@@ -1220,10 +1668,22 @@ mod tests {
         let c: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.3, 1.0)).collect();
         let f: Vec<f64> = (0..n).map(|_| rng.uniform_f64()).collect();
         let v: Vec<Vec3> = (0..n).map(|_| random_vec(&mut rng, 1.0)).collect();
-        let input = HydroInput { masses: &m, smoothing_length: &h, density: &rho, velocity: &v, pressure: &pr, sound_speed: &c, balsara: &f };
+        let input = HydroInput {
+            masses: &m,
+            smoothing_length: &h,
+            density: &rho,
+            velocity: &v,
+            pressure: &pr,
+            sound_speed: &c,
+            balsara: &f,
+        };
         let run = |brute: bool| {
             let (mut a, mut du, mut vs) = (vec![[0.0; 3]; n], vec![0.0; n], vec![0.0; n]);
-            let mut out = HydroOutput { acceleration: &mut a, internal_energy_rate: &mut du, max_signal_speed: &mut vs };
+            let mut out = HydroOutput {
+                acceleration: &mut a,
+                internal_energy_rate: &mut du,
+                max_signal_speed: &mut vs,
+            };
             if brute {
                 hydro_forces_brute_force(&M4, &p, &input, Viscosity::default(), &mut out).unwrap();
             } else {
@@ -1233,20 +1693,32 @@ mod tests {
             (a, du, vs)
         };
         let (fast, brute) = (run(false), run(true));
-        let a_scale = brute.0.iter().map(|a| a.iter().map(|x| x.abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+        let a_scale = brute
+            .0
+            .iter()
+            .map(|a| a.iter().map(|x| x.abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
         let du_scale = brute.1.iter().fold(0.0f64, |s, x| s.max(x.abs()));
         for i in 0..n {
             for k in 0..3 {
-                assert!((fast.0[i][k] - brute.0[i][k]).abs() <= 1e-12 * a_scale, "{i}");
+                assert!(
+                    (fast.0[i][k] - brute.0[i][k]).abs() <= 1e-12 * a_scale,
+                    "{i}"
+                );
             }
             assert!((fast.1[i] - brute.1[i]).abs() <= 1e-12 * du_scale, "{i}");
             assert_eq!(fast.2[i], brute.2[i], "{i}");
         }
-        let (mut d_fast, mut c_fast, mut d_brute, mut c_brute) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let (mut d_fast, mut c_fast, mut d_brute, mut c_brute) =
+            (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         let mut tree = Tree::build(&p).unwrap();
         velocity_gradients(&M4, &mut tree, &m, &h, &rho, &v, &mut d_fast, &mut c_fast).unwrap();
-        velocity_gradients_brute_force(&M4, &p, &m, &h, &rho, &v, &mut d_brute, &mut c_brute).unwrap();
-        let scale = d_brute.iter().chain(&c_brute).fold(0.0f64, |s, x| s.max(x.abs()));
+        velocity_gradients_brute_force(&M4, &p, &m, &h, &rho, &v, &mut d_brute, &mut c_brute)
+            .unwrap();
+        let scale = d_brute
+            .iter()
+            .chain(&c_brute)
+            .fold(0.0f64, |s, x| s.max(x.abs()));
         for i in 0..n {
             assert!((d_fast[i] - d_brute[i]).abs() <= 1e-12 * scale);
             assert!((c_fast[i] - c_brute[i]).abs() <= 1e-12 * scale);
@@ -1262,7 +1734,11 @@ mod tests {
             .map(|i| match i % 3 {
                 0 => std::array::from_fn(|_| rng.uniform_f64()),
                 1 => std::array::from_fn(|_| 0.3 + 1e-3 * rng.uniform_f64()),
-                _ => [rng.uniform_f64(), 0.5 + 1e-4 * rng.uniform_f64(), rng.uniform_f64()],
+                _ => [
+                    rng.uniform_f64(),
+                    0.5 + 1e-4 * rng.uniform_f64(),
+                    rng.uniform_f64(),
+                ],
             })
             .collect();
         let m: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.5, 1.5)).collect();
@@ -1276,14 +1752,28 @@ mod tests {
     }
 
     /// ρ, N_i, ∇·v, |∇×v| of the fused pass on a fresh tree, on a pool of `threads` threads.
-    fn fused(threads: usize, p: &[Vec3], m: &[f64], v: &[Vec3], h: &[f64]) -> (Vec<f64>, Vec<u32>, Vec<f64>, Vec<f64>) {
+    fn fused(
+        threads: usize,
+        p: &[Vec3],
+        m: &[f64],
+        v: &[Vec3],
+        h: &[f64],
+    ) -> (Vec<f64>, Vec<u32>, Vec<f64>, Vec<f64>) {
         let n = p.len();
-        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
-            let mut tree = Tree::build(p).unwrap();
-            let (mut rho, mut cnt, mut div, mut curl) = (vec![0.0; n], vec![0; n], vec![0.0; n], vec![0.0; n]);
-            density_and_velocity_gradients(&M4, &mut tree, m, h, v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap();
-            (rho, cnt, div, curl)
-        })
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let mut tree = Tree::build(p).unwrap();
+                let (mut rho, mut cnt, mut div, mut curl) =
+                    (vec![0.0; n], vec![0; n], vec![0.0; n], vec![0.0; n]);
+                density_and_velocity_gradients(
+                    &M4, &mut tree, m, h, v, &mut rho, &mut cnt, &mut div, &mut curl,
+                )
+                .unwrap();
+                (rho, cnt, div, curl)
+            })
     }
 
     fn bits(x: &[f64]) -> Vec<u64> {
@@ -1299,12 +1789,24 @@ mod tests {
         let (mut rho_ref, mut cnt_ref) = (vec![0.0; n], vec![0; n]);
         crate::density::density(&M4, &mut tree, &m, &h, &mut rho_ref, &mut cnt_ref).unwrap();
         let (mut div_ref, mut curl_ref) = (vec![0.0; n], vec![0.0; n]);
-        velocity_gradients(&M4, &mut tree, &m, &h, &rho_ref, &v, &mut div_ref, &mut curl_ref).unwrap();
+        velocity_gradients(
+            &M4,
+            &mut tree,
+            &m,
+            &h,
+            &rho_ref,
+            &v,
+            &mut div_ref,
+            &mut curl_ref,
+        )
+        .unwrap();
         assert_eq!(bits(&rho), bits(&rho_ref));
         assert_eq!(cnt, cnt_ref);
         assert_eq!(bits(&div), bits(&div_ref));
         assert_eq!(bits(&curl), bits(&curl_ref));
-        let mixed = (0..tree.leaf_count()).filter(|&l| tree.leaf_needs_particle_lists(l)).count();
+        let mixed = (0..tree.leaf_count())
+            .filter(|&l| tree.leaf_needs_particle_lists(l))
+            .count();
         assert!(mixed > 0, "the per-particle lists were not exercised");
     }
 
@@ -1316,13 +1818,32 @@ mod tests {
         let (mut rho_bf, mut cnt_bf) = (vec![0.0; n], vec![0; n]);
         crate::density::density_brute_force(&M4, &p, &m, &h, &mut rho_bf, &mut cnt_bf).unwrap();
         let (mut div_bf, mut curl_bf) = (vec![0.0; n], vec![0.0; n]);
-        velocity_gradients_brute_force(&M4, &p, &m, &h, &rho_bf, &v, &mut div_bf, &mut curl_bf).unwrap();
+        velocity_gradients_brute_force(&M4, &p, &m, &h, &rho_bf, &v, &mut div_bf, &mut curl_bf)
+            .unwrap();
         assert_eq!(cnt, cnt_bf);
-        let scale = div_bf.iter().chain(&curl_bf).fold(0.0f64, |s, x| s.max(x.abs()));
+        let scale = div_bf
+            .iter()
+            .chain(&curl_bf)
+            .fold(0.0f64, |s, x| s.max(x.abs()));
         for i in 0..n {
-            assert!((rho[i] - rho_bf[i]).abs() <= 1e-13 * rho_bf[i], "ρ of {i}: {} vs {}", rho[i], rho_bf[i]);
-            assert!((div[i] - div_bf[i]).abs() <= 1e-12 * scale, "∇·v of {i}: {} vs {}", div[i], div_bf[i]);
-            assert!((curl[i] - curl_bf[i]).abs() <= 1e-12 * scale, "|∇×v| of {i}: {} vs {}", curl[i], curl_bf[i]);
+            assert!(
+                (rho[i] - rho_bf[i]).abs() <= 1e-13 * rho_bf[i],
+                "ρ of {i}: {} vs {}",
+                rho[i],
+                rho_bf[i]
+            );
+            assert!(
+                (div[i] - div_bf[i]).abs() <= 1e-12 * scale,
+                "∇·v of {i}: {} vs {}",
+                div[i],
+                div_bf[i]
+            );
+            assert!(
+                (curl[i] - curl_bf[i]).abs() <= 1e-12 * scale,
+                "|∇×v| of {i}: {} vs {}",
+                curl[i],
+                curl_bf[i]
+            );
         }
     }
 
@@ -1345,11 +1866,39 @@ mod tests {
         let mut tree = Tree::build(&p).unwrap();
         let v = [[0.0; 3]; 3];
         let (mut rho, mut cnt, mut div, mut curl) = ([0.0; 3], [0; 3], [0.0; 3], [0.0; 2]);
-        let err = density_and_velocity_gradients(&M4, &mut tree, &[1.0; 3], &[1.0; 3], &v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap_err();
-        assert!(matches!(err, Error::LengthMismatch { what: "curl", found: 2, expected: 3 }));
+        let err = density_and_velocity_gradients(
+            &M4, &mut tree, &[1.0; 3], &[1.0; 3], &v, &mut rho, &mut cnt, &mut div, &mut curl,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::LengthMismatch {
+                what: "curl",
+                found: 2,
+                expected: 3
+            }
+        ));
         let mut curl = [0.0; 3];
-        let err = density_and_velocity_gradients(&M4, &mut tree, &[1.0; 3], &[1.0, f64::NAN, 1.0], &v, &mut rho, &mut cnt, &mut div, &mut curl).unwrap_err();
-        assert!(matches!(err, Error::InvalidParticle { index: 1, field: "h", .. }));
+        let err = density_and_velocity_gradients(
+            &M4,
+            &mut tree,
+            &[1.0; 3],
+            &[1.0, f64::NAN, 1.0],
+            &v,
+            &mut rho,
+            &mut cnt,
+            &mut div,
+            &mut curl,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            Error::InvalidParticle {
+                index: 1,
+                field: "h",
+                ..
+            }
+        ));
     }
 
     #[test]
@@ -1363,15 +1912,29 @@ mod tests {
         let pr: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.1, 1.0)).collect();
         let c: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.3, 1.0)).collect();
         let f: Vec<f64> = (0..n).map(|_| rng.uniform_f64()).collect();
-        let input = HydroInput { masses: &m, smoothing_length: &h, density: &rho, velocity: &v, pressure: &pr, sound_speed: &c, balsara: &f };
+        let input = HydroInput {
+            masses: &m,
+            smoothing_length: &h,
+            density: &rho,
+            velocity: &v,
+            pressure: &pr,
+            sound_speed: &c,
+            balsara: &f,
+        };
         let mut tree = Tree::build(&p).unwrap();
         tree.set_smoothing_lengths(&h, 2.0).unwrap();
         let a = force_columns(&tree, &input, Viscosity::default(), 2.0);
         let g = base_columns::<GRADIENT_COLUMNS>(&tree, &m, &h, &v);
         let s2: Vec<f64> = tree.support_radii().iter().map(|s| s * s).collect();
         let (mut ranges, mut picks) = (Vec::new(), Picks::default());
-        let (mut full, mut near) = (Columns::<FORCE_COLUMNS>::default(), Columns::<FORCE_COLUMNS>::default());
-        let (mut g_full, mut g_near) = (Columns::<GRADIENT_COLUMNS>::default(), Columns::<GRADIENT_COLUMNS>::default());
+        let (mut full, mut near) = (
+            Columns::<FORCE_COLUMNS>::default(),
+            Columns::<FORCE_COLUMNS>::default(),
+        );
+        let (mut g_full, mut g_near) = (
+            Columns::<GRADIENT_COLUMNS>::default(),
+            Columns::<GRADIENT_COLUMNS>::default(),
+        );
         let (mut all, mut kept) = (0, 0);
         for leaf in 0..tree.leaf_count() {
             tree.leaf_neighbours(leaf, PairRule::Symmetric, &mut ranges);
@@ -1383,13 +1946,35 @@ mod tests {
             kept += near.len();
             let (start, end) = tree.leaf_range(leaf);
             for t in start as usize..end as usize {
-                let (x, y) = (force_row(&M4, &full, &a, t, 1.0, 2.0), force_row(&M4, &near, &a, t, 1.0, 2.0));
-                assert_eq!(x.acceleration.map(f64::to_bits), y.acceleration.map(f64::to_bits), "a of {t}");
+                let (x, y) = (
+                    force_row(&M4, &full, &a, t, 1.0, 2.0),
+                    force_row(&M4, &near, &a, t, 1.0, 2.0),
+                );
+                assert_eq!(
+                    x.acceleration.map(f64::to_bits),
+                    y.acceleration.map(f64::to_bits),
+                    "a of {t}"
+                );
                 assert_eq!(x.work.to_bits(), y.work.to_bits(), "du/dt of {t}");
-                assert_eq!(x.signal_speed.to_bits(), y.signal_speed.to_bits(), "v_sig of {t}");
-                let (x, y) = (density_gradient_row(&M4, &g_full, &g, t, s2[t]), density_gradient_row(&M4, &g_near, &g, t, s2[t]));
-                assert_eq!((x.density.to_bits(), x.count, x.divergence.to_bits()), (y.density.to_bits(), y.count, y.divergence.to_bits()), "ρ, N, ∇·v of {t}");
-                assert_eq!(x.curl.map(f64::to_bits), y.curl.map(f64::to_bits), "∇×v of {t}");
+                assert_eq!(
+                    x.signal_speed.to_bits(),
+                    y.signal_speed.to_bits(),
+                    "v_sig of {t}"
+                );
+                let (x, y) = (
+                    density_gradient_row(&M4, &g_full, &g, t, s2[t]),
+                    density_gradient_row(&M4, &g_near, &g, t, s2[t]),
+                );
+                assert_eq!(
+                    (x.density.to_bits(), x.count, x.divergence.to_bits()),
+                    (y.density.to_bits(), y.count, y.divergence.to_bits()),
+                    "ρ, N, ∇·v of {t}"
+                );
+                assert_eq!(
+                    x.curl.map(f64::to_bits),
+                    y.curl.map(f64::to_bits),
+                    "∇×v of {t}"
+                );
             }
         }
         assert!(kept < all, "{kept} of {all} candidates kept: none dropped");

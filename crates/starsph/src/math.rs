@@ -23,7 +23,10 @@ pub struct Aabb {
 
 impl Aabb {
     /// The empty box (grows to fit the first point added).
-    pub const EMPTY: Aabb = Aabb { lo: [f64::INFINITY; 3], hi: [f64::NEG_INFINITY; 3] };
+    pub const EMPTY: Aabb = Aabb {
+        lo: [f64::INFINITY; 3],
+        hi: [f64::NEG_INFINITY; 3],
+    };
 
     /// Grows the box to contain `p`.
     #[inline]
@@ -75,6 +78,10 @@ impl Aabb {
 
     /// Edge lengths.
     pub fn extent(&self) -> Vec3 {
-        [self.hi[0] - self.lo[0], self.hi[1] - self.lo[1], self.hi[2] - self.lo[2]]
+        [
+            self.hi[0] - self.lo[0],
+            self.hi[1] - self.lo[1],
+            self.hi[2] - self.lo[2],
+        ]
     }
 }

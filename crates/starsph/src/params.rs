@@ -95,8 +95,21 @@ fn default_theta() -> f64 {
 impl GravitySection {
     /// The solver options, with the `[sph]` kernel as the softening.
     pub fn options(&self, kernel: KernelChoice) -> Result<crate::gravity::GravityOptions> {
-        let solver = self.solver.parse::<crate::gravity::SolverKind>().map_err(|_| bad("gravity.solver", format!("unknown solver '{}'; choices are tree, direct", self.solver)))?;
-        Ok(crate::gravity::GravityOptions { solver, opening_angle: self.theta, gravitational_constant: self.constant, kernel })
+        let solver = self
+            .solver
+            .parse::<crate::gravity::SolverKind>()
+            .map_err(|_| {
+                bad(
+                    "gravity.solver",
+                    format!("unknown solver '{}'; choices are tree, direct", self.solver),
+                )
+            })?;
+        Ok(crate::gravity::GravityOptions {
+            solver,
+            opening_angle: self.theta,
+            gravitational_constant: self.constant,
+            kernel,
+        })
     }
 }
 
@@ -172,7 +185,11 @@ fn default_kernel() -> String {
 
 impl Default for SphSection {
     fn default() -> Self {
-        SphSection { neighbours: default_neighbours(), kernel: default_kernel(), smoothing: SmoothingMode::Exact }
+        SphSection {
+            neighbours: default_neighbours(),
+            kernel: default_kernel(),
+            smoothing: SmoothingMode::Exact,
+        }
     }
 }
 
@@ -239,7 +256,10 @@ fn default_beta() -> f64 {
 
 impl Default for ViscositySection {
     fn default() -> Self {
-        ViscositySection::Balsara { alpha: 1.0, beta: 2.0 }
+        ViscositySection::Balsara {
+            alpha: 1.0,
+            beta: 2.0,
+        }
     }
 }
 
@@ -452,8 +472,14 @@ impl RunParameters {
     /// Parses TOML text; `path` names the file in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         let params: RunParameters = toml::from_str(text).map_err(|e| {
-            let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-            Error::Parse { path: path.to_path_buf(), line, message: e.message().to_string() }
+            let line = e.span().map_or(0, |s| {
+                text[..s.start.min(text.len())].matches('\n').count() + 1
+            });
+            Error::Parse {
+                path: path.to_path_buf(),
+                line,
+                message: e.message().to_string(),
+            }
         })?;
         params.validate()?;
         Ok(params)
@@ -467,19 +493,36 @@ impl RunParameters {
 
     /// The kernel named in `[sph] kernel`.
     pub fn kernel(&self) -> Result<KernelChoice> {
-        self.sph.kernel.parse::<KernelChoice>().map_err(|_| bad("sph.kernel", format!("unknown kernel '{}'; choices are m4, m4-table, wendland-c4", self.sph.kernel)))
+        self.sph.kernel.parse::<KernelChoice>().map_err(|_| {
+            bad(
+                "sph.kernel",
+                format!(
+                    "unknown kernel '{}'; choices are m4, m4-table, wendland-c4",
+                    self.sph.kernel
+                ),
+            )
+        })
     }
 
     /// Checks every value's range; the error names the key.
     pub fn validate(&self) -> Result<()> {
         let r = &self.run;
         if !(r.end_time.is_finite() && r.end_time >= 0.0) {
-            return Err(bad("run.end_time", format!("must be a finite number ≥ 0, got {}", r.end_time)));
+            return Err(bad(
+                "run.end_time",
+                format!("must be a finite number ≥ 0, got {}", r.end_time),
+            ));
         }
         if !(r.output_interval.is_finite() && r.output_interval > 0.0) {
-            return Err(bad("run.output_interval", format!("must be > 0, got {}", r.output_interval)));
+            return Err(bad(
+                "run.output_interval",
+                format!("must be > 0, got {}", r.output_interval),
+            ));
         }
-        for (name, v) in [("run.courant", r.courant), ("run.acceleration", r.acceleration)] {
+        for (name, v) in [
+            ("run.courant", r.courant),
+            ("run.acceleration", r.acceleration),
+        ] {
             if !(v.is_finite() && v > 0.0 && v <= 1.0) {
                 return Err(bad(name, format!("must be in (0, 1], got {v}")));
             }
@@ -488,18 +531,25 @@ impl RunParameters {
             return Err(bad("run.max_steps", "must be at least 1".into()));
         }
         if self.sph.neighbours < 2 {
-            return Err(bad("sph.neighbours", format!("must be at least 2, got {}", self.sph.neighbours)));
+            return Err(bad(
+                "sph.neighbours",
+                format!("must be at least 2, got {}", self.sph.neighbours),
+            ));
         }
         self.kernel()?;
         match self.eos {
             EosSection::Ideal { gamma } => positive_above("eos.gamma", gamma, 1.0)?,
-            EosSection::Isothermal { sound_speed } => positive_above("eos.sound_speed", sound_speed, 0.0)?,
+            EosSection::Isothermal { sound_speed } => {
+                positive_above("eos.sound_speed", sound_speed, 0.0)?
+            }
             EosSection::Polytropic { k, gamma } => {
                 positive_above("eos.k", k, 0.0)?;
                 positive_above("eos.gamma", gamma, 1.0)?;
             }
         }
-        if let ViscositySection::Balsara { alpha, beta } | ViscositySection::Monaghan { alpha, beta } = self.viscosity {
+        if let ViscositySection::Balsara { alpha, beta }
+        | ViscositySection::Monaghan { alpha, beta } = self.viscosity
+        {
             for (name, v) in [("viscosity.alpha", alpha), ("viscosity.beta", beta)] {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(bad(name, format!("must be a finite number ≥ 0, got {v}")));
@@ -509,7 +559,10 @@ impl RunParameters {
         if let Some(g) = &self.gravity {
             g.options(KernelChoice::M4)?;
             if !(g.theta.is_finite() && g.theta >= 0.0 && g.theta < 1.5) {
-                return Err(bad("gravity.theta", format!("must be in [0, 1.5), got {}", g.theta)));
+                return Err(bad(
+                    "gravity.theta",
+                    format!("must be in [0, 1.5), got {}", g.theta),
+                ));
             }
             positive_above("gravity.constant", g.constant, 0.0)?;
             if self.boundary.periodic.iter().any(|&p| p) {
@@ -519,86 +572,167 @@ impl RunParameters {
         if let Some(r) = &self.relaxation {
             positive_above("relaxation.damping_time", r.damping_time, 0.0)?;
             if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad("eos.kind", "relaxation holds u on each particle's entropy, which needs kind = \"ideal\"".into()));
+                return Err(bad(
+                    "eos.kind",
+                    "relaxation holds u on each particle's entropy, which needs kind = \"ideal\""
+                        .into(),
+                ));
             }
         }
         if let InitialSection::Star(spec) = &self.initial {
             spec.validate("initial")?;
             if !matches!(self.eos, EosSection::Ideal { gamma } if gamma == spec.gamma) {
-                return Err(bad("eos.gamma", format!("a star needs kind = \"ideal\" with the star's gamma = {}", spec.gamma)));
+                return Err(bad(
+                    "eos.gamma",
+                    format!(
+                        "a star needs kind = \"ideal\" with the star's gamma = {}",
+                        spec.gamma
+                    ),
+                ));
             }
         }
-        if let InitialSection::Collision { star, star2, relax_time, damping_time, periastron, separation, vinf, eccentricity, circular } = &self.initial {
+        if let InitialSection::Collision {
+            star,
+            star2,
+            relax_time,
+            damping_time,
+            periastron,
+            separation,
+            vinf,
+            eccentricity,
+            circular,
+        } = &self.initial
+        {
             star.validate("initial.star")?;
             if let Some(s2) = star2 {
                 s2.validate("initial.star2")?;
                 if s2.gamma != star.gamma {
-                    return Err(bad("initial.star2.gamma", "both stars need the same gamma (one EOS)".into()));
+                    return Err(bad(
+                        "initial.star2.gamma",
+                        "both stars need the same gamma (one EOS)".into(),
+                    ));
                 }
             }
             if !matches!(self.eos, EosSection::Ideal { gamma } if gamma == star.gamma) {
-                return Err(bad("eos.gamma", format!("a collision needs kind = \"ideal\" with the stars' gamma = {}", star.gamma)));
+                return Err(bad(
+                    "eos.gamma",
+                    format!(
+                        "a collision needs kind = \"ideal\" with the stars' gamma = {}",
+                        star.gamma
+                    ),
+                ));
             }
             if self.gravity.is_none() {
-                return Err(bad("gravity", "a collision needs self-gravity: add a [gravity] section".into()));
+                return Err(bad(
+                    "gravity",
+                    "a collision needs self-gravity: add a [gravity] section".into(),
+                ));
             }
             if !(relax_time.is_finite() && *relax_time >= 0.0) {
-                return Err(bad("initial.relax_time", format!("must be a finite number ≥ 0, got {relax_time}")));
+                return Err(bad(
+                    "initial.relax_time",
+                    format!("must be a finite number ≥ 0, got {relax_time}"),
+                ));
             }
             positive_above("initial.damping_time", *damping_time, 0.0)?;
             positive_above("initial.separation", *separation, 0.0)?;
             if vinf.is_some() && eccentricity.is_some() {
-                return Err(bad("initial.vinf", "give vinf or eccentricity, not both".into()));
+                return Err(bad(
+                    "initial.vinf",
+                    "give vinf or eccentricity, not both".into(),
+                ));
             }
             if *circular {
                 if vinf.is_some() || eccentricity.is_some() {
-                    return Err(bad("initial.circular", "a circular orbit takes neither vinf nor eccentricity".into()));
+                    return Err(bad(
+                        "initial.circular",
+                        "a circular orbit takes neither vinf nor eccentricity".into(),
+                    ));
                 }
             } else {
                 positive_above("initial.periastron", *periastron, 0.0)?;
                 if let Some(v) = vinf {
                     if !(v.is_finite() && *v >= 0.0) {
-                        return Err(bad("initial.vinf", format!("must be a finite number ≥ 0, got {v}")));
+                        return Err(bad(
+                            "initial.vinf",
+                            format!("must be a finite number ≥ 0, got {v}"),
+                        ));
                     }
                 }
             }
         }
-        if let InitialSection::Evrard { lattice, resolution, mass, radius, internal_energy } = &self.initial {
-            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+        if let InitialSection::Evrard {
+            lattice,
+            resolution,
+            mass,
+            radius,
+            internal_energy,
+        } = &self.initial
+        {
+            lattice
+                .parse::<crate::setup::lattice::LatticeKind>()
+                .map_err(|e| bad("initial.lattice", e.to_string()))?;
             if *resolution == 0 {
                 return Err(bad("initial.resolution", "must be at least 1".into()));
             }
             positive_above("initial.mass", *mass, 0.0)?;
             positive_above("initial.radius", *radius, 0.0)?;
             if !(internal_energy.is_finite() && *internal_energy >= 0.0) {
-                return Err(bad("initial.internal_energy", format!("must be a finite number ≥ 0, got {internal_energy}")));
+                return Err(bad(
+                    "initial.internal_energy",
+                    format!("must be a finite number ≥ 0, got {internal_energy}"),
+                ));
             }
             if self.gravity.is_none() {
-                return Err(bad("gravity", "an Evrard collapse needs self-gravity: add a [gravity] section".into()));
+                return Err(bad(
+                    "gravity",
+                    "an Evrard collapse needs self-gravity: add a [gravity] section".into(),
+                ));
             }
             if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad("eos.kind", "an Evrard collapse needs kind = \"ideal\"".into()));
+                return Err(bad(
+                    "eos.kind",
+                    "an Evrard collapse needs kind = \"ideal\"".into(),
+                ));
             }
         }
         let b = &self.boundary;
-        let needs_box = b.periodic.iter().any(|&p| p) || matches!(self.initial, InitialSection::Lattice { .. } | InitialSection::ShockTube { .. } | InitialSection::Sedov { .. } | InitialSection::Gresho { .. });
+        let needs_box = b.periodic.iter().any(|&p| p)
+            || matches!(
+                self.initial,
+                InitialSection::Lattice { .. }
+                    | InitialSection::ShockTube { .. }
+                    | InitialSection::Sedov { .. }
+                    | InitialSection::Gresho { .. }
+            );
         if matches!(self.initial, InitialSection::ShockTube { .. }) {
             if b.periodic != [true; 3] {
                 return Err(bad("boundary.periodic", "a shock tube needs a box periodic in every axis: periodic = [true, true, true]".into()));
             }
             if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad("eos.kind", "a shock tube needs kind = \"ideal\"".into()));
+                return Err(bad(
+                    "eos.kind",
+                    "a shock tube needs kind = \"ideal\"".into(),
+                ));
             }
         }
-        if matches!(self.initial, InitialSection::Sedov { .. }) && !matches!(self.eos, EosSection::Ideal { .. }) {
-            return Err(bad("eos.kind", "a Sedov blast needs kind = \"ideal\"".into()));
+        if matches!(self.initial, InitialSection::Sedov { .. })
+            && !matches!(self.eos, EosSection::Ideal { .. })
+        {
+            return Err(bad(
+                "eos.kind",
+                "a Sedov blast needs kind = \"ideal\"".into(),
+            ));
         }
         if matches!(self.initial, InitialSection::Gresho { .. }) {
             if b.periodic != [true; 3] {
                 return Err(bad("boundary.periodic", "a Gresho vortex needs a box periodic in every axis: periodic = [true, true, true]".into()));
             }
             if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad("eos.kind", "a Gresho vortex needs kind = \"ideal\"".into()));
+                return Err(bad(
+                    "eos.kind",
+                    "a Gresho vortex needs kind = \"ideal\"".into(),
+                ));
             }
         }
         if matches!(self.initial, InitialSection::Noh { .. }) {
@@ -606,7 +740,10 @@ impl RunParameters {
                 return Err(bad("boundary.periodic", "a Noh implosion has open boundaries: leave out [boundary] periodic (or set it to [false, false, false])".into()));
             }
             if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad("eos.kind", "a Noh implosion needs kind = \"ideal\"".into()));
+                return Err(bad(
+                    "eos.kind",
+                    "a Noh implosion needs kind = \"ideal\"".into(),
+                ));
             }
         }
         match (b.lo, b.hi) {
@@ -620,40 +757,85 @@ impl RunParameters {
             (None, None) if !needs_box => {}
             _ => return Err(bad("boundary", "periodic axes and lattice initial conditions need both boundary.lo and boundary.hi".into())),
         }
-        if let InitialSection::Lattice { lattice, particles, density, internal_energy } = &self.initial {
-            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+        if let InitialSection::Lattice {
+            lattice,
+            particles,
+            density,
+            internal_energy,
+        } = &self.initial
+        {
+            lattice
+                .parse::<crate::setup::lattice::LatticeKind>()
+                .map_err(|e| bad("initial.lattice", e.to_string()))?;
             if *particles == 0 {
                 return Err(bad("initial.particles", "must be at least 1".into()));
             }
             positive_above("initial.density", *density, 0.0)?;
             if !(internal_energy.is_finite() && *internal_energy >= 0.0) {
-                return Err(bad("initial.internal_energy", format!("must be a finite number ≥ 0, got {internal_energy}")));
+                return Err(bad(
+                    "initial.internal_energy",
+                    format!("must be a finite number ≥ 0, got {internal_energy}"),
+                ));
             }
         }
-        if let InitialSection::Sedov { lattice, resolution, density, background_pressure, energy, injection_radius } = &self.initial {
-            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+        if let InitialSection::Sedov {
+            lattice,
+            resolution,
+            density,
+            background_pressure,
+            energy,
+            injection_radius,
+        } = &self.initial
+        {
+            lattice
+                .parse::<crate::setup::lattice::LatticeKind>()
+                .map_err(|e| bad("initial.lattice", e.to_string()))?;
             if *resolution == 0 {
                 return Err(bad("initial.resolution", "must be at least 1".into()));
             }
             positive_above("initial.density", *density, 0.0)?;
             positive_above("initial.energy", *energy, 0.0)?;
             if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
-                return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
+                return Err(bad(
+                    "initial.background_pressure",
+                    format!("must be a finite number ≥ 0, got {background_pressure}"),
+                ));
             }
             positive_above("initial.injection_radius", *injection_radius, 0.0)?;
         }
-        if let InitialSection::Gresho { lattice, resolution, density, background_pressure } = &self.initial {
-            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+        if let InitialSection::Gresho {
+            lattice,
+            resolution,
+            density,
+            background_pressure,
+        } = &self.initial
+        {
+            lattice
+                .parse::<crate::setup::lattice::LatticeKind>()
+                .map_err(|e| bad("initial.lattice", e.to_string()))?;
             if *resolution == 0 {
                 return Err(bad("initial.resolution", "must be at least 1".into()));
             }
             positive_above("initial.density", *density, 0.0)?;
             if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
-                return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
+                return Err(bad(
+                    "initial.background_pressure",
+                    format!("must be a finite number ≥ 0, got {background_pressure}"),
+                ));
             }
         }
-        if let InitialSection::Noh { lattice, resolution, radius, density, speed, background_pressure } = &self.initial {
-            lattice.parse::<crate::setup::lattice::LatticeKind>().map_err(|e| bad("initial.lattice", e.to_string()))?;
+        if let InitialSection::Noh {
+            lattice,
+            resolution,
+            radius,
+            density,
+            speed,
+            background_pressure,
+        } = &self.initial
+        {
+            lattice
+                .parse::<crate::setup::lattice::LatticeKind>()
+                .map_err(|e| bad("initial.lattice", e.to_string()))?;
             if *resolution == 0 {
                 return Err(bad("initial.resolution", "must be at least 1".into()));
             }
@@ -661,7 +843,10 @@ impl RunParameters {
             positive_above("initial.density", *density, 0.0)?;
             positive_above("initial.speed", *speed, 0.0)?;
             if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
-                return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {background_pressure}")));
+                return Err(bad(
+                    "initial.background_pressure",
+                    format!("must be a finite number ≥ 0, got {background_pressure}"),
+                ));
             }
         }
         Ok(())
@@ -669,14 +854,20 @@ impl RunParameters {
 }
 
 fn bad(name: &str, message: String) -> Error {
-    Error::InvalidParameter { name: name.into(), message }
+    Error::InvalidParameter {
+        name: name.into(),
+        message,
+    }
 }
 
 fn positive_above(name: &str, v: f64, floor: f64) -> Result<()> {
     if v.is_finite() && v > floor {
         Ok(())
     } else {
-        Err(bad(name, format!("must be a finite number > {floor}, got {v}")))
+        Err(bad(
+            name,
+            format!("must be a finite number > {floor}, got {v}"),
+        ))
     }
 }
 
@@ -714,7 +905,13 @@ internal_energy = 1.5
         let p = parse(GOOD).unwrap();
         assert_eq!(p.sph.neighbours, 48);
         assert_eq!(p.run.courant, 0.3);
-        assert_eq!(p.viscosity, ViscositySection::Balsara { alpha: 1.0, beta: 2.0 });
+        assert_eq!(
+            p.viscosity,
+            ViscositySection::Balsara {
+                alpha: 1.0,
+                beta: 2.0
+            }
+        );
         assert_eq!(p.eos, EosSection::Ideal { gamma: 1.4 });
         assert_eq!(p.kernel().unwrap(), KernelChoice::M4);
     }
@@ -743,10 +940,26 @@ internal_energy = 1.5
         for (from, to, key) in [
             ("end_time = 0.2", "end_time = -1.0", "run.end_time"),
             ("gamma = 1.4", "gamma = 1.0", "eos.gamma"),
-            ("output_interval = 0.05", "output_interval = 0.0", "run.output_interval"),
-            ("internal_energy = 1.5", "internal_energy = -0.5", "initial.internal_energy"),
-            ("lattice = \"fcc\"", "lattice = \"diamond\"", "initial.lattice"),
-            ("hi = [1.0, 0.1, 0.1]", "hi = [1.0, 0.1, -0.1]", "boundary.hi"),
+            (
+                "output_interval = 0.05",
+                "output_interval = 0.0",
+                "run.output_interval",
+            ),
+            (
+                "internal_energy = 1.5",
+                "internal_energy = -0.5",
+                "initial.internal_energy",
+            ),
+            (
+                "lattice = \"fcc\"",
+                "lattice = \"diamond\"",
+                "initial.lattice",
+            ),
+            (
+                "hi = [1.0, 0.1, 0.1]",
+                "hi = [1.0, 0.1, -0.1]",
+                "boundary.hi",
+            ),
         ] {
             let text = GOOD.replace(from, to);
             match parse(&text) {
@@ -755,7 +968,9 @@ internal_energy = 1.5
             }
         }
         let text = GOOD.replace("[run]", "[sph]\nkernel = \"gauss\"\n\n[run]");
-        assert!(matches!(parse(&text), Err(Error::InvalidParameter { name, .. }) if name == "sph.kernel"));
+        assert!(
+            matches!(parse(&text), Err(Error::InvalidParameter { name, .. }) if name == "sph.kernel")
+        );
     }
 
     const COLLISION: &str = r#"
@@ -783,9 +998,25 @@ separation = 3.0
         let g = p.gravity.as_ref().unwrap();
         assert_eq!((g.theta, g.constant), (0.5, 1.0));
         match &p.initial {
-            InitialSection::Collision { star, star2, relax_time, damping_time, vinf, eccentricity, circular, .. } => {
+            InitialSection::Collision {
+                star,
+                star2,
+                relax_time,
+                damping_time,
+                vinf,
+                eccentricity,
+                circular,
+                ..
+            } => {
                 assert_eq!(star.particles, 500);
-                assert!(star2.is_none() && *relax_time == 0.0 && *damping_time == 1.0 && vinf.is_none() && eccentricity.is_none() && !circular);
+                assert!(
+                    star2.is_none()
+                        && *relax_time == 0.0
+                        && *damping_time == 1.0
+                        && vinf.is_none()
+                        && eccentricity.is_none()
+                        && !circular
+                );
             }
             other => panic!("{other:?}"),
         }
@@ -800,8 +1031,16 @@ separation = 3.0
             ("solver = \"tree\"", "constant = 0.0", "gravity.constant"),
             ("n = 1.5", "n = 5.0", "initial.star.profile.n"),
             ("particles = 500", "particles = 0", "initial.star.particles"),
-            ("separation = 3.0", "separation = -3.0", "initial.separation"),
-            ("periastron = 0.25", "periastron = 0.25\nvinf = 0.1\neccentricity = 1.2", "initial.vinf"),
+            (
+                "separation = 3.0",
+                "separation = -3.0",
+                "initial.separation",
+            ),
+            (
+                "periastron = 0.25",
+                "periastron = 0.25\nvinf = 0.1\neccentricity = 1.2",
+                "initial.vinf",
+            ),
             ("gamma = 1.6666666666666667", "gamma = 1.4", "eos.gamma"),
         ] {
             let text = COLLISION.replace(from, to);
@@ -811,11 +1050,17 @@ separation = 3.0
             }
         }
         let no_gravity = COLLISION.replace("[gravity]\nsolver = \"tree\"\n", "");
-        assert!(matches!(parse(&no_gravity), Err(Error::InvalidParameter { name, .. }) if name == "gravity"));
+        assert!(
+            matches!(parse(&no_gravity), Err(Error::InvalidParameter { name, .. }) if name == "gravity")
+        );
         let periodic = COLLISION.replace("[initial]", "[boundary]\nlo = [-5.0, -5.0, -5.0]\nhi = [5.0, 5.0, 5.0]\nperiodic = [true, false, false]\n\n[initial]");
-        assert!(matches!(parse(&periodic), Err(Error::InvalidParameter { name, .. }) if name == "gravity"));
+        assert!(
+            matches!(parse(&periodic), Err(Error::InvalidParameter { name, .. }) if name == "gravity")
+        );
         let relax = COLLISION.replace("[initial]", "[relaxation]\ndamping_time = 0.0\n\n[initial]");
-        assert!(matches!(parse(&relax), Err(Error::InvalidParameter { name, .. }) if name == "relaxation.damping_time"));
+        assert!(
+            matches!(parse(&relax), Err(Error::InvalidParameter { name, .. }) if name == "relaxation.damping_time")
+        );
         let unknown = COLLISION.replace("solver = \"tree\"", "solver = \"tree\"\nopening = 0.3");
         assert!(matches!(parse(&unknown), Err(Error::Parse { .. })));
     }

@@ -69,7 +69,11 @@ impl Particles {
     /// A store holding the given positions and masses, every other field zeroed.
     pub fn from_positions_masses(position: Vec<Vec3>, mass: Vec<f64>) -> Result<Self> {
         if mass.len() != position.len() {
-            return Err(Error::LengthMismatch { what: "mass", found: mass.len(), expected: position.len() });
+            return Err(Error::LengthMismatch {
+                what: "mass",
+                found: mass.len(),
+                expected: position.len(),
+            });
         }
         let mut p = Particles::zeroed(position.len());
         p.position = position;
@@ -88,7 +92,8 @@ impl Particles {
         self.internal_energy.extend(other.internal_energy);
         self.internal_energy_rate.extend(other.internal_energy_rate);
         self.potential.extend(other.potential);
-        self.mean_molecular_weight.extend(other.mean_molecular_weight);
+        self.mean_molecular_weight
+            .extend(other.mean_molecular_weight);
         self.star.extend(other.star);
         self.velocity_divergence.extend(other.velocity_divergence);
         self.neighbour_count.extend(other.neighbour_count);
@@ -123,7 +128,11 @@ impl Particles {
         ];
         for (what, found) in lens {
             if found != n {
-                return Err(Error::LengthMismatch { what, found, expected: n });
+                return Err(Error::LengthMismatch {
+                    what,
+                    found,
+                    expected: n,
+                });
             }
         }
         Ok(())
@@ -136,25 +145,50 @@ impl Particles {
         for (i, p) in self.position.iter().enumerate() {
             for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
                 if !p[k].is_finite() {
-                    return Err(Error::InvalidParticle { index: i, field: name, value: p[k], reason: "not a finite number" });
+                    return Err(Error::InvalidParticle {
+                        index: i,
+                        field: name,
+                        value: p[k],
+                        reason: "not a finite number",
+                    });
                 }
             }
         }
         for (i, &m) in self.mass.iter().enumerate() {
             if !m.is_finite() {
-                return Err(Error::InvalidParticle { index: i, field: "m", value: m, reason: "not a finite number" });
+                return Err(Error::InvalidParticle {
+                    index: i,
+                    field: "m",
+                    value: m,
+                    reason: "not a finite number",
+                });
             }
             if m <= 0.0 {
-                return Err(Error::InvalidParticle { index: i, field: "m", value: m, reason: "mass must be > 0" });
+                return Err(Error::InvalidParticle {
+                    index: i,
+                    field: "m",
+                    value: m,
+                    reason: "mass must be > 0",
+                });
             }
         }
         if need_h {
             for (i, &h) in self.smoothing_length.iter().enumerate() {
                 if !h.is_finite() {
-                    return Err(Error::InvalidParticle { index: i, field: "h", value: h, reason: "not a finite number" });
+                    return Err(Error::InvalidParticle {
+                        index: i,
+                        field: "h",
+                        value: h,
+                        reason: "not a finite number",
+                    });
                 }
                 if h <= 0.0 {
-                    return Err(Error::InvalidParticle { index: i, field: "h", value: h, reason: "smoothing length must be > 0" });
+                    return Err(Error::InvalidParticle {
+                        index: i,
+                        field: "h",
+                        value: h,
+                        reason: "smoothing length must be > 0",
+                    });
                 }
             }
         }
@@ -168,14 +202,37 @@ mod tests {
 
     #[test]
     fn validate_names_bad_particle() {
-        let mut p = Particles::from_positions_masses(vec![[0.0; 3], [1.0, 0.0, 0.0]], vec![1.0, 1.0]).unwrap();
+        let mut p =
+            Particles::from_positions_masses(vec![[0.0; 3], [1.0, 0.0, 0.0]], vec![1.0, 1.0])
+                .unwrap();
         assert!(p.validate(false).is_ok());
-        assert!(matches!(p.validate(true), Err(Error::InvalidParticle { index: 0, field: "h", .. })));
+        assert!(matches!(
+            p.validate(true),
+            Err(Error::InvalidParticle {
+                index: 0,
+                field: "h",
+                ..
+            })
+        ));
         p.mass[1] = -1.0;
-        assert!(matches!(p.validate(false), Err(Error::InvalidParticle { index: 1, field: "m", .. })));
+        assert!(matches!(
+            p.validate(false),
+            Err(Error::InvalidParticle {
+                index: 1,
+                field: "m",
+                ..
+            })
+        ));
         p.mass[1] = 1.0;
         p.position[1][2] = f64::NAN;
-        assert!(matches!(p.validate(false), Err(Error::InvalidParticle { index: 1, field: "z", .. })));
+        assert!(matches!(
+            p.validate(false),
+            Err(Error::InvalidParticle {
+                index: 1,
+                field: "z",
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -197,6 +254,13 @@ mod tests {
         let mut p = Particles::zeroed(3);
         assert!(p.check_lengths().is_ok());
         p.density.pop();
-        assert!(matches!(p.check_lengths(), Err(Error::LengthMismatch { what: "density", found: 2, expected: 3 })));
+        assert!(matches!(
+            p.check_lengths(),
+            Err(Error::LengthMismatch {
+                what: "density",
+                found: 2,
+                expected: 3
+            })
+        ));
     }
 }

@@ -27,7 +27,12 @@ pub struct DensityOptions {
 
 impl Default for DensityOptions {
     fn default() -> Self {
-        DensityOptions { neighbours: 48, fixed_h: false, kernel: KernelChoice::M4, leaf_size: DEFAULT_LEAF_SIZE }
+        DensityOptions {
+            neighbours: 48,
+            fixed_h: false,
+            kernel: KernelChoice::M4,
+            leaf_size: DEFAULT_LEAF_SIZE,
+        }
     }
 }
 
@@ -55,7 +60,10 @@ impl DensityTimings {
 ///
 /// Errors: a particle with non-finite position or mass, m ≤ 0, or (with `fixed_h`) h ≤ 0 or
 /// non-finite; N_N < 2; fewer than N_N + 1 particles when solving for h.
-pub fn compute_density(particles: &mut Particles, options: &DensityOptions) -> Result<DensityTimings> {
+pub fn compute_density(
+    particles: &mut Particles,
+    options: &DensityOptions,
+) -> Result<DensityTimings> {
     particles.validate(options.fixed_h)?;
     if options.neighbours < 2 {
         return Err(Error::InvalidParameter {
@@ -73,7 +81,11 @@ pub fn compute_density(particles: &mut Particles, options: &DensityOptions) -> R
     }
 }
 
-fn run<K: Kernel>(kernel: &K, p: &mut Particles, options: &DensityOptions) -> Result<DensityTimings> {
+fn run<K: Kernel>(
+    kernel: &K,
+    p: &mut Particles,
+    options: &DensityOptions,
+) -> Result<DensityTimings> {
     let mut timings = DensityTimings::default();
     let t0 = Instant::now();
     let mut tree = Tree::build_with_leaf_size(&p.position, options.leaf_size)?;
@@ -84,7 +96,14 @@ fn run<K: Kernel>(kernel: &K, p: &mut Particles, options: &DensityOptions) -> Re
         timings.h_seconds = t1.elapsed().as_secs_f64();
     }
     let t2 = Instant::now();
-    density(kernel, &mut tree, &p.mass, &p.smoothing_length, &mut p.density, &mut p.neighbour_count)?;
+    density(
+        kernel,
+        &mut tree,
+        &p.mass,
+        &p.smoothing_length,
+        &mut p.density,
+        &mut p.neighbour_count,
+    )?;
     timings.density_seconds = t2.elapsed().as_secs_f64();
     Ok(timings)
 }
@@ -97,34 +116,69 @@ mod tests {
 
     #[test]
     fn every_kernel_gives_nn_counts_and_positive_density() {
-        let b = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
         for kernel in KernelChoice::ALL {
             let mut p = uniform_random(3000, b, 1.0, 4).unwrap();
-            let opts = DensityOptions { neighbours: 40, kernel, ..Default::default() };
+            let opts = DensityOptions {
+                neighbours: 40,
+                kernel,
+                ..Default::default()
+            };
             compute_density(&mut p, &opts).unwrap();
             assert!(p.neighbour_count.iter().all(|&c| c == 40), "{kernel}");
-            assert!(p.density.iter().all(|&r| r > 0.0 && r.is_finite()), "{kernel}");
+            assert!(
+                p.density.iter().all(|&r| r > 0.0 && r.is_finite()),
+                "{kernel}"
+            );
         }
     }
 
     #[test]
     fn fixed_h_keeps_h_and_rejects_bad_h() {
-        let b = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
         let mut p = uniform_random(500, b, 1.0, 5).unwrap();
         p.smoothing_length.fill(0.1);
-        let opts = DensityOptions { fixed_h: true, ..Default::default() };
+        let opts = DensityOptions {
+            fixed_h: true,
+            ..Default::default()
+        };
         compute_density(&mut p, &opts).unwrap();
         assert!(p.smoothing_length.iter().all(|&h| h == 0.1));
         p.smoothing_length[7] = -1.0;
-        assert!(matches!(compute_density(&mut p, &opts), Err(Error::InvalidParticle { index: 7, field: "h", .. })));
+        assert!(matches!(
+            compute_density(&mut p, &opts),
+            Err(Error::InvalidParticle {
+                index: 7,
+                field: "h",
+                ..
+            })
+        ));
     }
 
     #[test]
     fn neighbour_number_is_checked() {
-        let b = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
         let mut p = uniform_random(48, b, 1.0, 5).unwrap();
-        assert!(matches!(compute_density(&mut p, &DensityOptions::default()), Err(Error::TooFewParticles { .. })));
-        let opts = DensityOptions { neighbours: 1, ..Default::default() };
-        assert!(matches!(compute_density(&mut p, &opts), Err(Error::InvalidParameter { .. })));
+        assert!(matches!(
+            compute_density(&mut p, &DensityOptions::default()),
+            Err(Error::TooFewParticles { .. })
+        ));
+        let opts = DensityOptions {
+            neighbours: 1,
+            ..Default::default()
+        };
+        assert!(matches!(
+            compute_density(&mut p, &opts),
+            Err(Error::InvalidParameter { .. })
+        ));
     }
 }

@@ -25,8 +25,11 @@
 use crate::boundary::{make_ghosts, periodic_density, PeriodicBox, Smoothing};
 use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
 use crate::error::{Error, Result};
-use crate::hydro::{balsara_factors, density_and_velocity_gradients, hydro_forces, velocity_gradients, HydroInput, HydroOutput, Viscosity};
 use crate::gravity::{compute_gravity, potential_energy, GravityOptions};
+use crate::hydro::{
+    balsara_factors, density_and_velocity_gradients, hydro_forces, velocity_gradients, HydroInput,
+    HydroOutput, Viscosity,
+};
 use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::Vec3;
 use crate::params::{EosSection, RunParameters, SmoothingMode, ViscositySection};
@@ -59,7 +62,10 @@ impl Diagnostics {
 
     /// Totals of `p` at time `time`.
     pub fn of(p: &Particles, time: f64) -> Diagnostics {
-        let mut d = Diagnostics { time, ..Default::default() };
+        let mut d = Diagnostics {
+            time,
+            ..Default::default()
+        };
         for i in 0..p.len() {
             let (m, x, v) = (p.mass[i], p.position[i], p.velocity[i]);
             d.kinetic += 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
@@ -115,14 +121,25 @@ impl Physics {
         };
         let b = &params.boundary;
         let boundary = match (b.lo, b.hi) {
-            (Some(lo), Some(hi)) if b.periodic.iter().any(|&p| p) => Some(PeriodicBox::new(lo, hi, b.periodic)?),
+            (Some(lo), Some(hi)) if b.periodic.iter().any(|&p| p) => {
+                Some(PeriodicBox::new(lo, hi, b.periodic)?)
+            }
             _ => None,
         };
         let kernel = params.kernel()?;
-        let gravity = params.gravity.as_ref().map(|g| g.options(kernel)).transpose()?;
+        let gravity = params
+            .gravity
+            .as_ref()
+            .map(|g| g.options(kernel))
+            .transpose()?;
         let relaxation = match (&params.relaxation, &params.eos) {
             (Some(r), EosSection::Ideal { gamma }) => Some((r.damping_time, *gamma)),
-            (Some(_), _) => return Err(Error::InvalidParameter { name: "eos.kind".into(), message: "relaxation needs an ideal gas".into() }),
+            (Some(_), _) => {
+                return Err(Error::InvalidParameter {
+                    name: "eos.kind".into(),
+                    message: "relaxation needs an ideal gas".into(),
+                })
+            }
             (None, _) => None,
         };
         Ok(Physics {
@@ -189,7 +206,13 @@ pub struct StepTimings {
 impl StepTimings {
     /// Sum of the stages.
     pub fn total(&self) -> f64 {
-        self.density + self.eos + self.ghosts + self.gradients + self.forces + self.gravity + self.kick_drift
+        self.density
+            + self.eos
+            + self.ghosts
+            + self.gradients
+            + self.forces
+            + self.gravity
+            + self.kick_drift
     }
 }
 
@@ -202,7 +225,12 @@ impl Simulation {
         particles.validate(false)?;
         for (i, &u) in particles.internal_energy.iter().enumerate() {
             if !(u.is_finite() && u >= 0.0) {
-                return Err(Error::InvalidParticle { index: i, field: "u", value: u, reason: "internal energy must be finite and ≥ 0" });
+                return Err(Error::InvalidParticle {
+                    index: i,
+                    field: "u",
+                    value: u,
+                    reason: "internal energy must be finite and ≥ 0",
+                });
             }
         }
         if let Some(b) = &physics.boundary {
@@ -210,9 +238,24 @@ impl Simulation {
         }
         check_neighbour_number(physics.neighbours, particles.len())?;
         let n = particles.len();
-        let mut sim = Simulation { physics, particles, time: 0.0, step: 0, signal_speed: vec![0.0; n], pressure: vec![0.0; n], floored: 0, floor_energy: 0.0, timings: StepTimings::default(), entropy: Vec::new(), initialised_h: false };
+        let mut sim = Simulation {
+            physics,
+            particles,
+            time: 0.0,
+            step: 0,
+            signal_speed: vec![0.0; n],
+            pressure: vec![0.0; n],
+            floored: 0,
+            floor_energy: 0.0,
+            timings: StepTimings::default(),
+            entropy: Vec::new(),
+            initialised_h: false,
+        };
         let given_density = sim.particles.density.clone();
-        let (v, u) = (sim.particles.velocity.clone(), sim.particles.internal_energy.clone());
+        let (v, u) = (
+            sim.particles.velocity.clone(),
+            sim.particles.internal_energy.clone(),
+        );
         if let Some((_, gamma)) = sim.physics.relaxation {
             // A first pass for the SPH density where the input has none.
             if given_density.iter().any(|&rho| !(rho > 0.0)) {
@@ -221,7 +264,11 @@ impl Simulation {
             let p = &sim.particles;
             sim.entropy = (0..n)
                 .map(|i| {
-                    let rho = if given_density[i] > 0.0 && given_density[i].is_finite() { given_density[i] } else { p.density[i] };
+                    let rho = if given_density[i] > 0.0 && given_density[i].is_finite() {
+                        given_density[i]
+                    } else {
+                        p.density[i]
+                    };
                     (gamma - 1.0) * p.internal_energy[i] / rho.powf(gamma - 1.0)
                 })
                 .collect();
@@ -256,7 +303,13 @@ impl Simulation {
     /// Advances by one kick-drift-kick step of `dt` (see the module docs).
     pub fn advance(&mut self, dt: f64) -> Result<()> {
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(Error::InvalidParameter { name: "dt".into(), message: format!("step {}: time step {dt} is not finite and > 0", self.step + 1) });
+            return Err(Error::InvalidParameter {
+                name: "dt".into(),
+                message: format!(
+                    "step {}: time step {dt} is not finite and > 0",
+                    self.step + 1
+                ),
+            });
         }
         let n = self.particles.len();
         let half = 0.5 * dt;
@@ -272,7 +325,12 @@ impl Simulation {
                     v_pred[i][k] = p.velocity[i][k] + p.acceleration[i][k] * half;
                 }
                 let du = p.internal_energy_rate[i] * half;
-                p.internal_energy[i] = floor_u(p.internal_energy[i] + du, p.mass[i], &mut self.floored, &mut self.floor_energy);
+                p.internal_energy[i] = floor_u(
+                    p.internal_energy[i] + du,
+                    p.mass[i],
+                    &mut self.floored,
+                    &mut self.floor_energy,
+                );
                 // Not f64::max, which would turn a NaN into 0 and hide it.
                 let predicted = p.internal_energy[i] + du;
                 u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
@@ -288,7 +346,17 @@ impl Simulation {
         // A value the rates cannot take (a NaN, an overflowing pressure) is the run diverging at
         // this step.
         self.compute_rates(&v_pred, &u_pred).map_err(|e| match e {
-            Error::InvalidParticle { index, field, value, .. } => Error::Diverged { step, index, field, value },
+            Error::InvalidParticle {
+                index,
+                field,
+                value,
+                ..
+            } => Error::Diverged {
+                step,
+                index,
+                field,
+                value,
+            },
             e => e,
         })?;
         let clock = std::time::Instant::now();
@@ -297,7 +365,12 @@ impl Simulation {
             for k in 0..3 {
                 p.velocity[i][k] += p.acceleration[i][k] * half;
             }
-            p.internal_energy[i] = floor_u(p.internal_energy[i] + p.internal_energy_rate[i] * half, p.mass[i], &mut self.floored, &mut self.floor_energy);
+            p.internal_energy[i] = floor_u(
+                p.internal_energy[i] + p.internal_energy_rate[i] * half,
+                p.mass[i],
+                &mut self.floored,
+                &mut self.floor_energy,
+            );
         }
         self.time += dt;
         let checked = self.check_finite();
@@ -320,7 +393,12 @@ impl Simulation {
             ];
             for (field, value) in fields {
                 if !value.is_finite() {
-                    return Err(Error::Diverged { step: self.step, index: i, field, value });
+                    return Err(Error::Diverged {
+                        step: self.step,
+                        index: i,
+                        field,
+                        value,
+                    });
                 }
             }
         }
@@ -357,18 +435,42 @@ impl Simulation {
         // Smoothing lengths and density.
         let open_tree = match &phys.boundary {
             Some(b) => {
-                let mode = if exact { Smoothing::Neighbours(phys.neighbours) } else { Smoothing::Fixed };
-                periodic_density(kernel, b, mode, &p.position, &p.mass, &mut p.smoothing_length, &mut p.density, &mut p.neighbour_count)?;
+                let mode = if exact {
+                    Smoothing::Neighbours(phys.neighbours)
+                } else {
+                    Smoothing::Fixed
+                };
+                periodic_density(
+                    kernel,
+                    b,
+                    mode,
+                    &p.position,
+                    &p.mass,
+                    &mut p.smoothing_length,
+                    &mut p.density,
+                    &mut p.neighbour_count,
+                )?;
                 None
             }
             None => {
                 let mut tree = Tree::build(&p.position)?;
                 if exact {
-                    p.smoothing_length = exact_smoothing_lengths(&tree, phys.neighbours, kernel.support())?;
+                    p.smoothing_length =
+                        exact_smoothing_lengths(&tree, phys.neighbours, kernel.support())?;
                 }
                 // ∇·v and |∇×v| need ρ_i only, so they are summed in the density's walk over the pairs.
                 let (mut divergence, mut curl) = (vec![0.0; n], vec![0.0; n]);
-                density_and_velocity_gradients(kernel, &mut tree, &p.mass, &p.smoothing_length, v, &mut p.density, &mut p.neighbour_count, &mut divergence, &mut curl)?;
+                density_and_velocity_gradients(
+                    kernel,
+                    &mut tree,
+                    &p.mass,
+                    &p.smoothing_length,
+                    v,
+                    &mut p.density,
+                    &mut p.neighbour_count,
+                    &mut divergence,
+                    &mut curl,
+                )?;
                 Some((tree, divergence, curl))
             }
         };
@@ -378,7 +480,9 @@ impl Simulation {
         let held_u: Vec<f64>;
         let u = match phys.relaxation {
             Some((_, gamma)) if self.entropy.len() == n => {
-                held_u = (0..n).map(|i| self.entropy[i] * p.density[i].powf(gamma - 1.0) / (gamma - 1.0)).collect();
+                held_u = (0..n)
+                    .map(|i| self.entropy[i] * p.density[i].powf(gamma - 1.0) / (gamma - 1.0))
+                    .collect();
                 p.internal_energy.copy_from_slice(&held_u);
                 &held_u[..]
             }
@@ -386,17 +490,33 @@ impl Simulation {
         };
         let mut pressure = vec![0.0; n];
         let mut sound_speed = vec![0.0; n];
-        pressure_and_sound_speed(phys.eos.as_ref(), &p.density, u, &mut pressure, &mut sound_speed)?;
+        pressure_and_sound_speed(
+            phys.eos.as_ref(),
+            &p.density,
+            u,
+            &mut pressure,
+            &mut sound_speed,
+        )?;
         timings.eos = lap();
 
         // Hydro pass, on the particles and (periodic) their images within the kernel support.
         let (mut tree, ghosts, gradients) = match open_tree {
             Some((t, divergence, curl)) => (t, None, Some((divergence, curl))),
             None => {
-                let b = phys.boundary.as_ref().ok_or_else(|| Error::InvalidParameter { name: "boundary".into(), message: "no box".into() })?;
+                let b = phys
+                    .boundary
+                    .as_ref()
+                    .ok_or_else(|| Error::InvalidParameter {
+                        name: "boundary".into(),
+                        message: "no box".into(),
+                    })?;
                 let hmax = p.smoothing_length.iter().fold(0.0f64, |a, &h| a.max(h));
                 let g = make_ghosts(&p.position, b, kernel.support() * hmax * (1.0 + 1e-9))?;
-                (Tree::build(&g.extend_positions(&p.position)?)?, Some(g), None)
+                (
+                    Tree::build(&g.extend_positions(&p.position)?)?,
+                    Some(g),
+                    None,
+                )
             }
         };
         let ext = |x: &[f64]| -> Result<Vec<f64>> {
@@ -418,13 +538,28 @@ impl Simulation {
             Some(g) => g,
             None => {
                 let (mut divergence, mut curl) = (vec![0.0; total], vec![0.0; total]);
-                velocity_gradients(kernel, &mut tree, &m, &h, &rho, &vel, &mut divergence, &mut curl)?;
+                velocity_gradients(
+                    kernel,
+                    &mut tree,
+                    &m,
+                    &h,
+                    &rho,
+                    &vel,
+                    &mut divergence,
+                    &mut curl,
+                )?;
                 (divergence, curl)
             }
         };
         let mut balsara = vec![1.0; n];
         if phys.viscosity.uses_balsara() {
-            balsara_factors(&divergence[..n], &curl[..n], &sound_speed, &p.smoothing_length, &mut balsara)?;
+            balsara_factors(
+                &divergence[..n],
+                &curl[..n],
+                &sound_speed,
+                &p.smoothing_length,
+                &mut balsara,
+            )?;
         }
         p.velocity_divergence.copy_from_slice(&divergence[..n]);
         timings.gradients = lap();
@@ -432,8 +567,20 @@ impl Simulation {
         let mut acc = vec![[0.0; 3]; total];
         let mut du = vec![0.0; total];
         let mut vsig = vec![0.0; total];
-        let input = HydroInput { masses: &m, smoothing_length: &h, density: &rho, velocity: &vel, pressure: &pe, sound_speed: &ce, balsara: &fe };
-        let mut out = HydroOutput { acceleration: &mut acc, internal_energy_rate: &mut du, max_signal_speed: &mut vsig };
+        let input = HydroInput {
+            masses: &m,
+            smoothing_length: &h,
+            density: &rho,
+            velocity: &vel,
+            pressure: &pe,
+            sound_speed: &ce,
+            balsara: &fe,
+        };
+        let mut out = HydroOutput {
+            acceleration: &mut acc,
+            internal_energy_rate: &mut du,
+            max_signal_speed: &mut vsig,
+        };
         hydro_forces(kernel, &mut tree, &input, phys.viscosity, &mut out)?;
         p.acceleration.copy_from_slice(&acc[..n]);
         p.internal_energy_rate.copy_from_slice(&du[..n]);
@@ -442,7 +589,14 @@ impl Simulation {
         timings.forces = lap();
         if let Some(g) = &phys.gravity {
             let mut acc_g = vec![[0.0; 3]; n];
-            compute_gravity(g, &p.position, &p.mass, &p.smoothing_length, &mut acc_g, &mut p.potential)?;
+            compute_gravity(
+                g,
+                &p.position,
+                &p.mass,
+                &p.smoothing_length,
+                &mut acc_g,
+                &mut p.potential,
+            )?;
             for (a, ag) in p.acceleration.iter_mut().zip(&acc_g) {
                 for k in 0..3 {
                     a[k] += ag[k];
@@ -511,57 +665,160 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
     use crate::params::InitialSection;
     match &params.initial {
         InitialSection::File { path } => {
-            let full = if path.is_absolute() { path.clone() } else { base.join(path) };
+            let full = if path.is_absolute() {
+                path.clone()
+            } else {
+                base.join(path)
+            };
             Ok(crate::io::read_input(&full)?.particles)
         }
-        InitialSection::Lattice { lattice, particles, density, internal_energy } => {
+        InitialSection::Lattice {
+            lattice,
+            particles,
+            density,
+            internal_energy,
+        } => {
             let kind: crate::setup::lattice::LatticeKind =
-                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+                lattice
+                    .parse()
+                    .map_err(|e: Error| Error::InvalidParameter {
+                        name: "initial.lattice".into(),
+                        message: e.to_string(),
+                    })?;
             let (lo, hi) = boundary_corners(params, "a lattice")?;
-            let mut p = crate::setup::lattice::lattice(kind, *particles, crate::math::Aabb { lo, hi })?;
+            let mut p =
+                crate::setup::lattice::lattice(kind, *particles, crate::math::Aabb { lo, hi })?;
             for m in p.mass.iter_mut() {
                 *m *= density;
             }
             p.internal_energy.fill(*internal_energy);
             Ok(p)
         }
-        InitialSection::ShockTube { interface, resolution, rho_left, p_left, rho_right, p_right } => {
+        InitialSection::ShockTube {
+            interface,
+            resolution,
+            rho_left,
+            p_left,
+            rho_right,
+            p_right,
+        } => {
             use crate::setup::tube::{shock_tube, TubeState};
             let (lo, hi) = boundary_corners(params, "a shock tube")?;
             let gamma = ideal_gamma(params, "a shock tube")?;
-            let left = TubeState { density: *rho_left, pressure: *p_left, velocity: 0.0 };
-            let right = TubeState { density: *rho_right, pressure: *p_right, velocity: 0.0 };
-            shock_tube(crate::math::Aabb { lo, hi }, *interface, left, right, *resolution, gamma)
+            let left = TubeState {
+                density: *rho_left,
+                pressure: *p_left,
+                velocity: 0.0,
+            };
+            let right = TubeState {
+                density: *rho_right,
+                pressure: *p_right,
+                velocity: 0.0,
+            };
+            shock_tube(
+                crate::math::Aabb { lo, hi },
+                *interface,
+                left,
+                right,
+                *resolution,
+                gamma,
+            )
         }
-        InitialSection::Sedov { lattice, resolution, density, background_pressure, energy, injection_radius } => {
+        InitialSection::Sedov {
+            lattice,
+            resolution,
+            density,
+            background_pressure,
+            energy,
+            injection_radius,
+        } => {
             use crate::setup::blast::{sedov_blast, Blast};
             let kind: crate::setup::lattice::LatticeKind =
-                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+                lattice
+                    .parse()
+                    .map_err(|e: Error| Error::InvalidParameter {
+                        name: "initial.lattice".into(),
+                        message: e.to_string(),
+                    })?;
             let (lo, hi) = boundary_corners(params, "a Sedov blast")?;
             let gamma = ideal_gamma(params, "a Sedov blast")?;
-            let blast = Blast { density: *density, background_pressure: *background_pressure, energy: *energy, injection_radius: *injection_radius };
-            sedov_blast(kind, *resolution, crate::math::Aabb { lo, hi }, &blast, gamma)
+            let blast = Blast {
+                density: *density,
+                background_pressure: *background_pressure,
+                energy: *energy,
+                injection_radius: *injection_radius,
+            };
+            sedov_blast(
+                kind,
+                *resolution,
+                crate::math::Aabb { lo, hi },
+                &blast,
+                gamma,
+            )
         }
-        InitialSection::Gresho { lattice, resolution, density, background_pressure } => {
+        InitialSection::Gresho {
+            lattice,
+            resolution,
+            density,
+            background_pressure,
+        } => {
             use crate::setup::vortex::{gresho_vortex, Vortex};
             let kind: crate::setup::lattice::LatticeKind =
-                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+                lattice
+                    .parse()
+                    .map_err(|e: Error| Error::InvalidParameter {
+                        name: "initial.lattice".into(),
+                        message: e.to_string(),
+                    })?;
             let (lo, hi) = boundary_corners(params, "a Gresho vortex")?;
             let gamma = ideal_gamma(params, "a Gresho vortex")?;
-            let vortex = Vortex { density: *density, background_pressure: *background_pressure };
-            gresho_vortex(kind, *resolution, crate::math::Aabb { lo, hi }, &vortex, gamma)
+            let vortex = Vortex {
+                density: *density,
+                background_pressure: *background_pressure,
+            };
+            gresho_vortex(
+                kind,
+                *resolution,
+                crate::math::Aabb { lo, hi },
+                &vortex,
+                gamma,
+            )
         }
         InitialSection::Star(spec) => {
             let mut star = build_star(spec, base, "initial", params.sph.neighbours)?;
             star.star.fill(spec.star_id);
             Ok(star)
         }
-        InitialSection::Collision { star, star2, relax_time, damping_time, periastron, separation, vinf, eccentricity, circular } => {
+        InitialSection::Collision {
+            star,
+            star2,
+            relax_time,
+            damping_time,
+            periastron,
+            separation,
+            vinf,
+            eccentricity,
+            circular,
+        } => {
             use crate::setup::collision::{two_stars, Orbit};
             let g = params.gravity.as_ref().map_or(1.0, |g| g.constant);
-            let first = relaxed_star(params, star, base, "initial.star", *relax_time, *damping_time)?;
+            let first = relaxed_star(
+                params,
+                star,
+                base,
+                "initial.star",
+                *relax_time,
+                *damping_time,
+            )?;
             let second = match star2 {
-                Some(s2) => relaxed_star(params, s2, base, "initial.star2", *relax_time, *damping_time)?,
+                Some(s2) => relaxed_star(
+                    params,
+                    s2,
+                    base,
+                    "initial.star2",
+                    *relax_time,
+                    *damping_time,
+                )?,
                 None => first.clone(),
             };
             let total = first.mass.iter().sum::<f64>() + second.mass.iter().sum::<f64>();
@@ -569,26 +826,76 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
                 Orbit::circular(*separation, g)
             } else {
                 match (vinf, eccentricity) {
-                    (_, Some(e)) => Orbit { periastron: *periastron, eccentricity: *e, separation: *separation, gravitational_constant: g },
-                    (v, None) => Orbit::from_speed_at_infinity(*periastron, v.unwrap_or(0.0), *separation, total, g),
+                    (_, Some(e)) => Orbit {
+                        periastron: *periastron,
+                        eccentricity: *e,
+                        separation: *separation,
+                        gravitational_constant: g,
+                    },
+                    (v, None) => Orbit::from_speed_at_infinity(
+                        *periastron,
+                        v.unwrap_or(0.0),
+                        *separation,
+                        total,
+                        g,
+                    ),
                 }
             };
             two_stars(&first, &second, &orbit).map_err(|e| match e {
-                Error::InvalidParameter { name, message } if !name.contains('.') => Error::InvalidParameter { name: format!("initial.{name}"), message },
+                Error::InvalidParameter { name, message } if !name.contains('.') => {
+                    Error::InvalidParameter {
+                        name: format!("initial.{name}"),
+                        message,
+                    }
+                }
                 e => e,
             })
         }
-        InitialSection::Evrard { lattice, resolution, mass, radius, internal_energy } => {
+        InitialSection::Evrard {
+            lattice,
+            resolution,
+            mass,
+            radius,
+            internal_energy,
+        } => {
             let kind: crate::setup::lattice::LatticeKind =
-                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
-            crate::setup::collapse::evrard_sphere(kind, *resolution, *mass, *radius, *internal_energy)
+                lattice
+                    .parse()
+                    .map_err(|e: Error| Error::InvalidParameter {
+                        name: "initial.lattice".into(),
+                        message: e.to_string(),
+                    })?;
+            crate::setup::collapse::evrard_sphere(
+                kind,
+                *resolution,
+                *mass,
+                *radius,
+                *internal_energy,
+            )
         }
-        InitialSection::Noh { lattice, resolution, radius, density, speed, background_pressure } => {
+        InitialSection::Noh {
+            lattice,
+            resolution,
+            radius,
+            density,
+            speed,
+            background_pressure,
+        } => {
             use crate::setup::implosion::{noh_implosion, Implosion};
             let kind: crate::setup::lattice::LatticeKind =
-                lattice.parse().map_err(|e: Error| Error::InvalidParameter { name: "initial.lattice".into(), message: e.to_string() })?;
+                lattice
+                    .parse()
+                    .map_err(|e: Error| Error::InvalidParameter {
+                        name: "initial.lattice".into(),
+                        message: e.to_string(),
+                    })?;
             let gamma = ideal_gamma(params, "a Noh implosion")?;
-            let imp = Implosion { density: *density, background_pressure: *background_pressure, speed: *speed, radius: *radius };
+            let imp = Implosion {
+                density: *density,
+                background_pressure: *background_pressure,
+                speed: *speed,
+                radius: *radius,
+            };
             noh_implosion(kind, *resolution, &imp, gamma)
         }
     }
@@ -598,7 +905,10 @@ pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Resu
 fn boundary_corners(params: &RunParameters, what: &str) -> Result<(Vec3, Vec3)> {
     match (params.boundary.lo, params.boundary.hi) {
         (Some(lo), Some(hi)) => Ok((lo, hi)),
-        _ => Err(Error::InvalidParameter { name: "boundary".into(), message: format!("{what} needs boundary.lo and boundary.hi") }),
+        _ => Err(Error::InvalidParameter {
+            name: "boundary".into(),
+            message: format!("{what} needs boundary.lo and boundary.hi"),
+        }),
     }
 }
 
@@ -606,7 +916,12 @@ fn boundary_corners(params: &RunParameters, what: &str) -> Result<(Vec3, Vec3)> 
 /// profile's ρ(r_i) and u_i = A(r_i) ρ_i^{γ−1}/(γ − 1) with A = P/ρ^γ interpolated in ln A, so that
 /// a relaxation holds each particle on A(r_i) (see [`Simulation::new`]). (P/ρ of the linearly
 /// interpolated P and ρ would make A diverge at the surface, where both go to 0.)
-fn build_star(spec: &crate::setup::star::StarSpec, base: &std::path::Path, prefix: &str, neighbours: usize) -> Result<Particles> {
+fn build_star(
+    spec: &crate::setup::star::StarSpec,
+    base: &std::path::Path,
+    prefix: &str,
+    neighbours: usize,
+) -> Result<Particles> {
     let star = spec.build(base, prefix)?;
     let mut p = star.placed.particles;
     check_neighbour_number(neighbours, p.len())?;
@@ -617,7 +932,8 @@ fn build_star(spec: &crate::setup::star::StarSpec, base: &std::path::Path, prefi
         let rho = star.profile.density(r);
         if rho > 0.0 {
             p.density[i] = rho;
-            p.internal_energy[i] = star.profile.entropy(r, gamma) * rho.powf(gamma - 1.0) / (gamma - 1.0);
+            p.internal_energy[i] =
+                star.profile.entropy(r, gamma) * rho.powf(gamma - 1.0) / (gamma - 1.0);
         }
     }
     Ok(p)
@@ -626,14 +942,25 @@ fn build_star(spec: &crate::setup::star::StarSpec, base: &std::path::Path, prefi
 /// A star of `spec` relaxed for `relax_time` dynamical times √(R³/GM) by the drag of
 /// [`Simulation`] with t_relax = `damping_time` t_dyn and the physics of `params`, then put at rest
 /// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1).
-fn relaxed_star(params: &RunParameters, spec: &crate::setup::star::StarSpec, base: &std::path::Path, prefix: &str, relax_time: f64, damping_time: f64) -> Result<Particles> {
+fn relaxed_star(
+    params: &RunParameters,
+    spec: &crate::setup::star::StarSpec,
+    base: &std::path::Path,
+    prefix: &str,
+    relax_time: f64,
+    damping_time: f64,
+) -> Result<Particles> {
     let p = build_star(spec, base, prefix, params.sph.neighbours)?;
     if relax_time <= 0.0 {
         return Ok(p);
     }
     let g = params.gravity.as_ref().map_or(1.0, |g| g.constant);
     let mass: f64 = p.mass.iter().sum();
-    let radius = p.position.iter().map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()).fold(0.0, f64::max);
+    let radius = p
+        .position
+        .iter()
+        .map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt())
+        .fold(0.0, f64::max);
     let t_dyn = (radius.powi(3) / (g * mass)).sqrt();
     let mut physics = Physics::from_params(params)?;
     physics.relaxation = Some((damping_time * t_dyn, spec.gamma));
@@ -641,7 +968,13 @@ fn relaxed_star(params: &RunParameters, spec: &crate::setup::star::StarSpec, bas
     let end = relax_time * t_dyn;
     while sim.time < end * (1.0 - 1e-12) {
         if sim.step >= params.run.max_steps {
-            return Err(Error::InvalidParameter { name: "run.max_steps".into(), message: format!("relaxation of {prefix}: {} steps and t = {} < {end}", sim.step, sim.time) });
+            return Err(Error::InvalidParameter {
+                name: "run.max_steps".into(),
+                message: format!(
+                    "relaxation of {prefix}: {} steps and t = {} < {end}",
+                    sim.step, sim.time
+                ),
+            });
         }
         let dt = sim.allowed_dt().min(end - sim.time);
         sim.advance(dt)?;
@@ -655,15 +988,26 @@ fn relaxed_star(params: &RunParameters, spec: &crate::setup::star::StarSpec, bas
 fn ideal_gamma(params: &RunParameters, what: &str) -> Result<f64> {
     match params.eos {
         EosSection::Ideal { gamma } => Ok(gamma),
-        _ => Err(Error::InvalidParameter { name: "eos.kind".into(), message: format!("{what} needs an ideal gas") }),
+        _ => Err(Error::InvalidParameter {
+            name: "eos.kind".into(),
+            message: format!("{what} needs an ideal gas"),
+        }),
     }
 }
 
 /// The StarSmasher snapshot of the current state (header fields t, dt, nit, nnopt, nav, α, β, tf,
 /// dtout and nout filled in).
-pub fn snapshot(sim: &Simulation, params: &RunParameters, index: usize, dt: f64) -> Result<crate::io::SphSnapshot> {
+pub fn snapshot(
+    sim: &Simulation,
+    params: &RunParameters,
+    index: usize,
+    dt: f64,
+) -> Result<crate::io::SphSnapshot> {
     let mut header = crate::io::SphHeader::default();
-    header.nnopt = i32::try_from(params.sph.neighbours).map_err(|_| Error::InvalidParameter { name: "sph.neighbours".into(), message: "too large for the snapshot header".into() })?;
+    header.nnopt = i32::try_from(params.sph.neighbours).map_err(|_| Error::InvalidParameter {
+        name: "sph.neighbours".into(),
+        message: "too large for the snapshot header".into(),
+    })?;
     header.tf = params.run.end_time;
     header.dtout = params.run.output_interval;
     header.nout = i32::try_from(index).unwrap_or(i32::MAX);
@@ -673,7 +1017,11 @@ pub fn snapshot(sim: &Simulation, params: &RunParameters, index: usize, dt: f64)
     let (alpha, beta) = sim.physics.viscosity.coefficients();
     header.alpha = alpha;
     header.beta = beta;
-    Ok(crate::io::SphSnapshot { header, particles: sim.particles.clone(), cooling: None })
+    Ok(crate::io::SphSnapshot {
+        header,
+        particles: sim.particles.clone(),
+        cooling: None,
+    })
 }
 
 /// The name of snapshot `index`: `out0000.sph` … (`%04d`, `%05d` past 9999, as StarSmasher).
@@ -686,7 +1034,20 @@ pub const ENERGY_HEADER: &str = "step,t,dt,ekin,eint,epot,etot,px,py,pz,lx,ly,lz
 
 fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
     use crate::io::text::format_g17 as g;
-    let values = [d.time, dt, d.kinetic, d.internal, d.potential, d.total(), d.momentum[0], d.momentum[1], d.momentum[2], d.angular_momentum[0], d.angular_momentum[1], d.angular_momentum[2]];
+    let values = [
+        d.time,
+        dt,
+        d.kinetic,
+        d.internal,
+        d.potential,
+        d.total(),
+        d.momentum[0],
+        d.momentum[1],
+        d.momentum[2],
+        d.angular_momentum[0],
+        d.angular_momentum[1],
+        d.angular_momentum[2],
+    ];
     let mut row = step.to_string();
     for v in values {
         row.push(',');
@@ -700,23 +1061,35 @@ fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
 /// mass bound to each remnant, the ejected mass; [`crate::analysis::bound_masses`]) into `out_dir`. `base` is the parameter file's folder.
 /// `progress` is called after every step. Everything that can be checked before the first output
 /// (parameters, initial particles, the initial rates) is checked before anything is written.
-pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::Path, mut progress: impl FnMut(&Simulation)) -> Result<RunSummary> {
+pub fn run(
+    params: &RunParameters,
+    base: &std::path::Path,
+    out_dir: &std::path::Path,
+    mut progress: impl FnMut(&Simulation),
+) -> Result<RunSummary> {
     use std::io::Write;
     let physics = Physics::from_params(params)?;
     let particles = initial_particles(params, base)?;
     let mut sim = Simulation::new(physics, particles)?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let energy_path = out_dir.join("energy.csv");
-    let mut energy = std::io::BufWriter::new(std::fs::File::create(&energy_path).map_err(|e| Error::io(&energy_path, e))?);
+    let mut energy = std::io::BufWriter::new(
+        std::fs::File::create(&energy_path).map_err(|e| Error::io(&energy_path, e))?,
+    );
     let write_row = |w: &mut std::io::BufWriter<std::fs::File>, line: String| -> Result<()> {
-        writeln!(w, "{line}").and_then(|_| w.flush()).map_err(|e| Error::io(&energy_path, e))
+        writeln!(w, "{line}")
+            .and_then(|_| w.flush())
+            .map_err(|e| Error::io(&energy_path, e))
     };
     write_row(&mut energy, ENERGY_HEADER.to_string())?;
     let first = sim.diagnostics();
     write_row(&mut energy, energy_row(0, 0.0, &first))?;
     let mut snapshots = 0usize;
     let write_snap = |sim: &Simulation, index: usize, dt: f64| -> Result<()> {
-        crate::io::sph::write(&out_dir.join(snapshot_name(index)), &snapshot(sim, params, index, dt)?)
+        crate::io::sph::write(
+            &out_dir.join(snapshot_name(index)),
+            &snapshot(sim, params, index, dt)?,
+        )
     };
     // Self-gravitating runs: bound.csv, a row per snapshot with the mass bound to each remnant
     // (one per star id) and the ejected mass (analysis::bound_masses).
@@ -724,8 +1097,14 @@ pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::
     let mut bound = match &sim.physics.gravity {
         Some(g) => {
             let b = crate::analysis::bound_masses(&sim.particles, g.gravitational_constant);
-            let mut w = std::io::BufWriter::new(std::fs::File::create(&bound_path).map_err(|e| Error::io(&bound_path, e))?);
-            let header: String = std::iter::once("t".to_string()).chain(b.remnants.iter().map(|(id, _)| format!("bound_star{id}"))).chain(std::iter::once("ejected".to_string())).collect::<Vec<_>>().join(",");
+            let mut w = std::io::BufWriter::new(
+                std::fs::File::create(&bound_path).map_err(|e| Error::io(&bound_path, e))?,
+            );
+            let header: String = std::iter::once("t".to_string())
+                .chain(b.remnants.iter().map(|(id, _)| format!("bound_star{id}")))
+                .chain(std::iter::once("ejected".to_string()))
+                .collect::<Vec<_>>()
+                .join(",");
             writeln!(w, "{header}").map_err(|e| Error::io(&bound_path, e))?;
             Some((w, g.gravitational_constant))
         }
@@ -735,8 +1114,13 @@ pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::
         use crate::io::text::format_g17 as g;
         if let Some((w, constant)) = bound.as_mut() {
             let b = crate::analysis::bound_masses(&sim.particles, *constant);
-            let row: Vec<String> = std::iter::once(g(sim.time)).chain(b.remnants.iter().map(|(_, m)| g(*m))).chain(std::iter::once(g(b.ejected))).collect();
-            writeln!(w, "{}", row.join(",")).and_then(|_| w.flush()).map_err(|e| Error::io(&bound_path, e))?;
+            let row: Vec<String> = std::iter::once(g(sim.time))
+                .chain(b.remnants.iter().map(|(_, m)| g(*m)))
+                .chain(std::iter::once(g(b.ejected)))
+                .collect();
+            writeln!(w, "{}", row.join(","))
+                .and_then(|_| w.flush())
+                .map_err(|e| Error::io(&bound_path, e))?;
         }
         Ok(())
     };
@@ -750,11 +1134,23 @@ pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::
     let tol = 1e-12 * end.max(interval);
     while sim.time < end - tol {
         if sim.step >= params.run.max_steps {
-            return Err(Error::InvalidParameter { name: "run.max_steps".into(), message: format!("{} steps taken and t = {} < end_time = {end}", sim.step, sim.time) });
+            return Err(Error::InvalidParameter {
+                name: "run.max_steps".into(),
+                message: format!(
+                    "{} steps taken and t = {} < end_time = {end}",
+                    sim.step, sim.time
+                ),
+            });
         }
         let allowed = sim.allowed_dt();
         let to_output = next_output - sim.time;
-        let dt = if allowed >= to_output - tol { to_output } else if allowed > 0.5 * to_output { 0.5 * to_output } else { allowed };
+        let dt = if allowed >= to_output - tol {
+            to_output
+        } else if allowed > 0.5 * to_output {
+            0.5 * to_output
+        } else {
+            allowed
+        };
         sim.advance(dt)?;
         write_row(&mut energy, energy_row(sim.step, dt, &sim.diagnostics()))?;
         if sim.time >= next_output - tol {
@@ -765,5 +1161,12 @@ pub fn run(params: &RunParameters, base: &std::path::Path, out_dir: &std::path::
         }
         progress(&sim);
     }
-    Ok(RunSummary { steps: sim.step, snapshots, first, last: sim.diagnostics(), floored: sim.floored, floor_energy: sim.floor_energy })
+    Ok(RunSummary {
+        steps: sim.step,
+        snapshots,
+        first,
+        last: sim.diagnostics(),
+        floored: sim.floored,
+        floor_energy: sim.floor_energy,
+    })
 }

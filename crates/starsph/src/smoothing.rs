@@ -28,7 +28,11 @@ pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()>
         });
     }
     if particles < neighbours + 1 {
-        return Err(Error::TooFewParticles { particles, neighbours, needed: neighbours + 1 });
+        return Err(Error::TooFewParticles {
+            particles,
+            neighbours,
+            needed: neighbours + 1,
+        });
     }
     Ok(())
 }
@@ -121,73 +125,83 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
         let e = tree.bounds().extent();
         (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt()
     };
-    tree.par_for_each_leaf(&mut h_tree[..], &|s: &mut Scratch, leaf, out: &mut [f64]| {
-        let (start, end) = tree.leaf_range(leaf);
-        s.pending.clear();
-        s.pending.extend(0..(end - start) as usize);
-        let first_radius = |l: usize| {
-            let r = tree.radius_estimate(l, need) * RADIUS_FACTOR;
-            if r > 0.0 {
-                r
-            } else {
-                diameter * 1e-6
+    tree.par_for_each_leaf(
+        &mut h_tree[..],
+        &|s: &mut Scratch, leaf, out: &mut [f64]| {
+            let (start, end) = tree.leaf_range(leaf);
+            s.pending.clear();
+            s.pending.extend(0..(end - start) as usize);
+            let first_radius = |l: usize| {
+                let r = tree.radius_estimate(l, need) * RADIUS_FACTOR;
+                if r > 0.0 {
+                    r
+                } else {
+                    diameter * 1e-6
+                }
+            };
+            let mut r = first_radius(leaf);
+            // The group's list is walked once for the largest first radius of its leaves.
+            let group = tree.group_leaves(leaf);
+            if s.group_radius_for != Some(group.start) {
+                s.group_radius = group.clone().map(first_radius).fold(0.0, f64::max);
+                s.group_radius_for = Some(group.start);
             }
-        };
-        let mut r = first_radius(leaf);
-        // The group's list is walked once for the largest first radius of its leaves.
-        let group = tree.group_leaves(leaf);
-        if s.group_radius_for != Some(group.start) {
-            s.group_radius = group.clone().map(first_radius).fold(0.0, f64::max);
-            s.group_radius_for = Some(group.start);
-        }
-        loop {
-            // A spread-out leaf is searched particle by particle, otherwise one list serves all.
-            let loose = tree.leaf_is_loose(leaf, r)
-                || !tree.leaf_neighbours_within(leaf, r, s.group_radius.min(GROUP_FACTOR * r), &mut s.cache, &mut s.ranges);
-            if !loose {
-                s.load(x, y, z);
-            }
-            let r2 = r * r;
-            s.next.clear();
-            let pending = std::mem::take(&mut s.pending);
-            for &li in &pending {
-                let t = start as usize + li;
-                let (xi, yi, zi) = (x[t], y[t], z[t]);
-                if loose {
-                    tree.particle_neighbours(t, PairRule::Radius(r), &mut s.ranges);
+            loop {
+                // A spread-out leaf is searched particle by particle, otherwise one list serves all.
+                let loose = tree.leaf_is_loose(leaf, r)
+                    || !tree.leaf_neighbours_within(
+                        leaf,
+                        r,
+                        s.group_radius.min(GROUP_FACTOR * r),
+                        &mut s.cache,
+                        &mut s.ranges,
+                    );
+                if !loose {
                     s.load(x, y, z);
                 }
-                // Try first the radius that the previous particle needed (neighbours in tree
-                // order are close and alike), then the full trial radius; both are exact, since
-                // the candidates hold every particle within r.
-                let r_try2 = (PREVIOUS_FACTOR * s.previous).powi(2).min(r2);
-                let mut kept = s.compact(xi, yi, zi, r_try2);
-                if kept < need && r_try2 < r2 {
-                    kept = s.compact(xi, yi, zi, r2);
+                let r2 = r * r;
+                s.next.clear();
+                let pending = std::mem::take(&mut s.pending);
+                for &li in &pending {
+                    let t = start as usize + li;
+                    let (xi, yi, zi) = (x[t], y[t], z[t]);
+                    if loose {
+                        tree.particle_neighbours(t, PairRule::Radius(r), &mut s.ranges);
+                        s.load(x, y, z);
+                    }
+                    // Try first the radius that the previous particle needed (neighbours in tree
+                    // order are close and alike), then the full trial radius; both are exact, since
+                    // the candidates hold every particle within r.
+                    let r_try2 = (PREVIOUS_FACTOR * s.previous).powi(2).min(r2);
+                    let mut kept = s.compact(xi, yi, zi, r_try2);
+                    if kept < need && r_try2 < r2 {
+                        kept = s.compact(xi, yi, zi, r2);
+                    }
+                    if kept < need {
+                        s.next.push(li);
+                        continue;
+                    }
+                    // d_N is the N-th smallest (index N − 1), d_{N+1} the next one.
+                    let (_, &mut dn2, rest) =
+                        s.d2.select_nth_unstable_by(neighbours - 1, f64::total_cmp);
+                    let dn1_2 = rest.iter().copied().fold(f64::INFINITY, f64::min);
+                    let dn1 = dn1_2.sqrt();
+                    s.previous = dn1;
+                    out[li] = 0.5 * (dn2.sqrt() + dn1) / support;
                 }
-                if kept < need {
-                    s.next.push(li);
-                    continue;
+                s.pending = pending;
+                if s.next.is_empty() {
+                    break;
                 }
-                // d_N is the N-th smallest (index N − 1), d_{N+1} the next one.
-                let (_, &mut dn2, rest) = s.d2.select_nth_unstable_by(neighbours - 1, f64::total_cmp);
-                let dn1_2 = rest.iter().copied().fold(f64::INFINITY, f64::min);
-                let dn1 = dn1_2.sqrt();
-                s.previous = dn1;
-                out[li] = 0.5 * (dn2.sqrt() + dn1) / support;
+                std::mem::swap(&mut s.pending, &mut s.next);
+                r *= 1.5;
+                if r >= diameter {
+                    // The next round takes every particle, and there are at least N_N + 1.
+                    r = f64::INFINITY;
+                }
             }
-            s.pending = pending;
-            if s.next.is_empty() {
-                break;
-            }
-            std::mem::swap(&mut s.pending, &mut s.next);
-            r *= 1.5;
-            if r >= diameter {
-                // The next round takes every particle, and there are at least N_N + 1.
-                r = f64::INFINITY;
-            }
-        }
-    });
+        },
+    );
     let mut h = vec![0.0; tree.len()];
     tree.scatter_to_original(&h_tree, &mut h);
     if let Some(i) = h.iter().position(|&v| !(v > 0.0)) {
@@ -204,12 +218,23 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
 /// The StarCrash smoothing-length update (Rasio & Shapiro 1992, §2.1; StarSmasher):
 /// `h_new = h_old · ½ [1 + (N_N / N_i)^{1/3}]`, applied in place. `counts[i]` is the current
 /// gather count N_i of particle i (self included, so ≥ 1).
-pub fn starcrash_update(smoothing_length: &mut [f64], counts: &[u32], neighbours: usize) -> Result<()> {
+pub fn starcrash_update(
+    smoothing_length: &mut [f64],
+    counts: &[u32],
+    neighbours: usize,
+) -> Result<()> {
     if counts.len() != smoothing_length.len() {
-        return Err(Error::LengthMismatch { what: "counts", found: counts.len(), expected: smoothing_length.len() });
+        return Err(Error::LengthMismatch {
+            what: "counts",
+            found: counts.len(),
+            expected: smoothing_length.len(),
+        });
     }
     if neighbours < 1 {
-        return Err(Error::InvalidParameter { name: "neighbours".into(), message: "must be at least 1".into() });
+        return Err(Error::InvalidParameter {
+            name: "neighbours".into(),
+            message: "must be at least 1".into(),
+        });
     }
     let nn = neighbours as f64;
     for (i, (h, &c)) in smoothing_length.iter_mut().zip(counts).enumerate() {
@@ -232,7 +257,9 @@ mod tests {
     use crate::math::{distance2, Vec3};
 
     fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (*seed >> 11) as f64 / (1u64 << 53) as f64
     }
 
@@ -252,7 +279,11 @@ mod tests {
         (0..n)
             .map(|i| match i % 3 {
                 0 => [lcg(&mut s), lcg(&mut s), lcg(&mut s)],
-                1 => [0.4 + 1e-2 * lcg(&mut s), 0.4 + 1e-2 * lcg(&mut s), 0.4 + 1e-2 * lcg(&mut s)],
+                1 => [
+                    0.4 + 1e-2 * lcg(&mut s),
+                    0.4 + 1e-2 * lcg(&mut s),
+                    0.4 + 1e-2 * lcg(&mut s),
+                ],
                 _ => [lcg(&mut s), 0.5, lcg(&mut s)],
             })
             .collect()
@@ -267,7 +298,10 @@ mod tests {
         let want = brute_h(&p, nn);
         for i in 0..p.len() {
             assert_eq!(h[i], want[i], "particle {i}");
-            let inside = p.iter().filter(|b| distance2(&p[i], b) < (2.0 * h[i]).powi(2)).count();
+            let inside = p
+                .iter()
+                .filter(|b| distance2(&p[i], b) < (2.0 * h[i]).powi(2))
+                .count();
             assert_eq!(inside, nn, "particle {i}");
         }
     }
@@ -276,13 +310,22 @@ mod tests {
     fn too_few_particles_and_coincident_sets_are_errors() {
         let p: Vec<Vec3> = (0..10).map(|i| [i as f64, 0.0, 0.0]).collect();
         let tree = Tree::build(&p).unwrap();
-        assert!(matches!(exact_smoothing_lengths(&tree, 10, 2.0), Err(Error::TooFewParticles { .. })));
-        assert!(matches!(exact_smoothing_lengths(&tree, 1, 2.0), Err(Error::InvalidParameter { .. })));
+        assert!(matches!(
+            exact_smoothing_lengths(&tree, 10, 2.0),
+            Err(Error::TooFewParticles { .. })
+        ));
+        assert!(matches!(
+            exact_smoothing_lengths(&tree, 1, 2.0),
+            Err(Error::InvalidParameter { .. })
+        ));
         assert!(exact_smoothing_lengths(&tree, 9, 2.0).is_ok());
         let mut q = vec![[0.0; 3]; 20];
         q.push([1.0, 0.0, 0.0]);
         let tree = Tree::build(&q).unwrap();
-        assert!(matches!(exact_smoothing_lengths(&tree, 8, 2.0), Err(Error::InvalidParticle { field: "h", .. })));
+        assert!(matches!(
+            exact_smoothing_lengths(&tree, 8, 2.0),
+            Err(Error::InvalidParticle { field: "h", .. })
+        ));
     }
 
     #[test]
@@ -296,7 +339,11 @@ mod tests {
             for j in 0..m {
                 for k in 0..m {
                     let jit = |s: &mut u64| 0.1 * a * (lcg(s) - 0.5);
-                    p.push([(i as f64 + 0.5) * a + jit(&mut s), (j as f64 + 0.5) * a + jit(&mut s), (k as f64 + 0.5) * a + jit(&mut s)]);
+                    p.push([
+                        (i as f64 + 0.5) * a + jit(&mut s),
+                        (j as f64 + 0.5) * a + jit(&mut s),
+                        (k as f64 + 0.5) * a + jit(&mut s),
+                    ]);
                 }
             }
         }
@@ -319,7 +366,9 @@ mod tests {
                 .iter()
                 .zip(&counts)
                 .filter(|(q, _)| interior(q))
-                .fold((0.0, 0usize), |(s, c), (_, &n)| (s + (n as f64 - nn as f64).abs(), c + 1));
+                .fold((0.0, 0usize), |(s, c), (_, &n)| {
+                    (s + (n as f64 - nn as f64).abs(), c + 1)
+                });
             let dev = sum / cnt as f64 / nn as f64;
             if it == 0 {
                 dev_first = dev;
@@ -328,7 +377,10 @@ mod tests {
             starcrash_update(&mut h, &counts, nn).unwrap();
         }
         assert!(dev_first > 0.5, "start should be far off: {dev_first}");
-        assert!(dev_last < 0.08, "mean |N_i − N_N| / N_N in the interior after 12 updates: {dev_last}");
+        assert!(
+            dev_last < 0.08,
+            "mean |N_i − N_N| / N_N in the interior after 12 updates: {dev_last}"
+        );
     }
 
     #[test]

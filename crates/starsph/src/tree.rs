@@ -129,7 +129,10 @@ impl Tree {
     pub fn build_with_leaf_size(positions: &[Vec3], leaf_size: usize) -> Result<Tree> {
         let n = positions.len();
         if n == 0 {
-            return Err(Error::InvalidParameter { name: "particles".into(), message: "no particles".into() });
+            return Err(Error::InvalidParameter {
+                name: "particles".into(),
+                message: "no particles".into(),
+            });
         }
         if n > u32::MAX as usize / 2 {
             return Err(Error::InvalidParameter {
@@ -138,12 +141,20 @@ impl Tree {
             });
         }
         if leaf_size == 0 {
-            return Err(Error::InvalidParameter { name: "leaf_size".into(), message: "must be at least 1".into() });
+            return Err(Error::InvalidParameter {
+                name: "leaf_size".into(),
+                message: "must be at least 1".into(),
+            });
         }
         for (i, p) in positions.iter().enumerate() {
             for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
                 if !p[k].is_finite() {
-                    return Err(Error::InvalidParticle { index: i, field: name, value: p[k], reason: "not a finite number" });
+                    return Err(Error::InvalidParticle {
+                        index: i,
+                        field: name,
+                        value: p[k],
+                        reason: "not a finite number",
+                    });
                 }
             }
         }
@@ -151,7 +162,11 @@ impl Tree {
         while n.div_ceil(1usize << depth) > leaf_size {
             depth += 1;
         }
-        let mut pts: Vec<Point> = positions.iter().enumerate().map(|(i, &p)| Point { p, index: i as u32 }).collect();
+        let mut pts: Vec<Point> = positions
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| Point { p, index: i as u32 })
+            .collect();
         split_rec(&mut pts, depth);
 
         let nleaves = 1usize << depth;
@@ -172,15 +187,30 @@ impl Tree {
         let nnodes = 2 * nleaves - 1;
         let mut bbox = vec![Aabb::EMPTY; nnodes];
         let first_leaf = nleaves - 1;
-        bbox[first_leaf..].par_iter_mut().enumerate().for_each(|(l, b)| {
-            for t in leaf_start[l] as usize..leaf_start[l + 1] as usize {
-                b.grow(&[x[t], y[t], z[t]]);
-            }
-        });
+        bbox[first_leaf..]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(l, b)| {
+                for t in leaf_start[l] as usize..leaf_start[l + 1] as usize {
+                    b.grow(&[x[t], y[t], z[t]]);
+                }
+            });
         for k in (0..first_leaf).rev() {
             bbox[k] = bbox[2 * k + 1].union(&bbox[2 * k + 2]);
         }
-        Ok(Tree { depth, order, rank, x, y, z, leaf_start, bbox, reach: vec![0.0; nnodes], reach_box: vec![Aabb::EMPTY; nnodes], support_radius: vec![0.0; n] })
+        Ok(Tree {
+            depth,
+            order,
+            rank,
+            x,
+            y,
+            z,
+            leaf_start,
+            bbox,
+            reach: vec![0.0; nnodes],
+            reach_box: vec![Aabb::EMPTY; nnodes],
+            support_radius: vec![0.0; n],
+        })
     }
 
     /// Number of particles.
@@ -248,7 +278,10 @@ impl Tree {
             lo = 2 * lo + 1;
             hi = 2 * hi + 2;
         }
-        (self.leaf_start[lo - first_leaf], self.leaf_start[hi - first_leaf + 1])
+        (
+            self.leaf_start[lo - first_leaf],
+            self.leaf_start[hi - first_leaf + 1],
+        )
     }
 
     fn leaf_node(&self, leaf: usize) -> usize {
@@ -262,31 +295,49 @@ impl Tree {
 
     /// Writes `tree_values` (tree order) into `out` (original order).
     pub fn scatter_to_original<T: Copy + Send + Sync>(&self, tree_values: &[T], out: &mut [T]) {
-        out.par_iter_mut().zip(self.rank.par_iter()).for_each(|(o, &r)| *o = tree_values[r as usize]);
+        out.par_iter_mut()
+            .zip(self.rank.par_iter())
+            .for_each(|(o, &r)| *o = tree_values[r as usize]);
     }
 
     /// Sets the smoothing lengths (original order) used by gather and symmetric queries, with
     /// kernel support `support` in units of h.
     pub fn set_smoothing_lengths(&mut self, smoothing_length: &[f64], support: f64) -> Result<()> {
         if smoothing_length.len() != self.len() {
-            return Err(Error::LengthMismatch { what: "smoothing_length", found: smoothing_length.len(), expected: self.len() });
+            return Err(Error::LengthMismatch {
+                what: "smoothing_length",
+                found: smoothing_length.len(),
+                expected: self.len(),
+            });
         }
-        let sr: Vec<f64> = self.order.par_iter().map(|&o| support * smoothing_length[o as usize]).collect();
+        let sr: Vec<f64> = self
+            .order
+            .par_iter()
+            .map(|&o| support * smoothing_length[o as usize])
+            .collect();
         let nleaves = self.leaf_count();
         let first_leaf = nleaves - 1;
         let starts = &self.leaf_start;
-        self.reach[first_leaf..].par_iter_mut().enumerate().for_each(|(l, r)| {
-            *r = sr[starts[l] as usize..starts[l + 1] as usize].iter().fold(0.0f64, |a, &b| a.max(b));
-        });
+        self.reach[first_leaf..]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(l, r)| {
+                *r = sr[starts[l] as usize..starts[l + 1] as usize]
+                    .iter()
+                    .fold(0.0f64, |a, &b| a.max(b));
+            });
         let (x, y, z) = (&self.x, &self.y, &self.z);
-        self.reach_box[first_leaf..].par_iter_mut().enumerate().for_each(|(l, b)| {
-            *b = Aabb::EMPTY;
-            for t in starts[l] as usize..starts[l + 1] as usize {
-                let s = sr[t];
-                b.grow(&[x[t] - s, y[t] - s, z[t] - s]);
-                b.grow(&[x[t] + s, y[t] + s, z[t] + s]);
-            }
-        });
+        self.reach_box[first_leaf..]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(l, b)| {
+                *b = Aabb::EMPTY;
+                for t in starts[l] as usize..starts[l + 1] as usize {
+                    let s = sr[t];
+                    b.grow(&[x[t] - s, y[t] - s, z[t] - s]);
+                    b.grow(&[x[t] + s, y[t] + s, z[t] + s]);
+                }
+            });
         for k in (0..first_leaf).rev() {
             self.reach[k] = self.reach[2 * k + 1].max(self.reach[2 * k + 2]);
             self.reach_box[k] = self.reach_box[2 * k + 1].union(&self.reach_box[2 * k + 2]);
@@ -310,7 +361,8 @@ impl Tree {
         match rule {
             PairRule::Gather => self.reach_box[a].intersects(&self.bbox[k]),
             PairRule::Symmetric => {
-                self.reach_box[a].intersects(&self.bbox[k]) || self.bbox[a].intersects(&self.reach_box[k])
+                self.reach_box[a].intersects(&self.bbox[k])
+                    || self.bbox[a].intersects(&self.reach_box[k])
             }
             PairRule::Radius(r) => self.bbox[a].distance2_to_box(&self.bbox[k]) <= r * r,
         }
@@ -336,7 +388,13 @@ impl Tree {
 
     /// [`node_candidates`](Self::node_candidates), stopping (and returning false, `out` then
     /// incomplete) as soon as the listed leaves hold more than `limit` particles.
-    fn node_candidates_limited(&self, node: usize, rule: PairRule, limit: usize, out: &mut Vec<u32>) -> bool {
+    fn node_candidates_limited(
+        &self,
+        node: usize,
+        rule: PairRule,
+        limit: usize,
+        out: &mut Vec<u32>,
+    ) -> bool {
         if limit == usize::MAX {
             self.node_candidates_within(node, rule, usize::MAX, usize::MAX, out)
         } else {
@@ -349,7 +407,14 @@ impl Tree {
 
     /// The walk of [`node_candidates_limited`](Self::node_candidates_limited): particles are
     /// counted only after `free` leaves have been listed.
-    fn node_candidates_within(&self, node: usize, rule: PairRule, free: usize, limit: usize, out: &mut Vec<u32>) -> bool {
+    fn node_candidates_within(
+        &self,
+        node: usize,
+        rule: PairRule,
+        free: usize,
+        limit: usize,
+        out: &mut Vec<u32>,
+    ) -> bool {
         out.clear();
         let mut held = 0usize;
         let first_leaf = self.leaf_count() - 1;
@@ -365,7 +430,13 @@ impl Tree {
                 let leaf = k - first_leaf;
                 if out.len() >= free {
                     if held == 0 {
-                        held = out.iter().map(|&c| (self.leaf_start[c as usize + 1] - self.leaf_start[c as usize]) as usize).sum();
+                        held = out
+                            .iter()
+                            .map(|&c| {
+                                (self.leaf_start[c as usize + 1] - self.leaf_start[c as usize])
+                                    as usize
+                            })
+                            .sum();
                     }
                     held += (self.leaf_start[leaf + 1] - self.leaf_start[leaf]) as usize;
                     if held > limit {
@@ -386,7 +457,13 @@ impl Tree {
 
     /// Keeps the candidate leaves that pass `rule` against `leaf` itself, merging adjacent ones
     /// into tree-order ranges.
-    fn filter_candidates(&self, leaf: usize, rule: PairRule, candidates: &[u32], out: &mut Vec<TreeRange>) {
+    fn filter_candidates(
+        &self,
+        leaf: usize,
+        rule: PairRule,
+        candidates: &[u32],
+        out: &mut Vec<TreeRange>,
+    ) {
         out.clear();
         let a = self.leaf_node(leaf);
         let first_leaf = self.leaf_count() - 1;
@@ -415,7 +492,13 @@ impl Tree {
     /// once per group of [`GROUP_LEAVES`] consecutive leaves and filtering that group's list for
     /// each leaf; `cache` keeps the group's list between calls (it must not be shared between
     /// different rules or trees — [`NeighbourCache::default`] starts empty).
-    pub fn leaf_neighbours_cached(&self, leaf: usize, rule: PairRule, cache: &mut NeighbourCache, out: &mut Vec<TreeRange>) {
+    pub fn leaf_neighbours_cached(
+        &self,
+        leaf: usize,
+        rule: PairRule,
+        cache: &mut NeighbourCache,
+        out: &mut Vec<TreeRange>,
+    ) {
         let group = self.group_node(leaf);
         if cache.group != Some(group) || cache.rule != Some(rule) {
             self.node_candidates(group, rule, &mut cache.leaves);
@@ -446,7 +529,8 @@ impl Tree {
         out: &mut Vec<TreeRange>,
     ) -> bool {
         let group = self.group_node(leaf);
-        let listed = cache.group == Some(group) && matches!(cache.rule, Some(PairRule::Radius(r)) if r >= radius);
+        let listed = cache.group == Some(group)
+            && matches!(cache.rule, Some(PairRule::Radius(r)) if r >= radius);
         if !listed && !(cache.unlisted == Some(group) && cache.unlisted_rule.is_none()) {
             let walk = PairRule::Radius(group_radius.max(radius));
             if self.node_candidates_limited(group, walk, GROUP_LIST_LIMIT, &mut cache.leaves) {
@@ -471,7 +555,13 @@ impl Tree {
     /// unspecified. As in [`leaf_neighbours_within`](Self::leaf_neighbours_within), a group whose
     /// list would exceed [`GROUP_LIST_LIMIT`] particles is not listed and its leaves are walked
     /// one by one.
-    pub fn leaf_neighbours_limited(&self, leaf: usize, rule: PairRule, cache: &mut NeighbourCache, out: &mut Vec<TreeRange>) -> bool {
+    pub fn leaf_neighbours_limited(
+        &self,
+        leaf: usize,
+        rule: PairRule,
+        cache: &mut NeighbourCache,
+        out: &mut Vec<TreeRange>,
+    ) -> bool {
         let group = self.group_node(leaf);
         let listed = cache.group == Some(group) && cache.rule == Some(rule);
         if !listed && !(cache.unlisted == Some(group) && cache.unlisted_rule == Some(rule)) {
@@ -494,7 +584,13 @@ impl Tree {
 
     /// The list of [`leaf_neighbours`](Self::leaf_neighbours) walked from the leaf itself, if it
     /// holds at most [`LEAF_LIST_LIMIT`] particles (returns true; false otherwise).
-    fn leaf_walk_limited(&self, leaf: usize, rule: PairRule, cache: &mut NeighbourCache, out: &mut Vec<TreeRange>) -> bool {
+    fn leaf_walk_limited(
+        &self,
+        leaf: usize,
+        rule: PairRule,
+        cache: &mut NeighbourCache,
+        out: &mut Vec<TreeRange>,
+    ) -> bool {
         let mut leaves = std::mem::take(&mut cache.single);
         let node = self.leaf_node(leaf);
         let complete = self.node_candidates_limited(node, rule, LEAF_LIST_LIMIT, &mut leaves);
@@ -586,7 +682,9 @@ impl Tree {
     /// largest support would otherwise be applied to every particle of the leaf).
     pub fn leaf_needs_particle_lists(&self, leaf: usize) -> bool {
         let (s, e) = self.leaf_range(leaf);
-        let min = self.support_radius[s as usize..e as usize].iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let min = self.support_radius[s as usize..e as usize]
+            .iter()
+            .fold(f64::INFINITY, |a, &b| a.min(b));
         let max = self.leaf_reach(leaf);
         max > 2.0 * min || self.leaf_is_loose(leaf, min)
     }
@@ -775,7 +873,10 @@ impl Tree {
         } else {
             let mid = (l0 + l1) / 2;
             let (a, b) = output.split_at((self.leaf_start[mid] - self.leaf_start[l0]) as usize);
-            rayon::join(|| self.leaf_rec(l0, mid, a, f), || self.leaf_rec(mid, l1, b, f));
+            rayon::join(
+                || self.leaf_rec(l0, mid, a, f),
+                || self.leaf_rec(mid, l1, b, f),
+            );
         }
     }
 }
@@ -828,7 +929,9 @@ fn split_rec(pts: &mut [Point], depth: u32) {
     };
     let half = pts.len() / 2;
     // Ties are broken by original index so that the tree is a pure function of the input.
-    pts.select_nth_unstable_by(half, |a, b| a.p[axis].total_cmp(&b.p[axis]).then(a.index.cmp(&b.index)));
+    pts.select_nth_unstable_by(half, |a, b| {
+        a.p[axis].total_cmp(&b.p[axis]).then(a.index.cmp(&b.index))
+    });
     let (lo, hi) = pts.split_at_mut(half);
     if lo.len() + hi.len() > SERIAL_BUILD {
         rayon::join(|| split_rec(lo, depth - 1), || split_rec(hi, depth - 1));
@@ -844,7 +947,9 @@ mod tests {
     use crate::math::distance2;
 
     fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (*seed >> 11) as f64 / (1u64 << 53) as f64
     }
 
@@ -861,7 +966,11 @@ mod tests {
                     h.push(0.05 + 0.05 * lcg(&mut s));
                 }
                 1 => {
-                    p.push([0.3 + 1e-3 * lcg(&mut s), 0.3 + 1e-3 * lcg(&mut s), 0.3 + 1e-3 * lcg(&mut s)]);
+                    p.push([
+                        0.3 + 1e-3 * lcg(&mut s),
+                        0.3 + 1e-3 * lcg(&mut s),
+                        0.3 + 1e-3 * lcg(&mut s),
+                    ]);
                     h.push(1e-4 * (1.0 + lcg(&mut s)));
                 }
                 2 => {
@@ -884,7 +993,9 @@ mod tests {
 
     fn uniform(n: usize, seed: u64) -> Vec<Vec3> {
         let mut s = seed;
-        (0..n).map(|_| [lcg(&mut s), lcg(&mut s), lcg(&mut s)]).collect()
+        (0..n)
+            .map(|_| [lcg(&mut s), lcg(&mut s), lcg(&mut s)])
+            .collect()
     }
 
     #[test]
@@ -916,13 +1027,16 @@ mod tests {
         t.set_smoothing_lengths(&h, 2.0).unwrap();
         let mut got = Vec::new();
         for i in (0..p.len()).step_by(7) {
-            let mut want_g: Vec<usize> = (0..p.len()).filter(|&j| distance2(&p[i], &p[j]) < (2.0 * h[i]).powi(2)).collect();
+            let mut want_g: Vec<usize> = (0..p.len())
+                .filter(|&j| distance2(&p[i], &p[j]) < (2.0 * h[i]).powi(2))
+                .collect();
             t.gather_neighbours(i, &mut got);
             got.sort_unstable();
             want_g.sort_unstable();
             assert_eq!(got, want_g, "gather of {i}");
-            let mut want_s: Vec<usize> =
-                (0..p.len()).filter(|&j| distance2(&p[i], &p[j]) < (2.0 * h[i].max(h[j])).powi(2)).collect();
+            let mut want_s: Vec<usize> = (0..p.len())
+                .filter(|&j| distance2(&p[i], &p[j]) < (2.0 * h[i].max(h[j])).powi(2))
+                .collect();
             t.symmetric_neighbours(i, &mut got);
             got.sort_unstable();
             want_s.sort_unstable();
@@ -936,7 +1050,11 @@ mod tests {
         let mut t = Tree::build_with_leaf_size(&p, 6).unwrap();
         t.set_smoothing_lengths(&h, 2.0).unwrap();
         let mut ranges = Vec::new();
-        for rule in [PairRule::Gather, PairRule::Symmetric, PairRule::Radius(0.05)] {
+        for rule in [
+            PairRule::Gather,
+            PairRule::Symmetric,
+            PairRule::Radius(0.05),
+        ] {
             for l in 0..t.leaf_count() {
                 t.leaf_neighbours(l, rule, &mut ranges);
                 // Ranges sorted and disjoint.
@@ -955,7 +1073,10 @@ mod tests {
                         };
                         if needed {
                             let tj = t.rank()[j];
-                            assert!(ranges.iter().any(|&(a, b)| a <= tj && tj < b), "{rule:?}: pair {i},{j} missing");
+                            assert!(
+                                ranges.iter().any(|&(a, b)| a <= tj && tj < b),
+                                "{rule:?}: pair {i},{j} missing"
+                            );
                         }
                     }
                 }
@@ -978,7 +1099,11 @@ mod tests {
                 let group_r = r * (0.5 + 1.5 * lcg(&mut s));
                 let ok = t.leaf_neighbours_within(l, r, group_r, &mut cache, &mut got);
                 t.leaf_neighbours(l, PairRule::Radius(r), &mut want);
-                assert_eq!(ok, ranges_len(&want) <= LEAF_LIST_LIMIT, "round {round}, leaf {l}");
+                assert_eq!(
+                    ok,
+                    ranges_len(&want) <= LEAF_LIST_LIMIT,
+                    "round {round}, leaf {l}"
+                );
                 if ok {
                     assert_eq!(got, want, "round {round}, leaf {l}");
                 }
@@ -992,12 +1117,20 @@ mod tests {
         let mut t = Tree::build_with_leaf_size(&p, 6).unwrap();
         t.set_smoothing_lengths(&h, 2.0).unwrap();
         let (mut got, mut want) = (Vec::new(), Vec::new());
-        for rule in [PairRule::Symmetric, PairRule::Gather, PairRule::Radius(0.02)] {
+        for rule in [
+            PairRule::Symmetric,
+            PairRule::Gather,
+            PairRule::Radius(0.02),
+        ] {
             let mut cache = NeighbourCache::default();
             for l in 0..t.leaf_count() {
                 let ok = t.leaf_neighbours_limited(l, rule, &mut cache, &mut got);
                 t.leaf_neighbours(l, rule, &mut want);
-                assert_eq!(ok, ranges_len(&want) <= LEAF_LIST_LIMIT, "{rule:?}, leaf {l}");
+                assert_eq!(
+                    ok,
+                    ranges_len(&want) <= LEAF_LIST_LIMIT,
+                    "{rule:?}, leaf {l}"
+                );
                 if ok {
                     assert_eq!(got, want, "{rule:?}, leaf {l}");
                 }
@@ -1011,7 +1144,8 @@ mod tests {
         let t = Tree::build(&p).unwrap();
         for i in (0..p.len()).step_by(13) {
             let got = t.nearest(&p[i], 20);
-            let mut all: Vec<(f64, usize)> = (0..p.len()).map(|j| (distance2(&p[i], &p[j]), j)).collect();
+            let mut all: Vec<(f64, usize)> =
+                (0..p.len()).map(|j| (distance2(&p[i], &p[j]), j)).collect();
             all.sort_by(|a, b| a.partial_cmp(b).unwrap());
             let want: Vec<(f64, usize)> = all[..20].iter().map(|&(d2, j)| (d2.sqrt(), j)).collect();
             assert_eq!(got, want);
@@ -1026,7 +1160,9 @@ mod tests {
         for i in (0..p.len()).step_by(17) {
             t.within_radius(&p[i], 0.1, &mut got);
             got.sort_unstable();
-            let want: Vec<usize> = (0..p.len()).filter(|&j| distance2(&p[i], &p[j]) <= 0.01).collect();
+            let want: Vec<usize> = (0..p.len())
+                .filter(|&j| distance2(&p[i], &p[j]) <= 0.01)
+                .collect();
             assert_eq!(got, want);
         }
     }
@@ -1046,15 +1182,27 @@ mod tests {
         assert!(Tree::build(&[]).is_err());
         assert!(matches!(
             Tree::build(&[[0.0, f64::NAN, 0.0]]),
-            Err(Error::InvalidParticle { index: 0, field: "y", .. })
+            Err(Error::InvalidParticle {
+                index: 0,
+                field: "y",
+                ..
+            })
         ));
     }
 
     #[test]
     fn build_is_independent_of_thread_count() {
         let (p, _) = clustered(50_000, 9);
-        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| Tree::build(&p).unwrap());
-        let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(|| Tree::build(&p).unwrap());
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| Tree::build(&p).unwrap());
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap()
+            .install(|| Tree::build(&p).unwrap());
         assert_eq!(one.order, two.order);
     }
 }

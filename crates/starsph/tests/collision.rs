@@ -20,7 +20,10 @@ fn example() -> PathBuf {
 fn small(mut params: RunParameters) -> RunParameters {
     params.run.end_time = 7.0;
     params.run.output_interval = 1.0;
-    if let InitialSection::Collision { star, relax_time, .. } = &mut params.initial {
+    if let InitialSection::Collision {
+        star, relax_time, ..
+    } = &mut params.initial
+    {
         star.particles = 800;
         *relax_time = 2.0;
     }
@@ -34,35 +37,73 @@ fn parabolic_collision_merges_and_accounts_for_the_mass() {
     let summary = run(&params, example().parent().unwrap(), &out, |_| {}).unwrap();
     let bound = std::fs::read_to_string(out.join("bound.csv")).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
-    assert_eq!(bound.lines().next().unwrap(), "t,bound_star1,bound_star2,ejected");
-    let rows: Vec<Vec<f64>> = bound.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    assert_eq!(
+        bound.lines().next().unwrap(),
+        "t,bound_star1,bound_star2,ejected"
+    );
+    let rows: Vec<Vec<f64>> = bound
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
     assert_eq!(rows.len(), summary.snapshots);
     let total = rows[0][1] + rows[0][2] + rows[0][3];
     assert!((total - 2.0).abs() < 1e-9, "two stars of mass 1: {total}");
-    assert!((rows[0][1] - 1.0).abs() < 1e-9 && (rows[0][2] - 1.0).abs() < 1e-9 && rows[0][3] == 0.0, "{:?}", rows[0]);
+    assert!(
+        (rows[0][1] - 1.0).abs() < 1e-9 && (rows[0][2] - 1.0).abs() < 1e-9 && rows[0][3] == 0.0,
+        "{:?}",
+        rows[0]
+    );
     for r in &rows {
-        println!("t = {:.1}: bound to star 1 {:.4}, to star 2 {:.4}, ejected {:.4}", r[0], r[1], r[2], r[3]);
+        println!(
+            "t = {:.1}: bound to star 1 {:.4}, to star 2 {:.4}, ejected {:.4}",
+            r[0], r[1], r[2], r[3]
+        );
         assert!((r[1] + r[2] + r[3] - total).abs() < 1e-9 * total, "{r:?}");
     }
     let last = &rows[rows.len() - 1];
-    assert!(last[1].max(last[2]) >= 0.85 * total, "not merged at t = {}: {last:?}", last[0]);
-    println!("energy drift {:.3e}, momentum {:?}", summary.energy_drift(), summary.last.momentum);
-    assert!(summary.energy_drift().abs() < 0.025, "energy drift {}", summary.energy_drift());
+    assert!(
+        last[1].max(last[2]) >= 0.85 * total,
+        "not merged at t = {}: {last:?}",
+        last[0]
+    );
+    println!(
+        "energy drift {:.3e}, momentum {:?}",
+        summary.energy_drift(),
+        summary.last.momentum
+    );
+    assert!(
+        summary.energy_drift().abs() < 0.025,
+        "energy drift {}",
+        summary.energy_drift()
+    );
     // Σ m|v| at the start: two unit masses at equal and opposite speeds v, E_kin = v².
     let scale = 2.0 * summary.first.kinetic.sqrt();
-    assert!(summary.last.momentum.iter().all(|p| p.abs() < 1e-3 * scale), "{:?} vs {scale}", summary.last.momentum);
+    assert!(
+        summary.last.momentum.iter().all(|p| p.abs() < 1e-3 * scale),
+        "{:?} vs {scale}",
+        summary.last.momentum
+    );
 }
 
 #[test]
 fn overlapping_start_is_an_error_naming_the_separation() {
     let mut params = small(RunParameters::read(&example()).unwrap());
-    if let InitialSection::Collision { separation, relax_time, .. } = &mut params.initial {
+    if let InitialSection::Collision {
+        separation,
+        relax_time,
+        ..
+    } = &mut params.initial
+    {
         *separation = 1.5;
         *relax_time = 0.0;
     }
-    let out = std::env::temp_dir().join(format!("starsph-collision-overlap-{}", std::process::id()));
+    let out =
+        std::env::temp_dir().join(format!("starsph-collision-overlap-{}", std::process::id()));
     match run(&params, example().parent().unwrap(), &out, |_| {}) {
-        Err(starsph::Error::InvalidParameter { name, .. }) => assert_eq!(name, "initial.separation"),
+        Err(starsph::Error::InvalidParameter { name, .. }) => {
+            assert_eq!(name, "initial.separation")
+        }
         other => panic!("{other:?}"),
     }
     assert!(!out.exists(), "nothing may be written");

@@ -26,11 +26,22 @@ fn evrard_collapse_conserves_energy_through_the_bounce() {
     std::fs::remove_dir_all(&out).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let rows: Vec<Vec<f64>> = csv.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
-    let (t, ekin, eint, epot, etot) = (col("t"), col("ekin"), col("eint"), col("epot"), col("etot"));
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let (t, ekin, eint, epot, etot) =
+        (col("t"), col("ekin"), col("eint"), col("epot"), col("etot"));
     let e0 = rows[0][etot];
-    let worst = rows.iter().map(|r| (r[etot] - e0).abs() / e0.abs()).fold(0.0, f64::max);
-    let peak = rows.iter().max_by(|a, b| a[ekin].total_cmp(&b[ekin])).unwrap();
+    let worst = rows
+        .iter()
+        .map(|r| (r[etot] - e0).abs() / e0.abs())
+        .fold(0.0, f64::max);
+    let peak = rows
+        .iter()
+        .max_by(|a, b| a[ekin].total_cmp(&b[ekin]))
+        .unwrap();
     println!(
         "{} steps; E_pot(0) = {:.5} (exact −2/3), E_th(0) = {:.5}, E(0) = {e0:.5}; largest |ΔE|/|E| = {worst:.3e}, at the end {:.3e}; peak E_kin {:.4} at t = {:.3}",
         summary.steps,
@@ -41,12 +52,30 @@ fn evrard_collapse_conserves_energy_through_the_bounce() {
         peak[t]
     );
     let exact = evrard_potential_energy(1.0, 1.0, 1.0);
-    assert!((rows[0][epot] / exact - 1.0).abs() < 0.01, "E_pot(0) = {} vs {exact}", rows[0][epot]);
+    assert!(
+        (rows[0][epot] / exact - 1.0).abs() < 0.01,
+        "E_pot(0) = {} vs {exact}",
+        rows[0][epot]
+    );
     assert!((rows[0][eint] - 0.05).abs() < 1e-12);
     assert!(worst < 0.01, "largest energy drift {worst}");
-    assert!(peak[t] > 0.8 && peak[t] < 1.0, "kinetic energy peaks at t = {}", peak[t]);
-    assert!(peak[ekin] > 0.3, "the collapse converts a good part of E_pot: peak E_kin = {}", peak[ekin]);
+    assert!(
+        peak[t] > 0.8 && peak[t] < 1.0,
+        "kinetic energy peaks at t = {}",
+        peak[t]
+    );
+    assert!(
+        peak[ekin] > 0.3,
+        "the collapse converts a good part of E_pot: peak E_kin = {}",
+        peak[ekin]
+    );
     // bound.csv: everything stays bound to the one remnant, to round-off of the total mass.
-    let last: Vec<f64> = bound.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let last: Vec<f64> = bound
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
     assert!((last[1] + last[2] - 1.0).abs() < 1e-9, "{last:?}");
 }

@@ -27,12 +27,17 @@ struct Outcome {
 /// measures L1(v_φ) of the last snapshot against the initial profile.
 fn run_at(resolution: usize) -> Outcome {
     let mut params = RunParameters::read(&example()).unwrap();
-    let InitialSection::Gresho { resolution: r, .. } = &mut params.initial else { panic!("not a Gresho example") };
+    let InitialSection::Gresho { resolution: r, .. } = &mut params.initial else {
+        panic!("not a Gresho example")
+    };
     *r = resolution;
     let half_z = 2.0 / resolution as f64;
     params.boundary.lo.as_mut().unwrap()[2] = -half_z;
     params.boundary.hi.as_mut().unwrap()[2] = half_z;
-    let out = std::env::temp_dir().join(format!("starsph-gresho-{resolution}-{}", std::process::id()));
+    let out = std::env::temp_dir().join(format!(
+        "starsph-gresho-{resolution}-{}",
+        std::process::id()
+    ));
     let start = std::time::Instant::now();
     let summary = run(&params, example().parent().unwrap(), &out, |_| {}).unwrap();
     let wall = start.elapsed().as_secs_f64();
@@ -50,7 +55,9 @@ fn run_at(resolution: usize) -> Outcome {
         }
     }
     let l1 = sum / count as f64;
-    let momentum_scale: f64 = (0..p.len()).map(|i| p.mass[i] * p.velocity[i].iter().map(|c| c * c).sum::<f64>().sqrt()).sum();
+    let momentum_scale: f64 = (0..p.len())
+        .map(|i| p.mass[i] * p.velocity[i].iter().map(|c| c * c).sum::<f64>().sqrt())
+        .sum();
     println!(
         "resolution {resolution}: {} particles, {} steps, {wall:.1} s; L1(v_φ) = {l1:.5} over {count} particles with r < 0.5; \
          energy drift {:.3e} (E {:.7} → {:.7}), u floored {} times, momentum {:?} (scale {momentum_scale:.4})",
@@ -62,17 +69,43 @@ fn run_at(resolution: usize) -> Outcome {
         summary.floored,
         summary.last.momentum,
     );
-    Outcome { l1, summary, particles: p.len(), momentum_scale }
+    Outcome {
+        l1,
+        summary,
+        particles: p.len(),
+        momentum_scale,
+    }
 }
 
 #[test]
 fn gresho_vortex_stays_steady() {
     let o = run_at(32);
     assert_eq!(o.particles, 32 * 32 * 4);
-    assert!(o.l1 <= 1.1 * L1_32, "L1(v_φ) = {} above 1.1 × the measured {L1_32}", o.l1);
-    assert!(o.summary.floored == 0, "u floored {} times", o.summary.floored);
-    assert!(o.summary.energy_drift().abs() < ENERGY_DRIFT_BOUND, "energy drift {}", o.summary.energy_drift());
-    assert!(o.summary.last.momentum.iter().all(|&q| q.abs() <= 1e-12 * o.momentum_scale), "{:?} vs scale {}", o.summary.last.momentum, o.momentum_scale);
+    assert!(
+        o.l1 <= 1.1 * L1_32,
+        "L1(v_φ) = {} above 1.1 × the measured {L1_32}",
+        o.l1
+    );
+    assert!(
+        o.summary.floored == 0,
+        "u floored {} times",
+        o.summary.floored
+    );
+    assert!(
+        o.summary.energy_drift().abs() < ENERGY_DRIFT_BOUND,
+        "energy drift {}",
+        o.summary.energy_drift()
+    );
+    assert!(
+        o.summary
+            .last
+            .momentum
+            .iter()
+            .all(|&q| q.abs() <= 1e-12 * o.momentum_scale),
+        "{:?} vs scale {}",
+        o.summary.last.momentum,
+        o.momentum_scale
+    );
 }
 
 /// Twice the resolution (64 cells across x, 16 384 particles): L1(v_φ) falls (measured 0.13921).
@@ -80,8 +113,16 @@ fn gresho_vortex_stays_steady() {
 #[ignore = "about 8 minutes on 2 cores (release); run with --ignored"]
 fn gresho_vortex_converges() {
     let o = run_at(64);
-    assert!(o.l1 < L1_32, "L1(v_φ) at 64 cells {} not below the 32-cell {L1_32}", o.l1);
-    assert!(o.summary.energy_drift().abs() < ENERGY_DRIFT_BOUND, "energy drift {}", o.summary.energy_drift());
+    assert!(
+        o.l1 < L1_32,
+        "L1(v_φ) at 64 cells {} not below the 32-cell {L1_32}",
+        o.l1
+    );
+    assert!(
+        o.summary.energy_drift().abs() < ENERGY_DRIFT_BOUND,
+        "energy drift {}",
+        o.summary.energy_drift()
+    );
 }
 
 /// L1(v_φ) measured at 32 cells (0.16698; examples/gresho/README.md).
@@ -95,10 +136,22 @@ fn gresho_parameters_name_the_key() {
     let text = std::fs::read_to_string(example()).unwrap();
     for (from, to, key) in [
         ("resolution = 32", "resolution = 0", "initial.resolution"),
-        ("lattice = \"sc\"", "lattice = \"diamond\"", "initial.lattice"),
+        (
+            "lattice = \"sc\"",
+            "lattice = \"diamond\"",
+            "initial.lattice",
+        ),
         ("density = 1.0", "density = -1.0", "initial.density"),
-        ("background_pressure = 5.0", "background_pressure = nan", "initial.background_pressure"),
-        ("periodic = [true, true, true]", "periodic = [true, true, false]", "boundary.periodic"),
+        (
+            "background_pressure = 5.0",
+            "background_pressure = nan",
+            "initial.background_pressure",
+        ),
+        (
+            "periodic = [true, true, true]",
+            "periodic = [true, true, false]",
+            "boundary.periodic",
+        ),
     ] {
         assert!(text.contains(from), "{from}");
         match RunParameters::from_toml(&text.replace(from, to), &example()) {

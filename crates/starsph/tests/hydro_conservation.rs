@@ -8,8 +8,8 @@
 use starsph::density::density;
 use starsph::eos::{pressure_and_sound_speed, IdealGas};
 use starsph::hydro::{
-    balsara_factors, force_pair, hydro_forces, hydro_forces_brute_force, velocity_gradients, velocity_gradients_brute_force,
-    ForceSide, HydroInput, HydroOutput, Viscosity,
+    balsara_factors, force_pair, hydro_forces, hydro_forces_brute_force, velocity_gradients,
+    velocity_gradients_brute_force, ForceSide, HydroInput, HydroOutput, Viscosity,
 };
 use starsph::kernel::{Kernel, M4};
 use starsph::math::{Aabb, Vec3};
@@ -56,8 +56,16 @@ struct Forces {
 
 fn forces(set: &Set, viscosity: Viscosity, brute: bool) -> Forces {
     let n = set.len();
-    let mut f = Forces { acceleration: vec![[0.0; 3]; n], du: vec![0.0; n], v_sig: vec![0.0; n] };
-    let mut out = HydroOutput { acceleration: &mut f.acceleration, internal_energy_rate: &mut f.du, max_signal_speed: &mut f.v_sig };
+    let mut f = Forces {
+        acceleration: vec![[0.0; 3]; n],
+        du: vec![0.0; n],
+        v_sig: vec![0.0; n],
+    };
+    let mut out = HydroOutput {
+        acceleration: &mut f.acceleration,
+        internal_energy_rate: &mut f.du,
+        max_signal_speed: &mut f.v_sig,
+    };
     if brute {
         hydro_forces_brute_force(&M4, &set.position, &set.input(), viscosity, &mut out).unwrap();
     } else {
@@ -69,7 +77,14 @@ fn forces(set: &Set, viscosity: Viscosity, brute: bool) -> Forces {
 
 /// Fills h (exact for `nn` neighbours, then scattered by `h_spread`), ρ (SPH sum), u, P, c (ideal
 /// gas γ = 5/3) and the Balsara factors from the positions, masses and velocities.
-fn complete(position: Vec<Vec3>, mass: Vec<f64>, velocity: Vec<Vec3>, nn: usize, h_spread: f64, seed: u64) -> Set {
+fn complete(
+    position: Vec<Vec3>,
+    mass: Vec<f64>,
+    velocity: Vec<Vec3>,
+    nn: usize,
+    h_spread: f64,
+    seed: u64,
+) -> Set {
     let n = position.len();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mut tree = Tree::build(&position).unwrap();
@@ -81,24 +96,55 @@ fn complete(position: Vec<Vec3>, mass: Vec<f64>, velocity: Vec<Vec3>, nn: usize,
     density(&M4, &mut tree, &mass, &h, &mut rho, &mut count).unwrap();
     let u: Vec<f64> = (0..n).map(|_| 0.2 + rng.uniform_f64()).collect();
     let (mut pressure, mut sound_speed) = (vec![0.0; n], vec![0.0; n]);
-    pressure_and_sound_speed(&IdealGas::monatomic(), &rho, &u, &mut pressure, &mut sound_speed).unwrap();
+    pressure_and_sound_speed(
+        &IdealGas::monatomic(),
+        &rho,
+        &u,
+        &mut pressure,
+        &mut sound_speed,
+    )
+    .unwrap();
     let (mut div, mut curl, mut balsara) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    velocity_gradients(&M4, &mut tree, &mass, &h, &rho, &velocity, &mut div, &mut curl).unwrap();
+    velocity_gradients(
+        &M4, &mut tree, &mass, &h, &rho, &velocity, &mut div, &mut curl,
+    )
+    .unwrap();
     balsara_factors(&div, &curl, &sound_speed, &h, &mut balsara).unwrap();
-    Set { position, mass, h, rho, velocity, pressure, sound_speed, balsara }
+    Set {
+        position,
+        mass,
+        h,
+        rho,
+        velocity,
+        pressure,
+        sound_speed,
+        balsara,
+    }
 }
 
 /// Clumps, a sheet and coincident pairs (setup::clumps) in the unit box shifted away from the
 /// origin, masses 0.5–1.5, h scattered by ±40 % around the exact N_N = 40 value, and a random
 /// velocity field with a converging part, so that pairs approach and recede.
 fn clustered_set(n: usize, seed: u64) -> Set {
-    let bounds = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+    let bounds = Aabb {
+        lo: [0.0; 3],
+        hi: [1.0; 3],
+    };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed);
-    let position: Vec<Vec3> = clumps(n, bounds, seed).unwrap().position.iter().map(|p| [p[0] + 0.7, p[1] - 0.4, p[2] + 0.2]).collect();
+    let position: Vec<Vec3> = clumps(n, bounds, seed)
+        .unwrap()
+        .position
+        .iter()
+        .map(|p| [p[0] + 0.7, p[1] - 0.4, p[2] + 0.2])
+        .collect();
     let mass: Vec<f64> = (0..n).map(|_| 0.5 + rng.uniform_f64()).collect();
     let velocity: Vec<Vec3> = position
         .iter()
-        .map(|p| std::array::from_fn(|k| 2.0 * rng.uniform_f64() - 1.0 - 0.8 * (p[k] - [1.2, 0.1, 0.7][k])))
+        .map(|p| {
+            std::array::from_fn(|k| {
+                2.0 * rng.uniform_f64() - 1.0 - 0.8 * (p[k] - [1.2, 0.1, 0.7][k])
+            })
+        })
         .collect();
     complete(position, mass, velocity, 40, 0.4, seed)
 }
@@ -108,7 +154,11 @@ fn clustered_set(n: usize, seed: u64) -> Set {
 fn force_scales(set: &Set, viscosity: Viscosity) -> (Vec<f64>, Vec<f64>) {
     let (alpha, beta) = viscosity.coefficients();
     let side = |i: usize| {
-        let f = if viscosity.uses_balsara() { set.balsara[i] } else { 1.0 };
+        let f = if viscosity.uses_balsara() {
+            set.balsara[i]
+        } else {
+            1.0
+        };
         ForceSide::new(set.h[i], set.rho[i], set.pressure[i], set.sound_speed[i], f)
     };
     let n = set.len();
@@ -132,13 +182,23 @@ fn norm(v: &Vec3) -> f64 {
 }
 
 fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 const VISCOSITIES: [Viscosity; 3] = [
     Viscosity::Off,
-    Viscosity::Monaghan { alpha: 1.0, beta: 2.0 },
-    Viscosity::MonaghanBalsara { alpha: 1.0, beta: 2.0 },
+    Viscosity::Monaghan {
+        alpha: 1.0,
+        beta: 2.0,
+    },
+    Viscosity::MonaghanBalsara {
+        alpha: 1.0,
+        beta: 2.0,
+    },
 ];
 
 #[test]
@@ -151,9 +211,13 @@ fn production_loop_matches_brute_force_on_clustered_data() {
         let (mut worst_a, mut worst_du) = (0.0f64, 0.0f64);
         for i in 0..set.len() {
             for k in 0..3 {
-                worst_a = worst_a.max((fast.acceleration[i][k] - brute.acceleration[i][k]).abs() / a_scale[i].max(f64::MIN_POSITIVE));
+                worst_a = worst_a.max(
+                    (fast.acceleration[i][k] - brute.acceleration[i][k]).abs()
+                        / a_scale[i].max(f64::MIN_POSITIVE),
+                );
             }
-            worst_du = worst_du.max((fast.du[i] - brute.du[i]).abs() / du_scale[i].max(f64::MIN_POSITIVE));
+            worst_du =
+                worst_du.max((fast.du[i] - brute.du[i]).abs() / du_scale[i].max(f64::MIN_POSITIVE));
             // The maximum does not depend on the order: the same bits.
             assert_eq!(fast.v_sig[i], brute.v_sig[i], "v_sig of {i}");
             assert!(fast.v_sig[i] >= 2.0 * set.sound_speed[i]);
@@ -163,14 +227,43 @@ fn production_loop_matches_brute_force_on_clustered_data() {
         assert!(worst_a <= 1e-12 && worst_du <= 1e-12);
     }
     let n = set.len();
-    let (mut d_fast, mut c_fast, mut d_brute, mut c_brute) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (mut d_fast, mut c_fast, mut d_brute, mut c_brute) =
+        (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut tree = Tree::build(&set.position).unwrap();
-    velocity_gradients(&M4, &mut tree, &set.mass, &set.h, &set.rho, &set.velocity, &mut d_fast, &mut c_fast).unwrap();
-    velocity_gradients_brute_force(&M4, &set.position, &set.mass, &set.h, &set.rho, &set.velocity, &mut d_brute, &mut c_brute).unwrap();
+    velocity_gradients(
+        &M4,
+        &mut tree,
+        &set.mass,
+        &set.h,
+        &set.rho,
+        &set.velocity,
+        &mut d_fast,
+        &mut c_fast,
+    )
+    .unwrap();
+    velocity_gradients_brute_force(
+        &M4,
+        &set.position,
+        &set.mass,
+        &set.h,
+        &set.rho,
+        &set.velocity,
+        &mut d_brute,
+        &mut c_brute,
+    )
+    .unwrap();
     for i in 0..n {
         let scale = d_brute[i].abs().max(c_brute[i]).max(1e-300);
-        assert!((d_fast[i] - d_brute[i]).abs() <= 1e-11 * scale, "∇·v of {i}: {} vs {}", d_fast[i], d_brute[i]);
-        assert!((c_fast[i] - c_brute[i]).abs() <= 1e-11 * scale, "|∇×v| of {i}");
+        assert!(
+            (d_fast[i] - d_brute[i]).abs() <= 1e-11 * scale,
+            "∇·v of {i}: {} vs {}",
+            d_fast[i],
+            d_brute[i]
+        );
+        assert!(
+            (c_fast[i] - c_brute[i]).abs() <= 1e-11 * scale,
+            "|∇×v| of {i}"
+        );
     }
 }
 
@@ -183,7 +276,12 @@ fn momentum_energy_and_angular_momentum_are_conserved() {
         let (mut l, mut l_scale) = ([0.0; 3], 0.0);
         let (mut e, mut e_scale) = (0.0, 0.0);
         for i in 0..set.len() {
-            let (m, a, x, v) = (set.mass[i], &f.acceleration[i], &set.position[i], &set.velocity[i]);
+            let (m, a, x, v) = (
+                set.mass[i],
+                &f.acceleration[i],
+                &set.position[i],
+                &set.velocity[i],
+            );
             let torque = cross(x, a);
             for k in 0..3 {
                 p[k] += m * a[k];
@@ -215,11 +313,24 @@ fn viscosity_only_heats_and_is_silent_when_off() {
     assert!(off.du.iter().all(|&du| du == 0.0));
     for viscosity in &VISCOSITIES[1..] {
         let f = forces(&set, *viscosity, false);
-        assert!(f.du.iter().all(|&du| du >= 0.0), "{viscosity:?}: viscous cooling");
+        assert!(
+            f.du.iter().all(|&du| du >= 0.0),
+            "{viscosity:?}: viscous cooling"
+        );
         let heat: f64 = (0..set.len()).map(|i| set.mass[i] * f.du[i]).sum();
-        let kinetic: f64 = (0..set.len()).map(|i| set.mass[i] * (0..3).map(|k| set.velocity[i][k] * f.acceleration[i][k]).sum::<f64>()).sum();
+        let kinetic: f64 = (0..set.len())
+            .map(|i| {
+                set.mass[i]
+                    * (0..3)
+                        .map(|k| set.velocity[i][k] * f.acceleration[i][k])
+                        .sum::<f64>()
+            })
+            .sum();
         assert!(heat > 0.0);
-        assert!((heat + kinetic).abs() <= 1e-13 * heat, "{viscosity:?}: heat {heat}, kinetic {kinetic}");
+        assert!(
+            (heat + kinetic).abs() <= 1e-13 * heat,
+            "{viscosity:?}: heat {heat}, kinetic {kinetic}"
+        );
     }
     // With pressure as well, the viscous part of du (with − without) is ≥ 0 for every particle.
     let set = clustered_set(3000, 13);
@@ -236,20 +347,46 @@ fn bit_identical_for_any_thread_count() {
     // A Plummer sphere exercises the per-particle fallbacks of sparse halo leaves.
     let p = plummer(30_000, 0.1, 100.0, 1.0, 12).unwrap();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(21);
-    let velocity: Vec<Vec3> = (0..p.len()).map(|_| std::array::from_fn(|_| rng.uniform_f64() - 0.5)).collect();
+    let velocity: Vec<Vec3> = (0..p.len())
+        .map(|_| std::array::from_fn(|_| rng.uniform_f64() - 0.5))
+        .collect();
     let mass: Vec<f64> = (0..p.len()).map(|i| 1.0 + (i % 5) as f64).collect();
     let set = complete(p.position, mass, velocity, 48, 0.0, 5);
     let go = |threads: usize| {
-        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
-            let n = set.len();
-            let f = forces(&set, Viscosity::default(), false);
-            let (mut div, mut curl) = (vec![0.0; n], vec![0.0; n]);
-            let mut tree = Tree::build(&set.position).unwrap();
-            velocity_gradients(&M4, &mut tree, &set.mass, &set.h, &set.rho, &set.velocity, &mut div, &mut curl).unwrap();
-            let mut bits: Vec<u64> = f.acceleration.iter().flat_map(|a| a.map(f64::to_bits)).collect();
-            bits.extend(f.du.iter().chain(&f.v_sig).chain(&div).chain(&curl).map(|x| x.to_bits()));
-            bits
-        })
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let n = set.len();
+                let f = forces(&set, Viscosity::default(), false);
+                let (mut div, mut curl) = (vec![0.0; n], vec![0.0; n]);
+                let mut tree = Tree::build(&set.position).unwrap();
+                velocity_gradients(
+                    &M4,
+                    &mut tree,
+                    &set.mass,
+                    &set.h,
+                    &set.rho,
+                    &set.velocity,
+                    &mut div,
+                    &mut curl,
+                )
+                .unwrap();
+                let mut bits: Vec<u64> = f
+                    .acceleration
+                    .iter()
+                    .flat_map(|a| a.map(f64::to_bits))
+                    .collect();
+                bits.extend(
+                    f.du.iter()
+                        .chain(&f.v_sig)
+                        .chain(&div)
+                        .chain(&curl)
+                        .map(|x| x.to_bits()),
+                );
+                bits
+            })
     };
     let one = go(1);
     assert!(one == go(2), "1 vs 2 threads");
@@ -259,8 +396,16 @@ fn bit_identical_for_any_thread_count() {
 /// A simple-cubic (or fcc) lattice of `cells`³ cells in the unit box, ρ from the SPH sum with
 /// uniform h = `eta` × spacing, and the indices of the particles farther than 2h + spacing from
 /// every face (their whole support lies inside the lattice, so the lattice sums are symmetric).
-fn lattice_set(kind: LatticeKind, cells: usize, eta: f64, velocity: impl Fn(&Vec3) -> Vec3) -> (Set, Vec<usize>) {
-    let bounds = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+fn lattice_set(
+    kind: LatticeKind,
+    cells: usize,
+    eta: f64,
+    velocity: impl Fn(&Vec3) -> Vec3,
+) -> (Set, Vec<usize>) {
+    let bounds = Aabb {
+        lo: [0.0; 3],
+        hi: [1.0; 3],
+    };
     let lat = lattice_cells(kind, [cells; 3], bounds).unwrap();
     let n = lat.len();
     let spacing = (1.0 / n as f64).cbrt();
@@ -269,7 +414,13 @@ fn lattice_set(kind: LatticeKind, cells: usize, eta: f64, velocity: impl Fn(&Vec
     let (mut rho, mut count) = (vec![0.0; n], vec![0; n]);
     density(&M4, &mut tree, &lat.mass, &h, &mut rho, &mut count).unwrap();
     let margin = 2.0 * h[0] + spacing;
-    let interior = (0..n).filter(|&i| lat.position[i].iter().all(|&x| x > margin && x < 1.0 - margin)).collect();
+    let interior = (0..n)
+        .filter(|&i| {
+            lat.position[i]
+                .iter()
+                .all(|&x| x > margin && x < 1.0 - margin)
+        })
+        .collect();
     let velocity = lat.position.iter().map(velocity).collect();
     let set = Set {
         position: lat.position,
@@ -288,7 +439,17 @@ fn gradients(set: &Set) -> (Vec<f64>, Vec<f64>) {
     let n = set.len();
     let (mut div, mut curl) = (vec![0.0; n], vec![0.0; n]);
     let mut tree = Tree::build(&set.position).unwrap();
-    velocity_gradients(&M4, &mut tree, &set.mass, &set.h, &set.rho, &set.velocity, &mut div, &mut curl).unwrap();
+    velocity_gradients(
+        &M4,
+        &mut tree,
+        &set.mass,
+        &set.h,
+        &set.rho,
+        &set.velocity,
+        &mut div,
+        &mut curl,
+    )
+    .unwrap();
     (div, curl)
 }
 
@@ -300,12 +461,20 @@ fn uniform_pressure_on_a_lattice_exerts_no_force() {
         set.rho.iter_mut().for_each(|r| *r = 1.0);
         let f = forces(&set, Viscosity::default(), false);
         let (a_scale, _) = force_scales(&set, Viscosity::default());
-        let worst = interior.iter().map(|&i| norm(&f.acceleration[i]) / a_scale[i]).fold(0.0, f64::max);
-        eprintln!("{kind:?}: {} interior particles, max |a|/Σ m|F|r = {worst:.2e}", interior.len());
+        let worst = interior
+            .iter()
+            .map(|&i| norm(&f.acceleration[i]) / a_scale[i])
+            .fold(0.0, f64::max);
+        eprintln!(
+            "{kind:?}: {} interior particles, max |a|/Σ m|F|r = {worst:.2e}",
+            interior.len()
+        );
         assert!(!interior.is_empty());
         // Measured 2.7e-16 (sc) and 4.0e-16 (fcc).
         assert!(worst <= 1e-14);
-        assert!(interior.iter().all(|&i| f.du[i] == 0.0 && f.v_sig[i] == 2.0));
+        assert!(interior
+            .iter()
+            .all(|&i| f.du[i] == 0.0 && f.v_sig[i] == 2.0));
     }
 }
 
@@ -317,7 +486,10 @@ fn uniform_pressure_on_a_lattice_exerts_no_force() {
 fn lattice_ratio(set: &Set, i: usize) -> f64 {
     let mut sum = 0.0;
     for j in 0..set.len() {
-        let r = (0..3).map(|k| (set.position[i][k] - set.position[j][k]).powi(2)).sum::<f64>().sqrt();
+        let r = (0..3)
+            .map(|k| (set.position[i][k] - set.position[j][k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
         sum += set.mass[j] * r * 0.5 * (M4.dw_dr(r, set.h[i]) + M4.dw_dr(r, set.h[j]));
     }
     -sum / (3.0 * set.rho[i])
@@ -334,10 +506,15 @@ fn divergence_of_a_linear_field_is_its_trace() {
     // which is not first-order consistent on a finite set of neighbours.
     let a = [[0.3, -0.7, 0.2], [0.5, -1.1, 0.9], [-0.4, 0.6, 0.45]];
     let trace = a[0][0] + a[1][1] + a[2][2];
-    for (kind, cells, eta, tolerance) in
-        [(LatticeKind::Sc, 14, 1.5, 1.5e-2), (LatticeKind::Fcc, 9, 1.5, 1.5e-2), (LatticeKind::Sc, 16, 2.0, 1e-3), (LatticeKind::Fcc, 11, 2.0, 1e-3)]
-    {
-        let (set, interior) = lattice_set(kind, cells, eta, |x| std::array::from_fn(|r| (0..3).map(|c| a[r][c] * x[c]).sum()));
+    for (kind, cells, eta, tolerance) in [
+        (LatticeKind::Sc, 14, 1.5, 1.5e-2),
+        (LatticeKind::Fcc, 9, 1.5, 1.5e-2),
+        (LatticeKind::Sc, 16, 2.0, 1e-3),
+        (LatticeKind::Fcc, 11, 2.0, 1e-3),
+    ] {
+        let (set, interior) = lattice_set(kind, cells, eta, |x| {
+            std::array::from_fn(|r| (0..3).map(|c| a[r][c] * x[c]).sum())
+        });
         assert!(!interior.is_empty());
         let (div, _) = gradients(&set);
         let (mut worst_loop, mut worst) = (0.0f64, 0.0f64);
@@ -363,15 +540,26 @@ fn balsara_switch_tells_shear_from_compression() {
     // for c = 1, h = 1.5/16.
     let n_cells = 16;
     for (name, field, expect_one) in [
-        ("shear", (|x: &Vec3| [2.0 * x[1], 0.0, 0.0]) as fn(&Vec3) -> Vec3, false),
+        (
+            "shear",
+            (|x: &Vec3| [2.0 * x[1], 0.0, 0.0]) as fn(&Vec3) -> Vec3,
+            false,
+        ),
         ("compression", |x: &Vec3| [-x[0], -x[1], -x[2]], true),
     ] {
         let (set, interior) = lattice_set(LatticeKind::Sc, n_cells, 1.5, field);
         let (div, curl) = gradients(&set);
         let mut f = vec![0.0; set.len()];
         balsara_factors(&div, &curl, &set.sound_speed, &set.h, &mut f).unwrap();
-        let (lo, hi) = interior.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &i| (lo.min(f[i]), hi.max(f[i])));
-        eprintln!("{name}: Balsara f in [{lo:.3e}, {hi:.3e}] over {} interior particles", interior.len());
+        let (lo, hi) = interior
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &i| {
+                (lo.min(f[i]), hi.max(f[i]))
+            });
+        eprintln!(
+            "{name}: Balsara f in [{lo:.3e}, {hi:.3e}] over {} interior particles",
+            interior.len()
+        );
         for &i in &interior {
             let ratio = lattice_ratio(&set, i);
             if expect_one {
@@ -394,9 +582,19 @@ fn balsara_switch_tells_shear_from_compression() {
 #[ignore = "timing; run with --release -- --ignored --nocapture"]
 fn timing() {
     for n in [100_000usize, 1_000_000] {
-        let p = starsph::setup::uniform_random_density_one(n, Aabb { lo: [0.0; 3], hi: [1.0; 3] }, 3).unwrap();
+        let p = starsph::setup::uniform_random_density_one(
+            n,
+            Aabb {
+                lo: [0.0; 3],
+                hi: [1.0; 3],
+            },
+            3,
+        )
+        .unwrap();
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
-        let velocity: Vec<Vec3> = (0..n).map(|_| std::array::from_fn(|_| rng.uniform_f64() - 0.5)).collect();
+        let velocity: Vec<Vec3> = (0..n)
+            .map(|_| std::array::from_fn(|_| rng.uniform_f64() - 0.5))
+            .collect();
         let t0 = std::time::Instant::now();
         let set = complete(p.position, p.mass, velocity, 48, 0.0, 1);
         let prep = t0.elapsed().as_secs_f64();
@@ -404,10 +602,28 @@ fn timing() {
         tree.set_smoothing_lengths(&set.h, 2.0).unwrap();
         let (mut div, mut curl) = (vec![0.0; n], vec![0.0; n]);
         let t1 = std::time::Instant::now();
-        velocity_gradients(&M4, &mut tree, &set.mass, &set.h, &set.rho, &set.velocity, &mut div, &mut curl).unwrap();
+        velocity_gradients(
+            &M4,
+            &mut tree,
+            &set.mass,
+            &set.h,
+            &set.rho,
+            &set.velocity,
+            &mut div,
+            &mut curl,
+        )
+        .unwrap();
         let grad = t1.elapsed().as_secs_f64();
-        let mut f = Forces { acceleration: vec![[0.0; 3]; n], du: vec![0.0; n], v_sig: vec![0.0; n] };
-        let mut out = HydroOutput { acceleration: &mut f.acceleration, internal_energy_rate: &mut f.du, max_signal_speed: &mut f.v_sig };
+        let mut f = Forces {
+            acceleration: vec![[0.0; 3]; n],
+            du: vec![0.0; n],
+            v_sig: vec![0.0; n],
+        };
+        let mut out = HydroOutput {
+            acceleration: &mut f.acceleration,
+            internal_energy_rate: &mut f.du,
+            max_signal_speed: &mut f.v_sig,
+        };
         let t2 = std::time::Instant::now();
         hydro_forces(&M4, &mut tree, &set.input(), Viscosity::default(), &mut out).unwrap();
         let force = t2.elapsed().as_secs_f64();

@@ -35,7 +35,10 @@ use starsph::{Error, Particles};
 const GAMMA: f64 = 5.0 / 3.0;
 
 /// StarSmasher's default viscosity: Monaghan (1992) α = 1, β = 2 with the Balsara (1995) switch.
-const VISCOSITY_ON: Viscosity = Viscosity::MonaghanBalsara { alpha: 1.0, beta: 2.0 };
+const VISCOSITY_ON: Viscosity = Viscosity::MonaghanBalsara {
+    alpha: 1.0,
+    beta: 2.0,
+};
 
 /// Sound speed of the ideal gas at specific internal energy `u`: c = √(γ (γ − 1) u).
 fn sound_speed(u: f64) -> f64 {
@@ -72,7 +75,9 @@ fn momentum_scale(p: &Particles) -> f64 {
 
 /// Σ m |x| |v|, the scale of the angular momentum about the origin.
 fn angular_momentum_scale(p: &Particles) -> f64 {
-    (0..p.len()).map(|i| p.mass[i] * norm(p.position[i]) * norm(p.velocity[i])).sum()
+    (0..p.len())
+        .map(|i| p.mass[i] * norm(p.position[i]) * norm(p.velocity[i]))
+        .sum()
 }
 
 /// A random vector with components uniform in [−amplitude, amplitude).
@@ -81,12 +86,17 @@ fn random_vector(rng: &mut Xoshiro256PlusPlus, amplitude: f64) -> Vec3 {
 }
 
 fn cube(lo: f64, hi: f64) -> Aabb {
-    Aabb { lo: [lo; 3], hi: [hi; 3] }
+    Aabb {
+        lo: [lo; 3],
+        hi: [hi; 3],
+    }
 }
 
 /// The particles of `p` with |x| < `radius`.
 fn cut_sphere(p: &Particles, radius: f64) -> Particles {
-    let keep: Vec<usize> = (0..p.len()).filter(|&i| norm(p.position[i]) < radius).collect();
+    let keep: Vec<usize> = (0..p.len())
+        .filter(|&i| norm(p.position[i]) < radius)
+        .collect();
     let mut out = Particles::zeroed(keep.len());
     for (k, &i) in keep.iter().enumerate() {
         out.position[k] = p.position[i];
@@ -136,7 +146,12 @@ fn lattice_in_pressure_equilibrium_stays_at_rest() {
     let b = PeriodicBox::from_aabb(&bounds, [true; 3]).unwrap();
     let mut sim = Simulation::new(physics(43, VISCOSITY_ON, Some(b)), p).unwrap();
     let h = sim.particles.smoothing_length[0];
-    let a0 = sim.particles.acceleration.iter().map(|&a| norm(a)).fold(0.0, f64::max);
+    let a0 = sim
+        .particles
+        .acceleration
+        .iter()
+        .map(|&a| norm(a))
+        .fold(0.0, f64::max);
     let mut t = 0.0;
     for _ in 0..20 {
         let dt = sim.allowed_dt();
@@ -145,8 +160,14 @@ fn lattice_in_pressure_equilibrium_stays_at_rest() {
     }
     let p = &sim.particles;
     let v_max = p.velocity.iter().map(|&v| norm(v)).fold(0.0, f64::max);
-    let dx_max = (0..p.len()).map(|i| norm(difference(p.position[i], start[i]))).fold(0.0, f64::max);
-    let u_dev = p.internal_energy.iter().map(|&x| (x - u).abs()).fold(0.0, f64::max);
+    let dx_max = (0..p.len())
+        .map(|i| norm(difference(p.position[i], start[i])))
+        .fold(0.0, f64::max);
+    let u_dev = p
+        .internal_energy
+        .iter()
+        .map(|&x| (x - u).abs())
+        .fold(0.0, f64::max);
     println!(
         "at rest: N = {}, t = {t:.4} ({:.2} sound crossings of h), initial max|a| h/c² = {:.3e}, \
          max|v|/c = {:.3e}, max|Δx|/spacing = {:.3e}, max|Δu|/u = {:.3e}",
@@ -160,8 +181,16 @@ fn lattice_in_pressure_equilibrium_stays_at_rest() {
     // The residual forces are round-off of sums of ~40 terms of size c²/h (≈ 1e-15 c²/h); over a
     // time of a few h/c they give |v| ≈ 1e-15 c. 1e-12 leaves three orders of margin and would
     // still catch any real (truncation-level) force, which on a lattice is zero only by symmetry.
-    assert!(v_max <= 1e-12 * c, "max |v| = {v_max:e} = {:e} c", v_max / c);
-    assert!(dx_max <= 1e-12 * spacing, "max |Δx| = {dx_max:e} = {:e} spacing", dx_max / spacing);
+    assert!(
+        v_max <= 1e-12 * c,
+        "max |v| = {v_max:e} = {:e} c",
+        v_max / c
+    );
+    assert!(
+        dx_max <= 1e-12 * spacing,
+        "max |Δx| = {dx_max:e} = {:e} spacing",
+        dx_max / spacing
+    );
     assert!(u_dev <= 1e-12 * u, "max |Δu| = {u_dev:e}");
 }
 
@@ -178,7 +207,11 @@ fn check_momentum(mut sim: Simulation, what: &str) -> f64 {
         let dp = norm(difference(sim.diagnostics().momentum, p0));
         worst = worst.max(dp / scale);
     }
-    println!("{what}: N = {}, t = {:.4}, max |ΔP| / Σ m|v| = {worst:.3e}", sim.particles.len(), sim.time);
+    println!(
+        "{what}: N = {}, t = {:.4}, max |ΔP| / Σ m|v| = {worst:.3e}",
+        sim.particles.len(),
+        sim.time
+    );
     // Each pair's two force terms are exact negatives (hydro module docs); what remains is the
     // rounding of m_j F_ij x_ij vs m_i F_ji x_ji, of the sums and of the kicks, ≈ 1e-16 per term,
     // growing at most like √(steps · N): measured ≈ 1e-17 to 1e-16, so 1e-12 is round-off with a
@@ -222,13 +255,27 @@ fn angular_momentum_is_conserved_in_a_rotating_blob() {
     let omega: Vec3 = std::array::from_fn(|k| omega_mag * axis[k] / norm(axis));
     for i in 0..p.len() {
         let x = p.position[i];
-        p.velocity[i] = [omega[1] * x[2] - omega[2] * x[1], omega[2] * x[0] - omega[0] * x[2], omega[0] * x[1] - omega[1] * x[0]];
+        p.velocity[i] = [
+            omega[1] * x[2] - omega[2] * x[1],
+            omega[2] * x[0] - omega[0] * x[2],
+            omega[0] * x[1] - omega[1] * x[0],
+        ];
     }
     let mut sim = Simulation::new(physics(40, Viscosity::Off, None), p).unwrap();
     let history = run_allowed(&mut sim, 20);
     let l0 = history[0].angular_momentum;
-    let scale = angular_momentum_scale(&sim.particles).max(history[0].angular_momentum.iter().map(|x| x.abs()).sum::<f64>());
-    let worst = history.iter().map(|d| norm(difference(d.angular_momentum, l0))).fold(0.0, f64::max) / scale;
+    let scale = angular_momentum_scale(&sim.particles).max(
+        history[0]
+            .angular_momentum
+            .iter()
+            .map(|x| x.abs())
+            .sum::<f64>(),
+    );
+    let worst = history
+        .iter()
+        .map(|d| norm(difference(d.angular_momentum, l0)))
+        .fold(0.0, f64::max)
+        / scale;
     let e_drift = (history[20].total() - history[0].total()).abs() / history[0].total();
     println!(
         "rotating blob: N = {}, t = {:.4}, |L| = {:.4e}, max |ΔL| / Σ m|x||v| = {worst:.3e}, |ΔE|/E = {e_drift:.3e}",
@@ -249,13 +296,17 @@ fn angular_momentum_is_conserved_in_a_rotating_blob() {
 /// every particle kept its 43 neighbours.
 fn sound_wave_energy_error(steps: usize) -> (f64, f64) {
     let cells = [8, 3, 3];
-    let bounds = Aabb { lo: [0.0; 3], hi: [8.0, 3.0, 3.0] };
+    let bounds = Aabb {
+        lo: [0.0; 3],
+        hi: [8.0, 3.0, 3.0],
+    };
     let length = bounds.hi[0];
     let mut p = lattice_cells(LatticeKind::Fcc, cells, bounds).unwrap();
     let c = sound_speed(1.0);
     p.internal_energy.fill(1.0);
     for i in 0..p.len() {
-        p.velocity[i][0] = 0.01 * c * (2.0 * std::f64::consts::PI * p.position[i][0] / length).sin();
+        p.velocity[i][0] =
+            0.01 * c * (2.0 * std::f64::consts::PI * p.position[i][0] / length).sin();
     }
     let b = PeriodicBox::from_aabb(&bounds, [true; 3]).unwrap();
     let mut sim = Simulation::new(physics(43, Viscosity::Off, Some(b)), p).unwrap();
@@ -269,7 +320,10 @@ fn sound_wave_energy_error(steps: usize) -> (f64, f64) {
         // from each; the wave moves particles by ≈ 0.01 c / ω ≈ 0.002 d, so no neighbour enters
         // or leaves a support sphere and h, ρ and the forces stay smooth functions of the
         // positions. A changed neighbour set would make h jump and add an O(Δt) energy error.
-        assert!(sim.particles.neighbour_count.iter().all(|&n| n == 43), "a neighbour set changed");
+        assert!(
+            sim.particles.neighbour_count.iter().all(|&n| n == 43),
+            "a neighbour set changed"
+        );
     }
     ((sim.diagnostics().total() - e0).abs(), e0)
 }
@@ -280,24 +334,37 @@ fn energy_error_is_second_order_in_the_step() {
     // E(T) − E(0) is the integrator's error. For a harmonic mode the KDK leapfrog has
     // E_n − E_0 ∝ Δt² ω² (q_n² − q_0²): with q_0 = 0 and T near a quarter period the error is near
     // its largest and the leading term is clean, so halving Δt divides it by 4 (1 + O(Δt²)).
-    let runs: Vec<(usize, f64)> = [16, 32, 64].iter().map(|&s| (s, sound_wave_energy_error(s).0)).collect();
+    let runs: Vec<(usize, f64)> = [16, 32, 64]
+        .iter()
+        .map(|&s| (s, sound_wave_energy_error(s).0))
+        .collect();
     let e0 = sound_wave_energy_error(1).1;
     for &(s, err) in &runs {
         println!("sound wave: T/{s}: |E(T) − E(0)| / E(0) = {:.4e}", err / e0);
     }
     for pair in runs.windows(2) {
         let ratio = pair[0].1 / pair[1].1;
-        println!("sound wave: error ratio T/{} : T/{} = {ratio:.4}", pair[0].0, pair[1].0);
+        println!(
+            "sound wave: error ratio T/{} : T/{} = {ratio:.4}",
+            pair[0].0, pair[1].0
+        );
         // Far above round-off: the smallest error is ≈ 1e-9 relative, against ≈ 1e-15 of
         // rounding of E. A ratio of 2 (first order) or 16 (an accidental cancellation) fails.
-        assert!(pair[1].1 / e0 > 1e-11, "error {:e} too close to round-off", pair[1].1 / e0);
+        assert!(
+            pair[1].1 / e0 > 1e-11,
+            "error {:e} too close to round-off",
+            pair[1].1 / e0
+        );
         assert!((3.0..=5.5).contains(&ratio), "ratio {ratio} is not ≈ 4");
     }
 }
 
 /// Positions, velocities and u after 5 steps of a periodic random box, run on `threads` threads.
 fn five_steps_on(threads: usize) -> Particles {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
     pool.install(|| {
         let (phys, p) = periodic_random_box(400, 31);
         let mut sim = Simulation::new(phys, p).unwrap();
@@ -312,9 +379,17 @@ fn steps_are_bit_identical_for_one_and_two_threads() {
     let two = five_steps_on(2);
     let bits = |v: &[Vec3]| -> Vec<[u64; 3]> { v.iter().map(|x| x.map(f64::to_bits)).collect() };
     assert_eq!(bits(&one.position), bits(&two.position), "positions differ");
-    assert_eq!(bits(&one.velocity), bits(&two.velocity), "velocities differ");
+    assert_eq!(
+        bits(&one.velocity),
+        bits(&two.velocity),
+        "velocities differ"
+    );
     let ubits = |u: &[f64]| -> Vec<u64> { u.iter().map(|x| x.to_bits()).collect() };
-    assert_eq!(ubits(&one.internal_energy), ubits(&two.internal_energy), "internal energies differ");
+    assert_eq!(
+        ubits(&one.internal_energy),
+        ubits(&two.internal_energy),
+        "internal energies differ"
+    );
 }
 
 /// A periodic random box after two ordinary steps, ready for a third.
@@ -334,11 +409,23 @@ fn expect_diverged(result: starsph::Result<()>, step: u64, fields: &[&str], what
     match result {
         Err(e @ Error::Diverged { .. }) => {
             let message = e.to_string();
-            let Error::Diverged { step: s, index, field, value } = e else { unreachable!() };
+            let Error::Diverged {
+                step: s,
+                index,
+                field,
+                value,
+            } = e
+            else {
+                unreachable!()
+            };
             assert_eq!(s, step, "{what}: step");
             assert!(fields.contains(&field), "{what}: field {field}");
             assert!(!value.is_finite(), "{what}: value {value}");
-            assert!(message.contains(&format!("step {step}")) && message.contains(&format!("particle {index}")), "{what}: {message}");
+            assert!(
+                message.contains(&format!("step {step}"))
+                    && message.contains(&format!("particle {index}")),
+                "{what}: {message}"
+            );
             println!("{what}: {message}");
             index
         }
@@ -380,5 +467,10 @@ fn non_finite_drift_stops_with_diverged() {
     assert_eq!(index, bad);
 
     let mut sim = box_after_two_steps();
-    expect_diverged(sim.advance(1e200), 3, &["x", "y", "z", "vx", "vy", "vz"], "dt = 1e200");
+    expect_diverged(
+        sim.advance(1e200),
+        3,
+        &["x", "y", "z", "vx", "vy", "vz"],
+        "dt = 1e200",
+    );
 }

@@ -65,14 +65,24 @@ fn sample_particles(n: usize, seed: u64) -> Particles {
     let mut rng = Rng(seed);
     let mut p = Particles::zeroed(n);
     for i in 0..n {
-        let mut v3 = || [rng.uniform(-1e3, 1e3), rng.uniform(-1.0, 1.0) * 1e-20, rng.uniform(-1.0, 1.0)];
+        let mut v3 = || {
+            [
+                rng.uniform(-1e3, 1e3),
+                rng.uniform(-1.0, 1.0) * 1e-20,
+                rng.uniform(-1.0, 1.0),
+            ]
+        };
         p.position[i] = v3();
         p.velocity[i] = v3();
         p.acceleration[i] = v3();
         p.mass[i] = rng.uniform(1e-9, 1.0);
         p.smoothing_length[i] = rng.uniform(1e-3, 10.0);
         p.density[i] = rng.uniform(1e-12, 1e3);
-        p.internal_energy[i] = if i % 5 == 0 { 0.0 } else { rng.uniform(0.0, 1e6) };
+        p.internal_energy[i] = if i % 5 == 0 {
+            0.0
+        } else {
+            rng.uniform(0.0, 1e6)
+        };
         p.internal_energy_rate[i] = rng.uniform(-1.0, 1.0);
         p.potential[i] = -rng.uniform(0.0, 100.0);
         p.mean_molecular_weight[i] = rng.uniform(0.5, 2.0);
@@ -145,7 +155,9 @@ fn record_of(err: &Error) -> usize {
 
 fn message_of(err: &Error) -> String {
     match err {
-        Error::Record { message, .. } | Error::Parse { message, .. } | Error::File { message, .. } => message.clone(),
+        Error::Record { message, .. }
+        | Error::Parse { message, .. }
+        | Error::File { message, .. } => message.clone(),
         other => panic!("unexpected error {other:?}"),
     }
 }
@@ -172,8 +184,15 @@ fn write_sample(dir: &TempDir, n: usize, cooling: bool) -> (PathBuf, SphSnapshot
         ueq: (0..n).map(|i| 1.0 + i as f64 * 0.5).collect(),
         tthermal: (0..n).map(|i| 1e3 / (1.0 + i as f64)).collect(),
     });
-    let snap = SphSnapshot { header: sample_header(), particles, cooling };
-    let path = dir.path(&format!("out{n:04}{}.sph", if snap.cooling.is_some() { "c" } else { "" }));
+    let snap = SphSnapshot {
+        header: sample_header(),
+        particles,
+        cooling,
+    };
+    let path = dir.path(&format!(
+        "out{n:04}{}.sph",
+        if snap.cooling.is_some() { "c" } else { "" }
+    ));
     sph::write(&path, &snap).unwrap();
     (path, snap)
 }
@@ -188,10 +207,20 @@ fn sph_round_trip_is_bit_exact() {
             assert_eq!(back.header, snap.header);
             assert_eq!(back.particles.len(), n);
             back.particles.check_lengths().unwrap();
-            assert_eq!(bits(&back.particles), bits(&snap.particles), "n = {n}, cooling = {cooling}");
+            assert_eq!(
+                bits(&back.particles),
+                bits(&snap.particles),
+                "n = {n}, cooling = {cooling}"
+            );
             assert!(back.particles.neighbour_count.iter().all(|&c| c == 0));
             let bits_of = |c: &Option<Cooling>| {
-                c.as_ref().map(|c| c.ueq.iter().chain(&c.tthermal).map(|x| x.to_bits()).collect::<Vec<_>>())
+                c.as_ref().map(|c| {
+                    c.ueq
+                        .iter()
+                        .chain(&c.tthermal)
+                        .map(|x| x.to_bits())
+                        .collect::<Vec<_>>()
+                })
             };
             assert_eq!(bits_of(&back.cooling), bits_of(&snap.cooling));
             assert_eq!(back.cooling.is_some(), cooling);
@@ -204,7 +233,10 @@ fn sph_byte_layout_of_two_particles() {
     let dir = TempDir::new("layout");
     let (path, snap) = write_sample(&dir, 2, false);
     let b = std::fs::read(&path).unwrap();
-    assert_eq!(b.len(), HEADER_RECORD + 2 * PARTICLE_RECORD + TRAILER_RECORD);
+    assert_eq!(
+        b.len(),
+        HEADER_RECORD + 2 * PARTICLE_RECORD + TRAILER_RECORD
+    );
     assert_eq!(b.len(), 4 + 164 + 4 + 2 * (4 + 140 + 4) + 4 + 4 + 4);
 
     // Header record: markers and the fields at their FORMATS.md offsets (payload starts at 4).
@@ -264,9 +296,16 @@ fn sph_byte_layout_of_two_particles() {
             p.potential[i],
             p.mean_molecular_weight[i],
         ];
-        assert_eq!(reals.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want.map(f64::to_bits).to_vec());
+        assert_eq!(
+            reals.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            want.map(f64::to_bits).to_vec()
+        );
         assert_eq!(i32_at(&b, q + 128), p.star[i], "cc");
-        assert_eq!(f64_at(&b, q + 132).to_bits(), p.velocity_divergence[i].to_bits(), "divv");
+        assert_eq!(
+            f64_at(&b, q + 132).to_bits(),
+            p.velocity_divergence[i].to_bits(),
+            "divv"
+        );
     }
 
     // Final record: ntot again.
@@ -338,12 +377,20 @@ fn sph_truncated_at_every_offset() {
         let n = 3;
         let (path, _) = write_sample(&dir, n, cooling);
         let full = std::fs::read(&path).unwrap();
-        let rec = if cooling { 4 + 156 + 4 } else { PARTICLE_RECORD };
+        let rec = if cooling {
+            4 + 156 + 4
+        } else {
+            PARTICLE_RECORD
+        };
         let cut = dir.path("cut.sph");
         for len in 1..full.len() {
             std::fs::write(&cut, &full[..len]).unwrap();
             let err = sph::read(&cut).unwrap_err();
-            assert_eq!(record_of(&err), record_at(len, n, rec), "cut at {len} bytes: {err}");
+            assert_eq!(
+                record_of(&err),
+                record_at(len, n, rec),
+                "cut at {len} bytes: {err}"
+            );
         }
     }
 }
@@ -401,7 +448,10 @@ fn sph_wrong_payload_length() {
     std::fs::write(&bad, &b).unwrap();
     let e = sph::read(&bad).unwrap_err();
     assert_eq!(record_of(&e), 2);
-    assert!(message_of(&e).contains("148") && message_of(&e).contains("140"), "{e}");
+    assert!(
+        message_of(&e).contains("148") && message_of(&e).contains("140"),
+        "{e}"
+    );
 
     // A cooling header with 140-byte records.
     let mut b = full.clone();
@@ -496,15 +546,31 @@ fn sph_never_panics_on_corrupt_bytes() {
 fn sph_write_rejects_inconsistent_lengths() {
     let dir = TempDir::new("wlen");
     let path = dir.path("out.sph");
-    let mut snap = SphSnapshot { particles: Particles::zeroed(3), ..Default::default() };
-    snap.cooling = Some(Cooling { ueq: vec![0.0; 3], tthermal: vec![0.0; 2] });
+    let mut snap = SphSnapshot {
+        particles: Particles::zeroed(3),
+        ..Default::default()
+    };
+    snap.cooling = Some(Cooling {
+        ueq: vec![0.0; 3],
+        tthermal: vec![0.0; 2],
+    });
     assert!(matches!(
         sph::write(&path, &snap),
-        Err(Error::LengthMismatch { what: "cooling.tthermal", found: 2, expected: 3 })
+        Err(Error::LengthMismatch {
+            what: "cooling.tthermal",
+            found: 2,
+            expected: 3
+        })
     ));
     snap.cooling = None;
     snap.particles.density.pop();
-    assert!(matches!(sph::write(&path, &snap), Err(Error::LengthMismatch { what: "density", .. })));
+    assert!(matches!(
+        sph::write(&path, &snap),
+        Err(Error::LengthMismatch {
+            what: "density",
+            ..
+        })
+    ));
     assert!(dir.entries().is_empty(), "{:?}", dir.entries());
 }
 
@@ -532,18 +598,28 @@ fn text_density_table_round_trip() {
     assert_eq!(q.len(), p.len());
     for i in 0..p.len() {
         for k in 0..3 {
-            assert_eq!(q.position[i][k].to_bits(), p.position[i][k].to_bits(), "particle {i} x{k}");
+            assert_eq!(
+                q.position[i][k].to_bits(),
+                p.position[i][k].to_bits(),
+                "particle {i} x{k}"
+            );
         }
         assert_eq!(q.mass[i].to_bits(), p.mass[i].to_bits());
-        assert_eq!(q.smoothing_length[i].to_bits(), p.smoothing_length[i].to_bits());
+        assert_eq!(
+            q.smoothing_length[i].to_bits(),
+            p.smoothing_length[i].to_bits()
+        );
         assert_eq!(q.density[i].to_bits(), p.density[i].to_bits());
     }
 }
 
 #[test]
 fn text_writer_to_memory_uses_printf_g17() {
-    let mut p =
-        Particles::from_positions_masses(vec![[0.1, 1.0, 1e-5], [123456.0, 1e20, -2.5]], vec![1.0, 0.5]).unwrap();
+    let mut p = Particles::from_positions_masses(
+        vec![[0.1, 1.0, 1e-5], [123456.0, 1e20, -2.5]],
+        vec![1.0, 0.5],
+    )
+    .unwrap();
     p.smoothing_length = vec![0.25, 1e17];
     p.density = vec![1.0 / 3.0, 0.0];
     p.neighbour_count = vec![40, 7];
@@ -574,7 +650,11 @@ fn text_reads_any_column_order_and_separators() {
     let p = &t.particles;
     assert_eq!(p.len(), 2);
     assert_eq!(p.position, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
-    assert_eq!(p.mass, vec![1.0, -2.0], "m <= 0 is left to Particles::validate");
+    assert_eq!(
+        p.mass,
+        vec![1.0, -2.0],
+        "m <= 0 is left to Particles::validate"
+    );
     assert_eq!(p.velocity[0], [0.5, -1.0, 1e-3]);
     assert_eq!(p.internal_energy, vec![7.5, 0.0]);
     assert_eq!(p.density, vec![9.0, 10.0]);
@@ -610,11 +690,20 @@ fn text_parse_errors() {
     assert!(matches!(text::read(&missing), Err(Error::Io { path, .. }) if path == missing));
 
     let e = text_error(&dir, "");
-    assert!(matches!(&e, Error::File { message, .. } if message == "empty file"), "{e}");
+    assert!(
+        matches!(&e, Error::File { message, .. } if message == "empty file"),
+        "{e}"
+    );
     let e = text_error(&dir, "# x y z m\n# nothing else\n\n");
-    assert!(matches!(&e, Error::File { message, .. } if message.contains("no data lines")), "{e}");
+    assert!(
+        matches!(&e, Error::File { message, .. } if message.contains("no data lines")),
+        "{e}"
+    );
     let e = text_error(&dir, "\n\n  \n");
-    assert!(matches!(&e, Error::File { message, .. } if message.contains("no header comment")), "{e}");
+    assert!(
+        matches!(&e, Error::File { message, .. } if message.contains("no header comment")),
+        "{e}"
+    );
 
     let e = text_error(&dir, "1 2 3 4\n# x y z m\n");
     assert_eq!(parse_line(&e), 1);
@@ -645,7 +734,10 @@ fn text_parse_errors() {
 
     let e = text_error(&dir, "# x y z m\n1 2 3 4\n1 2 3 nan\n");
     assert_eq!(parse_line(&e), 3);
-    assert!(message_of(&e).contains("column m") && message_of(&e).contains("not finite"), "{e}");
+    assert!(
+        message_of(&e).contains("column m") && message_of(&e).contains("not finite"),
+        "{e}"
+    );
 
     let e = text_error(&dir, "# x y z m h\n1 2 3 4 inf\n");
     assert_eq!(parse_line(&e), 2);
@@ -678,8 +770,18 @@ fn atomic_write_writes_devices_and_pipes_in_place() {
     io::atomic_write(&fifo, |w| std::io::Write::write_all(w, b"through the pipe")).unwrap();
     assert_eq!(reader.join().unwrap(), b"through the pipe");
     use std::os::unix::fs::FileTypeExt;
-    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo(), "the pipe was replaced");
-    let leftovers: Vec<_> = std::fs::read_dir(dir.path(".")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+    assert!(
+        std::fs::symlink_metadata(&fifo)
+            .unwrap()
+            .file_type()
+            .is_fifo(),
+        "the pipe was replaced"
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path("."))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
     assert!(leftovers.is_empty());
 }
 
@@ -702,13 +804,20 @@ fn atomic_write_replaces_only_on_success() {
     })
     .unwrap_err();
     match &err {
-        Error::Io { path: p, error: source } => {
+        Error::Io {
+            path: p,
+            error: source,
+        } => {
             assert_eq!(p, &path);
             assert_eq!(source.to_string(), "closure failed");
         }
         other => panic!("{other:?}"),
     }
-    assert_eq!(std::fs::read_to_string(&path).unwrap(), "first\n", "existing output untouched");
+    assert_eq!(
+        std::fs::read_to_string(&path).unwrap(),
+        "first\n",
+        "existing output untouched"
+    );
     assert_eq!(dir.entries(), ["out.txt"], "no temporary file left");
 
     io::atomic_write(&path, |w| {
@@ -720,7 +829,9 @@ fn atomic_write_replaces_only_on_success() {
     assert_eq!(dir.entries(), ["out.txt"]);
 
     let nowhere = dir.path("no/such/dir/out.sph");
-    assert!(matches!(io::atomic_write(&nowhere, |_| Ok(())), Err(Error::Io { path, .. }) if path == nowhere));
+    assert!(
+        matches!(io::atomic_write(&nowhere, |_| Ok(())), Err(Error::Io { path, .. }) if path == nowhere)
+    );
 }
 
 #[test]

@@ -54,8 +54,27 @@ struct Run {
 
 fn run(bx: &PeriodicBox, smoothing: Smoothing, position: &[Vec3], mass: &[f64], h: &[f64]) -> Run {
     let n = position.len();
-    let mut out = Run { h: h.to_vec(), rho: vec![0.0; n], count: vec![0; n], summary: PeriodicSummary { margin: 0.0, ghosts: 0, rounds: 0 } };
-    out.summary = periodic_density(&M4, bx, smoothing, position, mass, &mut out.h, &mut out.rho, &mut out.count).unwrap();
+    let mut out = Run {
+        h: h.to_vec(),
+        rho: vec![0.0; n],
+        count: vec![0; n],
+        summary: PeriodicSummary {
+            margin: 0.0,
+            ghosts: 0,
+            rounds: 0,
+        },
+    };
+    out.summary = periodic_density(
+        &M4,
+        bx,
+        smoothing,
+        position,
+        mass,
+        &mut out.h,
+        &mut out.rho,
+        &mut out.count,
+    )
+    .unwrap();
     out
 }
 
@@ -67,7 +86,9 @@ fn nearest_separation(bx: &PeriodicBox, k: usize, xi: f64, xj: f64) -> f64 {
         return d0;
     }
     let l = bx.length(k);
-    [d0, xi - (xj + l), xi - (xj + -l)].into_iter().fold(d0, |best, d| if d.abs() < best.abs() { d } else { best })
+    [d0, xi - (xj + l), xi - (xj + -l)]
+        .into_iter()
+        .fold(d0, |best, d| if d.abs() < best.abs() { d } else { best })
 }
 
 /// Squared minimum-image distance, with the same floating-point operations as the ghosts and the
@@ -111,26 +132,50 @@ fn brute_force_density(bx: &PeriodicBox, p: &[Vec3], m: &[f64], h: &[f64]) -> (V
 
 /// Random points in `bx` with masses varied by a factor 9 (mean 1/N of the box volume).
 fn random_set(bx: &PeriodicBox, n: usize, seed: u64) -> (Vec<Vec3>, Vec<f64>) {
-    let bounds = Aabb { lo: bx.lo, hi: bx.hi };
+    let bounds = Aabb {
+        lo: bx.lo,
+        hi: bx.hi,
+    };
     let p = uniform_random(n, bounds, 1.0, seed).unwrap();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed);
-    let m = p.mass.iter().map(|&m| m * (0.2 + 1.6 * rng.uniform_f64())).collect();
+    let m = p
+        .mass
+        .iter()
+        .map(|&m| m * (0.2 + 1.6 * rng.uniform_f64()))
+        .collect();
     (p.position, m)
 }
 
 /// ρ̂/ρ of every particle of a periodic cube of `cells` unit cells of `kind` at η.
-fn lattice_ratios(kind: LatticeKind, eta: f64, cells: usize) -> (Vec<f64>, Vec<u32>, PeriodicSummary) {
+fn lattice_ratios(
+    kind: LatticeKind,
+    eta: f64,
+    cells: usize,
+) -> (Vec<f64>, Vec<u32>, PeriodicSummary) {
     let l = cells as f64;
-    let bounds = Aabb { lo: [0.0; 3], hi: [l; 3] };
+    let bounds = Aabb {
+        lo: [0.0; 3],
+        hi: [l; 3],
+    };
     let p = lattice_cells(kind, [cells; 3], bounds).unwrap();
     let bx = PeriodicBox::from_aabb(&bounds, [true; 3]).unwrap();
     let n_density = kind.basis_size() as f64; // sites per unit volume (unit cell edge)
     let h = eta / n_density.cbrt();
-    let r = run(&bx, Smoothing::Fixed, &p.position, &p.mass, &vec![h; p.len()]);
+    let r = run(
+        &bx,
+        Smoothing::Fixed,
+        &p.position,
+        &p.mass,
+        &vec![h; p.len()],
+    );
     // ρ = total mass / volume = 1 by construction of the generator's masses.
     let rho_true = p.mass.iter().sum::<f64>() / l.powi(3);
     assert!((rho_true - 1.0).abs() < 1e-12);
-    (r.rho.iter().map(|&x| x / rho_true).collect(), r.count, r.summary)
+    (
+        r.rho.iter().map(|&x| x / rho_true).collect(),
+        r.count,
+        r.summary,
+    )
 }
 
 /// Checks every ratio against the table value (±2e-6) and their spread (1e-12 relative).
@@ -151,19 +196,31 @@ fn check_lattice(cells_for: impl Fn(f64) -> usize, label: &str) {
             let hi = ratios.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             let worst = (lo - want).abs().max((hi - want).abs());
             println!("| {eta} | {kind} | {cells} | {} | {} | {lo:.9} | {hi:.9} | {want:.6} | {worst:.2e} |", ratios.len(), s.ghosts);
-            assert!(hi - lo <= 1e-12 * hi, "{kind} η = {eta}: ratios spread over [{lo}, {hi}]");
+            assert!(
+                hi - lo <= 1e-12 * hi,
+                "{kind} η = {eta}: ratios spread over [{lo}, {hi}]"
+            );
             if worst > 2e-6 {
-                failures.push(format!("{kind} η = {eta}: measured [{lo:.9}, {hi:.9}], table {want:.6}"));
+                failures.push(format!(
+                    "{kind} η = {eta}: measured [{lo:.9}, {hi:.9}], table {want:.6}"
+                ));
             }
         }
     }
-    assert!(failures.is_empty(), "{label}: lattice ratios disagree with VALIDATION.md:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{label}: lattice ratios disagree with VALIDATION.md:\n{}",
+        failures.join("\n")
+    );
 }
 
 #[test]
 fn lattice_density_ratios_match_table_at_every_particle() {
     // Edge > 2 · 2h: the minimum-image regime (each particle meets one image of each other).
-    check_lattice(|support_radius| (2.0 * support_radius).floor() as usize + 1, "box > 4h");
+    check_lattice(
+        |support_radius| (2.0 * support_radius).floor() as usize + 1,
+        "box > 4h",
+    );
 }
 
 #[test]
@@ -171,7 +228,10 @@ fn lattice_in_a_box_barely_larger_than_the_support() {
     // 2h < edge ≤ 4h: a particle's support holds two images of some particles (and of itself,
     // across the box), on both sides. The ghosts give the full sum over images, i.e. the infinite
     // lattice, so the table value must still hold at every particle.
-    check_lattice(|support_radius| support_radius.floor() as usize + 1, "2h < box ≤ 4h");
+    check_lattice(
+        |support_radius| support_radius.floor() as usize + 1,
+        "2h < box ≤ 4h",
+    );
 }
 
 #[test]
@@ -191,7 +251,11 @@ fn sc_eta_1_2_has_57_neighbours_at_every_particle() {
 }
 
 /// The three periodicities tested: full, a slab periodic in x, a tube periodic in y and z (Sod).
-const PERIODICITIES: [[bool; 3]; 3] = [[true, true, true], [true, false, false], [false, true, true]];
+const PERIODICITIES: [[bool; 3]; 3] = [
+    [true, true, true],
+    [true, false, false],
+    [false, true, true],
+];
 
 #[test]
 fn exact_h_matches_minimum_image_brute_force() {
@@ -205,7 +269,9 @@ fn exact_h_matches_minimum_image_brute_force() {
         let (p, m) = random_set(&bx, 2000, 31);
         let r = run(&bx, Smoothing::Neighbours(nn), &p, &m, &vec![0.0; p.len()]);
         let h_bf = brute_force_h(&bx, &p, nn, 2.0);
-        let differ = (0..p.len()).filter(|&i| r.h[i].to_bits() != h_bf[i].to_bits()).count();
+        let differ = (0..p.len())
+            .filter(|&i| r.h[i].to_bits() != h_bf[i].to_bits())
+            .count();
         let (_, counts) = brute_force_density(&bx, &p, &m, &r.h);
         let bad_counts = counts.iter().filter(|&&c| c != nn as u32).count();
         println!(
@@ -239,7 +305,9 @@ fn exact_h_matches_minimum_image_brute_force() {
     let nn = 32;
     let r = run(&bx, Smoothing::Neighbours(nn), &p, &m, &vec![0.0; p.len()]);
     let h_bf = brute_force_h(&bx, &p, nn, 2.0);
-    let differ = (0..p.len()).filter(|&i| r.h[i].to_bits() != h_bf[i].to_bits()).count();
+    let differ = (0..p.len())
+        .filter(|&i| r.h[i].to_bits() != h_bf[i].to_bits())
+        .count();
     println!(
         "clustered centre: margin {:.4}, {} ghosts, {} rounds, h differing from brute force {differ}",
         r.summary.margin, r.summary.ghosts, r.summary.rounds
@@ -261,10 +329,23 @@ fn density_matches_minimum_image_brute_force() {
         let (p, m) = random_set(&bx, 2000, 41);
         let exact = run(&bx, Smoothing::Neighbours(40), &p, &m, &vec![0.0; p.len()]);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(42);
-        let h: Vec<f64> = exact.h.iter().map(|&h| h * (0.7 + 0.6 * rng.uniform_f64())).collect();
-        for (label, r, hh) in [("exact h", exact.rho.clone(), exact.h.clone()), ("varied h", run(&bx, Smoothing::Fixed, &p, &m, &h).rho, h.clone())] {
+        let h: Vec<f64> = exact
+            .h
+            .iter()
+            .map(|&h| h * (0.7 + 0.6 * rng.uniform_f64()))
+            .collect();
+        for (label, r, hh) in [
+            ("exact h", exact.rho.clone(), exact.h.clone()),
+            (
+                "varied h",
+                run(&bx, Smoothing::Fixed, &p, &m, &h).rho,
+                h.clone(),
+            ),
+        ] {
             let (rho_bf, _) = brute_force_density(&bx, &p, &m, &hh);
-            let worst = (0..p.len()).map(|i| (r[i] - rho_bf[i]).abs() / rho_bf[i]).fold(0.0, f64::max);
+            let worst = (0..p.len())
+                .map(|i| (r[i] - rho_bf[i]).abs() / rho_bf[i])
+                .fold(0.0, f64::max);
             println!("periodic {periodic:?}, {label}: max |ρ − ρ_brute| / ρ_brute = {worst:.2e} (bound 1e-13)");
             assert!(worst <= 1e-13, "{periodic:?} {label}: {worst:e}");
         }
@@ -292,11 +373,26 @@ fn translation_invariance() {
                 x
             })
             .collect();
-        let r = run(&bx, Smoothing::Neighbours(48), &moved, &m, &vec![0.0; p.len()]);
-        let rel = |a: &[f64], b: &[f64]| (0..a.len()).map(|i| (a[i] - b[i]).abs() / b[i]).fold(0.0, f64::max);
+        let r = run(
+            &bx,
+            Smoothing::Neighbours(48),
+            &moved,
+            &m,
+            &vec![0.0; p.len()],
+        );
+        let rel = |a: &[f64], b: &[f64]| {
+            (0..a.len())
+                .map(|i| (a[i] - b[i]).abs() / b[i])
+                .fold(0.0, f64::max)
+        };
         let (dh, drho) = (rel(&r.h, &base.h), rel(&r.rho, &base.rho));
-        println!("shift {shift:?}: max relative change of h {dh:.2e}, of ρ {drho:.2e} (bound 1e-13)");
-        assert!(dh <= 1e-13 && drho <= 1e-13, "shift {shift:?}: h {dh:e}, ρ {drho:e}");
+        println!(
+            "shift {shift:?}: max relative change of h {dh:.2e}, of ρ {drho:.2e} (bound 1e-13)"
+        );
+        assert!(
+            dh <= 1e-13 && drho <= 1e-13,
+            "shift {shift:?}: h {dh:e}, ρ {drho:e}"
+        );
         assert_eq!(r.count, base.count);
     }
 }
@@ -316,12 +412,21 @@ fn poisson_mean_over_all_particles() {
     // correction or block estimate is needed. Allowed: 4σ.
     let n_points = 40_000;
     let nn = 48.0;
-    let bounds = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+    let bounds = Aabb {
+        lo: [0.0; 3],
+        hi: [1.0; 3],
+    };
     let bx = PeriodicBox::from_aabb(&bounds, [true; 3]).unwrap();
     let p = uniform_random(n_points, bounds, 1.0, 61).unwrap();
     let n = n_points as f64;
     let h = (3.0 * nn / (32.0 * PI * n)).cbrt();
-    let r = run(&bx, Smoothing::Fixed, &p.position, &p.mass, &vec![h; p.len()]);
+    let r = run(
+        &bx,
+        Smoothing::Fixed,
+        &p.position,
+        &p.mass,
+        &vec![h; p.len()],
+    );
     let mean = r.rho.iter().sum::<f64>() / n;
     let expected = 1.0 - 1.0 / n + 32.0 / (3.0 * nn);
     let sigma = (2.0 * M4_W2 / (n * n * h.powi(3))).sqrt();
@@ -340,8 +445,15 @@ fn poisson_mean_over_all_particles() {
     );
     // The self term (0.222) must be resolved, not lost in noise.
     assert!(4.0 * sigma < 0.05 * (32.0 / (3.0 * nn)));
-    assert!((mean - expected).abs() <= 4.0 * sigma, "mean {mean} vs {expected} ± {}", 4.0 * sigma);
-    assert!((mean_count - expected_count).abs() <= 4.0 * sigma_count, "count {mean_count} vs {expected_count}");
+    assert!(
+        (mean - expected).abs() <= 4.0 * sigma,
+        "mean {mean} vs {expected} ± {}",
+        4.0 * sigma
+    );
+    assert!(
+        (mean_count - expected_count).abs() <= 4.0 * sigma_count,
+        "count {mean_count} vs {expected_count}"
+    );
 }
 
 #[test]
@@ -353,56 +465,161 @@ fn errors_name_what_is_wrong() {
 
     // Box not larger than 2h along z (0.3 ≤ 2 · 0.15).
     let mut h = vec![0.15; n];
-    match periodic_density(&M4, &bx, Smoothing::Fixed, &p, &m, &mut h, &mut rho, &mut count) {
+    match periodic_density(
+        &M4,
+        &bx,
+        Smoothing::Fixed,
+        &p,
+        &m,
+        &mut h,
+        &mut rho,
+        &mut count,
+    ) {
         Err(Error::InvalidParameter { name, message }) => {
             assert_eq!(name, "box");
-            assert!(message.contains("along z") && message.contains("not larger than"), "{message}");
+            assert!(
+                message.contains("along z") && message.contains("not larger than"),
+                "{message}"
+            );
         }
         other => panic!("{other:?}"),
     }
     // The same h is fine when z is open.
-    let open_z = PeriodicBox { periodic: [true, true, false], ..bx };
-    assert!(periodic_density(&M4, &open_z, Smoothing::Fixed, &p, &m, &mut h, &mut rho, &mut count).is_ok());
+    let open_z = PeriodicBox {
+        periodic: [true, true, false],
+        ..bx
+    };
+    assert!(periodic_density(
+        &M4,
+        &open_z,
+        Smoothing::Fixed,
+        &p,
+        &m,
+        &mut h,
+        &mut rho,
+        &mut count
+    )
+    .is_ok());
     // And make_ghosts alone says the same.
-    assert!(matches!(make_ghosts(&p, &bx, 0.3), Err(Error::InvalidParameter { ref name, .. }) if name == "box"));
+    assert!(
+        matches!(make_ghosts(&p, &bx, 0.3), Err(Error::InvalidParameter { ref name, .. }) if name == "box")
+    );
 
     // A particle outside the box (on hi, which belongs to the next period).
     let mut outside = p.clone();
     outside[17][1] = 1.0;
     let mut h = vec![0.05; n];
-    match periodic_density(&M4, &bx, Smoothing::Fixed, &outside, &m, &mut h, &mut rho, &mut count) {
-        Err(Error::InvalidParticle { index: 17, field: "y", value, .. }) => assert_eq!(value, 1.0),
+    match periodic_density(
+        &M4,
+        &bx,
+        Smoothing::Fixed,
+        &outside,
+        &m,
+        &mut h,
+        &mut rho,
+        &mut count,
+    ) {
+        Err(Error::InvalidParticle {
+            index: 17,
+            field: "y",
+            value,
+            ..
+        }) => assert_eq!(value, 1.0),
         other => panic!("{other:?}"),
     }
     // Outside along an open axis is allowed.
     let mut off_axis = p.clone();
     off_axis[17][2] = 5.0;
-    assert!(periodic_density(&M4, &PeriodicBox { periodic: [true, true, false], ..bx }, Smoothing::Fixed, &off_axis, &m, &mut h, &mut rho, &mut count).is_ok());
+    assert!(periodic_density(
+        &M4,
+        &PeriodicBox {
+            periodic: [true, true, false],
+            ..bx
+        },
+        Smoothing::Fixed,
+        &off_axis,
+        &m,
+        &mut h,
+        &mut rho,
+        &mut count
+    )
+    .is_ok());
 
     // Bad boxes.
-    for (lo, hi) in [([0.0; 3], [1.0, 1.0, 0.0]), ([0.0; 3], [-1.0, 1.0, 1.0]), ([0.0, f64::NAN, 0.0], [1.0; 3])] {
-        assert!(matches!(PeriodicBox::new(lo, hi, [true; 3]), Err(Error::InvalidParameter { ref name, .. }) if name == "box"), "{lo:?} {hi:?}");
+    for (lo, hi) in [
+        ([0.0; 3], [1.0, 1.0, 0.0]),
+        ([0.0; 3], [-1.0, 1.0, 1.0]),
+        ([0.0, f64::NAN, 0.0], [1.0; 3]),
+    ] {
+        assert!(
+            matches!(PeriodicBox::new(lo, hi, [true; 3]), Err(Error::InvalidParameter { ref name, .. }) if name == "box"),
+            "{lo:?} {hi:?}"
+        );
     }
 
     // Bad h, bad mass, bad lengths, bad N_N.
     let mut bad_h = vec![0.05; n];
     bad_h[3] = 0.0;
     assert!(matches!(
-        periodic_density(&M4, &bx, Smoothing::Fixed, &p, &m, &mut bad_h, &mut rho, &mut count),
-        Err(Error::InvalidParticle { index: 3, field: "h", .. })
+        periodic_density(
+            &M4,
+            &bx,
+            Smoothing::Fixed,
+            &p,
+            &m,
+            &mut bad_h,
+            &mut rho,
+            &mut count
+        ),
+        Err(Error::InvalidParticle {
+            index: 3,
+            field: "h",
+            ..
+        })
     ));
     let mut bad_m = m.clone();
     bad_m[4] = -1.0;
     assert!(matches!(
-        periodic_density(&M4, &bx, Smoothing::Fixed, &p, &bad_m, &mut h, &mut rho, &mut count),
-        Err(Error::InvalidParticle { index: 4, field: "m", .. })
+        periodic_density(
+            &M4,
+            &bx,
+            Smoothing::Fixed,
+            &p,
+            &bad_m,
+            &mut h,
+            &mut rho,
+            &mut count
+        ),
+        Err(Error::InvalidParticle {
+            index: 4,
+            field: "m",
+            ..
+        })
     ));
     assert!(matches!(
-        periodic_density(&M4, &bx, Smoothing::Fixed, &p, &m[1..], &mut h, &mut rho, &mut count),
+        periodic_density(
+            &M4,
+            &bx,
+            Smoothing::Fixed,
+            &p,
+            &m[1..],
+            &mut h,
+            &mut rho,
+            &mut count
+        ),
         Err(Error::LengthMismatch { what: "masses", .. })
     ));
     assert!(matches!(
-        periodic_density(&M4, &bx, Smoothing::Neighbours(n), &p, &m, &mut h, &mut rho, &mut count),
+        periodic_density(
+            &M4,
+            &bx,
+            Smoothing::Neighbours(n),
+            &p,
+            &m,
+            &mut h,
+            &mut rho,
+            &mut count
+        ),
         Err(Error::TooFewParticles { .. })
     ));
 }

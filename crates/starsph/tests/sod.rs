@@ -15,7 +15,11 @@ fn example() -> PathBuf {
 
 /// Mean of `q` over particles with x in [a, b).
 fn mean(x: &[f64], q: &[f64], a: f64, b: f64) -> f64 {
-    let (s, n) = x.iter().zip(q).filter(|(&xi, _)| xi >= a && xi < b).fold((0.0, 0usize), |(s, n), (_, &v)| (s + v, n + 1));
+    let (s, n) = x
+        .iter()
+        .zip(q)
+        .filter(|(&xi, _)| xi >= a && xi < b)
+        .fold((0.0, 0usize), |(s, n), (_, &v)| (s + v, n + 1));
     s / n as f64
 }
 
@@ -48,7 +52,12 @@ fn sod_tube_matches_the_exact_solution() {
     // Pinned at the measured values (+10 %) of the shipped resolution; see docs/VALIDATION.md.
     let pinned = [PIN_RHO, PIN_V, PIN_P];
     for k in 0..3 {
-        assert!(l1[k] <= 1.1 * pinned[k], "L1[{k}] = {} regressed (pinned {})", l1[k], pinned[k]);
+        assert!(
+            l1[k] <= 1.1 * pinned[k],
+            "L1[{k}] = {} regressed (pinned {})",
+            l1[k],
+            pinned[k]
+        );
     }
 }
 
@@ -64,7 +73,12 @@ fn sod_tube_at_double_resolution() {
     let l1 = check_sod(&params, "double");
     let pinned = [PIN_RHO, PIN_V, PIN_P];
     for k in 0..3 {
-        assert!(l1[k] < pinned[k], "L1[{k}] = {} does not fall with resolution (shipped {})", l1[k], pinned[k]);
+        assert!(
+            l1[k] < pinned[k],
+            "L1[{k}] = {} does not fall with resolution (shipped {})",
+            l1[k],
+            pinned[k]
+        );
     }
 }
 
@@ -81,18 +95,29 @@ fn check_sod(params: &RunParameters, tag: &str) -> [f64; 3] {
     let x: Vec<f64> = p.position.iter().map(|q| q[0]).collect();
     let rho = &p.density;
     let v: Vec<f64> = p.velocity.iter().map(|q| q[0]).collect();
-    let pres: Vec<f64> = (0..p.len()).map(|i| (gamma - 1.0) * rho[i] * p.internal_energy[i]).collect();
+    let pres: Vec<f64> = (0..p.len())
+        .map(|i| (gamma - 1.0) * rho[i] * p.internal_energy[i])
+        .collect();
     let h = &p.smoothing_length;
 
     let exact = RiemannProblem::new(
-        Primitive { density: 1.0, velocity: 0.0, pressure: 1.0 },
-        Primitive { density: 0.125, velocity: 0.0, pressure: 0.1 },
+        Primitive {
+            density: 1.0,
+            velocity: 0.0,
+            pressure: 1.0,
+        },
+        Primitive {
+            density: 0.125,
+            velocity: 0.0,
+            pressure: 0.1,
+        },
         gamma,
     )
     .unwrap();
     let w = exact.wave_speeds();
     let at = |xi: f64| 0.5 + t * xi;
-    let (head, tail, contact, shock) = (at(w.left_head), at(w.left_tail), at(w.contact), at(w.right));
+    let (head, tail, contact, shock) =
+        (at(w.left_head), at(w.left_tail), at(w.contact), at(w.right));
     let rho_l = exact.sample((0.5 * (tail + contact) - 0.5) / t).density;
     let rho_r = exact.sample((0.5 * (contact + shock) - 0.5) / t).density;
 
@@ -108,15 +133,37 @@ fn check_sod(params: &RunParameters, tag: &str) -> [f64; 3] {
     let m_contact = crossing(&x, rho, tail + 0.05, shock, dx, 0.5 * (rho_l + rho_r));
     let m_shock = crossing(&x, rho, contact + 0.05, 1.05, dx, 0.5 * (rho_r + 0.125));
     println!("positions measured / exact / 2h: head {m_head:.4} / {head:.4} / {:.4}, contact {m_contact:.4} / {contact:.4} / {:.4}, shock {m_shock:.4} / {shock:.4} / {:.4}", 2.0 * h_at(head), 2.0 * h_at(contact), 2.0 * h_at(shock));
-    assert!((m_head - head).abs() < 2.0 * h_at(head), "head {m_head} vs {head}");
-    assert!((m_contact - contact).abs() < 2.0 * h_at(contact), "contact {m_contact} vs {contact}");
-    assert!((m_shock - shock).abs() < 2.0 * h_at(shock), "shock {m_shock} vs {shock}");
+    assert!(
+        (m_head - head).abs() < 2.0 * h_at(head),
+        "head {m_head} vs {head}"
+    );
+    assert!(
+        (m_contact - contact).abs() < 2.0 * h_at(contact),
+        "contact {m_contact} vs {contact}"
+    );
+    assert!(
+        (m_shock - shock).abs() < 2.0 * h_at(shock),
+        "shock {m_shock} vs {shock}"
+    );
 
     // Plateaus, away from the jumps by 1.5 smoothing lengths (the post-shock plateau is only ~5h
     // wide at this resolution).
-    let plateau_rho = mean(&x, rho, contact + 1.5 * h_at(contact), shock - 1.5 * h_at(shock));
-    let plateau_p = mean(&x, &pres, tail + 1.5 * h_at(tail), shock - 1.5 * h_at(shock));
-    println!("plateau ρ {plateau_rho:.5} (exact {rho_r:.5}), P {plateau_p:.5} (exact {:.5})", exact.p_star);
+    let plateau_rho = mean(
+        &x,
+        rho,
+        contact + 1.5 * h_at(contact),
+        shock - 1.5 * h_at(shock),
+    );
+    let plateau_p = mean(
+        &x,
+        &pres,
+        tail + 1.5 * h_at(tail),
+        shock - 1.5 * h_at(shock),
+    );
+    println!(
+        "plateau ρ {plateau_rho:.5} (exact {rho_r:.5}), P {plateau_p:.5} (exact {:.5})",
+        exact.p_star
+    );
     assert!((plateau_rho / rho_r - 1.0).abs() < 0.05);
     assert!((plateau_p / exact.p_star - 1.0).abs() < 0.05);
 
@@ -132,10 +179,27 @@ fn check_sod(params: &RunParameters, tag: &str) -> [f64; 3] {
         }
     }
     let l1 = l1.map(|s| s / count as f64);
-    println!("L1 ({:?}, {} particles, {} steps): rho {:.5}, v {:.5}, P {:.5}; energy drift {:.2e}", params.initial, p.len(), summary.steps, l1[0], l1[1], l1[2], summary.energy_drift());
+    println!(
+        "L1 ({:?}, {} particles, {} steps): rho {:.5}, v {:.5}, P {:.5}; energy drift {:.2e}",
+        params.initial,
+        p.len(),
+        summary.steps,
+        l1[0],
+        l1[1],
+        l1[2],
+        summary.energy_drift()
+    );
     // Conservation: momentum to round-off of its scale Σ m |v|; energy to the integrator's accuracy.
     let scale: f64 = (0..p.len()).map(|i| p.mass[i] * v[i].abs()).sum();
-    assert!(summary.last.momentum.iter().all(|&q| q.abs() <= 1e-12 * scale), "{:?} vs scale {scale}", summary.last.momentum);
+    assert!(
+        summary
+            .last
+            .momentum
+            .iter()
+            .all(|&q| q.abs() <= 1e-12 * scale),
+        "{:?} vs scale {scale}",
+        summary.last.momentum
+    );
     assert!(summary.energy_drift().abs() < 1e-3);
     l1
 }

@@ -52,7 +52,9 @@ impl Drop for TempDir {
 
 fn splash_on_path() -> Option<PathBuf> {
     let path = std::env::var_os("PATH")?;
-    std::env::split_paths(&path).map(|d| d.join("splash")).find(|p| p.is_file())
+    std::env::split_paths(&path)
+        .map(|d| d.join("splash"))
+        .find(|p| p.is_file())
 }
 
 /// A jittered 16³ lattice in the unit cube: uniform mass, h = 1.2 × spacing, and smooth, distinct
@@ -100,8 +102,20 @@ fn write_ascii(path: &Path, p: &Particles) {
     let mut s = String::from("# x y z m h rho u vx\n");
     for i in 0..p.len() {
         let [x, y, z] = p.position[i];
-        let row = [x, y, z, p.mass[i], p.smoothing_length[i], p.density[i], p.internal_energy[i], p.velocity[i][0]];
-        let fields: Vec<String> = row.iter().map(|&v| starsph::io::text::format_g17(v)).collect();
+        let row = [
+            x,
+            y,
+            z,
+            p.mass[i],
+            p.smoothing_length[i],
+            p.density[i],
+            p.internal_energy[i],
+            p.velocity[i][0],
+        ];
+        let fields: Vec<String> = row
+            .iter()
+            .map(|&v| starsph::io::text::format_g17(v))
+            .collect();
         writeln!(s, "{}", fields.join(" ")).unwrap();
     }
     std::fs::write(path, s).unwrap();
@@ -133,17 +147,29 @@ fn render(splash: &Path, dir: &Path, input: &Path, args: &[&str]) -> Map {
         if start.elapsed() > SPLASH_TIMEOUT {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("splash {args:?} did not finish within {SPLASH_TIMEOUT:?}; log:\n{}", read_log(&log));
+            panic!(
+                "splash {args:?} did not finish within {SPLASH_TIMEOUT:?}; log:\n{}",
+                read_log(&log)
+            );
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    assert!(status.success(), "splash {args:?} failed ({status}); log:\n{}", read_log(&log));
+    assert!(
+        status.success(),
+        "splash {args:?} failed ({status}); log:\n{}",
+        read_log(&log)
+    );
     let pix: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "pix"))
         .collect();
-    assert_eq!(pix.len(), 1, "splash {args:?} wrote {pix:?}; log:\n{}", read_log(&log));
+    assert_eq!(
+        pix.len(),
+        1,
+        "splash {args:?} wrote {pix:?}; log:\n{}",
+        read_log(&log)
+    );
     parse_pix(&pix[0])
 }
 
@@ -159,7 +185,10 @@ fn parse_pix(path: &Path) -> Map {
     let mut values = Vec::new();
     for line in text.lines() {
         if let Some(comment) = line.trim_start().strip_prefix('#') {
-            let dims: Vec<usize> = comment.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+            let dims: Vec<usize> = comment
+                .split_whitespace()
+                .filter_map(|w| w.parse().ok())
+                .collect();
             if let [nx, ny] = dims[..] {
                 if comment.split_whitespace().count() == 2 {
                     size = Some((nx, ny));
@@ -167,7 +196,10 @@ fn parse_pix(path: &Path) -> Map {
             }
             continue;
         }
-        values.extend(line.split_whitespace().map(|v| v.parse::<f64>().unwrap_or_else(|_| panic!("{path:?}: `{v}`"))));
+        values.extend(line.split_whitespace().map(|v| {
+            v.parse::<f64>()
+                .unwrap_or_else(|_| panic!("{path:?}: `{v}`"))
+        }));
     }
     let size = size.unwrap_or_else(|| panic!("{path:?}: no `# nx ny` line"));
     assert_eq!(values.len(), size.0 * size.1, "{path:?}");
@@ -188,9 +220,20 @@ fn assert_maps_agree(what: &str, ours: &Map, reference: &Map, rel: f64) {
     let max = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let min = reference.iter().fold(f64::INFINITY, |m, &v| m.min(v));
     assert!(max > 0.0, "{what}: the reference map is all zero");
-    assert!(max - min > 0.05 * max, "{what}: the reference map is nearly constant ({min} .. {max})");
-    let worst = ours.iter().zip(reference).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
-    assert!(worst <= rel * max, "{what}: maps differ by up to {worst:e} (max value {max:e}, allowed {:e})", rel * max);
+    assert!(
+        max - min > 0.05 * max,
+        "{what}: the reference map is nearly constant ({min} .. {max})"
+    );
+    let worst = ours
+        .iter()
+        .zip(reference)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    assert!(
+        worst <= rel * max,
+        "{what}: maps differ by up to {worst:e} (max value {max:e}, allowed {:e})",
+        rel * max
+    );
 }
 
 #[test]
@@ -205,32 +248,74 @@ fn splash_reads_our_sph_layout() {
 
     let tmp = TempDir::new("maps");
     let p = lattice();
-    let header = SphHeader { nnopt: 40, t: 1.5, nout: 1, ..SphHeader::default() };
+    let header = SphHeader {
+        nnopt: 40,
+        t: 1.5,
+        nout: 1,
+        ..SphHeader::default()
+    };
     let plain = tmp.0.join("out0001.sph");
-    sph::write(&plain, &SphSnapshot { header: header.clone(), particles: p.clone(), cooling: None }).unwrap();
+    sph::write(
+        &plain,
+        &SphSnapshot {
+            header: header.clone(),
+            particles: p.clone(),
+            cooling: None,
+        },
+    )
+    .unwrap();
     let n = p.len();
-    let cooling = Cooling { ueq: vec![0.5; n], tthermal: vec![1e3; n] };
+    let cooling = Cooling {
+        ueq: vec![0.5; n],
+        tthermal: vec![1e3; n],
+    };
     let cooled = tmp.0.join("out0002.sph");
-    sph::write(&cooled, &SphSnapshot { header, particles: p.clone(), cooling: Some(cooling) }).unwrap();
+    sph::write(
+        &cooled,
+        &SphSnapshot {
+            header,
+            particles: p.clone(),
+            cooling: Some(cooling),
+        },
+    )
+    .unwrap();
     let table = tmp.0.join("t.txt");
     write_ascii(&table, &p);
 
     // (label, starsmasher arguments, ascii arguments)
     let renders: [(&str, &[&str], &[&str]); 3] = [
-        ("column density", &["-x", "1", "-y", "2", "-r", "8"], &["-x", "1", "-y", "2", "-r", "6"]),
+        (
+            "column density",
+            &["-x", "1", "-y", "2", "-r", "8"],
+            &["-x", "1", "-y", "2", "-r", "6"],
+        ),
         (
             "u slice at z = 0.4",
             &["-x", "1", "-y", "2", "-r", "9", "--xsec=0.4"],
             &["-x", "1", "-y", "2", "-r", "7", "--xsec=0.4"],
         ),
-        ("projected vx", &["-x", "1", "-y", "2", "-r", "4"], &["-x", "1", "-y", "2", "-r", "8"]),
+        (
+            "projected vx",
+            &["-x", "1", "-y", "2", "-r", "4"],
+            &["-x", "1", "-y", "2", "-r", "8"],
+        ),
     ];
     for (k, (what, sph_args, ascii_args)) in renders.iter().enumerate() {
         let sph_args = [&["-f", "starsmasher"][..], sph_args].concat();
         let ascii_args = [&["-f", "ascii"][..], ascii_args].concat();
-        let reference = render(&splash, &tmp.0.join(format!("ascii-{k}")), &table, &ascii_args);
+        let reference = render(
+            &splash,
+            &tmp.0.join(format!("ascii-{k}")),
+            &table,
+            &ascii_args,
+        );
         for (tag, input) in [("sph", &plain), ("sph with cooling", &cooled)] {
-            let ours = render(&splash, &tmp.0.join(format!("{}-{k}", tag.replace(' ', "-"))), input, &sph_args);
+            let ours = render(
+                &splash,
+                &tmp.0.join(format!("{}-{k}", tag.replace(' ', "-"))),
+                input,
+                &sph_args,
+            );
             assert_maps_agree(&format!("{what} ({tag} vs ascii)"), &ours, &reference, 1e-5);
         }
     }

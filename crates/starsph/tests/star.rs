@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use starsph::pipeline::{compute_density, DensityOptions};
 use starsph::setup::star::{
-    check_star, place_star, read_mesa, read_table, set_smoothing_lengths, LaneEmden, PlacementMode, PlacementOptions, StarSpec,
-    StellarProfile,
+    check_star, place_star, read_mesa, read_table, set_smoothing_lengths, LaneEmden, PlacementMode,
+    PlacementOptions, StarSpec, StellarProfile,
 };
 use starsph::Error;
 
@@ -41,11 +41,23 @@ fn mesa_fixture() -> PathBuf {
 }
 
 /// Asserts a parse error naming `file` at line `line` whose message contains `needle`.
-fn assert_parse_error(result: starsph::Result<StellarProfile>, file: &Path, line: usize, needle: &str) {
+fn assert_parse_error(
+    result: starsph::Result<StellarProfile>,
+    file: &Path,
+    line: usize,
+    needle: &str,
+) {
     match result {
         Err(e @ Error::Parse { .. }) => {
             let shown = e.to_string();
-            let Error::Parse { path, line: l, message } = e else { unreachable!() };
+            let Error::Parse {
+                path,
+                line: l,
+                message,
+            } = e
+            else {
+                unreachable!()
+            };
             assert_eq!(path, file, "{shown}");
             assert_eq!(l, line, "{shown}");
             assert!(message.contains(needle), "expected '{needle}' in: {shown}");
@@ -58,14 +70,27 @@ fn assert_parse_error(result: starsph::Result<StellarProfile>, file: &Path, line
 #[test]
 fn lane_emden_table_of_validation_md() {
     // shared/VALIDATION.md: n, ξ₁, −ξ₁²θ′(ξ₁), ρ_c/ρ̄.
-    let table = [(1.0, std::f64::consts::PI, std::f64::consts::PI, 3.28987), (1.5, 3.65375, 2.71406, 5.99070), (3.0, 6.89685, 2.01824, 54.1825)];
+    let table = [
+        (1.0, std::f64::consts::PI, std::f64::consts::PI, 3.28987),
+        (1.5, 3.65375, 2.71406, 5.99070),
+        (3.0, 6.89685, 2.01824, 54.1825),
+    ];
     for (n, xi1, mass, conc) in table {
         let le = LaneEmden::solve(n).unwrap();
-        for (got, want, what) in [(le.xi1(), xi1, "ξ₁"), (le.mass_coefficient(), mass, "−ξ₁²θ′"), (le.central_concentration(), conc, "ρc/ρ̄")] {
-            assert!(((got - want) / want).abs() < 1e-5, "n = {n}: {what} = {got}, table {want}");
+        for (got, want, what) in [
+            (le.xi1(), xi1, "ξ₁"),
+            (le.mass_coefficient(), mass, "−ξ₁²θ′"),
+            (le.central_concentration(), conc, "ρc/ρ̄"),
+        ] {
+            assert!(
+                ((got - want) / want).abs() < 1e-5,
+                "n = {n}: {what} = {got}, table {want}"
+            );
         }
     }
-    assert!(matches!(LaneEmden::solve(5.0), Err(Error::InvalidParameter { name, .. }) if name == "n"));
+    assert!(
+        matches!(LaneEmden::solve(5.0), Err(Error::InvalidParameter { name, .. }) if name == "n")
+    );
 }
 
 #[test]
@@ -74,20 +99,45 @@ fn mesa_file_reads_back_as_the_polytrope() {
     let mesa = read_mesa(&path).unwrap();
     let poly = StellarProfile::polytrope(3.0, 1.0, 1.0).unwrap();
     // The file stops at 0.999 R (log ρ of the surface would be −∞), holding all but 1.4·10⁻⁵ M.
-    assert!((mesa.radius() - 0.999).abs() < 1e-12, "R = {}", mesa.radius());
-    assert!((mesa.total_mass() - 1.0).abs() < 2e-5, "M = {}", mesa.total_mass());
+    assert!(
+        (mesa.radius() - 0.999).abs() < 1e-12,
+        "R = {}",
+        mesa.radius()
+    );
+    assert!(
+        (mesa.total_mass() - 1.0).abs() < 2e-5,
+        "M = {}",
+        mesa.total_mass()
+    );
     let rho_c = poly.density(0.0);
     let p_c = poly.pressure(0.0);
     for k in 1..=95 {
         let r = k as f64 / 100.0;
         // 200 rows, linear interpolation: Δr²ρ″/8 ≲ 10⁻⁴ ρ_c.
-        assert!((mesa.density(r) - poly.density(r)).abs() < 2e-4 * rho_c, "ρ at r = {r}: {} vs {}", mesa.density(r), poly.density(r));
-        assert!((mesa.pressure(r) - poly.pressure(r)).abs() < 2e-4 * p_c, "P at r = {r}");
-        assert!((mesa.enclosed_mass(r) - poly.enclosed_mass(r)).abs() < 1e-4, "m at r = {r}");
+        assert!(
+            (mesa.density(r) - poly.density(r)).abs() < 2e-4 * rho_c,
+            "ρ at r = {r}: {} vs {}",
+            mesa.density(r),
+            poly.density(r)
+        );
+        assert!(
+            (mesa.pressure(r) - poly.pressure(r)).abs() < 2e-4 * p_c,
+            "P at r = {r}"
+        );
+        assert!(
+            (mesa.enclosed_mass(r) - poly.enclosed_mass(r)).abs() < 1e-4,
+            "m at r = {r}"
+        );
     }
     // Placing particles on it works like on the polytrope.
     let star = place_star(&mesa, &PlacementOptions::new(3000)).unwrap();
-    check_star(&star.particles, mesa.total_mass(), mesa.radius(), star.outer_tolerance).unwrap();
+    check_star(
+        &star.particles,
+        mesa.total_mass(),
+        mesa.radius(),
+        star.outer_tolerance,
+    )
+    .unwrap();
 }
 
 /// The fixture with only the given data columns kept (header block unchanged).
@@ -95,7 +145,12 @@ fn mesa_with_columns(keep: &[&str]) -> String {
     let text = std::fs::read_to_string(mesa_fixture()).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     let names: Vec<&str> = lines[5].split_whitespace().collect();
-    let idx: Vec<usize> = names.iter().enumerate().filter(|(_, n)| keep.contains(n)).map(|(k, _)| k).collect();
+    let idx: Vec<usize> = names
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| keep.contains(n))
+        .map(|(k, _)| k)
+        .collect();
     let mut out: Vec<String> = lines[..4].iter().map(|s| s.to_string()).collect();
     out.push((1..=idx.len()).map(|k| format!("{k:>40}")).collect());
     for line in &lines[5..] {
@@ -109,13 +164,26 @@ fn mesa_with_columns(keep: &[&str]) -> String {
 fn mesa_log_columns_agree_with_linear_ones() {
     let dir = TempDir::new("mesa-log");
     let linear = read_mesa(&mesa_fixture()).unwrap();
-    let logs = read_mesa(&dir.write("log.data", &mesa_with_columns(&["zone", "logR", "logRho", "logP"]))).unwrap();
+    let logs = read_mesa(&dir.write(
+        "log.data",
+        &mesa_with_columns(&["zone", "logR", "logRho", "logP"]),
+    ))
+    .unwrap();
     for k in 1..99 {
         let r = k as f64 / 100.0;
-        assert!((logs.density(r) / linear.density(r) - 1.0).abs() < 1e-9, "r = {r}");
-        assert!((logs.pressure(r) / linear.pressure(r) - 1.0).abs() < 1e-9, "r = {r}");
+        assert!(
+            (logs.density(r) / linear.density(r) - 1.0).abs() < 1e-9,
+            "r = {r}"
+        );
+        assert!(
+            (logs.pressure(r) / linear.pressure(r) - 1.0).abs() < 1e-9,
+            "r = {r}"
+        );
         // No mass column here: m is integrated from ρ (linear in r between 200 rows).
-        assert!((logs.enclosed_mass(r) - linear.enclosed_mass(r)).abs() < 2e-3, "m at r = {r}");
+        assert!(
+            (logs.enclosed_mass(r) - linear.enclosed_mass(r)).abs() < 2e-3,
+            "m at r = {r}"
+        );
     }
 }
 
@@ -150,9 +218,15 @@ fn mesa_bad_inputs_name_file_and_line() {
     let inner = lines[89].split_whitespace().nth(3).unwrap().to_string();
     let p = dir.write("non_monotonic.data", &set_field(80, 3, &inner));
     let e = read_mesa(&p).unwrap_err().to_string();
-    assert!(e.contains("non_monotonic.data") && e.contains("radius") && e.contains("does not increase"), "{e}");
+    assert!(
+        e.contains("non_monotonic.data") && e.contains("radius") && e.contains("does not increase"),
+        "{e}"
+    );
     // Missing column.
-    let p = dir.write("no_pressure.data", &mesa_with_columns(&["zone", "mass", "radius", "rho"]));
+    let p = dir.write(
+        "no_pressure.data",
+        &mesa_with_columns(&["zone", "mass", "radius", "rho"]),
+    );
     assert_parse_error(read_mesa(&p), &p, 6, "no pressure column");
     // Cut short: in the middle of a row, and before the column names.
     let cut = &good[..good.len() - 150];
@@ -160,11 +234,19 @@ fn mesa_bad_inputs_name_file_and_line() {
     assert_parse_error(read_mesa(&p), &p, 206, "cut short");
     let p = dir.write("cut_header.data", &(lines[..5].join("\n") + "\n"));
     assert_parse_error(read_mesa(&p), &p, 6, "cut short");
-    let p = dir.write("header_mismatch.data", &with_line(3, &|l: &str| l.rsplit_once(' ').map_or("", |(a, _)| a).to_string()));
+    let p = dir.write(
+        "header_mismatch.data",
+        &with_line(3, &|l: &str| {
+            l.rsplit_once(' ').map_or("", |(a, _)| a).to_string()
+        }),
+    );
     assert_parse_error(read_mesa(&p), &p, 3, "header values");
     let p = dir.write("empty.data", "");
     assert!(matches!(read_mesa(&p), Err(Error::File { .. })));
-    assert!(matches!(read_mesa(&dir.0.join("missing.data")), Err(Error::Io { .. })));
+    assert!(matches!(
+        read_mesa(&dir.0.join("missing.data")),
+        Err(Error::Io { .. })
+    ));
 }
 
 #[test]
@@ -184,14 +266,25 @@ fn text_table_round_trip_and_u_column() {
     for k in 0..=100 {
         let r = k as f64 / 100.0;
         let (rho, p) = (poly.density(r), poly.pressure(r));
-        let u = if rho > 0.0 { p / (rho * 2.0 / 3.0) } else { 0.0 };
+        let u = if rho > 0.0 {
+            p / (rho * 2.0 / 3.0)
+        } else {
+            0.0
+        };
         text.push_str(&format!("{r:e}, {rho:e}, {u:e}, 1e4\n"));
     }
     let t = read_table(&dir.write("u.txt", &text), 5.0 / 3.0).unwrap();
     for r in [0.1, 0.4, 0.8] {
-        assert!((t.pressure(r) / poly.pressure(r) - 1.0).abs() < 1e-3, "r = {r}");
+        assert!(
+            (t.pressure(r) / poly.pressure(r) - 1.0).abs() < 1e-3,
+            "r = {r}"
+        );
     }
-    assert!((t.total_mass() - 1.0).abs() < 1e-3, "M = {}", t.total_mass());
+    assert!(
+        (t.total_mass() - 1.0).abs() < 1e-3,
+        "M = {}",
+        t.total_mass()
+    );
 }
 
 #[test]
@@ -199,15 +292,55 @@ fn text_table_bad_inputs_name_file_and_line() {
     let dir = TempDir::new("table-bad");
     let head = "# r rho P\n";
     let cases: [(&str, String, usize, &str); 9] = [
-        ("non_monotonic", format!("{head}0 1 1\n0.5 0.5 0.5\n0.4 0.2 0.2\n1 0 0\n"), 4, "does not increase"),
-        ("negative_rho", format!("{head}0 1 1\n0.5 -0.5 0.5\n1 0 0\n"), 3, "column rho"),
-        ("negative_p", format!("{head}0 1 1\n0.5 0.5 -0.5\n1 0 0\n"), 3, "column P"),
-        ("nan", format!("{head}0 1 1\n0.5 nan 0.5\n1 0 0\n"), 3, "column rho"),
-        ("cut_short", format!("{head}0 1 1\n0.5 0.5 0.5\n1 0"), 4, "cut short"),
-        ("no_pressure", "# r rho T\n0 1 1\n1 0 0\n".to_string(), 1, "no pressure or internal energy column"),
-        ("no_radius", "# x rho P\n0 1 1\n1 0 0\n".to_string(), 1, "no radius column"),
+        (
+            "non_monotonic",
+            format!("{head}0 1 1\n0.5 0.5 0.5\n0.4 0.2 0.2\n1 0 0\n"),
+            4,
+            "does not increase",
+        ),
+        (
+            "negative_rho",
+            format!("{head}0 1 1\n0.5 -0.5 0.5\n1 0 0\n"),
+            3,
+            "column rho",
+        ),
+        (
+            "negative_p",
+            format!("{head}0 1 1\n0.5 0.5 -0.5\n1 0 0\n"),
+            3,
+            "column P",
+        ),
+        (
+            "nan",
+            format!("{head}0 1 1\n0.5 nan 0.5\n1 0 0\n"),
+            3,
+            "column rho",
+        ),
+        (
+            "cut_short",
+            format!("{head}0 1 1\n0.5 0.5 0.5\n1 0"),
+            4,
+            "cut short",
+        ),
+        (
+            "no_pressure",
+            "# r rho T\n0 1 1\n1 0 0\n".to_string(),
+            1,
+            "no pressure or internal energy column",
+        ),
+        (
+            "no_radius",
+            "# x rho P\n0 1 1\n1 0 0\n".to_string(),
+            1,
+            "no radius column",
+        ),
         ("no_header", "0 1 1\n1 0 0\n".to_string(), 1, "header"),
-        ("negative_u", "# r rho u\n0 1 1\n0.5 1 -1\n1 0 0\n".to_string(), 3, "negative"),
+        (
+            "negative_u",
+            "# r rho u\n0 1 1\n0.5 1 -1\n1 0 0\n".to_string(),
+            3,
+            "negative",
+        ),
     ];
     for (name, text, line, needle) in cases {
         let p = dir.write(&format!("{name}.txt"), &text);
@@ -216,14 +349,35 @@ fn text_table_bad_inputs_name_file_and_line() {
     let p = dir.write("only_header.txt", head);
     assert!(matches!(read_table(&p, 5.0 / 3.0), Err(Error::File { .. })));
     let p = dir.write("u_gamma.txt", "# r rho u\n0 1 1\n1 0 0\n");
-    assert!(matches!(read_table(&p, 1.0), Err(Error::InvalidParameter { name, .. }) if name == "gamma"));
+    assert!(
+        matches!(read_table(&p, 1.0), Err(Error::InvalidParameter { name, .. }) if name == "gamma")
+    );
 }
 
 /// Mass-weighted SPH density of the particles in radial bins against the profile.
-fn density_ratios(profile: &StellarProfile, mode: PlacementMode, particles: usize, bins: &[(f64, f64)]) -> Vec<f64> {
-    let star = place_star(profile, &PlacementOptions { mode, ..PlacementOptions::new(particles) }).unwrap();
+fn density_ratios(
+    profile: &StellarProfile,
+    mode: PlacementMode,
+    particles: usize,
+    bins: &[(f64, f64)],
+) -> Vec<f64> {
+    let star = place_star(
+        profile,
+        &PlacementOptions {
+            mode,
+            ..PlacementOptions::new(particles)
+        },
+    )
+    .unwrap();
     let mut p = star.particles;
-    compute_density(&mut p, &DensityOptions { neighbours: 48, ..Default::default() }).unwrap();
+    compute_density(
+        &mut p,
+        &DensityOptions {
+            neighbours: 48,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     bins.iter()
         .map(|&(lo, hi)| {
             let (mut sph, mut exact, mut w) = (0.0, 0.0, 0.0);
@@ -252,13 +406,23 @@ fn density_ratios(profile: &StellarProfile, mode: PlacementMode, particles: usiz
 #[test]
 fn placed_particles_have_the_profile_density() {
     let profile = StellarProfile::polytrope(1.5, 1.0, 1.0).unwrap();
-    let bins: Vec<(f64, f64)> = (0..10).map(|k| (k as f64 * 0.1, (k + 1) as f64 * 0.1)).collect();
+    let bins: Vec<(f64, f64)> = (0..10)
+        .map(|k| (k as f64 * 0.1, (k + 1) as f64 * 0.1))
+        .collect();
     for mode in [PlacementMode::Stretch, PlacementMode::EqualSpacing] {
         let ratios = density_ratios(&profile, mode, 20_000, &bins);
         let shown: Vec<String> = ratios.iter().map(|r| format!("{r:.4}")).collect();
-        eprintln!("{mode}: ρ_SPH/ρ in bins of 0.1 R from the centre: {}", shown.join(" "));
+        eprintln!(
+            "{mode}: ρ_SPH/ρ in bins of 0.1 R from the centre: {}",
+            shown.join(" ")
+        );
         for k in 1..8 {
-            assert!((ratios[k] - 1.0).abs() < 0.04, "{mode}: bin {:?}: ρ_SPH/ρ = {}", bins[k], ratios[k]);
+            assert!(
+                (ratios[k] - 1.0).abs() < 0.04,
+                "{mode}: bin {:?}: ρ_SPH/ρ = {}",
+                bins[k],
+                ratios[k]
+            );
         }
     }
 }
@@ -267,7 +431,16 @@ fn placed_particles_have_the_profile_density() {
 fn placement_mass_radius_modes_and_h_helper() {
     let profile = StellarProfile::polytrope(3.0, 2.0, 0.5).unwrap();
     for mode in [PlacementMode::Stretch, PlacementMode::EqualSpacing] {
-        let star = place_star(&profile, &PlacementOptions { mode, gamma: 1.4, star_id: 2, ..PlacementOptions::new(5000) }).unwrap();
+        let star = place_star(
+            &profile,
+            &PlacementOptions {
+                mode,
+                gamma: 1.4,
+                star_id: 2,
+                ..PlacementOptions::new(5000)
+            },
+        )
+        .unwrap();
         let p = &star.particles;
         assert!(p.len().abs_diff(5000) < 50, "{mode}: N = {}", p.len());
         check_star(p, 2.0, 0.5, star.outer_tolerance).unwrap();
@@ -285,7 +458,10 @@ fn placement_mass_radius_modes_and_h_helper() {
             PlacementMode::Stretch => assert!(p.mass.iter().all(|&m| m == p.mass[0])),
             PlacementMode::EqualSpacing => {
                 // m_i ∝ ρ(r_i): the central particle outweighs the outermost.
-                let (min, max) = p.mass.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+                let (min, max) = p
+                    .mass
+                    .iter()
+                    .fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
                 assert!(max / min > 100.0, "{max} / {min}");
             }
         }
@@ -306,6 +482,14 @@ fn spec_builds_a_star_from_a_mesa_file_scaled() {
     let star = spec.build(&base, "initial").unwrap();
     assert_eq!(star.profile.total_mass(), 2.0);
     assert!((star.profile.radius() - 0.999).abs() < 1e-12);
-    let missing = StarSpec { profile: starsph::setup::star::ProfileSource::Table { path: "nope.txt".into() }, ..spec };
-    assert!(matches!(missing.build(&base, "initial"), Err(Error::Io { .. })));
+    let missing = StarSpec {
+        profile: starsph::setup::star::ProfileSource::Table {
+            path: "nope.txt".into(),
+        },
+        ..spec
+    };
+    assert!(matches!(
+        missing.build(&base, "initial"),
+        Err(Error::Io { .. })
+    ));
 }

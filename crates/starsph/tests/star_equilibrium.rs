@@ -35,7 +35,17 @@ fn structure(p: &Particles) -> (f64, f64) {
             c[k] += p.mass[i] * p.position[i][k] / total;
         }
     }
-    let mut by_r: Vec<(f64, usize)> = (0..p.len()).map(|i| (((p.position[i][0] - c[0]).powi(2) + (p.position[i][1] - c[1]).powi(2) + (p.position[i][2] - c[2]).powi(2)).sqrt(), i)).collect();
+    let mut by_r: Vec<(f64, usize)> = (0..p.len())
+        .map(|i| {
+            (
+                ((p.position[i][0] - c[0]).powi(2)
+                    + (p.position[i][1] - c[1]).powi(2)
+                    + (p.position[i][2] - c[2]).powi(2))
+                .sqrt(),
+                i,
+            )
+        })
+        .collect();
     by_r.sort_by(|a, b| a.0.total_cmp(&b.0));
     let rho_c = by_r[..32].iter().map(|&(_, i)| p.density[i]).sum::<f64>() / 32.0;
     let mut m = 0.0;
@@ -63,18 +73,37 @@ fn relaxed_polytrope_holds_its_structure_for_ten_dynamical_times() {
     let summary = run(&params, &out, &free_dir, |_| {}).unwrap();
 
     let rho_bar = 1.0 / (4.0 / 3.0 * std::f64::consts::PI);
-    let (rho0, r0) = structure(&sph::read(&free_dir.join(snapshot_name(0))).unwrap().particles);
+    let (rho0, r0) = structure(
+        &sph::read(&free_dir.join(snapshot_name(0)))
+            .unwrap()
+            .particles,
+    );
     println!("relaxed: ρ_c = {rho0:.4} (profile {:.4}), r90 = {r0:.4}; free run {} steps, energy drift {:.3e}", 5.99070 * rho_bar, summary.steps, summary.energy_drift());
     let mut worst: (f64, f64) = (0.0, 0.0);
     for k in 1..summary.snapshots {
         let snap = sph::read(&free_dir.join(snapshot_name(k))).unwrap();
         let (rho, r) = structure(&snap.particles);
-        println!("t = {:.1}: ρ_c = {rho:.4} ({:+.2} %), r90 = {r:.4} ({:+.2} %)", snap.header.t, 100.0 * (rho / rho0 - 1.0), 100.0 * (r / r0 - 1.0));
-        worst = (worst.0.max((rho / rho0 - 1.0).abs()), worst.1.max((r / r0 - 1.0).abs()));
+        println!(
+            "t = {:.1}: ρ_c = {rho:.4} ({:+.2} %), r90 = {r:.4} ({:+.2} %)",
+            snap.header.t,
+            100.0 * (rho / rho0 - 1.0),
+            100.0 * (r / r0 - 1.0)
+        );
+        worst = (
+            worst.0.max((rho / rho0 - 1.0).abs()),
+            worst.1.max((r / r0 - 1.0).abs()),
+        );
     }
     std::fs::remove_dir_all(&out).unwrap();
-    assert!((rho0 / (5.99070 * rho_bar) - 1.0).abs() < 0.10, "relaxed ρ_c = {rho0}");
+    assert!(
+        (rho0 / (5.99070 * rho_bar) - 1.0).abs() < 0.10,
+        "relaxed ρ_c = {rho0}"
+    );
     assert!(worst.0 < 0.05, "central density drifted by {}", worst.0);
     assert!(worst.1 < 0.05, "r90 drifted by {}", worst.1);
-    assert!(summary.energy_drift().abs() < 0.005, "energy drift {}", summary.energy_drift());
+    assert!(
+        summary.energy_drift().abs() < 0.005,
+        "energy drift {}",
+        summary.energy_drift()
+    );
 }

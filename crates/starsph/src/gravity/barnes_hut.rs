@@ -36,7 +36,10 @@
 //! order and each target's sums run over them in that order; a group writes only its own targets.
 //! The result is therefore bit-identical for any number of threads.
 
-use super::interact::{cells, cells_f32, far, near, near_f32, near_f32_fits, Cells, F32Scratch, Sources, Sums, Targets, F32_RANGE};
+use super::interact::{
+    cells, cells_f32, far, near, near_f32, near_f32_fits, Cells, F32Scratch, Sources, Sums,
+    Targets, F32_RANGE,
+};
 use super::softening::Softening;
 use super::{check_constant, check_inputs, GravitySolver};
 use crate::error::{check_lengths, Error, Result};
@@ -145,14 +148,26 @@ impl<S: Softening> BarnesHut<S> {
         check_constant(self.gravitational_constant)?;
         let theta = self.opening_angle;
         if !(theta.is_finite() && theta >= 0.0) {
-            return Err(Error::InvalidParameter { name: "theta".into(), message: format!("opening angle must be a finite number ≥ 0, got {theta}") });
+            return Err(Error::InvalidParameter {
+                name: "theta".into(),
+                message: format!("opening angle must be a finite number ≥ 0, got {theta}"),
+            });
         }
         if self.group_size == 0 {
-            return Err(Error::InvalidParameter { name: "group_size".into(), message: "must be at least 1".into() });
+            return Err(Error::InvalidParameter {
+                name: "group_size".into(),
+                message: "must be at least 1".into(),
+            });
         }
         check_inputs(positions, masses, smoothing_lengths)?;
         let n = positions.len();
-        check_lengths(n, &[("acceleration", acceleration.len()), ("potential", potential.len())])?;
+        check_lengths(
+            n,
+            &[
+                ("acceleration", acceleration.len()),
+                ("potential", potential.len()),
+            ],
+        )?;
         let mut stats = TreeGravityStats::default();
 
         let t0 = Instant::now();
@@ -165,20 +180,42 @@ impl<S: Softening> BarnesHut<S> {
 
         let t1 = Instant::now();
         let (x, y, z) = tree.coordinates();
-        let sources = Sources { x, y, z, m: &m, h_inv: &h_inv, first_id: 0 };
+        let sources = Sources {
+            x,
+            y,
+            z,
+            m: &m,
+            h_inv: &h_inv,
+            first_id: 0,
+        };
         let mut group_depth = 0u32;
         while group_depth < tree.depth() && n.div_ceil(1usize << group_depth) > self.group_size {
             group_depth += 1;
         }
         let first_group = (1usize << group_depth) - 1;
         let groups = 1usize << group_depth;
-        let (m_min, m_max) = masses.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+        let (m_min, m_max) = masses
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
         let e = tree.bounds().extent();
         let diagonal = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
-        let walk = Walk { solver: self, tree: &tree, nodes: &nodes, sources: &sources, support: self.kernel.support(), diagonal, mass_ratio: m_max / m_min };
+        let walk = Walk {
+            solver: self,
+            tree: &tree,
+            nodes: &nodes,
+            sources: &sources,
+            support: self.kernel.support(),
+            diagonal,
+            mass_ratio: m_max / m_min,
+        };
         let mut acc_tree = vec![[0.0; 3]; n];
         let mut pot_tree = vec![0.0; n];
-        let counts = walk.groups(first_group, first_group + groups, &mut acc_tree, &mut pot_tree);
+        let counts = walk.groups(
+            first_group,
+            first_group + groups,
+            &mut acc_tree,
+            &mut pot_tree,
+        );
         tree.scatter_to_original(&acc_tree, acceleration);
         tree.scatter_to_original(&pot_tree, potential);
         stats.walk_seconds = t1.elapsed().as_secs_f64();
@@ -199,7 +236,14 @@ impl<S: Softening> GravitySolver for BarnesHut<S> {
         acceleration: &mut [Vec3],
         potential: &mut [f64],
     ) -> Result<()> {
-        self.compute(positions, masses, smoothing_lengths, acceleration, potential).map(|_| ())
+        self.compute(
+            positions,
+            masses,
+            smoothing_lengths,
+            acceleration,
+            potential,
+        )
+        .map(|_| ())
     }
 }
 
@@ -209,62 +253,106 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
     let nleaves = tree.leaf_count();
     let first_leaf = nleaves - 1;
     let mut nodes = vec![Node::default(); tree.node_count()];
-    nodes[first_leaf..].par_iter_mut().enumerate().for_each(|(l, node)| {
-        let (s, e) = tree.leaf_range(l);
-        let (s, e) = (s as usize, e as usize);
-        let mut mass = 0.0;
-        let mut mx = [0.0; 3];
-        let mut h_max = 0.0f64;
-        let mut h_min = f64::INFINITY;
-        for t in s..e {
-            h_min = h_min.min(h[t]);
-            mass += m[t];
-            mx[0] += m[t] * x[t];
-            mx[1] += m[t] * y[t];
-            mx[2] += m[t] * z[t];
-            h_max = h_max.max(h[t]);
-        }
-        let com = if mass > 0.0 { [mx[0] / mass, mx[1] / mass, mx[2] / mass] } else { [x[s], y[s], z[s]] };
-        let mut quad = [0.0; 6];
-        for t in s..e {
-            add_quadrupole(&mut quad, m[t], [x[t] - com[0], y[t] - com[1], z[t] - com[2]]);
-        }
-        *node = Node { mass, com, quad, h_max, h_min, open2: 0.0 };
-    });
+    nodes[first_leaf..]
+        .par_iter_mut()
+        .enumerate()
+        .for_each(|(l, node)| {
+            let (s, e) = tree.leaf_range(l);
+            let (s, e) = (s as usize, e as usize);
+            let mut mass = 0.0;
+            let mut mx = [0.0; 3];
+            let mut h_max = 0.0f64;
+            let mut h_min = f64::INFINITY;
+            for t in s..e {
+                h_min = h_min.min(h[t]);
+                mass += m[t];
+                mx[0] += m[t] * x[t];
+                mx[1] += m[t] * y[t];
+                mx[2] += m[t] * z[t];
+                h_max = h_max.max(h[t]);
+            }
+            let com = if mass > 0.0 {
+                [mx[0] / mass, mx[1] / mass, mx[2] / mass]
+            } else {
+                [x[s], y[s], z[s]]
+            };
+            let mut quad = [0.0; 6];
+            for t in s..e {
+                add_quadrupole(
+                    &mut quad,
+                    m[t],
+                    [x[t] - com[0], y[t] - com[1], z[t] - com[2]],
+                );
+            }
+            *node = Node {
+                mass,
+                com,
+                quad,
+                h_max,
+                h_min,
+                open2: 0.0,
+            };
+        });
     for depth in (0..tree.depth()).rev() {
         let start = (1usize << depth) - 1;
         let end = (1usize << (depth + 1)) - 1;
         let (upper, lower) = nodes.split_at_mut(end);
-        upper[start..].par_iter_mut().enumerate().for_each(|(i, node)| {
-            let k = start + i;
-            let a = &lower[2 * k + 1 - end];
-            let b = &lower[2 * k + 2 - end];
-            let mass = a.mass + b.mass;
-            let com = if mass > 0.0 {
-                [
-                    (a.mass * a.com[0] + b.mass * b.com[0]) / mass,
-                    (a.mass * a.com[1] + b.mass * b.com[1]) / mass,
-                    (a.mass * a.com[2] + b.mass * b.com[2]) / mass,
-                ]
-            } else {
-                a.com
-            };
-            let mut quad = [0.0; 6];
-            for c in [a, b] {
-                for (q, &qc) in quad.iter_mut().zip(&c.quad) {
-                    *q += qc;
+        upper[start..]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(i, node)| {
+                let k = start + i;
+                let a = &lower[2 * k + 1 - end];
+                let b = &lower[2 * k + 2 - end];
+                let mass = a.mass + b.mass;
+                let com = if mass > 0.0 {
+                    [
+                        (a.mass * a.com[0] + b.mass * b.com[0]) / mass,
+                        (a.mass * a.com[1] + b.mass * b.com[1]) / mass,
+                        (a.mass * a.com[2] + b.mass * b.com[2]) / mass,
+                    ]
+                } else {
+                    a.com
+                };
+                let mut quad = [0.0; 6];
+                for c in [a, b] {
+                    for (q, &qc) in quad.iter_mut().zip(&c.quad) {
+                        *q += qc;
+                    }
+                    add_quadrupole(
+                        &mut quad,
+                        c.mass,
+                        [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]],
+                    );
                 }
-                add_quadrupole(&mut quad, c.mass, [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]]);
-            }
-            *node = Node { mass, com, quad, h_max: a.h_max.max(b.h_max), h_min: a.h_min.min(b.h_min), open2: 0.0 };
-        });
+                *node = Node {
+                    mass,
+                    com,
+                    quad,
+                    h_max: a.h_max.max(b.h_max),
+                    h_min: a.h_min.min(b.h_min),
+                    open2: 0.0,
+                };
+            });
     }
     nodes.par_iter_mut().enumerate().for_each(|(k, node)| {
         let b = tree.node_bounds(k);
-        let b_max = ((0..3).map(|a| (node.com[a] - b.lo[a]).abs().max((b.hi[a] - node.com[a]).abs()).powi(2)).sum::<f64>()).sqrt();
+        let b_max = ((0..3)
+            .map(|a| {
+                (node.com[a] - b.lo[a])
+                    .abs()
+                    .max((b.hi[a] - node.com[a]).abs())
+                    .powi(2)
+            })
+            .sum::<f64>())
+        .sqrt();
         // θ = 0 gives b_max/θ = ∞ (or NaN for a single point, b_max = 0): never accepted.
         let open = b_max / theta;
-        node.open2 = if open.is_nan() { f64::INFINITY } else { open * open };
+        node.open2 = if open.is_nan() {
+            f64::INFINITY
+        } else {
+            open * open
+        };
     });
     nodes
 }
@@ -325,7 +413,10 @@ impl<S: Softening> Walk<'_, S> {
             let split = (self.tree.node_range(mid).0 - self.tree.node_range(g0).0) as usize;
             let (a0, a1) = acc.split_at_mut(split);
             let (p0, p1) = pot.split_at_mut(split);
-            let (c0, c1) = rayon::join(|| self.groups(g0, mid, a0, p0), || self.groups(mid, g1, a1, p1));
+            let (c0, c1) = rayon::join(
+                || self.groups(g0, mid, a0, p0),
+                || self.groups(mid, g1, a1, p1),
+            );
             [c0[0] + c1[0], c0[1] + c1[1], c0[2] + c1[2], c0[3] + c1[3]]
         }
     }
@@ -373,15 +464,32 @@ impl<S: Softening> Walk<'_, S> {
         let src = self.sources;
         sc.id.clear();
         sc.id.extend(s as u32..e as u32);
-        let targets = Targets { x: &src.x[s..e], y: &src.y[s..e], z: &src.z[s..e], h_inv: &src.h_inv[s..e], id: &sc.id };
+        let targets = Targets {
+            x: &src.x[s..e],
+            y: &src.y[s..e],
+            z: &src.z[s..e],
+            h_inv: &src.h_inv[s..e],
+            id: &sc.id,
+        };
         let n = e - s;
         sc.sums.reset(n);
         let single = self.solver.single_precision;
-        let centre = [0.5 * (group_box.lo[0] + group_box.hi[0]), 0.5 * (group_box.lo[1] + group_box.hi[1]), 0.5 * (group_box.lo[2] + group_box.hi[2])];
+        let centre = [
+            0.5 * (group_box.lo[0] + group_box.hi[0]),
+            0.5 * (group_box.lo[1] + group_box.hi[1]),
+            0.5 * (group_box.lo[2] + group_box.hi[2]),
+        ];
         // Cells in f32 (see `cells_f32`) unless their distances span too many decades.
         let scale = nearest_cell2.sqrt();
         if single && sc.cells.len() > 0 && scale > 0.0 && self.diagonal <= F32_RANGE * scale {
-            cells_f32(&targets, &sc.cells, centre, scale, &mut sc.f32, &mut sc.sums);
+            cells_f32(
+                &targets,
+                &sc.cells,
+                centre,
+                scale,
+                &mut sc.f32,
+                &mut sc.sums,
+            );
         } else {
             cells(&targets, &sc.cells, &mut sc.sums);
         }
@@ -393,11 +501,29 @@ impl<S: Softening> Walk<'_, S> {
         let mass_scale = self.nodes[g].mass / n as f64;
         let nt = n as u64;
         let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
-        if single && !sc.near.is_empty() && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio) {
-            sc.counts[3] += near_f32(&self.solver.kernel, &targets, src, &sc.near, centre, near_scale, mass_scale, &mut sc.f32, &mut sc.sums);
+        if single
+            && !sc.near.is_empty()
+            && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio)
+        {
+            sc.counts[3] += near_f32(
+                &self.solver.kernel,
+                &targets,
+                src,
+                &sc.near,
+                centre,
+                near_scale,
+                mass_scale,
+                &mut sc.f32,
+                &mut sc.sums,
+            );
         } else {
             for &(a, b) in &sc.near {
-                near(&self.solver.kernel, &targets, &src.range(a as usize, b as usize), &mut sc.sums);
+                near(
+                    &self.solver.kernel,
+                    &targets,
+                    &src.range(a as usize, b as usize),
+                    &mut sc.sums,
+                );
             }
             sc.counts[3] += near_pairs;
         }

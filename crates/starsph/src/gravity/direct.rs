@@ -3,7 +3,7 @@
 
 use super::interact::{near, Sources, Sums, Targets};
 use super::softening::Softening;
-use super::{check_inputs, check_constant, GravitySolver};
+use super::{check_constant, check_inputs, GravitySolver};
 use crate::error::{check_lengths, Result};
 use crate::kernel::M4;
 use crate::math::Vec3;
@@ -25,14 +25,20 @@ pub struct DirectSum<S: Softening = M4> {
 
 impl Default for DirectSum<M4> {
     fn default() -> Self {
-        DirectSum { kernel: M4, gravitational_constant: 1.0 }
+        DirectSum {
+            kernel: M4,
+            gravitational_constant: 1.0,
+        }
     }
 }
 
 impl<S: Softening> DirectSum<S> {
     /// A direct sum with `kernel` softening and G = `gravitational_constant`.
     pub fn new(kernel: S, gravitational_constant: f64) -> Self {
-        DirectSum { kernel, gravitational_constant }
+        DirectSum {
+            kernel,
+            gravitational_constant,
+        }
     }
 
     /// Accelerations and potentials of the particles `targets` only (indices into `positions`),
@@ -52,7 +58,13 @@ impl<S: Softening> DirectSum<S> {
     ) -> Result<()> {
         check_constant(self.gravitational_constant)?;
         check_inputs(positions, masses, smoothing_lengths)?;
-        check_lengths(targets.len(), &[("acceleration", acceleration.len()), ("potential", potential.len())])?;
+        check_lengths(
+            targets.len(),
+            &[
+                ("acceleration", acceleration.len()),
+                ("potential", potential.len()),
+            ],
+        )?;
         let n = positions.len();
         if let Some(&bad) = targets.iter().find(|&&t| t >= n) {
             return Err(crate::Error::InvalidParameter {
@@ -62,15 +74,23 @@ impl<S: Softening> DirectSum<S> {
         }
         let soa = SoA::new(positions, smoothing_lengths);
         let sources = soa.sources(masses);
-        acceleration.par_chunks_mut(BLOCK).zip(potential.par_chunks_mut(BLOCK)).zip(targets.par_chunks(BLOCK)).for_each(
-            |((acc, pot), block)| {
+        acceleration
+            .par_chunks_mut(BLOCK)
+            .zip(potential.par_chunks_mut(BLOCK))
+            .zip(targets.par_chunks(BLOCK))
+            .for_each(|((acc, pot), block)| {
                 let pick = |v: &[f64]| block.iter().map(|&t| v[t]).collect::<Vec<f64>>();
                 let (x, y, z, h_inv) = (pick(&soa.x), pick(&soa.y), pick(&soa.z), pick(&soa.h_inv));
                 let id: Vec<u32> = block.iter().map(|&t| t as u32).collect();
-                let t = Targets { x: &x, y: &y, z: &z, h_inv: &h_inv, id: &id };
+                let t = Targets {
+                    x: &x,
+                    y: &y,
+                    z: &z,
+                    h_inv: &h_inv,
+                    id: &id,
+                };
                 self.block(&t, &sources, acc, pot);
-            },
-        );
+            });
         Ok(())
     }
 
@@ -98,15 +118,31 @@ impl<S: Softening> GravitySolver for DirectSum<S> {
         check_constant(self.gravitational_constant)?;
         check_inputs(positions, masses, smoothing_lengths)?;
         let n = positions.len();
-        check_lengths(n, &[("acceleration", acceleration.len()), ("potential", potential.len())])?;
+        check_lengths(
+            n,
+            &[
+                ("acceleration", acceleration.len()),
+                ("potential", potential.len()),
+            ],
+        )?;
         let soa = SoA::new(positions, smoothing_lengths);
         let sources = soa.sources(masses);
         let id: Vec<u32> = (0..n as u32).collect();
-        acceleration.par_chunks_mut(BLOCK).zip(potential.par_chunks_mut(BLOCK)).enumerate().for_each(|(b, (acc, pot))| {
-            let (s, e) = (b * BLOCK, b * BLOCK + acc.len());
-            let t = Targets { x: &soa.x[s..e], y: &soa.y[s..e], z: &soa.z[s..e], h_inv: &soa.h_inv[s..e], id: &id[s..e] };
-            self.block(&t, &sources, acc, pot);
-        });
+        acceleration
+            .par_chunks_mut(BLOCK)
+            .zip(potential.par_chunks_mut(BLOCK))
+            .enumerate()
+            .for_each(|(b, (acc, pot))| {
+                let (s, e) = (b * BLOCK, b * BLOCK + acc.len());
+                let t = Targets {
+                    x: &soa.x[s..e],
+                    y: &soa.y[s..e],
+                    z: &soa.z[s..e],
+                    h_inv: &soa.h_inv[s..e],
+                    id: &id[s..e],
+                };
+                self.block(&t, &sources, acc, pot);
+            });
         Ok(())
     }
 }
@@ -130,6 +166,13 @@ impl SoA {
     }
 
     fn sources<'a>(&'a self, masses: &'a [f64]) -> Sources<'a> {
-        Sources { x: &self.x, y: &self.y, z: &self.z, m: masses, h_inv: &self.h_inv, first_id: 0 }
+        Sources {
+            x: &self.x,
+            y: &self.y,
+            z: &self.z,
+            m: masses,
+            h_inv: &self.h_inv,
+            first_id: 0,
+        }
     }
 }

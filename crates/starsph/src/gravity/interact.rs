@@ -104,7 +104,12 @@ impl Cells {
 pub(crate) fn near<S: Softening>(kernel: &S, t: &Targets, s: &Sources, sums: &mut Sums) {
     let n = t.x.len();
     let (tx, ty, tz, th, tid) = (&t.x[..n], &t.y[..n], &t.z[..n], &t.h_inv[..n], &t.id[..n]);
-    let (ax, ay, az, pot) = (&mut sums.ax[..n], &mut sums.ay[..n], &mut sums.az[..n], &mut sums.pot[..n]);
+    let (ax, ay, az, pot) = (
+        &mut sums.ax[..n],
+        &mut sums.ay[..n],
+        &mut sums.az[..n],
+        &mut sums.pot[..n],
+    );
     for j in 0..s.m.len() {
         let (xj, yj, zj, mj, hj) = (s.x[j], s.y[j], s.z[j], s.m[j], s.h_inv[j]);
         let id_j = s.first_id + j as u32;
@@ -131,7 +136,12 @@ pub(crate) fn near<S: Softening>(kernel: &S, t: &Targets, s: &Sources, sums: &mu
 pub(crate) fn far(t: &Targets, s: &Sources, sums: &mut Sums) {
     let n = t.x.len();
     let (tx, ty, tz) = (&t.x[..n], &t.y[..n], &t.z[..n]);
-    let (ax, ay, az, pot) = (&mut sums.ax[..n], &mut sums.ay[..n], &mut sums.az[..n], &mut sums.pot[..n]);
+    let (ax, ay, az, pot) = (
+        &mut sums.ax[..n],
+        &mut sums.ay[..n],
+        &mut sums.az[..n],
+        &mut sums.pot[..n],
+    );
     for j in 0..s.m.len() {
         let (xj, yj, zj, mj) = (s.x[j], s.y[j], s.z[j], s.m[j]);
         for i in 0..n {
@@ -157,10 +167,17 @@ pub(crate) fn far(t: &Targets, s: &Sources, sums: &mut Sums) {
 pub(crate) fn cells(t: &Targets, c: &Cells, sums: &mut Sums) {
     let n = t.x.len();
     let (tx, ty, tz) = (&t.x[..n], &t.y[..n], &t.z[..n]);
-    let (ax, ay, az, pot) = (&mut sums.ax[..n], &mut sums.ay[..n], &mut sums.az[..n], &mut sums.pot[..n]);
+    let (ax, ay, az, pot) = (
+        &mut sums.ax[..n],
+        &mut sums.ay[..n],
+        &mut sums.az[..n],
+        &mut sums.pot[..n],
+    );
     for j in 0..c.len() {
         let (xj, yj, zj, mj) = (c.x[j], c.y[j], c.z[j], c.m[j]);
-        let (qxx, qxy, qxz, qyy, qyz, qzz) = (c.q[0][j], c.q[1][j], c.q[2][j], c.q[3][j], c.q[4][j], c.q[5][j]);
+        let (qxx, qxy, qxz, qyy, qyz, qzz) = (
+            c.q[0][j], c.q[1][j], c.q[2][j], c.q[3][j], c.q[4][j], c.q[5][j],
+        );
         for i in 0..n {
             let dx = tx[i] - xj;
             let dy = ty[i] - yj;
@@ -208,7 +225,14 @@ type Lane = [f32; LANES];
 /// at the 10⁻⁴–10⁻³ level for θ ~ 0.5, so f32 costs no accuracy that matters, and it doubles the
 /// vector width and speeds up √ and ÷ several-fold. Deterministic like every loop here.
 #[inline(never)]
-pub(crate) fn cells_f32(t: &Targets, c: &Cells, centre: [f64; 3], scale: f64, sc: &mut F32Scratch, sums: &mut Sums) {
+pub(crate) fn cells_f32(
+    t: &Targets,
+    c: &Cells,
+    centre: [f64; 3],
+    scale: f64,
+    sc: &mut F32Scratch,
+    sums: &mut Sums,
+) {
     let s_inv = 1.0 / scale;
     sc.load(t, centre, s_inv);
     // Physical a = ã m_scale / s², φ = φ̃ m_scale / s, with masses in units of the largest cell mass.
@@ -251,7 +275,12 @@ pub(crate) fn cells_f32(t: &Targets, c: &Cells, centre: [f64; 3], scale: f64, sc
 #[inline(always)]
 fn cell_lane(tx: &Lane, ty: &Lane, tz: &Lane, cell: &[f32; 10], acc: &mut LaneSums) {
     let [xj, yj, zj, mj, qxx, qxy, qxz, qyy, qyz, qzz] = *cell;
-    let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
+    let LaneSums {
+        ax: bx,
+        ay: by,
+        az: bz,
+        pot: bp,
+    } = acc;
     for i in 0..LANES {
         let dx = tx[i] - xj;
         let dy = ty[i] - yj;
@@ -297,12 +326,28 @@ impl F32Scratch {
         self.n = n;
         let lanes = n.div_ceil(LANES);
         let pad = |i: usize| i.min(n - 1);
-        for (v, (src, c)) in [&mut self.tx, &mut self.ty, &mut self.tz].into_iter().zip([(t.x, centre[0]), (t.y, centre[1]), (t.z, centre[2])]) {
+        for (v, (src, c)) in [&mut self.tx, &mut self.ty, &mut self.tz].into_iter().zip([
+            (t.x, centre[0]),
+            (t.y, centre[1]),
+            (t.z, centre[2]),
+        ]) {
             v.clear();
-            v.extend((0..lanes).map(|b| std::array::from_fn(|i| ((src[pad(b * LANES + i)] - c) * s_inv) as f32)));
+            v.extend(
+                (0..lanes).map(|b| {
+                    std::array::from_fn(|i| ((src[pad(b * LANES + i)] - c) * s_inv) as f32)
+                }),
+            );
         }
         self.id.clear();
-        self.id.extend((0..lanes).map(|b| std::array::from_fn(|i| if b * LANES + i < n { t.id[b * LANES + i] } else { u32::MAX })));
+        self.id.extend((0..lanes).map(|b| {
+            std::array::from_fn(|i| {
+                if b * LANES + i < n {
+                    t.id[b * LANES + i]
+                } else {
+                    u32::MAX
+                }
+            })
+        }));
     }
 
     /// Loads 1/h × `scale` of the targets and each lane's box and largest support × `support`.
@@ -310,14 +355,24 @@ impl F32Scratch {
         let n = self.n;
         let lanes = self.tx.len();
         self.th.clear();
-        self.th.extend((0..lanes).map(|b| std::array::from_fn(|i| (t.h_inv[(b * LANES + i).min(n - 1)] * scale) as f32)));
+        self.th.extend((0..lanes).map(|b| {
+            std::array::from_fn(|i| (t.h_inv[(b * LANES + i).min(n - 1)] * scale) as f32)
+        }));
         self.lane_box.clear();
         for b in 0..lanes {
             let (x, y, z, h) = (&self.tx[b], &self.ty[b], &self.tz[b], &self.th[b]);
             let lo = |v: &Lane| v.iter().fold(f32::INFINITY, |a, &b| a.min(b));
             let hi = |v: &Lane| v.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
             let h_inv_min = lo(h);
-            self.lane_box.push([lo(x), lo(y), lo(z), hi(x), hi(y), hi(z), support / h_inv_min]);
+            self.lane_box.push([
+                lo(x),
+                lo(y),
+                lo(z),
+                hi(x),
+                hi(y),
+                hi(z),
+                support / h_inv_min,
+            ]);
         }
     }
 }
@@ -399,14 +454,29 @@ pub(crate) fn near_f32<S: Softening>(
         for chunk in src.newtonian[..n_newton].chunks(F32_CHUNK) {
             for &j in chunk {
                 let j = j as usize;
-                newton_lane(tx, ty, tz, [src.x[j], src.y[j], src.z[j]], src.m[j], &mut acc);
+                newton_lane(
+                    tx,
+                    ty,
+                    tz,
+                    [src.x[j], src.y[j], src.z[j]],
+                    src.m[j],
+                    &mut acc,
+                );
             }
             acc.flush(l, sc.n, a_back, p_back, sums);
         }
         for chunk in src.softened[..n_soft].chunks(F32_CHUNK) {
             for &j in chunk {
                 let j = j as usize;
-                softened_lane(kernel, (tx, ty, tz, th, tid), [src.x[j], src.y[j], src.z[j]], src.m[j], src.h_inv[j], src.id[j], &mut acc);
+                softened_lane(
+                    kernel,
+                    (tx, ty, tz, th, tid),
+                    [src.x[j], src.y[j], src.z[j]],
+                    src.m[j],
+                    src.h_inv[j],
+                    src.id[j],
+                    &mut acc,
+                );
             }
             acc.flush(l, sc.n, a_back, p_back, sums);
         }
@@ -455,7 +525,14 @@ pub(crate) struct NearSources {
 
 impl NearSources {
     fn clear(&mut self) {
-        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.m, &mut self.h_inv, &mut self.support] {
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.z,
+            &mut self.m,
+            &mut self.h_inv,
+            &mut self.support,
+        ] {
             v.clear();
         }
         self.id.clear();
@@ -465,7 +542,12 @@ impl NearSources {
 /// One source against one lane of targets, every pair Newtonian ([`near_f32`]).
 #[inline(always)]
 fn newton_lane(tx: &Lane, ty: &Lane, tz: &Lane, xj: [f32; 3], mj: f32, acc: &mut LaneSums) {
-    let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
+    let LaneSums {
+        ax: bx,
+        ay: by,
+        az: bz,
+        pot: bp,
+    } = acc;
     for i in 0..LANES {
         let dx = tx[i] - xj[0];
         let dy = ty[i] - xj[1];
@@ -491,7 +573,12 @@ fn softened_lane<S: Softening>(
     id_j: u32,
     acc: &mut LaneSums,
 ) {
-    let LaneSums { ax: bx, ay: by, az: bz, pot: bp } = acc;
+    let LaneSums {
+        ax: bx,
+        ay: by,
+        az: bz,
+        pot: bp,
+    } = acc;
     for i in 0..LANES {
         let dx = tx[i] - xj[0];
         let dy = ty[i] - xj[1];
@@ -502,7 +589,11 @@ fn softened_lane<S: Softening>(
         let (k_i, p_i) = kernel.factors_f32(r, r_inv, th[i]);
         let (k_j, p_j) = kernel.factors_f32(r, r_inv, hj);
         let mk = mj * 0.5 * (k_i + k_j);
-        let mp = if tid[i] == id_j { 0.0 } else { mj * 0.5 * (p_i + p_j) };
+        let mp = if tid[i] == id_j {
+            0.0
+        } else {
+            mj * 0.5 * (p_i + p_j)
+        };
         bx[i] -= mk * dx;
         by[i] -= mk * dy;
         bz[i] -= mk * dz;
@@ -548,8 +639,21 @@ mod tests {
             m.push(0.5 + rng.uniform_f64());
         }
         let id: Vec<u32> = (0..n_t as u32).collect();
-        let t = Targets { x: &x[..n_t], y: &y[..n_t], z: &z[..n_t], h_inv: &h_inv[..n_t], id: &id };
-        let s = Sources { x: &x, y: &y, z: &z, m: &m, h_inv: &h_inv, first_id: 0 };
+        let t = Targets {
+            x: &x[..n_t],
+            y: &y[..n_t],
+            z: &z[..n_t],
+            h_inv: &h_inv[..n_t],
+            id: &id,
+        };
+        let s = Sources {
+            x: &x,
+            y: &y,
+            z: &z,
+            m: &m,
+            h_inv: &h_inv,
+            first_id: 0,
+        };
         // Sources: two targets, then the far ones, in two ranges.
         let ranges: Vec<TreeRange> = vec![(3, 5), (n_t as u32, n as u32)];
         let mut exact = Sums::default();
@@ -562,14 +666,22 @@ mod tests {
         let mut sc = F32Scratch::default();
         let softened = near_f32(&M4, &t, &s, &ranges, [0.0; 3], 1.0, 1.0, &mut sc, &mut sums);
         let pairs = 4 * LANES as u64 * crate::tree::ranges_len(&ranges) as u64;
-        assert!(softened > 0 && softened < pairs / 2, "softened {softened} of {pairs} lane pairs");
+        assert!(
+            softened > 0 && softened < pairs / 2,
+            "softened {softened} of {pairs} lane pairs"
+        );
         for i in 0..n_t {
             let e = [exact.ax[i], exact.ay[i], exact.az[i]];
             let a = [sums.ax[i], sums.ay[i], sums.az[i]];
             let norm = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
             let d = ((a[0] - e[0]).powi(2) + (a[1] - e[1]).powi(2) + (a[2] - e[2]).powi(2)).sqrt();
             assert!(d <= 1e-5 * norm, "target {i}: |Δa| {d:e} vs |a| {norm:e}");
-            assert!((sums.pot[i] - exact.pot[i]).abs() <= 1e-6 * exact.pot[i].abs(), "target {i}: φ {} vs {}", sums.pot[i], exact.pot[i]);
+            assert!(
+                (sums.pot[i] - exact.pot[i]).abs() <= 1e-6 * exact.pot[i].abs(),
+                "target {i}: φ {} vs {}",
+                sums.pot[i],
+                exact.pot[i]
+            );
         }
     }
 }

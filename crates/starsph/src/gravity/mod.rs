@@ -35,7 +35,10 @@ mod direct;
 mod interact;
 pub mod softening;
 
-pub use barnes_hut::{BarnesHut, TreeGravityStats, DEFAULT_GRAVITY_LEAF_SIZE, DEFAULT_GROUP_SIZE, DEFAULT_OPENING_ANGLE};
+pub use barnes_hut::{
+    BarnesHut, TreeGravityStats, DEFAULT_GRAVITY_LEAF_SIZE, DEFAULT_GROUP_SIZE,
+    DEFAULT_OPENING_ANGLE,
+};
 pub use direct::DirectSum;
 pub use softening::Softening;
 
@@ -100,7 +103,10 @@ impl FromStr for SolverKind {
         match s {
             "tree" => Ok(SolverKind::Tree),
             "direct" => Ok(SolverKind::Direct),
-            _ => Err(Error::InvalidParameter { name: "solver".into(), message: format!("unknown solver '{s}'; choices are: tree, direct") }),
+            _ => Err(Error::InvalidParameter {
+                name: "solver".into(),
+                message: format!("unknown solver '{s}'; choices are: tree, direct"),
+            }),
         }
     }
 }
@@ -120,7 +126,12 @@ pub struct GravityOptions {
 
 impl Default for GravityOptions {
     fn default() -> Self {
-        GravityOptions { solver: SolverKind::Tree, opening_angle: DEFAULT_OPENING_ANGLE, gravitational_constant: 1.0, kernel: KernelChoice::M4 }
+        GravityOptions {
+            solver: SolverKind::Tree,
+            opening_angle: DEFAULT_OPENING_ANGLE,
+            gravitational_constant: 1.0,
+            kernel: KernelChoice::M4,
+        }
     }
 }
 
@@ -134,20 +145,51 @@ pub fn compute_gravity(
     acceleration: &mut [Vec3],
     potential: &mut [f64],
 ) -> Result<TreeGravityStats> {
-    fn tree<S: Softening>(o: &GravityOptions, kernel: S, x: &[Vec3], m: &[f64], h: &[f64], a: &mut [Vec3], p: &mut [f64]) -> Result<TreeGravityStats> {
+    fn tree<S: Softening>(
+        o: &GravityOptions,
+        kernel: S,
+        x: &[Vec3],
+        m: &[f64],
+        h: &[f64],
+        a: &mut [Vec3],
+        p: &mut [f64],
+    ) -> Result<TreeGravityStats> {
         BarnesHut::new(kernel, o.gravitational_constant, o.opening_angle).compute(x, m, h, a, p)
     }
-    fn direct<S: Softening>(o: &GravityOptions, kernel: S, x: &[Vec3], m: &[f64], h: &[f64], a: &mut [Vec3], p: &mut [f64]) -> Result<TreeGravityStats> {
+    fn direct<S: Softening>(
+        o: &GravityOptions,
+        kernel: S,
+        x: &[Vec3],
+        m: &[f64],
+        h: &[f64],
+        a: &mut [Vec3],
+        p: &mut [f64],
+    ) -> Result<TreeGravityStats> {
         let t0 = std::time::Instant::now();
         DirectSum::new(kernel, o.gravitational_constant).accelerations(x, m, h, a, p)?;
-        Ok(TreeGravityStats { walk_seconds: t0.elapsed().as_secs_f64(), ..Default::default() })
+        Ok(TreeGravityStats {
+            walk_seconds: t0.elapsed().as_secs_f64(),
+            ..Default::default()
+        })
     }
-    let (x, m, h, a, p) = (positions, masses, smoothing_lengths, acceleration, potential);
+    let (x, m, h, a, p) = (
+        positions,
+        masses,
+        smoothing_lengths,
+        acceleration,
+        potential,
+    );
     match (options.solver, options.kernel) {
-        (SolverKind::Tree, KernelChoice::M4 | KernelChoice::M4Table) => tree(options, M4, x, m, h, a, p),
+        (SolverKind::Tree, KernelChoice::M4 | KernelChoice::M4Table) => {
+            tree(options, M4, x, m, h, a, p)
+        }
         (SolverKind::Tree, KernelChoice::WendlandC4) => tree(options, WendlandC4, x, m, h, a, p),
-        (SolverKind::Direct, KernelChoice::M4 | KernelChoice::M4Table) => direct(options, M4, x, m, h, a, p),
-        (SolverKind::Direct, KernelChoice::WendlandC4) => direct(options, WendlandC4, x, m, h, a, p),
+        (SolverKind::Direct, KernelChoice::M4 | KernelChoice::M4Table) => {
+            direct(options, M4, x, m, h, a, p)
+        }
+        (SolverKind::Direct, KernelChoice::WendlandC4) => {
+            direct(options, WendlandC4, x, m, h, a, p)
+        }
     }
 }
 
@@ -155,7 +197,12 @@ pub fn compute_gravity(
 /// order.
 pub fn potential_energy(masses: &[f64], potential: &[f64]) -> Result<f64> {
     check_lengths(masses.len(), &[("potential", potential.len())])?;
-    Ok(0.5 * masses.iter().zip(potential).map(|(&m, &phi)| m * phi).sum::<f64>())
+    Ok(0.5
+        * masses
+            .iter()
+            .zip(potential)
+            .map(|(&m, &phi)| m * phi)
+            .sum::<f64>())
 }
 
 /// The rms relative error of `approx` against `exact`, √(mean_i |a_i − e_i|² / |e_i|²), over the
@@ -171,7 +218,11 @@ pub fn rms_relative_error(approx: &[Vec3], exact: &[Vec3]) -> Result<f64> {
             count += 1;
         }
     }
-    Ok(if count > 0 { (sum / count as f64).sqrt() } else { 0.0 })
+    Ok(if count > 0 {
+        (sum / count as f64).sqrt()
+    } else {
+        0.0
+    })
 }
 
 /// Checks G.
@@ -179,7 +230,10 @@ fn check_constant(g: f64) -> Result<()> {
     if g.is_finite() && g > 0.0 {
         Ok(())
     } else {
-        Err(Error::InvalidParameter { name: "G".into(), message: format!("gravitational constant must be a finite number > 0, got {g}") })
+        Err(Error::InvalidParameter {
+            name: "G".into(),
+            message: format!("gravitational constant must be a finite number > 0, got {g}"),
+        })
     }
 }
 
@@ -188,25 +242,52 @@ fn check_constant(g: f64) -> Result<()> {
 fn check_inputs(positions: &[Vec3], masses: &[f64], smoothing_lengths: &[f64]) -> Result<()> {
     let n = positions.len();
     if n == 0 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: "no particles".into() });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "no particles".into(),
+        });
     }
     if n > u32::MAX as usize / 2 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: format!("{n} particles exceed 32-bit indices") });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: format!("{n} particles exceed 32-bit indices"),
+        });
     }
-    check_lengths(n, &[("masses", masses.len()), ("smoothing_lengths", smoothing_lengths.len())])?;
+    check_lengths(
+        n,
+        &[
+            ("masses", masses.len()),
+            ("smoothing_lengths", smoothing_lengths.len()),
+        ],
+    )?;
     for (index, p) in positions.iter().enumerate() {
         for (k, field) in ["x", "y", "z"].into_iter().enumerate() {
             if !p[k].is_finite() {
-                return Err(Error::InvalidParticle { index, field, value: p[k], reason: "not a finite number" });
+                return Err(Error::InvalidParticle {
+                    index,
+                    field,
+                    value: p[k],
+                    reason: "not a finite number",
+                });
             }
         }
     }
     for (index, (&m, &h)) in masses.iter().zip(smoothing_lengths).enumerate() {
         if !(m.is_finite() && m > 0.0) {
-            return Err(Error::InvalidParticle { index, field: "m", value: m, reason: "mass must be a finite number > 0" });
+            return Err(Error::InvalidParticle {
+                index,
+                field: "m",
+                value: m,
+                reason: "mass must be a finite number > 0",
+            });
         }
         if !(h.is_finite() && h > 0.0) {
-            return Err(Error::InvalidParticle { index, field: "h", value: h, reason: "smoothing length must be a finite number > 0" });
+            return Err(Error::InvalidParticle {
+                index,
+                field: "h",
+                value: h,
+                reason: "smoothing length must be a finite number > 0",
+            });
         }
     }
     Ok(())

@@ -159,13 +159,22 @@ impl Softening for WendlandC4 {
         let h_inv3 = h_inv * h_inv * h_inv;
         let k_poly = 165.0 / 64.0
             + q2 * (-231.0 / 64.0
-                + q2 * (2475.0 / 512.0 + q * (-1155.0 / 256.0 + q * (1925.0 / 1024.0 + q * (-99.0 / 256.0 + q * (525.0 / 16384.0))))));
+                + q2 * (2475.0 / 512.0
+                    + q * (-1155.0 / 256.0
+                        + q * (1925.0 / 1024.0 + q * (-99.0 / 256.0 + q * (525.0 / 16384.0))))));
         let p_poly = 55.0 / 32.0
             + q2 * (-165.0 / 128.0
                 + q2 * (231.0 / 256.0
-                    + q2 * (-825.0 / 1024.0 + q * (165.0 / 256.0 + q * (-1925.0 / 8192.0 + q * (11.0 / 256.0 + q * (-105.0 / 32768.0)))))));
+                    + q2 * (-825.0 / 1024.0
+                        + q * (165.0 / 256.0
+                            + q * (-1925.0 / 8192.0
+                                + q * (11.0 / 256.0 + q * (-105.0 / 32768.0)))))));
         let inside = r * h_inv < 2.0;
-        let k = if inside { k_poly * h_inv3 } else { r_inv * r_inv * r_inv };
+        let k = if inside {
+            k_poly * h_inv3
+        } else {
+            r_inv * r_inv * r_inv
+        };
         let p = if inside { p_poly * h_inv } else { r_inv };
         (k, p)
     }
@@ -177,13 +186,22 @@ impl Softening for WendlandC4 {
         let h_inv3 = h_inv * h_inv * h_inv;
         let k_poly = 165.0 / 64.0
             + q2 * (-231.0 / 64.0
-                + q2 * (2475.0 / 512.0 + q * (-1155.0 / 256.0 + q * (1925.0 / 1024.0 + q * (-99.0 / 256.0 + q * (525.0 / 16384.0))))));
+                + q2 * (2475.0 / 512.0
+                    + q * (-1155.0 / 256.0
+                        + q * (1925.0 / 1024.0 + q * (-99.0 / 256.0 + q * (525.0 / 16384.0))))));
         let p_poly = 55.0 / 32.0
             + q2 * (-165.0 / 128.0
                 + q2 * (231.0 / 256.0
-                    + q2 * (-825.0 / 1024.0 + q * (165.0 / 256.0 + q * (-1925.0 / 8192.0 + q * (11.0 / 256.0 + q * (-105.0 / 32768.0)))))));
+                    + q2 * (-825.0 / 1024.0
+                        + q * (165.0 / 256.0
+                            + q * (-1925.0 / 8192.0
+                                + q * (11.0 / 256.0 + q * (-105.0 / 32768.0)))))));
         let inside = r * h_inv < 2.0;
-        let k = if inside { k_poly * h_inv3 } else { r_inv * r_inv * r_inv };
+        let k = if inside {
+            k_poly * h_inv3
+        } else {
+            r_inv * r_inv * r_inv
+        };
         let p = if inside { p_poly * h_inv } else { r_inv };
         (k, p)
     }
@@ -204,7 +222,13 @@ impl<K: Softening> Softening for Tabulated<K> {
 /// ½[P(r, h_i) + P(r, h_j)], as every solver uses them: the pair force is then antisymmetric, and
 /// exactly Newtonian for r ≥ support · max(h_i, h_j).
 #[inline(always)]
-pub fn pair_factors<S: Softening>(kernel: &S, r: f64, r_inv: f64, h_inv_i: f64, h_inv_j: f64) -> (f64, f64) {
+pub fn pair_factors<S: Softening>(
+    kernel: &S,
+    r: f64,
+    r_inv: f64,
+    h_inv_i: f64,
+    h_inv_j: f64,
+) -> (f64, f64) {
     let (k_i, p_i) = kernel.factors(r, r_inv, h_inv_i);
     let (k_j, p_j) = kernel.factors(r, r_inv, h_inv_j);
     (0.5 * (k_i + k_j), 0.5 * (p_i + p_j))
@@ -238,7 +262,13 @@ mod tests {
     fn potential_by_quadrature<K: Kernel>(kernel: &K, q: f64) -> f64 {
         let n = 4000;
         let dx = (2.0 - q) / n as f64;
-        let g = |s: f64| if s == 0.0 { 0.0 } else { enclosed_mass(kernel, s) / (s * s) };
+        let g = |s: f64| {
+            if s == 0.0 {
+                0.0
+            } else {
+                enclosed_mass(kernel, s) / (s * s)
+            }
+        };
         let mut sum = g(q) + g(2.0);
         for i in 1..n {
             sum += g(q + i as f64 * dx) * if i % 2 == 1 { 4.0 } else { 2.0 };
@@ -251,15 +281,27 @@ mod tests {
         for i in 0..=50 {
             let q = 0.05 * i as f64;
             let r = q * h;
-            let want_g = if q >= 2.0 { 1.0 / (r * r) } else { enclosed_mass(kernel, q) / (q * q) / (h * h) };
+            let want_g = if q >= 2.0 {
+                1.0 / (r * r)
+            } else {
+                enclosed_mass(kernel, q) / (q * q) / (h * h)
+            };
             if q > 0.0 {
                 let got = kernel.radial_force(r, h);
-                assert!((got - want_g).abs() <= 1e-10 * want_g, "{} q = {q}: g {got} vs {want_g}", kernel.name());
+                assert!(
+                    (got - want_g).abs() <= 1e-10 * want_g,
+                    "{} q = {q}: g {got} vs {want_g}",
+                    kernel.name()
+                );
             }
             if q <= 2.0 {
                 let want_phi = potential_by_quadrature(kernel, q) / h;
                 let got = kernel.potential(r, h);
-                assert!((got - want_phi).abs() <= 1e-10 * want_phi.abs(), "{} q = {q}: φ {got} vs {want_phi}", kernel.name());
+                assert!(
+                    (got - want_phi).abs() <= 1e-10 * want_phi.abs(),
+                    "{} q = {q}: φ {got} vs {want_phi}",
+                    kernel.name()
+                );
             }
         }
         // Centre: k(0) = 4π w(0)/3.
@@ -292,7 +334,11 @@ mod tests {
                 let d = 1e-5 * h;
                 let fd = (kernel.potential(r + d, h) - kernel.potential(r - d, h)) / (2.0 * d);
                 let g = kernel.radial_force(r, h);
-                assert!((fd - g).abs() <= 1e-8 * g.abs().max(1e-3), "{} r = {r}: {fd} vs {g}", kernel.name());
+                assert!(
+                    (fd - g).abs() <= 1e-8 * g.abs().max(1e-3),
+                    "{} r = {r}: {fd} vs {g}",
+                    kernel.name()
+                );
             }
         }
         check(&M4);
@@ -306,8 +352,14 @@ mod tests {
             for q in [1.0, 2.0] {
                 let r = q * h;
                 let (a, b) = (r * (1.0 - 1e-12), r * (1.0 + 1e-12));
-                assert!((kernel.force_factor(a, h) - kernel.force_factor(b, h)).abs() < 1e-9 * kernel.force_factor(r, h));
-                assert!((kernel.potential_factor(a, h) - kernel.potential_factor(b, h)).abs() < 1e-9 * kernel.potential_factor(r, h));
+                assert!(
+                    (kernel.force_factor(a, h) - kernel.force_factor(b, h)).abs()
+                        < 1e-9 * kernel.force_factor(r, h)
+                );
+                assert!(
+                    (kernel.potential_factor(a, h) - kernel.potential_factor(b, h)).abs()
+                        < 1e-9 * kernel.potential_factor(r, h)
+                );
             }
             for r in [1.0, 1.5, 10.0, 1e6] {
                 let k = 1.0 / (r * r * r);

@@ -1,7 +1,9 @@
 use super::*;
 use crate::kernel::Kernel;
 use crate::setup::clustered::{clumps, plummer};
-use crate::setup::spherical::{polytrope_n1, polytrope_n1_potential, uniform_sphere, uniform_sphere_potential};
+use crate::setup::spherical::{
+    polytrope_n1, polytrope_n1_potential, uniform_sphere, uniform_sphere_potential,
+};
 use crate::smoothing::exact_smoothing_lengths;
 use crate::tree::Tree;
 
@@ -27,11 +29,19 @@ fn smoothing(x: &[Vec3]) -> Vec<f64> {
 fn m4_pair(r: f64, h: f64) -> (f64, f64) {
     let q = r / h;
     if q < 1.0 {
-        ((4.0 / 3.0 * q - 1.2 * q.powi(3) + 0.5 * q.powi(4)) / (h * h), (2.0 / 3.0 * q * q - 0.3 * q.powi(4) + 0.1 * q.powi(5) - 1.4) / h)
+        (
+            (4.0 / 3.0 * q - 1.2 * q.powi(3) + 0.5 * q.powi(4)) / (h * h),
+            (2.0 / 3.0 * q * q - 0.3 * q.powi(4) + 0.1 * q.powi(5) - 1.4) / h,
+        )
     } else if q < 2.0 {
         (
-            (8.0 / 3.0 * q - 3.0 * q * q + 1.2 * q.powi(3) - q.powi(4) / 6.0 - 1.0 / (15.0 * q * q)) / (h * h),
-            (4.0 / 3.0 * q * q - q.powi(3) + 0.3 * q.powi(4) - q.powi(5) / 30.0 - 1.6 + 1.0 / (15.0 * q)) / h,
+            (8.0 / 3.0 * q - 3.0 * q * q + 1.2 * q.powi(3)
+                - q.powi(4) / 6.0
+                - 1.0 / (15.0 * q * q))
+                / (h * h),
+            (4.0 / 3.0 * q * q - q.powi(3) + 0.3 * q.powi(4) - q.powi(5) / 30.0 - 1.6
+                + 1.0 / (15.0 * q))
+                / h,
         )
     } else {
         (1.0 / (r * r), -1.0 / r)
@@ -49,21 +59,39 @@ fn two_particles_match_the_analytic_pair() {
             let (f1, p1) = m4_pair(r, h1);
             let (field, pot) = (0.5 * (f0 + f1), 0.5 * (p0 + p1));
             for solver in [SolverKind::Direct, SolverKind::Tree] {
-                let opts = GravityOptions { solver, gravitational_constant: g, ..Default::default() };
+                let opts = GravityOptions {
+                    solver,
+                    gravitational_constant: g,
+                    ..Default::default()
+                };
                 let mut a = vec![[0.0; 3]; 2];
                 let mut p = vec![0.0; 2];
                 compute_gravity(&opts, &x, &[m0, m1], &[h0, h1], &mut a, &mut p).unwrap();
                 // Particle 0 is pulled towards 1 along (0.6, 0.8). The tree evaluates the near
                 // field in f32 (relative rounding ~10⁻⁷), the direct sum in f64.
-                let tol = if solver == SolverKind::Direct { 1e-12 } else { 1e-6 };
+                let tol = if solver == SolverKind::Direct {
+                    1e-12
+                } else {
+                    1e-6
+                };
                 let want0 = [g * m1 * field * 0.6, g * m1 * field * 0.8, 0.0];
                 for k in 0..3 {
-                    assert!((a[0][k] - want0[k]).abs() <= tol * norm(&want0), "{solver} r = {r}: {:?} vs {want0:?}", a[0]);
+                    assert!(
+                        (a[0][k] - want0[k]).abs() <= tol * norm(&want0),
+                        "{solver} r = {r}: {:?} vs {want0:?}",
+                        a[0]
+                    );
                     // Antisymmetric pair force: m0 a0 = −m1 a1.
                     assert!((m0 * a[0][k] + m1 * a[1][k]).abs() <= tol * 0.1 * m0 * norm(&a[0]));
                 }
-                assert!((p[0] - g * m1 * pot).abs() <= tol * (g * m1 * pot).abs(), "{solver} r = {r}");
-                assert!((p[1] - g * m0 * pot).abs() <= tol * (g * m0 * pot).abs(), "{solver} r = {r}");
+                assert!(
+                    (p[0] - g * m1 * pot).abs() <= tol * (g * m1 * pot).abs(),
+                    "{solver} r = {r}"
+                );
+                assert!(
+                    (p[1] - g * m0 * pot).abs() <= tol * (g * m0 * pot).abs(),
+                    "{solver} r = {r}"
+                );
                 if r >= 2.0 * h0.max(h1) {
                     assert!((norm(&a[0]) - g * m1 / (r * r)).abs() <= tol * norm(&a[0]));
                     assert!((p[0] + g * m1 / r).abs() <= tol * p[0].abs());
@@ -72,7 +100,12 @@ fn two_particles_match_the_analytic_pair() {
         }
     }
     // Coincident particles: no force, the central potential −7/5 G m/h.
-    let (a, p) = solve(&DirectSum::default(), &[[0.5; 3], [0.5; 3]], &[1.0, 1.0], &[0.5, 0.5]);
+    let (a, p) = solve(
+        &DirectSum::default(),
+        &[[0.5; 3], [0.5; 3]],
+        &[1.0, 1.0],
+        &[0.5, 0.5],
+    );
     assert_eq!(a[0], [0.0; 3]);
     assert!((p[0] + 1.4 / 0.5).abs() < 1e-14);
 }
@@ -82,9 +115,15 @@ fn force_is_minus_the_gradient_of_the_potential() {
     // Small clustered set; every pair distance from well inside the kernel to far outside.
     let p = plummer(200, 0.2, 10.0, 1.0, 5).unwrap();
     let x = p.position.clone();
-    let h: Vec<f64> = (0..x.len()).map(|i| 0.05 + 0.3 * ((i * 37 % 101) as f64 / 101.0)).collect();
+    let h: Vec<f64> = (0..x.len())
+        .map(|i| 0.05 + 0.3 * ((i * 37 % 101) as f64 / 101.0))
+        .collect();
     for kernel in [KernelChoice::M4, KernelChoice::WendlandC4] {
-        let opts = GravityOptions { solver: SolverKind::Direct, kernel, ..Default::default() };
+        let opts = GravityOptions {
+            solver: SolverKind::Direct,
+            kernel,
+            ..Default::default()
+        };
         let mut a = vec![[0.0; 3]; x.len()];
         let mut phi = vec![0.0; x.len()];
         compute_gravity(&opts, &x, &p.mass, &h, &mut a, &mut phi).unwrap();
@@ -100,7 +139,12 @@ fn force_is_minus_the_gradient_of_the_potential() {
                     pp[i]
                 };
                 let grad = (pot_at(d) - pot_at(-d)) / (2.0 * d);
-                assert!((a[i][k] + grad).abs() <= 1e-6 * norm(&a[i]), "{kernel} particle {i} axis {k}: a = {}, −∇φ = {}", a[i][k], -grad);
+                assert!(
+                    (a[i][k] + grad).abs() <= 1e-6 * norm(&a[i]),
+                    "{kernel} particle {i} axis {k}: a = {}, −∇φ = {}",
+                    a[i][k],
+                    -grad
+                );
             }
         }
     }
@@ -108,7 +152,15 @@ fn force_is_minus_the_gradient_of_the_potential() {
 
 #[test]
 fn direct_sum_conserves_momentum_to_round_off() {
-    let p = clumps(3000, crate::math::Aabb { lo: [0.0; 3], hi: [1.0; 3] }, 3).unwrap();
+    let p = clumps(
+        3000,
+        crate::math::Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        },
+        3,
+    )
+    .unwrap();
     let h = smoothing(&p.position);
     let (a, _) = solve(&DirectSum::default(), &p.position, &p.mass, &h);
     let (mut total, mut scale) = ([0.0; 3], 0.0);
@@ -118,7 +170,11 @@ fn direct_sum_conserves_momentum_to_round_off() {
         }
         scale += m * norm(ai);
     }
-    assert!(norm(&total) <= 1e-13 * scale, "|Σ m a| / Σ m|a| = {:e}", norm(&total) / scale);
+    assert!(
+        norm(&total) <= 1e-13 * scale,
+        "|Σ m a| / Σ m|a| = {:e}",
+        norm(&total) / scale
+    );
 }
 
 /// Tree against direct on clustered sets: the rms relative error falls with θ and is ≤ 10⁻³ at
@@ -127,7 +183,18 @@ fn direct_sum_conserves_momentum_to_round_off() {
 fn tree_matches_direct_on_clustered_sets() {
     let sets = [
         ("plummer", plummer(12_000, 0.1, 100.0, 1.0, 7).unwrap()),
-        ("clumps", clumps(12_000, crate::math::Aabb { lo: [0.0; 3], hi: [1.0; 3] }, 8).unwrap()),
+        (
+            "clumps",
+            clumps(
+                12_000,
+                crate::math::Aabb {
+                    lo: [0.0; 3],
+                    hi: [1.0; 3],
+                },
+                8,
+            )
+            .unwrap(),
+        ),
     ];
     for (name, p) in sets {
         let h = smoothing(&p.position);
@@ -139,11 +206,28 @@ fn tree_matches_direct_on_clustered_sets() {
             let err = rms_relative_error(&a, &a_direct).unwrap();
             // The same walk all in f64: single precision adds rounding that matters only where
             // the net force is a small remainder of large contributions (near a centre).
-            let (a64, _) = solve(&BarnesHut { single_precision: false, ..bh }, &p.position, &p.mass, &h);
+            let (a64, _) = solve(
+                &BarnesHut {
+                    single_precision: false,
+                    ..bh
+                },
+                &p.position,
+                &p.mass,
+                &h,
+            );
             let err64 = rms_relative_error(&a64, &a_direct).unwrap();
             eprintln!("{name} θ = {theta}: all-f64 rms |Δa|/|a| = {err64:.3e}");
-            assert!(err <= 1.01 * err64 + 1e-6, "{name} θ = {theta}: f32 {err:e} vs f64 {err64:e}");
-            let pot_err = (pot.iter().zip(&p_direct).map(|(x, y)| ((x - y) / y).powi(2)).sum::<f64>() / pot.len() as f64).sqrt();
+            assert!(
+                err <= 1.01 * err64 + 1e-6,
+                "{name} θ = {theta}: f32 {err:e} vs f64 {err64:e}"
+            );
+            let pot_err = (pot
+                .iter()
+                .zip(&p_direct)
+                .map(|(x, y)| ((x - y) / y).powi(2))
+                .sum::<f64>()
+                / pot.len() as f64)
+                .sqrt();
             let (mut total, mut scale) = ([0.0; 3], 0.0);
             for (ai, &m) in a.iter().zip(&p.mass) {
                 for k in 0..3 {
@@ -154,7 +238,10 @@ fn tree_matches_direct_on_clustered_sets() {
             let drift = norm(&total) / scale;
             eprintln!("{name} θ = {theta}: rms |Δa|/|a| = {err:.3e}, rms Δφ/φ = {pot_err:.3e}, momentum drift {drift:.3e}");
             assert!(err < last, "{name}: error does not fall with θ");
-            assert!(drift <= err, "{name} θ = {theta}: drift {drift:e} above the force error {err:e}");
+            assert!(
+                drift <= err,
+                "{name} θ = {theta}: drift {drift:e} above the force error {err:e}"
+            );
             assert!(pot_err <= err, "{name} θ = {theta}");
             if theta == 0.5 {
                 assert!(err <= 1e-3, "{name}: rms error {err:e} at θ = 0.5");
@@ -170,7 +257,10 @@ fn zero_opening_angle_is_the_direct_sum() {
     let h = smoothing(&p.position);
     let (a_direct, p_direct) = solve(&DirectSum::default(), &p.position, &p.mass, &h);
     // All in f64: the same pairs as the direct sum, in another order.
-    let exact = BarnesHut { single_precision: false, ..BarnesHut::new(M4, 1.0, 0.0) };
+    let exact = BarnesHut {
+        single_precision: false,
+        ..BarnesHut::new(M4, 1.0, 0.0)
+    };
     let (a, pot) = solve(&exact, &p.position, &p.mass, &h);
     assert!(rms_relative_error(&a, &a_direct).unwrap() < 1e-13);
     for (x, y) in pot.iter().zip(&p_direct) {
@@ -188,16 +278,29 @@ fn zero_opening_angle_is_the_direct_sum() {
 
 #[test]
 fn bit_identical_for_one_and_two_threads() {
-    let p = clumps(20_000, crate::math::Aabb { lo: [0.0; 3], hi: [1.0; 3] }, 4).unwrap();
+    let p = clumps(
+        20_000,
+        crate::math::Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        },
+        4,
+    )
+    .unwrap();
     let h = smoothing(&p.position);
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let tree = solve(&BarnesHut::default(), &p.position, &p.mass, &h);
             let sample: Vec<usize> = (0..p.len()).step_by(97).collect();
             let mut a = vec![[0.0; 3]; sample.len()];
             let mut q = vec![0.0; sample.len()];
-            DirectSum::default().accelerations_at(&sample, &p.position, &p.mass, &h, &mut a, &mut q).unwrap();
+            DirectSum::default()
+                .accelerations_at(&sample, &p.position, &p.mass, &h, &mut a, &mut q)
+                .unwrap();
             (tree, a, q)
         })
     };
@@ -213,7 +316,12 @@ fn bit_identical_for_one_and_two_threads() {
 }
 
 /// Mean of the particles' potential minus the analytic one in radial shells, relative to |φ(0)|.
-fn shell_errors(x: &[Vec3], pot: &[f64], radius: f64, exact: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
+fn shell_errors(
+    x: &[Vec3],
+    pot: &[f64],
+    radius: f64,
+    exact: impl Fn(f64) -> f64,
+) -> Vec<(f64, f64)> {
     let shells = 10;
     let mut sum = vec![(0.0, 0usize); shells];
     for (q, &phi) in x.iter().zip(pot) {
@@ -223,7 +331,16 @@ fn shell_errors(x: &[Vec3], pot: &[f64], radius: f64, exact: impl Fn(f64) -> f64
         sum[s].1 += 1;
     }
     let scale = exact(0.0).abs();
-    sum.iter().enumerate().filter(|(_, s)| s.1 > 50).map(|(k, s)| ((k as f64 + 0.5) / shells as f64 * radius, s.0 / s.1 as f64 / scale)).collect()
+    sum.iter()
+        .enumerate()
+        .filter(|(_, s)| s.1 > 50)
+        .map(|(k, s)| {
+            (
+                (k as f64 + 0.5) / shells as f64 * radius,
+                s.0 / s.1 as f64 / scale,
+            )
+        })
+        .collect()
 }
 
 /// A uniform sphere of 30 000 particles against φ = −GM(3R² − r²)/(2R³) inside. Single particles'
@@ -237,7 +354,9 @@ fn uniform_sphere_matches_its_analytic_potential() {
     let p = uniform_sphere(30_000, radius, mass, 11).unwrap();
     let h = smoothing(&p.position);
     let (_, pot) = solve(&BarnesHut::new(M4, g, 0.5), &p.position, &p.mass, &h);
-    let errors = shell_errors(&p.position, &pot, radius, |r| uniform_sphere_potential(r, radius, mass, g));
+    let errors = shell_errors(&p.position, &pot, radius, |r| {
+        uniform_sphere_potential(r, radius, mass, g)
+    });
     eprintln!("uniform sphere shell errors: {errors:.4?}");
     for &(r, e) in &errors {
         assert!(e.abs() < 0.005, "shell at r = {r}: relative error {e}");
@@ -245,7 +364,10 @@ fn uniform_sphere_matches_its_analytic_potential() {
     let e_pot = potential_energy(&p.mass, &pot).unwrap();
     let want = -0.6 * g * mass * mass / radius;
     eprintln!("uniform sphere E_pot = {e_pot}, analytic {want}");
-    assert!((e_pot / want - 1.0).abs() < 0.005, "E_pot = {e_pot}, analytic {want}");
+    assert!(
+        (e_pot / want - 1.0).abs() < 0.005,
+        "E_pot = {e_pot}, analytic {want}"
+    );
 }
 
 /// The n = 1 polytrope (M = R = G = 1) against φ = −1 − sin(πr)/(πr). Here the random sampling
@@ -259,10 +381,20 @@ fn polytrope_matches_its_analytic_potential() {
     let h = smoothing(&p.position);
     let (_, pot) = solve(&BarnesHut::default(), &p.position, &p.mass, &h);
     let errors = shell_errors(&p.position, &pot, 1.0, polytrope_n1_potential);
-    let sigma = p.position.iter().zip(&p.mass).map(|(q, &m)| m * m / norm(q).powi(2)).sum::<f64>().sqrt() / 2.0;
+    let sigma = p
+        .position
+        .iter()
+        .zip(&p.mass)
+        .map(|(q, &m)| m * m / norm(q).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        / 2.0;
     eprintln!("polytrope shell errors: {errors:.4?}, σ = {sigma:.4}");
     for &(r, e) in &errors {
-        assert!(e.abs() < 3.0 * sigma, "shell at r = {r}: relative error {e}, σ = {sigma}");
+        assert!(
+            e.abs() < 3.0 * sigma,
+            "shell at r = {r}: relative error {e}, σ = {sigma}"
+        );
     }
     let e_pot = potential_energy(&p.mass, &pot).unwrap();
     eprintln!("polytrope E_pot = {e_pot}");
@@ -274,7 +406,12 @@ fn wendland_tree_matches_wendland_direct() {
     let p = plummer(5000, 0.1, 50.0, 1.0, 9).unwrap();
     let h = smoothing(&p.position);
     let (a_direct, _) = solve(&DirectSum::new(WendlandC4, 1.0), &p.position, &p.mass, &h);
-    let (a, _) = solve(&BarnesHut::new(WendlandC4, 1.0, 0.5), &p.position, &p.mass, &h);
+    let (a, _) = solve(
+        &BarnesHut::new(WendlandC4, 1.0, 0.5),
+        &p.position,
+        &p.mass,
+        &h,
+    );
     assert!(rms_relative_error(&a, &a_direct).unwrap() < 1e-3);
     assert_eq!(WendlandC4.support(), 2.0);
 }
@@ -288,20 +425,57 @@ fn bad_input_is_an_error() {
     let direct = DirectSum::default();
     let solvers: [&dyn GravitySolver; 2] = [&tree, &direct];
     for s in solvers {
-        assert!(matches!(s.accelerations(&x, &[1.0], &[0.1, 0.1], &mut a, &mut p), Err(Error::LengthMismatch { what: "masses", .. })));
-        assert!(matches!(s.accelerations(&x, &[1.0, 1.0], &[0.1, 0.1], &mut a[..1], &mut p), Err(Error::LengthMismatch { .. })));
-        assert!(matches!(s.accelerations(&x, &[1.0, 0.0], &[0.1, 0.1], &mut a, &mut p), Err(Error::InvalidParticle { index: 1, field: "m", .. })));
-        assert!(matches!(s.accelerations(&x, &[1.0, 1.0], &[0.1, f64::NAN], &mut a, &mut p), Err(Error::InvalidParticle { index: 1, field: "h", .. })));
+        assert!(matches!(
+            s.accelerations(&x, &[1.0], &[0.1, 0.1], &mut a, &mut p),
+            Err(Error::LengthMismatch { what: "masses", .. })
+        ));
+        assert!(matches!(
+            s.accelerations(&x, &[1.0, 1.0], &[0.1, 0.1], &mut a[..1], &mut p),
+            Err(Error::LengthMismatch { .. })
+        ));
+        assert!(matches!(
+            s.accelerations(&x, &[1.0, 0.0], &[0.1, 0.1], &mut a, &mut p),
+            Err(Error::InvalidParticle {
+                index: 1,
+                field: "m",
+                ..
+            })
+        ));
+        assert!(matches!(
+            s.accelerations(&x, &[1.0, 1.0], &[0.1, f64::NAN], &mut a, &mut p),
+            Err(Error::InvalidParticle {
+                index: 1,
+                field: "h",
+                ..
+            })
+        ));
         let bad = vec![[0.0; 3], [f64::NAN, 0.0, 0.0]];
-        assert!(matches!(s.accelerations(&bad, &[1.0, 1.0], &[0.1, 0.1], &mut a, &mut p), Err(Error::InvalidParticle { index: 1, field: "x", .. })));
-        assert!(matches!(s.accelerations(&[], &[], &[], &mut [], &mut []), Err(Error::InvalidParameter { .. })));
+        assert!(matches!(
+            s.accelerations(&bad, &[1.0, 1.0], &[0.1, 0.1], &mut a, &mut p),
+            Err(Error::InvalidParticle {
+                index: 1,
+                field: "x",
+                ..
+            })
+        ));
+        assert!(matches!(
+            s.accelerations(&[], &[], &[], &mut [], &mut []),
+            Err(Error::InvalidParameter { .. })
+        ));
     }
     for theta in [-0.1, f64::NAN, f64::INFINITY] {
         let t = BarnesHut::new(M4, 1.0, theta);
-        assert!(matches!(t.accelerations(&x, &[1.0, 1.0], &[0.1, 0.1], &mut a, &mut p), Err(Error::InvalidParameter { .. })));
+        assert!(matches!(
+            t.accelerations(&x, &[1.0, 1.0], &[0.1, 0.1], &mut a, &mut p),
+            Err(Error::InvalidParameter { .. })
+        ));
     }
-    assert!(DirectSum::new(M4, -1.0).accelerations(&x, &[1.0, 1.0], &[0.1, 0.1], &mut a, &mut p).is_err());
-    assert!(DirectSum::default().accelerations_at(&[2], &x, &[1.0, 1.0], &[0.1, 0.1], &mut a[..1], &mut p[..1]).is_err());
+    assert!(DirectSum::new(M4, -1.0)
+        .accelerations(&x, &[1.0, 1.0], &[0.1, 0.1], &mut a, &mut p)
+        .is_err());
+    assert!(DirectSum::default()
+        .accelerations_at(&[2], &x, &[1.0, 1.0], &[0.1, 0.1], &mut a[..1], &mut p[..1])
+        .is_err());
     assert!("tree".parse::<SolverKind>().is_ok() && "octree".parse::<SolverKind>().is_err());
     assert!(potential_energy(&[1.0], &[1.0, 2.0]).is_err());
 }

@@ -69,7 +69,11 @@ fn temp_path(path: &Path) -> Result<PathBuf> {
     })?;
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(name);
-    tmp_name.push(format!(".tmp-{}-{}", std::process::id(), WRITES.fetch_add(1, Ordering::Relaxed)));
+    tmp_name.push(format!(
+        ".tmp-{}-{}",
+        std::process::id(),
+        WRITES.fetch_add(1, Ordering::Relaxed)
+    ));
     Ok(path.with_file_name(tmp_name))
 }
 
@@ -126,7 +130,9 @@ impl Input {
     /// `.sph` file (record 1 is the header).
     pub fn locate(&self, index: usize) -> String {
         match &self.lines {
-            Some(lines) => lines.get(index).map_or_else(|| format!("particle {index}"), |l| format!("line {l}")),
+            Some(lines) => lines
+                .get(index)
+                .map_or_else(|| format!("particle {index}"), |l| format!("line {l}")),
             None => format!("record {}", index + 2),
         }
     }
@@ -137,11 +143,21 @@ pub fn read_input(path: &Path) -> Result<Input> {
     match Format::from_path(path) {
         Format::Sph => {
             let snap = sph::read(path)?;
-            Ok(Input { particles: snap.particles, has_h: true, sph: Some((snap.header, snap.cooling)), lines: None })
+            Ok(Input {
+                particles: snap.particles,
+                has_h: true,
+                sph: Some((snap.header, snap.cooling)),
+                lines: None,
+            })
         }
         Format::Text => {
             let table = text::read(path)?;
-            Ok(Input { particles: table.particles, has_h: table.has_h, sph: None, lines: Some(table.lines) })
+            Ok(Input {
+                particles: table.particles,
+                has_h: table.has_h,
+                sph: None,
+                lines: Some(table.lines),
+            })
         }
     }
 }

@@ -316,7 +316,11 @@ struct RecordReader<'p> {
 
 impl RecordReader<'_> {
     fn error(&self, record: usize, message: String) -> Error {
-        Error::Record { path: self.path.to_path_buf(), record, message }
+        Error::Record {
+            path: self.path.to_path_buf(),
+            record,
+            message,
+        }
     }
 
     fn remaining(&self) -> u64 {
@@ -324,7 +328,9 @@ impl RecordReader<'_> {
     }
 
     fn read_exact(&mut self, buf: &mut [u8]) -> Result<()> {
-        self.reader.read_exact(buf).map_err(|e| Error::io(self.path, e))?;
+        self.reader
+            .read_exact(buf)
+            .map_err(|e| Error::io(self.path, e))?;
         self.pos += buf.len() as u64;
         Ok(())
     }
@@ -344,10 +350,16 @@ impl RecordReader<'_> {
         self.read_exact(&mut marker)?;
         let leading = u32::from_le_bytes(marker);
         if leading as usize != expected {
-            let hint = if leading.swap_bytes() as usize == expected { " (the file looks big-endian)" } else { "" };
+            let hint = if leading.swap_bytes() as usize == expected {
+                " (the file looks big-endian)"
+            } else {
+                ""
+            };
             return Err(self.error(
                 record,
-                format!("{what} record length marker says {leading} bytes, expected {expected}{hint}"),
+                format!(
+                    "{what} record length marker says {leading} bytes, expected {expected}{hint}"
+                ),
             ));
         }
         let left = self.remaining();
@@ -383,9 +395,17 @@ pub fn read(path: &Path) -> Result<SphSnapshot> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let size = file.metadata().map_err(|e| Error::io(path, e))?.len();
     if size == 0 {
-        return Err(Error::File { path: path.to_path_buf(), message: "empty file".to_string() });
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "empty file".to_string(),
+        });
     }
-    let mut rr = RecordReader { path, reader: BufReader::with_capacity(BUFFER_BYTES, file), size, pos: 0 };
+    let mut rr = RecordReader {
+        path,
+        reader: BufReader::with_capacity(BUFFER_BYTES, file),
+        size,
+        pos: 0,
+    };
 
     let mut header_bytes = [0u8; HEADER_BYTES];
     rr.read_record(1, "header", &mut header_bytes)?;
@@ -395,7 +415,11 @@ pub fn read(path: &Path) -> Result<SphSnapshot> {
     }
     let n = raw.ntot as usize;
     let cooling = raw.ncooling != 0;
-    let record_bytes = if cooling { PARTICLE_COOLING_BYTES } else { PARTICLE_BYTES };
+    let record_bytes = if cooling {
+        PARTICLE_COOLING_BYTES
+    } else {
+        PARTICLE_BYTES
+    };
 
     // Never trust ntot for the allocation: reserve only as many particles as the file can hold.
     // A short file is then reported below at the record where it ends.
@@ -404,7 +428,10 @@ pub fn read(path: &Path) -> Result<SphSnapshot> {
     let mut p = Particles::new();
     reserve_all(&mut p, capacity);
     let mut cool = if cooling {
-        Some(Cooling { ueq: Vec::with_capacity(capacity), tthermal: Vec::with_capacity(capacity) })
+        Some(Cooling {
+            ueq: Vec::with_capacity(capacity),
+            tthermal: Vec::with_capacity(capacity),
+        })
     } else {
         None
     };
@@ -438,13 +465,26 @@ pub fn read(path: &Path) -> Result<SphSnapshot> {
     rr.read_record(last, "final ntot", &mut trailer)?;
     let ntot_again = i32::from_le_bytes(trailer);
     if ntot_again != raw.ntot {
-        return Err(rr.error(last, format!("final record says ntot = {ntot_again}, header says {}", raw.ntot)));
+        return Err(rr.error(
+            last,
+            format!(
+                "final record says ntot = {ntot_again}, header says {}",
+                raw.ntot
+            ),
+        ));
     }
     let extra = rr.remaining();
     if extra > 0 {
-        return Err(rr.error(last + 1, format!("{extra} bytes of unexpected data after the final ntot record")));
+        return Err(rr.error(
+            last + 1,
+            format!("{extra} bytes of unexpected data after the final ntot record"),
+        ));
     }
-    Ok(SphSnapshot { header: raw.header, particles: p, cooling: cool })
+    Ok(SphSnapshot {
+        header: raw.header,
+        particles: p,
+        cooling: cool,
+    })
 }
 
 fn reserve_all(p: &mut Particles, n: usize) {
@@ -476,9 +516,16 @@ pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
     p.check_lengths()?;
     let n = p.len();
     if let Some(c) = &snap.cooling {
-        for (what, found) in [("cooling.ueq", c.ueq.len()), ("cooling.tthermal", c.tthermal.len())] {
+        for (what, found) in [
+            ("cooling.ueq", c.ueq.len()),
+            ("cooling.tthermal", c.tthermal.len()),
+        ] {
             if found != n {
-                return Err(Error::LengthMismatch { what, found, expected: n });
+                return Err(Error::LengthMismatch {
+                    what,
+                    found,
+                    expected: n,
+                });
             }
         }
     }
@@ -500,7 +547,11 @@ fn write_to<W: Write>(w: &mut W, ntot: i32, snap: &SphSnapshot) -> std::io::Resu
     rec.extend_from_slice(&header_marker);
     w.write_all(&rec)?;
 
-    let record_bytes = if cooling.is_some() { PARTICLE_COOLING_BYTES } else { PARTICLE_BYTES };
+    let record_bytes = if cooling.is_some() {
+        PARTICLE_COOLING_BYTES
+    } else {
+        PARTICLE_BYTES
+    };
     let marker = (record_bytes as u32).to_le_bytes();
     for i in 0..p.len() {
         rec.clear();

@@ -75,7 +75,10 @@ fn parse_number(field: &str) -> Option<f64> {
         return Some(x);
     }
     if field.contains(['d', 'D']) {
-        let fixed: String = field.chars().map(|c| if c == 'd' || c == 'D' { 'e' } else { c }).collect();
+        let fixed: String = field
+            .chars()
+            .map(|c| if c == 'd' || c == 'D' { 'e' } else { c })
+            .collect();
         return fixed.parse::<f64>().ok();
     }
     None
@@ -90,9 +93,16 @@ fn parse_number(field: &str) -> Option<f64> {
 /// [`Particles::validate`].
 pub fn read(path: &Path) -> Result<TextTable> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let parse_err = |line: usize, message: String| Error::Parse { path: path.to_path_buf(), line, message };
+    let parse_err = |line: usize, message: String| Error::Parse {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
     if bytes.is_empty() {
-        return Err(Error::File { path: path.to_path_buf(), message: "empty file".to_string() });
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "empty file".to_string(),
+        });
     }
 
     let mut columns: Option<Vec<String>> = None;
@@ -104,7 +114,8 @@ pub fn read(path: &Path) -> Result<TextTable> {
 
     for (index, raw_line) in bytes.split(|&b| b == b'\n').enumerate() {
         let line_no = index + 1;
-        let line = std::str::from_utf8(raw_line).map_err(|_| parse_err(line_no, "not valid UTF-8 text".to_string()))?;
+        let line = std::str::from_utf8(raw_line)
+            .map_err(|_| parse_err(line_no, "not valid UTF-8 text".to_string()))?;
         let (data, comment) = match line.find('#') {
             Some(at) => (&line[..at], Some(&line[at + 1..])),
             None => (line, None),
@@ -120,7 +131,10 @@ pub fn read(path: &Path) -> Result<TextTable> {
                 ));
             }
             if let Some(comment) = comment {
-                let names: Vec<String> = split_fields(comment.trim()).into_iter().map(str::to_string).collect();
+                let names: Vec<String> = split_fields(comment.trim())
+                    .into_iter()
+                    .map(str::to_string)
+                    .collect();
                 targets = check_header(&names).map_err(|m| parse_err(line_no, m))?;
                 for t in targets.iter().flatten() {
                     has[slot(*t)] = true;
@@ -136,7 +150,10 @@ pub fn read(path: &Path) -> Result<TextTable> {
         let fields = split_fields(data);
         let expected = targets.len();
         if fields.len() != expected {
-            return Err(parse_err(line_no, format!("expected {expected} fields, found {}", fields.len())));
+            return Err(parse_err(
+                line_no,
+                format!("expected {expected} fields, found {}", fields.len()),
+            ));
         }
         values.clear();
         for (k, field) in fields.iter().enumerate() {
@@ -145,10 +162,17 @@ pub fn read(path: &Path) -> Result<TextTable> {
                 continue;
             }
             let column = columns.as_ref().map_or("", |c| c[k].as_str());
-            let x = parse_number(field)
-                .ok_or_else(|| parse_err(line_no, format!("column {column}: `{field}` is not a number")))?;
+            let x = parse_number(field).ok_or_else(|| {
+                parse_err(
+                    line_no,
+                    format!("column {column}: `{field}` is not a number"),
+                )
+            })?;
             if !x.is_finite() {
-                return Err(parse_err(line_no, format!("column {column}: value {field} is not finite")));
+                return Err(parse_err(
+                    line_no,
+                    format!("column {column}: value {field} is not finite"),
+                ));
             }
             values.push(x);
         }
@@ -159,13 +183,22 @@ pub fn read(path: &Path) -> Result<TextTable> {
     let Some(columns) = columns else {
         return Err(Error::File {
             path: path.to_path_buf(),
-            message: "no header comment line naming the columns (e.g. `# x y z m h rho`)".to_string(),
+            message: "no header comment line naming the columns (e.g. `# x y z m h rho`)"
+                .to_string(),
         });
     };
     if p.is_empty() {
-        return Err(Error::File { path: path.to_path_buf(), message: "no data lines".to_string() });
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "no data lines".to_string(),
+        });
     }
-    Ok(TextTable { particles: p, has_h: has[slot(Target::SmoothingLength)], columns, lines })
+    Ok(TextTable {
+        particles: p,
+        has_h: has[slot(Target::SmoothingLength)],
+        columns,
+        lines,
+    })
 }
 
 /// Index of a target in the `has` array.
@@ -183,7 +216,10 @@ fn slot(t: Target) -> usize {
 /// Checks the column names and maps each to what it fills.
 fn check_header(names: &[String]) -> std::result::Result<Vec<Option<Target>>, String> {
     if names.iter().all(|n| n.is_empty()) {
-        return Err("the header comment line names no columns (expected e.g. `# x y z m h rho`)".to_string());
+        return Err(
+            "the header comment line names no columns (expected e.g. `# x y z m h rho`)"
+                .to_string(),
+        );
     }
     if let Some(k) = names.iter().position(String::is_empty) {
         return Err(format!("header column {} has an empty name", k + 1));
@@ -193,7 +229,10 @@ fn check_header(names: &[String]) -> std::result::Result<Vec<Option<Target>>, St
             return Err(format!("duplicate column name `{name}` in the header"));
         }
     }
-    let missing: Vec<&str> = ["x", "y", "z", "m"].into_iter().filter(|c| !names.iter().any(|n| n == c)).collect();
+    let missing: Vec<&str> = ["x", "y", "z", "m"]
+        .into_iter()
+        .filter(|c| !names.iter().any(|n| n == c))
+        .collect();
     if !missing.is_empty() {
         return Err(format!(
             "header lacks column{} {} (found: {})",
@@ -302,7 +341,12 @@ fn push_g17(out: &mut String, scratch: &mut String, x: f64) {
         }
     } else {
         let mantissa = strip_fraction_zeros(mantissa);
-        let _ = write!(out, "{sign}{mantissa}e{}{:02}", if exponent < 0 { '-' } else { '+' }, exponent.unsigned_abs());
+        let _ = write!(
+            out,
+            "{sign}{mantissa}e{}{:02}",
+            if exponent < 0 { '-' } else { '+' },
+            exponent.unsigned_abs()
+        );
     }
 }
 
@@ -362,7 +406,15 @@ impl Column {
 }
 
 /// The columns of [`write_density_table`]: `x y z m h rho nn`.
-pub const DENSITY_COLUMNS: [Column; 7] = [Column::X, Column::Y, Column::Z, Column::M, Column::H, Column::Rho, Column::Nn];
+pub const DENSITY_COLUMNS: [Column; 7] = [
+    Column::X,
+    Column::Y,
+    Column::Z,
+    Column::M,
+    Column::H,
+    Column::Rho,
+    Column::Nn,
+];
 
 /// The header line of [`write_density_table`].
 pub const DENSITY_TABLE_HEADER: &str = "# x y z m h rho nn";
@@ -391,7 +443,11 @@ pub fn write_density_table_to<W: Write>(w: W, p: &Particles) -> Result<(), std::
 
 /// [`write_columns`] into any writer (buffered internally). The caller must make sure the field
 /// lengths agree (e.g. with [`Particles::check_lengths`]).
-pub fn write_columns_to<W: Write>(w: W, p: &Particles, columns: &[Column]) -> Result<(), std::io::Error> {
+pub fn write_columns_to<W: Write>(
+    w: W,
+    p: &Particles,
+    columns: &[Column],
+) -> Result<(), std::io::Error> {
     let mut w = std::io::BufWriter::with_capacity(1 << 16, w);
     let names: Vec<&str> = columns.iter().map(|c| c.name()).collect();
     writeln!(w, "# {}", names.join(" "))?;
@@ -478,7 +534,12 @@ mod tests {
 
     #[test]
     fn header_checks() {
-        let names = |s: &str| split_fields(s).into_iter().map(str::to_string).collect::<Vec<_>>();
+        let names = |s: &str| {
+            split_fields(s)
+                .into_iter()
+                .map(str::to_string)
+                .collect::<Vec<_>>()
+        };
         assert!(check_header(&names("x y z m")).is_ok());
         assert!(check_header(&names("m,z,y,x,h,foo")).is_ok());
         let e = check_header(&names("x y m")).unwrap_err();

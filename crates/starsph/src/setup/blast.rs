@@ -64,16 +64,37 @@ pub struct Blast {
 /// `initial.background_pressure`, `initial.injection_radius`, `initial.resolution`, `eos.gamma`)
 /// when a value is out of range, when the injection sphere does not fit inside the box, or when it
 /// holds no particle.
-pub fn sedov_blast(kind: LatticeKind, resolution: usize, bounds: Aabb, blast: &Blast, gamma: f64) -> Result<Particles> {
-    let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+pub fn sedov_blast(
+    kind: LatticeKind,
+    resolution: usize,
+    bounds: Aabb,
+    blast: &Blast,
+    gamma: f64,
+) -> Result<Particles> {
+    let bad = |name: &str, message: String| Error::InvalidParameter {
+        name: name.into(),
+        message,
+    };
     if !(blast.density.is_finite() && blast.density > 0.0) {
-        return Err(bad("initial.density", format!("must be a finite number > 0, got {}", blast.density)));
+        return Err(bad(
+            "initial.density",
+            format!("must be a finite number > 0, got {}", blast.density),
+        ));
     }
     if !(blast.energy.is_finite() && blast.energy > 0.0) {
-        return Err(bad("initial.energy", format!("must be a finite number > 0, got {}", blast.energy)));
+        return Err(bad(
+            "initial.energy",
+            format!("must be a finite number > 0, got {}", blast.energy),
+        ));
     }
     if !(blast.background_pressure.is_finite() && blast.background_pressure >= 0.0) {
-        return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {}", blast.background_pressure)));
+        return Err(bad(
+            "initial.background_pressure",
+            format!(
+                "must be a finite number ≥ 0, got {}",
+                blast.background_pressure
+            ),
+        ));
     }
     if !(gamma.is_finite() && gamma > 1.0) {
         return Err(bad("eos.gamma", format!("must be > 1, got {gamma}")));
@@ -83,10 +104,20 @@ pub fn sedov_blast(kind: LatticeKind, resolution: usize, bounds: Aabb, blast: &B
     }
     let extent = bounds.extent();
     let half_edge = 0.5 * extent.iter().fold(f64::INFINITY, |a, &e| a.min(e));
-    if !(blast.injection_radius.is_finite() && blast.injection_radius > 0.0 && blast.injection_radius < half_edge) {
-        return Err(bad("initial.injection_radius", format!("must be > 0 and below half the shortest box edge ({half_edge}), got {}", blast.injection_radius)));
+    if !(blast.injection_radius.is_finite()
+        && blast.injection_radius > 0.0
+        && blast.injection_radius < half_edge)
+    {
+        return Err(bad(
+            "initial.injection_radius",
+            format!(
+                "must be > 0 and below half the shortest box edge ({half_edge}), got {}",
+                blast.injection_radius
+            ),
+        ));
     }
-    let cells: [usize; 3] = std::array::from_fn(|k| ((extent[k] * resolution as f64).round() as usize).max(1));
+    let cells: [usize; 3] =
+        std::array::from_fn(|k| ((extent[k] * resolution as f64).round() as usize).max(1));
     let mut p = lattice_cells(kind, cells, bounds)?;
     for m in p.mass.iter_mut() {
         *m *= blast.density;
@@ -97,7 +128,9 @@ pub fn sedov_blast(kind: LatticeKind, resolution: usize, bounds: Aabb, blast: &B
         .position
         .iter()
         .map(|x| {
-            let r2 = (0..3).map(|k| (x[k] - centre[k]) * (x[k] - centre[k])).sum::<f64>();
+            let r2 = (0..3)
+                .map(|k| (x[k] - centre[k]) * (x[k] - centre[k]))
+                .sum::<f64>();
             M4.w(r2.sqrt(), h_inj)
         })
         .collect();
@@ -117,11 +150,19 @@ mod tests {
     use super::*;
 
     fn unit_box() -> Aabb {
-        Aabb { lo: [-0.5; 3], hi: [0.5; 3] }
+        Aabb {
+            lo: [-0.5; 3],
+            hi: [0.5; 3],
+        }
     }
 
     fn blast() -> Blast {
-        Blast { density: 2.0, background_pressure: 1e-6, energy: 1.0, injection_radius: 0.1 }
+        Blast {
+            density: 2.0,
+            background_pressure: 1e-6,
+            energy: 1.0,
+            injection_radius: 0.1,
+        }
     }
 
     #[test]
@@ -131,11 +172,18 @@ mod tests {
             let mass: f64 = p.mass.iter().sum();
             assert!((mass - 2.0).abs() < 1e-12);
             let u0 = 1e-6 / ((5.0 / 3.0 - 1.0) * 2.0);
-            let injected: f64 = p.mass.iter().zip(&p.internal_energy).map(|(m, u)| m * (u - u0)).sum();
+            let injected: f64 = p
+                .mass
+                .iter()
+                .zip(&p.internal_energy)
+                .map(|(m, u)| m * (u - u0))
+                .sum();
             assert!((injected - 1.0).abs() < 1e-14, "{kind:?}: {injected}");
             // The energy-weighted centre is the box centre (the lattice is symmetric about it).
             for k in 0..3 {
-                let c: f64 = (0..p.len()).map(|i| p.mass[i] * (p.internal_energy[i] - u0) * p.position[i][k]).sum();
+                let c: f64 = (0..p.len())
+                    .map(|i| p.mass[i] * (p.internal_energy[i] - u0) * p.position[i][k])
+                    .sum();
                 assert!(c.abs() < 1e-14, "{kind:?} axis {k}: {c}");
             }
             // Outside the injection sphere only the background is left.
@@ -166,11 +214,35 @@ mod tests {
         let run = |b: Blast| sedov_blast(LatticeKind::Sc, 8, unit_box(), &b, 5.0 / 3.0);
         assert_eq!(name(run(Blast { energy: 0.0, ..b })), "initial.energy");
         assert_eq!(name(run(Blast { density: -1.0, ..b })), "initial.density");
-        assert_eq!(name(run(Blast { background_pressure: f64::NAN, ..b })), "initial.background_pressure");
-        assert_eq!(name(run(Blast { injection_radius: 0.6, ..b })), "initial.injection_radius");
+        assert_eq!(
+            name(run(Blast {
+                background_pressure: f64::NAN,
+                ..b
+            })),
+            "initial.background_pressure"
+        );
+        assert_eq!(
+            name(run(Blast {
+                injection_radius: 0.6,
+                ..b
+            })),
+            "initial.injection_radius"
+        );
         // Between lattice sites (sc with 8 cells: the nearest site is √3/16 ≈ 0.108 from the centre).
-        assert_eq!(name(run(Blast { injection_radius: 0.05, ..b })), "initial.injection_radius");
-        assert_eq!(name(sedov_blast(LatticeKind::Sc, 0, unit_box(), &b, 5.0 / 3.0)), "initial.resolution");
-        assert_eq!(name(sedov_blast(LatticeKind::Sc, 8, unit_box(), &b, 1.0)), "eos.gamma");
+        assert_eq!(
+            name(run(Blast {
+                injection_radius: 0.05,
+                ..b
+            })),
+            "initial.injection_radius"
+        );
+        assert_eq!(
+            name(sedov_blast(LatticeKind::Sc, 0, unit_box(), &b, 5.0 / 3.0)),
+            "initial.resolution"
+        );
+        assert_eq!(
+            name(sedov_blast(LatticeKind::Sc, 8, unit_box(), &b, 1.0)),
+            "eos.gamma"
+        );
     }
 }

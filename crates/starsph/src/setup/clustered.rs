@@ -27,12 +27,22 @@ use crate::particles::Particles;
 /// Errors: `n == 0`, a non-positive or non-finite `a`, `cutoff` or `total_mass` (naming it).
 pub fn plummer(n: usize, a: f64, cutoff: f64, total_mass: f64, seed: u64) -> Result<Particles> {
     if n == 0 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: "need at least one particle".into() });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "need at least one particle".into(),
+        });
     }
     check_particle_count(n, "particles")?;
-    for (name, v) in [("scale_radius", a), ("cutoff", cutoff), ("mass", total_mass)] {
+    for (name, v) in [
+        ("scale_radius", a),
+        ("cutoff", cutoff),
+        ("mass", total_mass),
+    ] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(Error::InvalidParameter { name: name.into(), message: format!("must be a finite number > 0, got {v}") });
+            return Err(Error::InvalidParameter {
+                name: name.into(),
+                message: format!("must be a finite number > 0, got {v}"),
+            });
         }
     }
     // Largest enclosed-mass fraction kept: M(<cutoff·a)/M.
@@ -69,13 +79,19 @@ fn gaussian(rng: &mut Xoshiro256PlusPlus) -> f64 {
 /// Errors: `n == 0` or a bad box.
 pub fn clumps(n: usize, bounds: Aabb, seed: u64) -> Result<Particles> {
     if n == 0 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: "need at least one particle".into() });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "need at least one particle".into(),
+        });
     }
     check_particle_count(n, "particles")?;
     let e = validate_box(&bounds)?;
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    let unit = |rng: &mut Xoshiro256PlusPlus| [rng.uniform_f64(), rng.uniform_f64(), rng.uniform_f64()];
-    let centres: Vec<[f64; 3]> = (0..8).map(|_| unit(&mut rng).map(|c| 0.1 + 0.8 * c)).collect();
+    let unit =
+        |rng: &mut Xoshiro256PlusPlus| [rng.uniform_f64(), rng.uniform_f64(), rng.uniform_f64()];
+    let centres: Vec<[f64; 3]> = (0..8)
+        .map(|_| unit(&mut rng).map(|c| 0.1 + 0.8 * c))
+        .collect();
     let mut p = Particles::zeroed(n);
     let (mut i, mut draw) = (0, 0usize);
     while i < n {
@@ -86,12 +102,20 @@ pub fn clumps(n: usize, bounds: Aabb, seed: u64) -> Result<Particles> {
             0..=3 => u,
             4..=6 => {
                 let c = centres[(draw / 10) % 8];
-                [c[0] + 2e-4 * gaussian(&mut rng), c[1] + 2e-4 * gaussian(&mut rng), c[2] + 2e-4 * gaussian(&mut rng)]
+                [
+                    c[0] + 2e-4 * gaussian(&mut rng),
+                    c[1] + 2e-4 * gaussian(&mut rng),
+                    c[2] + 2e-4 * gaussian(&mut rng),
+                ]
             }
             7 | 8 => [u[0], 0.5 + 1e-4 * (u[1] - 0.5), u[2]],
             _ => u,
         };
-        let pos = [bounds.lo[0] + q[0] * e[0], bounds.lo[1] + q[1] * e[1], bounds.lo[2] + q[2] * e[2]];
+        let pos = [
+            bounds.lo[0] + q[0] * e[0],
+            bounds.lo[1] + q[1] * e[1],
+            bounds.lo[2] + q[2] * e[2],
+        ];
         p.position[i] = pos;
         i += 1;
         if kind == 9 && i < n {
@@ -115,14 +139,20 @@ mod tests {
         // ≈ 1/(2 f(r½) √N) in r, about 0.01 a, so 5σ is 0.05 a.
         let n = 20_000;
         let p = plummer(n, 1.0, 1000.0, 1.0, 3).unwrap();
-        let mut r: Vec<f64> = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).collect();
+        let mut r: Vec<f64> = p
+            .position
+            .iter()
+            .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
+            .collect();
         r.sort_by(f64::total_cmp);
         let want = 1.0 / (2f64.powf(2.0 / 3.0) - 1.0).sqrt();
         assert!((r[n / 2] - want).abs() < 0.05, "{} vs {want}", r[n / 2]);
         assert!(r[n - 1] <= 1000.0 * (1.0 + 1e-12));
         assert!((p.mass.iter().sum::<f64>() - 1.0).abs() < 1e-12);
         // u = M/(4√(r²+a²)): M/(4a) at the centre, falling as 1/(4r) far out.
-        let i = (0..n).min_by(|&i, &j| r_of(&p, i).total_cmp(&r_of(&p, j))).unwrap();
+        let i = (0..n)
+            .min_by(|&i, &j| r_of(&p, i).total_cmp(&r_of(&p, j)))
+            .unwrap();
         assert!((p.internal_energy[i] - 0.25 / (r_of(&p, i).powi(2) + 1.0).sqrt()).abs() < 1e-15);
         assert!(p.internal_energy.iter().all(|&u| u > 0.0 && u <= 0.25));
     }
@@ -134,10 +164,15 @@ mod tests {
 
     #[test]
     fn clumps_mix_has_coincident_pairs_and_is_deterministic() {
-        let b = Aabb { lo: [0.0; 3], hi: [1.0; 3] };
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
         let p = clumps(1000, b, 2).unwrap();
         assert_eq!(p, clumps(1000, b, 2).unwrap());
-        let twins = (1..p.len()).filter(|&i| p.position[i] == p.position[i - 1]).count();
+        let twins = (1..p.len())
+            .filter(|&i| p.position[i] == p.position[i - 1])
+            .count();
         // One draw in ten (draws 9, 19, …) makes a twin pair: 1000 particles take 910 draws, and the
         // last one (draw 909) has no room left for its twin, so 90 pairs.
         assert_eq!(twins, 90);

@@ -27,16 +27,34 @@ pub fn evrard_potential_energy(g: f64, mass: f64, radius: f64) -> f64 {
 /// # Errors
 /// [`Error::InvalidParameter`] naming `initial.mass`, `initial.radius`, `initial.internal_energy`
 /// or `initial.resolution` (see [`lattice_sphere`]).
-pub fn evrard_sphere(kind: LatticeKind, resolution: usize, mass: f64, radius: f64, internal_energy: f64) -> Result<Particles> {
-    let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+pub fn evrard_sphere(
+    kind: LatticeKind,
+    resolution: usize,
+    mass: f64,
+    radius: f64,
+    internal_energy: f64,
+) -> Result<Particles> {
+    let bad = |name: &str, message: String| Error::InvalidParameter {
+        name: name.into(),
+        message,
+    };
     if !(mass.is_finite() && mass > 0.0) {
-        return Err(bad("initial.mass", format!("must be a finite number > 0, got {mass}")));
+        return Err(bad(
+            "initial.mass",
+            format!("must be a finite number > 0, got {mass}"),
+        ));
     }
     if !(radius.is_finite() && radius > 0.0) {
-        return Err(bad("initial.radius", format!("must be a finite number > 0, got {radius}")));
+        return Err(bad(
+            "initial.radius",
+            format!("must be a finite number > 0, got {radius}"),
+        ));
     }
     if !(internal_energy.is_finite() && internal_energy >= 0.0) {
-        return Err(bad("initial.internal_energy", format!("must be a finite number ≥ 0, got {internal_energy}")));
+        return Err(bad(
+            "initial.internal_energy",
+            format!("must be a finite number ≥ 0, got {internal_energy}"),
+        ));
     }
     let mut p = lattice_sphere(kind, resolution, 1.0)?;
     let n = p.len();
@@ -60,7 +78,11 @@ mod tests {
         let p = evrard_sphere(LatticeKind::Fcc, 12, 2.0, 3.0, 0.05).unwrap();
         let total: f64 = p.mass.iter().sum();
         assert!((total - 2.0).abs() < 1e-12);
-        let mut r: Vec<f64> = p.position.iter().map(|x| x.iter().map(|c| c * c).sum::<f64>().sqrt()).collect();
+        let mut r: Vec<f64> = p
+            .position
+            .iter()
+            .map(|x| x.iter().map(|c| c * c).sum::<f64>().sqrt())
+            .collect();
         r.sort_by(f64::total_cmp);
         assert!(r[r.len() - 1] <= 3.0 * (1.0 + 1e-12));
         // M(<r)/M against (r/R)²: the lattice's discreteness at the surface is a few per cent of
@@ -68,7 +90,11 @@ mod tests {
         let n = r.len() as f64;
         for q in [0.2, 0.4, 0.6, 0.8] {
             let inside = r.iter().filter(|&&ri| ri < q * 3.0).count() as f64 / n;
-            assert!((inside - q * q).abs() < 0.03, "M(<{q} R) = {inside} vs {}", q * q);
+            assert!(
+                (inside - q * q).abs() < 0.03,
+                "M(<{q} R) = {inside} vs {}",
+                q * q
+            );
         }
     }
 
@@ -89,7 +115,11 @@ mod tests {
 
     #[test]
     fn bad_parameters_name_the_key() {
-        for (m, r, u, key) in [(0.0, 1.0, 0.05, "initial.mass"), (1.0, f64::NAN, 0.05, "initial.radius"), (1.0, 1.0, -1.0, "initial.internal_energy")] {
+        for (m, r, u, key) in [
+            (0.0, 1.0, 0.05, "initial.mass"),
+            (1.0, f64::NAN, 0.05, "initial.radius"),
+            (1.0, 1.0, -1.0, "initial.internal_energy"),
+        ] {
             match evrard_sphere(LatticeKind::Fcc, 4, m, r, u) {
                 Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key),
                 other => panic!("{other:?}"),

@@ -35,13 +35,29 @@ pub struct Orbit {
 impl Orbit {
     /// A parabolic (e = 1) or hyperbolic orbit with speed `v_inf` at infinity, for total mass
     /// `mass`: e = 1 + r_p v_∞² / (G M).
-    pub fn from_speed_at_infinity(periastron: f64, v_inf: f64, separation: f64, mass: f64, g: f64) -> Orbit {
-        Orbit { periastron, eccentricity: 1.0 + periastron * v_inf * v_inf / (g * mass), separation, gravitational_constant: g }
+    pub fn from_speed_at_infinity(
+        periastron: f64,
+        v_inf: f64,
+        separation: f64,
+        mass: f64,
+        g: f64,
+    ) -> Orbit {
+        Orbit {
+            periastron,
+            eccentricity: 1.0 + periastron * v_inf * v_inf / (g * mass),
+            separation,
+            gravitational_constant: g,
+        }
     }
 
     /// A circular orbit at `separation`.
     pub fn circular(separation: f64, g: f64) -> Orbit {
-        Orbit { periastron: separation, eccentricity: 0.0, separation, gravitational_constant: g }
+        Orbit {
+            periastron: separation,
+            eccentricity: 0.0,
+            separation,
+            gravitational_constant: g,
+        }
     }
 
     /// The relative position and velocity (star 2 − star 1) at the start, for total mass `mass`.
@@ -50,16 +66,28 @@ impl Orbit {
     /// [`Error::InvalidParameter`] naming `periastron`, `eccentricity` or `separation` when they are
     /// out of range (D < r_p, or D beyond the apoastron of an ellipse).
     pub fn relative_state(&self, mass: f64) -> Result<(Vec3, Vec3)> {
-        let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+        let bad = |name: &str, message: String| Error::InvalidParameter {
+            name: name.into(),
+            message,
+        };
         let (rp, e, d) = (self.periastron, self.eccentricity, self.separation);
         if !(rp.is_finite() && rp > 0.0) {
-            return Err(bad("periastron", format!("must be a finite number > 0, got {rp}")));
+            return Err(bad(
+                "periastron",
+                format!("must be a finite number > 0, got {rp}"),
+            ));
         }
         if !(e.is_finite() && e >= 0.0) {
-            return Err(bad("eccentricity", format!("must be a finite number ≥ 0, got {e}")));
+            return Err(bad(
+                "eccentricity",
+                format!("must be a finite number ≥ 0, got {e}"),
+            ));
         }
         if !(d.is_finite() && d >= rp * (1.0 - 1e-12)) {
-            return Err(bad("separation", format!("the start separation {d} must be at least the periastron {rp}")));
+            return Err(bad(
+                "separation",
+                format!("the start separation {d} must be at least the periastron {rp}"),
+            ));
         }
         if e < 1.0 {
             let apo = rp * (1.0 + e) / (1.0 - e);
@@ -67,18 +95,33 @@ impl Orbit {
                 return Err(bad("separation", format!("the start separation {d} is beyond the apoastron {apo} of an orbit with e = {e}")));
             }
         }
-        if !(mass.is_finite() && mass > 0.0) || !(self.gravitational_constant.is_finite() && self.gravitational_constant > 0.0) {
-            return Err(bad("mass", format!("the total mass {mass} and G {} must be finite and > 0", self.gravitational_constant)));
+        if !(mass.is_finite() && mass > 0.0)
+            || !(self.gravitational_constant.is_finite() && self.gravitational_constant > 0.0)
+        {
+            return Err(bad(
+                "mass",
+                format!(
+                    "the total mass {mass} and G {} must be finite and > 0",
+                    self.gravitational_constant
+                ),
+            ));
         }
         let p = rp * (1.0 + e);
         // True anomaly at r = D on the incoming branch: cos f = (p/D − 1)/e (Murray & Dermott eq.
         // 2.20); f = 0 at periastron (and for a circle).
-        let f = if e > 0.0 { -((p / d - 1.0) / e).clamp(-1.0, 1.0).acos() } else { 0.0 };
+        let f = if e > 0.0 {
+            -((p / d - 1.0) / e).clamp(-1.0, 1.0).acos()
+        } else {
+            0.0
+        };
         let (s, c) = f.sin_cos();
         let r = p / (1.0 + e * c);
         let k = (self.gravitational_constant * mass / p).sqrt();
         let (v_r, v_phi) = (k * e * s, k * (1.0 + e * c));
-        Ok(([r * c, r * s, 0.0], [v_r * c - v_phi * s, v_r * s + v_phi * c, 0.0]))
+        Ok((
+            [r * c, r * s, 0.0],
+            [v_r * c - v_phi * s, v_r * s + v_phi * c, 0.0],
+        ))
     }
 }
 
@@ -100,7 +143,10 @@ pub fn centre_of_mass(p: &Particles) -> (f64, Vec3, Vec3) {
 /// Largest distance of a particle of `p` from `centre` (the star's radius about its centre of mass,
 /// with `centre` from [`centre_of_mass`]).
 pub fn extent(p: &Particles, c: &Vec3) -> f64 {
-    p.position.iter().map(|x| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()).fold(0.0, f64::max)
+    p.position
+        .iter()
+        .map(|x| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt())
+        .fold(0.0, f64::max)
 }
 
 /// The two stars on `orbit` in the centre-of-mass frame (module doc): each is moved rigidly (its
@@ -114,7 +160,10 @@ pub fn extent(p: &Particles, c: &Vec3) -> f64 {
 pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<Particles> {
     for (name, s) in [("star1", star1), ("star2", star2)] {
         if s.is_empty() || !(s.mass.iter().sum::<f64>() > 0.0) {
-            return Err(Error::InvalidParameter { name: name.into(), message: "a star needs particles of positive mass".into() });
+            return Err(Error::InvalidParameter {
+                name: name.into(),
+                message: "a star needs particles of positive mass".into(),
+            });
         }
         s.check_lengths()?;
     }
@@ -151,19 +200,33 @@ mod tests {
 
     fn energy_and_momentum(x: Vec3, v: Vec3, gm: f64) -> (f64, f64) {
         let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
-        (0.5 * (v[0] * v[0] + v[1] * v[1]) - gm / r, x[0] * v[1] - x[1] * v[0])
+        (
+            0.5 * (v[0] * v[0] + v[1] * v[1]) - gm / r,
+            x[0] * v[1] - x[1] * v[0],
+        )
     }
 
     #[test]
     fn orbits_have_their_energy_and_angular_momentum() {
         let (gm, rp) = (2.0, 0.3);
         for (e, d) in [(1.0, 5.0), (1.7, 4.0), (0.5, 0.6), (0.0, 0.3)] {
-            let o = Orbit { periastron: rp, eccentricity: e, separation: d, gravitational_constant: 1.0 };
+            let o = Orbit {
+                periastron: rp,
+                eccentricity: e,
+                separation: d,
+                gravitational_constant: 1.0,
+            };
             let (x, v) = o.relative_state(gm).unwrap();
             let (energy, l) = energy_and_momentum(x, v, gm);
             // E = GM (e − 1) / (2 r_p), L = √(GM r_p (1 + e)) (Murray & Dermott eqs. 2.26–2.27).
-            assert!((energy - gm * (e - 1.0) / (2.0 * rp)).abs() < 1e-12, "e = {e}: E = {energy}");
-            assert!((l - (gm * rp * (1.0 + e)).sqrt()).abs() < 1e-12, "e = {e}: L = {l}");
+            assert!(
+                (energy - gm * (e - 1.0) / (2.0 * rp)).abs() < 1e-12,
+                "e = {e}: E = {energy}"
+            );
+            assert!(
+                (l - (gm * rp * (1.0 + e)).sqrt()).abs() < 1e-12,
+                "e = {e}: L = {l}"
+            );
             assert!(((x[0] * x[0] + x[1] * x[1]).sqrt() - d).abs() < 1e-12);
             if e > 0.0 {
                 assert!(x[0] * v[0] + x[1] * v[1] < 0.0, "approaching");
@@ -171,14 +234,27 @@ mod tests {
         }
         let o = Orbit::from_speed_at_infinity(rp, 0.5, 10.0, gm, 1.0);
         let (x, v) = o.relative_state(gm).unwrap();
-        assert!((energy_and_momentum(x, v, gm).0 - 0.125).abs() < 1e-12, "½ v∞²");
+        assert!(
+            (energy_and_momentum(x, v, gm).0 - 0.125).abs() < 1e-12,
+            "½ v∞²"
+        );
     }
 
     #[test]
     fn bad_orbits_name_the_parameter() {
-        let cases = [(0.0, 1.0, 1.0, "periastron"), (0.3, -1.0, 1.0, "eccentricity"), (0.3, 1.0, 0.2, "separation"), (0.3, 0.5, 1.0, "separation")];
+        let cases = [
+            (0.0, 1.0, 1.0, "periastron"),
+            (0.3, -1.0, 1.0, "eccentricity"),
+            (0.3, 1.0, 0.2, "separation"),
+            (0.3, 0.5, 1.0, "separation"),
+        ];
         for (rp, e, d, key) in cases {
-            let o = Orbit { periastron: rp, eccentricity: e, separation: d, gravitational_constant: 1.0 };
+            let o = Orbit {
+                periastron: rp,
+                eccentricity: e,
+                separation: d,
+                gravitational_constant: 1.0,
+            };
             match o.relative_state(1.0) {
                 Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key),
                 other => panic!("{other:?}"),
@@ -200,20 +276,40 @@ mod tests {
     #[test]
     fn two_stars_in_the_centre_of_mass_frame() {
         let (s1, s2) = (blob(30, 1.0), blob(20, 0.5));
-        let o = Orbit { periastron: 0.25, eccentricity: 1.0, separation: 4.0, gravitational_constant: 1.0 };
+        let o = Orbit {
+            periastron: 0.25,
+            eccentricity: 1.0,
+            separation: 4.0,
+            gravitational_constant: 1.0,
+        };
         let p = two_stars(&s1, &s2, &o).unwrap();
         assert_eq!(p.len(), 50);
         let (m, x, v) = centre_of_mass(&p);
         assert!((m - 1.5).abs() < 1e-12);
         assert!(x.iter().chain(&v).all(|c| c.abs() < 1e-12), "{x:?} {v:?}");
-        let (_, c1, w1) = centre_of_mass(&Particles { position: p.position[..30].to_vec(), velocity: p.velocity[..30].to_vec(), mass: p.mass[..30].to_vec(), ..Particles::zeroed(0) });
-        let (_, c2, w2) = centre_of_mass(&Particles { position: p.position[30..].to_vec(), velocity: p.velocity[30..].to_vec(), mass: p.mass[30..].to_vec(), ..Particles::zeroed(0) });
+        let (_, c1, w1) = centre_of_mass(&Particles {
+            position: p.position[..30].to_vec(),
+            velocity: p.velocity[..30].to_vec(),
+            mass: p.mass[..30].to_vec(),
+            ..Particles::zeroed(0)
+        });
+        let (_, c2, w2) = centre_of_mass(&Particles {
+            position: p.position[30..].to_vec(),
+            velocity: p.velocity[30..].to_vec(),
+            mass: p.mass[30..].to_vec(),
+            ..Particles::zeroed(0)
+        });
         let (rx, rv) = o.relative_state(1.5).unwrap();
         for k in 0..3 {
             assert!((c2[k] - c1[k] - rx[k]).abs() < 1e-12 && (w2[k] - w1[k] - rv[k]).abs() < 1e-12);
         }
         assert!(p.star[..30].iter().all(|&s| s == 1) && p.star[30..].iter().all(|&s| s == 2));
-        let touching = Orbit { separation: 0.9, ..o };
-        assert!(matches!(two_stars(&s1, &s2, &touching), Err(Error::InvalidParameter { name, .. }) if name == "separation"));
+        let touching = Orbit {
+            separation: 0.9,
+            ..o
+        };
+        assert!(
+            matches!(two_stars(&s1, &s2, &touching), Err(Error::InvalidParameter { name, .. }) if name == "separation")
+        );
     }
 }

@@ -47,10 +47,18 @@ pub fn noh_pre_shock_density(density: f64, speed: f64, time: f64, r: f64) -> f64
 pub fn noh_exact(imp: &Implosion, gamma: f64, r: f64, t: f64) -> (f64, f64, f64) {
     if r < noh_shock_radius(gamma, imp.speed, t) {
         let density = imp.density * noh_post_shock_density(gamma);
-        (density, 0.0, (gamma - 1.0) * density * 0.5 * imp.speed * imp.speed)
+        (
+            density,
+            0.0,
+            (gamma - 1.0) * density * 0.5 * imp.speed * imp.speed,
+        )
     } else {
         let density = noh_pre_shock_density(imp.density, imp.speed, t, r);
-        (density, -imp.speed, imp.background_pressure * (density / imp.density).powf(gamma))
+        (
+            density,
+            -imp.speed,
+            imp.background_pressure * (density / imp.density).powf(gamma),
+        )
     }
 }
 
@@ -75,16 +83,36 @@ pub struct Implosion {
 /// [`Error::InvalidParameter`] naming the parameter (`initial.density`, `initial.speed`,
 /// `initial.background_pressure`, `initial.radius`, `initial.resolution`, `eos.gamma`) when a
 /// value is out of range or the lattice would be too large (see [`lattice_sphere`]).
-pub fn noh_implosion(kind: LatticeKind, resolution: usize, imp: &Implosion, gamma: f64) -> Result<Particles> {
-    let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+pub fn noh_implosion(
+    kind: LatticeKind,
+    resolution: usize,
+    imp: &Implosion,
+    gamma: f64,
+) -> Result<Particles> {
+    let bad = |name: &str, message: String| Error::InvalidParameter {
+        name: name.into(),
+        message,
+    };
     if !(imp.density.is_finite() && imp.density > 0.0) {
-        return Err(bad("initial.density", format!("must be a finite number > 0, got {}", imp.density)));
+        return Err(bad(
+            "initial.density",
+            format!("must be a finite number > 0, got {}", imp.density),
+        ));
     }
     if !(imp.speed.is_finite() && imp.speed > 0.0) {
-        return Err(bad("initial.speed", format!("must be a finite number > 0, got {}", imp.speed)));
+        return Err(bad(
+            "initial.speed",
+            format!("must be a finite number > 0, got {}", imp.speed),
+        ));
     }
     if !(imp.background_pressure.is_finite() && imp.background_pressure >= 0.0) {
-        return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {}", imp.background_pressure)));
+        return Err(bad(
+            "initial.background_pressure",
+            format!(
+                "must be a finite number ≥ 0, got {}",
+                imp.background_pressure
+            ),
+        ));
     }
     if !(gamma.is_finite() && gamma > 1.0) {
         return Err(bad("eos.gamma", format!("must be > 1, got {gamma}")));
@@ -95,9 +123,14 @@ pub fn noh_implosion(kind: LatticeKind, resolution: usize, imp: &Implosion, gamm
     }
     for (v, x) in p.velocity.iter_mut().zip(&p.position) {
         let r = x.iter().map(|c| c * c).sum::<f64>().sqrt();
-        *v = if r > 0.0 { x.map(|c| -imp.speed * c / r) } else { [0.0; 3] };
+        *v = if r > 0.0 {
+            x.map(|c| -imp.speed * c / r)
+        } else {
+            [0.0; 3]
+        };
     }
-    p.internal_energy.fill(imp.background_pressure / ((gamma - 1.0) * imp.density));
+    p.internal_energy
+        .fill(imp.background_pressure / ((gamma - 1.0) * imp.density));
     Ok(p)
 }
 
@@ -106,7 +139,12 @@ mod tests {
     use super::*;
 
     fn imp() -> Implosion {
-        Implosion { density: 2.0, background_pressure: 1e-6, speed: 1.5, radius: 1.0 }
+        Implosion {
+            density: 2.0,
+            background_pressure: 1e-6,
+            speed: 1.5,
+            radius: 1.0,
+        }
     }
 
     #[test]
@@ -115,7 +153,10 @@ mod tests {
             let p = noh_implosion(kind, 8, &imp(), 5.0 / 3.0).unwrap();
             let mass: f64 = p.mass.iter().sum();
             let sphere = 2.0 * 4.0 / 3.0 * std::f64::consts::PI;
-            assert!((mass / sphere - 1.0).abs() < 0.05, "{kind:?}: mass {mass} vs {sphere}");
+            assert!(
+                (mass / sphere - 1.0).abs() < 0.05,
+                "{kind:?}: mass {mass} vs {sphere}"
+            );
             let scale: f64 = p.mass.iter().sum::<f64>() * 1.5;
             for k in 0..3 {
                 let q: f64 = (0..p.len()).map(|i| p.mass[i] * p.velocity[i][k]).sum();
@@ -152,11 +193,26 @@ mod tests {
         };
         let b = imp();
         let run = |b: Implosion| noh_implosion(LatticeKind::Fcc, 8, &b, 5.0 / 3.0);
-        assert_eq!(name(run(Implosion { density: 0.0, ..b })), "initial.density");
+        assert_eq!(
+            name(run(Implosion { density: 0.0, ..b })),
+            "initial.density"
+        );
         assert_eq!(name(run(Implosion { speed: -1.0, ..b })), "initial.speed");
-        assert_eq!(name(run(Implosion { background_pressure: f64::NAN, ..b })), "initial.background_pressure");
+        assert_eq!(
+            name(run(Implosion {
+                background_pressure: f64::NAN,
+                ..b
+            })),
+            "initial.background_pressure"
+        );
         assert_eq!(name(run(Implosion { radius: 0.0, ..b })), "initial.radius");
-        assert_eq!(name(noh_implosion(LatticeKind::Fcc, 0, &b, 5.0 / 3.0)), "initial.resolution");
-        assert_eq!(name(noh_implosion(LatticeKind::Fcc, 8, &b, 1.0)), "eos.gamma");
+        assert_eq!(
+            name(noh_implosion(LatticeKind::Fcc, 0, &b, 5.0 / 3.0)),
+            "initial.resolution"
+        );
+        assert_eq!(
+            name(noh_implosion(LatticeKind::Fcc, 8, &b, 1.0)),
+            "eos.gamma"
+        );
     }
 }

@@ -60,7 +60,12 @@ const SQRT_8_3: f64 = 1.632_993_161_855_452;
 
 impl LatticeKind {
     /// Every kind, in the order sc, bcc, fcc, hcp.
-    pub const ALL: [LatticeKind; 4] = [LatticeKind::Sc, LatticeKind::Bcc, LatticeKind::Fcc, LatticeKind::Hcp];
+    pub const ALL: [LatticeKind; 4] = [
+        LatticeKind::Sc,
+        LatticeKind::Bcc,
+        LatticeKind::Fcc,
+        LatticeKind::Hcp,
+    ];
 
     /// The name used on the command line and by [`Display`](fmt::Display): `sc`, `bcc`, `fcc`, `hcp`.
     pub fn name(self) -> &'static str {
@@ -118,7 +123,12 @@ impl LatticeKind {
     pub(crate) fn basis(self) -> &'static [Vec3] {
         const SC: [Vec3; 1] = [[0.5, 0.5, 0.5]];
         const BCC: [Vec3; 2] = [[0.25, 0.25, 0.25], [0.75, 0.75, 0.75]];
-        const FCC: [Vec3; 4] = [[0.25, 0.25, 0.25], [0.75, 0.75, 0.25], [0.75, 0.25, 0.75], [0.25, 0.75, 0.75]];
+        const FCC: [Vec3; 4] = [
+            [0.25, 0.25, 0.25],
+            [0.75, 0.75, 0.25],
+            [0.75, 0.25, 0.75],
+            [0.25, 0.75, 0.75],
+        ];
         // Unshifted: A = (0, 0, 0), (1/2, 1/2, 0); B = (1/2, 1/6, 1/2), (0, 2/3, 1/2); shift (1/4, 1/6, 1/4).
         const HCP: [Vec3; 4] = [
             [0.25, 1.0 / 6.0, 0.25],
@@ -146,16 +156,22 @@ impl FromStr for LatticeKind {
 
     /// Parses `sc`, `bcc`, `fcc` or `hcp` (any case).
     fn from_str(s: &str) -> Result<Self> {
-        LatticeKind::ALL.into_iter().find(|k| k.name().eq_ignore_ascii_case(s.trim())).ok_or_else(|| Error::InvalidParameter {
-            name: "lattice".into(),
-            message: format!("unknown lattice '{s}'; choose one of sc, bcc, fcc, hcp"),
-        })
+        LatticeKind::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| Error::InvalidParameter {
+                name: "lattice".into(),
+                message: format!("unknown lattice '{s}'; choose one of sc, bcc, fcc, hcp"),
+            })
     }
 }
 
 /// Total site count basis × m_x × m_y × m_z, or `None` on overflow.
 fn site_count(kind: LatticeKind, cells: [usize; 3]) -> Option<usize> {
-    kind.basis_size().checked_mul(cells[0])?.checked_mul(cells[1])?.checked_mul(cells[2])
+    kind.basis_size()
+        .checked_mul(cells[0])?
+        .checked_mul(cells[1])?
+        .checked_mul(cells[2])
 }
 
 /// The cell counts per axis that [`lattice`] uses for about `n_target` sites in `bounds`.
@@ -172,16 +188,23 @@ fn site_count(kind: LatticeKind, cells: [usize; 3]) -> Option<usize> {
 /// represent) or `box`.
 pub fn lattice_cell_counts(kind: LatticeKind, n_target: usize, bounds: Aabb) -> Result<[usize; 3]> {
     if n_target == 0 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: "need at least one particle".into() });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "need at least one particle".into(),
+        });
     }
     let extent = validate_box(&bounds)?;
     let aspect = kind.cell_aspect();
     let volume = extent[0] * extent[1] * extent[2];
-    let cell_edge = (kind.basis_size() as f64 * volume / (n_target as f64 * aspect[0] * aspect[1] * aspect[2])).cbrt();
+    let cell_edge = (kind.basis_size() as f64 * volume
+        / (n_target as f64 * aspect[0] * aspect[1] * aspect[2]))
+        .cbrt();
     let ideal: Vec3 = std::array::from_fn(|k| extent[k] / (cell_edge * aspect[k]));
-    let too_many = || Error::InvalidParameter {
+    let too_many = || {
+        Error::InvalidParameter {
         name: "particles".into(),
         message: format!("{n_target} particles in a box of edges {extent:?} need more lattice cells than can be counted"),
+    }
     };
     // Cells per axis, rounded down and up; the f64 → usize cast saturates, the check below catches it.
     let mut options = [[0usize; 2]; 3];
@@ -189,10 +212,18 @@ pub fn lattice_cell_counts(kind: LatticeKind, n_target: usize, bounds: Aabb) -> 
         if !(ideal[k].is_finite() && ideal[k] < 1e15) {
             return Err(too_many());
         }
-        options[k] = [(ideal[k].floor() as usize).max(1), (ideal[k].ceil() as usize).max(1)];
+        options[k] = [
+            (ideal[k].floor() as usize).max(1),
+            (ideal[k].ceil() as usize).max(1),
+        ];
     }
-    let equal_axes = (ideal[1] - ideal[0]).abs() <= 1e-9 * ideal[0] && (ideal[2] - ideal[0]).abs() <= 1e-9 * ideal[0];
-    let stretch = |cells: [usize; 3]| (0..3).map(|k| (cells[k] as f64 / ideal[k]).ln().abs()).fold(0.0, f64::max);
+    let equal_axes = (ideal[1] - ideal[0]).abs() <= 1e-9 * ideal[0]
+        && (ideal[2] - ideal[0]).abs() <= 1e-9 * ideal[0];
+    let stretch = |cells: [usize; 3]| {
+        (0..3)
+            .map(|k| (cells[k] as f64 / ideal[k]).ln().abs())
+            .fold(0.0, f64::max)
+    };
 
     let mut best: Option<([usize; 3], usize, f64)> = None;
     for pick in 0..8usize {
@@ -201,7 +232,9 @@ pub fn lattice_cell_counts(kind: LatticeKind, n_target: usize, bounds: Aabb) -> 
             continue;
         }
         let cells: [usize; 3] = std::array::from_fn(|k| options[k][choice[k]]);
-        let Some(count) = site_count(kind, cells) else { continue };
+        let Some(count) = site_count(kind, cells) else {
+            continue;
+        };
         let miss = count.abs_diff(n_target);
         let s = stretch(cells);
         let better = match best {
@@ -224,9 +257,15 @@ pub fn lattice_cell_counts(kind: LatticeKind, n_target: usize, bounds: Aabb) -> 
 /// [`Error::InvalidParameter`] naming `initial.resolution` (0, or too many cells) or
 /// `initial.radius` (not finite and > 0, or too small to hold a site).
 pub fn lattice_sphere(kind: LatticeKind, resolution: usize, radius: f64) -> Result<Particles> {
-    let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+    let bad = |name: &str, message: String| Error::InvalidParameter {
+        name: name.into(),
+        message,
+    };
     if !(radius.is_finite() && radius > 0.0) {
-        return Err(bad("initial.radius", format!("must be a finite number > 0, got {radius}")));
+        return Err(bad(
+            "initial.radius",
+            format!("must be a finite number > 0, got {radius}"),
+        ));
     }
     if resolution == 0 {
         return Err(bad("initial.resolution", "must be at least 1".into()));
@@ -237,14 +276,29 @@ pub fn lattice_sphere(kind: LatticeKind, resolution: usize, radius: f64) -> Resu
     let edge: [f64; 3] = std::array::from_fn(|k| aspect[k] / resolution as f64);
     let half_cells: [f64; 3] = std::array::from_fn(|k| (radius / edge[k]).ceil() + 1.0);
     if half_cells.iter().any(|&c| !(c.is_finite() && c < 1e6)) {
-        return Err(bad("initial.resolution", format!("{resolution} cells per unit length over radius {radius} is too many")));
+        return Err(bad(
+            "initial.resolution",
+            format!("{resolution} cells per unit length over radius {radius} is too many"),
+        ));
     }
     let cells: [usize; 3] = std::array::from_fn(|k| 2 * half_cells[k] as usize);
     let half: [f64; 3] = std::array::from_fn(|k| half_cells[k] * edge[k]);
-    let cube = lattice_cells(kind, cells, Aabb { lo: half.map(|h| -h), hi: half })?;
+    let cube = lattice_cells(
+        kind,
+        cells,
+        Aabb {
+            lo: half.map(|h| -h),
+            hi: half,
+        },
+    )?;
     let r2_max = radius * radius;
-    let (position, mass): (Vec<_>, Vec<_>) =
-        cube.position.iter().zip(&cube.mass).filter(|(x, _)| x.iter().map(|c| c * c).sum::<f64>() <= r2_max).map(|(x, m)| (*x, *m)).unzip();
+    let (position, mass): (Vec<_>, Vec<_>) = cube
+        .position
+        .iter()
+        .zip(&cube.mass)
+        .filter(|(x, _)| x.iter().map(|c| c * c).sum::<f64>() <= r2_max)
+        .map(|(x, m)| (*x, *m))
+        .unzip();
     if position.is_empty() {
         return Err(bad("initial.radius", format!("the sphere of radius {radius} holds no lattice site; make it larger than the lattice spacing")));
     }
@@ -273,11 +327,17 @@ pub fn lattice(kind: LatticeKind, n_target: usize, bounds: Aabb) -> Result<Parti
 pub fn lattice_cells(kind: LatticeKind, cells: [usize; 3], bounds: Aabb) -> Result<Particles> {
     let extent = validate_box(&bounds)?;
     if cells.contains(&0) {
-        return Err(Error::InvalidParameter { name: "cells".into(), message: format!("every axis needs at least one cell, got {cells:?}") });
+        return Err(Error::InvalidParameter {
+            name: "cells".into(),
+            message: format!("every axis needs at least one cell, got {cells:?}"),
+        });
     }
     let n = site_count(kind, cells).ok_or_else(|| Error::InvalidParameter {
         name: "cells".into(),
-        message: format!("{cells:?} cells of {} sites overflow the particle count", kind.basis_size()),
+        message: format!(
+            "{cells:?} cells of {} sites overflow the particle count",
+            kind.basis_size()
+        ),
     })?;
     check_particle_count(n, "cells")?;
     let cell_edge: Vec3 = std::array::from_fn(|k| extent[k] / cells[k] as f64);
@@ -287,7 +347,9 @@ pub fn lattice_cells(kind: LatticeKind, cells: [usize; 3], bounds: Aabb) -> Resu
             for ix in 0..cells[0] {
                 let index = [ix as f64, iy as f64, iz as f64];
                 for site in kind.basis() {
-                    position.push(std::array::from_fn(|k| bounds.lo[k] + (index[k] + site[k]) * cell_edge[k]));
+                    position.push(std::array::from_fn(|k| {
+                        bounds.lo[k] + (index[k] + site[k]) * cell_edge[k]
+                    }));
                 }
             }
         }
@@ -303,13 +365,19 @@ mod tests {
     use crate::math::distance2;
 
     fn cube(l: f64) -> Aabb {
-        Aabb { lo: [-0.3 * l; 3], hi: [0.7 * l; 3] }
+        Aabb {
+            lo: [-0.3 * l; 3],
+            hi: [0.7 * l; 3],
+        }
     }
 
     /// A box holding an exact hcp lattice of `cells` with nearest-neighbour distance `a`.
     fn hcp_box(cells: [usize; 3], a: f64) -> Aabb {
         let aspect = LatticeKind::Hcp.cell_aspect();
-        Aabb { lo: [1.0, -2.0, 0.5], hi: std::array::from_fn(|k| [1.0, -2.0, 0.5][k] + cells[k] as f64 * aspect[k] * a) }
+        Aabb {
+            lo: [1.0, -2.0, 0.5],
+            hi: std::array::from_fn(|k| [1.0, -2.0, 0.5][k] + cells[k] as f64 * aspect[k] * a),
+        }
     }
 
     /// Squared minimum-image distance in a periodic box of edges `e`.
@@ -340,7 +408,13 @@ mod tests {
 
     /// Number of other sites of `i` at distance `d` (relative tolerance 1e-9), minimum image.
     fn shell_count(p: &Particles, i: usize, d: f64, e: &Vec3) -> usize {
-        (0..p.len()).filter(|&j| j != i && (periodic_distance2(&p.position[i], &p.position[j], e).sqrt() - d).abs() < 1e-9 * d).count()
+        (0..p.len())
+            .filter(|&j| {
+                j != i
+                    && (periodic_distance2(&p.position[i], &p.position[j], e).sqrt() - d).abs()
+                        < 1e-9 * d
+            })
+            .count()
     }
 
     /// Small exact lattices of each kind with their theoretical nearest-neighbour distance.
@@ -351,10 +425,30 @@ mod tests {
         let hcp_cells = [4, 3, 3];
         let hb = hcp_box(hcp_cells, 0.7);
         vec![
-            (LatticeKind::Sc, lattice_cells(LatticeKind::Sc, [m; 3], cube(l)).unwrap(), cube(l), a),
-            (LatticeKind::Bcc, lattice_cells(LatticeKind::Bcc, [m; 3], cube(l)).unwrap(), cube(l), a * 3f64.sqrt() / 2.0),
-            (LatticeKind::Fcc, lattice_cells(LatticeKind::Fcc, [m; 3], cube(l)).unwrap(), cube(l), a / 2f64.sqrt()),
-            (LatticeKind::Hcp, lattice_cells(LatticeKind::Hcp, hcp_cells, hb).unwrap(), hb, 0.7),
+            (
+                LatticeKind::Sc,
+                lattice_cells(LatticeKind::Sc, [m; 3], cube(l)).unwrap(),
+                cube(l),
+                a,
+            ),
+            (
+                LatticeKind::Bcc,
+                lattice_cells(LatticeKind::Bcc, [m; 3], cube(l)).unwrap(),
+                cube(l),
+                a * 3f64.sqrt() / 2.0,
+            ),
+            (
+                LatticeKind::Fcc,
+                lattice_cells(LatticeKind::Fcc, [m; 3], cube(l)).unwrap(),
+                cube(l),
+                a / 2f64.sqrt(),
+            ),
+            (
+                LatticeKind::Hcp,
+                lattice_cells(LatticeKind::Hcp, hcp_cells, hb).unwrap(),
+                hb,
+                0.7,
+            ),
         ]
     }
 
@@ -379,10 +473,24 @@ mod tests {
     fn counts_are_basis_times_cells() {
         for m in 1..5 {
             let b = cube(1.0);
-            assert_eq!(lattice_cells(LatticeKind::Sc, [m; 3], b).unwrap().len(), m * m * m);
-            assert_eq!(lattice_cells(LatticeKind::Bcc, [m; 3], b).unwrap().len(), 2 * m * m * m);
-            assert_eq!(lattice_cells(LatticeKind::Fcc, [m; 3], b).unwrap().len(), 4 * m * m * m);
-            assert_eq!(lattice_cells(LatticeKind::Hcp, [m, m + 1, 2], b).unwrap().len(), 4 * m * (m + 1) * 2);
+            assert_eq!(
+                lattice_cells(LatticeKind::Sc, [m; 3], b).unwrap().len(),
+                m * m * m
+            );
+            assert_eq!(
+                lattice_cells(LatticeKind::Bcc, [m; 3], b).unwrap().len(),
+                2 * m * m * m
+            );
+            assert_eq!(
+                lattice_cells(LatticeKind::Fcc, [m; 3], b).unwrap().len(),
+                4 * m * m * m
+            );
+            assert_eq!(
+                lattice_cells(LatticeKind::Hcp, [m, m + 1, 2], b)
+                    .unwrap()
+                    .len(),
+                4 * m * (m + 1) * 2
+            );
         }
     }
 
@@ -393,17 +501,26 @@ mod tests {
             let e = b.extent();
             let volume = e[0] * e[1] * e[2];
             let total: f64 = p.mass.iter().sum();
-            assert!((total - volume).abs() < 1e-12 * volume, "{kind}: mass {total} vs volume {volume}");
+            assert!(
+                (total - volume).abs() < 1e-12 * volume,
+                "{kind}: mass {total} vs volume {volume}"
+            );
             let mut sum = [0.0; 3];
             for x in &p.position {
                 for k in 0..3 {
-                    assert!(x[k] > b.lo[k] && x[k] < b.hi[k], "{kind}: {x:?} outside {b:?}");
+                    assert!(
+                        x[k] > b.lo[k] && x[k] < b.hi[k],
+                        "{kind}: {x:?} outside {b:?}"
+                    );
                     sum[k] += x[k];
                 }
             }
             for k in 0..3 {
                 let centre = 0.5 * (b.lo[k] + b.hi[k]);
-                assert!((sum[k] / p.len() as f64 - centre).abs() < 1e-12 * e[k], "{kind}: axis {k}");
+                assert!(
+                    (sum[k] / p.len() as f64 - centre).abs() < 1e-12 * e[k],
+                    "{kind}: axis {k}"
+                );
             }
         }
     }
@@ -415,13 +532,26 @@ mod tests {
             let open = min_distance(&p, None);
             let periodic = min_distance(&p, Some(e));
             assert!((open - d).abs() < 1e-12 * d, "{kind}: open {open} vs {d}");
-            assert!((periodic - d).abs() < 1e-12 * d, "{kind}: periodic {periodic} vs {d}");
+            assert!(
+                (periodic - d).abs() < 1e-12 * d,
+                "{kind}: periodic {periodic} vs {d}"
+            );
             let n = p.len() as f64 / (e[0] * e[1] * e[2]);
-            assert!((kind.nearest_neighbour_distance(n) - d).abs() < 1e-12 * d, "{kind}: formula");
-            assert!((kind.number_density(d) - n).abs() < 1e-12 * n, "{kind}: inverse formula");
+            assert!(
+                (kind.nearest_neighbour_distance(n) - d).abs() < 1e-12 * d,
+                "{kind}: formula"
+            );
+            assert!(
+                (kind.number_density(d) - n).abs() < 1e-12 * n,
+                "{kind}: inverse formula"
+            );
             // With the box as period every site has the full shell of nearest neighbours.
             for i in 0..p.len() {
-                assert_eq!(shell_count(&p, i, d, &e), kind.coordination_number(), "{kind}: site {i}");
+                assert_eq!(
+                    shell_count(&p, i, d, &e),
+                    kind.coordination_number(),
+                    "{kind}: site {i}"
+                );
             }
         }
     }
@@ -435,7 +565,11 @@ mod tests {
             let expected = if kind == LatticeKind::Hcp { 2 } else { 0 };
             if matches!(kind, LatticeKind::Hcp | LatticeKind::Fcc) {
                 for i in 0..p.len() {
-                    assert_eq!(shell_count(&p, i, c, &b.extent()), expected, "{kind}: site {i}");
+                    assert_eq!(
+                        shell_count(&p, i, c, &b.extent()),
+                        expected,
+                        "{kind}: site {i}"
+                    );
                 }
             }
         }
@@ -447,16 +581,26 @@ mod tests {
         for kind in [LatticeKind::Sc, LatticeKind::Bcc, LatticeKind::Fcc] {
             let basis = kind.basis_size();
             for m in [3usize, 10, 17] {
-                assert_eq!(lattice_cell_counts(kind, basis * m * m * m, b).unwrap(), [m; 3], "{kind} m = {m}");
+                assert_eq!(
+                    lattice_cell_counts(kind, basis * m * m * m, b).unwrap(),
+                    [m; 3],
+                    "{kind} m = {m}"
+                );
             }
             for target in [500usize, 900, 1165, 12_345, 99_999] {
                 let cells = lattice_cell_counts(kind, target, b).unwrap();
-                assert!(cells[0] == cells[1] && cells[1] == cells[2], "{kind}: {cells:?}");
+                assert!(
+                    cells[0] == cells[1] && cells[1] == cells[2],
+                    "{kind}: {cells:?}"
+                );
                 let m = cells[0];
                 let miss = (basis * m * m * m).abs_diff(target);
                 // No other cubic lattice is closer to the target.
                 for other in [m - 1, m + 1] {
-                    assert!(miss <= (basis * other * other * other).abs_diff(target), "{kind}: target {target}, m = {m}");
+                    assert!(
+                        miss <= (basis * other * other * other).abs_diff(target),
+                        "{kind}: target {target}, m = {m}"
+                    );
                 }
             }
         }
@@ -465,8 +609,14 @@ mod tests {
     #[test]
     fn target_count_in_other_boxes_is_close_and_nearly_isotropic() {
         let boxes = [
-            Aabb { lo: [0.0; 3], hi: [2.0, 1.0, 1.0] },
-            Aabb { lo: [-1.0, 0.0, 0.0], hi: [1.0, 0.3, 0.7] },
+            Aabb {
+                lo: [0.0; 3],
+                hi: [2.0, 1.0, 1.0],
+            },
+            Aabb {
+                lo: [-1.0, 0.0, 0.0],
+                hi: [1.0, 0.3, 0.7],
+            },
             cube(1.0),
         ];
         for kind in LatticeKind::ALL {
@@ -477,12 +627,19 @@ mod tests {
                 for target in [10_000usize, 100_000] {
                     let p = lattice(kind, target, b).unwrap();
                     let rel = (p.len() as f64 - target as f64).abs() / target as f64;
-                    assert!(rel < 0.06, "{kind} in {b:?}: {} sites for {target}", p.len());
+                    assert!(
+                        rel < 0.06,
+                        "{kind} in {b:?}: {} sites for {target}",
+                        p.len()
+                    );
                     let cells = lattice_cell_counts(kind, target, b).unwrap();
                     let e = b.extent();
                     let aspect = kind.cell_aspect();
-                    let edges: Vec<f64> = (0..3).map(|k| e[k] / cells[k] as f64 / aspect[k]).collect();
-                    let (lo, hi) = edges.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+                    let edges: Vec<f64> =
+                        (0..3).map(|k| e[k] / cells[k] as f64 / aspect[k]).collect();
+                    let (lo, hi) = edges.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
+                        (lo.min(x), hi.max(x))
+                    });
                     assert!(hi / lo < 1.25, "{kind} in {b:?}: cell edges {edges:?}");
                     let total: f64 = p.mass.iter().sum();
                     assert!((total - e[0] * e[1] * e[2]).abs() < 1e-9);
@@ -507,11 +664,51 @@ mod tests {
         };
         let b = cube(1.0);
         assert_eq!(name(lattice(LatticeKind::Sc, 0, b)), "particles");
-        assert_eq!(name(lattice(LatticeKind::Sc, usize::MAX / 2, Aabb { lo: [0.0; 3], hi: [1e-300, 1.0, 1.0] })), "particles");
-        assert_eq!(name(lattice(LatticeKind::Fcc, 100, Aabb { lo: [0.0; 3], hi: [1.0, -1.0, 1.0] })), "box");
-        assert_eq!(name(lattice(LatticeKind::Fcc, 100, Aabb { lo: [0.0; 3], hi: [1.0, f64::NAN, 1.0] })), "box");
+        assert_eq!(
+            name(lattice(
+                LatticeKind::Sc,
+                usize::MAX / 2,
+                Aabb {
+                    lo: [0.0; 3],
+                    hi: [1e-300, 1.0, 1.0]
+                }
+            )),
+            "particles"
+        );
+        assert_eq!(
+            name(lattice(
+                LatticeKind::Fcc,
+                100,
+                Aabb {
+                    lo: [0.0; 3],
+                    hi: [1.0, -1.0, 1.0]
+                }
+            )),
+            "box"
+        );
+        assert_eq!(
+            name(lattice(
+                LatticeKind::Fcc,
+                100,
+                Aabb {
+                    lo: [0.0; 3],
+                    hi: [1.0, f64::NAN, 1.0]
+                }
+            )),
+            "box"
+        );
         assert_eq!(name(lattice_cells(LatticeKind::Bcc, [2, 0, 2], b)), "cells");
-        assert_eq!(name(lattice_cells(LatticeKind::Bcc, [usize::MAX, 2, 2], b)), "cells");
-        assert_eq!(name(lattice_cells(LatticeKind::Sc, [1 << 21, 1 << 21, 1 << 21], b)), "cells");
+        assert_eq!(
+            name(lattice_cells(LatticeKind::Bcc, [usize::MAX, 2, 2], b)),
+            "cells"
+        );
+        assert_eq!(
+            name(lattice_cells(
+                LatticeKind::Sc,
+                [1 << 21, 1 << 21, 1 << 21],
+                b
+            )),
+            "cells"
+        );
     }
 }

@@ -46,16 +46,25 @@ use crate::math::{Aabb, Vec3};
 /// Checks that `bounds` is a usable box (finite corners, every edge > 0, finite volume) and
 /// returns its edge lengths. The error names the parameter `box`.
 pub(crate) fn validate_box(bounds: &Aabb) -> Result<Vec3> {
-    let bad = |message: String| Error::InvalidParameter { name: "box".into(), message };
+    let bad = |message: String| Error::InvalidParameter {
+        name: "box".into(),
+        message,
+    };
     for k in 0..3 {
         if !(bounds.lo[k].is_finite() && bounds.hi[k].is_finite()) {
-            return Err(bad(format!("corners must be finite, got lo = {:?}, hi = {:?}", bounds.lo, bounds.hi)));
+            return Err(bad(format!(
+                "corners must be finite, got lo = {:?}, hi = {:?}",
+                bounds.lo, bounds.hi
+            )));
         }
     }
     let extent = bounds.extent();
     for (k, axis) in ["x", "y", "z"].into_iter().enumerate() {
         if extent[k].is_nan() || extent[k] <= 0.0 {
-            return Err(bad(format!("edge along {axis} must be > 0, got {} (lo = {:?}, hi = {:?})", extent[k], bounds.lo, bounds.hi)));
+            return Err(bad(format!(
+                "edge along {axis} must be > 0, got {} (lo = {:?}, hi = {:?})",
+                extent[k], bounds.lo, bounds.hi
+            )));
         }
     }
     let volume = extent[0] * extent[1] * extent[2];
@@ -68,10 +77,15 @@ pub(crate) fn validate_box(bounds: &Aabb) -> Result<Vec3> {
 /// Checks that `n` particles fit in memory-addressable arrays (n · 24 bytes ≤ isize::MAX), so that
 /// allocating them cannot overflow; the error names `name`.
 pub(crate) fn check_particle_count(n: usize, name: &str) -> Result<()> {
-    let fits = n.checked_mul(std::mem::size_of::<Vec3>()).is_some_and(|bytes| bytes <= isize::MAX as usize);
+    let fits = n
+        .checked_mul(std::mem::size_of::<Vec3>())
+        .is_some_and(|bytes| bytes <= isize::MAX as usize);
     if fits {
         Ok(())
     } else {
-        Err(Error::InvalidParameter { name: name.into(), message: format!("{n} particles are more than can be stored") })
+        Err(Error::InvalidParameter {
+            name: name.into(),
+            message: format!("{n} particles are more than can be stored"),
+        })
     }
 }

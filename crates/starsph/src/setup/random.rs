@@ -38,7 +38,12 @@ impl Xoshiro256PlusPlus {
     /// (never the all-zero state, for which xoshiro would be stuck).
     pub fn seed_from_u64(seed: u64) -> Self {
         let mut sm = seed;
-        let s = [splitmix64(&mut sm), splitmix64(&mut sm), splitmix64(&mut sm), splitmix64(&mut sm)];
+        let s = [
+            splitmix64(&mut sm),
+            splitmix64(&mut sm),
+            splitmix64(&mut sm),
+            splitmix64(&mut sm),
+        ];
         // SplitMix64 is a bijection of its counter, so four zero outputs in a row cannot occur.
         Xoshiro256PlusPlus { s }
     }
@@ -79,7 +84,10 @@ impl Xoshiro256PlusPlus {
 /// finite or has an edge ≤ 0, and `mass` for a `total_mass` that is not finite and > 0.
 pub fn uniform_random(n: usize, bounds: Aabb, total_mass: f64, seed: u64) -> Result<Particles> {
     if n == 0 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: "need at least one particle".into() });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "need at least one particle".into(),
+        });
     }
     check_particle_count(n, "particles")?;
     let extent = validate_box(&bounds)?;
@@ -120,7 +128,10 @@ mod tests {
     use super::*;
 
     fn unit_box() -> Aabb {
-        Aabb { lo: [0.0; 3], hi: [1.0; 3] }
+        Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        }
     }
 
     #[test]
@@ -157,19 +168,30 @@ mod tests {
 
     #[test]
     fn deterministic_for_a_seed_and_different_for_another() {
-        let b = Aabb { lo: [-1.0, 0.0, 2.0], hi: [1.0, 0.5, 3.0] };
+        let b = Aabb {
+            lo: [-1.0, 0.0, 2.0],
+            hi: [1.0, 0.5, 3.0],
+        };
         let a1 = uniform_random(1000, b, 2.0, 42).unwrap();
         let a2 = uniform_random(1000, b, 2.0, 42).unwrap();
         let c = uniform_random(1000, b, 2.0, 43).unwrap();
         assert_eq!(a1, a2);
         assert_ne!(a1.position, c.position);
-        let same = a1.position.iter().zip(&c.position).filter(|(p, q)| p == q).count();
+        let same = a1
+            .position
+            .iter()
+            .zip(&c.position)
+            .filter(|(p, q)| p == q)
+            .count();
         assert_eq!(same, 0);
     }
 
     #[test]
     fn inside_box_equal_masses_and_mean_at_centre() {
-        let b = Aabb { lo: [-1.0, 0.0, 2.0], hi: [3.0, 0.5, 3.0] };
+        let b = Aabb {
+            lo: [-1.0, 0.0, 2.0],
+            hi: [3.0, 0.5, 3.0],
+        };
         let n = 200_000;
         let p = uniform_random(n, b, 5.0, 1).unwrap();
         assert_eq!(p.len(), n);
@@ -186,7 +208,10 @@ mod tests {
             let mean = sum[k] / n as f64;
             let centre = 0.5 * (b.lo[k] + b.hi[k]);
             let sigma = e[k] / (12.0 * n as f64).sqrt();
-            assert!((mean - centre).abs() < 4.0 * sigma, "axis {k}: mean {mean}, centre {centre}");
+            assert!(
+                (mean - centre).abs() < 4.0 * sigma,
+                "axis {k}: mean {mean}, centre {centre}"
+            );
         }
         assert!(p.mass.iter().all(|&m| m == 5.0 / n as f64));
         let total: f64 = p.mass.iter().sum();
@@ -195,7 +220,10 @@ mod tests {
 
     #[test]
     fn density_one_mass_is_volume() {
-        let b = Aabb { lo: [0.0; 3], hi: [2.0, 3.0, 4.0] };
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [2.0, 3.0, 4.0],
+        };
         let p = uniform_random_density_one(1000, b, 3).unwrap();
         let total: f64 = p.mass.iter().sum();
         assert!((total - 24.0).abs() < 1e-10);
@@ -208,13 +236,48 @@ mod tests {
             other => panic!("expected InvalidParameter, got {other:?}"),
         };
         assert_eq!(name(uniform_random(0, unit_box(), 1.0, 0)), "particles");
-        assert_eq!(name(uniform_random(usize::MAX, unit_box(), 1.0, 0)), "particles");
+        assert_eq!(
+            name(uniform_random(usize::MAX, unit_box(), 1.0, 0)),
+            "particles"
+        );
         assert_eq!(name(uniform_random(10, unit_box(), 0.0, 0)), "mass");
         assert_eq!(name(uniform_random(10, unit_box(), -1.0, 0)), "mass");
         assert_eq!(name(uniform_random(10, unit_box(), f64::NAN, 0)), "mass");
-        assert_eq!(name(uniform_random(10, Aabb { lo: [0.0; 3], hi: [1.0, 0.0, 1.0] }, 1.0, 0)), "box");
-        assert_eq!(name(uniform_random(10, Aabb { lo: [0.0; 3], hi: [1.0, f64::INFINITY, 1.0] }, 1.0, 0)), "box");
+        assert_eq!(
+            name(uniform_random(
+                10,
+                Aabb {
+                    lo: [0.0; 3],
+                    hi: [1.0, 0.0, 1.0]
+                },
+                1.0,
+                0
+            )),
+            "box"
+        );
+        assert_eq!(
+            name(uniform_random(
+                10,
+                Aabb {
+                    lo: [0.0; 3],
+                    hi: [1.0, f64::INFINITY, 1.0]
+                },
+                1.0,
+                0
+            )),
+            "box"
+        );
         assert_eq!(name(uniform_random(10, Aabb::EMPTY, 1.0, 0)), "box");
-        assert_eq!(name(uniform_random_density_one(10, Aabb { lo: [1.0; 3], hi: [0.0; 3] }, 0)), "box");
+        assert_eq!(
+            name(uniform_random_density_one(
+                10,
+                Aabb {
+                    lo: [1.0; 3],
+                    hi: [0.0; 3]
+                },
+                0
+            )),
+            "box"
+        );
     }
 }

@@ -20,7 +20,10 @@ use std::f64::consts::PI;
 
 fn check_n(n: usize) -> Result<()> {
     if n == 0 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: "need at least one particle".into() });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "need at least one particle".into(),
+        });
     }
     check_particle_count(n, "particles")
 }
@@ -40,7 +43,10 @@ pub fn uniform_sphere(n: usize, radius: f64, total_mass: f64, seed: u64) -> Resu
     check_n(n)?;
     for (name, v) in [("radius", radius), ("mass", total_mass)] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(Error::InvalidParameter { name: name.into(), message: format!("must be a finite number > 0, got {v}") });
+            return Err(Error::InvalidParameter {
+                name: name.into(),
+                message: format!("must be a finite number > 0, got {v}"),
+            });
         }
     }
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
@@ -55,7 +61,12 @@ pub fn uniform_sphere(n: usize, radius: f64, total_mass: f64, seed: u64) -> Resu
 
 /// φ(r) of a uniform sphere of mass `total_mass` and radius `radius`: −GM(3R² − r²)/(2R³) inside,
 /// −GM/r outside.
-pub fn uniform_sphere_potential(r: f64, radius: f64, total_mass: f64, gravitational_constant: f64) -> f64 {
+pub fn uniform_sphere_potential(
+    r: f64,
+    radius: f64,
+    total_mass: f64,
+    gravitational_constant: f64,
+) -> f64 {
     let gm = gravitational_constant * total_mass;
     if r < radius {
         -gm * (3.0 * radius * radius - r * r) / (2.0 * radius * radius * radius)
@@ -137,9 +148,15 @@ mod tests {
             let r = 0.01 * i as f64;
             let d = 1e-6;
             let dm = (polytrope_n1_mass(r + d) - polytrope_n1_mass(r - d)) / (2.0 * d);
-            assert!((dm - 4.0 * PI * r * r * polytrope_n1_density(r)).abs() < 1e-7, "r = {r}");
+            assert!(
+                (dm - 4.0 * PI * r * r * polytrope_n1_density(r)).abs() < 1e-7,
+                "r = {r}"
+            );
             let dphi = (polytrope_n1_potential(r + d) - polytrope_n1_potential(r - d)) / (2.0 * d);
-            assert!((dphi - polytrope_n1_mass(r) / (r * r)).abs() < 1e-6, "r = {r}");
+            assert!(
+                (dphi - polytrope_n1_mass(r) / (r * r)).abs() < 1e-6,
+                "r = {r}"
+            );
         }
         assert!((polytrope_n1_mass(1.0 - 1e-12) - 1.0).abs() < 1e-9);
         assert!((polytrope_n1_potential(1.0 - 1e-9) + 1.0).abs() < 1e-8);
@@ -149,13 +166,25 @@ mod tests {
     fn samples_follow_the_mass_profile() {
         let n = 20_000;
         let p = polytrope_n1(n, 3).unwrap();
-        let inside = p.position.iter().filter(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt() < 0.5).count() as f64 / n as f64;
+        let inside = p
+            .position
+            .iter()
+            .filter(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt() < 0.5)
+            .count() as f64
+            / n as f64;
         // Binomial standard deviation √(p(1−p)/n) ≈ 0.0035.
         assert!((inside - polytrope_n1_mass(0.5)).abs() < 0.015, "{inside}");
         let s = uniform_sphere(n, 2.0, 3.0, 4).unwrap();
-        let inside = s.position.iter().filter(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt() < 1.0).count() as f64 / n as f64;
+        let inside = s
+            .position
+            .iter()
+            .filter(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt() < 1.0)
+            .count() as f64
+            / n as f64;
         assert!((inside - 0.125).abs() < 0.01, "{inside}");
         assert!((s.mass.iter().sum::<f64>() - 3.0).abs() < 1e-9);
-        assert!(uniform_sphere(0, 1.0, 1.0, 1).is_err() && uniform_sphere(5, -1.0, 1.0, 1).is_err());
+        assert!(
+            uniform_sphere(0, 1.0, 1.0, 1).is_err() && uniform_sphere(5, -1.0, 1.0, 1).is_err()
+        );
     }
 }

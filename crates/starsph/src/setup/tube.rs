@@ -30,18 +30,45 @@ pub struct TubeState {
 ///
 /// Errors (naming the parameter): a non-positive state, an interface outside the box, a density
 /// ratio whose cube root is not 1/k for an integer k, or cell counts that do not divide evenly.
-pub fn shock_tube(bounds: Aabb, interface: f64, left: TubeState, right: TubeState, resolution: usize, gamma: f64) -> Result<Particles> {
-    let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+pub fn shock_tube(
+    bounds: Aabb,
+    interface: f64,
+    left: TubeState,
+    right: TubeState,
+    resolution: usize,
+    gamma: f64,
+) -> Result<Particles> {
+    let bad = |name: &str, message: String| Error::InvalidParameter {
+        name: name.into(),
+        message,
+    };
     for (name, s) in [("initial.left", left), ("initial.right", right)] {
-        if !(s.density.is_finite() && s.density > 0.0 && s.pressure.is_finite() && s.pressure >= 0.0 && s.velocity.is_finite()) {
-            return Err(bad(name, format!("density must be > 0 and pressure ≥ 0, finite (got ρ = {}, P = {})", s.density, s.pressure)));
+        if !(s.density.is_finite()
+            && s.density > 0.0
+            && s.pressure.is_finite()
+            && s.pressure >= 0.0
+            && s.velocity.is_finite())
+        {
+            return Err(bad(
+                name,
+                format!(
+                    "density must be > 0 and pressure ≥ 0, finite (got ρ = {}, P = {})",
+                    s.density, s.pressure
+                ),
+            ));
         }
     }
     if !(gamma.is_finite() && gamma > 1.0) {
         return Err(bad("eos.gamma", format!("must be > 1, got {gamma}")));
     }
     if !(interface > bounds.lo[0] && interface < bounds.hi[0]) {
-        return Err(bad("initial.interface", format!("{interface} is not inside the box along x ({} .. {})", bounds.lo[0], bounds.hi[0])));
+        return Err(bad(
+            "initial.interface",
+            format!(
+                "{interface} is not inside the box along x ({} .. {})",
+                bounds.lo[0], bounds.hi[0]
+            ),
+        ));
     }
     if resolution == 0 {
         return Err(bad("initial.resolution", "must be at least 1".into()));
@@ -56,19 +83,30 @@ pub fn shock_tube(bounds: Aabb, interface: f64, left: TubeState, right: TubeStat
     let cells = |len: f64| (len * resolution as f64).round() as usize;
     let left_cells = [cells(interface - bounds.lo[0]), cells(e[1]), cells(e[2])];
     let right_cells_fine = [cells(bounds.hi[0] - interface), cells(e[1]), cells(e[2])];
-    if right_cells_fine.iter().chain(left_cells.iter()).any(|&c| c == 0 || c % k != 0) {
+    if right_cells_fine
+        .iter()
+        .chain(left_cells.iter())
+        .any(|&c| c == 0 || c % k != 0)
+    {
         return Err(bad("initial.resolution", format!("cells per side {left_cells:?} / {right_cells_fine:?} must be non-zero multiples of {k}; adjust the resolution or the box")));
     }
     let right_cells = right_cells_fine.map(|c| c / k);
-    let lb = Aabb { lo: bounds.lo, hi: [interface, bounds.hi[1], bounds.hi[2]] };
-    let rb = Aabb { lo: [interface, bounds.lo[1], bounds.lo[2]], hi: bounds.hi };
+    let lb = Aabb {
+        lo: bounds.lo,
+        hi: [interface, bounds.hi[1], bounds.hi[2]],
+    };
+    let rb = Aabb {
+        lo: [interface, bounds.lo[1], bounds.lo[2]],
+        hi: bounds.hi,
+    };
     let mut l = lattice_cells(LatticeKind::Fcc, left_cells, lb)?;
     let mut r = lattice_cells(LatticeKind::Fcc, right_cells, rb)?;
     for (p, s) in [(&mut l, left), (&mut r, right)] {
         for m in p.mass.iter_mut() {
             *m *= s.density;
         }
-        p.internal_energy.fill(s.pressure / ((gamma - 1.0) * s.density));
+        p.internal_energy
+            .fill(s.pressure / ((gamma - 1.0) * s.density));
         for v in p.velocity.iter_mut() {
             v[0] = s.velocity;
         }
@@ -84,16 +122,33 @@ mod tests {
 
     #[test]
     fn sod_masses_equal_and_states_right() {
-        let b = Aabb { lo: [-0.5, 0.0, 0.0], hi: [1.5, 0.25, 0.25] };
-        let l = TubeState { density: 1.0, pressure: 1.0, velocity: 0.0 };
-        let r = TubeState { density: 0.125, pressure: 0.1, velocity: 0.0 };
+        let b = Aabb {
+            lo: [-0.5, 0.0, 0.0],
+            hi: [1.5, 0.25, 0.25],
+        };
+        let l = TubeState {
+            density: 1.0,
+            pressure: 1.0,
+            velocity: 0.0,
+        };
+        let r = TubeState {
+            density: 0.125,
+            pressure: 0.1,
+            velocity: 0.0,
+        };
         let p = shock_tube(b, 0.5, l, r, 16, 1.4).unwrap();
         // Left: 4 · 16 · 4 · 4 sites, right: 4 · 8 · 2 · 2.
         assert_eq!(p.len(), 4 * 16 * 4 * 4 + 4 * 8 * 2 * 2);
         let m0 = p.mass[0];
         assert!(p.mass.iter().all(|&m| (m - m0).abs() <= 1e-15 * m0));
         // Mass on each side = ρ V.
-        let ml: f64 = p.position.iter().zip(&p.mass).filter(|(x, _)| x[0] < 0.5).map(|(_, m)| m).sum();
+        let ml: f64 = p
+            .position
+            .iter()
+            .zip(&p.mass)
+            .filter(|(x, _)| x[0] < 0.5)
+            .map(|(_, m)| m)
+            .sum();
         assert!((ml - 1.0 * 0.0625).abs() < 1e-14);
         for (x, u) in p.position.iter().zip(&p.internal_energy) {
             let want = if x[0] < 0.5 { 2.5 } else { 0.1 / (0.4 * 0.125) };

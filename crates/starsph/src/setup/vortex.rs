@@ -76,13 +76,31 @@ pub struct Vortex {
 /// [`Error::InvalidParameter`] naming the parameter (`initial.density`,
 /// `initial.background_pressure`, `initial.resolution`, `eos.gamma`, `boundary.hi`) when a value is
 /// out of range or the vortex (radius 0.4) does not fit inside the box in x and y.
-pub fn gresho_vortex(kind: LatticeKind, resolution: usize, bounds: Aabb, vortex: &Vortex, gamma: f64) -> Result<Particles> {
-    let bad = |name: &str, message: String| Error::InvalidParameter { name: name.into(), message };
+pub fn gresho_vortex(
+    kind: LatticeKind,
+    resolution: usize,
+    bounds: Aabb,
+    vortex: &Vortex,
+    gamma: f64,
+) -> Result<Particles> {
+    let bad = |name: &str, message: String| Error::InvalidParameter {
+        name: name.into(),
+        message,
+    };
     if !(vortex.density.is_finite() && vortex.density > 0.0) {
-        return Err(bad("initial.density", format!("must be a finite number > 0, got {}", vortex.density)));
+        return Err(bad(
+            "initial.density",
+            format!("must be a finite number > 0, got {}", vortex.density),
+        ));
     }
     if !(vortex.background_pressure.is_finite() && vortex.background_pressure >= 0.0) {
-        return Err(bad("initial.background_pressure", format!("must be a finite number ≥ 0, got {}", vortex.background_pressure)));
+        return Err(bad(
+            "initial.background_pressure",
+            format!(
+                "must be a finite number ≥ 0, got {}",
+                vortex.background_pressure
+            ),
+        ));
     }
     if !(gamma.is_finite() && gamma > 1.0) {
         return Err(bad("eos.gamma", format!("must be > 1, got {gamma}")));
@@ -93,15 +111,25 @@ pub fn gresho_vortex(kind: LatticeKind, resolution: usize, bounds: Aabb, vortex:
     let extent = bounds.extent();
     for (k, axis) in ["x", "y"].into_iter().enumerate() {
         if !(extent[k].is_finite() && extent[k] >= 0.8) {
-            return Err(bad("boundary.hi", format!("the vortex (radius 0.4) needs a box edge ≥ 0.8 along {axis}, got {}", extent[k])));
+            return Err(bad(
+                "boundary.hi",
+                format!(
+                    "the vortex (radius 0.4) needs a box edge ≥ 0.8 along {axis}, got {}",
+                    extent[k]
+                ),
+            ));
         }
     }
-    let cells: [usize; 3] = std::array::from_fn(|k| ((extent[k] * resolution as f64).round() as usize).max(1));
+    let cells: [usize; 3] =
+        std::array::from_fn(|k| ((extent[k] * resolution as f64).round() as usize).max(1));
     let mut p = lattice_cells(kind, cells, bounds)?;
     for m in p.mass.iter_mut() {
         *m *= vortex.density;
     }
-    let centre = [0.5 * (bounds.lo[0] + bounds.hi[0]), 0.5 * (bounds.lo[1] + bounds.hi[1])];
+    let centre = [
+        0.5 * (bounds.lo[0] + bounds.hi[0]),
+        0.5 * (bounds.lo[1] + bounds.hi[1]),
+    ];
     let u_per_pressure = 1.0 / ((gamma - 1.0) * vortex.density);
     for i in 0..p.len() {
         let (dx, dy) = (p.position[i][0] - centre[0], p.position[i][1] - centre[1]);
@@ -109,7 +137,8 @@ pub fn gresho_vortex(kind: LatticeKind, resolution: usize, bounds: Aabb, vortex:
         // φ̂ = (−y, x)/r; v_φ/r is finite at r = 0 (v_φ = 5r there).
         let omega = if r > 0.0 { gresho_velocity(r) / r } else { 5.0 };
         p.velocity[i] = [-omega * dy, omega * dx, 0.0];
-        p.internal_energy[i] = gresho_pressure(r, vortex.background_pressure, vortex.density) * u_per_pressure;
+        p.internal_energy[i] =
+            gresho_pressure(r, vortex.background_pressure, vortex.density) * u_per_pressure;
     }
     Ok(p)
 }
@@ -119,11 +148,17 @@ mod tests {
     use super::*;
 
     fn slab() -> Aabb {
-        Aabb { lo: [-0.5, -0.5, -0.0625], hi: [0.5, 0.5, 0.0625] }
+        Aabb {
+            lo: [-0.5, -0.5, -0.0625],
+            hi: [0.5, 0.5, 0.0625],
+        }
     }
 
     fn vortex() -> Vortex {
-        Vortex { density: 1.0, background_pressure: GRESHO_BACKGROUND_PRESSURE }
+        Vortex {
+            density: 1.0,
+            background_pressure: GRESHO_BACKGROUND_PRESSURE,
+        }
     }
 
     #[test]
@@ -163,7 +198,10 @@ mod tests {
                 momentum[1] += p.mass[i] * v[1];
             }
             // The lattice is symmetric about the axis, so the momentum is zero to round-off.
-            assert!(momentum.iter().all(|q| q.abs() < 1e-15), "{kind:?}: {momentum:?}");
+            assert!(
+                momentum.iter().all(|q| q.abs() < 1e-15),
+                "{kind:?}: {momentum:?}"
+            );
         }
     }
 
@@ -176,10 +214,28 @@ mod tests {
         let v = vortex();
         let run = |v: Vortex| gresho_vortex(LatticeKind::Sc, 8, slab(), &v, 5.0 / 3.0);
         assert_eq!(name(run(Vortex { density: 0.0, ..v })), "initial.density");
-        assert_eq!(name(run(Vortex { background_pressure: -1.0, ..v })), "initial.background_pressure");
-        assert_eq!(name(gresho_vortex(LatticeKind::Sc, 0, slab(), &v, 5.0 / 3.0)), "initial.resolution");
-        assert_eq!(name(gresho_vortex(LatticeKind::Sc, 8, slab(), &v, 1.0)), "eos.gamma");
-        let small = Aabb { lo: [-0.3, -0.5, -0.1], hi: [0.3, 0.5, 0.1] };
-        assert_eq!(name(gresho_vortex(LatticeKind::Sc, 8, small, &v, 5.0 / 3.0)), "boundary.hi");
+        assert_eq!(
+            name(run(Vortex {
+                background_pressure: -1.0,
+                ..v
+            })),
+            "initial.background_pressure"
+        );
+        assert_eq!(
+            name(gresho_vortex(LatticeKind::Sc, 0, slab(), &v, 5.0 / 3.0)),
+            "initial.resolution"
+        );
+        assert_eq!(
+            name(gresho_vortex(LatticeKind::Sc, 8, slab(), &v, 1.0)),
+            "eos.gamma"
+        );
+        let small = Aabb {
+            lo: [-0.3, -0.5, -0.1],
+            hi: [0.3, 0.5, 0.1],
+        };
+        assert_eq!(
+            name(gresho_vortex(LatticeKind::Sc, 8, small, &v, 5.0 / 3.0)),
+            "boundary.hi"
+        );
     }
 }

@@ -51,8 +51,18 @@ fn rhs(n: f64, xi: f64, theta: f64, dtheta: f64) -> (f64, f64) {
 /// One classical RK4 step of length `h` from (ξ, θ, θ′).
 fn rk4(n: f64, xi: f64, theta: f64, dtheta: f64, h: f64) -> (f64, f64) {
     let (k1a, k1b) = rhs(n, xi, theta, dtheta);
-    let (k2a, k2b) = rhs(n, xi + 0.5 * h, theta + 0.5 * h * k1a, dtheta + 0.5 * h * k1b);
-    let (k3a, k3b) = rhs(n, xi + 0.5 * h, theta + 0.5 * h * k2a, dtheta + 0.5 * h * k2b);
+    let (k2a, k2b) = rhs(
+        n,
+        xi + 0.5 * h,
+        theta + 0.5 * h * k1a,
+        dtheta + 0.5 * h * k1b,
+    );
+    let (k3a, k3b) = rhs(
+        n,
+        xi + 0.5 * h,
+        theta + 0.5 * h * k2a,
+        dtheta + 0.5 * h * k2b,
+    );
     let (k4a, k4b) = rhs(n, xi + h, theta + h * k3a, dtheta + h * k3b);
     (
         theta + h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a),
@@ -71,20 +81,29 @@ impl LaneEmden {
         if !(n.is_finite() && n > 0.0 && n < 5.0) {
             return Err(Error::InvalidParameter {
                 name: "n".into(),
-                message: format!("polytropic index n = {n}: must satisfy 0 < n < 5 (n ≥ 5 has no surface)"),
+                message: format!(
+                    "polytropic index n = {n}: must satisfy 0 < n < 5 (n ≥ 5 has no surface)"
+                ),
             });
         }
         let x0 = XI_START;
-        let series_theta = 1.0 - x0 * x0 / 6.0 + n * x0.powi(4) / 120.0 - n * (8.0 * n - 5.0) * x0.powi(6) / 15120.0;
-        let series_dtheta = -x0 / 3.0 + n * x0.powi(3) / 30.0 - 6.0 * n * (8.0 * n - 5.0) * x0.powi(5) / 15120.0;
+        let series_theta = 1.0 - x0 * x0 / 6.0 + n * x0.powi(4) / 120.0
+            - n * (8.0 * n - 5.0) * x0.powi(6) / 15120.0;
+        let series_dtheta =
+            -x0 / 3.0 + n * x0.powi(3) / 30.0 - 6.0 * n * (8.0 * n - 5.0) * x0.powi(5) / 15120.0;
         // Table the series itself on [0, ξ₀] too, so that linear interpolation there is as fine as
         // beyond (ξ₀/8 apart: error ≈ (ξ₀/8)²/24 of θ).
         let (mut xi, mut theta, mut dtheta) = (Vec::new(), Vec::new(), Vec::new());
         for k in 0..SERIES_POINTS {
             let x = x0 * k as f64 / SERIES_POINTS as f64;
             xi.push(x);
-            theta.push(1.0 - x * x / 6.0 + n * x.powi(4) / 120.0 - n * (8.0 * n - 5.0) * x.powi(6) / 15120.0);
-            dtheta.push(-x / 3.0 + n * x.powi(3) / 30.0 - 6.0 * n * (8.0 * n - 5.0) * x.powi(5) / 15120.0);
+            theta.push(
+                1.0 - x * x / 6.0 + n * x.powi(4) / 120.0
+                    - n * (8.0 * n - 5.0) * x.powi(6) / 15120.0,
+            );
+            dtheta.push(
+                -x / 3.0 + n * x.powi(3) / 30.0 - 6.0 * n * (8.0 * n - 5.0) * x.powi(5) / 15120.0,
+            );
         }
         xi.push(x0);
         theta.push(series_theta);
@@ -125,7 +144,12 @@ impl LaneEmden {
             dtheta.push(dt_end);
             break;
         }
-        Ok(LaneEmden { n, xi, theta, dtheta })
+        Ok(LaneEmden {
+            n,
+            xi,
+            theta,
+            dtheta,
+        })
     }
 
     /// The polytropic index n.
@@ -184,12 +208,24 @@ mod tests {
     /// rounds: −ξ₁²θ′ = 2.018236 for n = 3 is 2.01824 there, 2·10⁻⁶ off).
     #[test]
     fn reproduces_the_tabulated_constants() {
-        let table = [(1.0, PI, PI, 3.28987), (1.5, 3.65375, 2.71406, 5.99070), (3.0, 6.89685, 2.01824, 54.1825)];
+        let table = [
+            (1.0, PI, PI, 3.28987),
+            (1.5, 3.65375, 2.71406, 5.99070),
+            (3.0, 6.89685, 2.01824, 54.1825),
+        ];
         for (n, xi1, mass, conc) in table {
             let le = LaneEmden::solve(n).unwrap();
             assert!(rel(le.xi1(), xi1) < 1e-5, "n = {n}: ξ₁ = {}", le.xi1());
-            assert!(rel(le.mass_coefficient(), mass) < 1e-5, "n = {n}: −ξ₁²θ′ = {}", le.mass_coefficient());
-            assert!(rel(le.central_concentration(), conc) < 1e-5, "n = {n}: ρc/ρ̄ = {}", le.central_concentration());
+            assert!(
+                rel(le.mass_coefficient(), mass) < 1e-5,
+                "n = {n}: −ξ₁²θ′ = {}",
+                le.mass_coefficient()
+            );
+            assert!(
+                rel(le.central_concentration(), conc) < 1e-5,
+                "n = {n}: ρc/ρ̄ = {}",
+                le.central_concentration()
+            );
         }
     }
 
@@ -207,7 +243,12 @@ mod tests {
     #[test]
     fn other_indices_have_a_surface() {
         // ξ₁ for n = 0.5, 2, 4 and 4.5 (Horedt 2004, table 2.1.2; Chandrasekhar 1939, table 4).
-        for (n, xi1) in [(0.5, 2.752698), (2.0, 4.352875), (4.0, 14.97155), (4.5, 31.83646)] {
+        for (n, xi1) in [
+            (0.5, 2.752698),
+            (2.0, 4.352875),
+            (4.0, 14.97155),
+            (4.5, 31.83646),
+        ] {
             let le = LaneEmden::solve(n).unwrap();
             assert!(rel(le.xi1(), xi1) < 1e-5, "n = {n}: ξ₁ = {}", le.xi1());
             assert!(le.xi().windows(2).all(|w| w[1] > w[0]));
@@ -218,7 +259,10 @@ mod tests {
     #[test]
     fn index_out_of_range_names_n() {
         for n in [5.0, 6.0, 0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert!(matches!(LaneEmden::solve(n), Err(Error::InvalidParameter { name, .. }) if name == "n"), "n = {n}");
+            assert!(
+                matches!(LaneEmden::solve(n), Err(Error::InvalidParameter { name, .. }) if name == "n"),
+                "n = {n}"
+            );
         }
     }
 }

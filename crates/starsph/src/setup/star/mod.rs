@@ -86,9 +86,13 @@ impl FromStr for PlacementMode {
     /// Parses `stretch` or `equal-spacing` (any case; `equal_spacing` too).
     fn from_str(s: &str) -> Result<Self> {
         let t = s.trim().replace('_', "-");
-        [PlacementMode::Stretch, PlacementMode::EqualSpacing].into_iter().find(|m| m.name().eq_ignore_ascii_case(&t)).ok_or_else(|| {
-            Error::InvalidParameter { name: "mode".into(), message: format!("unknown placement mode '{s}'; choose stretch or equal-spacing") }
-        })
+        [PlacementMode::Stretch, PlacementMode::EqualSpacing]
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(&t))
+            .ok_or_else(|| Error::InvalidParameter {
+                name: "mode".into(),
+                message: format!("unknown placement mode '{s}'; choose stretch or equal-spacing"),
+            })
     }
 }
 
@@ -108,7 +112,12 @@ pub struct PlacementOptions {
 impl PlacementOptions {
     /// `particles` particles, stretch mode, γ = 5/3, star id 1.
     pub fn new(particles: usize) -> Self {
-        PlacementOptions { particles, mode: PlacementMode::Stretch, gamma: DEFAULT_GAMMA, star_id: 1 }
+        PlacementOptions {
+            particles,
+            mode: PlacementMode::Stretch,
+            gamma: DEFAULT_GAMMA,
+            star_id: 1,
+        }
     }
 }
 
@@ -159,7 +168,10 @@ fn for_each_hcp_site(spacing: f64, radius: f64, mut f: impl FnMut(Vec3)) {
 /// finite and > 0).
 pub fn hcp_sphere(n_target: usize, radius: f64) -> Result<(Vec<Vec3>, f64)> {
     if n_target == 0 {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: "need at least one particle".into() });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "need at least one particle".into(),
+        });
     }
     check_particle_count(n_target.saturating_mul(2), "particles")?;
     profile::check_positive("radius", radius)?;
@@ -216,7 +228,10 @@ pub fn hcp_sphere(n_target: usize, radius: f64) -> Result<(Vec<Vec3>, f64)> {
     let mut sites = Vec::with_capacity(n_target + best.0);
     for_each_hcp_site(spacing, radius, |p| sites.push(p));
     if sites.is_empty() {
-        return Err(Error::InvalidParameter { name: "particles".into(), message: format!("{n_target} particles give no lattice site inside the sphere") });
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: format!("{n_target} particles give no lattice site inside the sphere"),
+        });
     }
     Ok((sites, spacing))
 }
@@ -228,7 +243,10 @@ pub fn hcp_sphere(n_target: usize, radius: f64) -> Result<(Vec<Vec3>, f64)> {
 /// `profile` when a particle would fall where ρ = 0.
 pub fn place_star(profile: &StellarProfile, options: &PlacementOptions) -> Result<PlacedStar> {
     if !(options.gamma.is_finite() && options.gamma > 1.0) {
-        return Err(Error::InvalidParameter { name: "gamma".into(), message: format!("γ = {}: must be finite and > 1", options.gamma) });
+        return Err(Error::InvalidParameter {
+            name: "gamma".into(),
+            message: format!("γ = {}: must be finite and > 1", options.gamma),
+        });
     }
     let (radius, mass) = (profile.radius(), profile.total_mass());
     let (mut sites, spacing) = hcp_sphere(options.particles, radius)?;
@@ -247,7 +265,10 @@ pub fn place_star(profile: &StellarProfile, options: &PlacementOptions) -> Resul
             vec![mass / n as f64; n]
         }
         PlacementMode::EqualSpacing => {
-            let rho: Vec<f64> = sites.iter().map(|p| profile.density((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())).collect();
+            let rho: Vec<f64> = sites
+                .iter()
+                .map(|p| profile.density((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()))
+                .collect();
             let total: f64 = rho.iter().sum();
             rho.iter().map(|&d| d * mass / total).collect()
         }
@@ -275,7 +296,11 @@ pub fn place_star(profile: &StellarProfile, options: &PlacementOptions) -> Resul
     let mut particles = Particles::from_positions_masses(sites, masses)?;
     particles.internal_energy = internal_energy;
     particles.star.fill(options.star_id);
-    Ok(PlacedStar { particles, spacing, outer_tolerance })
+    Ok(PlacedStar {
+        particles,
+        spacing,
+        outer_tolerance,
+    })
 }
 
 /// The check before a run (Phantom-style): every field the right length; positions, velocities, u
@@ -289,19 +314,32 @@ pub fn place_star(profile: &StellarProfile, options: &PlacementOptions) -> Resul
 pub fn check_star(p: &Particles, mass: f64, radius: f64, outer_tolerance: f64) -> Result<()> {
     p.check_lengths()?;
     if p.is_empty() {
-        return Err(Error::SetupCheck { check: "particles", message: "no particles".into() });
+        return Err(Error::SetupCheck {
+            check: "particles",
+            message: "no particles".into(),
+        });
     }
     p.validate(false)?;
     for (i, v) in p.velocity.iter().enumerate() {
         for (k, name) in ["vx", "vy", "vz"].into_iter().enumerate() {
             if !v[k].is_finite() {
-                return Err(Error::InvalidParticle { index: i, field: name, value: v[k], reason: "not a finite number" });
+                return Err(Error::InvalidParticle {
+                    index: i,
+                    field: name,
+                    value: v[k],
+                    reason: "not a finite number",
+                });
             }
         }
     }
     for (i, &u) in p.internal_energy.iter().enumerate() {
         if !(u.is_finite() && u >= 0.0) {
-            return Err(Error::InvalidParticle { index: i, field: "u", value: u, reason: "internal energy must be finite and ≥ 0" });
+            return Err(Error::InvalidParticle {
+                index: i,
+                field: "u",
+                value: u,
+                reason: "internal energy must be finite and ≥ 0",
+            });
         }
     }
     // Coincident particles: sort by position (exact comparison) and compare neighbours in that order.
@@ -309,19 +347,35 @@ pub fn check_star(p: &Particles, mass: f64, radius: f64, outer_tolerance: f64) -
     let key = |i: usize| p.position[i];
     order.sort_by(|&a, &b| {
         let (pa, pb) = (key(a), key(b));
-        pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1])).then(pa[2].total_cmp(&pb[2]))
+        pa[0]
+            .total_cmp(&pb[0])
+            .then(pa[1].total_cmp(&pb[1]))
+            .then(pa[2].total_cmp(&pb[2]))
     });
     for w in order.windows(2) {
         if p.position[w[0]] == p.position[w[1]] {
             let (i, j) = (w[0].min(w[1]), w[0].max(w[1]));
-            return Err(Error::SetupCheck { check: "coincident", message: format!("particles {i} and {j} (0-based) are both at {:?}", p.position[i]) });
+            return Err(Error::SetupCheck {
+                check: "coincident",
+                message: format!(
+                    "particles {i} and {j} (0-based) are both at {:?}",
+                    p.position[i]
+                ),
+            });
         }
     }
     let total: f64 = p.mass.iter().sum();
     if !total.is_finite() || (total - mass).abs() > 1e-9 * mass.abs() {
-        return Err(Error::SetupCheck { check: "mass", message: format!("the particles hold {total}, the star should hold {mass}") });
+        return Err(Error::SetupCheck {
+            check: "mass",
+            message: format!("the particles hold {total}, the star should hold {mass}"),
+        });
     }
-    let r_max = p.position.iter().map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()).fold(0.0, f64::max);
+    let r_max = p
+        .position
+        .iter()
+        .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
+        .fold(0.0, f64::max);
     if r_max > radius * (1.0 + 1e-9) || r_max < radius - outer_tolerance {
         return Err(Error::SetupCheck {
             check: "radius",
@@ -439,8 +493,17 @@ impl StarSpec {
     /// # Errors
     /// [`Error::InvalidParameter`] naming the key.
     pub fn validate(&self, prefix: &str) -> Result<()> {
-        let key = |k: &str| if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
-        let bad = |k: &str, message: String| Error::InvalidParameter { name: key(k), message };
+        let key = |k: &str| {
+            if prefix.is_empty() {
+                k.to_string()
+            } else {
+                format!("{prefix}.{k}")
+            }
+        };
+        let bad = |k: &str, message: String| Error::InvalidParameter {
+            name: key(k),
+            message,
+        };
         if self.particles == 0 {
             return Err(bad("particles", "need at least one particle".into()));
         }
@@ -453,7 +516,10 @@ impl StarSpec {
             }
         }
         if !(self.gamma.is_finite() && self.gamma > 1.0) {
-            return Err(bad("gamma", format!("γ = {}: must be finite and > 1", self.gamma)));
+            return Err(bad(
+                "gamma",
+                format!("γ = {}: must be finite and > 1", self.gamma),
+            ));
         }
         match &self.profile {
             ProfileSource::Polytrope { n } => {
@@ -477,16 +543,31 @@ impl StarSpec {
     /// Those of [`StellarProfile::polytrope`], [`read_table`], [`read_mesa`] and
     /// [`StellarProfile::scaled`].
     pub fn profile(&self, base_dir: &Path) -> Result<StellarProfile> {
-        let resolve = |p: &Path| if p.is_absolute() { p.to_path_buf() } else { base_dir.join(p) };
+        let resolve = |p: &Path| {
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                base_dir.join(p)
+            }
+        };
         let profile = match &self.profile {
-            ProfileSource::Polytrope { n } => return StellarProfile::polytrope(*n, self.mass.unwrap_or(1.0), self.radius.unwrap_or(1.0)),
+            ProfileSource::Polytrope { n } => {
+                return StellarProfile::polytrope(
+                    *n,
+                    self.mass.unwrap_or(1.0),
+                    self.radius.unwrap_or(1.0),
+                )
+            }
             ProfileSource::Table { path } => read_table(&resolve(path), self.gamma)?,
             ProfileSource::Mesa { path } => read_mesa(&resolve(path))?,
         };
         if self.mass.is_none() && self.radius.is_none() {
             return Ok(profile);
         }
-        profile.scaled(self.mass.unwrap_or(profile.total_mass()), self.radius.unwrap_or(profile.radius()))
+        profile.scaled(
+            self.mass.unwrap_or(profile.total_mass()),
+            self.radius.unwrap_or(profile.radius()),
+        )
     }
 
     /// Validates (keys named as `prefix.key`), builds the profile, places the particles and runs
@@ -498,9 +579,19 @@ impl StarSpec {
     pub fn build(&self, base_dir: &Path, prefix: &str) -> Result<Star> {
         self.validate(prefix)?;
         let profile = self.profile(base_dir)?;
-        let options = PlacementOptions { particles: self.particles, mode: self.mode, gamma: self.gamma, star_id: self.star_id };
+        let options = PlacementOptions {
+            particles: self.particles,
+            mode: self.mode,
+            gamma: self.gamma,
+            star_id: self.star_id,
+        };
         let placed = place_star(&profile, &options)?;
-        check_star(&placed.particles, profile.total_mass(), profile.radius(), placed.outer_tolerance)?;
+        check_star(
+            &placed.particles,
+            profile.total_mass(),
+            profile.radius(),
+            placed.outer_tolerance,
+        )?;
         Ok(Star { profile, placed })
     }
 }
@@ -515,11 +606,16 @@ mod tests {
             let (sites, a) = hcp_sphere(n, 2.0).unwrap();
             let miss = sites.len().abs_diff(n) as f64 / n as f64;
             assert!(miss < 0.01, "N = {n}: got {}", sites.len());
-            assert!(sites.iter().all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < 2.0));
+            assert!(sites
+                .iter()
+                .all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < 2.0));
             let tree = Tree::build(&sites).unwrap();
             let centre = tree.nearest(&[0.0; 3], 1)[0].1;
             let near = tree.nearest(&sites[centre], 13);
-            assert!((near[1].0 / a - 1.0).abs() < 1e-9 && (near[12].0 / a - 1.0).abs() < 1e-9, "{near:?}");
+            assert!(
+                (near[1].0 / a - 1.0).abs() < 1e-9 && (near[12].0 / a - 1.0).abs() < 1e-9,
+                "{near:?}"
+            );
         }
     }
 
@@ -527,7 +623,11 @@ mod tests {
     fn both_modes_pass_the_check() {
         let profile = StellarProfile::polytrope(1.5, 1.0, 1.0).unwrap();
         for mode in [PlacementMode::Stretch, PlacementMode::EqualSpacing] {
-            let options = PlacementOptions { mode, star_id: 3, ..PlacementOptions::new(2000) };
+            let options = PlacementOptions {
+                mode,
+                star_id: 3,
+                ..PlacementOptions::new(2000)
+            };
             let star = place_star(&profile, &options).unwrap();
             check_star(&star.particles, 1.0, 1.0, star.outer_tolerance).unwrap();
             assert!(star.particles.star.iter().all(|&s| s == 3));
@@ -542,23 +642,66 @@ mod tests {
         let tol = star.outer_tolerance;
         let mut p = star.particles.clone();
         p.position[7] = p.position[3];
-        assert!(matches!(check_star(&p, 1.0, 1.0, tol), Err(Error::SetupCheck { check: "coincident", .. })));
+        assert!(matches!(
+            check_star(&p, 1.0, 1.0, tol),
+            Err(Error::SetupCheck {
+                check: "coincident",
+                ..
+            })
+        ));
         let mut p = star.particles.clone();
         p.position[2][1] = f64::NAN;
-        assert!(matches!(check_star(&p, 1.0, 1.0, tol), Err(Error::InvalidParticle { index: 2, field: "y", .. })));
+        assert!(matches!(
+            check_star(&p, 1.0, 1.0, tol),
+            Err(Error::InvalidParticle {
+                index: 2,
+                field: "y",
+                ..
+            })
+        ));
         let mut p = star.particles.clone();
         p.internal_energy[4] = f64::INFINITY;
-        assert!(matches!(check_star(&p, 1.0, 1.0, tol), Err(Error::InvalidParticle { index: 4, field: "u", .. })));
-        assert!(matches!(check_star(&star.particles, 1.1, 1.0, tol), Err(Error::SetupCheck { check: "mass", .. })));
-        assert!(matches!(check_star(&star.particles, 1.0, 0.5, tol), Err(Error::SetupCheck { check: "radius", .. })));
-        assert!(matches!(check_star(&star.particles, 1.0, 2.0, tol), Err(Error::SetupCheck { check: "radius", .. })));
+        assert!(matches!(
+            check_star(&p, 1.0, 1.0, tol),
+            Err(Error::InvalidParticle {
+                index: 4,
+                field: "u",
+                ..
+            })
+        ));
+        assert!(matches!(
+            check_star(&star.particles, 1.1, 1.0, tol),
+            Err(Error::SetupCheck { check: "mass", .. })
+        ));
+        assert!(matches!(
+            check_star(&star.particles, 1.0, 0.5, tol),
+            Err(Error::SetupCheck {
+                check: "radius",
+                ..
+            })
+        ));
+        assert!(matches!(
+            check_star(&star.particles, 1.0, 2.0, tol),
+            Err(Error::SetupCheck {
+                check: "radius",
+                ..
+            })
+        ));
     }
 
     #[test]
     fn mode_parses() {
-        assert_eq!("stretch".parse::<PlacementMode>().unwrap(), PlacementMode::Stretch);
-        assert_eq!("Equal_Spacing".parse::<PlacementMode>().unwrap(), PlacementMode::EqualSpacing);
-        assert!(matches!("grid".parse::<PlacementMode>(), Err(Error::InvalidParameter { name, .. }) if name == "mode"));
+        assert_eq!(
+            "stretch".parse::<PlacementMode>().unwrap(),
+            PlacementMode::Stretch
+        );
+        assert_eq!(
+            "Equal_Spacing".parse::<PlacementMode>().unwrap(),
+            PlacementMode::EqualSpacing
+        );
+        assert!(
+            matches!("grid".parse::<PlacementMode>(), Err(Error::InvalidParameter { name, .. }) if name == "mode")
+        );
     }
 
     /// How the integrator will embed it: `[initial] kind = "star"` as a variant of a tagged enum.
@@ -581,15 +724,56 @@ mod tests {
 
         let base = StarSpec::polytrope(1.5, 100);
         let cases: [(StarSpec, &str); 6] = [
-            (StarSpec { particles: 0, ..base.clone() }, "initial.particles"),
-            (StarSpec { mass: Some(-1.0), ..base.clone() }, "initial.mass"),
-            (StarSpec { radius: Some(f64::NAN), ..base.clone() }, "initial.radius"),
-            (StarSpec { gamma: 1.0, ..base.clone() }, "initial.gamma"),
-            (StarSpec { profile: ProfileSource::Polytrope { n: 5.0 }, ..base.clone() }, "initial.profile.n"),
-            (StarSpec { profile: ProfileSource::Mesa { path: PathBuf::new() }, ..base.clone() }, "initial.profile.path"),
+            (
+                StarSpec {
+                    particles: 0,
+                    ..base.clone()
+                },
+                "initial.particles",
+            ),
+            (
+                StarSpec {
+                    mass: Some(-1.0),
+                    ..base.clone()
+                },
+                "initial.mass",
+            ),
+            (
+                StarSpec {
+                    radius: Some(f64::NAN),
+                    ..base.clone()
+                },
+                "initial.radius",
+            ),
+            (
+                StarSpec {
+                    gamma: 1.0,
+                    ..base.clone()
+                },
+                "initial.gamma",
+            ),
+            (
+                StarSpec {
+                    profile: ProfileSource::Polytrope { n: 5.0 },
+                    ..base.clone()
+                },
+                "initial.profile.n",
+            ),
+            (
+                StarSpec {
+                    profile: ProfileSource::Mesa {
+                        path: PathBuf::new(),
+                    },
+                    ..base.clone()
+                },
+                "initial.profile.path",
+            ),
         ];
         for (spec, key) in cases {
-            assert!(matches!(spec.validate("initial"), Err(Error::InvalidParameter { name, .. }) if name == key), "{key}");
+            assert!(
+                matches!(spec.validate("initial"), Err(Error::InvalidParameter { name, .. }) if name == key),
+                "{key}"
+            );
         }
     }
 }

@@ -54,7 +54,12 @@ pub struct StellarProfile {
 /// Checks columns of a profile table: equal lengths, at least 2 rows, finite values, radius ≥ 0 and
 /// strictly increasing, ρ ≥ 0, P ≥ 0, m ≥ 0 and non-decreasing. On failure returns the 0-based row
 /// and a message naming the column.
-pub(crate) fn check_columns(radius: &[f64], density: &[f64], pressure: &[f64], mass: Option<&[f64]>) -> std::result::Result<(), (usize, String)> {
+pub(crate) fn check_columns(
+    radius: &[f64],
+    density: &[f64],
+    pressure: &[f64],
+    mass: Option<&[f64]>,
+) -> std::result::Result<(), (usize, String)> {
     let n = radius.len();
     if density.len() != n || pressure.len() != n || mass.is_some_and(|m| m.len() != n) {
         return Err((0, "columns r, rho, P (and m) have different lengths".into()));
@@ -62,7 +67,12 @@ pub(crate) fn check_columns(radius: &[f64], density: &[f64], pressure: &[f64], m
     if n < 2 {
         return Err((0, format!("a profile needs at least 2 rows, got {n}")));
     }
-    let columns: [(&str, Option<&[f64]>); 4] = [("r", Some(radius)), ("rho", Some(density)), ("P", Some(pressure)), ("m", mass)];
+    let columns: [(&str, Option<&[f64]>); 4] = [
+        ("r", Some(radius)),
+        ("rho", Some(density)),
+        ("P", Some(pressure)),
+        ("m", mass),
+    ];
     for (name, col) in columns {
         let Some(col) = col else { continue };
         for (i, &x) in col.iter().enumerate() {
@@ -76,11 +86,25 @@ pub(crate) fn check_columns(radius: &[f64], density: &[f64], pressure: &[f64], m
     }
     for i in 1..n {
         if radius[i] <= radius[i - 1] {
-            return Err((i, format!("column r: radius {} does not increase (previous row {})", radius[i], radius[i - 1])));
+            return Err((
+                i,
+                format!(
+                    "column r: radius {} does not increase (previous row {})",
+                    radius[i],
+                    radius[i - 1]
+                ),
+            ));
         }
         if let Some(m) = mass {
             if m[i] < m[i - 1] {
-                return Err((i, format!("column m: enclosed mass {} decreases (previous row {})", m[i], m[i - 1])));
+                return Err((
+                    i,
+                    format!(
+                        "column m: enclosed mass {} decreases (previous row {})",
+                        m[i],
+                        m[i - 1]
+                    ),
+                ));
             }
         }
     }
@@ -97,7 +121,9 @@ pub(crate) fn check_columns(radius: &[f64], density: &[f64], pressure: &[f64], m
 fn shell_mass(a: f64, b: f64, rho_a: f64, rho_b: f64) -> f64 {
     let slope = (rho_b - rho_a) / (b - a);
     // ∫ r² (ρ_a + s (r − a)) dr = (ρ_a − s a)(b³ − a³)/3 + s (b⁴ − a⁴)/4.
-    4.0 * PI * ((rho_a - slope * a) * (b.powi(3) - a.powi(3)) / 3.0 + slope * (b.powi(4) - a.powi(4)) / 4.0)
+    4.0 * PI
+        * ((rho_a - slope * a) * (b.powi(3) - a.powi(3)) / 3.0
+            + slope * (b.powi(4) - a.powi(4)) / 4.0)
 }
 
 /// Index i of the interval [x_i, x_{i+1}] holding `x` in the increasing table `xs` (clamped).
@@ -108,7 +134,9 @@ fn interval(xs: &[f64], x: f64) -> usize {
 
 /// Linear interpolation of `ys` against increasing `xs` at `x`, clamped to the end values.
 fn lerp(xs: &[f64], ys: &[f64], x: f64) -> f64 {
-    let (Some(&first), Some(&last)) = (xs.first(), xs.last()) else { return f64::NAN };
+    let (Some(&first), Some(&last)) = (xs.first(), xs.last()) else {
+        return f64::NAN;
+    };
     if x <= first {
         return ys[0];
     }
@@ -140,10 +168,22 @@ impl StellarProfile {
         let k = 4.0 * PI * alpha * alpha * rho_c.powf(1.0 - 1.0 / n) / (n + 1.0);
         let p_c = k * rho_c.powf(1.0 + 1.0 / n);
         let r: Vec<f64> = le.xi().iter().map(|&x| alpha * x).collect();
-        let rho: Vec<f64> = le.theta().iter().map(|&t| rho_c * t.max(0.0).powf(n)).collect();
-        let p: Vec<f64> = le.theta().iter().map(|&t| p_c * t.max(0.0).powf(n + 1.0)).collect();
-        let mut m: Vec<f64> =
-            le.xi().iter().zip(le.dtheta()).map(|(&x, &dt)| 4.0 * PI * alpha.powi(3) * rho_c * (-x * x * dt).max(0.0)).collect();
+        let rho: Vec<f64> = le
+            .theta()
+            .iter()
+            .map(|&t| rho_c * t.max(0.0).powf(n))
+            .collect();
+        let p: Vec<f64> = le
+            .theta()
+            .iter()
+            .map(|&t| p_c * t.max(0.0).powf(n + 1.0))
+            .collect();
+        let mut m: Vec<f64> = le
+            .xi()
+            .iter()
+            .zip(le.dtheta())
+            .map(|(&x, &dt)| 4.0 * PI * alpha.powi(3) * rho_c * (-x * x * dt).max(0.0))
+            .collect();
         // The last row is M up to rounding; make it exact so that Σ m_i = M holds to round-off.
         if let Some(last) = m.last_mut() {
             *last = mass;
@@ -155,7 +195,12 @@ impl StellarProfile {
             }
         }
         let mut profile = StellarProfile::from_columns(r, rho, p, Some(m))?;
-        profile.polytrope = Some(Polytrope { n, k, central_density: rho_c, alpha });
+        profile.polytrope = Some(Polytrope {
+            n,
+            k,
+            central_density: rho_c,
+            alpha,
+        });
         Ok(profile)
     }
 
@@ -166,9 +211,18 @@ impl StellarProfile {
     /// [`Error::InvalidParameter`] naming `profile` and the 0-based row: different column lengths,
     /// fewer than 2 rows, a non-finite or negative value, radii not strictly increasing, a decreasing
     /// mass, a density that is zero everywhere.
-    pub fn from_columns(radius: Vec<f64>, density: Vec<f64>, pressure: Vec<f64>, mass: Option<Vec<f64>>) -> Result<StellarProfile> {
-        check_columns(&radius, &density, &pressure, mass.as_deref())
-            .map_err(|(row, message)| Error::InvalidParameter { name: "profile".into(), message: format!("row {row}: {message}") })?;
+    pub fn from_columns(
+        radius: Vec<f64>,
+        density: Vec<f64>,
+        pressure: Vec<f64>,
+        mass: Option<Vec<f64>>,
+    ) -> Result<StellarProfile> {
+        check_columns(&radius, &density, &pressure, mass.as_deref()).map_err(
+            |(row, message)| Error::InvalidParameter {
+                name: "profile".into(),
+                message: format!("row {row}: {message}"),
+            },
+        )?;
         let (mut radius, mut density, mut pressure, mut mass) = (radius, density, pressure, mass);
         if radius[0] > 0.0 {
             radius.insert(0, 0.0);
@@ -191,9 +245,18 @@ impl StellarProfile {
             }
         };
         if !mass.last().is_some_and(|&total| total > 0.0) {
-            return Err(Error::InvalidParameter { name: "profile".into(), message: "the total mass is not > 0".into() });
+            return Err(Error::InvalidParameter {
+                name: "profile".into(),
+                message: "the total mass is not > 0".into(),
+            });
         }
-        Ok(StellarProfile { radius, density, pressure, mass, polytrope: None })
+        Ok(StellarProfile {
+            radius,
+            density,
+            pressure,
+            mass,
+            polytrope: None,
+        })
     }
 
     /// The same star scaled homologously to mass `mass` and radius `radius`: r → r R/R₀,
@@ -219,7 +282,12 @@ impl StellarProfile {
         }
         let polytrope = self.polytrope.map(|p| {
             let rho_c = p.central_density * frho;
-            Polytrope { n: p.n, k: fp / frho.powf(1.0 + 1.0 / p.n) * p.k, central_density: rho_c, alpha: p.alpha * fr }
+            Polytrope {
+                n: p.n,
+                k: fp / frho.powf(1.0 + 1.0 / p.n) * p.k,
+                central_density: rho_c,
+                alpha: p.alpha * fr,
+            }
         });
         Ok(StellarProfile {
             radius: radius_col,
@@ -331,7 +399,9 @@ impl StellarProfile {
         if n < 2 {
             return 0.0;
         }
-        let row = |i: usize| (self.density[i] > 0.0).then(|| self.pressure[i] / self.density[i].powf(gamma));
+        let row = |i: usize| {
+            (self.density[i] > 0.0).then(|| self.pressure[i] / self.density[i].powf(gamma))
+        };
         let x = r.clamp(0.0, self.radius());
         let i = interval(&self.radius, x);
         let t = (x - self.radius[i]) / (self.radius[i + 1] - self.radius[i]);
@@ -339,7 +409,12 @@ impl StellarProfile {
             (Some(a), Some(b)) if a > 0.0 && b > 0.0 => (a.ln() + t * (b.ln() - a.ln())).exp(),
             (Some(a), Some(b)) => a + t * (b - a),
             (Some(a), None) | (None, Some(a)) => a,
-            (None, None) => self.density.iter().rposition(|&d| d > 0.0).and_then(row).unwrap_or(0.0),
+            (None, None) => self
+                .density
+                .iter()
+                .rposition(|&d| d > 0.0)
+                .and_then(row)
+                .unwrap_or(0.0),
         }
     }
 
@@ -364,7 +439,12 @@ impl StellarProfile {
     pub fn write_table(&self, path: &Path) -> Result<()> {
         atomic_write(path, |w| {
             writeln!(w, "# r rho P m")?;
-            writeln!(w, "# stellar profile, code units (G = 1): M = {}, R = {}", format_g17(self.total_mass()), format_g17(self.radius()))?;
+            writeln!(
+                w,
+                "# stellar profile, code units (G = 1): M = {}, R = {}",
+                format_g17(self.total_mass()),
+                format_g17(self.radius())
+            )?;
             for i in 0..self.radius.len() {
                 writeln!(
                     w,
@@ -385,7 +465,10 @@ pub(crate) fn check_positive(name: &str, value: f64) -> Result<()> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(Error::InvalidParameter { name: name.into(), message: format!("{value}: must be finite and > 0") })
+        Err(Error::InvalidParameter {
+            name: name.into(),
+            message: format!("{value}: must be finite and > 0"),
+        })
     }
 }
 
@@ -403,17 +486,33 @@ mod tests {
         for i in 1..1000 {
             let r = i as f64 / 1000.0;
             let exact = PI / 4.0 * (PI * r).sin() / (PI * r);
-            assert!((p.density(r) - exact).abs() < 1e-7 * p.density(0.0), "r = {r}: {} vs {exact}", p.density(r));
+            assert!(
+                (p.density(r) - exact).abs() < 1e-7 * p.density(0.0),
+                "r = {r}: {} vs {exact}",
+                p.density(r)
+            );
             assert!((p.pressure(r) - k * exact * exact).abs() < 1e-7, "r = {r}");
             // m(r) = (sin πr − πr cos πr)/π for this star.
             let m = ((PI * r).sin() - PI * r * (PI * r).cos()) / PI;
-            assert!((p.enclosed_mass(r) - m).abs() < 1e-7, "r = {r}: {} vs {m}", p.enclosed_mass(r));
+            assert!(
+                (p.enclosed_mass(r) - m).abs() < 1e-7,
+                "r = {r}: {} vs {m}",
+                p.enclosed_mass(r)
+            );
             // r(m) is ill-conditioned where ρ → 0 (δr = δm / 4πr²ρ); near the centre it is exact to
             // the table's accuracy thanks to the r³ interpolation.
             let tolerance = if r < 0.1 { 1e-6 * r } else { 1e-5 };
-            assert!((p.radius_of_mass(m) - r).abs() < tolerance, "r(m) at r = {r}: {}", p.radius_of_mass(m));
+            assert!(
+                (p.radius_of_mass(m) - r).abs() < tolerance,
+                "r(m) at r = {r}: {}",
+                p.radius_of_mass(m)
+            );
             // A = P/ρ² = K for γ = 2 = 1 + 1/n.
-            assert!((p.entropy(r, 2.0) / k - 1.0).abs() < 1e-12, "A({r}) = {}", p.entropy(r, 2.0));
+            assert!(
+                (p.entropy(r, 2.0) / k - 1.0).abs() < 1e-12,
+                "A({r}) = {}",
+                p.entropy(r, 2.0)
+            );
         }
         assert_eq!(p.total_mass(), 1.0);
         assert_eq!(p.radius(), 1.0);
@@ -425,9 +524,19 @@ mod tests {
     fn mass_integrates_to_the_total() {
         for n in [1.0, 1.5, 3.0] {
             let p = StellarProfile::polytrope(n, 2.0, 3.0).unwrap();
-            let integrated = StellarProfile::from_columns(p.radii().to_vec(), p.densities().to_vec(), p.pressures().to_vec(), None).unwrap();
+            let integrated = StellarProfile::from_columns(
+                p.radii().to_vec(),
+                p.densities().to_vec(),
+                p.pressures().to_vec(),
+                None,
+            )
+            .unwrap();
             let rel = (integrated.total_mass() - 2.0).abs() / 2.0;
-            assert!(rel < 1e-6, "n = {n}: ∫4πr²ρ dr = {}", integrated.total_mass());
+            assert!(
+                rel < 1e-6,
+                "n = {n}: ∫4πr²ρ dr = {}",
+                integrated.total_mass()
+            );
         }
     }
 
@@ -444,14 +553,20 @@ mod tests {
             for i in 2..r.len() - 1 {
                 // Three-point derivative on an uneven grid (second order for any h₁, h₂).
                 let (h1, h2) = (r[i] - r[i - 1], r[i + 1] - r[i]);
-                let dpdr = (h1 * h1 * pr[i + 1] - h2 * h2 * pr[i - 1] + (h2 * h2 - h1 * h1) * pr[i]) / (h1 * h2 * (h1 + h2));
+                let dpdr = (h1 * h1 * pr[i + 1] - h2 * h2 * pr[i - 1]
+                    + (h2 * h2 - h1 * h1) * pr[i])
+                    / (h1 * h2 * (h1 + h2));
                 let rhs = -m[i] * rho[i] / (r[i] * r[i]);
                 if (dpdr - rhs).abs() / g_scale > worst {
                     worst = (dpdr - rhs).abs() / g_scale;
                     at = i;
                 }
             }
-            assert!(worst < 1e-5, "n = {n}: worst |dP/dr + Gmρ/r²| = {worst:e} of ρ_c² α at row {at} of {}", r.len());
+            assert!(
+                worst < 1e-5,
+                "n = {n}: worst |dP/dr + Gmρ/r²| = {worst:e} of ρ_c² α at row {at} of {}",
+                r.len()
+            );
         }
     }
 
@@ -466,24 +581,45 @@ mod tests {
             assert!((q.density(r) / direct.density(r) - 1.0).abs() < 1e-9);
             assert!((q.pressure(r) / direct.pressure(r) - 1.0).abs() < 1e-9);
         }
-        let (k1, k2) = (q.polytropic_constant().unwrap(), direct.polytropic_constant().unwrap());
+        let (k1, k2) = (
+            q.polytropic_constant().unwrap(),
+            direct.polytropic_constant().unwrap(),
+        );
         assert!((k1 / k2 - 1.0).abs() < 1e-9, "{k1} vs {k2}");
     }
 
     #[test]
     fn bad_columns_are_rejected_with_the_row() {
         let r = vec![0.0, 0.5, 1.0];
-        let ok = StellarProfile::from_columns(r.clone(), vec![1.0, 0.5, 0.0], vec![1.0, 0.5, 0.0], None);
+        let ok =
+            StellarProfile::from_columns(r.clone(), vec![1.0, 0.5, 0.0], vec![1.0, 0.5, 0.0], None);
         assert!(ok.is_ok());
         let cases = [
-            (vec![0.0, 0.5, 0.5], vec![1.0, 0.5, 0.0], vec![1.0, 0.5, 0.0], "row 2"),
-            (r.clone(), vec![1.0, -0.5, 0.0], vec![1.0, 0.5, 0.0], "row 1"),
-            (r.clone(), vec![1.0, 0.5, 0.0], vec![1.0, f64::NAN, 0.0], "row 1"),
+            (
+                vec![0.0, 0.5, 0.5],
+                vec![1.0, 0.5, 0.0],
+                vec![1.0, 0.5, 0.0],
+                "row 2",
+            ),
+            (
+                r.clone(),
+                vec![1.0, -0.5, 0.0],
+                vec![1.0, 0.5, 0.0],
+                "row 1",
+            ),
+            (
+                r.clone(),
+                vec![1.0, 0.5, 0.0],
+                vec![1.0, f64::NAN, 0.0],
+                "row 1",
+            ),
             (r.clone(), vec![0.0, 0.0, 0.0], vec![1.0, 0.5, 0.0], "row 0"),
         ];
         for (r, rho, p, row) in cases {
             match StellarProfile::from_columns(r, rho, p, None) {
-                Err(Error::InvalidParameter { name, message }) => assert!(name == "profile" && message.contains(row), "{message}"),
+                Err(Error::InvalidParameter { name, message }) => {
+                    assert!(name == "profile" && message.contains(row), "{message}")
+                }
                 other => panic!("{other:?}"),
             }
         }

@@ -43,7 +43,10 @@ fn parse_number(field: &str) -> Option<f64> {
         return Some(x);
     }
     if field.contains(['d', 'D']) {
-        let fixed: String = field.chars().map(|c| if c == 'd' || c == 'D' { 'e' } else { c }).collect();
+        let fixed: String = field
+            .chars()
+            .map(|c| if c == 'd' || c == 'D' { 'e' } else { c })
+            .collect();
         return fixed.parse::<f64>().ok();
     }
     None
@@ -62,12 +65,18 @@ fn split_fields(line: &str) -> Vec<&str> {
 fn read_lines(path: &Path) -> Result<Vec<(usize, String)>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     if bytes.is_empty() {
-        return Err(Error::File { path: path.to_path_buf(), message: "empty file".into() });
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "empty file".into(),
+        });
     }
     let mut lines = Vec::new();
     for (k, raw) in bytes.split(|&b| b == b'\n').enumerate() {
-        let text = std::str::from_utf8(raw)
-            .map_err(|_| Error::Parse { path: path.to_path_buf(), line: k + 1, message: "not valid UTF-8 text".into() })?;
+        let text = std::str::from_utf8(raw).map_err(|_| Error::Parse {
+            path: path.to_path_buf(),
+            line: k + 1,
+            message: "not valid UTF-8 text".into(),
+        })?;
         lines.push((k + 1, text.trim_end_matches('\r').to_string()));
     }
     Ok(lines)
@@ -75,19 +84,37 @@ fn read_lines(path: &Path) -> Result<Vec<(usize, String)>> {
 
 /// Parses field `field` of column `name`; the error names line and column, and rejects NaN and ±∞.
 fn number(path: &Path, line: usize, name: &str, field: &str) -> Result<f64> {
-    let parse_err = |message: String| Error::Parse { path: path.to_path_buf(), line, message };
-    let x = parse_number(field).ok_or_else(|| parse_err(format!("column {name}: '{field}' is not a number")))?;
+    let parse_err = |message: String| Error::Parse {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    let x = parse_number(field)
+        .ok_or_else(|| parse_err(format!("column {name}: '{field}' is not a number")))?;
     if !x.is_finite() {
-        return Err(parse_err(format!("column {name}: {x} is not a finite number")));
+        return Err(parse_err(format!(
+            "column {name}: {x} is not a finite number"
+        )));
     }
     Ok(x)
 }
 
 /// Builds the profile, mapping a bad row of [`check_columns`] to its line.
-fn build(path: &Path, lines: &[usize], r: Vec<f64>, rho: Vec<f64>, p: Vec<f64>, m: Option<Vec<f64>>) -> Result<StellarProfile> {
+fn build(
+    path: &Path,
+    lines: &[usize],
+    r: Vec<f64>,
+    rho: Vec<f64>,
+    p: Vec<f64>,
+    m: Option<Vec<f64>>,
+) -> Result<StellarProfile> {
     if let Err((row, message)) = check_columns(&r, &rho, &p, m.as_deref()) {
         let line = lines.get(row).copied().unwrap_or(0);
-        return Err(Error::Parse { path: path.to_path_buf(), line, message });
+        return Err(Error::Parse {
+            path: path.to_path_buf(),
+            line,
+            message,
+        });
     }
     StellarProfile::from_columns(r, rho, p, m)
 }
@@ -103,7 +130,11 @@ fn build(path: &Path, lines: &[usize], r: Vec<f64>, rho: Vec<f64>, p: Vec<f64>, 
 /// increasing, a decreasing mass. [`Error::InvalidParameter`] naming `gamma` when a `u` column needs
 /// γ > 1 and γ is not.
 pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
-    let parse_err = |line: usize, message: String| Error::Parse { path: path.to_path_buf(), line, message };
+    let parse_err = |line: usize, message: String| Error::Parse {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
     let mut header: Option<(usize, Vec<String>)> = None;
     let mut rows: Vec<(usize, Vec<f64>)> = Vec::new();
     let mut ncols = 0;
@@ -115,10 +146,17 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
         let data = data.trim();
         if header.is_none() {
             if !data.is_empty() {
-                return Err(parse_err(line_no, "data line before the header comment that names the columns (e.g. `# r rho P`)".into()));
+                return Err(parse_err(
+                    line_no,
+                    "data line before the header comment that names the columns (e.g. `# r rho P`)"
+                        .into(),
+                ));
             }
             if let Some(c) = comment {
-                let names: Vec<String> = split_fields(c.trim()).into_iter().map(str::to_string).collect();
+                let names: Vec<String> = split_fields(c.trim())
+                    .into_iter()
+                    .map(str::to_string)
+                    .collect();
                 ncols = names.len();
                 header = Some((line_no, names));
             }
@@ -129,7 +167,13 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
         }
         let fields = split_fields(data);
         if fields.len() != ncols {
-            return Err(parse_err(line_no, format!("expected {ncols} fields, found {} (a row cut short?)", fields.len())));
+            return Err(parse_err(
+                line_no,
+                format!(
+                    "expected {ncols} fields, found {} (a row cut short?)",
+                    fields.len()
+                ),
+            ));
         }
         let names = header.as_ref().map(|h| &h.1);
         let mut values = Vec::with_capacity(ncols);
@@ -140,27 +184,57 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
         rows.push((line_no, values));
     }
     let Some((header_line, names)) = header else {
-        return Err(Error::File { path: path.to_path_buf(), message: "no header comment line naming the columns (e.g. `# r rho P`)".into() });
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "no header comment line naming the columns (e.g. `# r rho P`)".into(),
+        });
     };
     let find = |aliases: &[&str], what: &str| -> Result<Option<usize>> {
-        let hits: Vec<usize> = names.iter().enumerate().filter(|(_, n)| aliases.iter().any(|a| n.eq_ignore_ascii_case(a))).map(|(k, _)| k).collect();
+        let hits: Vec<usize> = names
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| aliases.iter().any(|a| n.eq_ignore_ascii_case(a)))
+            .map(|(k, _)| k)
+            .collect();
         match hits.as_slice() {
             [] => Ok(None),
             [k] => Ok(Some(*k)),
-            _ => Err(parse_err(header_line, format!("the {what} column is named more than once ({})", aliases.join(", ")))),
+            _ => Err(parse_err(
+                header_line,
+                format!(
+                    "the {what} column is named more than once ({})",
+                    aliases.join(", ")
+                ),
+            )),
         }
     };
-    let missing = |what: &str, aliases: &str| parse_err(header_line, format!("no {what} column: name one {aliases} (header: {})", names.join(" ")));
-    let col_r = find(&["r", "radius"], "radius")?.ok_or_else(|| missing("radius", "r or radius"))?;
-    let col_rho = find(&["rho", "density"], "density")?.ok_or_else(|| missing("density", "rho or density"))?;
+    let missing = |what: &str, aliases: &str| {
+        parse_err(
+            header_line,
+            format!(
+                "no {what} column: name one {aliases} (header: {})",
+                names.join(" ")
+            ),
+        )
+    };
+    let col_r =
+        find(&["r", "radius"], "radius")?.ok_or_else(|| missing("radius", "r or radius"))?;
+    let col_rho = find(&["rho", "density"], "density")?
+        .ok_or_else(|| missing("density", "rho or density"))?;
     let col_p = find(&["p", "pressure"], "pressure")?;
     let col_u = find(&["u", "internal_energy"], "internal energy")?;
     let col_m = find(&["m", "mass"], "mass")?;
     if col_p.is_none() && col_u.is_none() {
-        return Err(missing("pressure or internal energy", "P, pressure, u or internal_energy"));
+        return Err(missing(
+            "pressure or internal energy",
+            "P, pressure, u or internal_energy",
+        ));
     }
     if rows.is_empty() {
-        return Err(Error::File { path: path.to_path_buf(), message: "no data rows after the header".into() });
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "no data rows after the header".into(),
+        });
     }
     let lines: Vec<usize> = rows.iter().map(|(l, _)| *l).collect();
     let column = |k: usize| -> Vec<f64> { rows.iter().map(|(_, v)| v[k]).collect() };
@@ -170,13 +244,22 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
         (Some(k), _) => column(k),
         (None, Some(k)) => {
             if !(gamma.is_finite() && gamma > 1.0) {
-                return Err(Error::InvalidParameter { name: "gamma".into(), message: format!("γ = {gamma}: converting u to P needs γ > 1") });
+                return Err(Error::InvalidParameter {
+                    name: "gamma".into(),
+                    message: format!("γ = {gamma}: converting u to P needs γ > 1"),
+                });
             }
             let u = column(k);
             if let Some(i) = u.iter().position(|&x| x < 0.0) {
-                return Err(parse_err(lines[i], format!("column {}: {} is negative", names[k], u[i])));
+                return Err(parse_err(
+                    lines[i],
+                    format!("column {}: {} is negative", names[k], u[i]),
+                ));
             }
-            u.iter().zip(&rho).map(|(&u, &d)| (gamma - 1.0) * d * u).collect()
+            u.iter()
+                .zip(&rho)
+                .map(|(&u, &d)| (gamma - 1.0) * d * u)
+                .collect()
         }
         (None, None) => return Err(missing("pressure or internal energy", "P or u")),
     };
@@ -193,27 +276,53 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
 /// a field that is not a number, NaN or ±∞, a negative density or pressure, radii not monotonic, a
 /// mass that does not follow the radius.
 pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
-    let parse_err = |line: usize, message: String| Error::Parse { path: path.to_path_buf(), line, message };
+    let parse_err = |line: usize, message: String| Error::Parse {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
     let lines = read_lines(path)?;
     let last_line = lines.last().map_or(0, |l| l.0);
     let mut it = lines.iter().filter(|(_, t)| !t.trim().is_empty());
-    let cut_short = |what: &str| parse_err(last_line, format!("file ends before {what} (cut short?)"));
+    let cut_short =
+        |what: &str| parse_err(last_line, format!("file ends before {what} (cut short?)"));
     // Header: numbers, names, values; the column block: numbers, names.
-    let (_, _header_numbers) = it.next().ok_or_else(|| cut_short("the header column numbers"))?;
+    let (_, _header_numbers) = it
+        .next()
+        .ok_or_else(|| cut_short("the header column numbers"))?;
     let (_, header_names) = it.next().ok_or_else(|| cut_short("the header names"))?;
     let (values_line, header_values) = it.next().ok_or_else(|| cut_short("the header values"))?;
-    let (nh, nv) = (header_names.split_whitespace().count(), header_values.split_whitespace().count());
+    let (nh, nv) = (
+        header_names.split_whitespace().count(),
+        header_values.split_whitespace().count(),
+    );
     if nh != nv {
-        return Err(parse_err(*values_line, format!("{nh} header names on the line above but {nv} header values")));
+        return Err(parse_err(
+            *values_line,
+            format!("{nh} header names on the line above but {nv} header values"),
+        ));
     }
-    let (_, _column_numbers) = it.next().ok_or_else(|| cut_short("the data column numbers"))?;
-    let (names_line, names) = it.next().ok_or_else(|| cut_short("the data column names"))?;
+    let (_, _column_numbers) = it
+        .next()
+        .ok_or_else(|| cut_short("the data column numbers"))?;
+    let (names_line, names) = it
+        .next()
+        .ok_or_else(|| cut_short("the data column names"))?;
     let names: Vec<&str> = names.split_whitespace().collect();
     let find = |aliases: &[&str]| -> Option<(usize, &'static str)> {
-        aliases.iter().find_map(|a| names.iter().position(|n| n == a).map(|k| (k, *a))).map(|(k, a)| (k, static_name(a)))
+        aliases
+            .iter()
+            .find_map(|a| names.iter().position(|n| n == a).map(|k| (k, *a)))
+            .map(|(k, a)| (k, static_name(a)))
     };
-    let missing = |what: &str, aliases: &str| parse_err(*names_line, format!("no {what} column: need one of {aliases}"));
-    let radius_col = find(&["radius", "logR", "radius_cm"]).ok_or_else(|| missing("radius", "radius, logR, radius_cm"))?;
+    let missing = |what: &str, aliases: &str| {
+        parse_err(
+            *names_line,
+            format!("no {what} column: need one of {aliases}"),
+        )
+    };
+    let radius_col = find(&["radius", "logR", "radius_cm"])
+        .ok_or_else(|| missing("radius", "radius, logR, radius_cm"))?;
     let rho_col = find(&["rho", "logRho"]).ok_or_else(|| missing("density", "rho, logRho"))?;
     let p_col = find(&["pressure", "logP"]).ok_or_else(|| missing("pressure", "pressure, logP"))?;
     let m_col = find(&["mass"]);
@@ -223,7 +332,14 @@ pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
     for (line_no, text) in it {
         let fields: Vec<&str> = text.split_whitespace().collect();
         if fields.len() != names.len() {
-            return Err(parse_err(*line_no, format!("expected {} fields, found {} (file cut short?)", names.len(), fields.len())));
+            return Err(parse_err(
+                *line_no,
+                format!(
+                    "expected {} fields, found {} (file cut short?)",
+                    names.len(),
+                    fields.len()
+                ),
+            ));
         }
         let get = |(k, name): (usize, &str)| number(path, *line_no, name, fields[k]);
         let radius = match radius_col.1 {
@@ -241,7 +357,10 @@ pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
         } / PRESSURE_CGS;
         for (value, (_, name)) in [(radius, radius_col), (density, rho_col), (pressure, p_col)] {
             if !value.is_finite() {
-                return Err(parse_err(*line_no, format!("column {name}: the value overflows")));
+                return Err(parse_err(
+                    *line_no,
+                    format!("column {name}: the value overflows"),
+                ));
             }
         }
         if let Some(mc) = m_col {
@@ -253,7 +372,10 @@ pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
         p.push(pressure);
     }
     if rows.is_empty() {
-        return Err(Error::File { path: path.to_path_buf(), message: "no data rows after the column names".into() });
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "no data rows after the column names".into(),
+        });
     }
     // MESA lists zones from the surface inwards.
     if r.len() >= 2 && r[0] > r[r.len() - 1] {
@@ -280,6 +402,15 @@ pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
 
 /// The `'static` spelling of a MESA column name that [`read_mesa`] looks for.
 fn static_name(name: &str) -> &'static str {
-    const NAMES: [&str; 8] = ["radius", "logR", "radius_cm", "rho", "logRho", "pressure", "logP", "mass"];
+    const NAMES: [&str; 8] = [
+        "radius",
+        "logR",
+        "radius_cm",
+        "rho",
+        "logRho",
+        "pressure",
+        "logP",
+        "mass",
+    ];
     NAMES.into_iter().find(|n| *n == name).unwrap_or("?")
 }

@@ -23,8 +23,8 @@ pub const SOLAR_RADIUS_CM: f64 = 6.9599e10;
 pub const DENSITY_CGS: f64 = SOLAR_MASS_G / (SOLAR_RADIUS_CM * SOLAR_RADIUS_CM * SOLAR_RADIUS_CM);
 
 /// The code unit of pressure, G M☉²/R☉⁴, in dyn cm⁻² (≈ 1.1·10¹⁶).
-pub const PRESSURE_CGS: f64 =
-    G_CGS * SOLAR_MASS_G * SOLAR_MASS_G / (SOLAR_RADIUS_CM * SOLAR_RADIUS_CM * SOLAR_RADIUS_CM * SOLAR_RADIUS_CM);
+pub const PRESSURE_CGS: f64 = G_CGS * SOLAR_MASS_G * SOLAR_MASS_G
+    / (SOLAR_RADIUS_CM * SOLAR_RADIUS_CM * SOLAR_RADIUS_CM * SOLAR_RADIUS_CM);
 
 /// The code unit of specific energy, G M☉/R☉, in erg g⁻¹ (≈ 1.9·10¹⁵).
 pub const SPECIFIC_ENERGY_CGS: f64 = G_CGS * SOLAR_MASS_G / SOLAR_RADIUS_CM;
