@@ -188,7 +188,7 @@ impl RiemannProblem {
             left_head: left.0,
             left_tail: left.1,
             contact: self.u_star,
-            right: right,
+            right,
         }
     }
 }

@@ -1003,17 +1003,20 @@ pub fn snapshot(
     index: usize,
     dt: f64,
 ) -> Result<crate::io::SphSnapshot> {
-    let mut header = crate::io::SphHeader::default();
-    header.nnopt = i32::try_from(params.sph.neighbours).map_err(|_| Error::InvalidParameter {
+    let nnopt = i32::try_from(params.sph.neighbours).map_err(|_| Error::InvalidParameter {
         name: "sph.neighbours".into(),
         message: "too large for the snapshot header".into(),
     })?;
-    header.tf = params.run.end_time;
-    header.dtout = params.run.output_interval;
-    header.nout = i32::try_from(index).unwrap_or(i32::MAX);
-    header.nit = i32::try_from(sim.step).unwrap_or(i32::MAX);
-    header.t = sim.time;
-    header.dt = dt;
+    let mut header = crate::io::SphHeader {
+        nnopt,
+        tf: params.run.end_time,
+        dtout: params.run.output_interval,
+        nout: i32::try_from(index).unwrap_or(i32::MAX),
+        nit: i32::try_from(sim.step).unwrap_or(i32::MAX),
+        t: sim.time,
+        dt,
+        ..Default::default()
+    };
     let (alpha, beta) = sim.physics.viscosity.coefficients();
     header.alpha = alpha;
     header.beta = beta;

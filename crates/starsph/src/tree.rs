@@ -531,7 +531,7 @@ impl Tree {
         let group = self.group_node(leaf);
         let listed = cache.group == Some(group)
             && matches!(cache.rule, Some(PairRule::Radius(r)) if r >= radius);
-        if !listed && !(cache.unlisted == Some(group) && cache.unlisted_rule.is_none()) {
+        if !(listed || cache.unlisted == Some(group) && cache.unlisted_rule.is_none()) {
             let walk = PairRule::Radius(group_radius.max(radius));
             if self.node_candidates_limited(group, walk, GROUP_LIST_LIMIT, &mut cache.leaves) {
                 cache.group = Some(group);
@@ -564,7 +564,7 @@ impl Tree {
     ) -> bool {
         let group = self.group_node(leaf);
         let listed = cache.group == Some(group) && cache.rule == Some(rule);
-        if !listed && !(cache.unlisted == Some(group) && cache.unlisted_rule == Some(rule)) {
+        if !(listed || cache.unlisted == Some(group) && cache.unlisted_rule == Some(rule)) {
             if self.node_candidates_limited(group, rule, GROUP_LIST_LIMIT, &mut cache.leaves) {
                 cache.group = Some(group);
                 cache.rule = Some(rule);

@@ -95,9 +95,8 @@ impl Orbit {
                 return Err(bad("separation", format!("the start separation {d} is beyond the apoastron {apo} of an orbit with e = {e}")));
             }
         }
-        if !(mass.is_finite() && mass > 0.0)
-            || !(self.gravitational_constant.is_finite() && self.gravitational_constant > 0.0)
-        {
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if !positive(mass) || !positive(self.gravitational_constant) {
             return Err(bad(
                 "mass",
                 format!(
