@@ -14,7 +14,7 @@
 //! - [`density_brute_force`]: the O(N²) symmetrised sum over all pairs;
 //! - [`density`]: the production form. Each particle's sum is computed as a gather over every j with
 //!   r_ij < 2 max(h_i, h_j) (the pairs that touch i in the scatter), evaluating both halves with
-//!   [`density_pair`] exactly as the scatter would (DESIGN.md, option a). Leaves of the tree are
+//!   [`density_pair`] exactly as the scatter would (ARCHITECTURE.md, option a). Leaves of the tree are
 //!   processed in parallel, each writing only its own particles, and each particle's sum is taken in
 //!   an order fixed by the tree alone, so the result is bit-identical for any number of threads.
 //!

@@ -253,7 +253,7 @@ mod tests {
 
     #[test]
     fn sod_matches_the_reference_table() {
-        // shared/VALIDATION.md, x₀ = 0.5, t = 0.2; the table has 6 decimals.
+        // docs/VALIDATION.md, x₀ = 0.5, t = 0.2; the table has 6 decimals.
         for (gamma, ps, us, rl, rr, head, tail, contact, shock) in [
             (
                 1.4, 0.303130, 0.927453, 0.426319, 0.265574, 0.263357, 0.485945, 0.685491, 0.850431,

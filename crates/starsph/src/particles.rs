@@ -5,7 +5,7 @@
 //! data dependencies of each stage show in its signature.
 //!
 //! The fields cover everything a StarSmasher `out*.sph` particle record holds (see
-//! `shared/FORMATS.md`), so that a snapshot read and written again loses nothing.
+//! `docs/FORMATS.md`), so that a snapshot read and written again loses nothing.
 
 use crate::error::{Error, Result};
 use crate::math::Vec3;

@@ -1,6 +1,6 @@
 //! The run: kick-drift-kick leapfrog of the SPH equations, with outputs and diagnostics.
 //!
-//! One step (DESIGN.md; StarSmasher's order), from t to t + Δt:
+//! One step (ARCHITECTURE.md; StarSmasher's order), from t to t + Δt:
 //! 1. kick: v ← v + a Δt/2, u ← u + (du/dt) Δt/2;
 //! 2. drift: x ← x + v Δt (wrapped into the box on periodic axes);
 //! 3. rates at t + Δt ([`Simulation::compute_rates`]): smoothing lengths (exact N_N, or the StarCrash
@@ -13,7 +13,7 @@
 //! 6. diagnostics (energies, momentum, angular momentum) and outputs on schedule.
 //!
 //! Self-gravity (`[gravity]`, [`crate::gravity`]): after the hydro pass of step 3 the softened
-//! gravitational accelerations and potentials of the current positions are added (DESIGN.md step
+//! gravitational accelerations and potentials of the current positions are added (ARCHITECTURE.md step
 //! 4); E_pot = ½ Σ m_i φ_i enters the energy. Relaxation (`[relaxation]`, StarSmasher's
 //! nrelax = 1; Rasio & Shapiro 1992, §2.3): a drag −ṽ/t_relax joins the acceleration and u is held
 //! on each particle's entropy A_i, u_i = A_i ρ_i^{γ−1}/(γ − 1), with du/dt = 0.

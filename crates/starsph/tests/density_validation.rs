@@ -1,4 +1,4 @@
-//! Validation of the kernel density sum against `shared/VALIDATION.md`, section "Kernel and density
+//! Validation of the kernel density sum against `docs/VALIDATION.md`, section "Kernel and density
 //! summation (M4 cubic spline, support 2h)". Each test checks one stated property:
 //!
 //! 1. [`lattice_density_ratios_match_table`]: the summed density over the true density on sc, bcc and

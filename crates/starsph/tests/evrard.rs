@@ -1,5 +1,5 @@
 //! The Evrard (1988) collapse (examples/evrard/evrard.toml as shipped, run through the bounce to
-//! t = 1.25 instead of 3; the largest energy error comes at t ≈ 1.0–1.2) against shared/VALIDATION.md: E_pot = −2/3 GM²/R and E_th = 0.05 at the
+//! t = 1.25 instead of 3; the largest energy error comes at t ≈ 1.0–1.2) against docs/VALIDATION.md: E_pot = −2/3 GM²/R and E_th = 0.05 at the
 //! start (E_pot within 1 %: the softening and the lattice's discreteness at 12 232 particles make it
 //! −0.664), total energy conserved to 1 % at every step through the bounce (the softening lengths
 //! change with the density, and the softened potential has no correction term for that: measured

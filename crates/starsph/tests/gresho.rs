@@ -1,5 +1,5 @@
 //! The Gresho–Chan vortex (examples/gresho/gresho.toml; Gresho & Chan 1990; Liska & Wendroff 2003;
-//! Springel 2010; shared/VALIDATION.md): a steady rotating flow, so the exact solution at t = 1 is
+//! Springel 2010; docs/VALIDATION.md): a steady rotating flow, so the exact solution at t = 1 is
 //! the initial profile. Measures L1(v_φ) = mean over the particles with r < 0.5 of
 //! |v_φ,i − v_φ,exact(r_i)| and pins it at the shipped resolution (32 sc cells across x); checks
 //! momentum to round-off and the total energy drift. The ignored test runs 64 cells across x and

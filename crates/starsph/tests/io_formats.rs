@@ -1,4 +1,4 @@
-//! Snapshot formats (`shared/FORMATS.md` §1 and §3): round trips, the exact byte layout of
+//! Snapshot formats (`docs/FORMATS.md` §1 and §3): round trips, the exact byte layout of
 //! `out*.sph`, every corruption the reader must report, text-table parse errors, and the atomic
 //! writer.
 

@@ -1,5 +1,5 @@
 //! The spherical Noh implosion (examples/noh/noh.toml, as shipped) against the exact solution
-//! (Noh 1987, J. Comput. Phys. 72, 78; shared/VALIDATION.md): for γ = 5/3 and inflow speed 1 the
+//! (Noh 1987, J. Comput. Phys. 72, 78; docs/VALIDATION.md): for γ = 5/3 and inflow speed 1 the
 //! shock is at r = t/3, with post-shock ρ = 64, u = 0.5, and pre-shock ρ = (1 + t/r)².
 //!
 //! Asserted: the shock radius at t = 0.6 within 10 % of t/3 = 0.2, taken as the radius where the

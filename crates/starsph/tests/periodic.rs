@@ -2,7 +2,7 @@
 //! *every* particle, faces, edges and corners included, against an exact expectation:
 //!
 //! 1. [`lattice_density_ratios_match_table_at_every_particle`]: sc, bcc and fcc lattices filling a
-//!    periodic cube, uniform h = η n^{-1/3}: ρ̂/ρ equals the `shared/VALIDATION.md` table at every
+//!    periodic cube, uniform h = η n^{-1/3}: ρ̂/ρ equals the `docs/VALIDATION.md` table at every
 //!    particle, and all particles agree to rounding.
 //! 2. [`lattice_in_a_box_barely_larger_than_the_support`]: the same with the box edge between the
 //!    kernel support 2h and 4h, so that a particle meets images on both sides of itself.

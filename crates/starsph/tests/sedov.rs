@@ -1,5 +1,5 @@
 //! The Sedov–Taylor blast (examples/sedov/sedov.toml, as shipped) against the self-similar
-//! solution (Taylor 1950; Sedov 1959; ξ₀ = 1.15167 for γ = 5/3 from shared/VALIDATION.md): the
+//! solution (Taylor 1950; Sedov 1959; ξ₀ = 1.15167 for γ = 5/3 from docs/VALIDATION.md): the
 //! shock radius at t = 0.1, taken as the radius where the radially binned density falls fastest,
 //! within 5 % of R = ξ₀ (E t²/ρ₀)^{1/5} = 0.45849, with the density peak less than two smoothing
 //! lengths behind it; total energy conserved to 1 % (and no u = 0 floor used), momentum to

@@ -1,5 +1,5 @@
 //! The Sod shock tube (examples/sod/sod.toml, as shipped) against the exact Riemann solution
-//! (shared/VALIDATION.md; `starsph::exact`): wave positions within two smoothing lengths, plateau
+//! (docs/VALIDATION.md; `starsph::exact`): wave positions within two smoothing lengths, plateau
 //! density and pressure within 5 %, and the L1 errors of ρ, v, P pinned so that a regression fails.
 //! The figures at two resolutions are in docs/VALIDATION.md.
 

@@ -1,4 +1,4 @@
-//! Checks our `out*.sph` layout (`shared/FORMATS.md` §1) against the real client: SPLASH 3.6
+//! Checks our `out*.sph` layout (`docs/FORMATS.md` §1) against the real client: SPLASH 3.6
 //! (Debian package `splash`). The same particles are written as our `.sph` snapshot (with and
 //! without cooling columns) and as an ascii table, SPLASH renders both to numeric pixel maps, and
 //! the maps must agree. A field misplaced in our binary records would change the picture.

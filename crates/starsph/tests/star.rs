@@ -1,4 +1,4 @@
-//! Stars (`setup::star`): the Lane–Emden table of `shared/VALIDATION.md`, profiles read from text
+//! Stars (`setup::star`): the Lane–Emden table of `docs/VALIDATION.md`, profiles read from text
 //! tables and from a MESA-format file (`tests/data/polytrope_n3.data`, an n = 3 polytrope of
 //! 1 M☉, 1 R☉ written by `tests/data/make_mesa_polytrope.py`), every bad input the readers must
 //! report, and particle placement checked by the SPH density of the placed particles.
@@ -69,7 +69,7 @@ fn assert_parse_error(
 
 #[test]
 fn lane_emden_table_of_validation_md() {
-    // shared/VALIDATION.md: n, ξ₁, −ξ₁²θ′(ξ₁), ρ_c/ρ̄.
+    // docs/VALIDATION.md: n, ξ₁, −ξ₁²θ′(ξ₁), ρ_c/ρ̄.
     let table = [
         (1.0, std::f64::consts::PI, std::f64::consts::PI, 3.28987),
         (1.5, 3.65375, 2.71406, 5.99070),

@@ -1,4 +1,4 @@
-//! A relaxed star holds its equilibrium (issue 4; shared/VALIDATION.md "Polytropes"): an n = 1.5
+//! A relaxed star holds its equilibrium (issue 4; docs/VALIDATION.md "Polytropes"): an n = 1.5
 //! polytrope (M = R = G = 1, γ = 5/3, 3 000 particles, N_N = 48) is relaxed with StarSmasher's drag
 //! (`[relaxation]`, t_relax = 1 t_dyn) for 5 dynamical times t_dyn = √(R³/GM) = 1, then evolved
 //! freely for 10 t_dyn. Asserted between the relaxed state and every later snapshot: the central

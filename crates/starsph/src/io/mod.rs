@@ -1,6 +1,6 @@
 //! Snapshot input and output.
 //!
-//! Formats (byte layouts in `shared/FORMATS.md`):
+//! Formats (byte layouts in `docs/FORMATS.md`):
 //!
 //! | format | module | read | write | FORMATS.md |
 //! |---|---|---|---|---|

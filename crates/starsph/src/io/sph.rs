@@ -1,4 +1,4 @@
-//! StarSmasher snapshots `out*.sph` (layout in `shared/FORMATS.md` §1), also read by SPLASH as
+//! StarSmasher snapshots `out*.sph` (layout in `docs/FORMATS.md` §1), also read by SPLASH as
 //! format `starsmasher`.
 //!
 //! The file is Fortran *sequential unformatted*, little-endian: every record is

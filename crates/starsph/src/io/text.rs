@@ -1,4 +1,4 @@
-//! Plain text particle tables (`shared/FORMATS.md` §3): one particle per line, fields separated by
+//! Plain text particle tables (`docs/FORMATS.md` §3): one particle per line, fields separated by
 //! whitespace or commas, `#` starts a comment, and the *first* comment line names the columns
 //! (`# x y z m h rho`). This is what SPLASH's ascii reader and numpy's `loadtxt` understand.
 //!

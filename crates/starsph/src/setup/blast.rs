@@ -18,7 +18,7 @@
 //!
 //! The self-similar solution (Taylor 1950, Proc. R. Soc. A 201, 159; Sedov 1959, *Similarity and
 //! Dimensional Methods in Mechanics*, ch. IV) puts the shock at R(t) = ξ₀ (E t² / ρ₀)^{1/5}, with
-//! ξ₀ = 1.15167 for γ = 5/3 and 1.03278 for γ = 1.4 in three dimensions (`shared/VALIDATION.md`),
+//! ξ₀ = 1.15167 for γ = 5/3 and 1.03278 for γ = 1.4 in three dimensions (`docs/VALIDATION.md`),
 //! and a post-shock density (γ + 1)/(γ − 1) ρ₀ = 4 ρ₀ for γ = 5/3. It holds while the swept-up
 //! mass dominates the injected mass and the background pressure is negligible (P₀ ≪ the
 //! post-shock pressure).
@@ -31,9 +31,9 @@ use crate::kernel::{Kernel, M4};
 use crate::math::Aabb;
 use crate::particles::Particles;
 
-/// ξ₀ of the 3D Sedov–Taylor solution for γ = 5/3 (`shared/VALIDATION.md`; Sedov 1959, ch. IV).
+/// ξ₀ of the 3D Sedov–Taylor solution for γ = 5/3 (`docs/VALIDATION.md`; Sedov 1959, ch. IV).
 pub const SEDOV_XI0_GAMMA_5_3: f64 = 1.15167;
-/// ξ₀ of the 3D Sedov–Taylor solution for γ = 1.4 (`shared/VALIDATION.md`; Taylor 1950).
+/// ξ₀ of the 3D Sedov–Taylor solution for γ = 1.4 (`docs/VALIDATION.md`; Taylor 1950).
 pub const SEDOV_XI0_GAMMA_1_4: f64 = 1.03278;
 
 /// The shock radius of the self-similar point explosion, R(t) = ξ₀ (E t² / ρ₀)^{1/5}

@@ -1,7 +1,7 @@
 //! The Evrard (1988, MNRAS 235, 911) adiabatic collapse: a cold gas sphere of mass M and radius R
 //! at rest, with ρ(r) = M / (2π R² r) inside R, so that the enclosed mass is M(r) = M (r/R)².
 //! With G = M = R = 1 and u = 0.05 (γ = 5/3) it falls in, bounces near t ≈ 0.9 and settles into
-//! a virialised core (Evrard 1988, §3; `shared/VALIDATION.md`). Initially
+//! a virialised core (Evrard 1988, §3; `docs/VALIDATION.md`). Initially
 //! E_pot = −∫ G M(r) dM / r = −(2/3) G M²/R, E_th = M u = 0.05, E_kin = 0.
 //!
 //! Equal-mass particles: a uniform lattice sphere of radius R stretched radially so that the mass

@@ -1,7 +1,7 @@
 //! The spherical Noh implosion (Noh 1987, J. Comput. Phys. 72, 78): a cold, uniform ideal gas of
 //! density ρ₀ moving radially inwards with speed v₀ everywhere (0 at the exact centre).
 //!
-//! The exact solution for γ = 5/3 in three dimensions (Noh 1987, §5; `shared/VALIDATION.md`): a
+//! The exact solution for γ = 5/3 in three dimensions (Noh 1987, §5; `docs/VALIDATION.md`): a
 //! shock leaves the centre at speed v₀/3, r_s = v₀ t / 3; behind it the gas is at rest with
 //!
 //! ρ₂ = ρ₀ ((γ + 1)/(γ − 1))³ = 64 ρ₀,  u₂ = v₀²/2,  P₂ = (γ − 1) ρ₂ u₂ = 64/3 ρ₀ v₀² = 21.33;

@@ -19,7 +19,7 @@
 //!
 //! So d = C n^{-1/3} with C = 1 (sc), 2^{1/3}√3/2 ≈ 1.1225 (bcc) and 2^{1/6} ≈ 1.1225 (fcc, hcp);
 //! [`LatticeKind::nearest_neighbour_distance`] evaluates it. With ρ = 1 and m = V/N the number
-//! density is n = N/V = 1/m, so the dimensionless smoothing length of `shared/VALIDATION.md` is
+//! density is n = N/V = 1/m, so the dimensionless smoothing length of `docs/VALIDATION.md` is
 //! η = h n^{1/3} = h (N/V)^{1/3}.
 //!
 //! The hcp cell is the orthorhombic (rectangular) cell of the hexagonal lattice: layer A at z = 0

@@ -20,7 +20,7 @@
 //!
 //! References: Blackman & Vigna (2018, arXiv:1805.01407) for the generator; lattice geometry as in
 //! any solid-state text (e.g. Kittel, *Introduction to Solid State Physics*, ch. 1). The lattice
-//! densities are tabulated in `shared/VALIDATION.md`.
+//! densities are tabulated in `docs/VALIDATION.md`.
 //!
 //! Dependencies: [`error`](crate::error), [`math`](crate::math), [`particles`](crate::particles).
 

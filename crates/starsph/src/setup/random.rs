@@ -6,7 +6,7 @@
 //! It is small, fast and the same on every platform, so a seed names one particle set for ever.
 //!
 //! A uniform random box of `n` points at number density n = N/V is the Poisson test problem of
-//! `shared/VALIDATION.md`: with fixed h the mean summed density is ρ (1 + 32/(3 N_N)) and its
+//! `docs/VALIDATION.md`: with fixed h the mean summed density is ρ (1 + 32/(3 N_N)) and its
 //! relative scatter 2.039/√N_N.
 
 use super::{check_particle_count, validate_box};

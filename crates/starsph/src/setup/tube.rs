@@ -4,7 +4,7 @@
 //! far from the region measured; see `examples/sod/README.md`).
 //!
 //! The Sod (1978, JCP 27, 1) problem: ρ = 1, P = 1 on the left, ρ = 0.125, P = 0.1 on the right,
-//! at rest, γ = 1.4; exact solution in `shared/VALIDATION.md`.
+//! at rest, γ = 1.4; exact solution in `docs/VALIDATION.md`.
 
 use super::lattice::{lattice_cells, LatticeKind};
 use crate::error::{Error, Result};

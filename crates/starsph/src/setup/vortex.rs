@@ -5,7 +5,7 @@
 //!
 //! The vortex (Gresho & Chan 1990, Int. J. Numer. Meth. Fluids 11, 621; in this form Liska &
 //! Wendroff 2003, SIAM J. Sci. Comput. 25, 995, and Springel 2010, MNRAS 401, 791;
-//! `shared/VALIDATION.md`), with r the distance from the axis in the x–y plane:
+//! `docs/VALIDATION.md`), with r the distance from the axis in the x–y plane:
 //!
 //! | r | v_φ(r) | P(r) |
 //! |---|---|---|
@@ -29,7 +29,7 @@ use crate::error::{Error, Result};
 use crate::math::Aabb;
 use crate::particles::Particles;
 
-/// The background pressure P₀ of the standard vortex (`shared/VALIDATION.md`; Liska & Wendroff 2003).
+/// The background pressure P₀ of the standard vortex (`docs/VALIDATION.md`; Liska & Wendroff 2003).
 pub const GRESHO_BACKGROUND_PRESSURE: f64 = 5.0;
 
 /// The azimuthal velocity v_φ(r) of the Gresho–Chan vortex at distance `r` from its axis: 5r for

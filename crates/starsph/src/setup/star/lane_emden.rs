@@ -204,7 +204,7 @@ mod tests {
         ((a - b) / b).abs()
     }
 
-    /// The table of `shared/VALIDATION.md` (Chandrasekhar 1939, table 4), to its 6 digits (the table
+    /// The table of `docs/VALIDATION.md` (Chandrasekhar 1939, table 4), to its 6 digits (the table
     /// rounds: −ξ₁²θ′ = 2.018236 for n = 3 is 2.01824 there, 2·10⁻⁶ off).
     #[test]
     fn reproduces_the_tabulated_constants() {

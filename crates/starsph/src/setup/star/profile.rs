@@ -476,7 +476,7 @@ pub(crate) fn check_positive(name: &str, value: f64) -> Result<()> {
 mod tests {
     use super::*;
 
-    /// n = 1, M = R = G = 1: ρ = ρ_c sin(πr)/(πr), ρ_c = π/4, K = 2/π (shared/VALIDATION.md).
+    /// n = 1, M = R = G = 1: ρ = ρ_c sin(πr)/(πr), ρ_c = π/4, K = 2/π (docs/VALIDATION.md).
     #[test]
     fn n1_matches_the_analytic_profile() {
         let p = StellarProfile::polytrope(1.0, 1.0, 1.0).unwrap();

@@ -2,7 +2,7 @@
 //! `profile*.data` file ([`read_mesa`]). Both give a [`StellarProfile`] in code units; every error
 //! names the file and the line (and the column where one is at fault).
 //!
-//! ## Text table (`shared/FORMATS.md` §3 style)
+//! ## Text table (`docs/FORMATS.md` §3 style)
 //! Fields separated by whitespace or commas, `#` starts a comment, the first comment line names the
 //! columns; names are matched ignoring case, unknown columns are ignored:
 //!

@@ -1,5 +1,5 @@
 //! Code units of stellar runs and the cgs constants that convert to them, in one place
-//! (`shared/FORMATS.md`: G = 1, mass unit M☉, length unit R☉, as StarSmasher).
+//! (`docs/FORMATS.md`: G = 1, mass unit M☉, length unit R☉, as StarSmasher).
 //!
 //! | quantity | code unit | in cgs |
 //! |---|---|---|
