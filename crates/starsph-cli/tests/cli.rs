@@ -616,7 +616,10 @@ fn generate_lattices() {
         let t = Table::parse(&d.read(&name));
         assert_eq!(t.header, "# x y z m", "{kind}");
         let n = t.rows.len();
-        assert!((500..=2000).contains(&n), "{kind}: {n} sites for 1000 asked");
+        assert!(
+            (500..=2000).contains(&n),
+            "{kind}: {n} sites for 1000 asked"
+        );
         assert_eq!(n % basis, 0, "{kind}: {n} sites");
         for c in ["x", "y", "z"] {
             assert!(
