@@ -1,95 +1,47 @@
-//! End-to-end tests of `starsph gravity` and `starsph bench gravity`: each runs the real
-//! executable in its own scratch folder.
+//! End-to-end tests of `starsph gravity`: each runs the real executable in its own scratch
+//! folder.
 
+mod common;
+
+use common::Dir;
 use starsph::io::sph;
 use std::fs;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-const BIN: &str = env!("CARGO_BIN_EXE_starsph");
-
-struct Dir {
-    path: PathBuf,
-}
-
-impl Dir {
-    fn new(name: &str) -> Dir {
-        let path = Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .join("cli-gravity-tests")
-            .join(format!("{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&path);
-        fs::create_dir_all(&path).unwrap();
-        Dir { path }
-    }
-
-    fn join(&self, name: &str) -> PathBuf {
-        self.path.join(name)
-    }
-
-    fn run(&self, args: &[&str]) -> Output {
-        Command::new(BIN)
-            .args(args)
-            .current_dir(&self.path)
-            .output()
-            .expect("cannot start starsph")
-    }
-
-    fn ok(&self, args: &[&str]) -> Output {
-        let out = self.run(args);
+/// Requires exit code 1, no panic, nothing on stdout, the last stderr line `error: …`, and
+/// every needle in stderr; with `-o new.txt` too, which must not appear.
+fn fails_with_and_without_output(d: &Dir, args: &[&str], needles: &[&str]) {
+    for with_output in [false, true] {
+        let mut a = args.to_vec();
+        if with_output {
+            a.extend_from_slice(&["-o", "new.txt"]);
+        }
+        let out = d.run(&a);
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            out.status.success(),
-            "starsph {args:?} failed ({:?})\nstderr:\n{stderr}",
+        assert_eq!(
+            out.status.code(),
+            Some(1),
+            "starsph {a:?}: status {:?}\n{stderr}",
             out.status
         );
         assert!(!stderr.contains("panicked"), "panic:\n{stderr}");
-        out
-    }
-
-    /// Requires exit code 1, no panic, nothing on stdout, the last stderr line `error: …`, and
-    /// every needle in stderr; with `-o new.txt` too, which must not appear.
-    fn fails(&self, args: &[&str], needles: &[&str]) {
-        for with_output in [false, true] {
-            let mut a = args.to_vec();
-            if with_output {
-                a.extend_from_slice(&["-o", "new.txt"]);
-            }
-            let out = self.run(&a);
-            let stderr = String::from_utf8_lossy(&out.stderr);
-            assert_eq!(
-                out.status.code(),
-                Some(1),
-                "starsph {a:?}: status {:?}\n{stderr}",
-                out.status
-            );
-            assert!(!stderr.contains("panicked"), "panic:\n{stderr}");
+        assert!(
+            out.stdout.is_empty(),
+            "starsph {a:?} printed to stdout on failure"
+        );
+        assert!(
+            stderr.lines().last().unwrap_or("").starts_with("error: "),
+            "{stderr}"
+        );
+        for n in needles {
             assert!(
-                out.stdout.is_empty(),
-                "starsph {a:?} printed to stdout on failure"
-            );
-            assert!(
-                stderr.lines().last().unwrap_or("").starts_with("error: "),
-                "{stderr}"
-            );
-            for n in needles {
-                assert!(
-                    stderr.contains(n),
-                    "starsph {a:?}: stderr lacks {n:?}:\n{stderr}"
-                );
-            }
-            assert!(
-                !self.join("new.txt").exists(),
-                "starsph {a:?} failed but wrote its output"
+                stderr.contains(n),
+                "starsph {a:?}: stderr lacks {n:?}:\n{stderr}"
             );
         }
-    }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = fs::remove_dir_all(&self.path);
-        }
+        assert!(
+            !d.join("new.txt").exists(),
+            "starsph {a:?} failed but wrote its output"
+        );
     }
 }
 
@@ -111,17 +63,6 @@ fn table(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
         })
         .collect();
     (header, rows)
-}
-
-fn json_value<'a>(line: &'a str, key: &str) -> &'a str {
-    let k = format!("\"{key}\":");
-    let start = line
-        .find(&k)
-        .unwrap_or_else(|| panic!("no {key} in {line}"))
-        + k.len();
-    let rest = &line[start..];
-    let end = rest.find([',', '}']).unwrap_or(rest.len());
-    &rest[..end]
 }
 
 #[test]
@@ -209,7 +150,8 @@ fn gravity_keeps_input_h_and_writes_sph() {
 #[test]
 fn gravity_rejects_bad_input() {
     let d = Dir::new("gravity-bad");
-    d.fails(
+    fails_with_and_without_output(
+        &d,
         &["gravity", "does-not-exist.txt"],
         &["does-not-exist.txt", "No such file or directory"],
     );
@@ -218,7 +160,8 @@ fn gravity_rejects_bad_input() {
         "# x y z m h\n0 0 0 1 0.1\n1 0 0 NaN 0.1\n0 1 0 1 0.1\n",
     )
     .unwrap();
-    d.fails(
+    fails_with_and_without_output(
+        &d,
         &["gravity", "nan.txt"],
         &["nan.txt", "line 3", "column m", "NaN is not finite"],
     );
@@ -227,7 +170,8 @@ fn gravity_rejects_bad_input() {
         "# x y z m h\n0 0 0 1 0.1\n1 nan 0 1 0.1\n",
     )
     .unwrap();
-    d.fails(
+    fails_with_and_without_output(
+        &d,
         &["gravity", "nanx.txt"],
         &["nanx.txt", "line 3", "column y"],
     );
@@ -245,7 +189,8 @@ fn gravity_rejects_bad_input() {
         cooling: None,
     };
     sph::write(&d.join("nan.sph"), &snap).unwrap();
-    d.fails(
+    fails_with_and_without_output(
+        &d,
         &["gravity", "nan.sph"],
         &[
             "nan.sph",
@@ -256,84 +201,20 @@ fn gravity_rejects_bad_input() {
         ],
     );
     fs::write(d.join("ok.txt"), "# x y z m h\n0 0 0 1 0.1\n1 0 0 1 0.1\n").unwrap();
-    d.fails(
+    fails_with_and_without_output(
+        &d,
         &["gravity", "ok.txt", "--theta=-1"],
         &["theta", "opening angle"],
     );
-    d.fails(
+    fails_with_and_without_output(
+        &d,
         &["gravity", "ok.txt", "-G", "0"],
         &["G", "gravitational constant"],
     );
     // Without h the smoothing lengths need N_N + 1 particles.
     fs::write(d.join("few.txt"), "# x y z m\n0 0 0 1\n1 0 0 1\n").unwrap();
-    d.fails(&["gravity", "few.txt"], &["few.txt", "N_N = 48"]);
+    fails_with_and_without_output(&d, &["gravity", "few.txt"], &["few.txt", "N_N = 48"]);
     let out = d.run(&["gravity", "ok.txt", "--solver", "fmm"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("tree, direct"));
-}
-
-#[test]
-fn bench_gravity_json() {
-    let d = Dir::new("gravity-bench");
-    let out = d.ok(&[
-        "bench",
-        "gravity",
-        "-N",
-        "20000",
-        "--repeat",
-        "1",
-        "--threads",
-        "2",
-        "--targets",
-        "200",
-        "--json",
-    ]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    let last = text.lines().last().expect("no output");
-    assert_eq!(json_value(last, "particles"), "20000");
-    assert_eq!(json_value(last, "threads"), "2");
-    assert_eq!(json_value(last, "theta"), "0.5");
-    assert_eq!(json_value(last, "direct_targets"), "200");
-    for key in [
-        "tree_seconds",
-        "direct_seconds",
-        "build_seconds",
-        "walk_seconds",
-    ] {
-        let v: f64 = json_value(last, key)
-            .parse()
-            .unwrap_or_else(|_| panic!("{key} in {last}"));
-        assert!(v > 0.0 && v.is_finite(), "{key} = {v}");
-    }
-    let rms: f64 = json_value(last, "rms_error").parse().unwrap();
-    assert!(rms > 0.0 && rms < 1e-3, "rms error {rms}");
-    let e_pot: f64 = json_value(last, "potential_energy").parse().unwrap();
-    assert!((e_pot + 0.75).abs() < 0.02, "E_pot = {e_pot}");
-    assert!(text.contains("rms relative error"), "{text}");
-    // --direct times the full direct sum; --targets 0 leaves the error out.
-    let out = d.ok(&[
-        "bench", "gravity", "-N", "3000", "--repeat", "1", "--direct", "--json", "-q",
-    ]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(
-        json_value(text.lines().last().unwrap(), "direct_targets"),
-        "3000"
-    );
-    let out = d.ok(&[
-        "bench",
-        "gravity",
-        "-N",
-        "3000",
-        "--repeat",
-        "1",
-        "--targets",
-        "0",
-        "--json",
-        "-q",
-    ]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(
-        json_value(text.lines().last().unwrap(), "rms_error"),
-        "null"
-    );
 }

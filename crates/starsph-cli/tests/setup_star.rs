@@ -2,83 +2,41 @@
 //! folder and checks the snapshot it writes, its messages and exit codes, and that a failed set-up
 //! leaves no output file.
 
+mod common;
+
+use common::Dir;
 use starsph::io::sph;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-const BIN: &str = env!("CARGO_BIN_EXE_starsph");
-
-/// A scratch folder of one test, removed when the test passes.
-struct Dir(PathBuf);
-
-impl Dir {
-    fn new(name: &str) -> Dir {
-        let path = Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .join("cli-setup-star")
-            .join(format!("{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&path);
-        fs::create_dir_all(&path).unwrap();
-        Dir(path)
-    }
-
-    fn join(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-
-    fn run(&self, args: &[&str]) -> Output {
-        Command::new(BIN)
-            .args(args)
-            .current_dir(&self.0)
-            .output()
-            .expect("cannot start starsph")
-    }
-
-    fn ok(&self, args: &[&str]) -> Output {
-        let out = self.run(args);
+/// Runs `setup star ARGS -o OUT` for a new .sph and a new text output; both must fail with exit
+/// code `code`, stderr naming every needle, and neither output may appear.
+fn setup_star_fails(d: &Dir, args: &[&str], code: i32, needles: &[&str]) {
+    for out_name in ["new.sph", "new.txt"] {
+        let mut a = vec!["setup", "star"];
+        a.extend_from_slice(args);
+        a.extend_from_slice(&["-o", out_name]);
+        let out = d.run(&a);
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(out.status.success(), "starsph {args:?} failed:\n{stderr}");
+        assert_eq!(out.status.code(), Some(code), "starsph {a:?}:\n{stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
-        out
-    }
-
-    /// Runs `setup star ARGS -o OUT` for a new .sph and a new text output; both must fail with exit
-    /// code `code`, stderr naming every needle, and neither output may appear.
-    fn fails(&self, args: &[&str], code: i32, needles: &[&str]) {
-        for out_name in ["new.sph", "new.txt"] {
-            let mut a = vec!["setup", "star"];
-            a.extend_from_slice(args);
-            a.extend_from_slice(&["-o", out_name]);
-            let out = self.run(&a);
-            let stderr = String::from_utf8_lossy(&out.stderr);
-            assert_eq!(out.status.code(), Some(code), "starsph {a:?}:\n{stderr}");
-            assert!(!stderr.contains("panicked"), "{stderr}");
-            for n in needles {
-                assert!(
-                    stderr.contains(n),
-                    "starsph {a:?}: stderr lacks {n:?}:\n{stderr}"
-                );
-            }
+        for n in needles {
             assert!(
-                !self.join(out_name).exists(),
-                "starsph {a:?} failed but wrote {out_name}"
+                stderr.contains(n),
+                "starsph {a:?}: stderr lacks {n:?}:\n{stderr}"
             );
         }
-        let leftovers: Vec<String> = fs::read_dir(&self.0)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .filter(|n| n.contains(".tmp-"))
-            .collect();
-        assert!(leftovers.is_empty(), "{leftovers:?}");
+        assert!(
+            !d.join(out_name).exists(),
+            "starsph {a:?} failed but wrote {out_name}"
+        );
     }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = fs::remove_dir_all(&self.0);
-        }
-    }
+    let leftovers: Vec<String> = d
+        .entries()
+        .into_iter()
+        .filter(|n| n.contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
 fn mesa_fixture() -> PathBuf {
@@ -218,18 +176,24 @@ fn mesa_and_table_profiles() {
 #[test]
 fn bad_requests_fail_without_output() {
     let d = Dir::new("bad");
-    d.fails(&["--polytrope", "5"], 1, &["profile.n", "0 < n < 5"]);
-    d.fails(&["--polytrope", "7.5"], 1, &["profile.n"]);
-    d.fails(&["--polytrope", "1", "--gamma", "1"], 1, &["gamma"]);
-    d.fails(&["--polytrope", "1", "--mass", "-1"], 1, &["mass"]);
-    d.fails(&["--polytrope", "1", "-N", "0"], 1, &["particles"]);
-    d.fails(
+    setup_star_fails(&d, &["--polytrope", "5"], 1, &["profile.n", "0 < n < 5"]);
+    setup_star_fails(&d, &["--polytrope", "7.5"], 1, &["profile.n"]);
+    setup_star_fails(&d, &["--polytrope", "1", "--gamma", "1"], 1, &["gamma"]);
+    setup_star_fails(&d, &["--polytrope", "1", "--mass", "-1"], 1, &["mass"]);
+    setup_star_fails(&d, &["--polytrope", "1", "-N", "0"], 1, &["particles"]);
+    setup_star_fails(
+        &d,
         &["--polytrope", "1", "-N", "100", "--nn", "200"],
         1,
         &["neighbours"],
     );
     fs::write(d.join("bad.txt"), "# r rho P\n0 1 1\n0.5 -0.5 0.5\n1 0 0\n").unwrap();
-    d.fails(&["--table", "bad.txt"], 1, &["bad.txt", "line 3", "rho"]);
+    setup_star_fails(
+        &d,
+        &["--table", "bad.txt"],
+        1,
+        &["bad.txt", "line 3", "rho"],
+    );
     fs::write(
         d.join("cut.data"),
         fs::read_to_string(mesa_fixture())
@@ -240,16 +204,17 @@ fn bad_requests_fail_without_output() {
             .join("\n"),
     )
     .unwrap();
-    d.fails(&["--mesa", "cut.data"], 1, &["cut.data", "cut short"]);
-    d.fails(&["--table", "missing.txt"], 1, &["missing.txt"]);
+    setup_star_fails(&d, &["--mesa", "cut.data"], 1, &["cut.data", "cut short"]);
+    setup_star_fails(&d, &["--table", "missing.txt"], 1, &["missing.txt"]);
     // clap: no profile, or two of them.
-    d.fails(&[], 2, &["--polytrope"]);
-    d.fails(
+    setup_star_fails(&d, &[], 2, &["--polytrope"]);
+    setup_star_fails(
+        &d,
         &["--polytrope", "1", "--table", "x.txt"],
         2,
         &["cannot be used with"],
     );
-    d.fails(&["--polytrope", "1", "--mode", "grid"], 2, &["stretch"]);
+    setup_star_fails(&d, &["--polytrope", "1", "--mode", "grid"], 2, &["stretch"]);
 }
 
 #[test]
