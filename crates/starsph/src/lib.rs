@@ -3,17 +3,17 @@
 //! Smoothed particle hydrodynamics for stellar hydrodynamics, in the lineage of
 //! Rasio & Shapiro (1992, ApJ 401, 226), StarCrash (Faber 2003) and StarSmasher.
 //!
-//! Layers (a module uses only those below it, see `ARCHITECTURE.md`):
+//! Layers (a module uses only those of lower layers, except that in L5 [`analysis`] uses
+//! [`params`] and [`simulation`] uses both; see `ARCHITECTURE.md`):
 //!
 //! | layer | modules |
 //! |---|---|
-//! | L0 | [`error`], [`math`] |
+//! | L0 | [`error`], [`math`], [`exact`] (exact solutions of the test problems) |
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
 //! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum) |
-//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt), [`setup`] (particle generators) |
-//! | L4 | [`boundary`] (periodic boundaries by ghost particles) |
-//! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML) |
+//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`setup`] (particle generators and stars) |
+//! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML), [`analysis`] (profiles, bound mass), [`simulation`] (the time loop and its outputs) |
 //!
 //! The default build needs nothing but cargo; no C library is linked.
 #![warn(missing_docs)]
