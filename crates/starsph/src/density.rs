@@ -19,11 +19,16 @@
 //!   an order fixed by the tree alone, so the result is bit-identical for any number of threads.
 //!
 //! Each also reports the gather count N_i: the particles (i included) with r_ij < 2 h_i.
+//!
+//! The production form runs on the symmetric pair loop of [`pairs`](crate::pairs) (candidates
+//! beyond every support of a leaf dropped, lanes kept; 8-lane sums); [`density_in`] keeps its
+//! tree-order buffers in a reusable [`Workspace`].
 
 use crate::error::{check_lengths, Error, Result};
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
-use crate::tree::{ranges_len, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT};
+use crate::pairs::{for_each_row, sum_row, zeroed, Columns, Workspace, X, Y, Z};
+use crate::tree::Tree;
 
 /// The pair term of the gather-scatter density (Faber 2003, eq. 4): W(r_ij, h_i) for a pair at
 /// distance `r` and `h_inv = 1/h_i`. Half of it, times m_j, goes to ρ_i; half, times m_i, to ρ_j.
@@ -136,104 +141,83 @@ pub fn density_brute_force<K: Kernel>(
     Ok(())
 }
 
-/// Lanes of the explicit multi-accumulator sums (each lane sums its own subsequence in a fixed
-/// order; lanes are added in a fixed order at the end, so the result is reproducible).
-const LANES: usize = 8;
+// Columns of the density loop after x, y, z (see `pairs`): m and 1/h.
+const M: usize = 3;
+const H_INV: usize = 4;
+const COLUMNS: usize = 5;
 
-/// Per-particle arrays in tree order used by the density loop.
-struct TreeArrays<'a> {
-    x: &'a [f64],
-    y: &'a [f64],
-    z: &'a [f64],
-    mass: Vec<f64>,
-    h_inv: Vec<f64>,
-    support2: Vec<f64>,
-}
-
-/// Candidate neighbours of one leaf, copied into contiguous arrays.
-#[derive(Default)]
-struct Scratch {
-    cache: NeighbourCache,
-    ranges: Vec<TreeRange>,
-    x: Vec<f64>,
-    y: Vec<f64>,
-    z: Vec<f64>,
-    mass: Vec<f64>,
-    h_inv: Vec<f64>,
-}
-
-impl Scratch {
-    /// Copies the particles of `self.ranges` into the contiguous candidate arrays.
-    fn load(&mut self, a: &TreeArrays) {
-        self.x.clear();
-        self.y.clear();
-        self.z.clear();
-        self.mass.clear();
-        self.h_inv.clear();
-        for &(b, e) in &self.ranges {
-            let r = b as usize..e as usize;
-            self.x.extend_from_slice(&a.x[r.clone()]);
-            self.y.extend_from_slice(&a.y[r.clone()]);
-            self.z.extend_from_slice(&a.z[r.clone()]);
-            self.mass.extend_from_slice(&a.mass[r.clone()]);
-            self.h_inv.extend_from_slice(&a.h_inv[r]);
-        }
-    }
-}
-
-/// Sum over the candidates j of m_j [W(r_ij,h_i) + W(r_ij,h_j)] and the count of j with
-/// r_ij² < `support2_i`, for particle i at (xi, yi, zi). Branch-free so that it vectorises; the
-/// sum is split over [`LANES`] accumulators, each summed in candidate order, then added in lane
-/// order, so the result depends only on the candidate order.
+/// One candidate's terms of the density row of particle i: m_j [W(r_ij, h_i) + W(r_ij, h_j)]
+/// (twice its share of ρ_i, Faber 2003, eq. 4, as two [`density_pair`] halves) and whether j is
+/// in the gather of i (r_ij² < `support2_i`), for r_ij² = `r2`. Shared by [`density`] and the
+/// fused pass of [`hydro`](crate::hydro), so that both take the same bits.
 #[inline(always)]
-fn row<K: Kernel>(
+pub(crate) fn density_term<K: Kernel>(
     kernel: &K,
-    c: &Scratch,
-    xi: f64,
-    yi: f64,
-    zi: f64,
+    r2: f64,
     h_inv_i: f64,
+    h_inv_j: f64,
+    m_j: f64,
     support2_i: f64,
 ) -> (f64, u32) {
-    let mut acc = [0.0f64; LANES];
-    let mut cnt = [0u32; LANES];
-    let term = |xj: f64, yj: f64, zj: f64, mj: f64, h_inv_j: f64| {
-        let (dx, dy, dz) = (xi - xj, yi - yj, zi - zj);
+    let r = r2.sqrt();
+    let w = density_pair(kernel, r, h_inv_i) + density_pair(kernel, r, h_inv_j);
+    (m_j * w, (r2 < support2_i) as u32)
+}
+
+/// The columns of the density loop in tree order: x, y, z, m, 1/h.
+fn density_columns(a: &mut Columns, tree: &Tree, masses: &[f64], smoothing_length: &[f64]) {
+    a.reset(tree, COLUMNS);
+    a.set(M, tree, |i| masses[i]);
+    a.set(H_INV, tree, |i| 1.0 / smoothing_length[i]);
+}
+
+/// Sum over the candidates `c` of m_j [W(r_ij,h_i) + W(r_ij,h_j)] and the count of j with
+/// r_ij² < `support2_i`, for particle t (tree order) of the columns `a`, in the lanes of
+/// [`sum_row`]: the result depends only on the candidate order.
+#[inline(always)]
+fn row<K: Kernel>(kernel: &K, c: &Columns, a: &Columns, t: usize, support2_i: f64) -> (f64, u32) {
+    let (xi, yi, zi) = (a.column(X)[t], a.column(Y)[t], a.column(Z)[t]);
+    let h_inv_i = a.column(H_INV)[t];
+    sum_row::<COLUMNS, _>(c, |j| {
+        let (dx, dy, dz) = (xi - j[X], yi - j[Y], zi - j[Z]);
         let r2 = dx * dx + dy * dy + dz * dz;
-        let r = r2.sqrt();
-        let w = density_pair(kernel, r, h_inv_i) + density_pair(kernel, r, h_inv_j);
-        (mj * w, (r2 < support2_i) as u32)
-    };
-    let n = c.x.len();
-    let chunks = n / LANES;
-    for k in 0..chunks {
-        let o = k * LANES;
-        let (cx, cy, cz) = (&c.x[o..o + LANES], &c.y[o..o + LANES], &c.z[o..o + LANES]);
-        let (cm, ch) = (&c.mass[o..o + LANES], &c.h_inv[o..o + LANES]);
-        for l in 0..LANES {
-            let (w, k) = term(cx[l], cy[l], cz[l], cm[l], ch[l]);
-            acc[l] += w;
-            cnt[l] += k;
-        }
-    }
-    for (l, o) in (chunks * LANES..n).enumerate() {
-        let (w, k) = term(c.x[o], c.y[o], c.z[o], c.mass[o], c.h_inv[o]);
-        acc[l] += w;
-        cnt[l] += k;
-    }
-    let mut sum = 0.0;
-    let mut count = 0;
-    for l in 0..LANES {
-        sum += acc[l];
-        count += cnt[l];
-    }
-    (sum, count)
+        density_term(kernel, r2, h_inv_i, j[H_INV], j[M], support2_i)
+    })
 }
 
 /// The production gather-scatter density (see the module docs): ρ and the gather counts N_i, in
 /// original order, for the particles the `tree` was built on. Parallel on the current rayon pool;
 /// bit-identical for any number of threads. Sets the tree's smoothing lengths to `smoothing_length`.
+///
+/// # Errors
+/// [`Error::LengthMismatch`] for a slice not of the tree's length; [`Error::InvalidParticle`]
+/// naming `h` for a smoothing length that is not finite and > 0.
 pub fn density<K: Kernel>(
+    kernel: &K,
+    tree: &mut Tree,
+    masses: &[f64],
+    smoothing_length: &[f64],
+    density: &mut [f64],
+    neighbour_count: &mut [u32],
+) -> Result<()> {
+    density_in(
+        &mut Workspace::new(),
+        kernel,
+        tree,
+        masses,
+        smoothing_length,
+        density,
+        neighbour_count,
+    )
+}
+
+/// [`density`] with its tree-order columns and outputs in `ws`: no N-sized allocation when `ws`
+/// is reused (the same bits as [`density`]).
+///
+/// # Errors
+/// As [`density`].
+pub fn density_in<K: Kernel>(
+    ws: &mut Workspace,
     kernel: &K,
     tree: &mut Tree,
     masses: &[f64],
@@ -245,52 +229,28 @@ pub fn density<K: Kernel>(
     check_inputs(n, masses, smoothing_length, density, neighbour_count)?;
     tree.set_smoothing_lengths(smoothing_length, kernel.support())?;
     let tree = &*tree;
-    let (x, y, z) = tree.coordinates();
-    let h_t = tree.to_tree_order(smoothing_length);
-    let support = kernel.support();
-    let arrays = TreeArrays {
-        x,
-        y,
-        z,
-        mass: tree.to_tree_order(masses),
-        h_inv: h_t.iter().map(|h| 1.0 / h).collect(),
-        support2: h_t.iter().map(|h| (support * h) * (support * h)).collect(),
-    };
-    drop(h_t);
-    let mut rho_t = vec![0.0f64; n];
-    let mut count_t = vec![0u32; n];
-    let a = &arrays;
-    tree.par_for_each_leaf((&mut rho_t[..], &mut count_t[..]), &|s: &mut Scratch,
-                                                                 leaf,
-                                                                 (rho, cnt): (
-        &mut [f64],
-        &mut [u32],
-    )| {
-        let (start, end) = tree.leaf_range(leaf);
-        let per_particle = tree.leaf_needs_particle_lists(leaf) || {
-            tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
-            ranges_len(&s.ranges) > LEAF_LIST_LIMIT
-        };
-        if per_particle {
-            for t in start as usize..end as usize {
-                tree.particle_neighbours(t, PairRule::Symmetric, &mut s.ranges);
-                s.load(a);
-                let (sum, count) =
-                    row(kernel, s, a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
-                rho[t - start as usize] = 0.5 * sum;
-                cnt[t - start as usize] = count;
-            }
-            return;
-        }
-        s.load(a);
-        for t in start as usize..end as usize {
-            let (sum, count) = row(kernel, s, a.x[t], a.y[t], a.z[t], a.h_inv[t], a.support2[t]);
-            rho[t - start as usize] = 0.5 * sum;
-            cnt[t - start as usize] = count;
-        }
-    });
-    tree.scatter_to_original(&rho_t, density);
-    tree.scatter_to_original(&count_t, neighbour_count);
+    let Workspace {
+        columns: a,
+        sums,
+        counts,
+        ..
+    } = ws;
+    density_columns(a, tree, masses, smoothing_length);
+    let a = &*a;
+    let (rho_t, count_t) = (zeroed(&mut sums[0], n), zeroed(counts, n));
+    let support = tree.support_radii();
+    for_each_row(
+        tree,
+        a,
+        (&mut rho_t[..], &mut count_t[..]),
+        &|c, t, o, (rho, cnt): &mut (&mut [f64], &mut [u32])| {
+            let (sum, count) = row(kernel, c, a, t, support[t] * support[t]);
+            rho[o] = 0.5 * sum;
+            cnt[o] = count;
+        },
+    );
+    tree.scatter_to_original(rho_t, density);
+    tree.scatter_to_original(count_t, neighbour_count);
     Ok(())
 }
 
@@ -298,7 +258,9 @@ pub fn density<K: Kernel>(
 mod tests {
     use super::*;
     use crate::kernel::M4;
+    use crate::pairs::Picks;
     use crate::smoothing::exact_smoothing_lengths;
+    use crate::tree::{PairRule, LEAF_LIST_LIMIT};
 
     fn lcg(seed: &mut u64) -> f64 {
         *seed = seed
@@ -477,6 +439,64 @@ mod tests {
             mixed > 0 && long > 0,
             "fallbacks not exercised: {mixed} mixed, {long} long lists"
         );
+    }
+
+    #[test]
+    fn dropping_the_far_candidates_keeps_every_density_row_bit_for_bit() {
+        // The production pass drops, per leaf, the candidates beyond every support (as the hydro
+        // passes do) with lanes kept: every row over the kept candidates equals, bit for bit, the
+        // row over the leaf's full candidate list.
+        let (p, m) = clustered(6000, 10);
+        let mut tree = Tree::build(&p).unwrap();
+        let mut h = exact_smoothing_lengths(&tree, 40, 2.0).unwrap();
+        let mut s = 7u64;
+        for v in h.iter_mut() {
+            *v *= 0.5 + 1.5 * lcg(&mut s);
+        }
+        tree.set_smoothing_lengths(&h, M4.support()).unwrap();
+        let mut a = Columns::default();
+        density_columns(&mut a, &tree, &m, &h);
+        let support = tree.support_radii();
+        let (mut ranges, mut picks) = (Vec::new(), Picks::default());
+        let (mut full, mut near) = (Columns::default(), Columns::default());
+        let (mut all, mut kept) = (0, 0);
+        for leaf in 0..tree.leaf_count() {
+            tree.leaf_neighbours(leaf, PairRule::Symmetric, &mut ranges);
+            full.load(&a, &ranges);
+            near.load_near(&a, &ranges, &tree, leaf, &mut picks);
+            all += full.len();
+            kept += near.len();
+            let (start, end) = tree.leaf_range(leaf);
+            for t in start as usize..end as usize {
+                let s2 = support[t] * support[t];
+                let (x, y) = (row(&M4, &full, &a, t, s2), row(&M4, &near, &a, t, s2));
+                assert_eq!((x.0.to_bits(), x.1), (y.0.to_bits(), y.1), "ρ, N of {t}");
+            }
+        }
+        assert!(kept < all, "{kept} of {all} candidates kept: none dropped");
+    }
+
+    #[test]
+    fn workspace_reuse_gives_the_same_bits_without_reallocating() {
+        let (p, m) = clustered(5000, 12);
+        let mut tree = Tree::build(&p).unwrap();
+        let h = exact_smoothing_lengths(&tree, 48, 2.0).unwrap();
+        let n = p.len();
+        let (mut rho, mut cnt) = (vec![0.0; n], vec![0; n]);
+        density(&M4, &mut tree, &m, &h, &mut rho, &mut cnt).unwrap();
+        let mut ws = Workspace::new();
+        let (mut rho2, mut cnt2) = (vec![0.0; n], vec![0; n]);
+        density_in(&mut ws, &M4, &mut tree, &m, &h, &mut rho2, &mut cnt2).unwrap();
+        let ptrs = (ws.columns.column(M).as_ptr(), ws.sums[0].as_ptr());
+        let h2: Vec<f64> = h.iter().map(|h| 1.1 * h).collect();
+        density_in(&mut ws, &M4, &mut tree, &m, &h2, &mut rho2, &mut cnt2).unwrap();
+        density_in(&mut ws, &M4, &mut tree, &m, &h, &mut rho2, &mut cnt2).unwrap();
+        assert_eq!(ptrs, (ws.columns.column(M).as_ptr(), ws.sums[0].as_ptr()));
+        assert!(rho
+            .iter()
+            .zip(&rho2)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert_eq!(cnt, cnt2);
     }
 
     #[test]

@@ -9,7 +9,7 @@
 //! |---|---|
 //! | L0 | [`error`], [`math`] |
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
-//! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
+//! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum) |
 //! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt), [`setup`] (particle generators) |
 //! | L4 | [`boundary`] (periodic boundaries by ghost particles) |
@@ -29,6 +29,7 @@ pub mod hydro;
 pub mod io;
 pub mod kernel;
 pub mod math;
+pub mod pairs;
 pub mod params;
 pub mod particles;
 pub mod pipeline;

@@ -1,0 +1,462 @@
+//! The symmetric pair loop: one parallel, deterministic loop over the neighbour pairs of every
+//! particle, on which every SPH sum of the library is written (the density of
+//! [`density`](crate::density::density), and the fused density-and-gradient, velocity-gradient and
+//! force passes of [`hydro`](crate::hydro)).
+//!
+//! A pass sums, for each particle i, a pair term over every j with r_ij < max(s_i, s_j), s = the
+//! support radius (the symmetric neighbourhood of the gather-scatter sums, Faber 2003, eq. 4; the
+//! forces of Rasio & Shapiro 1992). The loop is built from:
+//!
+//! - `Columns`: the per-particle quantities the pair term reads, as a struct of arrays in tree
+//!   order (columns `X`, `Y`, `Z` are the positions; each pass names its other columns),
+//!   filled in place from the caller's arrays in original order;
+//! - `for_each_row`: the leaves of the tree in parallel ([`Tree::par_for_each_leaf`]), each writing
+//!   only its own particles. A leaf's symmetric candidate list (the leaves that may hold a
+//!   neighbour of one of its particles) is copied into contiguous columns, its candidates beyond
+//!   every support of the leaf dropped with the others kept in their lanes (`Columns::load_near`);
+//!   where the leaf needs per-particle lists (mixed supports, or a list longer than
+//!   [`LEAF_LIST_LIMIT`]) each particle gets its own, copied whole;
+//! - `sum_row`: one particle's sum over the candidates, split over `LANES` = 8 accumulators (the
+//!   candidate at position o of the list goes to lane o mod `LANES`, each lane summed in list
+//!   order), the lanes then combined in lane order. The accumulated quantities are any `LaneSum`
+//!   (sums of `f64`, `u32` or `[f64; D]`, `Max`, tuples of them). The loop is branch-free so that it
+//!   vectorises;
+//! - [`Workspace`]: the tree-order columns and output buffers of a pass, kept between calls so
+//!   that a caller that reuses it makes no N-sized allocation in the passes.
+//!
+//! Every sum depends only on the tree (its candidate lists and their order), never on the thread
+//! that computes it: the passes are bit-identical for any number of threads.
+//!
+//! Dependencies: [`math`](crate::math), [`tree`](crate::tree).
+
+use rayon::prelude::*;
+
+use crate::math::Vec3;
+use crate::tree::{
+    ranges_len, LeafOutput, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT,
+};
+
+/// Lanes of the multi-accumulator sums (each lane sums its own subsequence of the candidates in
+/// order; the lanes are combined in a fixed order, so the result depends only on the candidates).
+pub(crate) const LANES: usize = 8;
+
+/// The most columns a pass may use.
+pub(crate) const MAX_COLUMNS: usize = 14;
+
+/// Column of the x coordinate (every pass).
+pub(crate) const X: usize = 0;
+/// Column of the y coordinate (every pass).
+pub(crate) const Y: usize = 1;
+/// Column of the z coordinate (every pass).
+pub(crate) const Z: usize = 2;
+
+/// A candidate j is kept for a leaf if its distance² to the leaf's box is below this ·
+/// max(reach, s_j)², reach the largest support radius in the leaf: a margin over rounding, so
+/// that every pair with a non-zero kernel term is kept.
+const KEEP_MARGIN: f64 = 1.0 + 1e-9;
+
+/// Per-particle columns: in tree order for the whole set, or one leaf's candidates copied
+/// contiguously. The first `width` columns are in use.
+#[derive(Debug)]
+pub(crate) struct Columns {
+    col: [Vec<f64>; MAX_COLUMNS],
+    width: usize,
+}
+
+impl Default for Columns {
+    fn default() -> Self {
+        Columns {
+            col: std::array::from_fn(|_| Vec::new()),
+            width: 0,
+        }
+    }
+}
+
+/// Sets `dst` to `f(i)` for each particle of `tree` in tree order, i its original index; keeps
+/// the capacity of `dst`.
+pub(crate) fn gather_tree_order<T: Send>(
+    dst: &mut Vec<T>,
+    tree: &Tree,
+    f: impl Fn(usize) -> T + Sync + Send,
+) {
+    dst.clear();
+    dst.par_extend(tree.order().par_iter().map(|&o| f(o as usize)));
+}
+
+/// `v` cleared and resized to `n` default values (keeping its capacity), as a slice.
+pub(crate) fn zeroed<T: Copy + Default>(v: &mut Vec<T>, n: usize) -> &mut [T] {
+    v.clear();
+    v.resize(n, T::default());
+    v
+}
+
+impl Columns {
+    /// Number of particles (rows).
+    #[inline(always)]
+    pub(crate) fn len(&self) -> usize {
+        self.col[X].len()
+    }
+
+    /// Column `q`.
+    #[inline(always)]
+    pub(crate) fn column(&self, q: usize) -> &[f64] {
+        &self.col[q]
+    }
+
+    /// Starts the columns of a pass with `width` columns on `tree`: columns x, y, z from the tree;
+    /// the others are then set with [`Columns::set`].
+    pub(crate) fn reset(&mut self, tree: &Tree, width: usize) {
+        self.width = width.clamp(3, MAX_COLUMNS);
+        let (x, y, z) = tree.coordinates();
+        for (dst, src) in self.col.iter_mut().zip([x, y, z]) {
+            dst.clear();
+            dst.extend_from_slice(src);
+        }
+    }
+
+    /// Sets column `q` to `f(i)` of each particle in tree order, i its original index.
+    pub(crate) fn set(&mut self, q: usize, tree: &Tree, f: impl Fn(usize) -> f64 + Sync + Send) {
+        gather_tree_order(&mut self.col[q], tree, f);
+    }
+
+    /// Copies the particles of `ranges` of `source` into these columns.
+    pub(crate) fn load(&mut self, source: &Columns, ranges: &[TreeRange]) {
+        self.width = source.width;
+        for (dst, src) in self.col.iter_mut().zip(&source.col).take(source.width) {
+            dst.clear();
+            for &(b, e) in ranges {
+                dst.extend_from_slice(&src[b as usize..e as usize]);
+            }
+        }
+    }
+
+    /// Copies the particles of `ranges` of `source` (tree order) that may interact with some
+    /// particle of `leaf` into these columns, each in its lane.
+    ///
+    /// A leaf's candidate list (the leaves whose boxes may hold a neighbour of one of its
+    /// particles) holds about 450 particles at N_N = 48, of which about 60 interact with any one
+    /// particle. The candidates j beyond both supports for every particle of the leaf (distance to
+    /// the leaf's box ≥ max(reach, s_j), reach the leaf's largest support radius) have pair terms
+    /// that are all exactly zero, and are dropped; every other one keeps its lane: the candidate at
+    /// position o of the full list goes to row k·[`LANES`] + o mod [`LANES`], k its rank among the
+    /// kept candidates of its lane. Shorter lanes are padded with dropped candidates, whose terms
+    /// are exactly zero. Each lane then adds the same non-zero terms in the same order as over the
+    /// full list, so every sum keeps its bits, with about half the pairs to evaluate. Where no
+    /// candidate can be dropped the full list is loaded.
+    pub(crate) fn load_near(
+        &mut self,
+        source: &Columns,
+        ranges: &[TreeRange],
+        tree: &Tree,
+        leaf: usize,
+        picks: &mut Picks,
+    ) {
+        let bounds = tree.leaf_bounds(leaf);
+        let reach = tree.leaf_reach(leaf);
+        let support = tree.support_radii();
+        let (x, y, z) = (&source.col[X], &source.col[Y], &source.col[Z]);
+        picks.candidates.clear();
+        picks.keep.clear();
+        for &(b, e) in ranges {
+            let r = b as usize..e as usize;
+            picks.candidates.extend(b..e);
+            let near = x[r.clone()]
+                .iter()
+                .zip(&y[r.clone()])
+                .zip(&z[r.clone()])
+                .zip(&support[r])
+                .map(|(((&xj, &yj), &zj), &s_j)| {
+                    let d = |lo: f64, p: f64, hi: f64| (lo - p).max(0.0).max(p - hi);
+                    let (dx, dy, dz) = (
+                        d(bounds.lo[0], xj, bounds.hi[0]),
+                        d(bounds.lo[1], yj, bounds.hi[1]),
+                        d(bounds.lo[2], zj, bounds.hi[2]),
+                    );
+                    let s = reach.max(s_j);
+                    (dx * dx + dy * dy + dz * dz < KEEP_MARGIN * (s * s)) as u8
+                });
+            picks.keep.extend(near);
+        }
+        // Any dropped candidate pads the short lanes: its terms are zero for every particle here.
+        let Some(pad) = picks.keep.iter().position(|&k| k == 0) else {
+            self.load(source, ranges);
+            return;
+        };
+        let pad = picks.candidates[pad];
+        let n = picks.candidates.len();
+        let per_lane = n.div_ceil(LANES);
+        picks.rows.clear();
+        picks.rows.resize(per_lane * LANES, pad);
+        let mut rows = 0;
+        for l in 0..LANES {
+            let mut k = 0;
+            for o in (l..n).step_by(LANES) {
+                if let Some(slot) = picks.rows.get_mut(k * LANES + l) {
+                    *slot = picks.candidates[o];
+                }
+                k += picks.keep[o] as usize;
+            }
+            rows = rows.max(k);
+        }
+        // Past a lane's last kept candidate, its rows hold a dropped candidate or `pad`.
+        let picks = &picks.rows[..rows * LANES];
+        self.width = source.width;
+        for (dst, src) in self.col.iter_mut().zip(&source.col).take(source.width) {
+            dst.clear();
+            dst.extend(picks.iter().map(|&t| src[t as usize]));
+        }
+    }
+
+    /// The first `C` columns of candidates `o..o + LANES` as arrays (so that the lane loops need
+    /// no bounds checks); `None` past the last whole chunk.
+    #[inline(always)]
+    fn lanes<const C: usize>(&self, o: usize) -> Option<[&[f64; LANES]; C]> {
+        let mut out = [&[0.0; LANES]; C];
+        for (dst, col) in out.iter_mut().zip(&self.col) {
+            *dst = col.get(o..)?.first_chunk::<LANES>()?;
+        }
+        Some(out)
+    }
+}
+
+/// Scratch space of [`Columns::load_near`].
+#[derive(Debug, Default)]
+pub(crate) struct Picks {
+    /// Tree indices of the full candidate list.
+    candidates: Vec<u32>,
+    /// Whether each candidate is kept.
+    keep: Vec<u8>,
+    /// Tree index of each row of the kept list.
+    rows: Vec<u32>,
+}
+
+/// A quantity summed over the candidates in lanes: [`LaneSum::add`] accumulates one term into a
+/// lane, and combines the lanes (in lane order, from [`LaneSum::ZERO`]) at the end.
+pub(crate) trait LaneSum: Copy {
+    /// The empty sum.
+    const ZERO: Self;
+    /// Adds `term` to this sum.
+    fn add(&mut self, term: Self);
+}
+
+impl LaneSum for f64 {
+    const ZERO: Self = 0.0;
+    #[inline(always)]
+    fn add(&mut self, term: Self) {
+        *self += term;
+    }
+}
+
+impl LaneSum for u32 {
+    const ZERO: Self = 0;
+    #[inline(always)]
+    fn add(&mut self, term: Self) {
+        *self += term;
+    }
+}
+
+impl<const D: usize> LaneSum for [f64; D] {
+    const ZERO: Self = [0.0; D];
+    #[inline(always)]
+    fn add(&mut self, term: Self) {
+        for (s, t) in self.iter_mut().zip(term) {
+            *s += t;
+        }
+    }
+}
+
+/// The maximum of the terms (and 0): a [`LaneSum`] whose "sum" is `f64::max`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Max(pub(crate) f64);
+
+impl LaneSum for Max {
+    const ZERO: Self = Max(0.0);
+    #[inline(always)]
+    fn add(&mut self, term: Self) {
+        self.0 = self.0.max(term.0);
+    }
+}
+
+impl<A: LaneSum, B: LaneSum> LaneSum for (A, B) {
+    const ZERO: Self = (A::ZERO, B::ZERO);
+    #[inline(always)]
+    fn add(&mut self, term: Self) {
+        self.0.add(term.0);
+        self.1.add(term.1);
+    }
+}
+
+impl<A: LaneSum, B: LaneSum, C: LaneSum> LaneSum for (A, B, C) {
+    const ZERO: Self = (A::ZERO, B::ZERO, C::ZERO);
+    #[inline(always)]
+    fn add(&mut self, term: Self) {
+        self.0.add(term.0);
+        self.1.add(term.1);
+        self.2.add(term.2);
+    }
+}
+
+impl<A: LaneSum, B: LaneSum, C: LaneSum, D: LaneSum> LaneSum for (A, B, C, D) {
+    const ZERO: Self = (A::ZERO, B::ZERO, C::ZERO, D::ZERO);
+    #[inline(always)]
+    fn add(&mut self, term: Self) {
+        self.0.add(term.0);
+        self.1.add(term.1);
+        self.2.add(term.2);
+        self.3.add(term.3);
+    }
+}
+
+/// The sum over the candidates `c` of `term(j)`, j the first `C` columns of a candidate: the
+/// candidate at position o is added to lane o mod [`LANES`], each lane in candidate order, and
+/// the lanes are combined in lane order, so the result depends only on the candidate order (and
+/// a candidate whose term is exactly zero may be left out, or added, anywhere in its lane).
+#[inline(always)]
+pub(crate) fn sum_row<const C: usize, S: LaneSum>(c: &Columns, term: impl Fn(&[f64; C]) -> S) -> S {
+    let mut lanes = [S::ZERO; LANES];
+    let n = c.len();
+    let chunks = n / LANES;
+    for k in 0..chunks {
+        let Some(j) = c.lanes::<C>(k * LANES) else {
+            break;
+        };
+        for (l, lane) in lanes.iter_mut().enumerate() {
+            lane.add(term(&std::array::from_fn(|q| j[q][l])));
+        }
+    }
+    for (lane, o) in lanes.iter_mut().zip(chunks * LANES..n) {
+        lane.add(term(&std::array::from_fn(|q| c.col[q][o])));
+    }
+    let mut sum = S::ZERO;
+    for lane in lanes {
+        sum.add(lane);
+    }
+    sum
+}
+
+/// One leaf's neighbour search state and candidate copies (per thread, candidate-sized).
+#[derive(Default)]
+struct LeafScratch {
+    cache: NeighbourCache,
+    ranges: Vec<TreeRange>,
+    candidates: Columns,
+    picks: Picks,
+}
+
+/// Runs `row(candidates, t, out_index, out)` for every particle t (tree order) of every leaf, on
+/// the symmetric candidates of its leaf (far ones dropped with lanes kept) or, where the leaf
+/// needs per-particle lists, on its own; leaves in parallel, `out` the leaf's part of `out`
+/// (`out_index` = t − the leaf's first particle).
+pub(crate) fn for_each_row<O, R>(tree: &Tree, a: &Columns, out: O, row: &R)
+where
+    O: LeafOutput,
+    R: Fn(&Columns, usize, usize, &mut O) + Sync,
+{
+    tree.par_for_each_leaf(out, &|s: &mut LeafScratch, leaf, mut o: O| {
+        let (start, end) = tree.leaf_range(leaf);
+        let per_particle = tree.leaf_needs_particle_lists(leaf) || {
+            tree.leaf_neighbours_cached(leaf, PairRule::Symmetric, &mut s.cache, &mut s.ranges);
+            ranges_len(&s.ranges) > LEAF_LIST_LIMIT
+        };
+        if !per_particle {
+            s.candidates
+                .load_near(a, &s.ranges, tree, leaf, &mut s.picks);
+        }
+        for t in start as usize..end as usize {
+            if per_particle {
+                tree.particle_neighbours(t, PairRule::Symmetric, &mut s.ranges);
+                s.candidates.load(a, &s.ranges);
+            }
+            row(&s.candidates, t, t - start as usize, &mut o);
+        }
+    });
+}
+
+/// The reusable buffers of the pair-loop passes: the tree-order input columns and the tree-order
+/// outputs. A caller that passes the same workspace to every pass (the `_in` forms:
+/// [`density_in`](crate::density::density_in), [`hydro::hydro_forces_in`](crate::hydro::hydro_forces_in),
+/// …) makes no N-sized allocation in them once it has grown to the largest N; the forms without
+/// `_in` use a fresh one. The contents between calls are of no use to the caller.
+#[derive(Debug, Default)]
+pub struct Workspace {
+    /// Input columns in tree order.
+    pub(crate) columns: Columns,
+    /// A per-particle input read only on the i side (tree order), e.g. ρ_i of the gradients.
+    pub(crate) own: Vec<f64>,
+    /// Scalar outputs in tree order.
+    pub(crate) sums: [Vec<f64>; 4],
+    /// Count outputs in tree order.
+    pub(crate) counts: Vec<u32>,
+    /// Vector outputs in tree order.
+    pub(crate) vectors: Vec<Vec3>,
+}
+
+impl Workspace {
+    /// An empty workspace (it grows on first use).
+    pub fn new() -> Self {
+        Workspace::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn columns(n: usize) -> Columns {
+        let mut c = Columns {
+            width: 3,
+            ..Default::default()
+        };
+        for q in 0..3 {
+            c.col[q] = (0..n).map(|i| (i * 3 + q) as f64).collect();
+        }
+        c
+    }
+
+    #[test]
+    fn sum_row_puts_candidate_o_in_lane_o_mod_lanes_and_combines_in_lane_order() {
+        // Terms whose sum depends on the order of addition: each lane's sum is formed in order and
+        // the lanes are added in lane order.
+        for n in [0, 1, 7, 8, 9, 23, 64, 70] {
+            let c = columns(n);
+            let value = |x: f64| 1.0 / (1.0 + x) + 1e-17 * x;
+            let got = sum_row::<3, (f64, u32, Max)>(&c, |j| (value(j[X]), 1, Max(j[Z])));
+            let mut lanes = [0.0f64; LANES];
+            for o in 0..n {
+                lanes[o % LANES] += value((o * 3) as f64);
+            }
+            let mut expected = 0.0;
+            for l in lanes {
+                expected += l;
+            }
+            assert_eq!(got.0.to_bits(), expected.to_bits(), "n = {n}");
+            assert_eq!(got.1 as usize, n);
+            assert_eq!(got.2 .0, if n == 0 { 0.0 } else { (3 * n - 1) as f64 });
+        }
+    }
+
+    #[test]
+    fn tree_order_gather_and_workspace_keep_capacity() {
+        let p: Vec<Vec3> = (0..500)
+            .map(|i| {
+                let f = i as f64;
+                [(f * 0.37).fract(), (f * 0.61).fract(), (f * 0.11).fract()]
+            })
+            .collect();
+        let tree = Tree::build(&p).unwrap();
+        let values: Vec<f64> = (0..p.len()).map(|i| i as f64).collect();
+        let mut c = Columns::default();
+        c.reset(&tree, 4);
+        c.set(3, &tree, |i| values[i]);
+        assert_eq!(c.column(3), &tree.to_tree_order(&values)[..]);
+        assert_eq!(c.column(X), tree.coordinates().0);
+        let ptr = c.column(3).as_ptr();
+        c.reset(&tree, 4);
+        c.set(3, &tree, |i| 2.0 * values[i]);
+        assert_eq!(ptr, c.column(3).as_ptr(), "the column was reallocated");
+        let mut v = vec![1u32; 10];
+        let ptr = v.as_ptr();
+        assert_eq!(&*zeroed(&mut v, 7), &[0u32; 7][..]);
+        assert_eq!(ptr, v.as_ptr());
+    }
+}
