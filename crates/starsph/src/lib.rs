@@ -10,7 +10,7 @@
 //! |---|---|
 //! | L0 | [`error`], [`math`], [`exact`] (exact solutions of the test problems) |
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
-//! | L2 | [`tree`] (neighbour search), [`io`] (snapshots) |
+//! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum) |
 //! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`setup`] (particle generators and stars) |
 //! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML), [`analysis`] (profiles, bound mass), [`simulation`] (the time loop and its outputs) |
@@ -29,6 +29,7 @@ pub mod hydro;
 pub mod io;
 pub mod kernel;
 pub mod math;
+pub mod pairs;
 pub mod params;
 pub mod particles;
 pub mod pipeline;
