@@ -5,6 +5,7 @@
 //! Accumulated are a/G and φ/G: a_i/G += −m_j K_ij (x_i − x_j), φ_i/G += −m_j P_ij
 //! (see [`super::softening`]); the caller multiplies by G at the end.
 
+use super::real::Real;
 use super::softening::{pair_factors, Softening};
 use crate::tree::TreeRange;
 
@@ -178,24 +179,13 @@ pub(crate) fn cells(t: &Targets, c: &Cells, sums: &mut Sums) {
         let (qxx, qxy, qxz, qyy, qyz, qzz) = (
             c.q[0][j], c.q[1][j], c.q[2][j], c.q[3][j], c.q[4][j], c.q[5][j],
         );
+        let q = [qxx, qxy, qxz, qyy, qyz, qzz];
         for i in 0..n {
-            let dx = tx[i] - xj;
-            let dy = ty[i] - yj;
-            let dz = tz[i] - zj;
-            let r2 = dx * dx + dy * dy + dz * dz;
-            let r_inv = 1.0 / r2.sqrt();
-            let r_inv2 = r_inv * r_inv;
-            let r_inv3 = r_inv * r_inv2;
-            let r_inv5 = r_inv3 * r_inv2;
-            let qx = qxx * dx + qxy * dy + qxz * dz;
-            let qy = qxy * dx + qyy * dy + qyz * dz;
-            let qz = qxz * dx + qyz * dy + qzz * dz;
-            let dqd = dx * qx + dy * qy + dz * qz;
-            let radial = mj * r_inv3 + 2.5 * dqd * r_inv5 * r_inv2;
-            ax[i] += qx * r_inv5 - radial * dx;
-            ay[i] += qy * r_inv5 - radial * dy;
-            az[i] += qz * r_inv5 - radial * dz;
-            pot[i] -= mj * r_inv + 0.5 * dqd * r_inv5;
+            let [gx, gy, gz, p] = quadrupole_cell(tx[i] - xj, ty[i] - yj, tz[i] - zj, mj, q);
+            ax[i] += gx;
+            ay[i] += gy;
+            az[i] += gz;
+            pot[i] -= p;
         }
     }
 }
@@ -281,25 +271,42 @@ fn cell_lane(tx: &Lane, ty: &Lane, tz: &Lane, cell: &[f32; 10], acc: &mut LaneSu
         az: bz,
         pot: bp,
     } = acc;
+    let q = [qxx, qxy, qxz, qyy, qyz, qzz];
     for i in 0..LANES {
-        let dx = tx[i] - xj;
-        let dy = ty[i] - yj;
-        let dz = tz[i] - zj;
-        let r2 = dx * dx + dy * dy + dz * dz;
-        let r_inv = 1.0 / r2.sqrt();
-        let r_inv2 = r_inv * r_inv;
-        let r_inv3 = r_inv * r_inv2;
-        let r_inv5 = r_inv3 * r_inv2;
-        let qx = qxx * dx + qxy * dy + qxz * dz;
-        let qy = qxy * dx + qyy * dy + qyz * dz;
-        let qz = qxz * dx + qyz * dy + qzz * dz;
-        let dqd = dx * qx + dy * qy + dz * qz;
-        let radial = mj * r_inv3 + 2.5 * dqd * r_inv5 * r_inv2;
-        bx[i] += qx * r_inv5 - radial * dx;
-        by[i] += qy * r_inv5 - radial * dy;
-        bz[i] += qz * r_inv5 - radial * dz;
-        bp[i] -= mj * r_inv + 0.5 * dqd * r_inv5;
+        let [gx, gy, gz, p] = quadrupole_cell(tx[i] - xj, ty[i] - yj, tz[i] - zj, mj, q);
+        bx[i] += gx;
+        by[i] += gy;
+        bz[i] += gz;
+        bp[i] -= p;
     }
+}
+
+/// One multipole cell (mass `m`, traceless quadrupole `q` = Q_xx, Q_xy, Q_xz, Q_yy, Q_yz, Q_zz)
+/// seen from a target at d = (dx, dy, dz) from its centre of mass: returns a/G (three components,
+/// to be added) and −φ/G (to be subtracted), in f64 or f32 with the same operations in the same
+/// order. The quadrupole expansion of the tree codes (Hernquist 1987, ApJS 64, 715, §2; Q
+/// traceless): φ/G = −M/r − ½ dᵀQd / r⁵, a/G = −∇(φ/G) = Q d/r⁵ − (M/r³ + (5/2) dᵀQd/r⁷) d.
+#[inline(always)]
+fn quadrupole_cell<R: Real>(dx: R, dy: R, dz: R, m: R, q: [R; 6]) -> [R; 4] {
+    let [qxx, qxy, qxz, qyy, qyz, qzz] = q;
+    let r2 = dx * dx + dy * dy + dz * dz;
+    let r_inv = R::lit(1.0) / r2.sqrt();
+    let r_inv2 = r_inv * r_inv;
+    let r_inv3 = r_inv * r_inv2;
+    let r_inv5 = r_inv3 * r_inv2;
+    // Q d and dᵀQd.
+    let qx = qxx * dx + qxy * dy + qxz * dz;
+    let qy = qxy * dx + qyy * dy + qyz * dz;
+    let qz = qxz * dx + qyz * dy + qzz * dz;
+    let dqd = dx * qx + dy * qy + dz * qz;
+    // Hernquist (1987) §2: the monopole and quadrupole terms of a and φ.
+    let radial = m * r_inv3 + R::lit(2.5) * dqd * r_inv5 * r_inv2;
+    [
+        qx * r_inv5 - radial * dx,
+        qy * r_inv5 - radial * dy,
+        qz * r_inv5 - radial * dz,
+        m * r_inv + R::lit(0.5) * dqd * r_inv5,
+    ]
 }
 
 /// Scratch of the f32 loops: scaled targets padded to whole [`LANES`] (the padding repeats the

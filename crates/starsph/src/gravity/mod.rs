@@ -33,6 +33,7 @@
 mod barnes_hut;
 mod direct;
 mod interact;
+mod real;
 pub mod softening;
 
 pub use barnes_hut::{

@@ -37,6 +37,7 @@
 //!
 //! Symbols: `q = r/h`; `k(q)`, `p(q)` the dimensionless force and potential factors; `r_inv = 1/r`.
 
+use super::real::Real;
 use crate::kernel::{Kernel, Tabulated, WendlandC4, M4};
 
 /// A kernel whose mass distribution softens gravity: the factors K and P of the module docs.
@@ -80,131 +81,99 @@ pub trait Softening: Kernel {
 impl Softening for M4 {
     #[inline(always)]
     fn factors(&self, r: f64, r_inv: f64, h_inv: f64) -> (f64, f64) {
-        // Hernquist & Katz (1989) appendix; Price & Monaghan (2007) appendix A, eqs. A1–A3 (table above).
-        let q = r * h_inv;
-        let q2 = q * q;
-        let h_inv3 = h_inv * h_inv * h_inv;
-        let k_inner = 4.0 / 3.0 + q2 * (-1.2 + 0.5 * q);
-        let p_inner = 1.4 + q2 * (-2.0 / 3.0 + q2 * (0.3 - 0.1 * q));
-        // The 1/(15 q³) and 1/(15 q) terms are r_inv³/15 and r_inv/15 in physical units; they are
-        // only selected where q ≥ 1, i.e. r > 0.
-        let r_inv3 = r_inv * r_inv * r_inv;
-        let k_outer_poly = 8.0 / 3.0 + q * (-3.0 + q * (1.2 - q * (1.0 / 6.0)));
-        let p_outer_poly = 1.6 + q2 * (-4.0 / 3.0 + q * (1.0 + q * (-0.3 + q * (1.0 / 30.0))));
-        // Constants as reciprocals: a division by a constant is not turned into a multiplication
-        // by the compiler (it would change the rounding), and divisions are slow.
-        let k_outer = k_outer_poly * h_inv3 - r_inv3 * (1.0 / 15.0);
-        let p_outer = p_outer_poly * h_inv - r_inv * (1.0 / 15.0);
-        let k = if q < 1.0 {
-            k_inner * h_inv3
-        } else if q < 2.0 {
-            k_outer
-        } else {
-            r_inv3
-        };
-        let p = if q < 1.0 {
-            p_inner * h_inv
-        } else if q < 2.0 {
-            p_outer
-        } else {
-            r_inv
-        };
-        (k, p)
+        m4_factors(r, r_inv, h_inv)
     }
 
     #[inline(always)]
     fn factors_f32(&self, r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
-        M4::factors_single(r, r_inv, h_inv)
+        m4_factors(r, r_inv, h_inv)
     }
 }
 
-impl M4 {
-    /// The M4 factors in f32: the same polynomials as [`Softening::factors`].
-    #[inline(always)]
-    fn factors_single(r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
-        let q = r * h_inv;
-        let q2 = q * q;
-        let h_inv3 = h_inv * h_inv * h_inv;
-        let k_inner = 4.0 / 3.0 + q2 * (-1.2 + 0.5 * q);
-        let p_inner = 1.4 + q2 * (-2.0 / 3.0 + q2 * (0.3 - 0.1 * q));
-        let r_inv3 = r_inv * r_inv * r_inv;
-        let k_outer_poly = 8.0 / 3.0 + q * (-3.0 + q * (1.2 - q * (1.0 / 6.0)));
-        let p_outer_poly = 1.6 + q2 * (-4.0 / 3.0 + q * (1.0 + q * (-0.3 + q * (1.0 / 30.0))));
-        let k_outer = k_outer_poly * h_inv3 - r_inv3 * (1.0 / 15.0);
-        let p_outer = p_outer_poly * h_inv - r_inv * (1.0 / 15.0);
-        let k = if q < 1.0 {
-            k_inner * h_inv3
-        } else if q < 2.0 {
-            k_outer
-        } else {
-            r_inv3
-        };
-        let p = if q < 1.0 {
-            p_inner * h_inv
-        } else if q < 2.0 {
-            p_outer
-        } else {
-            r_inv
-        };
-        (k, p)
-    }
+/// The M4 factors (K, P) of [`Softening::factors`], in f64 or f32 (the same operations in the same
+/// order for both).
+#[inline(always)]
+fn m4_factors<R: Real>(r: R, r_inv: R, h_inv: R) -> (R, R) {
+    let c = R::lit;
+    // Hernquist & Katz (1989) appendix; Price & Monaghan (2007) appendix A, eqs. A1–A3 (table above).
+    let q = r * h_inv;
+    let q2 = q * q;
+    let h_inv3 = h_inv * h_inv * h_inv;
+    // k(q) = 4/3 − 6/5 q² + 1/2 q³ and p(q) = 7/5 − 2/3 q² + 3/10 q⁴ − 1/10 q⁵ for q < 1.
+    let k_inner = c(4.0) / c(3.0) + q2 * (c(-1.2) + c(0.5) * q);
+    let p_inner = c(1.4) + q2 * (c(-2.0) / c(3.0) + q2 * (c(0.3) - c(0.1) * q));
+    // The 1/(15 q³) and 1/(15 q) terms are r_inv³/15 and r_inv/15 in physical units; they are
+    // only selected where q ≥ 1, i.e. r > 0.
+    let r_inv3 = r_inv * r_inv * r_inv;
+    // k(q) = 8/3 − 3q + 6/5 q² − 1/6 q³ − 1/(15 q³) and
+    // p(q) = 8/5 − 4/3 q² + q³ − 3/10 q⁴ + 1/30 q⁵ − 1/(15 q) for 1 ≤ q < 2.
+    let k_outer_poly = c(8.0) / c(3.0) + q * (c(-3.0) + q * (c(1.2) - q * (c(1.0) / c(6.0))));
+    let p_outer_poly =
+        c(1.6) + q2 * (c(-4.0) / c(3.0) + q * (c(1.0) + q * (c(-0.3) + q * (c(1.0) / c(30.0)))));
+    // Constants as reciprocals: a division by a constant is not turned into a multiplication
+    // by the compiler (it would change the rounding), and divisions are slow.
+    let k_outer = k_outer_poly * h_inv3 - r_inv3 * (c(1.0) / c(15.0));
+    let p_outer = p_outer_poly * h_inv - r_inv * (c(1.0) / c(15.0));
+    let k = if q < c(1.0) {
+        k_inner * h_inv3
+    } else if q < c(2.0) {
+        k_outer
+    } else {
+        r_inv3
+    };
+    let p = if q < c(1.0) {
+        p_inner * h_inv
+    } else if q < c(2.0) {
+        p_outer
+    } else {
+        r_inv
+    };
+    (k, p)
 }
 
 impl Softening for WendlandC4 {
     #[inline(always)]
     fn factors(&self, r: f64, r_inv: f64, h_inv: f64) -> (f64, f64) {
-        // Gauss's law on the Wendland C4 density (module docs); polynomials in q = min(r/h, 2).
-        let q = (r * h_inv).min(2.0);
-        let q2 = q * q;
-        let h_inv3 = h_inv * h_inv * h_inv;
-        let k_poly = 165.0 / 64.0
-            + q2 * (-231.0 / 64.0
-                + q2 * (2475.0 / 512.0
-                    + q * (-1155.0 / 256.0
-                        + q * (1925.0 / 1024.0 + q * (-99.0 / 256.0 + q * (525.0 / 16384.0))))));
-        let p_poly = 55.0 / 32.0
-            + q2 * (-165.0 / 128.0
-                + q2 * (231.0 / 256.0
-                    + q2 * (-825.0 / 1024.0
-                        + q * (165.0 / 256.0
-                            + q * (-1925.0 / 8192.0
-                                + q * (11.0 / 256.0 + q * (-105.0 / 32768.0)))))));
-        let inside = r * h_inv < 2.0;
-        let k = if inside {
-            k_poly * h_inv3
-        } else {
-            r_inv * r_inv * r_inv
-        };
-        let p = if inside { p_poly * h_inv } else { r_inv };
-        (k, p)
+        wendland_c4_factors(r, r_inv, h_inv)
     }
 
     #[inline(always)]
     fn factors_f32(&self, r: f32, r_inv: f32, h_inv: f32) -> (f32, f32) {
-        let q = (r * h_inv).min(2.0);
-        let q2 = q * q;
-        let h_inv3 = h_inv * h_inv * h_inv;
-        let k_poly = 165.0 / 64.0
-            + q2 * (-231.0 / 64.0
-                + q2 * (2475.0 / 512.0
-                    + q * (-1155.0 / 256.0
-                        + q * (1925.0 / 1024.0 + q * (-99.0 / 256.0 + q * (525.0 / 16384.0))))));
-        let p_poly = 55.0 / 32.0
-            + q2 * (-165.0 / 128.0
-                + q2 * (231.0 / 256.0
-                    + q2 * (-825.0 / 1024.0
-                        + q * (165.0 / 256.0
-                            + q * (-1925.0 / 8192.0
-                                + q * (11.0 / 256.0 + q * (-105.0 / 32768.0)))))));
-        let inside = r * h_inv < 2.0;
-        let k = if inside {
-            k_poly * h_inv3
-        } else {
-            r_inv * r_inv * r_inv
-        };
-        let p = if inside { p_poly * h_inv } else { r_inv };
-        (k, p)
+        wendland_c4_factors(r, r_inv, h_inv)
     }
+}
+
+/// The Wendland C4 factors (K, P) of [`Softening::factors`], in f64 or f32 (the same operations in
+/// the same order for both).
+#[inline(always)]
+fn wendland_c4_factors<R: Real>(r: R, r_inv: R, h_inv: R) -> (R, R) {
+    let c = R::lit;
+    // Gauss's law on the Wendland C4 density (module docs, k(q) and p(q) there); polynomials in
+    // q = min(r/h, 2).
+    let q = (r * h_inv).min(c(2.0));
+    let q2 = q * q;
+    let h_inv3 = h_inv * h_inv * h_inv;
+    let k_poly = c(165.0) / c(64.0)
+        + q2 * (c(-231.0) / c(64.0)
+            + q2 * (c(2475.0) / c(512.0)
+                + q * (c(-1155.0) / c(256.0)
+                    + q * (c(1925.0) / c(1024.0)
+                        + q * (c(-99.0) / c(256.0) + q * (c(525.0) / c(16384.0)))))));
+    let p_poly = c(55.0) / c(32.0)
+        + q2 * (c(-165.0) / c(128.0)
+            + q2 * (c(231.0) / c(256.0)
+                + q2 * (c(-825.0) / c(1024.0)
+                    + q * (c(165.0) / c(256.0)
+                        + q * (c(-1925.0) / c(8192.0)
+                            + q * (c(11.0) / c(256.0) + q * (c(-105.0) / c(32768.0))))))));
+    let inside = r * h_inv < c(2.0);
+    let k = if inside {
+        k_poly * h_inv3
+    } else {
+        r_inv * r_inv * r_inv
+    };
+    let p = if inside { p_poly * h_inv } else { r_inv };
+    (k, p)
 }
 
 impl<K: Softening> Softening for Tabulated<K> {
