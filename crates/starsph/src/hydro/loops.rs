@@ -1019,4 +1019,87 @@ mod tests {
         }
         assert!(kept < all, "{kept} of {all} candidates kept: none dropped");
     }
+
+    /// Addresses of every buffer of `ws`.
+    fn buffers(ws: &Workspace) -> Vec<usize> {
+        let mut b: Vec<usize> = (0..MAX_COLUMNS)
+            .map(|q| ws.columns.column(q).as_ptr() as usize)
+            .collect();
+        b.extend(ws.sums.iter().map(|v| v.as_ptr() as usize));
+        b.push(ws.own.as_ptr() as usize);
+        b.push(ws.counts.as_ptr() as usize);
+        b.push(ws.vectors.as_ptr() as usize);
+        b
+    }
+
+    #[test]
+    fn one_workspace_for_every_pass_gives_the_fresh_bits_without_reallocating() {
+        let (p, m, v, h) = clustered_set(4000, 12);
+        let n = p.len();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(13);
+        let rho: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.5, 2.0)).collect();
+        let pr: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.1, 1.0)).collect();
+        let c: Vec<f64> = (0..n).map(|_| uniform(&mut rng, 0.3, 1.0)).collect();
+        let f: Vec<f64> = (0..n).map(|_| rng.uniform_f64()).collect();
+        let input = HydroInput {
+            masses: &m,
+            smoothing_length: &h,
+            density: &rho,
+            velocity: &v,
+            pressure: &pr,
+            sound_speed: &c,
+            balsara: &f,
+        };
+        let mut tree = Tree::build(&p).unwrap();
+        // Every output of the four passes (density, fused, gradients, forces), as bits.
+        let mut go = |ws: Option<&mut Workspace>| {
+            let mut fresh = Workspace::new();
+            let ws = ws.unwrap_or(&mut fresh);
+            let (mut rho1, mut cnt1) = (vec![0.0; n], vec![0; n]);
+            crate::density::density_in(ws, &M4, &mut tree, &m, &h, &mut rho1, &mut cnt1).unwrap();
+            let (mut rho2, mut cnt2, mut div2, mut curl2) =
+                (vec![0.0; n], vec![0; n], vec![0.0; n], vec![0.0; n]);
+            density_and_velocity_gradients_in(
+                ws, &M4, &mut tree, &m, &h, &v, &mut rho2, &mut cnt2, &mut div2, &mut curl2,
+            )
+            .unwrap();
+            let (mut div3, mut curl3) = (vec![0.0; n], vec![0.0; n]);
+            velocity_gradients_in(ws, &M4, &mut tree, &m, &h, &rho, &v, &mut div3, &mut curl3)
+                .unwrap();
+            let (mut a, mut du, mut vs) = (vec![[0.0; 3]; n], vec![0.0; n], vec![0.0; n]);
+            let mut out = HydroOutput {
+                acceleration: &mut a,
+                internal_energy_rate: &mut du,
+                max_signal_speed: &mut vs,
+            };
+            hydro_forces_in(ws, &M4, &mut tree, &input, Viscosity::default(), &mut out).unwrap();
+            let a: Vec<f64> = a.concat();
+            let counts: Vec<u64> = cnt1.iter().chain(&cnt2).map(|&c| c as u64).collect();
+            [rho1, rho2, div2, curl2, div3, curl3, a, du, vs]
+                .iter()
+                .map(|x| bits(x))
+                .chain([counts])
+                .collect::<Vec<_>>()
+        };
+        let fresh = go(None);
+        let mut ws = Workspace::new();
+        assert_eq!(go(Some(&mut ws)), fresh);
+        let before = buffers(&ws);
+        assert_eq!(go(Some(&mut ws)), fresh);
+        assert_eq!(
+            buffers(&ws),
+            before,
+            "a buffer of the workspace was reallocated"
+        );
+        // The forms without a workspace give the same bits.
+        let (mut a, mut du, mut vs) = (vec![[0.0; 3]; n], vec![0.0; n], vec![0.0; n]);
+        let mut out = HydroOutput {
+            acceleration: &mut a,
+            internal_energy_rate: &mut du,
+            max_signal_speed: &mut vs,
+        };
+        hydro_forces(&M4, &mut tree, &input, Viscosity::default(), &mut out).unwrap();
+        assert_eq!(bits(&a.concat()), fresh[6]);
+        assert_eq!(bits(&vs), fresh[8]);
+    }
 }
