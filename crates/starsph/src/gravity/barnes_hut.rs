@@ -41,7 +41,7 @@ use super::interact::{
     Targets, F32_RANGE,
 };
 use super::softening::Softening;
-use super::{check_constant, check_inputs, GravitySolver};
+use super::{check_constant, check_inputs, GravitySolver, GravityWorkspace, Pool};
 use crate::error::{check_lengths, Error, Result};
 use crate::kernel::M4;
 use crate::math::{Aabb, Vec3};
@@ -136,9 +136,33 @@ impl<S: Softening> BarnesHut<S> {
         }
     }
 
-    /// As [`GravitySolver::accelerations`], returning the timings and interaction counts.
+    /// As [`GravitySolver::accelerations`], returning the timings and interaction counts. Uses a
+    /// fresh workspace: [`compute_in`](Self::compute_in) with one kept across calls allocates less.
     pub fn compute(
         &self,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<TreeGravityStats> {
+        self.compute_in(
+            &mut GravityWorkspace::default(),
+            positions,
+            masses,
+            smoothing_lengths,
+            acceleration,
+            potential,
+        )
+    }
+
+    /// [`compute`](Self::compute) with the buffers of `workspace` (kept by the caller across
+    /// calls; any earlier content is overwritten, the result does not depend on it). After a first
+    /// call with as many particles, a call allocates nothing proportional to N but the tree
+    /// itself (see [`GravityWorkspace`]).
+    pub fn compute_in(
+        &self,
+        workspace: &mut GravityWorkspace,
         positions: &[Vec3],
         masses: &[f64],
         smoothing_lengths: &[f64],
@@ -171,11 +195,20 @@ impl<S: Softening> BarnesHut<S> {
         let mut stats = TreeGravityStats::default();
 
         let t0 = Instant::now();
-        let tree = Tree::build_with_leaf_size(positions, self.leaf_size)?;
-        let m = tree.to_tree_order(masses);
-        let h = tree.to_tree_order(smoothing_lengths);
-        let h_inv: Vec<f64> = h.par_iter().map(|&h| 1.0 / h).collect();
-        let nodes = moments(&tree, &m, &h, theta);
+        let ws = &mut workspace.tree;
+        // The tree's single build site. It allocates the tree anew each call (its order, rank,
+        // coordinates, leaf starts and node boxes: N-sized); to be replaced by
+        // `Tree::rebuild_with_leaf_size` on the tree kept in `ws.tree` once that exists.
+        ws.tree = None;
+        let tree: &Tree = ws
+            .tree
+            .insert(Tree::build_with_leaf_size(positions, self.leaf_size)?);
+        gather(tree.order(), masses, &mut ws.m);
+        gather(tree.order(), smoothing_lengths, &mut ws.h);
+        ws.h_inv.clear();
+        ws.h_inv.par_extend(ws.h.par_iter().map(|&h| 1.0 / h));
+        moments(tree, &ws.m, &ws.h, theta, &mut ws.nodes);
+        let (m, h_inv, nodes) = (&ws.m, &ws.h_inv, &ws.nodes);
         stats.build_seconds = t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
@@ -184,8 +217,8 @@ impl<S: Softening> BarnesHut<S> {
             x,
             y,
             z,
-            m: &m,
-            h_inv: &h_inv,
+            m,
+            h_inv,
             first_id: 0,
         };
         let mut group_depth = 0u32;
@@ -201,23 +234,22 @@ impl<S: Softening> BarnesHut<S> {
         let diagonal = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
         let walk = Walk {
             solver: self,
-            tree: &tree,
-            nodes: &nodes,
+            tree,
+            nodes,
+            scratch: &ws.scratch,
             sources: &sources,
             support: self.kernel.support(),
             diagonal,
             mass_ratio: m_max / m_min,
         };
-        let mut acc_tree = vec![[0.0; 3]; n];
-        let mut pot_tree = vec![0.0; n];
-        let counts = walk.groups(
-            first_group,
-            first_group + groups,
-            &mut acc_tree,
-            &mut pot_tree,
-        );
-        tree.scatter_to_original(&acc_tree, acceleration);
-        tree.scatter_to_original(&pot_tree, potential);
+        // Every target belongs to one group, which writes it: the zeros are overwritten.
+        ws.acc.clear();
+        ws.acc.resize(n, [0.0; 3]);
+        ws.pot.clear();
+        ws.pot.resize(n, 0.0);
+        let counts = walk.groups(first_group, first_group + groups, &mut ws.acc, &mut ws.pot);
+        tree.scatter_to_original(&ws.acc, acceleration);
+        tree.scatter_to_original(&ws.pot, potential);
         stats.walk_seconds = t1.elapsed().as_secs_f64();
         stats.cell_interactions = counts[0];
         stats.far_interactions = counts[1];
@@ -245,14 +277,79 @@ impl<S: Softening> GravitySolver for BarnesHut<S> {
         )
         .map(|_| ())
     }
+
+    fn accelerations_in(
+        &self,
+        workspace: &mut GravityWorkspace,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        self.compute_in(
+            workspace,
+            positions,
+            masses,
+            smoothing_lengths,
+            acceleration,
+            potential,
+        )
+        .map(|_| ())
+    }
 }
 
-/// Moments of every node (heap order), from tree-order masses and smoothing lengths.
-fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
+/// The tree code's buffers in a [`GravityWorkspace`]: the tree, tree-order masses, h and 1/h, the
+/// node moments, the outputs in tree order, and the per-task scratch of the walk.
+#[derive(Default)]
+pub(super) struct TreeBuffers {
+    tree: Option<Tree>,
+    m: Vec<f64>,
+    h: Vec<f64>,
+    h_inv: Vec<f64>,
+    nodes: Vec<Node>,
+    acc: Vec<Vec3>,
+    pot: Vec<f64>,
+    scratch: Pool<Scratch>,
+}
+
+impl TreeBuffers {
+    /// Particles of the last call (0 before the first).
+    pub(super) fn len(&self) -> usize {
+        self.m.len()
+    }
+
+    /// Addresses of the N-sized buffers and the number of pooled scratches (tests).
+    #[cfg(test)]
+    pub(super) fn addresses(&self) -> ([usize; 6], usize) {
+        (
+            [
+                self.m.as_ptr() as usize,
+                self.h.as_ptr() as usize,
+                self.h_inv.as_ptr() as usize,
+                self.nodes.as_ptr() as usize,
+                self.acc.as_ptr() as usize,
+                self.pot.as_ptr() as usize,
+            ],
+            self.scratch.len(),
+        )
+    }
+}
+
+/// `out[t] = values[order[t]]` (the permutation into tree order of [`Tree::to_tree_order`]),
+/// reusing `out`'s allocation.
+fn gather(order: &[u32], values: &[f64], out: &mut Vec<f64>) {
+    out.clear();
+    out.par_extend(order.par_iter().map(|&o| values[o as usize]));
+}
+
+/// Moments of every node (heap order) into `nodes`, from tree-order masses and smoothing lengths.
+fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>) {
     let (x, y, z) = tree.coordinates();
     let nleaves = tree.leaf_count();
     let first_leaf = nleaves - 1;
-    let mut nodes = vec![Node::default(); tree.node_count()];
+    nodes.clear();
+    nodes.resize(tree.node_count(), Node::default());
     nodes[first_leaf..]
         .par_iter_mut()
         .enumerate()
@@ -354,7 +451,6 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64) -> Vec<Node> {
             open * open
         };
     });
-    nodes
 }
 
 /// Adds m (3 d_a d_b − d² δ_ab) to a traceless quadrupole (xx, xy, xz, yy, yz, zz).
@@ -386,6 +482,8 @@ struct Walk<'a, S: Softening> {
     solver: &'a BarnesHut<S>,
     tree: &'a Tree,
     nodes: &'a [Node],
+    /// Scratch of the runs of groups, one per task at a time, kept across calls.
+    scratch: &'a Pool<Scratch>,
     sources: &'a Sources<'a>,
     support: f64,
     /// Diagonal of the root box (the largest distance of any pair).
@@ -400,14 +498,18 @@ impl<S: Softening> Walk<'_, S> {
     fn groups(&self, g0: usize, g1: usize, acc: &mut [Vec3], pot: &mut [f64]) -> [u64; 4] {
         const GRAIN: usize = 4;
         if g1 - g0 <= GRAIN {
-            let mut scratch = Scratch::default();
-            let base = self.tree.node_range(g0).0 as usize;
-            for g in g0..g1 {
-                let (s, e) = self.tree.node_range(g);
-                let (s, e) = (s as usize - base, e as usize - base);
-                self.group(g, &mut scratch, &mut acc[s..e], &mut pot[s..e]);
-            }
-            scratch.counts
+            // Every list of the scratch is cleared before use: the result does not depend on
+            // which scratch a task gets.
+            self.scratch.with(|scratch| {
+                scratch.counts = [0; 4];
+                let base = self.tree.node_range(g0).0 as usize;
+                for g in g0..g1 {
+                    let (s, e) = self.tree.node_range(g);
+                    let (s, e) = (s as usize - base, e as usize - base);
+                    self.group(g, scratch, &mut acc[s..e], &mut pot[s..e]);
+                }
+                scratch.counts
+            })
         } else {
             let mid = (g0 + g1) / 2;
             let split = (self.tree.node_range(mid).0 - self.tree.node_range(g0).0) as usize;

@@ -3,7 +3,7 @@
 
 use super::interact::{near, Sources, Sums, Targets};
 use super::softening::Softening;
-use super::{check_constant, check_inputs, GravitySolver};
+use super::{check_constant, check_inputs, GravitySolver, GravityWorkspace, Pool};
 use crate::error::{check_lengths, Result};
 use crate::kernel::M4;
 use crate::math::Vec3;
@@ -89,15 +89,67 @@ impl<S: Softening> DirectSum<S> {
                     h_inv: &h_inv,
                     id: &id,
                 };
-                self.block(&t, &sources, acc, pot);
+                self.block(&t, &sources, &mut Sums::default(), acc, pot);
             });
         Ok(())
     }
 
-    fn block(&self, t: &Targets, sources: &Sources, acc: &mut [Vec3], pot: &mut [f64]) {
-        let mut sums = Sums::default();
+    /// [`GravitySolver::accelerations`] with the buffers of `workspace` (kept by the caller
+    /// across calls; the result does not depend on their content): after a first call with as
+    /// many particles, a call allocates nothing proportional to N.
+    pub fn accelerations_in(
+        &self,
+        workspace: &mut GravityWorkspace,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        check_constant(self.gravitational_constant)?;
+        check_inputs(positions, masses, smoothing_lengths)?;
+        let n = positions.len();
+        check_lengths(
+            n,
+            &[
+                ("acceleration", acceleration.len()),
+                ("potential", potential.len()),
+            ],
+        )?;
+        let ws = &mut workspace.direct;
+        ws.soa.load(positions, smoothing_lengths);
+        ws.id.clear();
+        ws.id.extend(0..n as u32);
+        let (soa, id, pool) = (&ws.soa, &ws.id, &ws.sums);
+        let sources = soa.sources(masses);
+        acceleration
+            .par_chunks_mut(BLOCK)
+            .zip(potential.par_chunks_mut(BLOCK))
+            .enumerate()
+            .for_each(|(b, (acc, pot))| {
+                let (s, e) = (b * BLOCK, b * BLOCK + acc.len());
+                let t = Targets {
+                    x: &soa.x[s..e],
+                    y: &soa.y[s..e],
+                    z: &soa.z[s..e],
+                    h_inv: &soa.h_inv[s..e],
+                    id: &id[s..e],
+                };
+                pool.with(|sums| self.block(&t, &sources, sums, acc, pot));
+            });
+        Ok(())
+    }
+
+    fn block(
+        &self,
+        t: &Targets,
+        sources: &Sources,
+        sums: &mut Sums,
+        acc: &mut [Vec3],
+        pot: &mut [f64],
+    ) {
         sums.reset(t.x.len());
-        near(&self.kernel, t, sources, &mut sums);
+        near(&self.kernel, t, sources, sums);
         let g = self.gravitational_constant;
         for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
             *a = [g * sums.ax[i], g * sums.ay[i], g * sums.az[i]];
@@ -115,39 +167,55 @@ impl<S: Softening> GravitySolver for DirectSum<S> {
         acceleration: &mut [Vec3],
         potential: &mut [f64],
     ) -> Result<()> {
-        check_constant(self.gravitational_constant)?;
-        check_inputs(positions, masses, smoothing_lengths)?;
-        let n = positions.len();
-        check_lengths(
-            n,
-            &[
-                ("acceleration", acceleration.len()),
-                ("potential", potential.len()),
-            ],
-        )?;
-        let soa = SoA::new(positions, smoothing_lengths);
-        let sources = soa.sources(masses);
-        let id: Vec<u32> = (0..n as u32).collect();
-        acceleration
-            .par_chunks_mut(BLOCK)
-            .zip(potential.par_chunks_mut(BLOCK))
-            .enumerate()
-            .for_each(|(b, (acc, pot))| {
-                let (s, e) = (b * BLOCK, b * BLOCK + acc.len());
-                let t = Targets {
-                    x: &soa.x[s..e],
-                    y: &soa.y[s..e],
-                    z: &soa.z[s..e],
-                    h_inv: &soa.h_inv[s..e],
-                    id: &id[s..e],
-                };
-                self.block(&t, &sources, acc, pot);
-            });
-        Ok(())
+        self.accelerations_in(
+            &mut GravityWorkspace::default(),
+            positions,
+            masses,
+            smoothing_lengths,
+            acceleration,
+            potential,
+        )
+    }
+
+    fn accelerations_in(
+        &self,
+        workspace: &mut GravityWorkspace,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        DirectSum::accelerations_in(
+            self,
+            workspace,
+            positions,
+            masses,
+            smoothing_lengths,
+            acceleration,
+            potential,
+        )
+    }
+}
+
+/// The direct sum's buffers in a [`GravityWorkspace`]: positions and 1/h as structure of arrays,
+/// the identifiers 0..N, and the per-block sums.
+#[derive(Default)]
+pub(super) struct DirectBuffers {
+    soa: SoA,
+    id: Vec<u32>,
+    sums: Pool<Sums>,
+}
+
+impl DirectBuffers {
+    /// Particles of the last call (0 before the first).
+    pub(super) fn len(&self) -> usize {
+        self.id.len()
     }
 }
 
 /// Positions and 1/h as structure of arrays.
+#[derive(Default)]
 struct SoA {
     x: Vec<f64>,
     y: Vec<f64>,
@@ -157,12 +225,23 @@ struct SoA {
 
 impl SoA {
     fn new(positions: &[Vec3], smoothing_lengths: &[f64]) -> SoA {
-        SoA {
-            x: positions.iter().map(|p| p[0]).collect(),
-            y: positions.iter().map(|p| p[1]).collect(),
-            z: positions.iter().map(|p| p[2]).collect(),
-            h_inv: smoothing_lengths.iter().map(|&h| 1.0 / h).collect(),
+        let mut soa = SoA::default();
+        soa.load(positions, smoothing_lengths);
+        soa
+    }
+
+    /// Overwrites the arrays with `positions` and 1/`smoothing_lengths`, reusing their allocations.
+    fn load(&mut self, positions: &[Vec3], smoothing_lengths: &[f64]) {
+        for (k, v) in [&mut self.x, &mut self.y, &mut self.z]
+            .into_iter()
+            .enumerate()
+        {
+            v.clear();
+            v.extend(positions.iter().map(|p| p[k]));
         }
+        self.h_inv.clear();
+        self.h_inv
+            .extend(smoothing_lengths.iter().map(|&h| 1.0 / h));
     }
 
     fn sources<'a>(&'a self, masses: &'a [f64]) -> Sources<'a> {

@@ -18,6 +18,7 @@
 //! | [`DirectSum`] | O(N²) over all pairs, parallel and deterministic: the oracle |
 //! | [`BarnesHut`] | tree code, monopole + quadrupole, group walk, θ = 0.5 by default |
 //! | [`compute_gravity`] / [`GravityOptions`] | the run-time choice (solver, θ, G, kernel) |
+//! | [`compute_gravity_in`] / [`GravityWorkspace`] | the same with buffers kept across steps |
 //! | [`potential_energy`] | E_pot = ½ Σ m_i φ_i |
 //! | [`rms_relative_error`] | √⟨\|Δa\|²/\|a\|²⟩ of one force field against another |
 //! | [`softening::Softening`] | K and P for [`M4`](crate::kernel::M4) and [`WendlandC4`] |
@@ -48,6 +49,7 @@ use crate::kernel::{KernelChoice, WendlandC4, M4};
 use crate::math::Vec3;
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Mutex;
 
 /// A self-gravity solver.
 pub trait GravitySolver {
@@ -68,6 +70,105 @@ pub trait GravitySolver {
         acceleration: &mut [Vec3],
         potential: &mut [f64],
     ) -> Result<()>;
+
+    /// [`accelerations`](Self::accelerations) with the buffers of `workspace`, kept by the caller
+    /// across calls (same result, same errors). The default ignores the workspace; [`BarnesHut`]
+    /// and [`DirectSum`] use it.
+    fn accelerations_in(
+        &self,
+        workspace: &mut GravityWorkspace,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        let _ = workspace;
+        self.accelerations(
+            positions,
+            masses,
+            smoothing_lengths,
+            acceleration,
+            potential,
+        )
+    }
+}
+
+/// The buffers of the gravity solvers, kept by a caller across steps (one per particle set) so
+/// that, after a first call with as many particles, a call of [`compute_gravity_in`] (or
+/// [`BarnesHut::compute_in`], [`DirectSum::accelerations_in`]) allocates nothing proportional to N,
+/// except the tree itself, which the tree code still builds anew each call.
+///
+/// Held: the gravity tree (leaf size [`BarnesHut::leaf_size`]); masses, h and 1/h in tree order;
+/// the node moments; the accelerations and potentials in tree order; the walk's per-task scratch
+/// (interaction lists, f32 copies of targets and sources, per-target sums), one per task running
+/// at a time; the direct sum's structure-of-arrays copies. The result of a call never depends on
+/// what the workspace held before.
+#[derive(Default)]
+pub struct GravityWorkspace {
+    tree: barnes_hut::TreeBuffers,
+    direct: direct::DirectBuffers,
+}
+
+impl GravityWorkspace {
+    /// An empty workspace (it grows on the first call).
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+#[cfg(test)]
+impl GravityWorkspace {
+    /// Addresses of the tree code's N-sized buffers and the number of pooled scratches.
+    fn tree_buffer_addresses(&self) -> ([usize; 6], usize) {
+        self.tree.addresses()
+    }
+}
+
+impl fmt::Debug for GravityWorkspace {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("GravityWorkspace")
+            .field("tree_particles", &self.tree.len())
+            .field("direct_particles", &self.direct.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Scratch buffers of parallel tasks kept across calls: a task takes one (a fresh one when none is
+/// free) and puts it back, so there are at most as many as tasks ran at once. A task must not
+/// depend on a buffer's earlier content.
+pub(crate) struct Pool<T>(Mutex<Vec<T>>);
+
+impl<T> Default for Pool<T> {
+    fn default() -> Self {
+        Pool(Mutex::new(Vec::new()))
+    }
+}
+
+impl<T> Pool<T> {
+    /// Buffers in the pool now (tests).
+    #[cfg(test)]
+    pub(crate) fn len(&self) -> usize {
+        self.0.lock().map(|v| v.len()).unwrap_or(0)
+    }
+}
+
+impl<T: Default> Pool<T> {
+    /// Runs `f` on a buffer of the pool.
+    pub(crate) fn with<R>(&self, f: impl FnOnce(&mut T) -> R) -> R {
+        // A poisoned lock (a panic elsewhere) only costs the reuse.
+        let mut item = self
+            .0
+            .lock()
+            .ok()
+            .and_then(|mut v| v.pop())
+            .unwrap_or_default();
+        let result = f(&mut item);
+        if let Ok(mut v) = self.0.lock() {
+            v.push(item);
+        }
+        result
+    }
 }
 
 /// Which solver [`compute_gravity`] runs.
@@ -137,7 +238,8 @@ impl Default for GravityOptions {
 }
 
 /// Runs the solver of `options` (see [`GravitySolver::accelerations`]; same errors). Returns the
-/// tree's statistics (all zero for the direct sum, but for its time in `walk_seconds`).
+/// tree's statistics (all zero for the direct sum, but for its time in `walk_seconds`). Uses a
+/// fresh workspace: see [`compute_gravity_in`].
 pub fn compute_gravity(
     options: &GravityOptions,
     positions: &[Vec3],
@@ -146,51 +248,70 @@ pub fn compute_gravity(
     acceleration: &mut [Vec3],
     potential: &mut [f64],
 ) -> Result<TreeGravityStats> {
+    compute_gravity_in(
+        &mut GravityWorkspace::default(),
+        options,
+        positions,
+        masses,
+        smoothing_lengths,
+        acceleration,
+        potential,
+    )
+}
+
+/// [`compute_gravity`] with the buffers of `workspace`, kept by the caller across steps (same
+/// result, same errors; see [`GravityWorkspace`] for what it saves).
+pub fn compute_gravity_in(
+    workspace: &mut GravityWorkspace,
+    options: &GravityOptions,
+    positions: &[Vec3],
+    masses: &[f64],
+    smoothing_lengths: &[f64],
+    acceleration: &mut [Vec3],
+    potential: &mut [f64],
+) -> Result<TreeGravityStats> {
+    type Io<'a> = (
+        &'a [Vec3],
+        &'a [f64],
+        &'a [f64],
+        &'a mut [Vec3],
+        &'a mut [f64],
+    );
     fn tree<S: Softening>(
+        ws: &mut GravityWorkspace,
         o: &GravityOptions,
         kernel: S,
-        x: &[Vec3],
-        m: &[f64],
-        h: &[f64],
-        a: &mut [Vec3],
-        p: &mut [f64],
+        (x, m, h, a, p): Io,
     ) -> Result<TreeGravityStats> {
-        BarnesHut::new(kernel, o.gravitational_constant, o.opening_angle).compute(x, m, h, a, p)
+        BarnesHut::new(kernel, o.gravitational_constant, o.opening_angle)
+            .compute_in(ws, x, m, h, a, p)
     }
     fn direct<S: Softening>(
+        ws: &mut GravityWorkspace,
         o: &GravityOptions,
         kernel: S,
-        x: &[Vec3],
-        m: &[f64],
-        h: &[f64],
-        a: &mut [Vec3],
-        p: &mut [f64],
+        (x, m, h, a, p): Io,
     ) -> Result<TreeGravityStats> {
         let t0 = std::time::Instant::now();
-        DirectSum::new(kernel, o.gravitational_constant).accelerations(x, m, h, a, p)?;
+        DirectSum::new(kernel, o.gravitational_constant).accelerations_in(ws, x, m, h, a, p)?;
         Ok(TreeGravityStats {
             walk_seconds: t0.elapsed().as_secs_f64(),
             ..Default::default()
         })
     }
-    let (x, m, h, a, p) = (
+    let io = (
         positions,
         masses,
         smoothing_lengths,
         acceleration,
         potential,
     );
+    let (ws, o) = (workspace, options);
     match (options.solver, options.kernel) {
-        (SolverKind::Tree, KernelChoice::M4 | KernelChoice::M4Table) => {
-            tree(options, M4, x, m, h, a, p)
-        }
-        (SolverKind::Tree, KernelChoice::WendlandC4) => tree(options, WendlandC4, x, m, h, a, p),
-        (SolverKind::Direct, KernelChoice::M4 | KernelChoice::M4Table) => {
-            direct(options, M4, x, m, h, a, p)
-        }
-        (SolverKind::Direct, KernelChoice::WendlandC4) => {
-            direct(options, WendlandC4, x, m, h, a, p)
-        }
+        (SolverKind::Tree, KernelChoice::M4 | KernelChoice::M4Table) => tree(ws, o, M4, io),
+        (SolverKind::Tree, KernelChoice::WendlandC4) => tree(ws, o, WendlandC4, io),
+        (SolverKind::Direct, KernelChoice::M4 | KernelChoice::M4Table) => direct(ws, o, M4, io),
+        (SolverKind::Direct, KernelChoice::WendlandC4) => direct(ws, o, WendlandC4, io),
     }
 }
 

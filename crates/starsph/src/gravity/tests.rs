@@ -315,6 +315,79 @@ fn bit_identical_for_one_and_two_threads() {
     }
 }
 
+/// One workspace kept across calls of different particle sets, sizes, solvers, kernels and
+/// thread counts gives exactly the results of fresh calls, and a repeated call reuses its buffers.
+#[test]
+fn workspace_reuse_is_bit_identical() {
+    let cube = crate::math::Aabb {
+        lo: [0.0; 3],
+        hi: [1.0; 3],
+    };
+    let big = clumps(6000, cube, 3).unwrap();
+    let small = plummer(2500, 0.1, 20.0, 1.0, 5).unwrap();
+    let (h_big, h_small) = (smoothing(&big.position), smoothing(&small.position));
+    let fresh = |o: &GravityOptions, x: &[Vec3], m: &[f64], h: &[f64]| {
+        let mut a = vec![[0.0; 3]; x.len()];
+        let mut p = vec![0.0; x.len()];
+        compute_gravity(o, x, m, h, &mut a, &mut p).unwrap();
+        (a, p)
+    };
+    let reused =
+        |ws: &mut GravityWorkspace, o: &GravityOptions, x: &[Vec3], m: &[f64], h: &[f64]| {
+            let mut a = vec![[1.0; 3]; x.len()];
+            let mut p = vec![1.0; x.len()];
+            compute_gravity_in(ws, o, x, m, h, &mut a, &mut p).unwrap();
+            (a, p)
+        };
+    let tree = GravityOptions::default();
+    let wendland = GravityOptions {
+        kernel: KernelChoice::WendlandC4,
+        opening_angle: 0.3,
+        ..tree
+    };
+    let direct = GravityOptions {
+        solver: SolverKind::Direct,
+        ..tree
+    };
+    let mut ws = GravityWorkspace::new();
+    let sets = [
+        (&big, &h_big, tree),
+        (&small, &h_small, tree),
+        (&big, &h_big, wendland),
+        (&small, &h_small, direct),
+        (&big, &h_big, tree),
+    ];
+    for (k, (p, h, o)) in sets.into_iter().enumerate() {
+        let want = fresh(&o, &p.position, &p.mass, h);
+        let got = reused(&mut ws, &o, &p.position, &p.mass, h);
+        assert!(
+            got == want,
+            "call {k}: a reused workspace changes the result"
+        );
+    }
+    // Two threads on the workspace left by one thread.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let want = fresh(&tree, &big.position, &big.mass, &h_big);
+    let got = pool.install(|| reused(&mut ws, &tree, &big.position, &big.mass, &h_big));
+    assert!(got == want, "two threads on a reused workspace");
+    // The same set again: every N-sized buffer but the tree is the one of the last call.
+    let before = ws.tree_buffer_addresses();
+    let got = pool.install(|| reused(&mut ws, &tree, &big.position, &big.mass, &h_big));
+    assert!(got == want);
+    let after = ws.tree_buffer_addresses();
+    assert_eq!(after.0, before.0, "buffers were reallocated");
+    // At most one scratch per task running at once.
+    assert!(
+        after.1 <= rayon::current_num_threads().max(2),
+        "{} scratches",
+        after.1
+    );
+    eprintln!("{ws:?}");
+}
+
 /// Mean of the particles' potential minus the analytic one in radial shells, relative to |φ(0)|.
 fn shell_errors(
     x: &[Vec3],
