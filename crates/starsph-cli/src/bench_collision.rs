@@ -5,7 +5,8 @@
 use anyhow::Result;
 use clap::Args;
 use starsph::params::RunParameters;
-use starsph::simulation::{initial_particles, Physics, Simulation};
+use starsph::setup::initial_particles;
+use starsph::simulation::{Physics, Simulation};
 use std::path::Path;
 
 use crate::{BenchOptions, Reporter};

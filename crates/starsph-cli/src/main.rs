@@ -527,12 +527,10 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
         ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    if let starsph::params::InitialSection::Collision {
-        relax_time, star2, ..
-    } = &params.initial
-    {
-        if *relax_time > 0.0 {
-            let stars = if star2.is_some() {
+    if let starsph::params::InitialSection::Collision(c) = &params.initial {
+        let relax_time = c.relax_time;
+        if relax_time > 0.0 {
+            let stars = if c.star2.is_some() {
                 "each star"
             } else {
                 "the star (both are copies of it)"

@@ -134,7 +134,7 @@ impl ExactSolution {
 pub fn is_radial(params: &RunParameters) -> bool {
     matches!(
         params.initial,
-        InitialSection::Sedov { .. } | InitialSection::Noh { .. }
+        InitialSection::Sedov(_) | InitialSection::Noh(_)
     )
 }
 
@@ -143,14 +143,14 @@ pub fn is_radial(params: &RunParameters) -> bool {
 pub fn exact_solution(params: &RunParameters) -> Option<ExactSolution> {
     match (&params.initial, &params.eos) {
         (
-            InitialSection::ShockTube {
+            InitialSection::ShockTube(crate::setup::tube::ShockTubeSetup {
                 interface,
                 rho_left,
                 p_left,
                 rho_right,
                 p_right,
                 ..
-            },
+            }),
             EosSection::Ideal { gamma },
         ) => {
             let l = Primitive {
@@ -171,13 +171,13 @@ pub fn exact_solution(params: &RunParameters) -> Option<ExactSolution> {
                 })
         }
         (
-            InitialSection::Noh {
+            InitialSection::Noh(crate::setup::implosion::NohSetup {
                 radius,
                 density,
                 speed,
                 background_pressure,
                 ..
-            },
+            }),
             EosSection::Ideal { gamma },
         ) => {
             let imp = crate::setup::implosion::Implosion {

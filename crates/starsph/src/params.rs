@@ -40,7 +40,7 @@ use crate::error::{Error, Result};
 use crate::kernel::KernelChoice;
 use crate::math::Vec3;
 use serde::Deserialize;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The whole parameter file.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -75,8 +75,8 @@ pub struct RunParameters {
 #[serde(deny_unknown_fields)]
 pub struct GravitySection {
     /// `tree` (Barnes–Hut, the default) or `direct` (O(N²)).
-    #[serde(default = "default_gravity_solver")]
-    pub solver: String,
+    #[serde(default)]
+    pub solver: crate::gravity::SolverKind,
     /// Opening angle θ of the tree.
     #[serde(default = "default_theta")]
     pub theta: f64,
@@ -85,31 +85,22 @@ pub struct GravitySection {
     pub constant: f64,
 }
 
-fn default_gravity_solver() -> String {
-    "tree".into()
-}
 fn default_theta() -> f64 {
     crate::gravity::DEFAULT_OPENING_ANGLE
+}
+fn one() -> f64 {
+    1.0
 }
 
 impl GravitySection {
     /// The solver options, with the `[sph]` kernel as the softening.
-    pub fn options(&self, kernel: KernelChoice) -> Result<crate::gravity::GravityOptions> {
-        let solver = self
-            .solver
-            .parse::<crate::gravity::SolverKind>()
-            .map_err(|_| {
-                bad(
-                    "gravity.solver",
-                    format!("unknown solver '{}'; choices are tree, direct", self.solver),
-                )
-            })?;
-        Ok(crate::gravity::GravityOptions {
-            solver,
+    pub fn options(&self, kernel: KernelChoice) -> crate::gravity::GravityOptions {
+        crate::gravity::GravityOptions {
+            solver: self.solver,
             opening_angle: self.theta,
             gravitational_constant: self.constant,
             kernel,
-        })
+        }
     }
 }
 
@@ -168,9 +159,9 @@ pub struct SphSection {
     /// N_N.
     #[serde(default = "default_neighbours")]
     pub neighbours: usize,
-    /// Kernel name.
-    #[serde(default = "default_kernel")]
-    pub kernel: String,
+    /// Kernel (`m4`, `m4-table`, `wendland-c4`).
+    #[serde(default)]
+    pub kernel: KernelChoice,
     /// Smoothing-length mode.
     #[serde(default)]
     pub smoothing: SmoothingMode,
@@ -179,15 +170,12 @@ pub struct SphSection {
 fn default_neighbours() -> usize {
     48
 }
-fn default_kernel() -> String {
-    "m4".into()
-}
 
 impl Default for SphSection {
     fn default() -> Self {
         SphSection {
             neighbours: default_neighbours(),
-            kernel: default_kernel(),
+            kernel: KernelChoice::M4,
             smoothing: SmoothingMode::Exact,
         }
     }
@@ -276,209 +264,38 @@ pub struct BoundarySection {
     pub periodic: [bool; 3],
 }
 
-/// `[initial]`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub enum InitialSection {
-    /// Particles from a file (`.sph` or a text table, as `starsph density` reads them); a path
-    /// relative to the parameter file's folder.
-    File {
-        /// The file.
-        path: PathBuf,
-    },
-    /// A lattice filling the boundary box (`[boundary] lo, hi` required), at rest, uniform density
-    /// and internal energy.
-    Lattice {
-        /// sc | bcc | fcc | hcp.
-        lattice: String,
-        /// Approximate particle count.
-        particles: usize,
-        /// Density.
-        #[serde(default = "one")]
-        density: f64,
-        /// Specific internal energy.
-        internal_energy: f64,
-    },
-    /// A shock tube filling the boundary box (periodic in every axis), see
-    /// [`crate::setup::tube`]; needs an ideal-gas EOS. Defaults: Sod (1978).
-    ShockTube {
-        /// Interface position x₀.
-        #[serde(default = "half")]
-        interface: f64,
-        /// fcc cells per unit length on the left.
-        resolution: usize,
-        /// Left density.
-        #[serde(default = "one")]
-        rho_left: f64,
-        /// Left pressure.
-        #[serde(default = "one")]
-        p_left: f64,
-        /// Right density.
-        #[serde(default = "sod_rho_right")]
-        rho_right: f64,
-        /// Right pressure.
-        #[serde(default = "sod_p_right")]
-        p_right: f64,
-    },
-    /// A Sedov–Taylor point explosion filling the boundary box, see [`crate::setup::blast`]; needs
-    /// an ideal-gas EOS. Defaults: E = 1 into ρ₀ = 1, P₀ = 10⁻⁶.
-    Sedov {
-        /// sc | bcc | fcc | hcp.
-        #[serde(default = "sedov_lattice")]
-        lattice: String,
-        /// Lattice cells per unit length.
-        resolution: usize,
-        /// Background density ρ₀.
-        #[serde(default = "one")]
-        density: f64,
-        /// Background pressure P₀.
-        #[serde(default = "sedov_background_pressure")]
-        background_pressure: f64,
-        /// Injected energy E.
-        #[serde(default = "one")]
-        energy: f64,
-        /// Support radius 2 h_inj of the M4 kernel that spreads E. Keep a few lattice spacings:
-        /// a narrower profile leaves cold particles beside hot ones, which the symmetric energy
-        /// equation drives below u = 0 (see [`crate::setup::blast`]).
-        injection_radius: f64,
-    },
-    /// A Gresho–Chan vortex about the z axis through the centre of the boundary box (a thin slab,
-    /// periodic in every axis), see [`crate::setup::vortex`]; needs an ideal-gas EOS. Defaults:
-    /// ρ = 1, P₀ = 5 (Liska & Wendroff 2003), simple cubic lattice.
-    Gresho {
-        /// sc | bcc | fcc | hcp.
-        #[serde(default = "gresho_lattice")]
-        lattice: String,
-        /// Lattice cells per unit length.
-        resolution: usize,
-        /// Density ρ.
-        #[serde(default = "one")]
-        density: f64,
-        /// Pressure P₀ on the axis.
-        #[serde(default = "gresho_background_pressure")]
-        background_pressure: f64,
-    },
-    /// One star from a profile (polytrope, text table or MESA file), centred at the origin and at
-    /// rest, see [`crate::setup::star::StarSpec`] for the keys; open boundaries, ideal gas (its γ
-    /// is the star's `gamma`). With `[relaxation]` the run is StarSmasher's relaxation.
-    Star(crate::setup::star::StarSpec),
-    /// Two stars on a Keplerian orbit ([`crate::setup::collision`]), each relaxed first for
-    /// `relax_time` dynamical times t_dyn = √(R³/GM) with the drag of `[relaxation]`
-    /// (`damping_time` in units of t_dyn here); open boundaries, ideal gas, `[gravity]` needed.
-    /// Parabolic unless `vinf` (hyperbolic) or `eccentricity` is given; `circular = true` puts
-    /// them on a circular orbit of radius `separation`.
-    Collision {
-        /// The first star (and the second, unless `star2` is given).
-        star: crate::setup::star::StarSpec,
-        /// The second star.
-        #[serde(default)]
-        star2: Option<crate::setup::star::StarSpec>,
-        /// Dynamical times of relaxation for each star before they are placed (0: none).
-        #[serde(default)]
-        relax_time: f64,
-        /// Drag time of the relaxation, in t_dyn.
-        #[serde(default = "one")]
-        damping_time: f64,
-        /// Periastron separation r_p (ignored when circular).
-        #[serde(default)]
-        periastron: f64,
-        /// Separation D at the start.
-        separation: f64,
-        /// Speed at infinity (hyperbolic orbit).
-        #[serde(default)]
-        vinf: Option<f64>,
-        /// Eccentricity.
-        #[serde(default)]
-        eccentricity: Option<f64>,
-        /// A circular binary.
-        #[serde(default)]
-        circular: bool,
-    },
-    /// The Evrard (1988) collapse: a cold sphere at rest with ρ ∝ 1/r, see
-    /// [`crate::setup::collapse`]; open boundaries, ideal gas, `[gravity]` needed. Defaults:
-    /// M = R = 1, u = 0.05, fcc.
-    Evrard {
-        /// sc | bcc | fcc | hcp.
-        #[serde(default = "sedov_lattice")]
-        lattice: String,
-        /// Lattice cells per unit length of the unit sphere before the stretch.
-        resolution: usize,
-        /// Mass M.
-        #[serde(default = "one")]
-        mass: f64,
-        /// Radius R.
-        #[serde(default = "one")]
-        radius: f64,
-        /// Specific internal energy u.
-        #[serde(default = "evrard_internal_energy")]
-        internal_energy: f64,
-    },
-    /// The spherical Noh implosion (Noh 1987): a sphere of radius R₀ about the origin, cut from a
-    /// lattice, falling in radially at speed v₀, see [`crate::setup::implosion`]; open boundaries
-    /// (no periodic axis), an ideal-gas EOS. Defaults: ρ₀ = 1, v₀ = 1, P₀ = 10⁻⁶, R₀ = 1, fcc.
-    Noh {
-        /// sc | bcc | fcc | hcp.
-        #[serde(default = "sedov_lattice")]
-        lattice: String,
-        /// Lattice cells per unit length.
-        resolution: usize,
-        /// Radius R₀ of the sphere.
-        #[serde(default = "one")]
-        radius: f64,
-        /// Density ρ₀.
-        #[serde(default = "one")]
-        density: f64,
-        /// Inflow speed v₀.
-        #[serde(default = "one")]
-        speed: f64,
-        /// Pressure P₀ of the cold gas.
-        #[serde(default = "sedov_background_pressure")]
-        background_pressure: f64,
-    },
-}
-
-fn gresho_lattice() -> String {
-    "sc".into()
-}
-fn gresho_background_pressure() -> f64 {
-    crate::setup::vortex::GRESHO_BACKGROUND_PRESSURE
-}
-
-fn sedov_lattice() -> String {
-    "fcc".into()
-}
-fn sedov_background_pressure() -> f64 {
-    1e-6
-}
-
-fn half() -> f64 {
-    0.5
-}
-fn sod_rho_right() -> f64 {
-    0.125
-}
-fn sod_p_right() -> f64 {
-    0.1
-}
-
-fn one() -> f64 {
-    1.0
-}
-fn evrard_internal_energy() -> f64 {
-    0.05
-}
+/// `[initial]`: one typed set-up per `kind` (see [`crate::setup::InitialConditions`]).
+pub type InitialSection = crate::setup::InitialConditions;
 
 impl RunParameters {
     /// Parses TOML text; `path` names the file in errors.
+    ///
+    /// # Errors
+    /// [`Error::Parse`] (with the line) for TOML syntax, an unknown key or a wrong type;
+    /// [`Error::InvalidParameter`] naming the key (`sph.kernel`, `initial.lattice`, …) for a bad
+    /// choice or an out-of-range value.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         let params: RunParameters = toml::from_str(text).map_err(|e| {
             let line = e.span().map_or(0, |s| {
                 text[..s.start.min(text.len())].matches('\n').count() + 1
             });
-            Error::Parse {
-                path: path.to_path_buf(),
-                line,
-                message: e.message().to_string(),
+            match decode_bad_choice(e.message()) {
+                Some((key, message)) => {
+                    let table = table_at_line(text, line);
+                    Error::InvalidParameter {
+                        name: if table.is_empty() {
+                            key.to_string()
+                        } else {
+                            format!("{table}.{key}")
+                        },
+                        message: message.to_string(),
+                    }
+                }
+                None => Error::Parse {
+                    path: path.to_path_buf(),
+                    line,
+                    message: e.message().to_string(),
+                },
             }
         })?;
         params.validate()?;
@@ -491,20 +308,39 @@ impl RunParameters {
         Self::from_toml(&text, path)
     }
 
-    /// The kernel named in `[sph] kernel`.
-    pub fn kernel(&self) -> Result<KernelChoice> {
-        self.sph.kernel.parse::<KernelChoice>().map_err(|_| {
-            bad(
-                "sph.kernel",
-                format!(
-                    "unknown kernel '{}'; choices are m4, m4-table, wendland-c4",
-                    self.sph.kernel
-                ),
-            )
-        })
+    /// γ of the `[eos]`, which must be an ideal gas for `what` (e.g. "a shock tube").
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `eos.kind` for another EOS.
+    pub fn ideal_gamma(&self, what: &str) -> Result<f64> {
+        match self.eos {
+            EosSection::Ideal { gamma } => Ok(gamma),
+            _ => Err(bad("eos.kind", format!("{what} needs kind = \"ideal\""))),
+        }
     }
 
-    /// Checks every value's range; the error names the key.
+    /// The `[boundary]` box, which `what` (e.g. "a lattice") needs.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `boundary` when `lo` or `hi` is missing.
+    pub fn boundary_box(&self, what: &str) -> Result<crate::math::Aabb> {
+        match (self.boundary.lo, self.boundary.hi) {
+            (Some(lo), Some(hi)) => Ok(crate::math::Aabb { lo, hi }),
+            _ => Err(bad(
+                "boundary",
+                format!("{what} needs boundary.lo and boundary.hi"),
+            )),
+        }
+    }
+
+    /// G of `[gravity]` (1 without the section).
+    pub fn gravitational_constant(&self) -> f64 {
+        self.gravity.as_ref().map_or(1.0, |g| g.constant)
+    }
+
+    /// Checks every value's range; the error names the key. The sections first, then the
+    /// set-up of `[initial]` ([`crate::setup::SetUp::validate`]), which checks its own keys and
+    /// what it needs of the other sections.
     pub fn validate(&self) -> Result<()> {
         let r = &self.run;
         if !(r.end_time.is_finite() && r.end_time >= 0.0) {
@@ -536,7 +372,6 @@ impl RunParameters {
                 format!("must be at least 2, got {}", self.sph.neighbours),
             ));
         }
-        self.kernel()?;
         match self.eos {
             EosSection::Ideal { gamma } => positive_above("eos.gamma", gamma, 1.0)?,
             EosSection::Isothermal { sound_speed } => {
@@ -550,14 +385,10 @@ impl RunParameters {
         if let ViscositySection::Balsara { alpha, beta }
         | ViscositySection::Monaghan { alpha, beta } = self.viscosity
         {
-            for (name, v) in [("viscosity.alpha", alpha), ("viscosity.beta", beta)] {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(bad(name, format!("must be a finite number ≥ 0, got {v}")));
-                }
-            }
+            non_negative("viscosity.alpha", alpha)?;
+            non_negative("viscosity.beta", beta)?;
         }
         if let Some(g) = &self.gravity {
-            g.options(KernelChoice::M4)?;
             if !(g.theta.is_finite() && g.theta >= 0.0 && g.theta < 1.5) {
                 return Err(bad(
                     "gravity.theta",
@@ -579,173 +410,7 @@ impl RunParameters {
                 ));
             }
         }
-        if let InitialSection::Star(spec) = &self.initial {
-            spec.validate("initial")?;
-            if !matches!(self.eos, EosSection::Ideal { gamma } if gamma == spec.gamma) {
-                return Err(bad(
-                    "eos.gamma",
-                    format!(
-                        "a star needs kind = \"ideal\" with the star's gamma = {}",
-                        spec.gamma
-                    ),
-                ));
-            }
-        }
-        if let InitialSection::Collision {
-            star,
-            star2,
-            relax_time,
-            damping_time,
-            periastron,
-            separation,
-            vinf,
-            eccentricity,
-            circular,
-        } = &self.initial
-        {
-            star.validate("initial.star")?;
-            if let Some(s2) = star2 {
-                s2.validate("initial.star2")?;
-                if s2.gamma != star.gamma {
-                    return Err(bad(
-                        "initial.star2.gamma",
-                        "both stars need the same gamma (one EOS)".into(),
-                    ));
-                }
-            }
-            if !matches!(self.eos, EosSection::Ideal { gamma } if gamma == star.gamma) {
-                return Err(bad(
-                    "eos.gamma",
-                    format!(
-                        "a collision needs kind = \"ideal\" with the stars' gamma = {}",
-                        star.gamma
-                    ),
-                ));
-            }
-            if self.gravity.is_none() {
-                return Err(bad(
-                    "gravity",
-                    "a collision needs self-gravity: add a [gravity] section".into(),
-                ));
-            }
-            if !(relax_time.is_finite() && *relax_time >= 0.0) {
-                return Err(bad(
-                    "initial.relax_time",
-                    format!("must be a finite number ≥ 0, got {relax_time}"),
-                ));
-            }
-            positive_above("initial.damping_time", *damping_time, 0.0)?;
-            positive_above("initial.separation", *separation, 0.0)?;
-            if vinf.is_some() && eccentricity.is_some() {
-                return Err(bad(
-                    "initial.vinf",
-                    "give vinf or eccentricity, not both".into(),
-                ));
-            }
-            if *circular {
-                if vinf.is_some() || eccentricity.is_some() {
-                    return Err(bad(
-                        "initial.circular",
-                        "a circular orbit takes neither vinf nor eccentricity".into(),
-                    ));
-                }
-            } else {
-                positive_above("initial.periastron", *periastron, 0.0)?;
-                if let Some(v) = vinf {
-                    if !(v.is_finite() && *v >= 0.0) {
-                        return Err(bad(
-                            "initial.vinf",
-                            format!("must be a finite number ≥ 0, got {v}"),
-                        ));
-                    }
-                }
-            }
-        }
-        if let InitialSection::Evrard {
-            lattice,
-            resolution,
-            mass,
-            radius,
-            internal_energy,
-        } = &self.initial
-        {
-            lattice
-                .parse::<crate::setup::lattice::LatticeKind>()
-                .map_err(|e| bad("initial.lattice", e.to_string()))?;
-            if *resolution == 0 {
-                return Err(bad("initial.resolution", "must be at least 1".into()));
-            }
-            positive_above("initial.mass", *mass, 0.0)?;
-            positive_above("initial.radius", *radius, 0.0)?;
-            if !(internal_energy.is_finite() && *internal_energy >= 0.0) {
-                return Err(bad(
-                    "initial.internal_energy",
-                    format!("must be a finite number ≥ 0, got {internal_energy}"),
-                ));
-            }
-            if self.gravity.is_none() {
-                return Err(bad(
-                    "gravity",
-                    "an Evrard collapse needs self-gravity: add a [gravity] section".into(),
-                ));
-            }
-            if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad(
-                    "eos.kind",
-                    "an Evrard collapse needs kind = \"ideal\"".into(),
-                ));
-            }
-        }
         let b = &self.boundary;
-        let needs_box = b.periodic.iter().any(|&p| p)
-            || matches!(
-                self.initial,
-                InitialSection::Lattice { .. }
-                    | InitialSection::ShockTube { .. }
-                    | InitialSection::Sedov { .. }
-                    | InitialSection::Gresho { .. }
-            );
-        if matches!(self.initial, InitialSection::ShockTube { .. }) {
-            if b.periodic != [true; 3] {
-                return Err(bad("boundary.periodic", "a shock tube needs a box periodic in every axis: periodic = [true, true, true]".into()));
-            }
-            if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad(
-                    "eos.kind",
-                    "a shock tube needs kind = \"ideal\"".into(),
-                ));
-            }
-        }
-        if matches!(self.initial, InitialSection::Sedov { .. })
-            && !matches!(self.eos, EosSection::Ideal { .. })
-        {
-            return Err(bad(
-                "eos.kind",
-                "a Sedov blast needs kind = \"ideal\"".into(),
-            ));
-        }
-        if matches!(self.initial, InitialSection::Gresho { .. }) {
-            if b.periodic != [true; 3] {
-                return Err(bad("boundary.periodic", "a Gresho vortex needs a box periodic in every axis: periodic = [true, true, true]".into()));
-            }
-            if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad(
-                    "eos.kind",
-                    "a Gresho vortex needs kind = \"ideal\"".into(),
-                ));
-            }
-        }
-        if matches!(self.initial, InitialSection::Noh { .. }) {
-            if b.periodic.iter().any(|&p| p) {
-                return Err(bad("boundary.periodic", "a Noh implosion has open boundaries: leave out [boundary] periodic (or set it to [false, false, false])".into()));
-            }
-            if !matches!(self.eos, EosSection::Ideal { .. }) {
-                return Err(bad(
-                    "eos.kind",
-                    "a Noh implosion needs kind = \"ideal\"".into(),
-                ));
-            }
-        }
         match (b.lo, b.hi) {
             (Some(lo), Some(hi)) => {
                 for k in 0..3 {
@@ -754,113 +419,23 @@ impl RunParameters {
                     }
                 }
             }
-            (None, None) if !needs_box => {}
+            (None, None) if !b.periodic.iter().any(|&p| p) => {}
             _ => return Err(bad("boundary", "periodic axes and lattice initial conditions need both boundary.lo and boundary.hi".into())),
         }
-        if let InitialSection::Lattice {
-            lattice,
-            particles,
-            density,
-            internal_energy,
-        } = &self.initial
-        {
-            lattice
-                .parse::<crate::setup::lattice::LatticeKind>()
-                .map_err(|e| bad("initial.lattice", e.to_string()))?;
-            if *particles == 0 {
-                return Err(bad("initial.particles", "must be at least 1".into()));
-            }
-            positive_above("initial.density", *density, 0.0)?;
-            if !(internal_energy.is_finite() && *internal_energy >= 0.0) {
-                return Err(bad(
-                    "initial.internal_energy",
-                    format!("must be a finite number ≥ 0, got {internal_energy}"),
-                ));
-            }
-        }
-        if let InitialSection::Sedov {
-            lattice,
-            resolution,
-            density,
-            background_pressure,
-            energy,
-            injection_radius,
-        } = &self.initial
-        {
-            lattice
-                .parse::<crate::setup::lattice::LatticeKind>()
-                .map_err(|e| bad("initial.lattice", e.to_string()))?;
-            if *resolution == 0 {
-                return Err(bad("initial.resolution", "must be at least 1".into()));
-            }
-            positive_above("initial.density", *density, 0.0)?;
-            positive_above("initial.energy", *energy, 0.0)?;
-            if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
-                return Err(bad(
-                    "initial.background_pressure",
-                    format!("must be a finite number ≥ 0, got {background_pressure}"),
-                ));
-            }
-            positive_above("initial.injection_radius", *injection_radius, 0.0)?;
-        }
-        if let InitialSection::Gresho {
-            lattice,
-            resolution,
-            density,
-            background_pressure,
-        } = &self.initial
-        {
-            lattice
-                .parse::<crate::setup::lattice::LatticeKind>()
-                .map_err(|e| bad("initial.lattice", e.to_string()))?;
-            if *resolution == 0 {
-                return Err(bad("initial.resolution", "must be at least 1".into()));
-            }
-            positive_above("initial.density", *density, 0.0)?;
-            if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
-                return Err(bad(
-                    "initial.background_pressure",
-                    format!("must be a finite number ≥ 0, got {background_pressure}"),
-                ));
-            }
-        }
-        if let InitialSection::Noh {
-            lattice,
-            resolution,
-            radius,
-            density,
-            speed,
-            background_pressure,
-        } = &self.initial
-        {
-            lattice
-                .parse::<crate::setup::lattice::LatticeKind>()
-                .map_err(|e| bad("initial.lattice", e.to_string()))?;
-            if *resolution == 0 {
-                return Err(bad("initial.resolution", "must be at least 1".into()));
-            }
-            positive_above("initial.radius", *radius, 0.0)?;
-            positive_above("initial.density", *density, 0.0)?;
-            positive_above("initial.speed", *speed, 0.0)?;
-            if !(background_pressure.is_finite() && *background_pressure >= 0.0) {
-                return Err(bad(
-                    "initial.background_pressure",
-                    format!("must be a finite number ≥ 0, got {background_pressure}"),
-                ));
-            }
-        }
-        Ok(())
+        crate::setup::SetUp::validate(self.initial.set_up(), self)
     }
 }
 
-fn bad(name: &str, message: String) -> Error {
+/// The error of a bad parameter `name`.
+pub(crate) fn bad(name: &str, message: String) -> Error {
     Error::InvalidParameter {
         name: name.into(),
         message,
     }
 }
 
-fn positive_above(name: &str, v: f64, floor: f64) -> Result<()> {
+/// Checks that `v` is finite and above `floor`; the error names `name`.
+pub(crate) fn positive_above(name: &str, v: f64, floor: f64) -> Result<()> {
     if v.is_finite() && v > floor {
         Ok(())
     } else {
@@ -870,6 +445,80 @@ fn positive_above(name: &str, v: f64, floor: f64) -> Result<()> {
         ))
     }
 }
+
+/// Checks that `v` is finite and ≥ 0; the error names `name`.
+pub(crate) fn non_negative(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(bad(name, format!("must be a finite number ≥ 0, got {v}")))
+    }
+}
+
+/// Checks that a count is at least 1; the error names `name`.
+pub(crate) fn at_least_one(name: &str, n: usize) -> Result<()> {
+    if n == 0 {
+        Err(bad(name, "must be at least 1".into()))
+    } else {
+        Ok(())
+    }
+}
+
+/// How a choice that failed its `FromStr` reports itself through serde: `bad value of `KEY`: MESSAGE`,
+/// which [`RunParameters::from_toml`] turns back into [`Error::InvalidParameter`] naming
+/// `TABLE.KEY`.
+const BAD_CHOICE: &str = "bad value of `";
+
+fn encode_bad_choice(e: Error) -> String {
+    match e {
+        Error::InvalidParameter { name, message } => format!("{BAD_CHOICE}{name}`: {message}"),
+        e => e.to_string(),
+    }
+}
+
+fn decode_bad_choice(message: &str) -> Option<(&str, &str)> {
+    message.strip_prefix(BAD_CHOICE)?.split_once("`: ")
+}
+
+/// The table (`[name]` header) that line `line` (1-based) of `text` lies in; empty before the
+/// first header or when the line is unknown (0).
+fn table_at_line(text: &str, line: usize) -> String {
+    text.lines()
+        .take(line)
+        .filter_map(|l| {
+            let t = l.trim();
+            let t = t.strip_prefix('[')?;
+            let end = t.find(']')?;
+            Some(t[..end].trim_matches(|c| c == '[' || c == ' ').to_string())
+        })
+        .last()
+        .unwrap_or_default()
+}
+
+/// `Deserialize` for the choices written as a name (`kernel = "m4"`, `solver = "tree"`,
+/// `lattice = "fcc"`): through their `FromStr`, the one parser of each name, so that the TOML
+/// file, the command line and the library accept the same spellings.
+macro_rules! deserialize_by_name {
+    ($($t:ty),* $(,)?) => {
+        $(
+            impl<'de> Deserialize<'de> for $t {
+                fn deserialize<D: serde::Deserializer<'de>>(
+                    d: D,
+                ) -> std::result::Result<Self, D::Error> {
+                    let name = String::deserialize(d)?;
+                    name.parse::<$t>()
+                        .map_err(|e| serde::de::Error::custom(encode_bad_choice(e)))
+                }
+            }
+        )*
+    };
+}
+
+deserialize_by_name!(
+    KernelChoice,
+    crate::gravity::SolverKind,
+    crate::setup::lattice::LatticeKind,
+);
 
 #[cfg(test)]
 mod tests {
@@ -913,7 +562,7 @@ internal_energy = 1.5
             }
         );
         assert_eq!(p.eos, EosSection::Ideal { gamma: 1.4 });
-        assert_eq!(p.kernel().unwrap(), KernelChoice::M4);
+        assert_eq!(p.sph.kernel, KernelChoice::M4);
     }
 
     #[test]
@@ -998,7 +647,7 @@ separation = 3.0
         let g = p.gravity.as_ref().unwrap();
         assert_eq!((g.theta, g.constant), (0.5, 1.0));
         match &p.initial {
-            InitialSection::Collision {
+            InitialSection::Collision(crate::setup::collision::CollisionSetup {
                 star,
                 star2,
                 relax_time,
@@ -1007,7 +656,7 @@ separation = 3.0
                 eccentricity,
                 circular,
                 ..
-            } => {
+            }) => {
                 assert_eq!(star.particles, 500);
                 assert!(
                     star2.is_none()

@@ -20,12 +20,9 @@ fn example() -> PathBuf {
 fn small(mut params: RunParameters) -> RunParameters {
     params.run.end_time = 7.0;
     params.run.output_interval = 1.0;
-    if let InitialSection::Collision {
-        star, relax_time, ..
-    } = &mut params.initial
-    {
-        star.particles = 800;
-        *relax_time = 2.0;
+    if let InitialSection::Collision(c) = &mut params.initial {
+        c.star.particles = 800;
+        c.relax_time = 2.0;
     }
     params
 }
@@ -89,14 +86,9 @@ fn parabolic_collision_merges_and_accounts_for_the_mass() {
 #[test]
 fn overlapping_start_is_an_error_naming_the_separation() {
     let mut params = small(RunParameters::read(&example()).unwrap());
-    if let InitialSection::Collision {
-        separation,
-        relax_time,
-        ..
-    } = &mut params.initial
-    {
-        *separation = 1.5;
-        *relax_time = 0.0;
+    if let InitialSection::Collision(c) = &mut params.initial {
+        c.separation = 1.5;
+        c.relax_time = 0.0;
     }
     let out =
         std::env::temp_dir().join(format!("starsph-collision-overlap-{}", std::process::id()));

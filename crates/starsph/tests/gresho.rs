@@ -27,10 +27,10 @@ struct Outcome {
 /// measures L1(v_φ) of the last snapshot against the initial profile.
 fn run_at(resolution: usize) -> Outcome {
     let mut params = RunParameters::read(&example()).unwrap();
-    let InitialSection::Gresho { resolution: r, .. } = &mut params.initial else {
+    let InitialSection::Gresho(g) = &mut params.initial else {
         panic!("not a Gresho example")
     };
-    *r = resolution;
+    g.resolution = resolution;
     let half_z = 2.0 / resolution as f64;
     params.boundary.lo.as_mut().unwrap()[2] = -half_z;
     params.boundary.hi.as_mut().unwrap()[2] = half_z;

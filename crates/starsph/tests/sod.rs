@@ -67,8 +67,8 @@ fn sod_tube_matches_the_exact_solution() {
 #[ignore]
 fn sod_tube_at_double_resolution() {
     let mut params = RunParameters::read(&example()).unwrap();
-    if let starsph::params::InitialSection::ShockTube { resolution, .. } = &mut params.initial {
-        *resolution *= 2;
+    if let starsph::params::InitialSection::ShockTube(tube) = &mut params.initial {
+        tube.resolution *= 2;
     }
     let l1 = check_sod(&params, "double");
     let pinned = [PIN_RHO, PIN_V, PIN_P];

@@ -25,11 +25,16 @@
 //!
 //! Dependencies: [`lattice`](super::lattice), [`kernel`](crate::kernel), [`error`](crate::error).
 
+use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};
+use super::SetUp;
 use crate::error::{Error, Result};
 use crate::kernel::{Kernel, M4};
 use crate::math::Aabb;
+use crate::params::{at_least_one, non_negative, positive_above, RunParameters};
 use crate::particles::Particles;
+use serde::Deserialize;
+use std::path::Path;
 
 /// ξ₀ of the 3D Sedov–Taylor solution for γ = 5/3 (`docs/VALIDATION.md`; Sedov 1959, ch. IV).
 pub const SEDOV_XI0_GAMMA_5_3: f64 = 1.15167;
@@ -143,6 +148,66 @@ pub fn sedov_blast(
         *u = u0 + blast.energy * w / norm;
     }
     Ok(p)
+}
+
+/// `kind = "sedov"`: a Sedov–Taylor point explosion filling the boundary box; needs an ideal-gas
+/// EOS. Defaults: E = 1 into ρ₀ = 1, P₀ = 10⁻⁶, fcc.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SedovSetup {
+    /// sc | bcc | fcc | hcp.
+    #[serde(default = "fcc")]
+    pub lattice: LatticeKind,
+    /// Lattice cells per unit length.
+    pub resolution: usize,
+    /// Background density ρ₀.
+    #[serde(default = "one")]
+    pub density: f64,
+    /// Background pressure P₀.
+    #[serde(default = "cold_pressure")]
+    pub background_pressure: f64,
+    /// Injected energy E.
+    #[serde(default = "one")]
+    pub energy: f64,
+    /// Support radius 2 h_inj of the M4 kernel that spreads E. Keep a few lattice spacings: a
+    /// narrower profile leaves cold particles beside hot ones, which the symmetric energy equation
+    /// drives below u = 0 (module docs).
+    pub injection_radius: f64,
+}
+
+pub(crate) fn fcc() -> LatticeKind {
+    LatticeKind::Fcc
+}
+pub(crate) fn cold_pressure() -> f64 {
+    1e-6
+}
+
+impl SetUp for SedovSetup {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        run.ideal_gamma("a Sedov blast")?;
+        run.boundary_box("a Sedov blast")?;
+        at_least_one("initial.resolution", self.resolution)?;
+        positive_above("initial.density", self.density, 0.0)?;
+        positive_above("initial.energy", self.energy, 0.0)?;
+        non_negative("initial.background_pressure", self.background_pressure)?;
+        positive_above("initial.injection_radius", self.injection_radius, 0.0)
+    }
+
+    fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {
+        let blast = Blast {
+            density: self.density,
+            background_pressure: self.background_pressure,
+            energy: self.energy,
+            injection_radius: self.injection_radius,
+        };
+        sedov_blast(
+            self.lattice,
+            self.resolution,
+            run.boundary_box("a Sedov blast")?,
+            &blast,
+            run.ideal_gamma("a Sedov blast")?,
+        )
+    }
 }
 
 #[cfg(test)]

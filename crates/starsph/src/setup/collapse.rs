@@ -10,9 +10,15 @@
 //!
 //! Dependencies: [`lattice`](super::lattice), [`particles`](crate::particles), [`error`](crate::error).
 
+use super::blast::fcc;
+use super::lattice::one;
 use super::lattice::{lattice_sphere, LatticeKind};
+use super::SetUp;
 use crate::error::{Error, Result};
+use crate::params::{at_least_one, bad, non_negative, positive_above, RunParameters};
 use crate::particles::Particles;
+use serde::Deserialize;
+use std::path::Path;
 
 /// Gravitational energy of the Evrard sphere, −(2/3) G M²/R (Evrard 1988, §3):
 /// E = −∫₀^R G M(r) (dM/dr) dr / r with M(r) = M (r/R)², dM/dr = 2 M r / R².
@@ -67,6 +73,58 @@ pub fn evrard_sphere(
     p.mass.fill(mass / n as f64);
     p.internal_energy.fill(internal_energy);
     Ok(p)
+}
+
+/// `kind = "evrard"`: the Evrard (1988) collapse, a cold sphere at rest with ρ ∝ 1/r; open
+/// boundaries, ideal gas, `[gravity]` needed. Defaults: M = R = 1, u = 0.05, fcc.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EvrardSetup {
+    /// sc | bcc | fcc | hcp.
+    #[serde(default = "fcc")]
+    pub lattice: LatticeKind,
+    /// Lattice cells per unit length of the unit sphere before the stretch.
+    pub resolution: usize,
+    /// Mass M.
+    #[serde(default = "one")]
+    pub mass: f64,
+    /// Radius R.
+    #[serde(default = "one")]
+    pub radius: f64,
+    /// Specific internal energy u.
+    #[serde(default = "evrard_internal_energy")]
+    pub internal_energy: f64,
+}
+
+fn evrard_internal_energy() -> f64 {
+    0.05
+}
+
+impl SetUp for EvrardSetup {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        at_least_one("initial.resolution", self.resolution)?;
+        positive_above("initial.mass", self.mass, 0.0)?;
+        positive_above("initial.radius", self.radius, 0.0)?;
+        non_negative("initial.internal_energy", self.internal_energy)?;
+        if run.gravity.is_none() {
+            return Err(bad(
+                "gravity",
+                "an Evrard collapse needs self-gravity: add a [gravity] section".into(),
+            ));
+        }
+        run.ideal_gamma("an Evrard collapse")?;
+        Ok(())
+    }
+
+    fn build(&self, _run: &RunParameters, _base: &Path) -> Result<Particles> {
+        evrard_sphere(
+            self.lattice,
+            self.resolution,
+            self.mass,
+            self.radius,
+            self.internal_energy,
+        )
+    }
 }
 
 #[cfg(test)]

@@ -15,9 +15,15 @@
 //!
 //! Dependencies: [`particles`](crate::particles), [`error`](crate::error).
 
+use super::star::StarSpec;
+use super::SetUp;
 use crate::error::{Error, Result};
 use crate::math::Vec3;
+use crate::params::{bad, non_negative, positive_above, EosSection, RunParameters};
 use crate::particles::Particles;
+use crate::simulation::{Physics, Simulation};
+use serde::Deserialize;
+use std::path::Path;
 
 /// The orbit of the two stars.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -190,6 +196,224 @@ pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<
     };
     let mut p = place(star1, &x1, &v1, -1.0, m2 / total, 1);
     p.append(place(star2, &x2, &v2, 1.0, m1 / total, 2));
+    Ok(p)
+}
+
+/// Which orbit two stars are put on: the one choice among `circular`, `eccentricity` and `vinf`
+/// (parabolic when none is given), shared by `[initial] kind = "collision"` and
+/// `starsph setup collision`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum OrbitChoice {
+    /// A circular binary at the start separation (e = 0, r_p = D).
+    Circular,
+    /// A conic of eccentricity e and periastron r_p.
+    Eccentricity(f64),
+    /// A parabolic (v∞ = 0) or hyperbolic orbit with speed v∞ at infinity and periastron r_p,
+    /// e = 1 + r_p v∞² / (GM).
+    VInfinity(f64),
+}
+
+impl OrbitChoice {
+    /// The choice that the keys (or command-line options) name: `circular`, else `eccentricity`,
+    /// else `vinf` (0, parabolic, when absent). Checking that at most one is given is the
+    /// caller's (the error names its own keys).
+    pub fn from_keys(circular: bool, eccentricity: Option<f64>, vinf: Option<f64>) -> OrbitChoice {
+        if circular {
+            OrbitChoice::Circular
+        } else {
+            match (eccentricity, vinf) {
+                (Some(e), _) => OrbitChoice::Eccentricity(e),
+                (None, v) => OrbitChoice::VInfinity(v.unwrap_or(0.0)),
+            }
+        }
+    }
+
+    /// The orbit of two stars of total mass `mass` starting `separation` apart, with periastron
+    /// `periastron` (unused when circular) and gravitational constant `g`.
+    pub fn orbit(self, periastron: f64, separation: f64, mass: f64, g: f64) -> Orbit {
+        match self {
+            OrbitChoice::Circular => Orbit::circular(separation, g),
+            OrbitChoice::Eccentricity(e) => Orbit {
+                periastron,
+                eccentricity: e,
+                separation,
+                gravitational_constant: g,
+            },
+            OrbitChoice::VInfinity(v) => {
+                Orbit::from_speed_at_infinity(periastron, v, separation, mass, g)
+            }
+        }
+    }
+}
+
+/// `kind = "collision"`: two stars on a Keplerian orbit, each relaxed first for `relax_time`
+/// dynamical times t_dyn = √(R³/GM) with StarSmasher's drag (`damping_time` in units of t_dyn);
+/// open boundaries, ideal gas, `[gravity]` needed. Parabolic unless `vinf` (hyperbolic) or
+/// `eccentricity` is given; `circular = true` puts them on a circular orbit of radius
+/// `separation`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionSetup {
+    /// The first star (and the second, unless `star2` is given).
+    pub star: StarSpec,
+    /// The second star.
+    #[serde(default)]
+    pub star2: Option<StarSpec>,
+    /// Dynamical times of relaxation for each star before they are placed (0: none).
+    #[serde(default)]
+    pub relax_time: f64,
+    /// Drag time of the relaxation, in t_dyn.
+    #[serde(default = "one")]
+    pub damping_time: f64,
+    /// Periastron separation r_p (ignored when circular).
+    #[serde(default)]
+    pub periastron: f64,
+    /// Separation D at the start.
+    pub separation: f64,
+    /// Speed at infinity (hyperbolic orbit).
+    #[serde(default)]
+    pub vinf: Option<f64>,
+    /// Eccentricity.
+    #[serde(default)]
+    pub eccentricity: Option<f64>,
+    /// A circular binary.
+    #[serde(default)]
+    pub circular: bool,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl CollisionSetup {
+    /// The orbit the keys choose.
+    pub fn orbit_choice(&self) -> OrbitChoice {
+        OrbitChoice::from_keys(self.circular, self.eccentricity, self.vinf)
+    }
+}
+
+impl SetUp for CollisionSetup {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        self.star.validate("initial.star")?;
+        if let Some(s2) = &self.star2 {
+            s2.validate("initial.star2")?;
+            if s2.gamma != self.star.gamma {
+                return Err(bad(
+                    "initial.star2.gamma",
+                    "both stars need the same gamma (one EOS)".into(),
+                ));
+            }
+        }
+        if !matches!(run.eos, EosSection::Ideal { gamma } if gamma == self.star.gamma) {
+            return Err(bad(
+                "eos.gamma",
+                format!(
+                    "a collision needs kind = \"ideal\" with the stars' gamma = {}",
+                    self.star.gamma
+                ),
+            ));
+        }
+        if run.gravity.is_none() {
+            return Err(bad(
+                "gravity",
+                "a collision needs self-gravity: add a [gravity] section".into(),
+            ));
+        }
+        non_negative("initial.relax_time", self.relax_time)?;
+        positive_above("initial.damping_time", self.damping_time, 0.0)?;
+        positive_above("initial.separation", self.separation, 0.0)?;
+        if self.vinf.is_some() && self.eccentricity.is_some() {
+            return Err(bad(
+                "initial.vinf",
+                "give vinf or eccentricity, not both".into(),
+            ));
+        }
+        if self.circular {
+            if self.vinf.is_some() || self.eccentricity.is_some() {
+                return Err(bad(
+                    "initial.circular",
+                    "a circular orbit takes neither vinf nor eccentricity".into(),
+                ));
+            }
+        } else {
+            positive_above("initial.periastron", self.periastron, 0.0)?;
+            if let Some(v) = self.vinf {
+                non_negative("initial.vinf", v)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles> {
+        let relaxed = |spec: &StarSpec, prefix: &str| {
+            relaxed_star(run, spec, base, prefix, self.relax_time, self.damping_time)
+        };
+        let first = relaxed(&self.star, "initial.star")?;
+        let second = match &self.star2 {
+            Some(s2) => relaxed(s2, "initial.star2")?,
+            None => first.clone(),
+        };
+        let total = first.mass.iter().sum::<f64>() + second.mass.iter().sum::<f64>();
+        let orbit = self.orbit_choice().orbit(
+            self.periastron,
+            self.separation,
+            total,
+            run.gravitational_constant(),
+        );
+        two_stars(&first, &second, &orbit).map_err(|e| match e {
+            Error::InvalidParameter { name, message } if !name.contains('.') => {
+                Error::InvalidParameter {
+                    name: format!("initial.{name}"),
+                    message,
+                }
+            }
+            e => e,
+        })
+    }
+}
+
+/// A star of `spec` relaxed for `relax_time` dynamical times √(R³/GM) by the drag of
+/// [`Simulation`] with t_relax = `damping_time` t_dyn and the physics of `run`, then put at rest
+/// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1). Keys are named `prefix.key`.
+fn relaxed_star(
+    run: &RunParameters,
+    spec: &StarSpec,
+    base: &Path,
+    prefix: &str,
+    relax_time: f64,
+    damping_time: f64,
+) -> Result<Particles> {
+    let p = spec.particles_on_entropy(base, prefix, run.sph.neighbours)?;
+    if relax_time <= 0.0 {
+        return Ok(p);
+    }
+    let mass: f64 = p.mass.iter().sum();
+    let radius = p
+        .position
+        .iter()
+        .map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt())
+        .fold(0.0, f64::max);
+    // t_dyn = √(R³/GM).
+    let t_dyn = (radius.powi(3) / (run.gravitational_constant() * mass)).sqrt();
+    let mut physics = Physics::from_params(run)?;
+    physics.relaxation = Some((damping_time * t_dyn, spec.gamma));
+    let mut sim = Simulation::new(physics, p)?;
+    let end = relax_time * t_dyn;
+    while sim.time < end * (1.0 - 1e-12) {
+        if sim.step >= run.run.max_steps {
+            return Err(Error::InvalidParameter {
+                name: "run.max_steps".into(),
+                message: format!(
+                    "relaxation of {prefix}: {} steps and t = {} < {end}",
+                    sim.step, sim.time
+                ),
+            });
+        }
+        let dt = sim.allowed_dt().min(end - sim.time);
+        sim.advance(dt)?;
+    }
+    let mut p = sim.particles;
+    p.velocity.fill([0.0; 3]);
     Ok(p)
 }
 

@@ -18,9 +18,15 @@
 //!
 //! Dependencies: [`lattice`](super::lattice), [`particles`](crate::particles), [`error`](crate::error).
 
+use super::blast::{cold_pressure, fcc};
+use super::lattice::one;
 use super::lattice::{lattice_sphere, LatticeKind};
+use super::SetUp;
 use crate::error::{Error, Result};
+use crate::params::{at_least_one, bad, non_negative, positive_above, RunParameters};
 use crate::particles::Particles;
+use serde::Deserialize;
+use std::path::Path;
 
 /// Post-shock density ρ₂/ρ₀ = ((γ + 1)/(γ − 1))³ of the spherical Noh problem (Noh 1987): 64 for
 /// γ = 5/3.
@@ -132,6 +138,66 @@ pub fn noh_implosion(
     p.internal_energy
         .fill(imp.background_pressure / ((gamma - 1.0) * imp.density));
     Ok(p)
+}
+
+/// `kind = "noh"`: the spherical Noh implosion (Noh 1987), a sphere of radius R₀ about the origin
+/// cut from a lattice, falling in radially at speed v₀; open boundaries (no periodic axis), an
+/// ideal-gas EOS. Defaults: ρ₀ = 1, v₀ = 1, P₀ = 10⁻⁶, R₀ = 1, fcc.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NohSetup {
+    /// sc | bcc | fcc | hcp.
+    #[serde(default = "fcc")]
+    pub lattice: LatticeKind,
+    /// Lattice cells per unit length.
+    pub resolution: usize,
+    /// Radius R₀ of the sphere.
+    #[serde(default = "one")]
+    pub radius: f64,
+    /// Density ρ₀.
+    #[serde(default = "one")]
+    pub density: f64,
+    /// Inflow speed v₀.
+    #[serde(default = "one")]
+    pub speed: f64,
+    /// Pressure P₀ of the cold gas.
+    #[serde(default = "cold_pressure")]
+    pub background_pressure: f64,
+}
+
+impl NohSetup {
+    /// The implosion's state ([`Implosion`]).
+    pub fn implosion(&self) -> Implosion {
+        Implosion {
+            density: self.density,
+            background_pressure: self.background_pressure,
+            speed: self.speed,
+            radius: self.radius,
+        }
+    }
+}
+
+impl SetUp for NohSetup {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        if run.boundary.periodic.iter().any(|&p| p) {
+            return Err(bad("boundary.periodic", "a Noh implosion has open boundaries: leave out [boundary] periodic (or set it to [false, false, false])".into()));
+        }
+        run.ideal_gamma("a Noh implosion")?;
+        at_least_one("initial.resolution", self.resolution)?;
+        positive_above("initial.radius", self.radius, 0.0)?;
+        positive_above("initial.density", self.density, 0.0)?;
+        positive_above("initial.speed", self.speed, 0.0)?;
+        non_negative("initial.background_pressure", self.background_pressure)
+    }
+
+    fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {
+        noh_implosion(
+            self.lattice,
+            self.resolution,
+            &self.implosion(),
+            run.ideal_gamma("a Noh implosion")?,
+        )
+    }
 }
 
 #[cfg(test)]

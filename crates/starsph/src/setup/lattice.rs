@@ -35,10 +35,14 @@
 use std::fmt;
 use std::str::FromStr;
 
+use super::SetUp;
 use super::{check_particle_count, validate_box};
 use crate::error::{Error, Result};
 use crate::math::{Aabb, Vec3};
+use crate::params::{at_least_one, non_negative, positive_above, RunParameters};
 use crate::particles::Particles;
+use serde::Deserialize;
+use std::path::Path;
 
 /// Which lattice to build.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -357,6 +361,45 @@ pub fn lattice_cells(kind: LatticeKind, cells: [usize; 3], bounds: Aabb) -> Resu
     let volume = extent[0] * extent[1] * extent[2];
     let mass = vec![volume / n as f64; n];
     Particles::from_positions_masses(position, mass)
+}
+
+/// `kind = "lattice"`: a lattice filling the boundary box (`[boundary] lo, hi` required), at rest,
+/// uniform density and internal energy.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LatticeSetup {
+    /// sc | bcc | fcc | hcp.
+    pub lattice: LatticeKind,
+    /// Approximate particle count.
+    pub particles: usize,
+    /// Density.
+    #[serde(default = "one")]
+    pub density: f64,
+    /// Specific internal energy.
+    pub internal_energy: f64,
+}
+
+pub(crate) fn one() -> f64 {
+    1.0
+}
+
+impl SetUp for LatticeSetup {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        at_least_one("initial.particles", self.particles)?;
+        positive_above("initial.density", self.density, 0.0)?;
+        non_negative("initial.internal_energy", self.internal_energy)?;
+        run.boundary_box("a lattice")?;
+        Ok(())
+    }
+
+    fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {
+        let mut p = lattice(self.lattice, self.particles, run.boundary_box("a lattice")?)?;
+        for m in p.mass.iter_mut() {
+            *m *= self.density;
+        }
+        p.internal_energy.fill(self.internal_energy);
+        Ok(p)
+    }
 }
 
 #[cfg(test)]

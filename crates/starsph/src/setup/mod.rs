@@ -22,7 +22,27 @@
 //! any solid-state text (e.g. Kittel, *Introduction to Solid State Physics*, ch. 1). The lattice
 //! densities are tabulated in `docs/VALIDATION.md`.
 //!
-//! Dependencies: [`error`](crate::error), [`math`](crate::math), [`particles`](crate::particles).
+//! The `[initial]` table of a run ([`InitialConditions`]) holds one typed set-up per `kind`, each
+//! in its generator's file with its keys, their check and its builder ([`SetUp`]):
+//!
+//! | kind | set-up |
+//! |---|---|
+//! | `file` | [`FileSetup`] |
+//! | `lattice` | [`lattice::LatticeSetup`] |
+//! | `shock-tube` | [`tube::ShockTubeSetup`] |
+//! | `sedov` | [`blast::SedovSetup`] |
+//! | `gresho` | [`vortex::GreshoSetup`] |
+//! | `star` | [`star::StarSpec`] |
+//! | `collision` | [`collision::CollisionSetup`] |
+//! | `evrard` | [`collapse::EvrardSetup`] |
+//! | `noh` | [`implosion::NohSetup`] |
+//!
+//! Adding a set-up: its struct and `impl SetUp` in its file, a variant of [`InitialConditions`]
+//! and its arm in [`InitialConditions::set_up`].
+//!
+//! Dependencies: [`error`](crate::error), [`math`](crate::math), [`particles`](crate::particles);
+//! the set-ups read the other sections of [`RunParameters`] (the box, the EOS, G), and the
+//! relaxation of a collision's stars runs a [`Simulation`](crate::simulation::Simulation).
 
 pub mod blast;
 pub mod clustered;
@@ -42,6 +62,100 @@ pub use random::{uniform_random, uniform_random_density_one, Xoshiro256PlusPlus}
 
 use crate::error::{Error, Result};
 use crate::math::{Aabb, Vec3};
+use crate::params::RunParameters;
+use crate::particles::Particles;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// One kind of `[initial]`: its keys (the struct that serde reads, unknown keys rejected), their
+/// check and its particles.
+pub trait SetUp {
+    /// Checks the set-up's keys and what it needs of the other sections (an ideal gas, the box,
+    /// `[gravity]`, …); the error names the key (`initial.resolution`, `eos.kind`, `boundary`, …).
+    /// [`RunParameters::validate`] calls it after checking the other sections.
+    fn validate(&self, run: &RunParameters) -> Result<()>;
+
+    /// The initial particles; `base` is the folder of the parameter file (relative paths start
+    /// there). Assumes [`validate`](Self::validate) passed.
+    fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles>;
+}
+
+/// `[initial]`: the set-up named by `kind`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum InitialConditions {
+    /// Particles from a file.
+    File(FileSetup),
+    /// A lattice filling the boundary box.
+    Lattice(lattice::LatticeSetup),
+    /// A shock tube (default: Sod 1978).
+    ShockTube(tube::ShockTubeSetup),
+    /// A Sedov–Taylor point explosion.
+    Sedov(blast::SedovSetup),
+    /// A Gresho–Chan vortex.
+    Gresho(vortex::GreshoSetup),
+    /// One star from a profile, centred at the origin and at rest (see [`star::StarSpec`] for the
+    /// keys); with `[relaxation]` the run is StarSmasher's relaxation.
+    Star(star::StarSpec),
+    /// Two stars on a Keplerian orbit, each relaxed first.
+    Collision(collision::CollisionSetup),
+    /// The Evrard (1988) collapse.
+    Evrard(collapse::EvrardSetup),
+    /// The spherical Noh (1987) implosion.
+    Noh(implosion::NohSetup),
+}
+
+impl InitialConditions {
+    /// The set-up of this kind.
+    pub fn set_up(&self) -> &dyn SetUp {
+        match self {
+            InitialConditions::File(s) => s,
+            InitialConditions::Lattice(s) => s,
+            InitialConditions::ShockTube(s) => s,
+            InitialConditions::Sedov(s) => s,
+            InitialConditions::Gresho(s) => s,
+            InitialConditions::Star(s) => s,
+            InitialConditions::Collision(s) => s,
+            InitialConditions::Evrard(s) => s,
+            InitialConditions::Noh(s) => s,
+        }
+    }
+}
+
+/// The initial particles that `run` asks for in `[initial]`; `base` is the folder of the
+/// parameter file (relative paths start there).
+///
+/// # Errors
+/// Those of the set-up's [`SetUp::validate`] and [`SetUp::build`].
+pub fn initial_particles(run: &RunParameters, base: &Path) -> Result<Particles> {
+    let set_up = run.initial.set_up();
+    set_up.validate(run)?;
+    set_up.build(run, base)
+}
+
+/// `kind = "file"`: particles from a file (`.sph` or a text table, as `starsph density` reads
+/// them).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FileSetup {
+    /// The file; a path relative to the parameter file's folder.
+    pub path: PathBuf,
+}
+
+impl SetUp for FileSetup {
+    fn validate(&self, _run: &RunParameters) -> Result<()> {
+        Ok(())
+    }
+
+    fn build(&self, _run: &RunParameters, base: &Path) -> Result<Particles> {
+        let full = if self.path.is_absolute() {
+            self.path.clone()
+        } else {
+            base.join(&self.path)
+        };
+        Ok(crate::io::read_input(&full)?.particles)
+    }
+}
 
 /// Checks that `bounds` is a usable box (finite corners, every edge > 0, finite volume) and
 /// returns its edge lengths. The error names the parameter `box`.
@@ -87,5 +201,60 @@ pub(crate) fn check_particle_count(n: usize, name: &str) -> Result<()> {
             name: name.into(),
             message: format!("{n} particles are more than can be stored"),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every example parameter file parses into its typed set-up and validates.
+    #[test]
+    fn example_parameter_files_parse() {
+        let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
+        let mut kinds = Vec::new();
+        for dir in std::fs::read_dir(&examples).unwrap() {
+            let dir = dir.unwrap().path();
+            if !dir.is_dir() {
+                continue;
+            }
+            for f in std::fs::read_dir(&dir).unwrap() {
+                let f = f.unwrap().path();
+                if f.extension().is_some_and(|e| e == "toml") {
+                    let p = RunParameters::read(&f).unwrap_or_else(|e| panic!("{e}"));
+                    kinds.push(std::mem::discriminant(&p.initial));
+                }
+            }
+        }
+        assert!(kinds.len() >= 7, "{} example files", kinds.len());
+    }
+
+    /// A bad choice in a set-up or a section is an error naming `table.key`, however the table is
+    /// read (through a `kind` tag or not).
+    #[test]
+    fn bad_choices_name_table_and_key() {
+        let text = "[run]\nend_time = 1.0\noutput_interval = 0.5\n\n[sph]\nkernel = \"m4\"\n\n[eos]\nkind = \"ideal\"\n\n[initial]\nkind = \"noh\"\nresolution = 4\nlattice = \"fcc\"\n";
+        let parse = |t: &str| RunParameters::from_toml(t, Path::new("p.toml"));
+        let p = parse(text).unwrap();
+        assert!(
+            matches!(&p.initial, InitialConditions::Noh(n) if n.lattice == LatticeKind::Fcc && n.resolution == 4)
+        );
+        for (from, to, key) in [
+            ("\"fcc\"", "\"diamond\"", "initial.lattice"),
+            ("\"m4\"", "\"gauss\"", "sph.kernel"),
+        ] {
+            match parse(&text.replace(from, to)) {
+                Err(Error::InvalidParameter { name, message }) => {
+                    assert_eq!(name, key);
+                    assert!(message.contains(&to[1..to.len() - 1]), "{message}");
+                }
+                other => panic!("{to}: {other:?}"),
+            }
+        }
+        // An unknown key of a set-up is a parse error naming it.
+        match parse(&text.replace("resolution = 4", "resolution = 4\nresolutoin = 4")) {
+            Err(Error::Parse { message, .. }) => assert!(message.contains("resolutoin")),
+            other => panic!("{other:?}"),
+        }
     }
 }

@@ -6,10 +6,15 @@
 //! The Sod (1978, JCP 27, 1) problem: ρ = 1, P = 1 on the left, ρ = 0.125, P = 0.1 on the right,
 //! at rest, γ = 1.4; exact solution in `docs/VALIDATION.md`.
 
+use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};
+use super::SetUp;
 use crate::error::{Error, Result};
 use crate::math::Aabb;
+use crate::params::{bad, RunParameters};
 use crate::particles::Particles;
+use serde::Deserialize;
+use std::path::Path;
 
 /// One side of the tube.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -114,6 +119,71 @@ pub fn shock_tube(
     let mut p = l;
     p.append(r);
     Ok(p)
+}
+
+/// `kind = "shock-tube"`: a shock tube filling the boundary box (periodic in every axis); needs an
+/// ideal-gas EOS. Defaults: Sod (1978).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ShockTubeSetup {
+    /// Interface position x₀.
+    #[serde(default = "half")]
+    pub interface: f64,
+    /// fcc cells per unit length on the left.
+    pub resolution: usize,
+    /// Left density.
+    #[serde(default = "one")]
+    pub rho_left: f64,
+    /// Left pressure.
+    #[serde(default = "one")]
+    pub p_left: f64,
+    /// Right density.
+    #[serde(default = "sod_rho_right")]
+    pub rho_right: f64,
+    /// Right pressure.
+    #[serde(default = "sod_p_right")]
+    pub p_right: f64,
+}
+
+fn half() -> f64 {
+    0.5
+}
+fn sod_rho_right() -> f64 {
+    0.125
+}
+fn sod_p_right() -> f64 {
+    0.1
+}
+
+impl SetUp for ShockTubeSetup {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        if run.boundary.periodic != [true; 3] {
+            return Err(bad(
+                "boundary.periodic",
+                "a shock tube needs a box periodic in every axis: periodic = [true, true, true]"
+                    .into(),
+            ));
+        }
+        run.ideal_gamma("a shock tube")?;
+        run.boundary_box("a shock tube")?;
+        Ok(())
+    }
+
+    fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {
+        let side = |density, pressure| TubeState {
+            density,
+            pressure,
+            velocity: 0.0,
+        };
+        shock_tube(
+            run.boundary_box("a shock tube")?,
+            self.interface,
+            side(self.rho_left, self.p_left),
+            side(self.rho_right, self.p_right),
+            self.resolution,
+            run.ideal_gamma("a shock tube")?,
+        )
+    }
 }
 
 #[cfg(test)]

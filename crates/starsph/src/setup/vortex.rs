@@ -24,10 +24,15 @@
 //!
 //! Dependencies: [`lattice`](super::lattice), [`error`](crate::error).
 
+use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};
+use super::SetUp;
 use crate::error::{Error, Result};
 use crate::math::Aabb;
+use crate::params::{at_least_one, bad, non_negative, positive_above, RunParameters};
 use crate::particles::Particles;
+use serde::Deserialize;
+use std::path::Path;
 
 /// The background pressure P₀ of the standard vortex (`docs/VALIDATION.md`; Liska & Wendroff 2003).
 pub const GRESHO_BACKGROUND_PRESSURE: f64 = 5.0;
@@ -141,6 +146,63 @@ pub fn gresho_vortex(
             gresho_pressure(r, vortex.background_pressure, vortex.density) * u_per_pressure;
     }
     Ok(p)
+}
+
+/// `kind = "gresho"`: a Gresho–Chan vortex about the z axis through the centre of the boundary box
+/// (a thin slab, periodic in every axis); needs an ideal-gas EOS. Defaults: ρ = 1, P₀ = 5 (Liska &
+/// Wendroff 2003), simple cubic lattice.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GreshoSetup {
+    /// sc | bcc | fcc | hcp.
+    #[serde(default = "sc")]
+    pub lattice: LatticeKind,
+    /// Lattice cells per unit length.
+    pub resolution: usize,
+    /// Density ρ.
+    #[serde(default = "one")]
+    pub density: f64,
+    /// Pressure P₀ on the axis.
+    #[serde(default = "gresho_background_pressure")]
+    pub background_pressure: f64,
+}
+
+fn sc() -> LatticeKind {
+    LatticeKind::Sc
+}
+fn gresho_background_pressure() -> f64 {
+    GRESHO_BACKGROUND_PRESSURE
+}
+
+impl SetUp for GreshoSetup {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        if run.boundary.periodic != [true; 3] {
+            return Err(bad(
+                "boundary.periodic",
+                "a Gresho vortex needs a box periodic in every axis: periodic = [true, true, true]"
+                    .into(),
+            ));
+        }
+        run.ideal_gamma("a Gresho vortex")?;
+        run.boundary_box("a Gresho vortex")?;
+        at_least_one("initial.resolution", self.resolution)?;
+        positive_above("initial.density", self.density, 0.0)?;
+        non_negative("initial.background_pressure", self.background_pressure)
+    }
+
+    fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {
+        let vortex = Vortex {
+            density: self.density,
+            background_pressure: self.background_pressure,
+        };
+        gresho_vortex(
+            self.lattice,
+            self.resolution,
+            run.boundary_box("a Gresho vortex")?,
+            &vortex,
+            run.ideal_gamma("a Gresho vortex")?,
+        )
+    }
 }
 
 #[cfg(test)]

@@ -43,10 +43,13 @@ use serde::Deserialize;
 
 use super::check_particle_count;
 use super::lattice::LatticeKind;
+use super::SetUp;
 use crate::error::{Error, Result};
 use crate::kernel::{Kernel, M4};
 use crate::math::Vec3;
+use crate::params::{EosSection, RunParameters};
 use crate::particles::Particles;
+use crate::smoothing::check_neighbour_number;
 use crate::smoothing::exact_smoothing_lengths;
 use crate::tree::Tree;
 
@@ -593,6 +596,64 @@ impl StarSpec {
             placed.outer_tolerance,
         )?;
         Ok(Star { profile, placed })
+    }
+}
+
+impl StarSpec {
+    /// A star of this spec (keys named `prefix.key`) whose particles carry the profile's entropy:
+    /// ρ_i the profile's ρ(r_i) and u_i = A(r_i) ρ_i^{γ−1}/(γ − 1) with A = P/ρ^γ interpolated in
+    /// ln A, so that a relaxation holds each particle on A(r_i) (see
+    /// [`Simulation::new`](crate::simulation::Simulation::new)). (P/ρ of the linearly interpolated
+    /// P and ρ would make A diverge at the surface, where both go to 0.) `neighbours` is the run's
+    /// N_N, which the star must have enough particles for.
+    ///
+    /// # Errors
+    /// Those of [`build`](Self::build) and [`check_neighbour_number`].
+    pub fn particles_on_entropy(
+        &self,
+        base: &Path,
+        prefix: &str,
+        neighbours: usize,
+    ) -> Result<Particles> {
+        let star = self.build(base, prefix)?;
+        let mut p = star.placed.particles;
+        check_neighbour_number(neighbours, p.len())?;
+        let gamma = self.gamma;
+        for i in 0..p.len() {
+            let x = p.position[i];
+            let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+            let rho = star.profile.density(r);
+            if rho > 0.0 {
+                p.density[i] = rho;
+                p.internal_energy[i] =
+                    star.profile.entropy(r, gamma) * rho.powf(gamma - 1.0) / (gamma - 1.0);
+            }
+        }
+        Ok(p)
+    }
+}
+
+/// `kind = "star"`: one star, centred at the origin and at rest; open boundaries, ideal gas (its
+/// γ is the star's `gamma`).
+impl SetUp for StarSpec {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        StarSpec::validate(self, "initial")?;
+        if !matches!(run.eos, EosSection::Ideal { gamma } if gamma == self.gamma) {
+            return Err(Error::InvalidParameter {
+                name: "eos.gamma".into(),
+                message: format!(
+                    "a star needs kind = \"ideal\" with the star's gamma = {}",
+                    self.gamma
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles> {
+        let mut star = self.particles_on_entropy(base, "initial", run.sph.neighbours)?;
+        star.star.fill(self.star_id);
+        Ok(star)
     }
 }
 
