@@ -704,18 +704,11 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         ];
     }
     p.internal_energy.fill(1.0);
-    let physics = Physics {
-        kernel: KernelChoice::M4,
-        neighbours: a.neighbours,
-        smoothing: starsph::params::SmoothingMode::Exact,
-        eos: Box::new(starsph::eos::IdealGas::new(5.0 / 3.0)?),
-        viscosity: starsph::hydro::Viscosity::default(),
-        boundary: None,
-        courant: 0.3,
-        acceleration: 0.3,
-        gravity: None,
-        relaxation: None,
-    };
+    let physics = Physics::new(
+        KernelChoice::M4,
+        Box::new(starsph::eos::IdealGas::new(5.0 / 3.0)?),
+        a.neighbours,
+    );
     rep.info(format!(
         "bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps",
         a.particles, a.neighbours, a.bench.repeat

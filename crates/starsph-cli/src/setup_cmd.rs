@@ -191,15 +191,12 @@ fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
         ),
         (None, None, None) => anyhow::bail!("give one of --polytrope, --table, --mesa"),
     };
-    let spec = StarSpec {
-        profile,
-        mass: a.mass,
-        radius: a.radius,
-        particles: a.particles,
-        mode: a.mode,
-        gamma: a.gamma,
-        star_id: a.star_id,
-    };
+    let spec = StarSpec::new(profile, a.particles)
+        .with_mass(a.mass)
+        .with_radius(a.radius)
+        .with_mode(a.mode)
+        .with_gamma(a.gamma)
+        .with_star_id(a.star_id);
     let star = spec
         .build(Path::new("."), "")
         .with_context(|| format!("cannot set up the star ({described})"))?;

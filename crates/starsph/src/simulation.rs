@@ -82,7 +82,10 @@ impl Diagnostics {
     }
 }
 
-/// The physics of a run, from the parameters.
+/// The physics of a run: from the parameters ([`Physics::from_params`]) or built with
+/// [`Physics::new`] and the `with_…` methods (fields may be added: build it that way outside the
+/// library).
+#[non_exhaustive]
 pub struct Physics {
     /// Kernel.
     pub kernel: KernelChoice,
@@ -102,11 +105,76 @@ pub struct Physics {
     pub acceleration: f64,
     /// Self-gravity, if any.
     pub gravity: Option<GravityOptions>,
-    /// Relaxation: the drag time t_relax and the γ of the entropy u = A ρ^{γ−1}/(γ − 1).
-    pub relaxation: Option<(f64, f64)>,
+    /// Relaxation, if any.
+    pub relaxation: Option<Relaxation>,
+}
+
+/// StarSmasher's drag relaxation (nrelax = 1; Rasio & Shapiro 1992, §2.3): a drag −ṽ/t_relax and u
+/// held on each particle's entropy u = A ρ^{γ−1}/(γ − 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Relaxation {
+    /// The drag time t_relax.
+    pub damping_time: f64,
+    /// The γ of the entropy.
+    pub gamma: f64,
 }
 
 impl Physics {
+    /// `kernel`, `eos` and N_N = `neighbours`, with the defaults of a parameter file for the rest:
+    /// exact smoothing lengths, Monaghan–Balsara viscosity (α = 1, β = 2), open boundaries,
+    /// Courant and acceleration factors 0.3, no gravity, no relaxation.
+    pub fn new(kernel: KernelChoice, eos: Box<dyn EquationOfState>, neighbours: usize) -> Physics {
+        Physics {
+            kernel,
+            neighbours,
+            smoothing: SmoothingMode::Exact,
+            eos,
+            viscosity: Viscosity::default(),
+            boundary: None,
+            courant: 0.3,
+            acceleration: 0.3,
+            gravity: None,
+            relaxation: None,
+        }
+    }
+
+    /// With smoothing-length mode `smoothing`.
+    pub fn with_smoothing(mut self, smoothing: SmoothingMode) -> Physics {
+        self.smoothing = smoothing;
+        self
+    }
+
+    /// With artificial viscosity `viscosity`.
+    pub fn with_viscosity(mut self, viscosity: Viscosity) -> Physics {
+        self.viscosity = viscosity;
+        self
+    }
+
+    /// With the box `boundary` (`None`: open).
+    pub fn with_boundary(mut self, boundary: Option<PeriodicBox>) -> Physics {
+        self.boundary = boundary;
+        self
+    }
+
+    /// With the Courant factor C and the acceleration factor C_a of the time step.
+    pub fn with_time_step_factors(mut self, courant: f64, acceleration: f64) -> Physics {
+        self.courant = courant;
+        self.acceleration = acceleration;
+        self
+    }
+
+    /// With self-gravity `gravity` (`None`: none).
+    pub fn with_gravity(mut self, gravity: Option<GravityOptions>) -> Physics {
+        self.gravity = gravity;
+        self
+    }
+
+    /// With relaxation `relaxation` (`None`: a free run).
+    pub fn with_relaxation(mut self, relaxation: Option<Relaxation>) -> Physics {
+        self.relaxation = relaxation;
+        self
+    }
+
     /// The physics named by `params`.
     pub fn from_params(params: &RunParameters) -> Result<Physics> {
         let eos: Box<dyn EquationOfState> = match params.eos {
@@ -129,7 +197,10 @@ impl Physics {
         let kernel = params.sph.kernel;
         let gravity = params.gravity.as_ref().map(|g| g.options(kernel));
         let relaxation = match (&params.relaxation, &params.eos) {
-            (Some(r), EosSection::Ideal { gamma }) => Some((r.damping_time, *gamma)),
+            (Some(r), EosSection::Ideal { gamma }) => Some(Relaxation {
+                damping_time: r.damping_time,
+                gamma: *gamma,
+            }),
             (Some(_), _) => {
                 return Err(Error::InvalidParameter {
                     name: "eos.kind".into(),
@@ -138,18 +209,13 @@ impl Physics {
             }
             (None, _) => None,
         };
-        Ok(Physics {
-            kernel,
-            neighbours: params.sph.neighbours,
-            smoothing: params.sph.smoothing,
-            eos,
-            viscosity,
-            boundary,
-            courant: params.run.courant,
-            acceleration: params.run.acceleration,
-            gravity,
-            relaxation,
-        })
+        Ok(Physics::new(kernel, eos, params.sph.neighbours)
+            .with_smoothing(params.sph.smoothing)
+            .with_viscosity(viscosity)
+            .with_boundary(boundary)
+            .with_time_step_factors(params.run.courant, params.run.acceleration)
+            .with_gravity(gravity)
+            .with_relaxation(relaxation))
     }
 }
 
@@ -252,7 +318,7 @@ impl Simulation {
             sim.particles.velocity.clone(),
             sim.particles.internal_energy.clone(),
         );
-        if let Some((_, gamma)) = sim.physics.relaxation {
+        if let Some(Relaxation { gamma, .. }) = sim.physics.relaxation {
             // A first pass for the SPH density where the input has none.
             if given_density.iter().any(|&rho| !(rho > 0.0)) {
                 sim.compute_rates(&v, &u)?;
@@ -475,7 +541,7 @@ impl Simulation {
         // Relaxation: u on each particle's entropy at the new density (Rasio & Shapiro 1992, §2.3).
         let held_u: Vec<f64>;
         let u = match phys.relaxation {
-            Some((_, gamma)) if self.entropy.len() == n => {
+            Some(Relaxation { gamma, .. }) if self.entropy.len() == n => {
                 held_u = (0..n)
                     .map(|i| self.entropy[i] * p.density[i].powf(gamma - 1.0) / (gamma - 1.0))
                     .collect();
@@ -600,7 +666,7 @@ impl Simulation {
             }
         }
         timings.gravity = lap();
-        if let Some((damping_time, _)) = phys.relaxation {
+        if let Some(Relaxation { damping_time, .. }) = phys.relaxation {
             // StarSmasher's drag (nrelax = 1): a_i ← a_i − ṽ_i / t_relax; u is held, du/dt = 0.
             for i in 0..n {
                 for k in 0..3 {

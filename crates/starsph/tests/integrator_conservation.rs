@@ -46,18 +46,15 @@ fn sound_speed(u: f64) -> f64 {
 }
 
 fn physics(neighbours: usize, viscosity: Viscosity, boundary: Option<PeriodicBox>) -> Physics {
-    Physics {
-        kernel: KernelChoice::M4,
+    Physics::new(
+        KernelChoice::M4,
+        Box::new(IdealGas::new(GAMMA).unwrap()),
         neighbours,
-        smoothing: SmoothingMode::Exact,
-        eos: Box::new(IdealGas::new(GAMMA).unwrap()),
-        viscosity,
-        boundary,
-        courant: 0.3,
-        acceleration: 0.3,
-        gravity: None,
-        relaxation: None,
-    }
+    )
+    .with_smoothing(SmoothingMode::Exact)
+    .with_viscosity(viscosity)
+    .with_boundary(boundary)
+    .with_time_step_factors(0.3, 0.3)
 }
 
 fn norm(v: Vec3) -> f64 {

@@ -482,11 +482,9 @@ fn spec_builds_a_star_from_a_mesa_file_scaled() {
     let star = spec.build(&base, "initial").unwrap();
     assert_eq!(star.profile.total_mass(), 2.0);
     assert!((star.profile.radius() - 0.999).abs() < 1e-12);
-    let missing = StarSpec {
-        profile: starsph::setup::star::ProfileSource::Table {
-            path: "nope.txt".into(),
-        },
-        ..spec
+    let mut missing = spec.clone();
+    missing.profile = starsph::setup::star::ProfileSource::Table {
+        path: "nope.txt".into(),
     };
     assert!(matches!(
         missing.build(&base, "initial"),

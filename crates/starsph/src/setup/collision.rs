@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 use crate::math::Vec3;
 use crate::params::{bad, non_negative, positive_above, EosSection, RunParameters};
 use crate::particles::Particles;
-use crate::simulation::{Physics, Simulation};
+use crate::simulation::{Physics, Relaxation, Simulation};
 use serde::Deserialize;
 use std::path::Path;
 
@@ -396,7 +396,10 @@ fn relaxed_star(
     // t_dyn = √(R³/GM).
     let t_dyn = (radius.powi(3) / (run.gravitational_constant() * mass)).sqrt();
     let mut physics = Physics::from_params(run)?;
-    physics.relaxation = Some((damping_time * t_dyn, spec.gamma));
+    physics.relaxation = Some(Relaxation {
+        damping_time: damping_time * t_dyn,
+        gamma: spec.gamma,
+    });
     let mut sim = Simulation::new(physics, p)?;
     let end = relax_time * t_dyn;
     while sim.time < end * (1.0 - 1e-12) {

@@ -437,9 +437,11 @@ fn default_gamma() -> f64 {
 /// profile = { kind = "polytrope", n = 1.5 }
 /// ```
 ///
-/// Every key but `profile` and `particles` has a default; unknown keys are rejected.
+/// Every key but `profile` and `particles` has a default; unknown keys are rejected. Outside the
+/// library build one with [`StarSpec::new`] and the `with_…` methods (keys may be added).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
+#[non_exhaustive]
 pub struct StarSpec {
     /// Where the profile comes from.
     pub profile: ProfileSource,
@@ -476,10 +478,11 @@ pub struct Star {
 }
 
 impl StarSpec {
-    /// A polytrope of index `n`, mass and radius 1, `particles` particles, stretch mode, γ = 5/3.
-    pub fn polytrope(n: f64, particles: usize) -> Self {
+    /// `particles` particles sampling `profile`, with the defaults of the keys: the profile's own
+    /// mass and radius (1 for a polytrope), stretch mode, γ = 5/3, star id 1.
+    pub fn new(profile: ProfileSource, particles: usize) -> Self {
         StarSpec {
-            profile: ProfileSource::Polytrope { n },
+            profile,
             mass: None,
             radius: None,
             particles,
@@ -487,6 +490,41 @@ impl StarSpec {
             gamma: DEFAULT_GAMMA,
             star_id: 1,
         }
+    }
+
+    /// A polytrope of index `n`, mass and radius 1, `particles` particles, stretch mode, γ = 5/3.
+    pub fn polytrope(n: f64, particles: usize) -> Self {
+        StarSpec::new(ProfileSource::Polytrope { n }, particles)
+    }
+
+    /// With total mass `mass` (`None`: the profile's own).
+    pub fn with_mass(mut self, mass: Option<f64>) -> Self {
+        self.mass = mass;
+        self
+    }
+
+    /// With outer radius `radius` (`None`: the profile's own).
+    pub fn with_radius(mut self, radius: Option<f64>) -> Self {
+        self.radius = radius;
+        self
+    }
+
+    /// With placement mode `mode`.
+    pub fn with_mode(mut self, mode: PlacementMode) -> Self {
+        self.mode = mode;
+        self
+    }
+
+    /// With ratio of specific heats `gamma`.
+    pub fn with_gamma(mut self, gamma: f64) -> Self {
+        self.gamma = gamma;
+        self
+    }
+
+    /// With the particles' `star` field `star_id`.
+    pub fn with_star_id(mut self, star_id: i32) -> Self {
+        self.star_id = star_id;
+        self
     }
 
     /// Checks every value; the error names the key as `prefix.key` (just `key` when `prefix` is
