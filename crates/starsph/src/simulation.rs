@@ -82,7 +82,10 @@ impl Diagnostics {
     }
 }
 
-/// The physics of a run, from the parameters.
+/// The physics of a run: from the parameters ([`Physics::from_params`]) or built with
+/// [`Physics::new`] and the `with_…` methods (fields may be added: build it that way outside the
+/// library).
+#[non_exhaustive]
 pub struct Physics {
     /// Kernel.
     pub kernel: KernelChoice,
@@ -102,11 +105,76 @@ pub struct Physics {
     pub acceleration: f64,
     /// Self-gravity, if any.
     pub gravity: Option<GravityOptions>,
-    /// Relaxation: the drag time t_relax and the γ of the entropy u = A ρ^{γ−1}/(γ − 1).
-    pub relaxation: Option<(f64, f64)>,
+    /// Relaxation, if any.
+    pub relaxation: Option<Relaxation>,
+}
+
+/// StarSmasher's drag relaxation (nrelax = 1; Rasio & Shapiro 1992, §2.3): a drag −ṽ/t_relax and u
+/// held on each particle's entropy u = A ρ^{γ−1}/(γ − 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Relaxation {
+    /// The drag time t_relax.
+    pub damping_time: f64,
+    /// The γ of the entropy.
+    pub gamma: f64,
 }
 
 impl Physics {
+    /// `kernel`, `eos` and N_N = `neighbours`, with the defaults of a parameter file for the rest:
+    /// exact smoothing lengths, Monaghan–Balsara viscosity (α = 1, β = 2), open boundaries,
+    /// Courant and acceleration factors 0.3, no gravity, no relaxation.
+    pub fn new(kernel: KernelChoice, eos: Box<dyn EquationOfState>, neighbours: usize) -> Physics {
+        Physics {
+            kernel,
+            neighbours,
+            smoothing: SmoothingMode::Exact,
+            eos,
+            viscosity: Viscosity::default(),
+            boundary: None,
+            courant: 0.3,
+            acceleration: 0.3,
+            gravity: None,
+            relaxation: None,
+        }
+    }
+
+    /// With smoothing-length mode `smoothing`.
+    pub fn with_smoothing(mut self, smoothing: SmoothingMode) -> Physics {
+        self.smoothing = smoothing;
+        self
+    }
+
+    /// With artificial viscosity `viscosity`.
+    pub fn with_viscosity(mut self, viscosity: Viscosity) -> Physics {
+        self.viscosity = viscosity;
+        self
+    }
+
+    /// With the box `boundary` (`None`: open).
+    pub fn with_boundary(mut self, boundary: Option<PeriodicBox>) -> Physics {
+        self.boundary = boundary;
+        self
+    }
+
+    /// With the Courant factor C and the acceleration factor C_a of the time step.
+    pub fn with_time_step_factors(mut self, courant: f64, acceleration: f64) -> Physics {
+        self.courant = courant;
+        self.acceleration = acceleration;
+        self
+    }
+
+    /// With self-gravity `gravity` (`None`: none).
+    pub fn with_gravity(mut self, gravity: Option<GravityOptions>) -> Physics {
+        self.gravity = gravity;
+        self
+    }
+
+    /// With relaxation `relaxation` (`None`: a free run).
+    pub fn with_relaxation(mut self, relaxation: Option<Relaxation>) -> Physics {
+        self.relaxation = relaxation;
+        self
+    }
+
     /// The physics named by `params`.
     pub fn from_params(params: &RunParameters) -> Result<Physics> {
         let eos: Box<dyn EquationOfState> = match params.eos {
@@ -126,14 +194,13 @@ impl Physics {
             }
             _ => None,
         };
-        let kernel = params.kernel()?;
-        let gravity = params
-            .gravity
-            .as_ref()
-            .map(|g| g.options(kernel))
-            .transpose()?;
+        let kernel = params.sph.kernel;
+        let gravity = params.gravity.as_ref().map(|g| g.options(kernel));
         let relaxation = match (&params.relaxation, &params.eos) {
-            (Some(r), EosSection::Ideal { gamma }) => Some((r.damping_time, *gamma)),
+            (Some(r), EosSection::Ideal { gamma }) => Some(Relaxation {
+                damping_time: r.damping_time,
+                gamma: *gamma,
+            }),
             (Some(_), _) => {
                 return Err(Error::InvalidParameter {
                     name: "eos.kind".into(),
@@ -142,18 +209,13 @@ impl Physics {
             }
             (None, _) => None,
         };
-        Ok(Physics {
-            kernel,
-            neighbours: params.sph.neighbours,
-            smoothing: params.sph.smoothing,
-            eos,
-            viscosity,
-            boundary,
-            courant: params.run.courant,
-            acceleration: params.run.acceleration,
-            gravity,
-            relaxation,
-        })
+        Ok(Physics::new(kernel, eos, params.sph.neighbours)
+            .with_smoothing(params.sph.smoothing)
+            .with_viscosity(viscosity)
+            .with_boundary(boundary)
+            .with_time_step_factors(params.run.courant, params.run.acceleration)
+            .with_gravity(gravity)
+            .with_relaxation(relaxation))
     }
 }
 
@@ -256,7 +318,7 @@ impl Simulation {
             sim.particles.velocity.clone(),
             sim.particles.internal_energy.clone(),
         );
-        if let Some((_, gamma)) = sim.physics.relaxation {
+        if let Some(Relaxation { gamma, .. }) = sim.physics.relaxation {
             // A first pass for the SPH density where the input has none.
             if given_density.iter().any(|&rho| !(rho > 0.0)) {
                 sim.compute_rates(&v, &u)?;
@@ -479,7 +541,7 @@ impl Simulation {
         // Relaxation: u on each particle's entropy at the new density (Rasio & Shapiro 1992, §2.3).
         let held_u: Vec<f64>;
         let u = match phys.relaxation {
-            Some((_, gamma)) if self.entropy.len() == n => {
+            Some(Relaxation { gamma, .. }) if self.entropy.len() == n => {
                 held_u = (0..n)
                     .map(|i| self.entropy[i] * p.density[i].powf(gamma - 1.0) / (gamma - 1.0))
                     .collect();
@@ -604,7 +666,7 @@ impl Simulation {
             }
         }
         timings.gravity = lap();
-        if let Some((damping_time, _)) = phys.relaxation {
+        if let Some(Relaxation { damping_time, .. }) = phys.relaxation {
             // StarSmasher's drag (nrelax = 1): a_i ← a_i − ṽ_i / t_relax; u is held, du/dt = 0.
             for i in 0..n {
                 for k in 0..3 {
@@ -656,342 +718,6 @@ impl RunSummary {
         } else {
             d
         }
-    }
-}
-
-/// The initial particles that `params` asks for; `base` is the folder of the parameter file
-/// (relative paths start there).
-pub fn initial_particles(params: &RunParameters, base: &std::path::Path) -> Result<Particles> {
-    use crate::params::InitialSection;
-    match &params.initial {
-        InitialSection::File { path } => {
-            let full = if path.is_absolute() {
-                path.clone()
-            } else {
-                base.join(path)
-            };
-            Ok(crate::io::read_input(&full)?.particles)
-        }
-        InitialSection::Lattice {
-            lattice,
-            particles,
-            density,
-            internal_energy,
-        } => {
-            let kind: crate::setup::lattice::LatticeKind =
-                lattice
-                    .parse()
-                    .map_err(|e: Error| Error::InvalidParameter {
-                        name: "initial.lattice".into(),
-                        message: e.to_string(),
-                    })?;
-            let (lo, hi) = boundary_corners(params, "a lattice")?;
-            let mut p =
-                crate::setup::lattice::lattice(kind, *particles, crate::math::Aabb { lo, hi })?;
-            for m in p.mass.iter_mut() {
-                *m *= density;
-            }
-            p.internal_energy.fill(*internal_energy);
-            Ok(p)
-        }
-        InitialSection::ShockTube {
-            interface,
-            resolution,
-            rho_left,
-            p_left,
-            rho_right,
-            p_right,
-        } => {
-            use crate::setup::tube::{shock_tube, TubeState};
-            let (lo, hi) = boundary_corners(params, "a shock tube")?;
-            let gamma = ideal_gamma(params, "a shock tube")?;
-            let left = TubeState {
-                density: *rho_left,
-                pressure: *p_left,
-                velocity: 0.0,
-            };
-            let right = TubeState {
-                density: *rho_right,
-                pressure: *p_right,
-                velocity: 0.0,
-            };
-            shock_tube(
-                crate::math::Aabb { lo, hi },
-                *interface,
-                left,
-                right,
-                *resolution,
-                gamma,
-            )
-        }
-        InitialSection::Sedov {
-            lattice,
-            resolution,
-            density,
-            background_pressure,
-            energy,
-            injection_radius,
-        } => {
-            use crate::setup::blast::{sedov_blast, Blast};
-            let kind: crate::setup::lattice::LatticeKind =
-                lattice
-                    .parse()
-                    .map_err(|e: Error| Error::InvalidParameter {
-                        name: "initial.lattice".into(),
-                        message: e.to_string(),
-                    })?;
-            let (lo, hi) = boundary_corners(params, "a Sedov blast")?;
-            let gamma = ideal_gamma(params, "a Sedov blast")?;
-            let blast = Blast {
-                density: *density,
-                background_pressure: *background_pressure,
-                energy: *energy,
-                injection_radius: *injection_radius,
-            };
-            sedov_blast(
-                kind,
-                *resolution,
-                crate::math::Aabb { lo, hi },
-                &blast,
-                gamma,
-            )
-        }
-        InitialSection::Gresho {
-            lattice,
-            resolution,
-            density,
-            background_pressure,
-        } => {
-            use crate::setup::vortex::{gresho_vortex, Vortex};
-            let kind: crate::setup::lattice::LatticeKind =
-                lattice
-                    .parse()
-                    .map_err(|e: Error| Error::InvalidParameter {
-                        name: "initial.lattice".into(),
-                        message: e.to_string(),
-                    })?;
-            let (lo, hi) = boundary_corners(params, "a Gresho vortex")?;
-            let gamma = ideal_gamma(params, "a Gresho vortex")?;
-            let vortex = Vortex {
-                density: *density,
-                background_pressure: *background_pressure,
-            };
-            gresho_vortex(
-                kind,
-                *resolution,
-                crate::math::Aabb { lo, hi },
-                &vortex,
-                gamma,
-            )
-        }
-        InitialSection::Star(spec) => {
-            let mut star = build_star(spec, base, "initial", params.sph.neighbours)?;
-            star.star.fill(spec.star_id);
-            Ok(star)
-        }
-        InitialSection::Collision {
-            star,
-            star2,
-            relax_time,
-            damping_time,
-            periastron,
-            separation,
-            vinf,
-            eccentricity,
-            circular,
-        } => {
-            use crate::setup::collision::{two_stars, Orbit};
-            let g = params.gravity.as_ref().map_or(1.0, |g| g.constant);
-            let first = relaxed_star(
-                params,
-                star,
-                base,
-                "initial.star",
-                *relax_time,
-                *damping_time,
-            )?;
-            let second = match star2 {
-                Some(s2) => relaxed_star(
-                    params,
-                    s2,
-                    base,
-                    "initial.star2",
-                    *relax_time,
-                    *damping_time,
-                )?,
-                None => first.clone(),
-            };
-            let total = first.mass.iter().sum::<f64>() + second.mass.iter().sum::<f64>();
-            let orbit = if *circular {
-                Orbit::circular(*separation, g)
-            } else {
-                match (vinf, eccentricity) {
-                    (_, Some(e)) => Orbit {
-                        periastron: *periastron,
-                        eccentricity: *e,
-                        separation: *separation,
-                        gravitational_constant: g,
-                    },
-                    (v, None) => Orbit::from_speed_at_infinity(
-                        *periastron,
-                        v.unwrap_or(0.0),
-                        *separation,
-                        total,
-                        g,
-                    ),
-                }
-            };
-            two_stars(&first, &second, &orbit).map_err(|e| match e {
-                Error::InvalidParameter { name, message } if !name.contains('.') => {
-                    Error::InvalidParameter {
-                        name: format!("initial.{name}"),
-                        message,
-                    }
-                }
-                e => e,
-            })
-        }
-        InitialSection::Evrard {
-            lattice,
-            resolution,
-            mass,
-            radius,
-            internal_energy,
-        } => {
-            let kind: crate::setup::lattice::LatticeKind =
-                lattice
-                    .parse()
-                    .map_err(|e: Error| Error::InvalidParameter {
-                        name: "initial.lattice".into(),
-                        message: e.to_string(),
-                    })?;
-            crate::setup::collapse::evrard_sphere(
-                kind,
-                *resolution,
-                *mass,
-                *radius,
-                *internal_energy,
-            )
-        }
-        InitialSection::Noh {
-            lattice,
-            resolution,
-            radius,
-            density,
-            speed,
-            background_pressure,
-        } => {
-            use crate::setup::implosion::{noh_implosion, Implosion};
-            let kind: crate::setup::lattice::LatticeKind =
-                lattice
-                    .parse()
-                    .map_err(|e: Error| Error::InvalidParameter {
-                        name: "initial.lattice".into(),
-                        message: e.to_string(),
-                    })?;
-            let gamma = ideal_gamma(params, "a Noh implosion")?;
-            let imp = Implosion {
-                density: *density,
-                background_pressure: *background_pressure,
-                speed: *speed,
-                radius: *radius,
-            };
-            noh_implosion(kind, *resolution, &imp, gamma)
-        }
-    }
-}
-
-/// The `[boundary]` corners, which the generator `what` needs.
-fn boundary_corners(params: &RunParameters, what: &str) -> Result<(Vec3, Vec3)> {
-    match (params.boundary.lo, params.boundary.hi) {
-        (Some(lo), Some(hi)) => Ok((lo, hi)),
-        _ => Err(Error::InvalidParameter {
-            name: "boundary".into(),
-            message: format!("{what} needs boundary.lo and boundary.hi"),
-        }),
-    }
-}
-
-/// A star of `spec` (keys named `prefix.key`) whose particles carry the profile's entropy: ρ_i the
-/// profile's ρ(r_i) and u_i = A(r_i) ρ_i^{γ−1}/(γ − 1) with A = P/ρ^γ interpolated in ln A, so that
-/// a relaxation holds each particle on A(r_i) (see [`Simulation::new`]). (P/ρ of the linearly
-/// interpolated P and ρ would make A diverge at the surface, where both go to 0.)
-fn build_star(
-    spec: &crate::setup::star::StarSpec,
-    base: &std::path::Path,
-    prefix: &str,
-    neighbours: usize,
-) -> Result<Particles> {
-    let star = spec.build(base, prefix)?;
-    let mut p = star.placed.particles;
-    check_neighbour_number(neighbours, p.len())?;
-    let gamma = spec.gamma;
-    for i in 0..p.len() {
-        let x = p.position[i];
-        let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-        let rho = star.profile.density(r);
-        if rho > 0.0 {
-            p.density[i] = rho;
-            p.internal_energy[i] =
-                star.profile.entropy(r, gamma) * rho.powf(gamma - 1.0) / (gamma - 1.0);
-        }
-    }
-    Ok(p)
-}
-
-/// A star of `spec` relaxed for `relax_time` dynamical times √(R³/GM) by the drag of
-/// [`Simulation`] with t_relax = `damping_time` t_dyn and the physics of `params`, then put at rest
-/// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1).
-fn relaxed_star(
-    params: &RunParameters,
-    spec: &crate::setup::star::StarSpec,
-    base: &std::path::Path,
-    prefix: &str,
-    relax_time: f64,
-    damping_time: f64,
-) -> Result<Particles> {
-    let p = build_star(spec, base, prefix, params.sph.neighbours)?;
-    if relax_time <= 0.0 {
-        return Ok(p);
-    }
-    let g = params.gravity.as_ref().map_or(1.0, |g| g.constant);
-    let mass: f64 = p.mass.iter().sum();
-    let radius = p
-        .position
-        .iter()
-        .map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt())
-        .fold(0.0, f64::max);
-    let t_dyn = (radius.powi(3) / (g * mass)).sqrt();
-    let mut physics = Physics::from_params(params)?;
-    physics.relaxation = Some((damping_time * t_dyn, spec.gamma));
-    let mut sim = Simulation::new(physics, p)?;
-    let end = relax_time * t_dyn;
-    while sim.time < end * (1.0 - 1e-12) {
-        if sim.step >= params.run.max_steps {
-            return Err(Error::InvalidParameter {
-                name: "run.max_steps".into(),
-                message: format!(
-                    "relaxation of {prefix}: {} steps and t = {} < {end}",
-                    sim.step, sim.time
-                ),
-            });
-        }
-        let dt = sim.allowed_dt().min(end - sim.time);
-        sim.advance(dt)?;
-    }
-    let mut p = sim.particles;
-    p.velocity.fill([0.0; 3]);
-    Ok(p)
-}
-
-/// γ of the ideal-gas EOS, which the generator `what` needs.
-fn ideal_gamma(params: &RunParameters, what: &str) -> Result<f64> {
-    match params.eos {
-        EosSection::Ideal { gamma } => Ok(gamma),
-        _ => Err(Error::InvalidParameter {
-            name: "eos.kind".into(),
-            message: format!("{what} needs an ideal gas"),
-        }),
     }
 }
 
@@ -1072,7 +798,7 @@ pub fn run(
 ) -> Result<RunSummary> {
     use std::io::Write;
     let physics = Physics::from_params(params)?;
-    let particles = initial_particles(params, base)?;
+    let particles = crate::setup::initial_particles(params, base)?;
     let mut sim = Simulation::new(physics, particles)?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let energy_path = out_dir.join("energy.csv");

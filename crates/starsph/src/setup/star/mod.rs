@@ -43,10 +43,13 @@ use serde::Deserialize;
 
 use super::check_particle_count;
 use super::lattice::LatticeKind;
+use super::SetUp;
 use crate::error::{Error, Result};
 use crate::kernel::{Kernel, M4};
 use crate::math::Vec3;
+use crate::params::{EosSection, RunParameters};
 use crate::particles::Particles;
+use crate::smoothing::check_neighbour_number;
 use crate::smoothing::exact_smoothing_lengths;
 use crate::tree::Tree;
 
@@ -434,9 +437,11 @@ fn default_gamma() -> f64 {
 /// profile = { kind = "polytrope", n = 1.5 }
 /// ```
 ///
-/// Every key but `profile` and `particles` has a default; unknown keys are rejected.
+/// Every key but `profile` and `particles` has a default; unknown keys are rejected. Outside the
+/// library build one with [`StarSpec::new`] and the `with_…` methods (keys may be added).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
+#[non_exhaustive]
 pub struct StarSpec {
     /// Where the profile comes from.
     pub profile: ProfileSource,
@@ -473,10 +478,11 @@ pub struct Star {
 }
 
 impl StarSpec {
-    /// A polytrope of index `n`, mass and radius 1, `particles` particles, stretch mode, γ = 5/3.
-    pub fn polytrope(n: f64, particles: usize) -> Self {
+    /// `particles` particles sampling `profile`, with the defaults of the keys: the profile's own
+    /// mass and radius (1 for a polytrope), stretch mode, γ = 5/3, star id 1.
+    pub fn new(profile: ProfileSource, particles: usize) -> Self {
         StarSpec {
-            profile: ProfileSource::Polytrope { n },
+            profile,
             mass: None,
             radius: None,
             particles,
@@ -484,6 +490,41 @@ impl StarSpec {
             gamma: DEFAULT_GAMMA,
             star_id: 1,
         }
+    }
+
+    /// A polytrope of index `n`, mass and radius 1, `particles` particles, stretch mode, γ = 5/3.
+    pub fn polytrope(n: f64, particles: usize) -> Self {
+        StarSpec::new(ProfileSource::Polytrope { n }, particles)
+    }
+
+    /// With total mass `mass` (`None`: the profile's own).
+    pub fn with_mass(mut self, mass: Option<f64>) -> Self {
+        self.mass = mass;
+        self
+    }
+
+    /// With outer radius `radius` (`None`: the profile's own).
+    pub fn with_radius(mut self, radius: Option<f64>) -> Self {
+        self.radius = radius;
+        self
+    }
+
+    /// With placement mode `mode`.
+    pub fn with_mode(mut self, mode: PlacementMode) -> Self {
+        self.mode = mode;
+        self
+    }
+
+    /// With ratio of specific heats `gamma`.
+    pub fn with_gamma(mut self, gamma: f64) -> Self {
+        self.gamma = gamma;
+        self
+    }
+
+    /// With the particles' `star` field `star_id`.
+    pub fn with_star_id(mut self, star_id: i32) -> Self {
+        self.star_id = star_id;
+        self
     }
 
     /// Checks every value; the error names the key as `prefix.key` (just `key` when `prefix` is
@@ -593,6 +634,64 @@ impl StarSpec {
             placed.outer_tolerance,
         )?;
         Ok(Star { profile, placed })
+    }
+}
+
+impl StarSpec {
+    /// A star of this spec (keys named `prefix.key`) whose particles carry the profile's entropy:
+    /// ρ_i the profile's ρ(r_i) and u_i = A(r_i) ρ_i^{γ−1}/(γ − 1) with A = P/ρ^γ interpolated in
+    /// ln A, so that a relaxation holds each particle on A(r_i) (see
+    /// [`Simulation::new`](crate::simulation::Simulation::new)). (P/ρ of the linearly interpolated
+    /// P and ρ would make A diverge at the surface, where both go to 0.) `neighbours` is the run's
+    /// N_N, which the star must have enough particles for.
+    ///
+    /// # Errors
+    /// Those of [`build`](Self::build) and [`check_neighbour_number`].
+    pub fn particles_on_entropy(
+        &self,
+        base: &Path,
+        prefix: &str,
+        neighbours: usize,
+    ) -> Result<Particles> {
+        let star = self.build(base, prefix)?;
+        let mut p = star.placed.particles;
+        check_neighbour_number(neighbours, p.len())?;
+        let gamma = self.gamma;
+        for i in 0..p.len() {
+            let x = p.position[i];
+            let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+            let rho = star.profile.density(r);
+            if rho > 0.0 {
+                p.density[i] = rho;
+                p.internal_energy[i] =
+                    star.profile.entropy(r, gamma) * rho.powf(gamma - 1.0) / (gamma - 1.0);
+            }
+        }
+        Ok(p)
+    }
+}
+
+/// `kind = "star"`: one star, centred at the origin and at rest; open boundaries, ideal gas (its
+/// γ is the star's `gamma`).
+impl SetUp for StarSpec {
+    fn validate(&self, run: &RunParameters) -> Result<()> {
+        StarSpec::validate(self, "initial")?;
+        if !matches!(run.eos, EosSection::Ideal { gamma } if gamma == self.gamma) {
+            return Err(Error::InvalidParameter {
+                name: "eos.gamma".into(),
+                message: format!(
+                    "a star needs kind = \"ideal\" with the star's gamma = {}",
+                    self.gamma
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles> {
+        let mut star = self.particles_on_entropy(base, "initial", run.sph.neighbours)?;
+        star.star.fill(self.star_id);
+        Ok(star)
     }
 }
 
