@@ -111,7 +111,7 @@ pub(crate) fn run(command: SetupCommand, rep: &Reporter) -> Result<()> {
 }
 
 fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
-    use starsph::setup::collision::{centre_of_mass, extent, two_stars, Orbit};
+    use starsph::setup::collision::{centre_of_mass, extent, two_stars, OrbitChoice};
     let read = |path: &Path| -> Result<starsph::Particles> {
         let input = starsph::io::read_input(path)
             .with_context(|| format!("cannot read the star {}", path.display()))?;
@@ -123,30 +123,20 @@ fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
     };
     let (s1, s2) = (read(&a.star1)?, read(&a.star2)?);
     let mass_and_radius = |p: &starsph::Particles| {
-        let (m, c, _) = centre_of_mass(p);
-        (m, extent(p, &c))
+        let c = centre_of_mass(p);
+        (c.mass, extent(p, &c.position))
     };
     let ((m1, r1), (m2, r2)) = (mass_and_radius(&s1), mass_and_radius(&s2));
     let g = a.gravitational_constant;
     let separation = a.separation.unwrap_or(1.5 * (r1 + r2));
-    let orbit = if a.circular {
-        Orbit::circular(separation, g)
-    } else {
-        let rp = a
+    let choice = OrbitChoice::from_keys(a.circular, a.eccentricity, a.vinf);
+    let rp = match choice {
+        OrbitChoice::Circular => separation,
+        _ => a
             .periastron
-            .context("--periastron is needed unless --circular")?;
-        match (a.vinf, a.eccentricity) {
-            (_, Some(e)) => Orbit {
-                periastron: rp,
-                eccentricity: e,
-                separation,
-                gravitational_constant: g,
-            },
-            (v, None) => {
-                Orbit::from_speed_at_infinity(rp, v.unwrap_or(0.0), separation, m1 + m2, g)
-            }
-        }
+            .context("--periastron is needed unless --circular")?,
     };
+    let orbit = choice.orbit(rp, separation, m1 + m2, g);
     let particles = two_stars(&s1, &s2, &orbit).map_err(|e| match e {
         starsph::Error::InvalidParameter { name, message } => {
             anyhow::anyhow!("--{name}: {message}")

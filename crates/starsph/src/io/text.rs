@@ -60,12 +60,27 @@ impl Target {
 }
 
 /// Splits a header or data line into fields: on commas when the line has any (each field trimmed,
-/// so `1, 2,3` works and an empty field stays visible as `""`), otherwise on whitespace.
-fn split_fields(line: &str) -> Vec<&str> {
+/// so `1, 2,3` works and an empty field stays visible as `""`), otherwise on whitespace. Shared by
+/// the particle tables here and the stellar profiles of [`crate::setup::star`].
+pub(crate) fn split_fields(line: &str) -> Vec<&str> {
     if line.contains(',') {
         line.split(',').map(str::trim).collect()
     } else {
         line.split_whitespace().collect()
+    }
+}
+
+/// Parses `field` of column `column` as a finite number (Fortran's `D` exponent accepted): the one
+/// number parser of the particle tables and the stellar profiles. The error is the message of an
+/// [`Error::Parse`], naming the column: ``column m: `abc` is not a number`` or
+/// `column m: value NaN is not finite`.
+pub(crate) fn parse_field(field: &str, column: &str) -> std::result::Result<f64, String> {
+    let x =
+        parse_number(field).ok_or_else(|| format!("column {column}: `{field}` is not a number"))?;
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(format!("column {column}: value {field} is not finite"))
     }
 }
 
@@ -162,18 +177,7 @@ pub fn read(path: &Path) -> Result<TextTable> {
                 continue;
             }
             let column = columns.as_ref().map_or("", |c| c[k].as_str());
-            let x = parse_number(field).ok_or_else(|| {
-                parse_err(
-                    line_no,
-                    format!("column {column}: `{field}` is not a number"),
-                )
-            })?;
-            if !x.is_finite() {
-                return Err(parse_err(
-                    line_no,
-                    format!("column {column}: value {field} is not finite"),
-                ));
-            }
+            let x = parse_field(field, column).map_err(|m| parse_err(line_no, m))?;
             values.push(x);
         }
         push_particle(&mut p, &targets, &values);
@@ -553,5 +557,20 @@ mod tests {
     fn fortran_exponent_accepted() {
         assert_eq!(parse_number("1.5D+02"), Some(150.0));
         assert_eq!(parse_number("abc"), None);
+    }
+
+    #[test]
+    fn parse_field_names_the_column_and_rejects_non_finite_values() {
+        assert_eq!(parse_field("-2.5d-1", "m"), Ok(-0.25));
+        assert_eq!(
+            parse_field("abc", "z"),
+            Err("column z: `abc` is not a number".to_string())
+        );
+        for bad in ["NaN", "inf", "-1e400"] {
+            assert_eq!(
+                parse_field(bad, "rho"),
+                Err(format!("column rho: value {bad} is not finite"))
+            );
+        }
     }
 }

@@ -71,7 +71,7 @@ impl Orbit {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `periastron`, `eccentricity` or `separation` when they are
     /// out of range (D < r_p, or D beyond the apoastron of an ellipse).
-    pub fn relative_state(&self, mass: f64) -> Result<(Vec3, Vec3)> {
+    pub fn relative_state(&self, mass: f64) -> Result<PhaseState> {
         let bad = |name: &str, message: String| Error::InvalidParameter {
             name: name.into(),
             message,
@@ -123,15 +123,35 @@ impl Orbit {
         let r = p / (1.0 + e * c);
         let k = (self.gravitational_constant * mass / p).sqrt();
         let (v_r, v_phi) = (k * e * s, k * (1.0 + e * c));
-        Ok((
-            [r * c, r * s, 0.0],
-            [v_r * c - v_phi * s, v_r * s + v_phi * c, 0.0],
-        ))
+        Ok(PhaseState {
+            position: [r * c, r * s, 0.0],
+            velocity: [v_r * c - v_phi * s, v_r * s + v_phi * c, 0.0],
+        })
     }
 }
 
+/// A position and a velocity (of a body, a centre of mass, or star 2 relative to star 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseState {
+    /// Position.
+    pub position: Vec3,
+    /// Velocity.
+    pub velocity: Vec3,
+}
+
+/// The mass of a star, its centre of mass and its mean (mass-weighted) velocity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CentreOfMass {
+    /// Total mass.
+    pub mass: f64,
+    /// Centre of mass.
+    pub position: Vec3,
+    /// Mass-weighted mean velocity.
+    pub velocity: Vec3,
+}
+
 /// Mass, centre of mass and mean (mass-weighted) velocity of a star.
-pub fn centre_of_mass(p: &Particles) -> (f64, Vec3, Vec3) {
+pub fn centre_of_mass(p: &Particles) -> CentreOfMass {
     let mut m = 0.0;
     let mut x = [0.0; 3];
     let mut v = [0.0; 3];
@@ -142,7 +162,11 @@ pub fn centre_of_mass(p: &Particles) -> (f64, Vec3, Vec3) {
             v[k] += p.mass[i] * p.velocity[i][k];
         }
     }
-    (m, x.map(|c| c / m), v.map(|c| c / m))
+    CentreOfMass {
+        mass: m,
+        position: x.map(|c| c / m),
+        velocity: v.map(|c| c / m),
+    }
 }
 
 /// Largest distance of a particle of `p` from `centre` (the star's radius about its centre of mass,
@@ -172,8 +196,9 @@ pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<
         }
         s.check_lengths()?;
     }
-    let (m1, x1, v1) = centre_of_mass(star1);
-    let (m2, x2, v2) = centre_of_mass(star2);
+    let (c1, c2) = (centre_of_mass(star1), centre_of_mass(star2));
+    let (m1, x1, v1) = (c1.mass, c1.position, c1.velocity);
+    let (m2, x2, v2) = (c2.mass, c2.position, c2.velocity);
     let (r1, r2) = (extent(star1, &x1), extent(star2, &x2));
     if orbit.separation <= r1 + r2 {
         return Err(Error::InvalidParameter {
@@ -182,7 +207,8 @@ pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<
         });
     }
     let total = m1 + m2;
-    let (rel_x, rel_v) = orbit.relative_state(total)?;
+    let rel = orbit.relative_state(total)?;
+    let (rel_x, rel_v) = (rel.position, rel.velocity);
     let place = |s: &Particles, c: &Vec3, w: &Vec3, sign: f64, share: f64, id: i32| -> Particles {
         let mut out = s.clone();
         for i in 0..out.len() {
@@ -424,6 +450,44 @@ fn relaxed_star(
 mod tests {
     use super::*;
 
+    /// The keys choose one orbit: circular over eccentricity over v∞ (0: parabolic), each the
+    /// orbit of its own constructor.
+    #[test]
+    fn orbit_choice_from_keys() {
+        let (rp, d, m, g) = (0.25, 3.0, 2.0, 1.5);
+        let cases = [
+            ((true, None, None), Orbit::circular(d, g)),
+            (
+                (false, Some(0.5), None),
+                Orbit {
+                    periastron: rp,
+                    eccentricity: 0.5,
+                    separation: d,
+                    gravitational_constant: g,
+                },
+            ),
+            (
+                (false, None, Some(0.4)),
+                Orbit::from_speed_at_infinity(rp, 0.4, d, m, g),
+            ),
+            (
+                (false, None, None),
+                Orbit::from_speed_at_infinity(rp, 0.0, d, m, g),
+            ),
+        ];
+        for ((circular, e, v), want) in cases {
+            let got = OrbitChoice::from_keys(circular, e, v).orbit(rp, d, m, g);
+            assert_eq!(got, want, "{circular} {e:?} {v:?}");
+        }
+        // Parabolic: e = 1 exactly; hyperbolic e = 1 + r_p v∞²/(GM).
+        assert_eq!(
+            OrbitChoice::VInfinity(0.0).orbit(rp, d, m, g).eccentricity,
+            1.0
+        );
+        let e = OrbitChoice::VInfinity(0.4).orbit(rp, d, m, g).eccentricity;
+        assert!((e - (1.0 + rp * 0.16 / (g * m))).abs() < 1e-15);
+    }
+
     fn energy_and_momentum(x: Vec3, v: Vec3, gm: f64) -> (f64, f64) {
         let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
         (
@@ -442,7 +506,10 @@ mod tests {
                 separation: d,
                 gravitational_constant: 1.0,
             };
-            let (x, v) = o.relative_state(gm).unwrap();
+            let PhaseState {
+                position: x,
+                velocity: v,
+            } = o.relative_state(gm).unwrap();
             let (energy, l) = energy_and_momentum(x, v, gm);
             // E = GM (e − 1) / (2 r_p), L = √(GM r_p (1 + e)) (Murray & Dermott eqs. 2.26–2.27).
             assert!(
@@ -459,7 +526,10 @@ mod tests {
             }
         }
         let o = Orbit::from_speed_at_infinity(rp, 0.5, 10.0, gm, 1.0);
-        let (x, v) = o.relative_state(gm).unwrap();
+        let PhaseState {
+            position: x,
+            velocity: v,
+        } = o.relative_state(gm).unwrap();
         assert!(
             (energy_and_momentum(x, v, gm).0 - 0.125).abs() < 1e-12,
             "½ v∞²"
@@ -510,22 +580,37 @@ mod tests {
         };
         let p = two_stars(&s1, &s2, &o).unwrap();
         assert_eq!(p.len(), 50);
-        let (m, x, v) = centre_of_mass(&p);
+        let CentreOfMass {
+            mass: m,
+            position: x,
+            velocity: v,
+        } = centre_of_mass(&p);
         assert!((m - 1.5).abs() < 1e-12);
         assert!(x.iter().chain(&v).all(|c| c.abs() < 1e-12), "{x:?} {v:?}");
-        let (_, c1, w1) = centre_of_mass(&Particles {
+        let CentreOfMass {
+            position: c1,
+            velocity: w1,
+            ..
+        } = centre_of_mass(&Particles {
             position: p.position[..30].to_vec(),
             velocity: p.velocity[..30].to_vec(),
             mass: p.mass[..30].to_vec(),
             ..Particles::zeroed(0)
         });
-        let (_, c2, w2) = centre_of_mass(&Particles {
+        let CentreOfMass {
+            position: c2,
+            velocity: w2,
+            ..
+        } = centre_of_mass(&Particles {
             position: p.position[30..].to_vec(),
             velocity: p.velocity[30..].to_vec(),
             mass: p.mass[30..].to_vec(),
             ..Particles::zeroed(0)
         });
-        let (rx, rv) = o.relative_state(1.5).unwrap();
+        let PhaseState {
+            position: rx,
+            velocity: rv,
+        } = o.relative_state(1.5).unwrap();
         for k in 0..3 {
             assert!((c2[k] - c1[k] - rx[k]).abs() < 1e-12 && (w2[k] - w1[k] - rv[k]).abs() < 1e-12);
         }

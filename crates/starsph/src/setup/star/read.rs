@@ -36,30 +36,7 @@ use std::path::Path;
 use super::profile::{check_columns, StellarProfile};
 use super::units::{DENSITY_CGS, PRESSURE_CGS, SOLAR_RADIUS_CM};
 use crate::error::{Error, Result};
-
-/// Parses one number; accepts Fortran's `D` exponent (`1.0D+00`) as well as `e`.
-fn parse_number(field: &str) -> Option<f64> {
-    if let Ok(x) = field.parse::<f64>() {
-        return Some(x);
-    }
-    if field.contains(['d', 'D']) {
-        let fixed: String = field
-            .chars()
-            .map(|c| if c == 'd' || c == 'D' { 'e' } else { c })
-            .collect();
-        return fixed.parse::<f64>().ok();
-    }
-    None
-}
-
-/// Splits on commas when the line has any (fields trimmed), otherwise on whitespace.
-fn split_fields(line: &str) -> Vec<&str> {
-    if line.contains(',') {
-        line.split(',').map(str::trim).collect()
-    } else {
-        line.split_whitespace().collect()
-    }
-}
+use crate::io::text::split_fields;
 
 /// The lines of a file as text, 1-based numbers attached.
 fn read_lines(path: &Path) -> Result<Vec<(usize, String)>> {
@@ -89,14 +66,7 @@ fn number(path: &Path, line: usize, name: &str, field: &str) -> Result<f64> {
         line,
         message,
     };
-    let x = parse_number(field)
-        .ok_or_else(|| parse_err(format!("column {name}: '{field}' is not a number")))?;
-    if !x.is_finite() {
-        return Err(parse_err(format!(
-            "column {name}: {x} is not a finite number"
-        )));
-    }
-    Ok(x)
+    crate::io::text::parse_field(field, name).map_err(parse_err)
 }
 
 /// Builds the profile, mapping a bad row of [`check_columns`] to its line.
