@@ -24,7 +24,11 @@
 //! centre b_max = 0.87 l, for the 2:1:1 boxes of the k-d tree ~0.6 l, so a given θ opens fewer
 //! cells than the classical criterion (earlier versions used dist(c, G) > l/θ + δ, δ = |c − centre
 //! of B|). Measured on the n = 1 polytrope (docs/PERFORMANCE.md): θ = 0.5 here gives an rms
-//! force error of ~4·10⁻⁴, as l/θ + δ does at θ ≈ 0.7.
+//! force error of ~4·10⁻⁴, as l/θ + δ does at θ ≈ 0.7. For an rms error ≤ 1.5·10⁻⁴ (the
+//! default leaf and group sizes, N_N = 48; `starsph bench gravity`, errors on random samples of
+//! the direct sum): θ = 0.34 at N = 10⁵ (1.41·10⁻⁴; θ = 0.35 gives 1.52·10⁻⁴); at N = 10⁶,
+//! θ = 0.34 gives 9.3·10⁻⁵ and θ = 0.4 gives 1.6·10⁻⁴. Groups of 128 reach it at θ = 0.36 for
+//! about the same cost, groups of 32 at θ = 0.32 for more.
 //!
 //! Otherwise the node is opened; an opened leaf contributes its particles one by one, as plain
 //! Newtonian point masses when condition 2 holds, and as softened symmetrised pairs otherwise.
