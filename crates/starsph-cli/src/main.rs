@@ -6,6 +6,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use starsph::io::{self, sph, text, Format, SphHeader, SphSnapshot};
 use starsph::kernel::KernelChoice;
+use starsph::math::norm;
 use starsph::math::Aabb;
 use starsph::pipeline::{compute_density, DensityOptions, DensityTimings};
 use starsph::setup::clustered::{clumps, plummer};
@@ -587,13 +588,7 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
     let p = &snap.particles;
     let exact = exact_solution(&params);
     let table = if is_radial(&params) {
-        let r_max = p
-            .position
-            .iter()
-            .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
-            .fold(0.0, f64::max)
-            * (1.0 + 1e-12)
-            + 1e-300;
+        let r_max = p.position.iter().map(norm).fold(0.0, f64::max) * (1.0 + 1e-12) + 1e-300;
         profile_table(
             &profile_r(p, gamma, r_max, a.bins),
             "r",

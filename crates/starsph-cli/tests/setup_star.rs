@@ -6,6 +6,7 @@ mod common;
 
 use common::Dir;
 use starsph::io::sph;
+use starsph::math::{norm, norm2};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -78,11 +79,7 @@ fn polytrope_to_sph_snapshot() {
     );
     assert!(p.smoothing_length.iter().all(|&h| h > 0.0) && p.density.iter().all(|&r| r > 0.0));
     assert!(p.internal_energy.iter().all(|&u| u > 0.0) && p.star.iter().all(|&s| s == 1));
-    let r_max = p
-        .position
-        .iter()
-        .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
-        .fold(0.0, f64::max);
+    let r_max = p.position.iter().map(norm).fold(0.0, f64::max);
     assert!(r_max < 0.5 && r_max > 0.4, "r_max = {r_max}");
 }
 
@@ -309,8 +306,8 @@ fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
     for k in 0..3 {
         assert!((m1 * x1[k] + m2 * x2[k]).abs() < 1e-12 && (m1 * v1[k] + m2 * v2[k]).abs() < 1e-12);
     }
-    let r = (rx[0] * rx[0] + rx[1] * rx[1] + rx[2] * rx[2]).sqrt();
-    let v2_rel = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2];
+    let r = norm(&rx);
+    let v2_rel = norm2(&rv);
     let l = rx[0] * rv[1] - rx[1] * rv[0];
     assert!((r - 4.0).abs() < 1e-12);
     assert!((0.5 * v2_rel - (m1 + m2) / r).abs() < 1e-12);

@@ -5,6 +5,7 @@
 
 use crate::exact::{Primitive, RiemannProblem};
 use crate::math::Vec3;
+use crate::math::{dot, norm};
 use crate::params::{EosSection, InitialSection, RunParameters};
 use crate::particles::Particles;
 
@@ -35,15 +36,8 @@ pub fn profile_x(p: &Particles, gamma: f64, lo: f64, hi: f64, bins: usize) -> Ve
 /// width about the origin over 0 ≤ r < `r_max` (empty shells are left out).
 pub fn profile_r(p: &Particles, gamma: f64, r_max: f64, bins: usize) -> Vec<ProfileBin> {
     binned(p, gamma, 0.0, r_max, bins, |x, v| {
-        let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-        (
-            r,
-            if r > 0.0 {
-                (v[0] * x[0] + v[1] * x[1] + v[2] * x[2]) / r
-            } else {
-                0.0
-            },
-        )
+        let r = norm(x);
+        (r, if r > 0.0 { dot(v, x) / r } else { 0.0 })
     })
 }
 

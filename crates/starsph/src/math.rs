@@ -12,6 +12,40 @@ pub fn distance2(a: &Vec3, b: &Vec3) -> f64 {
     dx * dx + dy * dy + dz * dz
 }
 
+/// The dot product a·b = a₀b₀ + a₁b₁ + a₂b₂, summed in that order.
+#[inline(always)]
+pub fn dot(a: &Vec3, b: &Vec3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// The squared length |a|² (= `dot(a, a)`).
+#[inline(always)]
+pub fn norm2(a: &Vec3) -> f64 {
+    dot(a, a)
+}
+
+/// The length |a|.
+#[inline(always)]
+pub fn norm(a: &Vec3) -> f64 {
+    norm2(a).sqrt()
+}
+
+/// The difference a − b.
+#[inline(always)]
+pub fn sub(a: &Vec3, b: &Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// The cross product a × b.
+#[inline(always)]
+pub fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
 /// Axis-aligned bounding box.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Aabb {
@@ -83,5 +117,28 @@ impl Aabb {
             self.hi[1] - self.lo[1],
             self.hi[2] - self.lo[2],
         ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vector_helpers_agree_with_their_definitions() {
+        let a = [1.5, -2.25, 0.75];
+        let b = [-0.5, 4.0, 3.125];
+        // Written out in the same order, so the bits agree exactly.
+        assert_eq!(dot(&a, &b), a[0] * b[0] + a[1] * b[1] + a[2] * b[2]);
+        assert_eq!(norm2(&a), a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+        assert_eq!(norm(&a), norm2(&a).sqrt());
+        assert_eq!(distance2(&a, &b), norm2(&sub(&a, &b)));
+        // a × b is perpendicular to both, and |a × b|² = |a|²|b|² − (a·b)² (Lagrange's identity).
+        let c = cross(&a, &b);
+        let scale = norm2(&a) * norm2(&b);
+        assert!(dot(&c, &a).abs() < 1e-14 * scale);
+        assert!(dot(&c, &b).abs() < 1e-14 * scale);
+        assert!((norm2(&c) - (scale - dot(&a, &b).powi(2))).abs() < 1e-13 * scale);
+        assert_eq!(cross(&[1.0, 0.0, 0.0], &[0.0, 1.0, 0.0]), [0.0, 0.0, 1.0]);
     }
 }

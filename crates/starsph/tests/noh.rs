@@ -13,10 +13,11 @@
 mod common;
 
 use starsph::analysis::profile_r;
+use starsph::math::norm;
 use starsph::setup::implosion::{noh_post_shock_density, noh_pre_shock_density, noh_shock_radius};
 
 fn radius(x: &[f64; 3]) -> f64 {
-    (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
+    norm(x)
 }
 
 #[test]

@@ -3,6 +3,7 @@
 //! 1 M☉, 1 R☉ written by `tests/data/make_mesa_polytrope.py`), every bad input the readers must
 //! report, and particle placement checked by the SPH density of the placed particles.
 
+use starsph::math::norm;
 use std::path::{Path, PathBuf};
 
 use starsph::pipeline::{compute_density, DensityOptions};
@@ -383,7 +384,7 @@ fn density_ratios(
             let (mut sph, mut exact, mut w) = (0.0, 0.0, 0.0);
             for i in 0..p.len() {
                 let q = p.position[i];
-                let r = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+                let r = norm(&q);
                 if r >= lo && r < hi {
                     sph += p.mass[i] * p.density[i];
                     exact += p.mass[i] * profile.density(r);
@@ -450,7 +451,7 @@ fn placement_mass_radius_modes_and_h_helper() {
         // u = P/((γ − 1)ρ) at each particle.
         for i in (0..p.len()).step_by(97) {
             let q = p.position[i];
-            let r = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+            let r = norm(&q);
             let u = profile.pressure(r) / (0.4 * profile.density(r));
             assert!((p.internal_energy[i] / u - 1.0).abs() < 1e-12);
         }

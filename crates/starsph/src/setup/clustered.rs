@@ -16,6 +16,7 @@
 use super::random::Xoshiro256PlusPlus;
 use super::{check_particle_count, validate_box};
 use crate::error::{Error, Result};
+use crate::math::norm2;
 use crate::math::Aabb;
 use crate::particles::Particles;
 
@@ -59,7 +60,7 @@ pub fn plummer(n: usize, a: f64, cutoff: f64, total_mass: f64, seed: u64) -> Res
         *pos = [r * sin_t * phi.cos(), r * sin_t * phi.sin(), r * cos_t];
     }
     for (u, q) in p.internal_energy.iter_mut().zip(&p.position) {
-        *u = total_mass / (4.0 * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + a * a).sqrt());
+        *u = total_mass / (4.0 * (norm2(q) + a * a).sqrt());
     }
     p.mass.fill(total_mass / n as f64);
     Ok(p)
@@ -131,6 +132,7 @@ pub fn clumps(n: usize, bounds: Aabb, seed: u64) -> Result<Particles> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::norm;
 
     #[test]
     fn plummer_half_mass_radius() {
@@ -139,11 +141,7 @@ mod tests {
         // ≈ 1/(2 f(r½) √N) in r, about 0.01 a, so 5σ is 0.05 a.
         let n = 20_000;
         let p = plummer(n, 1.0, 1000.0, 1.0, 3).unwrap();
-        let mut r: Vec<f64> = p
-            .position
-            .iter()
-            .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
-            .collect();
+        let mut r: Vec<f64> = p.position.iter().map(norm).collect();
         r.sort_by(f64::total_cmp);
         let want = 1.0 / (2f64.powf(2.0 / 3.0) - 1.0).sqrt();
         assert!((r[n / 2] - want).abs() < 0.05, "{} vs {want}", r[n / 2]);
@@ -159,7 +157,7 @@ mod tests {
 
     fn r_of(p: &Particles, i: usize) -> f64 {
         let q = p.position[i];
-        (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()
+        norm(&q)
     }
 
     #[test]

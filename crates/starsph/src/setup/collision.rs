@@ -18,6 +18,7 @@
 use super::star::StarSpec;
 use super::SetUp;
 use crate::error::{Error, Result};
+use crate::math::norm;
 use crate::math::Vec3;
 use crate::params::{bad, non_negative, positive_above, EosSection, RunParameters};
 use crate::particles::Particles;
@@ -414,11 +415,7 @@ fn relaxed_star(
         return Ok(p);
     }
     let mass: f64 = p.mass.iter().sum();
-    let radius = p
-        .position
-        .iter()
-        .map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt())
-        .fold(0.0, f64::max);
+    let radius = p.position.iter().map(norm).fold(0.0, f64::max);
     // t_dyn = √(R³/GM).
     let t_dyn = (radius.powi(3) / (run.gravitational_constant() * mass)).sqrt();
     let mut physics = Physics::from_params(run)?;

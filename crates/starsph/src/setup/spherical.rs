@@ -140,6 +140,7 @@ pub fn polytrope_n1(n: usize, seed: u64) -> Result<Particles> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::norm;
 
     #[test]
     fn polytrope_profile_is_consistent() {
@@ -166,21 +167,11 @@ mod tests {
     fn samples_follow_the_mass_profile() {
         let n = 20_000;
         let p = polytrope_n1(n, 3).unwrap();
-        let inside = p
-            .position
-            .iter()
-            .filter(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt() < 0.5)
-            .count() as f64
-            / n as f64;
+        let inside = p.position.iter().filter(|q| norm(q) < 0.5).count() as f64 / n as f64;
         // Binomial standard deviation √(p(1−p)/n) ≈ 0.0035.
         assert!((inside - polytrope_n1_mass(0.5)).abs() < 0.015, "{inside}");
         let s = uniform_sphere(n, 2.0, 3.0, 4).unwrap();
-        let inside = s
-            .position
-            .iter()
-            .filter(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt() < 1.0)
-            .count() as f64
-            / n as f64;
+        let inside = s.position.iter().filter(|q| norm(q) < 1.0).count() as f64 / n as f64;
         assert!((inside - 0.125).abs() < 0.01, "{inside}");
         assert!((s.mass.iter().sum::<f64>() - 3.0).abs() < 1e-9);
         assert!(

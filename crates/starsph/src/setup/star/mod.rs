@@ -35,6 +35,7 @@ pub use lane_emden::LaneEmden;
 pub use profile::{Polytrope, StellarProfile};
 pub use read::{read_mesa, read_table};
 
+use crate::math::{norm, norm2};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -152,7 +153,7 @@ fn for_each_hcp_site(spacing: f64, radius: f64, mut f: impl FnMut(Vec3)) {
                 let index = [ix as f64, iy as f64, iz as f64];
                 for site in LatticeKind::Hcp.basis() {
                     let p: Vec3 = std::array::from_fn(|k| lo[k] + (index[k] + site[k]) * edge[k]);
-                    if p[0] * p[0] + p[1] * p[1] + p[2] * p[2] < r2_max {
+                    if norm2(&p) < r2_max {
                         f(p);
                     }
                 }
@@ -257,7 +258,7 @@ pub fn place_star(profile: &StellarProfile, options: &PlacementOptions) -> Resul
     let masses = match options.mode {
         PlacementMode::Stretch => {
             for p in sites.iter_mut() {
-                let r_u = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                let r_u = norm(p);
                 if r_u > 0.0 {
                     // m(r)/M = (r_u/R)³: equal-mass shells of the uniform sphere map to equal-mass shells of the star.
                     let r = profile.radius_of_mass(mass * (r_u / radius).powi(3));
@@ -268,17 +269,14 @@ pub fn place_star(profile: &StellarProfile, options: &PlacementOptions) -> Resul
             vec![mass / n as f64; n]
         }
         PlacementMode::EqualSpacing => {
-            let rho: Vec<f64> = sites
-                .iter()
-                .map(|p| profile.density((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()))
-                .collect();
+            let rho: Vec<f64> = sites.iter().map(|p| profile.density(norm(p))).collect();
             let total: f64 = rho.iter().sum();
             rho.iter().map(|&d| d * mass / total).collect()
         }
     };
     let mut internal_energy = Vec::with_capacity(n);
     for (i, p) in sites.iter().enumerate() {
-        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        let r = norm(p);
         let rho = profile.density(r);
         if !(rho > 0.0 && masses[i] > 0.0) {
             return Err(Error::InvalidParameter {
@@ -374,11 +372,7 @@ pub fn check_star(p: &Particles, mass: f64, radius: f64, outer_tolerance: f64) -
             message: format!("the particles hold {total}, the star should hold {mass}"),
         });
     }
-    let r_max = p
-        .position
-        .iter()
-        .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
-        .fold(0.0, f64::max);
+    let r_max = p.position.iter().map(norm).fold(0.0, f64::max);
     if r_max > radius * (1.0 + 1e-9) || r_max < radius - outer_tolerance {
         return Err(Error::SetupCheck {
             check: "radius",
@@ -659,7 +653,7 @@ impl StarSpec {
         let gamma = self.gamma;
         for i in 0..p.len() {
             let x = p.position[i];
-            let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+            let r = norm(&x);
             let rho = star.profile.density(r);
             if rho > 0.0 {
                 p.density[i] = rho;
@@ -705,9 +699,7 @@ mod tests {
             let (sites, a) = hcp_sphere(n, 2.0).unwrap();
             let miss = sites.len().abs_diff(n) as f64 / n as f64;
             assert!(miss < 0.01, "N = {n}: got {}", sites.len());
-            assert!(sites
-                .iter()
-                .all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < 2.0));
+            assert!(sites.iter().all(|p| norm(p) < 2.0));
             let tree = Tree::build(&sites).unwrap();
             let centre = tree.nearest(&[0.0; 3], 1)[0].1;
             let near = tree.nearest(&sites[centre], 13);
