@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use starsph::gravity::{
     compute_gravity, potential_energy, rms_relative_error, BarnesHut, DirectSum, GravityOptions,
-    GravitySolver, SolverKind, TreeGravityStats,
+    GravitySolver, GravityWorkspace, SolverKind, TreeGravityStats,
 };
 use starsph::io::{self, sph, text, Format, SphHeader, SphSnapshot};
 use starsph::kernel::{KernelChoice, M4};
@@ -244,10 +244,14 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         group_size: a.group_size,
         ..BarnesHut::new(M4, 1.0, a.theta)
     };
+    // One workspace across the repeats, as a run keeps it across steps: the repeats after the
+    // first time the steady state.
+    let mut workspace = GravityWorkspace::default();
     let mut best: Option<TreeGravityStats> = None;
     for _ in 0..a.bench.repeat {
         let s = pool.install(|| {
-            solver.compute(
+            solver.compute_in(
+                &mut workspace,
                 &p.position,
                 &p.mass,
                 &p.smoothing_length,

@@ -209,8 +209,8 @@ enum BenchCommand {
 
 #[derive(Args)]
 struct BenchHydroArgs {
-    /// Uniform random particles in the unit box (ideal gas γ = 5/3, u = 1, random velocities of
-    /// amplitude 0.1 so that the viscosity is active; open boundaries).
+    /// Uniform random particles in the unit box (ideal gas γ = 5/3, u = 1, each velocity component
+    /// uniform in [−0.05, 0.05) so that the viscosity is active; open boundaries).
     #[arg(short = 'N', long, default_value_t = 1_000_000)]
     particles: usize,
     /// Target neighbour number N_N.
