@@ -148,7 +148,7 @@ const COLUMNS: usize = 5;
 
 /// One candidate's terms of the density row of particle i: m_j [W(r_ij, h_i) + W(r_ij, h_j)]
 /// (twice its share of ρ_i, Faber 2003, eq. 4, as two [`density_pair`] halves) and whether j is
-/// in the gather of i (r_ij² < `support2_i`), for r_ij² = `r2`. Shared by [`density`] and the
+/// in the gather of i (1 if r_ij² < `support2_i`, else 0), for r_ij² = `r2`. Shared by [`density`] and the
 /// fused pass of [`hydro`](crate::hydro), so that both take the same bits.
 #[inline(always)]
 pub(crate) fn density_term<K: Kernel>(
@@ -158,10 +158,10 @@ pub(crate) fn density_term<K: Kernel>(
     h_inv_j: f64,
     m_j: f64,
     support2_i: f64,
-) -> (f64, u32) {
+) -> [f64; 2] {
     let r = r2.sqrt();
     let w = density_pair(kernel, r, h_inv_i) + density_pair(kernel, r, h_inv_j);
-    (m_j * w, (r2 < support2_i) as u32)
+    [m_j * w, (r2 < support2_i) as u32 as f64]
 }
 
 /// The columns of the density loop in tree order: x, y, z, m, 1/h.
@@ -178,11 +178,16 @@ fn density_columns(a: &mut Columns, tree: &Tree, masses: &[f64], smoothing_lengt
 fn row<K: Kernel>(kernel: &K, c: &Columns, a: &Columns, t: usize, support2_i: f64) -> (f64, u32) {
     let (xi, yi, zi) = (a.column(X)[t], a.column(Y)[t], a.column(Z)[t]);
     let h_inv_i = a.column(H_INV)[t];
-    sum_row::<COLUMNS, _>(c, |j| {
-        let (dx, dy, dz) = (xi - j[X], yi - j[Y], zi - j[Z]);
+    let ([sum, count], [], []) = sum_row::<COLUMNS, 2, 0, 0>(c, |j| {
+        let (dx, dy, dz) = (xi - j(X), yi - j(Y), zi - j(Z));
         let r2 = dx * dx + dy * dy + dz * dz;
-        density_term(kernel, r2, h_inv_i, j[H_INV], j[M], support2_i)
-    })
+        (
+            density_term(kernel, r2, h_inv_i, j(H_INV), j(M), support2_i),
+            [],
+            [],
+        )
+    });
+    (sum, count as u32)
 }
 
 /// The production gather-scatter density (see the module docs): ρ and the gather counts N_i, in

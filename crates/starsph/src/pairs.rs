@@ -18,9 +18,9 @@
 //!   [`LEAF_LIST_LIMIT`]) each particle gets its own, copied whole;
 //! - `sum_row`: one particle's sum over the candidates, split over `LANES` = 8 accumulators (the
 //!   candidate at position o of the list goes to lane o mod `LANES`, each lane summed in list
-//!   order), the lanes then combined in lane order. The accumulated quantities are any `LaneSum`
-//!   (sums of `f64`, `u32` or `[f64; D]`, `Max`, tuples of them). The loop is branch-free so that it
-//!   vectorises;
+//!   order), the lanes then combined in lane order. A pass's pair term returns its values as
+//!   const-size arrays: two groups of sums and one of maxima, each group's lanes an array of
+//!   `[f64; LANES]` (counts summed as `f64`, exact). The loop is branch-free so that it vectorises;
 //! - [`Workspace`]: the tree-order columns and output buffers of a pass, kept between calls so
 //!   that a caller that reuses it makes no N-sized allocation in the passes.
 //!
@@ -230,109 +230,81 @@ pub(crate) struct Picks {
     rows: Vec<u32>,
 }
 
-/// A quantity summed over the candidates in lanes: [`LaneSum::add`] accumulates one term into a
-/// lane, and combines the lanes (in lane order, from [`LaneSum::ZERO`]) at the end.
-pub(crate) trait LaneSum: Copy {
-    /// The empty sum.
-    const ZERO: Self;
-    /// Adds `term` to this sum.
-    fn add(&mut self, term: Self);
-}
+/// Reads column q of one candidate: the argument of the pair terms of [`sum_row`] (a reference
+/// to a closure, which the inlined loop resolves to direct loads).
+pub(crate) type Candidate<'a> = &'a dyn Fn(usize) -> f64;
 
-impl LaneSum for f64 {
-    const ZERO: Self = 0.0;
+/// One particle's row of a pass: `term(j)` over the candidates `c` (`j(q)` column q < `C` of a
+/// candidate) returns two groups of values to add (`A` and `B` of them) and `X` values to take
+/// the maximum of (with 0); the candidate at position o goes to lane o mod [`LANES`], each lane
+/// accumulates in candidate order, and the lanes are combined in lane order (lane 0 first): the
+/// result depends only on the candidate order, and a candidate whose terms are all exactly zero
+/// (a pair beyond both supports) may be left out, or added, anywhere in its lane. Counts are
+/// summed as `f64`, exact below 2⁵³.
+///
+/// Each group's lanes are an array of `[f64; LANES]` of its own, so that the lane loop
+/// vectorises (one array for many components can keep it scalar, as for the fused
+/// density-and-gradient pass: hence two groups of sums).
+#[inline(always)]
+pub(crate) fn sum_row<const C: usize, const A: usize, const B: usize, const X: usize>(
+    c: &Columns,
+    term: impl Fn(Candidate) -> Terms<A, B, X>,
+) -> Terms<A, B, X> {
+    let mut sums_a = [[0.0f64; LANES]; A];
+    let mut sums_b = [[0.0f64; LANES]; B];
+    let mut maxima = [[0.0f64; LANES]; X];
     #[inline(always)]
-    fn add(&mut self, term: Self) {
-        *self += term;
-    }
-}
-
-impl LaneSum for u32 {
-    const ZERO: Self = 0;
-    #[inline(always)]
-    fn add(&mut self, term: Self) {
-        *self += term;
-    }
-}
-
-impl<const D: usize> LaneSum for [f64; D] {
-    const ZERO: Self = [0.0; D];
-    #[inline(always)]
-    fn add(&mut self, term: Self) {
-        for (s, t) in self.iter_mut().zip(term) {
-            *s += t;
+    fn add<const N: usize>(lanes: &mut [[f64; LANES]; N], l: usize, terms: [f64; N]) {
+        for (lane, t) in lanes.iter_mut().zip(terms) {
+            lane[l] += t;
         }
     }
-}
-
-/// The maximum of the terms (and 0): a [`LaneSum`] whose "sum" is `f64::max`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct Max(pub(crate) f64);
-
-impl LaneSum for Max {
-    const ZERO: Self = Max(0.0);
-    #[inline(always)]
-    fn add(&mut self, term: Self) {
-        self.0 = self.0.max(term.0);
-    }
-}
-
-impl<A: LaneSum, B: LaneSum> LaneSum for (A, B) {
-    const ZERO: Self = (A::ZERO, B::ZERO);
-    #[inline(always)]
-    fn add(&mut self, term: Self) {
-        self.0.add(term.0);
-        self.1.add(term.1);
-    }
-}
-
-impl<A: LaneSum, B: LaneSum, C: LaneSum> LaneSum for (A, B, C) {
-    const ZERO: Self = (A::ZERO, B::ZERO, C::ZERO);
-    #[inline(always)]
-    fn add(&mut self, term: Self) {
-        self.0.add(term.0);
-        self.1.add(term.1);
-        self.2.add(term.2);
-    }
-}
-
-impl<A: LaneSum, B: LaneSum, C: LaneSum, D: LaneSum> LaneSum for (A, B, C, D) {
-    const ZERO: Self = (A::ZERO, B::ZERO, C::ZERO, D::ZERO);
-    #[inline(always)]
-    fn add(&mut self, term: Self) {
-        self.0.add(term.0);
-        self.1.add(term.1);
-        self.2.add(term.2);
-        self.3.add(term.3);
-    }
-}
-
-/// The sum over the candidates `c` of `term(j)`, j the first `C` columns of a candidate: the
-/// candidate at position o is added to lane o mod [`LANES`], each lane in candidate order, and
-/// the lanes are combined in lane order, so the result depends only on the candidate order (and
-/// a candidate whose term is exactly zero may be left out, or added, anywhere in its lane).
-#[inline(always)]
-pub(crate) fn sum_row<const C: usize, S: LaneSum>(c: &Columns, term: impl Fn(&[f64; C]) -> S) -> S {
-    let mut lanes = [S::ZERO; LANES];
     let n = c.len();
     let chunks = n / LANES;
     for k in 0..chunks {
         let Some(j) = c.lanes::<C>(k * LANES) else {
             break;
         };
-        for (l, lane) in lanes.iter_mut().enumerate() {
-            lane.add(term(&std::array::from_fn(|q| j[q][l])));
+        for l in 0..LANES {
+            let (a, b, x) = term(&|q| j[q][l]);
+            add(&mut sums_a, l, a);
+            add(&mut sums_b, l, b);
+            for (lane, t) in maxima.iter_mut().zip(x) {
+                lane[l] = lane[l].max(t);
+            }
         }
     }
-    for (lane, o) in lanes.iter_mut().zip(chunks * LANES..n) {
-        lane.add(term(&std::array::from_fn(|q| c.col[q][o])));
+    for (l, o) in (chunks * LANES..n).enumerate() {
+        let (a, b, x) = term(&|q| c.col[q][o]);
+        add(&mut sums_a, l, a);
+        add(&mut sums_b, l, b);
+        for (lane, t) in maxima.iter_mut().zip(x) {
+            lane[l] = lane[l].max(t);
+        }
     }
-    let mut sum = S::ZERO;
-    for lane in lanes {
-        sum.add(lane);
+    #[inline(always)]
+    fn total<const N: usize>(lanes: &[[f64; LANES]; N]) -> [f64; N] {
+        let mut sum = [0.0f64; N];
+        for l in 0..LANES {
+            for (total, lane) in sum.iter_mut().zip(lanes) {
+                *total += lane[l];
+            }
+        }
+        sum
     }
-    sum
+    let mut max = [0.0f64; X];
+    for l in 0..LANES {
+        for (total, lane) in max.iter_mut().zip(&maxima) {
+            *total = total.max(lane[l]);
+        }
+    }
+    (total(&sums_a), total(&sums_b), max)
 }
+
+/// The terms of one pair (or the sums of one row) in [`sum_row`]: two groups of summed values
+/// and the maximised ones.
+pub(crate) type Terms<const A: usize, const B: usize, const X: usize> =
+    ([f64; A], [f64; B], [f64; X]);
 
 /// One leaf's neighbour search state and candidate copies (per thread, candidate-sized).
 #[derive(Default)]
@@ -420,7 +392,7 @@ mod tests {
         for n in [0, 1, 7, 8, 9, 23, 64, 70] {
             let c = columns(n);
             let value = |x: f64| 1.0 / (1.0 + x) + 1e-17 * x;
-            let got = sum_row::<3, (f64, u32, Max)>(&c, |j| (value(j[X]), 1, Max(j[Z])));
+            let (s, _, x) = sum_row::<3, 2, 0, 1>(&c, |j| ([value(j(X)), 1.0], [], [j(Z)]));
             let mut lanes = [0.0f64; LANES];
             for o in 0..n {
                 lanes[o % LANES] += value((o * 3) as f64);
@@ -429,9 +401,9 @@ mod tests {
             for l in lanes {
                 expected += l;
             }
-            assert_eq!(got.0.to_bits(), expected.to_bits(), "n = {n}");
-            assert_eq!(got.1 as usize, n);
-            assert_eq!(got.2 .0, if n == 0 { 0.0 } else { (3 * n - 1) as f64 });
+            assert_eq!(s[0].to_bits(), expected.to_bits(), "n = {n}");
+            assert_eq!(s[1] as usize, n);
+            assert_eq!(x[0], if n == 0 { 0.0 } else { (3 * n - 1) as f64 });
         }
     }
 

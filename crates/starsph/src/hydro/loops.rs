@@ -12,7 +12,8 @@ use crate::error::{check_lengths, Result};
 use crate::kernel::Kernel;
 use crate::math::Vec3;
 use crate::pairs::{
-    for_each_row, gather_tree_order, sum_row, zeroed, Columns, Max, Workspace, MAX_COLUMNS, X, Y, Z,
+    for_each_row, gather_tree_order, sum_row, zeroed, Candidate, Columns, Workspace, MAX_COLUMNS,
+    X, Y, Z,
 };
 use crate::tree::Tree;
 
@@ -63,9 +64,9 @@ fn own_position_velocity(a: &Columns, t: usize) -> (Vec3, Vec3) {
 
 /// x_i − x_j, v_i − v_j and r_ij² for candidate `j` (its columns).
 #[inline(always)]
-fn separation<const C: usize>(xi: &Vec3, vi: &Vec3, j: &[f64; C]) -> (Vec3, Vec3, f64) {
-    let dx = [xi[0] - j[X], xi[1] - j[Y], xi[2] - j[Z]];
-    let dv = [vi[0] - j[VX], vi[1] - j[VY], vi[2] - j[VZ]];
+fn separation(xi: &Vec3, vi: &Vec3, j: Candidate) -> (Vec3, Vec3, f64) {
+    let dx = [xi[0] - j(X), xi[1] - j(Y), xi[2] - j(Z)];
+    let dv = [vi[0] - j(VX), vi[1] - j(VY), vi[2] - j(VZ)];
     let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
     (dx, dv, r2)
 }
@@ -75,12 +76,13 @@ fn separation<const C: usize>(xi: &Vec3, vi: &Vec3, j: &[f64; C]) -> (Vec3, Vec3
 fn gradient_row<K: Kernel>(kernel: &K, c: &Columns, a: &Columns, t: usize) -> (f64, Vec3) {
     let (xi, vi) = own_position_velocity(a, t);
     let h_inv_i = a.column(H_INV)[t];
-    sum_row::<GRADIENT_COLUMNS, _>(c, |j| {
+    let ([d, r0, r1, r2], [], []) = sum_row::<GRADIENT_COLUMNS, 4, 0, 0>(c, |j| {
         let (dx, dv, r2) = separation(&xi, &vi, j);
-        let (d, r) = velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, j[H_INV]);
-        let m = j[M];
-        (m * d, [m * r[0], m * r[1], m * r[2]])
-    })
+        let (d, r) = velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, j(H_INV));
+        let m = j(M);
+        ([m * d, m * r[0], m * r[1], m * r[2]], [], [])
+    });
+    (d, [r0, r1, r2])
 }
 
 /// The velocity divergence and curl magnitude of (H6), in original order, for the particles the
@@ -205,18 +207,19 @@ fn density_gradient_row<K: Kernel>(
 ) -> DensityGradientSums {
     let (xi, vi) = own_position_velocity(a, t);
     let h_inv_i = a.column(H_INV)[t];
-    let (density, count, divergence, curl) = sum_row::<GRADIENT_COLUMNS, _>(c, |j| {
-        let (dx, dv, r2) = separation(&xi, &vi, j);
-        let (h_inv_j, m) = (j[H_INV], j[M]);
-        let (w, inside) = density_term(kernel, r2, h_inv_i, h_inv_j, m, support2_i);
-        let (d, rt) = velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, h_inv_j);
-        (w, inside, m * d, [m * rt[0], m * rt[1], m * rt[2]])
-    });
+    let ([density, count], [divergence, r0, r1, r2], []) =
+        sum_row::<GRADIENT_COLUMNS, 2, 4, 0>(c, |j| {
+            let (dx, dv, r2) = separation(&xi, &vi, j);
+            let (h_inv_j, m) = (j(H_INV), j(M));
+            let [w, inside] = density_term(kernel, r2, h_inv_i, h_inv_j, m, support2_i);
+            let (d, rt) = velocity_gradient_pair(kernel, dx, dv, r2, h_inv_i, h_inv_j);
+            ([w, inside], [m * d, m * rt[0], m * rt[1], m * rt[2]], [])
+        });
     DensityGradientSums {
         density,
-        count,
+        count: count as u32,
         divergence,
-        curl,
+        curl: [r0, r1, r2],
     }
 }
 
@@ -374,29 +377,29 @@ fn force_row<K: Kernel>(
         balsara: a.column(F)[t],
     };
     let s2_i = a.column(S2)[t];
-    let (acceleration, work, Max(signal_speed)) = sum_row::<FORCE_COLUMNS, _>(c, |j| {
+    let ([a0, a1, a2, work], [], [signal_speed]) = sum_row::<FORCE_COLUMNS, 4, 0, 1>(c, |j| {
         let (dx, dv, r2) = separation(&xi, &vi, j);
         let side_j = ForceSide {
-            h: j[H],
-            h_inv: j[H_INV],
-            pressure_term: j[PT],
-            sound_speed: j[CS],
-            density: j[RHO],
-            balsara: j[F],
+            h: j(H),
+            h_inv: j(H_INV),
+            pressure_term: j(PT),
+            sound_speed: j(CS),
+            density: j(RHO),
+            balsara: j(F),
         };
         let pair = force_pair(kernel, dx, dv, r2, &side_i, &side_j, alpha, beta);
-        let m = j[M];
+        let m = j(M);
         let s = m * pair.factor;
-        let inside = r2 < s2_i || r2 < j[S2];
+        let inside = r2 < s2_i || r2 < j(S2);
         let signal = if inside { pair.signal_speed } else { 0.0 };
         (
-            [-(s * dx[0]), -(s * dx[1]), -(s * dx[2])],
-            m * pair.work,
-            Max(signal),
+            [-(s * dx[0]), -(s * dx[1]), -(s * dx[2]), m * pair.work],
+            [],
+            [signal],
         )
     });
     ForceSums {
-        acceleration,
+        acceleration: [a0, a1, a2],
         work,
         signal_speed,
     }
