@@ -55,10 +55,9 @@
 
 use crate::density::density;
 use crate::error::{Error, Result};
+use crate::halo::{Built, MarginStart, Neighbours};
 use crate::kernel::Kernel;
 use crate::math::{Aabb, Vec3};
-use crate::smoothing::{check_neighbour_number, exact_smoothing_lengths};
-use crate::tree::Tree;
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 
@@ -69,10 +68,6 @@ const MARGIN_PAD: f64 = 1e-9;
 /// The first margin of the exact-N_N solve, in units of the (N_N + 1)-th neighbour distance
 /// expected at the mean number density.
 const MARGIN_ESTIMATE_FACTOR: f64 = 1.5;
-
-/// Ghost sets built by [`periodic_density`] before it gives up. One enlargement always suffices
-/// (see [`periodic_density`]); the bound only guards the loop.
-const MAX_ROUNDS: usize = 4;
 
 /// An axis-aligned box [lo, hi), periodic along the axes where `periodic` is set.
 ///
@@ -293,6 +288,25 @@ impl Ghosts {
 ///   (wrap positions with [`PeriodicBox::wrap`] first);
 /// - [`Error::InvalidParameter`] naming `particles` when there are more than `u32::MAX`.
 pub fn make_ghosts(positions: &[Vec3], bx: &PeriodicBox, margin: f64) -> Result<Ghosts> {
+    let mut ghosts = Ghosts {
+        source: Vec::new(),
+        shift: Vec::new(),
+        real: positions.len(),
+    };
+    ghosts_into(positions, bx, margin, &mut ghosts.source, &mut ghosts.shift)?;
+    Ok(ghosts)
+}
+
+/// [`make_ghosts`] into reused buffers: `source` and `shift` are cleared and filled.
+pub(crate) fn ghosts_into(
+    positions: &[Vec3],
+    bx: &PeriodicBox,
+    margin: f64,
+    source: &mut Vec<u32>,
+    shift: &mut Vec<Vec3>,
+) -> Result<()> {
+    source.clear();
+    shift.clear();
     if !(margin.is_finite() && margin >= 0.0) {
         return Err(Error::InvalidParameter {
             name: "margin".into(),
@@ -323,13 +337,8 @@ pub fn make_ghosts(positions: &[Vec3], bx: &PeriodicBox, margin: f64) -> Result<
         });
     }
     bx.check_inside(positions)?;
-    let mut ghosts = Ghosts {
-        source: Vec::new(),
-        shift: Vec::new(),
-        real: positions.len(),
-    };
     if !bx.any_periodic() {
-        return Ok(ghosts);
+        return Ok(());
     }
     let lengths: Vec3 = std::array::from_fn(|k| bx.length(k));
     for (i, p) in positions.iter().enumerate() {
@@ -359,15 +368,13 @@ pub fn make_ghosts(positions: &[Vec3], bx: &PeriodicBox, margin: f64) -> Result<
                         continue;
                     }
                     // `i` fits in u32: checked above.
-                    ghosts.source.push(i as u32);
-                    ghosts
-                        .shift
-                        .push([options[0][ix], options[1][iy], options[2][iz]]);
+                    source.push(i as u32);
+                    shift.push([options[0][ix], options[1][iy], options[2][iz]]);
                 }
             }
         }
     }
-    Ok(ghosts)
+    Ok(())
 }
 
 /// How [`periodic_density`] gets the smoothing lengths.
@@ -460,167 +467,46 @@ pub fn periodic_density<K: Kernel>(
         });
     }
     let support = kernel.support();
-    let Extended {
-        mut tree,
-        ghosts,
-        margin,
-        rounds,
-    } = match smoothing {
-        Smoothing::Fixed => {
-            if let Some(i) = smoothing_length
-                .iter()
-                .position(|&h| !(h.is_finite() && h > 0.0))
-            {
-                return Err(Error::InvalidParticle {
-                    index: i,
-                    field: "h",
-                    value: smoothing_length[i],
-                    reason: "smoothing length must be finite and > 0",
-                });
-            }
-            let margin = if bx.any_periodic() {
-                padded(support * max_of(smoothing_length))
-            } else {
-                0.0
-            };
-            let ghosts = make_ghosts(positions, bx, margin)?;
-            let tree = Tree::build(&ghosts.extend_positions(positions)?)?;
-            Extended {
-                tree,
-                ghosts,
-                margin,
-                rounds: 1,
-            }
-        }
-        Smoothing::Neighbours(neighbours) => {
-            check_neighbour_number(neighbours, n)?;
-            solve_exact(support, bx, neighbours, positions, smoothing_length)?
-        }
-    };
-    let masses_ext = ghosts.extend(masses)?;
-    let h_ext = ghosts.extend(smoothing_length)?;
-    let total = n + ghosts.len();
+    let mut neighbours = Neighbours::default();
+    let mut h = smoothing_length.to_vec();
+    let Built {
+        halo,
+        tree,
+        summary,
+    } = neighbours.build(
+        Some(bx),
+        positions,
+        smoothing,
+        MarginStart::MeanDensity,
+        false,
+        support,
+        &mut h,
+    )?;
+    smoothing_length.copy_from_slice(&h[..n]);
+    let mut masses_ext = Vec::new();
+    halo.extend_into(masses, &mut masses_ext)?;
+    let total = halo.total();
     let mut rho = vec![0.0; total];
     let mut counts = vec![0u32; total];
-    density(
-        kernel,
-        &mut tree,
-        &masses_ext,
-        &h_ext,
-        &mut rho,
-        &mut counts,
-    )?;
+    density(kernel, tree, &masses_ext, &h, &mut rho, &mut counts)?;
     density_out.copy_from_slice(&rho[..n]);
     neighbour_count.copy_from_slice(&counts[..n]);
     Ok(PeriodicSummary {
-        margin,
-        ghosts: ghosts.len(),
-        rounds,
-    })
-}
-
-/// The extended set of [`periodic_density`]: its tree, the ghosts, their margin, the rounds taken.
-struct Extended {
-    tree: Tree,
-    ghosts: Ghosts,
-    margin: f64,
-    rounds: usize,
-}
-
-/// Steps 1–4 of [`periodic_density`] for exact N_N: writes the real particles' h and returns the
-/// extended set.
-fn solve_exact(
-    support: f64,
-    bx: &PeriodicBox,
-    neighbours: usize,
-    positions: &[Vec3],
-    smoothing_length: &mut [f64],
-) -> Result<Extended> {
-    let n = positions.len();
-    let shortest = bx.shortest_periodic_length();
-    let mut margin = if bx.any_periodic() {
-        first_margin(bx, positions, neighbours).min(0.5 * shortest)
-    } else {
-        0.0
-    };
-    for round in 1..=MAX_ROUNDS {
-        let ghosts = make_ghosts(positions, bx, margin)?;
-        let tree = Tree::build(&ghosts.extend_positions(positions)?)?;
-        let h = exact_smoothing_lengths(&tree, neighbours, support)?;
-        smoothing_length.copy_from_slice(&h[..n]);
-        if !bx.any_periodic() {
-            return Ok(Extended {
-                tree,
-                ghosts,
-                margin,
-                rounds: round,
-            });
-        }
-        // The radius the margin must hold: support · max h for the symmetric sum, and d_{N+1} of
-        // every real particle whose N_N + 1 nearest may reach beyond a periodic face.
-        let mut needed = support * max_of(smoothing_length);
-        for (i, p) in positions.iter().enumerate() {
-            let reach = 2.0 * support * smoothing_length[i];
-            if reach <= margin || face_distance(bx, p) >= reach {
-                continue;
-            }
-            let d_next = tree
-                .nearest(p, neighbours + 1)
-                .last()
-                .map_or(f64::INFINITY, |&(d, _)| d);
-            if d_next > margin {
-                needed = needed.max(d_next);
-            }
-        }
-        if needed <= margin {
-            return Ok(Extended {
-                tree,
-                ghosts,
-                margin,
-                rounds: round,
-            });
-        }
-        margin = padded(needed);
-        if margin >= shortest {
-            return Err(Error::InvalidParameter {
-                name: "box".into(),
-                message: format!(
-                    "the shortest periodic edge (L = {shortest}) is not larger than the neighbour radius {margin} that \
-                     N_N = {neighbours} needs (the kernel support, or the distance to the (N_N + 1)-th nearest image): \
-                     one layer of periodic images cannot hold every neighbour; use a larger box or a smaller N_N"
-                ),
-            });
-        }
-    }
-    Err(Error::InvalidParameter {
-        name: "box".into(),
-        message: format!(
-            "the ghost margin did not settle after {MAX_ROUNDS} rounds (last {margin})"
-        ),
+        margin: summary.margin,
+        ghosts: summary.halo,
+        rounds: summary.rounds,
     })
 }
 
 /// `r` padded by [`MARGIN_PAD`].
-fn padded(r: f64) -> f64 {
+pub(crate) fn padded(r: f64) -> f64 {
     r * (1.0 + MARGIN_PAD)
-}
-
-fn max_of(values: &[f64]) -> f64 {
-    values.iter().copied().fold(0.0, f64::max)
-}
-
-/// Distance from `p` to the nearest periodic face (∞ when no axis is periodic).
-fn face_distance(bx: &PeriodicBox, p: &Vec3) -> f64 {
-    (0..3)
-        .filter(|&k| bx.periodic[k])
-        .map(|k| (p[k] - bx.lo[k]).min(bx.hi[k] - p[k]))
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// [`MARGIN_ESTIMATE_FACTOR`] times the (N_N + 1)-th neighbour distance at the mean number density,
 /// `(3 (N_N + 1) / (4π n))^{1/3}`; the volume uses the box edges on periodic axes and the particles'
 /// extent on open ones. Half the shortest periodic edge when that volume is degenerate.
-fn first_margin(bx: &PeriodicBox, positions: &[Vec3], neighbours: usize) -> f64 {
+pub(crate) fn first_margin(bx: &PeriodicBox, positions: &[Vec3], neighbours: usize) -> f64 {
     let mut extent = Aabb::EMPTY;
     for p in positions {
         extent.grow(p);

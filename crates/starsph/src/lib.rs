@@ -25,6 +25,7 @@ pub mod eos;
 pub mod error;
 pub mod exact;
 pub mod gravity;
+pub mod halo;
 pub mod hydro;
 pub mod io;
 pub mod kernel;

@@ -22,20 +22,20 @@
 //! number of such events is counted in [`Simulation::floored`]). A non-finite value anywhere stops
 //! the run with [`Error::Diverged`] naming the step and the particle.
 
-use crate::boundary::{make_ghosts, periodic_density, PeriodicBox, Smoothing};
+use crate::boundary::{PeriodicBox, Smoothing};
 use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
 use crate::error::{Error, Result};
 use crate::gravity::{compute_gravity, potential_energy, GravityOptions};
+use crate::halo::{Built, Halo, MarginStart, Neighbours};
 use crate::hydro::{
-    balsara_factors, density_and_velocity_gradients, hydro_forces, velocity_gradients, HydroInput,
-    HydroOutput, Viscosity,
+    balsara_factors, density_and_velocity_gradients, hydro_forces, HydroInput, HydroOutput,
+    Viscosity,
 };
 use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::Vec3;
 use crate::params::{EosSection, RunParameters, SmoothingMode, ViscositySection};
 use crate::particles::Particles;
-use crate::smoothing::{check_neighbour_number, exact_smoothing_lengths, starcrash_update};
-use crate::tree::Tree;
+use crate::smoothing::{check_neighbour_number, starcrash_update};
 
 /// Totals of one state.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -181,19 +181,25 @@ pub struct Simulation {
     /// otherwise).
     pub entropy: Vec<f64>,
     initialised_h: bool,
+    /// Per-step buffers reused from step to step.
+    scratch: StepScratch,
 }
 
 /// Wall-clock seconds of the stages of one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepTimings {
-    /// Tree build(s), smoothing lengths and density (with the periodic images where used); with
-    /// open boundaries also ∇·v and |∇×v|, summed in the same pass.
+    /// The halo (periodic images), the tree over own + halo particles, the smoothing lengths, and
+    /// the density with ∇·v and |∇×v| summed in the same pass.
     pub density: f64,
+    /// Of [`density`](Self::density): the halo, the tree and the smoothing lengths (with the
+    /// margin rounds of a periodic halo); not counted again in [`total`](Self::total).
+    pub smoothing: f64,
     /// Equation of state.
     pub eos: f64,
-    /// Ghosts and tree for the force pass (periodic boxes only).
+    /// Filling the halo copies of the density (periodic boxes; the other columns' fills are
+    /// counted in their stages).
     pub ghosts: f64,
-    /// The Balsara factors (and, in periodic boxes, ∇·v and |∇×v|).
+    /// The Balsara factors.
     pub gradients: f64,
     /// Hydro accelerations and du/dt.
     pub forces: f64,
@@ -250,6 +256,7 @@ impl Simulation {
             timings: StepTimings::default(),
             entropy: Vec::new(),
             initialised_h: false,
+            scratch: StepScratch::default(),
         };
         let given_density = sim.particles.density.clone();
         let (v, u) = (
@@ -314,8 +321,10 @@ impl Simulation {
         let n = self.particles.len();
         let half = 0.5 * dt;
         let clock = std::time::Instant::now();
-        let mut v_pred = vec![[0.0; 3]; n];
-        let mut u_pred = vec![0.0; n];
+        let mut v_pred = std::mem::take(&mut self.scratch.v_pred);
+        let mut u_pred = std::mem::take(&mut self.scratch.u_pred);
+        v_pred.resize(n, [0.0; 3]);
+        u_pred.resize(n, 0.0);
         {
             let p = &mut self.particles;
             for i in 0..n {
@@ -345,7 +354,10 @@ impl Simulation {
         let step = self.step;
         // A value the rates cannot take (a NaN, an overflowing pressure) is the run diverging at
         // this step.
-        self.compute_rates(&v_pred, &u_pred).map_err(|e| match e {
+        let rates = self.compute_rates(&v_pred, &u_pred);
+        self.scratch.v_pred = v_pred;
+        self.scratch.u_pred = u_pred;
+        rates.map_err(|e| match e {
             Error::InvalidParticle {
                 index,
                 field,
@@ -416,9 +428,14 @@ impl Simulation {
         }
     }
 
+    /// The rates of one step (see [`compute_rates`](Self::compute_rates)), on one halo and one
+    /// tree over own + halo particles (ARCHITECTURE.md, one step): h solve, density with ∇·v and
+    /// |∇×v|, EOS, Balsara factors and forces all use them; the halo copies of each column are
+    /// filled from their sources once the own values are known.
     fn rates<K: Kernel>(&mut self, kernel: &K, v: &[Vec3], u: &[f64]) -> Result<()> {
         let phys = &self.physics;
         let p = &mut self.particles;
+        let sc = &mut self.scratch;
         let n = p.len();
         let mut timings = StepTimings::default();
         let mut clock = std::time::Instant::now();
@@ -432,172 +449,135 @@ impl Simulation {
         if !exact {
             starcrash_update(&mut p.smoothing_length, &p.neighbour_count, phys.neighbours)?;
         }
-        // Smoothing lengths and density.
-        let open_tree = match &phys.boundary {
-            Some(b) => {
-                let mode = if exact {
-                    Smoothing::Neighbours(phys.neighbours)
-                } else {
-                    Smoothing::Fixed
-                };
-                periodic_density(
-                    kernel,
-                    b,
-                    mode,
-                    &p.position,
-                    &p.mass,
-                    &mut p.smoothing_length,
-                    &mut p.density,
-                    &mut p.neighbour_count,
-                )?;
-                None
-            }
-            None => {
-                let mut tree = Tree::build(&p.position)?;
-                if exact {
-                    p.smoothing_length =
-                        exact_smoothing_lengths(&tree, phys.neighbours, kernel.support())?;
-                }
-                // ∇·v and |∇×v| need ρ_i only, so they are summed in the density's walk over the pairs.
-                let (mut divergence, mut curl) = (vec![0.0; n], vec![0.0; n]);
-                density_and_velocity_gradients(
-                    kernel,
-                    &mut tree,
-                    &p.mass,
-                    &p.smoothing_length,
-                    v,
-                    &mut p.density,
-                    &mut p.neighbour_count,
-                    &mut divergence,
-                    &mut curl,
-                )?;
-                Some((tree, divergence, curl))
-            }
+        // The halo, the tree over own + halo particles and the smoothing lengths. After the first
+        // step the previous h starts the exact solve and sets the first periodic margin (neither
+        // changes h, only the cost).
+        let (smoothing, warm) = if exact {
+            (Smoothing::Neighbours(phys.neighbours), self.initialised_h)
+        } else {
+            (Smoothing::Fixed, false)
         };
+        let start = if self.initialised_h {
+            MarginStart::PreviousMax(p.smoothing_length.iter().copied().fold(0.0, f64::max))
+        } else {
+            MarginStart::MeanDensity
+        };
+        sc.h.clear();
+        sc.h.extend_from_slice(&p.smoothing_length);
+        let smoothing_clock = std::time::Instant::now();
+        let Built { halo, tree, .. } = sc.neighbours.build(
+            phys.boundary.as_ref(),
+            &p.position,
+            smoothing,
+            start,
+            warm,
+            kernel.support(),
+            &mut sc.h,
+        )?;
+        timings.smoothing = smoothing_clock.elapsed().as_secs_f64();
+        p.smoothing_length.copy_from_slice(&sc.h[..n]);
+        let own = |e: Error| own_index(halo, e);
+        halo.extend_into(&p.mass, &mut sc.mass)?;
+        halo.extend_into(v, &mut sc.velocity)?;
+        for column in [&mut sc.density, &mut sc.divergence, &mut sc.curl] {
+            halo.resize(column, 0.0);
+        }
+        halo.resize(&mut sc.count, 0);
+        // ∇·v and |∇×v| need ρ_i only, so they are summed in the density's walk over the pairs
+        // (the halo's rows are summed too and replaced by their sources' values).
+        density_and_velocity_gradients(
+            kernel,
+            tree,
+            &sc.mass,
+            &sc.h,
+            &sc.velocity,
+            &mut sc.density,
+            &mut sc.count,
+            &mut sc.divergence,
+            &mut sc.curl,
+        )
+        .map_err(own)?;
+        p.density.copy_from_slice(&sc.density[..n]);
+        p.neighbour_count.copy_from_slice(&sc.count[..n]);
         self.initialised_h = true;
         timings.density = lap();
+        halo.fill(&mut sc.density)?;
+        timings.ghosts = lap();
         // Relaxation: u on each particle's entropy at the new density (Rasio & Shapiro 1992, §2.3).
-        let held_u: Vec<f64>;
         let u = match phys.relaxation {
             Some((_, gamma)) if self.entropy.len() == n => {
-                held_u = (0..n)
-                    .map(|i| self.entropy[i] * p.density[i].powf(gamma - 1.0) / (gamma - 1.0))
-                    .collect();
-                p.internal_energy.copy_from_slice(&held_u);
-                &held_u[..]
+                sc.held_u.clear();
+                sc.held_u.extend(
+                    (0..n)
+                        .map(|i| self.entropy[i] * p.density[i].powf(gamma - 1.0) / (gamma - 1.0)),
+                );
+                p.internal_energy.copy_from_slice(&sc.held_u);
+                &sc.held_u[..]
             }
             _ => u,
         };
-        let mut pressure = vec![0.0; n];
-        let mut sound_speed = vec![0.0; n];
+        halo.resize(&mut sc.pressure, 0.0);
+        halo.resize(&mut sc.sound_speed, 0.0);
         pressure_and_sound_speed(
             phys.eos.as_ref(),
             &p.density,
             u,
-            &mut pressure,
-            &mut sound_speed,
+            &mut sc.pressure[..n],
+            &mut sc.sound_speed[..n],
         )?;
+        halo.fill(&mut sc.pressure)?;
+        halo.fill(&mut sc.sound_speed)?;
         timings.eos = lap();
 
-        // Hydro pass, on the particles and (periodic) their images within the kernel support.
-        let (mut tree, ghosts, gradients) = match open_tree {
-            Some((t, divergence, curl)) => (t, None, Some((divergence, curl))),
-            None => {
-                let b = phys
-                    .boundary
-                    .as_ref()
-                    .ok_or_else(|| Error::InvalidParameter {
-                        name: "boundary".into(),
-                        message: "no box".into(),
-                    })?;
-                let hmax = p.smoothing_length.iter().fold(0.0f64, |a, &h| a.max(h));
-                let g = make_ghosts(&p.position, b, kernel.support() * hmax * (1.0 + 1e-9))?;
-                (
-                    Tree::build(&g.extend_positions(&p.position)?)?,
-                    Some(g),
-                    None,
-                )
-            }
-        };
-        let ext = |x: &[f64]| -> Result<Vec<f64>> {
-            match &ghosts {
-                Some(g) => g.extend(x),
-                None => Ok(x.to_vec()),
-            }
-        };
-        let m = ext(&p.mass)?;
-        let h = ext(&p.smoothing_length)?;
-        let rho = ext(&p.density)?;
-        let vel = match &ghosts {
-            Some(g) => g.extend(v)?,
-            None => v.to_vec(),
-        };
-        let total = m.len();
-        timings.ghosts = lap();
-        let (divergence, curl) = match gradients {
-            Some(g) => g,
-            None => {
-                let (mut divergence, mut curl) = (vec![0.0; total], vec![0.0; total]);
-                velocity_gradients(
-                    kernel,
-                    &mut tree,
-                    &m,
-                    &h,
-                    &rho,
-                    &vel,
-                    &mut divergence,
-                    &mut curl,
-                )?;
-                (divergence, curl)
-            }
-        };
-        let mut balsara = vec![1.0; n];
+        sc.balsara.clear();
+        halo.resize(&mut sc.balsara, 1.0);
         if phys.viscosity.uses_balsara() {
             balsara_factors(
-                &divergence[..n],
-                &curl[..n],
-                &sound_speed,
+                &sc.divergence[..n],
+                &sc.curl[..n],
+                &sc.sound_speed[..n],
                 &p.smoothing_length,
-                &mut balsara,
+                &mut sc.balsara[..n],
             )?;
+            halo.fill(&mut sc.balsara)?;
         }
-        p.velocity_divergence.copy_from_slice(&divergence[..n]);
+        p.velocity_divergence.copy_from_slice(&sc.divergence[..n]);
         timings.gradients = lap();
-        let (pe, ce, fe) = (ext(&pressure)?, ext(&sound_speed)?, ext(&balsara)?);
-        let mut acc = vec![[0.0; 3]; total];
-        let mut du = vec![0.0; total];
-        let mut vsig = vec![0.0; total];
+        halo.resize(&mut sc.acceleration, [0.0; 3]);
+        halo.resize(&mut sc.energy_rate, 0.0);
+        halo.resize(&mut sc.signal_speed, 0.0);
         let input = HydroInput {
-            masses: &m,
-            smoothing_length: &h,
-            density: &rho,
-            velocity: &vel,
-            pressure: &pe,
-            sound_speed: &ce,
-            balsara: &fe,
+            masses: &sc.mass,
+            smoothing_length: &sc.h,
+            density: &sc.density,
+            velocity: &sc.velocity,
+            pressure: &sc.pressure,
+            sound_speed: &sc.sound_speed,
+            balsara: &sc.balsara,
         };
         let mut out = HydroOutput {
-            acceleration: &mut acc,
-            internal_energy_rate: &mut du,
-            max_signal_speed: &mut vsig,
+            acceleration: &mut sc.acceleration,
+            internal_energy_rate: &mut sc.energy_rate,
+            max_signal_speed: &mut sc.signal_speed,
         };
-        hydro_forces(kernel, &mut tree, &input, phys.viscosity, &mut out)?;
-        p.acceleration.copy_from_slice(&acc[..n]);
-        p.internal_energy_rate.copy_from_slice(&du[..n]);
-        self.signal_speed.copy_from_slice(&vsig[..n]);
-        self.pressure = pressure;
+        hydro_forces(kernel, tree, &input, phys.viscosity, &mut out).map_err(own)?;
+        p.acceleration.copy_from_slice(&sc.acceleration[..n]);
+        p.internal_energy_rate.copy_from_slice(&sc.energy_rate[..n]);
+        self.signal_speed.copy_from_slice(&sc.signal_speed[..n]);
+        self.pressure.copy_from_slice(&sc.pressure[..n]);
         timings.forces = lap();
         if let Some(g) = &phys.gravity {
-            let mut acc_g = vec![[0.0; 3]; n];
+            sc.gravity_acceleration.clear();
+            sc.gravity_acceleration.resize(n, [0.0; 3]);
             compute_gravity(
                 g,
                 &p.position,
                 &p.mass,
                 &p.smoothing_length,
-                &mut acc_g,
+                &mut sc.gravity_acceleration,
                 &mut p.potential,
             )?;
-            for (a, ag) in p.acceleration.iter_mut().zip(&acc_g) {
+            for (a, ag) in p.acceleration.iter_mut().zip(&sc.gravity_acceleration) {
                 for k in 0..3 {
                     a[k] += ag[k];
                 }
@@ -616,6 +596,50 @@ impl Simulation {
         self.timings = timings;
         Ok(())
     }
+}
+
+/// `e` with a particle index of the extended set (own + halo) replaced by its own particle's.
+fn own_index(halo: &Halo, e: Error) -> Error {
+    match e {
+        Error::InvalidParticle {
+            index,
+            field,
+            value,
+            reason,
+        } => Error::InvalidParticle {
+            index: halo.owner(index),
+            field,
+            value,
+            reason,
+        },
+        e => e,
+    }
+}
+
+/// The per-step buffers of [`Simulation`], kept from step to step: the halo and its tree, and
+/// every per-particle column of a step (own + halo entries where a pass runs over both). Once
+/// they have grown to the largest size seen, a step allocates nothing proportional to N here.
+#[derive(Clone, Debug, Default)]
+struct StepScratch {
+    neighbours: Neighbours,
+    mass: Vec<f64>,
+    h: Vec<f64>,
+    velocity: Vec<Vec3>,
+    density: Vec<f64>,
+    count: Vec<u32>,
+    divergence: Vec<f64>,
+    curl: Vec<f64>,
+    held_u: Vec<f64>,
+    pressure: Vec<f64>,
+    sound_speed: Vec<f64>,
+    balsara: Vec<f64>,
+    acceleration: Vec<Vec3>,
+    energy_rate: Vec<f64>,
+    signal_speed: Vec<f64>,
+    gravity_acceleration: Vec<Vec3>,
+    /// Velocities and internal energies predicted to the end of the step (in [`Simulation::advance`]).
+    v_pred: Vec<Vec3>,
+    u_pred: Vec<f64>,
 }
 
 fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut f64) -> f64 {

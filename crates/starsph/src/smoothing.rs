@@ -14,10 +14,21 @@
 //! The exact solve walks the tree leaf by leaf: for each leaf it gathers every particle within a
 //! trial radius r of the leaf's box, which holds every particle within r of each of the leaf's
 //! particles; a particle with at least N_N + 1 candidates within r has its d_N and d_{N+1} exactly,
-//! the rest retry with a larger r.
+//! the rest retry with a larger r. The candidates of the leaf's list farther than r from the leaf's
+//! box are dropped before the per-particle distances (they cannot be within r of any of its
+//! particles).
+//!
+//! The trial radius either comes from the mean density around the leaf ([`Start::Estimate`]) or,
+//! in a run, from the previous step's smoothing lengths ([`Start::Given`]): particle i first
+//! searches [`WARM_FACTOR`] · support · h_i^old, since d_{N+1} ≈ support · h (it lies between
+//! support · h and 2 support · h) and moves little in one step. The start changes only the cost:
+//! h is the exact k-th neighbour distance whatever the start (every radius tried holds all
+//! candidates within it, and a particle is solved only once N_N + 1 lie within it), so the
+//! results are bit-identical for every start.
 
 use crate::error::{Error, Result};
-use crate::tree::{NeighbourCache, PairRule, Tree, TreeRange};
+use crate::math::Aabb;
+use crate::tree::{ranges_len, reserve_for, NeighbourCache, PairRule, Tree, TreeRange};
 
 /// Checks that `neighbours` (N_N) is usable for `particles` particles.
 pub fn check_neighbour_number(neighbours: usize, particles: usize) -> Result<()> {
@@ -46,13 +57,38 @@ const PREVIOUS_FACTOR: f64 = 1.2;
 /// A group list is walked for at most this many times the radius of the leaf that asks for it.
 const GROUP_FACTOR: f64 = 1.5;
 
+/// With [`Start::Given`], particle i first searches this many times support · h_i of the previous
+/// step (d_{N+1} is just above support · h for N_N ≳ 30, and changes by a few per cent in a step).
+pub const WARM_FACTOR: f64 = 1.05;
+
+/// Where the exact solve ([`exact_smoothing_lengths_into`]) starts each particle's search. The
+/// start changes the cost, never the result.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// From the mean density in the smallest node around the leaf holding about N_N/3 particles
+    /// ([`Tree::radius_estimate`]).
+    Estimate,
+    /// From the smoothing lengths given on entry (the previous step's): [`WARM_FACTOR`] · support
+    /// · h_i. A leaf holding an entry not finite and > 0 starts from the estimate.
+    Given,
+}
+
+/// Buffers of [`exact_smoothing_lengths_into`] kept between calls (the smoothing lengths in tree
+/// order), so that a solve on a tree of a size already seen allocates nothing proportional to N.
+#[derive(Clone, Debug, Default)]
+pub struct SmoothingWorkspace {
+    h_tree: Vec<f64>,
+}
+
 struct Scratch {
     cache: NeighbourCache,
     ranges: Vec<TreeRange>,
     cx: Vec<f64>,
     cy: Vec<f64>,
     cz: Vec<f64>,
-    d2: Vec<f64>,
+    /// Squared distances as their IEEE bits: for values ≥ 0 (never −0 or NaN here: sums of squares of
+    /// finite differences) the order of the bits is the order of the values.
+    d2: Vec<u64>,
     pending: Vec<usize>,
     next: Vec<usize>,
     /// d_{N+1} of the last particle solved (∞ before the first).
@@ -85,28 +121,68 @@ impl Scratch {
     /// `r2` (branch-free compaction: every distance is written, kept if inside) and returns how
     /// many.
     fn compact(&mut self, xi: f64, yi: f64, zi: f64, r2: f64) -> usize {
-        self.d2.resize(self.cx.len() + 1, 0.0);
+        let n = self.cx.len();
+        self.d2.resize(n + 1, 0);
         let mut kept = 0usize;
-        for ((&xj, &yj), &zj) in self.cx.iter().zip(&self.cy).zip(&self.cz) {
-            let (dx, dy, dz) = (xi - xj, yi - yj, zi - zj);
+        let (cx, cy, cz) = (&self.cx[..n], &self.cy[..n], &self.cz[..n]);
+        let d2 = &mut self.d2[..n + 1];
+        for j in 0..n {
+            let (dx, dy, dz) = (xi - cx[j], yi - cy[j], zi - cz[j]);
             let q2 = dx * dx + dy * dy + dz * dz;
-            self.d2[kept] = q2;
+            // `kept ≤ j < n + 1`: in bounds.
+            d2[kept.min(n)] = q2.to_bits();
             kept += (q2 <= r2) as usize;
         }
         self.d2.truncate(kept);
         kept
     }
 
-    /// Copies the positions of the particles in `self.ranges` into the candidate arrays.
-    fn load(&mut self, x: &[f64], y: &[f64], z: &[f64]) {
+    /// Copies the positions of the particles in `self.ranges` into the candidate arrays; with
+    /// `near = Some((b, r2))` only those whose squared distance to the box `b` is at most `r2`.
+    ///
+    /// Dropping the others loses no candidate within √r2 of a point of `b`: per axis the box
+    /// distance max(lo − x_j, 0, x_j − hi) is at most |x_i − x_j| for lo ≤ x_i ≤ hi also after
+    /// rounding (rounding is monotone), and the squares are summed in the same order as in
+    /// [`compact`](Self::compact).
+    fn load(&mut self, x: &[f64], y: &[f64], z: &[f64], near: Option<(&Aabb, f64)>) {
         self.cx.clear();
         self.cy.clear();
         self.cz.clear();
-        for &(a, b) in &self.ranges {
-            let r = a as usize..b as usize;
-            self.cx.extend_from_slice(&x[r.clone()]);
-            self.cy.extend_from_slice(&y[r.clone()]);
-            self.cz.extend_from_slice(&z[r]);
+        match near {
+            None => {
+                for &(a, b) in &self.ranges {
+                    let r = a as usize..b as usize;
+                    self.cx.extend_from_slice(&x[r.clone()]);
+                    self.cy.extend_from_slice(&y[r.clone()]);
+                    self.cz.extend_from_slice(&z[r]);
+                }
+            }
+            Some((bx, r2)) => {
+                // Branch-free: every candidate is written, the next one overwrites it unless kept.
+                let total = ranges_len(&self.ranges);
+                self.cx.resize(total + 1, 0.0);
+                self.cy.resize(total + 1, 0.0);
+                self.cz.resize(total + 1, 0.0);
+                let (cx, cy, cz) = (
+                    &mut self.cx[..total + 1],
+                    &mut self.cy[..total + 1],
+                    &mut self.cz[..total + 1],
+                );
+                let mut kept = 0usize;
+                for &(a, b) in &self.ranges {
+                    let r = a as usize..b as usize;
+                    for ((&xj, &yj), &zj) in x[r.clone()].iter().zip(&y[r.clone()]).zip(&z[r]) {
+                        let k = kept.min(total);
+                        cx[k] = xj;
+                        cy[k] = yj;
+                        cz[k] = zj;
+                        kept += (bx.distance2_to_point(&[xj, yj, zj]) <= r2) as usize;
+                    }
+                }
+                self.cx.truncate(kept);
+                self.cy.truncate(kept);
+                self.cz.truncate(kept);
+            }
         }
     }
 }
@@ -117,28 +193,94 @@ impl Scratch {
 /// Errors: N_N < 2, fewer than N_N + 1 particles, or a particle whose d_N and d_{N+1} are both 0
 /// (N_N + 1 or more coincident particles), which would give h = 0.
 pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> Result<Vec<f64>> {
+    let mut h = vec![0.0; tree.len()];
+    exact_smoothing_lengths_into(
+        tree,
+        neighbours,
+        support,
+        Start::Estimate,
+        tree.len(),
+        &mut SmoothingWorkspace::default(),
+        &mut h,
+    )?;
+    Ok(h)
+}
+
+/// [`exact_smoothing_lengths`] into `h` (original order, the tree's length), solving only the
+/// particles of original index below `solved` (the others keep their entries: halo copies, which
+/// take their source's h afterwards). With [`Start::Given`] the entries of `h` on entry (the
+/// previous step's h) set each particle's first search radius; the result does not depend on
+/// them. Reuses `workspace`'s buffers.
+///
+/// # Errors
+/// As [`exact_smoothing_lengths`]; [`Error::LengthMismatch`] when `h` is not of the tree's length
+/// or `solved` exceeds it. On error the entries of `h` are unspecified.
+pub fn exact_smoothing_lengths_into(
+    tree: &Tree,
+    neighbours: usize,
+    support: f64,
+    start: Start,
+    solved: usize,
+    workspace: &mut SmoothingWorkspace,
+    h: &mut [f64],
+) -> Result<()> {
     check_neighbour_number(neighbours, tree.len())?;
-    let mut h_tree = vec![0.0f64; tree.len()];
+    for (what, found) in [("smoothing_length", h.len()), ("solved", solved)] {
+        if found > tree.len() || (what == "smoothing_length" && found != tree.len()) {
+            return Err(Error::LengthMismatch {
+                what,
+                found,
+                expected: tree.len(),
+            });
+        }
+    }
+    let order = tree.order();
+    let h_tree = &mut workspace.h_tree;
+    reserve_for(h_tree, tree.len());
+    h_tree.clear();
+    h_tree.extend(order.iter().map(|&o| h[o as usize]));
+    let given = &*h;
+    let warm = start == Start::Given;
     let (x, y, z) = tree.coordinates();
     let need = neighbours + 1;
     let diameter = {
         let e = tree.bounds().extent();
         (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt()
     };
+    // The previous step's search radius of tree particle t, if its h is usable.
+    let warm_radius = |t: usize| {
+        let r = WARM_FACTOR * support * given[order[t] as usize];
+        (r.is_finite() && r > 0.0).then_some(r)
+    };
+    let first_radius = |l: usize| {
+        if warm {
+            let (a, b) = tree.leaf_range(l);
+            let warm_max = (a as usize..b as usize)
+                .map(warm_radius)
+                .try_fold(0.0f64, |m, r| r.map(|r| m.max(r)));
+            if let Some(r) = warm_max.filter(|&r| r > 0.0) {
+                return r;
+            }
+        }
+        let r = tree.radius_estimate(l, need) * RADIUS_FACTOR;
+        if r > 0.0 {
+            r
+        } else {
+            diameter * 1e-6
+        }
+    };
     tree.par_for_each_leaf(
         &mut h_tree[..],
         &|s: &mut Scratch, leaf, out: &mut [f64]| {
             let (start, end) = tree.leaf_range(leaf);
             s.pending.clear();
-            s.pending.extend(0..(end - start) as usize);
-            let first_radius = |l: usize| {
-                let r = tree.radius_estimate(l, need) * RADIUS_FACTOR;
-                if r > 0.0 {
-                    r
-                } else {
-                    diameter * 1e-6
-                }
-            };
+            s.pending.extend(
+                (0..(end - start) as usize)
+                    .filter(|&li| (order[start as usize + li] as usize) < solved),
+            );
+            if s.pending.is_empty() {
+                return;
+            }
             let mut r = first_radius(leaf);
             // The group's list is walked once for the largest first radius of its leaves.
             let group = tree.group_leaves(leaf);
@@ -146,6 +288,7 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
                 s.group_radius = group.clone().map(first_radius).fold(0.0, f64::max);
                 s.group_radius_for = Some(group.start);
             }
+            let leaf_box = tree.leaf_bounds(leaf);
             loop {
                 // A spread-out leaf is searched particle by particle, otherwise one list serves all.
                 let loose = tree.leaf_is_loose(leaf, r)
@@ -156,10 +299,10 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
                         &mut s.cache,
                         &mut s.ranges,
                     );
-                if !loose {
-                    s.load(x, y, z);
-                }
                 let r2 = r * r;
+                if !loose {
+                    s.load(x, y, z, Some((&leaf_box, r2)));
+                }
                 s.next.clear();
                 let pending = std::mem::take(&mut s.pending);
                 for &li in &pending {
@@ -167,12 +310,17 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
                     let (xi, yi, zi) = (x[t], y[t], z[t]);
                     if loose {
                         tree.particle_neighbours(t, PairRule::Radius(r), &mut s.ranges);
-                        s.load(x, y, z);
+                        s.load(x, y, z, None);
                     }
-                    // Try first the radius that the previous particle needed (neighbours in tree
-                    // order are close and alike), then the full trial radius; both are exact, since
-                    // the candidates hold every particle within r.
-                    let r_try2 = (PREVIOUS_FACTOR * s.previous).powi(2).min(r2);
+                    // Try first a smaller radius: the particle's own previous one (warm start), or
+                    // the one the previous particle needed (neighbours in tree order are close and
+                    // alike); then the full trial radius. All are exact, since the candidates hold
+                    // every particle within r.
+                    let r_try = match warm_radius(t).filter(|_| warm) {
+                        Some(w) => w,
+                        None => PREVIOUS_FACTOR * s.previous,
+                    };
+                    let r_try2 = (r_try * r_try).min(r2);
                     let mut kept = s.compact(xi, yi, zi, r_try2);
                     if kept < need && r_try2 < r2 {
                         kept = s.compact(xi, yi, zi, r2);
@@ -182,9 +330,9 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
                         continue;
                     }
                     // d_N is the N-th smallest (index N − 1), d_{N+1} the next one.
-                    let (_, &mut dn2, rest) =
-                        s.d2.select_nth_unstable_by(neighbours - 1, f64::total_cmp);
-                    let dn1_2 = rest.iter().copied().fold(f64::INFINITY, f64::min);
+                    let (_, &mut dn2, rest) = s.d2.select_nth_unstable(neighbours - 1);
+                    let dn2 = f64::from_bits(dn2);
+                    let dn1_2 = f64::from_bits(rest.iter().copied().fold(u64::MAX, u64::min));
                     let dn1 = dn1_2.sqrt();
                     s.previous = dn1;
                     out[li] = 0.5 * (dn2.sqrt() + dn1) / support;
@@ -202,9 +350,8 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
             }
         },
     );
-    let mut h = vec![0.0; tree.len()];
-    tree.scatter_to_original(&h_tree, &mut h);
-    if let Some(i) = h.iter().position(|&v| !(v > 0.0)) {
+    tree.scatter_to_original(h_tree, h);
+    if let Some(i) = h[..solved].iter().position(|&v| !(v > 0.0)) {
         return Err(Error::InvalidParticle {
             index: i,
             field: "h",
@@ -212,7 +359,7 @@ pub fn exact_smoothing_lengths(tree: &Tree, neighbours: usize, support: f64) -> 
             reason: "N_N + 1 or more particles coincide here, so the smoothing length would be 0",
         });
     }
-    Ok(h)
+    Ok(())
 }
 
 /// The StarCrash smoothing-length update (Rasio & Shapiro 1992, §2.1; StarSmasher):
@@ -304,6 +451,47 @@ mod tests {
                 .count();
             assert_eq!(inside, nn, "particle {i}");
         }
+    }
+
+    #[test]
+    fn every_start_gives_the_same_bits() {
+        // The start only changes the cost: hints too small, too large, exact, zero or NaN give the
+        // bits of the cold solve; a partial solve leaves the other entries alone.
+        let p = sample(3000, 2);
+        let nn = 40;
+        let tree = Tree::build(&p).unwrap();
+        let cold = exact_smoothing_lengths(&tree, nn, 2.0).unwrap();
+        let mut ws = SmoothingWorkspace::default();
+        let mut s = 9u64;
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for scale in [0.3, 0.97, 1.0, 1.05, 3.0] {
+            let mut h: Vec<f64> = cold
+                .iter()
+                .map(|&h| h * scale * (0.9 + 0.2 * lcg(&mut s)))
+                .collect();
+            h[17] = 0.0;
+            h[300] = f64::NAN;
+            exact_smoothing_lengths_into(&tree, nn, 2.0, Start::Given, p.len(), &mut ws, &mut h)
+                .unwrap();
+            assert_eq!(bits(&h), bits(&cold), "scale {scale}");
+        }
+        let mut h = vec![-1.0; p.len()];
+        exact_smoothing_lengths_into(&tree, nn, 2.0, Start::Estimate, 1000, &mut ws, &mut h)
+            .unwrap();
+        assert_eq!(bits(&h[..1000]), bits(&cold[..1000]));
+        assert!(h[1000..].iter().all(|&v| v == -1.0));
+        assert!(matches!(
+            exact_smoothing_lengths_into(
+                &tree,
+                nn,
+                2.0,
+                Start::Estimate,
+                1000,
+                &mut ws,
+                &mut h[1..]
+            ),
+            Err(Error::LengthMismatch { .. })
+        ));
     }
 
     #[test]

@@ -37,7 +37,7 @@ pub const DEFAULT_LEAF_SIZE: usize = 12;
 /// Particle counts at or below this are built without spawning parallel tasks.
 const SERIAL_BUILD: usize = 4096;
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 struct Point {
     p: Vec3,
     index: u32,
@@ -47,6 +47,8 @@ struct Point {
 #[derive(Clone, Debug)]
 pub struct Tree {
     depth: u32,
+    /// Largest number of particles in a leaf (as built).
+    leaf_size: usize,
     /// tree index → original index
     order: Vec<u32>,
     /// original index → tree index
@@ -64,6 +66,8 @@ pub struct Tree {
     reach_box: Vec<Aabb>,
     /// Support radius of each particle, tree order (0 until smoothing lengths are set).
     support_radius: Vec<f64>,
+    /// Work array of the build, kept (empty, with its capacity) by [`Tree::rebuild`].
+    points: Vec<Point>,
 }
 
 /// Leaves per group in [`Tree::leaf_neighbours_cached`] (a power of two; measured, see
@@ -99,6 +103,15 @@ pub const LEAF_LIST_LIMIT: usize = 4096;
 /// about 1600.
 pub const GROUP_LIST_LIMIT: usize = 4 * LEAF_LIST_LIMIT;
 
+/// Makes room in `v` for `n` elements, with a quarter more to spare when it must grow, so that a
+/// buffer reused for sizes that fluctuate by less than that (own + halo particles from step to
+/// step) stops reallocating after its first growth.
+pub(crate) fn reserve_for<T>(v: &mut Vec<T>, n: usize) {
+    if v.capacity() < n {
+        v.reserve_exact((n + n / 4).saturating_sub(v.len()));
+    }
+}
+
 /// Number of particles in a list of ranges.
 pub fn ranges_len(ranges: &[TreeRange]) -> usize {
     ranges.iter().map(|&(a, b)| (b - a) as usize).sum()
@@ -127,6 +140,62 @@ impl Tree {
     /// Builds the tree with leaves of at most `leaf_size` particles. Runs on the current rayon
     /// pool; the result does not depend on the number of threads.
     pub fn build_with_leaf_size(positions: &[Vec3], leaf_size: usize) -> Result<Tree> {
+        let mut tree = Tree::build_with(positions, leaf_size, false)?;
+        // A tree built once does not keep the build's work array.
+        tree.points = Vec::new();
+        Ok(tree)
+    }
+
+    /// [`Tree::build`] of a tree that will be [rebuilt](Tree::rebuild) on other positions of about
+    /// as many particles: its buffers get room to spare ([`reserve_for`]). The same tree, bit for
+    /// bit.
+    pub(crate) fn build_for_reuse(positions: &[Vec3]) -> Result<Tree> {
+        Tree::build_with(positions, DEFAULT_LEAF_SIZE, true)
+    }
+
+    fn build_with(positions: &[Vec3], leaf_size: usize, headroom: bool) -> Result<Tree> {
+        let mut tree = Tree {
+            depth: 0,
+            leaf_size,
+            order: Vec::new(),
+            rank: Vec::new(),
+            x: Vec::new(),
+            y: Vec::new(),
+            z: Vec::new(),
+            leaf_start: Vec::new(),
+            bbox: Vec::new(),
+            reach: Vec::new(),
+            reach_box: Vec::new(),
+            support_radius: Vec::new(),
+            points: Vec::new(),
+        };
+        tree.fill(positions, leaf_size, headroom)?;
+        Ok(tree)
+    }
+
+    /// Rebuilds the tree on `positions` with the leaf size it was built with, reusing its buffers:
+    /// once they have grown to the largest particle count seen, a rebuild allocates nothing. The
+    /// result is the tree [`Tree::build_with_leaf_size`] gives for the same positions, bit for bit
+    /// (smoothing lengths are reset, as in a new tree).
+    ///
+    /// # Errors
+    /// As [`Tree::build_with_leaf_size`]; on error the tree is left empty of meaning and must be
+    /// rebuilt before use.
+    pub fn rebuild(&mut self, positions: &[Vec3]) -> Result<()> {
+        self.rebuild_with_leaf_size(positions, self.leaf_size)
+    }
+
+    /// [`Tree::rebuild`] with leaves of at most `leaf_size` particles.
+    ///
+    /// # Errors
+    /// As [`Tree::build_with_leaf_size`].
+    pub fn rebuild_with_leaf_size(&mut self, positions: &[Vec3], leaf_size: usize) -> Result<()> {
+        self.fill(positions, leaf_size, true)
+    }
+
+    /// The build, into the tree's own buffers (resized, never shrunk; with `headroom`, grown with
+    /// room to spare, see [`reserve_for`]).
+    fn fill(&mut self, positions: &[Vec3], leaf_size: usize, headroom: bool) -> Result<()> {
         let n = positions.len();
         if n == 0 {
             return Err(Error::InvalidParameter {
@@ -162,31 +231,60 @@ impl Tree {
         while n.div_ceil(1usize << depth) > leaf_size {
             depth += 1;
         }
-        let mut pts: Vec<Point> = positions
-            .iter()
-            .enumerate()
-            .map(|(i, &p)| Point { p, index: i as u32 })
-            .collect();
-        split_rec(&mut pts, depth);
-
+        self.depth = depth;
+        self.leaf_size = leaf_size;
         let nleaves = 1usize << depth;
-        let mut leaf_start = Vec::with_capacity(nleaves + 1);
-        leaf_starts_rec(0, n, depth, &mut leaf_start);
+        let nnodes = 2 * nleaves - 1;
+        if headroom {
+            reserve_for(&mut self.points, n);
+            reserve_for(&mut self.order, n);
+            reserve_for(&mut self.rank, n);
+            reserve_for(&mut self.x, n);
+            reserve_for(&mut self.y, n);
+            reserve_for(&mut self.z, n);
+            reserve_for(&mut self.support_radius, n);
+            reserve_for(&mut self.leaf_start, nleaves + 1);
+            reserve_for(&mut self.bbox, nnodes);
+            reserve_for(&mut self.reach, nnodes);
+            reserve_for(&mut self.reach_box, nnodes);
+        }
+        let pts = &mut self.points;
+        pts.clear();
+        pts.extend(
+            positions
+                .iter()
+                .enumerate()
+                .map(|(i, &p)| Point { p, index: i as u32 }),
+        );
+        split_rec(pts, depth);
+
+        let leaf_start = &mut self.leaf_start;
+        leaf_start.clear();
+        leaf_starts_rec(0, n, depth, leaf_start);
         leaf_start.push(n as u32);
 
-        let order: Vec<u32> = pts.iter().map(|q| q.index).collect();
-        let mut rank = vec![0u32; n];
-        for (t, &o) in order.iter().enumerate() {
-            rank[o as usize] = t as u32;
+        self.order.clear();
+        self.order.extend(pts.iter().map(|q| q.index));
+        self.rank.clear();
+        self.rank.resize(n, 0);
+        for (t, &o) in self.order.iter().enumerate() {
+            self.rank[o as usize] = t as u32;
         }
-        let x: Vec<f64> = pts.iter().map(|q| q.p[0]).collect();
-        let y: Vec<f64> = pts.iter().map(|q| q.p[1]).collect();
-        let z: Vec<f64> = pts.iter().map(|q| q.p[2]).collect();
-        drop(pts);
+        for (axis, column) in [&mut self.x, &mut self.y, &mut self.z]
+            .into_iter()
+            .enumerate()
+        {
+            column.clear();
+            column.extend(pts.iter().map(|q| q.p[axis]));
+        }
+        pts.clear();
 
-        let nnodes = 2 * nleaves - 1;
-        let mut bbox = vec![Aabb::EMPTY; nnodes];
+        let bbox = &mut self.bbox;
+        bbox.clear();
+        bbox.resize(nnodes, Aabb::EMPTY);
         let first_leaf = nleaves - 1;
+        let (x, y, z) = (&self.x, &self.y, &self.z);
+        let leaf_start = &self.leaf_start;
         bbox[first_leaf..]
             .par_iter_mut()
             .enumerate()
@@ -198,19 +296,13 @@ impl Tree {
         for k in (0..first_leaf).rev() {
             bbox[k] = bbox[2 * k + 1].union(&bbox[2 * k + 2]);
         }
-        Ok(Tree {
-            depth,
-            order,
-            rank,
-            x,
-            y,
-            z,
-            leaf_start,
-            bbox,
-            reach: vec![0.0; nnodes],
-            reach_box: vec![Aabb::EMPTY; nnodes],
-            support_radius: vec![0.0; n],
-        })
+        self.reach.clear();
+        self.reach.resize(nnodes, 0.0);
+        self.reach_box.clear();
+        self.reach_box.resize(nnodes, Aabb::EMPTY);
+        self.support_radius.clear();
+        self.support_radius.resize(n, 0.0);
+        Ok(())
     }
 
     /// Number of particles.
@@ -310,11 +402,11 @@ impl Tree {
                 expected: self.len(),
             });
         }
-        let sr: Vec<f64> = self
-            .order
-            .par_iter()
-            .map(|&o| support * smoothing_length[o as usize])
-            .collect();
+        self.support_radius
+            .par_iter_mut()
+            .zip(self.order.par_iter())
+            .for_each(|(s, &o)| *s = support * smoothing_length[o as usize]);
+        let sr = &self.support_radius;
         let nleaves = self.leaf_count();
         let first_leaf = nleaves - 1;
         let starts = &self.leaf_start;
@@ -342,7 +434,6 @@ impl Tree {
             self.reach[k] = self.reach[2 * k + 1].max(self.reach[2 * k + 2]);
             self.reach_box[k] = self.reach_box[2 * k + 1].union(&self.reach_box[2 * k + 2]);
         }
-        self.support_radius = sr;
         Ok(())
     }
 
@@ -996,6 +1087,43 @@ mod tests {
         (0..n)
             .map(|_| [lcg(&mut s), lcg(&mut s), lcg(&mut s)])
             .collect()
+    }
+
+    #[test]
+    fn rebuild_gives_the_tree_of_a_fresh_build() {
+        // A tree rebuilt on other positions (more, then fewer particles, another leaf size) equals
+        // a fresh build on them in every array.
+        let (p, h) = clustered(3000, 3);
+        let mut t = Tree::build(&uniform(5000, 9)).unwrap();
+        t.set_smoothing_lengths(&vec![0.01; 5000], 2.0).unwrap();
+        for (q, leaf) in [
+            (&p[..], DEFAULT_LEAF_SIZE),
+            (&p[..1234], DEFAULT_LEAF_SIZE),
+            (&p[..], 4),
+        ] {
+            t.rebuild_with_leaf_size(q, leaf).unwrap();
+            let f = Tree::build_with_leaf_size(q, leaf).unwrap();
+            assert_eq!((t.depth, t.leaf_size), (f.depth, f.leaf_size));
+            assert_eq!(
+                (&t.order, &t.rank, &t.leaf_start),
+                (&f.order, &f.rank, &f.leaf_start)
+            );
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            for (a, b) in [
+                (&t.x, &f.x),
+                (&t.y, &f.y),
+                (&t.z, &f.z),
+                (&t.support_radius, &f.support_radius),
+            ] {
+                assert_eq!(bits(a), bits(b));
+            }
+            assert_eq!(t.bbox, f.bbox);
+            assert_eq!(t.reach_box, f.reach_box);
+            t.set_smoothing_lengths(&h[..q.len()], 2.0).unwrap();
+        }
+        t.rebuild(&p[..100]).unwrap();
+        assert_eq!(t.leaf_size, 4);
+        assert!(t.rebuild(&[]).is_err());
     }
 
     #[test]
