@@ -731,6 +731,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         threads,
         &[
             ("h + density + ∇v", best.density),
+            ("  of which tree + h", best.smoothing),
             ("eos", best.eos),
             ("balsara", best.gradients),
             ("forces", best.forces),
