@@ -5,7 +5,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use starsph::io::{self, sph, text, Format, SphHeader, SphSnapshot};
-use starsph::kernel::KernelChoice;
+use starsph::kernel::{Kernel, KernelChoice, M4};
 use starsph::math::norm;
 use starsph::math::Aabb;
 use starsph::pipeline::{compute_density, DensityOptions, DensityTimings};
@@ -717,6 +717,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         threads,
         &[
             ("h + density + ∇v", best.density),
+            ("  of which tree + h", best.smoothing),
             ("eos", best.eos),
             ("balsara", best.gradients),
             ("forces", best.forces),
@@ -804,6 +805,13 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     let total = best.total_seconds();
     let us_core = |s: f64| s * 1e6 * threads as f64 / n as f64;
     let pairs = mean_count * n as f64;
+    // Candidates the density pass visits per neighbour found (not timed): every kernel here has
+    // support 2h.
+    let mut tree = starsph::tree::Tree::build(&p.position)?;
+    let visited = pool.install(|| {
+        starsph::pairs::candidates_visited(&mut tree, &p.smoothing_length, M4.support())
+    })?;
+    let per_neighbour = visited as f64 / pairs;
     let rss = peak_rss_bytes();
     println!("particles            {n}");
     println!("threads              {threads}");
@@ -827,6 +835,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
         us_core(best.density_seconds),
         pairs / best.density_seconds
     );
+    println!("candidates visited   {per_neighbour:.2} per neighbour found");
     println!(
         "total                {:.4} s  ({:.3} µs/particle/core)",
         total,
@@ -843,7 +852,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
         let mut w = std::io::stdout().lock();
         writeln!(
             w,
-            "{{\"particles\":{n},\"threads\":{threads},\"neighbours\":{},\"kernel\":\"{}\",\"fixed_h\":{},\"repeat\":{},\"index_seconds\":{},\"h_seconds\":{},\"density_seconds\":{},\"total_seconds\":{},\"us_per_particle_per_core\":{},\"mean_neighbour_count\":{mean_count},\"peak_rss_bytes\":{}}}",
+            "{{\"particles\":{n},\"threads\":{threads},\"neighbours\":{},\"kernel\":\"{}\",\"fixed_h\":{},\"repeat\":{},\"index_seconds\":{},\"h_seconds\":{},\"density_seconds\":{},\"total_seconds\":{},\"us_per_particle_per_core\":{},\"mean_neighbour_count\":{mean_count},\"candidates_per_neighbour\":{per_neighbour},\"peak_rss_bytes\":{}}}",
             opts.neighbours,
             opts.kernel,
             opts.fixed_h,

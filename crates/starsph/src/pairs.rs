@@ -344,6 +344,36 @@ where
     });
 }
 
+/// The number of candidates the pair loop visits, summed over every particle of `tree` with the
+/// support radii `support · smoothing_length` (the rows each particle's sum runs over: the kept
+/// candidates of its leaf with their lane padding, or its own list). Divided by the neighbours
+/// found it measures the wasted pair evaluations (`starsph bench density` prints it). Sets the
+/// tree's smoothing lengths.
+///
+/// # Errors
+/// [`Error::LengthMismatch`](crate::Error::LengthMismatch) or an invalid h, as
+/// [`Tree::set_smoothing_lengths`].
+pub fn candidates_visited(
+    tree: &mut Tree,
+    smoothing_length: &[f64],
+    support: f64,
+) -> crate::Result<u64> {
+    tree.set_smoothing_lengths(smoothing_length, support)?;
+    let tree = &*tree;
+    let mut a = Columns::default();
+    a.reset(tree, 3);
+    let mut visited = vec![0u64; tree.len()];
+    for_each_row(
+        tree,
+        &a,
+        &mut visited[..],
+        &|c, _, o, v: &mut &mut [u64]| {
+            v[o] = c.len() as u64;
+        },
+    );
+    Ok(visited.iter().sum())
+}
+
 /// The reusable buffers of the pair-loop passes: the tree-order input columns and the tree-order
 /// outputs. A caller that passes the same workspace to every pass (the `_in` forms:
 /// [`density_in`](crate::density::density_in), [`hydro::hydro_forces_in`](crate::hydro::hydro_forces_in),
@@ -430,5 +460,38 @@ mod tests {
         let ptr = v.as_ptr();
         assert_eq!(&*zeroed(&mut v, 7), &[0u32; 7][..]);
         assert_eq!(ptr, v.as_ptr());
+    }
+
+    #[test]
+    fn every_symmetric_neighbour_is_among_the_candidates_visited() {
+        // Clustered points with h spread over a factor 4: each particle's rows must hold every j
+        // with r_ij < 2 max(h_i, h_j), so the count visited is at least the brute-force count.
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let n = 3000;
+        let p: Vec<Vec3> = (0..n)
+            .map(|k| {
+                let s = if k % 3 == 0 { 0.2 } else { 1.0 };
+                [s * next(), s * next(), s * next()]
+            })
+            .collect();
+        let h: Vec<f64> = (0..n).map(|_| 0.03 + 0.09 * next()).collect();
+        let mut tree = Tree::build(&p).unwrap();
+        let visited = candidates_visited(&mut tree, &h, 2.0).unwrap();
+        let mut pairs = 0u64;
+        for i in 0..n {
+            for j in 0..n {
+                let s = 2.0 * h[i].max(h[j]);
+                pairs += (crate::math::distance2(&p[i], &p[j]) < s * s) as u64;
+            }
+        }
+        assert!(visited >= pairs, "{visited} candidates for {pairs} pairs");
+        // And it is a real filter: far fewer than all N² pairs.
+        assert!(visited < (n * n / 4) as u64, "{visited} of {} pairs", n * n);
     }
 }

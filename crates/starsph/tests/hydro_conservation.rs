@@ -12,6 +12,7 @@ use starsph::hydro::{
     velocity_gradients_brute_force, ForceSide, HydroInput, HydroOutput, Viscosity,
 };
 use starsph::kernel::{Kernel, M4};
+use starsph::math::{cross, dot, norm, norm2};
 use starsph::math::{Aabb, Vec3};
 use starsph::setup::{clumps, lattice_cells, plummer, LatticeKind, Xoshiro256PlusPlus};
 use starsph::smoothing::exact_smoothing_lengths;
@@ -168,25 +169,13 @@ fn force_scales(set: &Set, viscosity: Viscosity) -> (Vec<f64>, Vec<f64>) {
         for j in 0..n {
             let dx: Vec3 = std::array::from_fn(|k| set.position[i][k] - set.position[j][k]);
             let dv: Vec3 = std::array::from_fn(|k| set.velocity[i][k] - set.velocity[j][k]);
-            let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+            let r2 = norm2(&dx);
             let pair = force_pair(&M4, dx, dv, r2, &side_i, &side(j), alpha, beta);
             a_scale[i] += set.mass[j] * pair.factor.abs() * r2.sqrt();
             du_scale[i] += 0.5 * set.mass[j] * pair.work.abs();
         }
     }
     (a_scale, du_scale)
-}
-
-fn norm(v: &Vec3) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
-fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
 }
 
 const VISCOSITIES: [Viscosity; 3] = [
@@ -289,7 +278,7 @@ fn momentum_energy_and_angular_momentum_are_conserved() {
             }
             p_scale += m * norm(a);
             l_scale += m * norm(x) * norm(a);
-            let power = v[0] * a[0] + v[1] * a[1] + v[2] * a[2];
+            let power = dot(v, a);
             e += m * (power + f.du[i]);
             e_scale += m * (power.abs() + f.du[i].abs());
         }

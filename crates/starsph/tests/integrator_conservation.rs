@@ -24,6 +24,7 @@ use starsph::boundary::PeriodicBox;
 use starsph::eos::IdealGas;
 use starsph::hydro::Viscosity;
 use starsph::kernel::KernelChoice;
+use starsph::math::{norm, sub};
 use starsph::math::{Aabb, Vec3};
 use starsph::params::SmoothingMode;
 use starsph::setup::lattice::{lattice_cells, LatticeKind};
@@ -57,23 +58,15 @@ fn physics(neighbours: usize, viscosity: Viscosity, boundary: Option<PeriodicBox
     .with_time_step_factors(0.3, 0.3)
 }
 
-fn norm(v: Vec3) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
-fn difference(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
 /// Σ m |v|, the scale of the linear momentum.
 fn momentum_scale(p: &Particles) -> f64 {
-    (0..p.len()).map(|i| p.mass[i] * norm(p.velocity[i])).sum()
+    (0..p.len()).map(|i| p.mass[i] * norm(&p.velocity[i])).sum()
 }
 
 /// Σ m |x| |v|, the scale of the angular momentum about the origin.
 fn angular_momentum_scale(p: &Particles) -> f64 {
     (0..p.len())
-        .map(|i| p.mass[i] * norm(p.position[i]) * norm(p.velocity[i]))
+        .map(|i| p.mass[i] * norm(&p.position[i]) * norm(&p.velocity[i]))
         .sum()
 }
 
@@ -92,7 +85,7 @@ fn cube(lo: f64, hi: f64) -> Aabb {
 /// The particles of `p` with |x| < `radius`.
 fn cut_sphere(p: &Particles, radius: f64) -> Particles {
     let keep: Vec<usize> = (0..p.len())
-        .filter(|&i| norm(p.position[i]) < radius)
+        .filter(|&i| norm(&p.position[i]) < radius)
         .collect();
     let mut out = Particles::zeroed(keep.len());
     for (k, &i) in keep.iter().enumerate() {
@@ -147,7 +140,7 @@ fn lattice_in_pressure_equilibrium_stays_at_rest() {
         .particles
         .acceleration
         .iter()
-        .map(|&a| norm(a))
+        .map(norm)
         .fold(0.0, f64::max);
     let mut t = 0.0;
     for _ in 0..20 {
@@ -156,9 +149,9 @@ fn lattice_in_pressure_equilibrium_stays_at_rest() {
         sim.advance(dt).unwrap();
     }
     let p = &sim.particles;
-    let v_max = p.velocity.iter().map(|&v| norm(v)).fold(0.0, f64::max);
+    let v_max = p.velocity.iter().map(norm).fold(0.0, f64::max);
     let dx_max = (0..p.len())
-        .map(|i| norm(difference(p.position[i], start[i])))
+        .map(|i| norm(&sub(&p.position[i], &start[i])))
         .fold(0.0, f64::max);
     let u_dev = p
         .internal_energy
@@ -201,7 +194,7 @@ fn check_momentum(mut sim: Simulation, what: &str) -> f64 {
         let dt = sim.allowed_dt();
         sim.advance(dt).unwrap();
         scale = scale.max(momentum_scale(&sim.particles));
-        let dp = norm(difference(sim.diagnostics().momentum, p0));
+        let dp = norm(&sub(&sim.diagnostics().momentum, &p0));
         worst = worst.max(dp / scale);
     }
     println!(
@@ -249,7 +242,7 @@ fn angular_momentum_is_conserved_in_a_rotating_blob() {
     p.internal_energy.fill(1.0);
     let axis = [0.3, -0.2, 1.0];
     let omega_mag = 0.5 * sound_speed(1.0) / radius;
-    let omega: Vec3 = std::array::from_fn(|k| omega_mag * axis[k] / norm(axis));
+    let omega: Vec3 = std::array::from_fn(|k| omega_mag * axis[k] / norm(&axis));
     for i in 0..p.len() {
         let x = p.position[i];
         p.velocity[i] = [
@@ -270,7 +263,7 @@ fn angular_momentum_is_conserved_in_a_rotating_blob() {
     );
     let worst = history
         .iter()
-        .map(|d| norm(difference(d.angular_momentum, l0)))
+        .map(|d| norm(&sub(&d.angular_momentum, &l0)))
         .fold(0.0, f64::max)
         / scale;
     let e_drift = (history[20].total() - history[0].total()).abs() / history[0].total();
@@ -278,7 +271,7 @@ fn angular_momentum_is_conserved_in_a_rotating_blob() {
         "rotating blob: N = {}, t = {:.4}, |L| = {:.4e}, max |ΔL| / Σ m|x||v| = {worst:.3e}, |ΔE|/E = {e_drift:.3e}",
         sim.particles.len(),
         sim.time,
-        norm(l0)
+        norm(&l0)
     );
     // Central pair forces: the (i, j) and (j, i) terms are exact negatives along x_ij, so
     // Σ m x × a vanishes up to the rounding of x_ij (≈ 1e-16 |x|); kicks change L by

@@ -48,6 +48,7 @@ use super::softening::Softening;
 use super::{check_constant, check_inputs, GravitySolver, GravityWorkspace, Pool};
 use crate::error::{check_lengths, Error, Result};
 use crate::kernel::M4;
+use crate::math::{norm, norm2};
 use crate::math::{Aabb, Vec3};
 use crate::tree::{Tree, TreeRange};
 use rayon::prelude::*;
@@ -200,13 +201,16 @@ impl<S: Softening> BarnesHut<S> {
 
         let t0 = Instant::now();
         let ws = &mut workspace.tree;
-        // The tree's single build site. It allocates the tree anew each call (its order, rank,
-        // coordinates, leaf starts and node boxes: N-sized); to be replaced by
-        // `Tree::rebuild_with_leaf_size` on the tree kept in `ws.tree` once that exists.
-        ws.tree = None;
-        let tree: &Tree = ws
-            .tree
-            .insert(Tree::build_with_leaf_size(positions, self.leaf_size)?);
+        // The tree kept from the last call is rebuilt in its own buffers (the same tree as a
+        // fresh build, bit for bit); the first call builds it.
+        let tree = match ws.tree.take() {
+            Some(mut t) => {
+                t.rebuild_with_leaf_size(positions, self.leaf_size)?;
+                t
+            }
+            None => Tree::build_with_leaf_size(positions, self.leaf_size)?,
+        };
+        let tree: &Tree = ws.tree.insert(tree);
         gather(tree.order(), masses, &mut ws.m);
         gather(tree.order(), smoothing_lengths, &mut ws.h);
         ws.h_inv.clear();
@@ -235,7 +239,7 @@ impl<S: Softening> BarnesHut<S> {
             .iter()
             .fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
         let e = tree.bounds().extent();
-        let diagonal = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
+        let diagonal = norm(&e);
         let walk = Walk {
             solver: self,
             tree,
@@ -460,7 +464,7 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>)
 /// Adds m (3 d_a d_b − d² δ_ab) to a traceless quadrupole (xx, xy, xz, yy, yz, zz).
 #[inline]
 fn add_quadrupole(q: &mut [f64; 6], m: f64, d: Vec3) {
-    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let d2 = norm2(&d);
     q[0] += m * (3.0 * d[0] * d[0] - d2);
     q[1] += m * 3.0 * d[0] * d[1];
     q[2] += m * 3.0 * d[0] * d[2];

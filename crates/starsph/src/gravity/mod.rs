@@ -46,6 +46,7 @@ pub use softening::Softening;
 
 use crate::error::{check_lengths, Error, Result};
 use crate::kernel::{KernelChoice, WendlandC4, M4};
+use crate::math::norm2;
 use crate::math::Vec3;
 use std::fmt;
 use std::str::FromStr;
@@ -333,10 +334,10 @@ pub fn rms_relative_error(approx: &[Vec3], exact: &[Vec3]) -> Result<f64> {
     check_lengths(exact.len(), &[("approx", approx.len())])?;
     let (mut sum, mut count) = (0.0, 0usize);
     for (a, e) in approx.iter().zip(exact) {
-        let e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+        let e2 = norm2(e);
         if e2 > 0.0 {
             let d = [a[0] - e[0], a[1] - e[1], a[2] - e[2]];
-            sum += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / e2;
+            sum += (norm2(&d)) / e2;
             count += 1;
         }
     }

@@ -1,15 +1,12 @@
 use super::*;
 use crate::kernel::Kernel;
+use crate::math::norm;
 use crate::setup::clustered::{clumps, plummer};
 use crate::setup::spherical::{
     polytrope_n1, polytrope_n1_potential, uniform_sphere, uniform_sphere_potential,
 };
 use crate::smoothing::exact_smoothing_lengths;
 use crate::tree::Tree;
-
-fn norm(a: &Vec3) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
-}
 
 fn solve<G: GravitySolver>(solver: &G, x: &[Vec3], m: &[f64], h: &[f64]) -> (Vec<Vec3>, Vec<f64>) {
     let mut a = vec![[0.0; 3]; x.len()];

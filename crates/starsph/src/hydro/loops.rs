@@ -11,6 +11,7 @@ use crate::density::density_term;
 use crate::error::{check_lengths, Result};
 use crate::kernel::Kernel;
 use crate::math::Vec3;
+use crate::math::{norm, norm2};
 use crate::pairs::{
     for_each_row, gather_tree_order, sum_row, zeroed, Candidate, Columns, Workspace, MAX_COLUMNS,
     X, Y, Z,
@@ -67,7 +68,7 @@ fn own_position_velocity(a: &Columns, t: usize) -> (Vec3, Vec3) {
 fn separation(xi: &Vec3, vi: &Vec3, j: Candidate) -> (Vec3, Vec3, f64) {
     let dx = [xi[0] - j(X), xi[1] - j(Y), xi[2] - j(Z)];
     let dv = [vi[0] - j(VX), vi[1] - j(VY), vi[2] - j(VZ)];
-    let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+    let r2 = norm2(&dx);
     (dx, dv, r2)
 }
 
@@ -173,7 +174,7 @@ pub fn velocity_gradients_in<K: Kernel>(
         &|c, t, o, (div, rot): &mut (&mut [f64], &mut [f64])| {
             let (d, r) = gradient_row(kernel, c, a, t);
             div[o] = -d / rho_t[t];
-            rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_t[t];
+            rot[o] = norm(&r) / rho_t[t];
         },
     );
     tree.scatter_to_original(div_t, divergence);
@@ -339,7 +340,7 @@ pub fn density_and_velocity_gradients_in<K: Kernel>(
             rho[o] = rho_i;
             cnt[o] = sums.count;
             div[o] = -sums.divergence / rho_i;
-            rot[o] = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / rho_i;
+            rot[o] = norm(&r) / rho_i;
         },
     );
     tree.scatter_to_original(rho_t, density);

@@ -8,6 +8,7 @@
 use super::{BALSARA_EPSILON, ETA2};
 use crate::error::{check_lengths, Result};
 use crate::kernel::Kernel;
+use crate::math::dot;
 use crate::math::Vec3;
 
 /// One particle's side of a force pair: the per-particle quantities [`force_pair`] reads.
@@ -93,7 +94,7 @@ pub fn force_pair<K: Kernel>(
     beta: f64,
 ) -> ForcePair {
     let (grad, r_inv) = gradient_scalar(kernel, r2, side_i.h_inv, side_j.h_inv);
-    let v_dot_x = dv[0] * dx[0] + dv[1] * dx[1] + dv[2] * dx[2];
+    let v_dot_x = dot(&dv, &dx);
     // (H4), Monaghan (1992) eq. (4.2): μ_ij, zero unless approaching.
     let approach = v_dot_x.min(0.0);
     let h_mean = 0.5 * (side_i.h + side_j.h);
@@ -128,7 +129,7 @@ pub fn velocity_gradient_pair<K: Kernel>(
     h_inv_j: f64,
 ) -> (f64, Vec3) {
     let (grad, _) = gradient_scalar(kernel, r2, h_inv_i, h_inv_j);
-    let div = grad * (dv[0] * dx[0] + dv[1] * dx[1] + dv[2] * dx[2]);
+    let div = grad * (dot(&dv, &dx));
     let curl = [
         grad * (dv[1] * dx[2] - dv[2] * dx[1]),
         grad * (dv[2] * dx[0] - dv[0] * dx[2]),
@@ -185,6 +186,7 @@ mod tests {
     use crate::error::Error;
     use crate::hydro::test_support::{random_vec, uniform};
     use crate::kernel::{Tabulated, WendlandC4, M4};
+    use crate::math::{norm, norm2};
     use crate::setup::Xoshiro256PlusPlus;
 
     fn random_side(rng: &mut Xoshiro256PlusPlus) -> ForceSide {
@@ -208,10 +210,10 @@ mod tests {
             let (a, b) = (random_side(&mut rng), random_side(&mut rng));
             let dx = random_vec(&mut rng, 1.2);
             let dv = random_vec(&mut rng, 2.0);
-            let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+            let r2 = norm2(&dx);
             let r2_swapped = {
                 let d = neg(dx);
-                d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+                norm2(&d)
             };
             assert_eq!(r2.to_bits(), r2_swapped.to_bits());
             let ij = force_pair(&M4, dx, dv, r2, &a, &b, 1.0, 2.0);
@@ -253,14 +255,14 @@ mod tests {
                     ..side_i
                 };
                 let dx = random_vec(&mut rng, 1.2);
-                let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+                let r2 = norm2(&dx);
                 let factor = if k == 0 {
                     force_pair(&M4, dx, [0.0; 3], r2, &side_i, &side_j, 0.0, 0.0).factor
                 } else {
                     force_pair(&WendlandC4, dx, [0.0; 3], r2, &side_i, &side_j, 0.0, 0.0).factor
                 };
                 let w_bar = |x: Vec3| {
-                    let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+                    let r = norm(&x);
                     0.5 * (w(r, h_i) + w(r, h_j))
                 };
                 let step = 1e-6 * h_i.min(h_j);
@@ -288,7 +290,7 @@ mod tests {
             let (a, b) = (random_side(&mut rng), random_side(&mut rng));
             let dx = random_vec(&mut rng, 1.0);
             let dv = random_vec(&mut rng, 2.0);
-            let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+            let r2 = norm2(&dx);
             let (alpha, beta) = (0.7, 1.6);
             let with = force_pair(&kernel, dx, dv, r2, &a, &b, alpha, beta);
             let without = force_pair(&kernel, dx, dv, r2, &a, &b, 0.0, 0.0);

@@ -6,6 +6,7 @@ use super::{check_gradients, check_hydro, HydroInput, HydroOutput, Viscosity};
 use crate::error::Result;
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
+use crate::math::{norm, sub};
 
 /// The side of original particle `i` in [`force_pair`].
 fn side(input: &HydroInput, balsara: bool, i: usize) -> ForceSide {
@@ -17,11 +18,6 @@ fn side(input: &HydroInput, balsara: bool, i: usize) -> ForceSide {
         input.sound_speed[i],
         f,
     )
-}
-
-#[inline(always)]
-fn sub(a: &Vec3, b: &Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
 /// The O(N²) serial reference of [`hydro_forces`](super::hydro_forces): every pair (i, j) with r_ij < 2 max(h_i, h_j),
@@ -117,7 +113,7 @@ pub fn velocity_gradients_brute_force<K: Kernel>(
             }
         }
         divergence[i] = -div / density[i];
-        curl[i] = (rot[0] * rot[0] + rot[1] * rot[1] + rot[2] * rot[2]).sqrt() / density[i];
+        curl[i] = norm(&rot) / density[i];
     }
     Ok(())
 }
