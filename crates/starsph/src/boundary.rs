@@ -412,7 +412,7 @@ pub struct PeriodicSummary {
 ///    (n from the box volume, with the particles' extent on open axes), at most half the shortest
 ///    periodic edge.
 /// 2. Ghosts ([`make_ghosts`]) and the tree on the extended set (real particles first).
-/// 3. Exact N_N only: [`exact_smoothing_lengths`] on the extended tree, then each ghost takes its
+/// 3. Exact N_N only: [`exact_smoothing_lengths`](crate::smoothing::exact_smoothing_lengths) on the extended tree, then each ghost takes its
 ///    source's h. A real particle's h is exact when its N_N + 1 nearest images are all present,
 ///    which holds when d_{N+1} ≤ margin (every image within the margin is present, and the extended
 ///    set can only overestimate distances). Since `support · h = ½ (d_N + d_{N+1})`, d_{N+1} ≤
@@ -436,7 +436,7 @@ pub struct PeriodicSummary {
 /// - [`Error::InvalidParameter`] naming `box` when the needed margin is not smaller than a periodic
 ///   edge (the box is not larger than the kernel support);
 /// - [`Error::InvalidParameter`] / [`Error::TooFewParticles`] for an unusable N_N (as
-///   [`check_neighbour_number`]).
+///   [`check_neighbour_number`](crate::smoothing::check_neighbour_number)).
 #[allow(clippy::too_many_arguments)]
 pub fn periodic_density<K: Kernel>(
     kernel: &K,

@@ -11,7 +11,7 @@
 //! empty halo and run the same code.
 //!
 //! ## The margin of a periodic halo
-//! The halo holds every image within `margin` of an own particle ([`make_ghosts`]). The sums need
+//! The halo holds every image within `margin` of an own particle ([`make_ghosts`](crate::boundary::make_ghosts)). The sums need
 //! every pair with r_ij < support · max(h_i, h_j), so `margin ≥ support · max h` (padded by
 //! 10⁻⁹ relative) after the h solve; the exact-N_N h solve of a particle near a face needs its
 //! N_N + 1 nearest images, so `margin ≥ d_{N+1}` there. [`Neighbours::build`] starts from an

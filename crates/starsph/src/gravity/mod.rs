@@ -21,7 +21,7 @@
 //! | [`compute_gravity_in`] / [`GravityWorkspace`] | the same with buffers kept across steps |
 //! | [`potential_energy`] | E_pot = ½ Σ m_i φ_i |
 //! | [`rms_relative_error`] | √⟨\|Δa\|²/\|a\|²⟩ of one force field against another |
-//! | [`softening::Softening`] | K and P for [`M4`](crate::kernel::M4) and [`WendlandC4`] |
+//! | [`softening::Softening`] | K and P for [`M4`] and [`WendlandC4`] |
 //!
 //! Both solvers are bit-identical for any number of threads. Accelerations are *written*, not
 //! added: a caller combining gravity with hydrodynamics sums them itself.

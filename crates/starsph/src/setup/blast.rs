@@ -23,7 +23,7 @@
 //! mass dominates the injected mass and the background pressure is negligible (P₀ ≪ the
 //! post-shock pressure).
 //!
-//! Dependencies: [`lattice`](super::lattice), [`kernel`](crate::kernel), [`error`](crate::error).
+//! Dependencies: [`lattice`](mod@super::lattice), [`kernel`](crate::kernel), [`error`](crate::error).
 
 use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};

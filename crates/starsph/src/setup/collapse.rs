@@ -8,7 +8,7 @@
 //! fraction inside each site is kept. A site at radius r_u of the uniform sphere (mass fraction
 //! (r_u/R)³) goes to r with (r/R)² = (r_u/R)³, r = R (r_u/R)^{3/2}.
 //!
-//! Dependencies: [`lattice`](super::lattice), [`particles`](crate::particles), [`error`](crate::error).
+//! Dependencies: [`lattice`](mod@super::lattice), [`particles`](crate::particles), [`error`](crate::error).
 
 use super::blast::fcc;
 use super::lattice::one;

@@ -16,7 +16,7 @@
 //! is built in a box [−L, L]³ with the origin at a cell corner (sc, bcc and fcc are then
 //! symmetric under x → −x, so the initial momentum is zero to round-off).
 //!
-//! Dependencies: [`lattice`](super::lattice), [`particles`](crate::particles), [`error`](crate::error).
+//! Dependencies: [`lattice`](mod@super::lattice), [`particles`](crate::particles), [`error`](crate::error).
 
 use super::blast::{cold_pressure, fcc};
 use super::lattice::one;

@@ -13,7 +13,7 @@
 //! | [`spherical::uniform_sphere`] / [`spherical::polytrope_n1`] | random spheres with analytic potentials (uniform; n = 1 polytrope) |
 //! | [`star`] | stars: Lane–Emden polytropes, text and MESA profiles, hcp placement (stretch or equal spacing), the pre-run check |
 //!
-//! Every generator returns a [`Particles`](crate::Particles) store with positions and equal masses
+//! Every generator returns a [`Particles`] store with positions and equal masses
 //! set and every other field zeroed; smoothing lengths are left for [`smoothing`](crate::smoothing).
 //! Results are deterministic: a lattice depends only on its arguments, a random set on its seed
 //! (xoshiro256++, [`random::Xoshiro256PlusPlus`]).

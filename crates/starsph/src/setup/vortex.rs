@@ -22,7 +22,7 @@
 //! images of [`boundary`](crate::boundary) need every periodic edge longer than the kernel support).
 //! The particles sit on a lattice at rest in z, with u = P(r) / ((γ − 1) ρ).
 //!
-//! Dependencies: [`lattice`](super::lattice), [`error`](crate::error).
+//! Dependencies: [`lattice`](mod@super::lattice), [`error`](crate::error).
 
 use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};
