@@ -12,7 +12,7 @@
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
 //! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum) |
-//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`setup`] (particle generators and stars) |
+//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`gradh`] (grad-h smoothing lengths, densities, Ω and ζ; uses [`gravity`]'s softening), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`setup`] (particle generators and stars) |
 //! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML), [`analysis`] (profiles, bound mass), [`simulation`] (the time loop and its outputs) |
 //!
 //! The default build needs nothing but cargo; no C library is linked.
@@ -24,6 +24,7 @@ pub mod density;
 pub mod eos;
 pub mod error;
 pub mod exact;
+pub mod gradh;
 pub mod gravity;
 pub mod halo;
 pub mod hydro;

@@ -41,7 +41,7 @@ use crate::tree::{
 pub(crate) const LANES: usize = 8;
 
 /// The most columns a pass may use.
-pub(crate) const MAX_COLUMNS: usize = 14;
+pub(crate) const MAX_COLUMNS: usize = 15;
 
 /// Column of the x coordinate (every pass).
 pub(crate) const X: usize = 0;

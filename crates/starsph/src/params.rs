@@ -162,9 +162,34 @@ pub struct SphSection {
     /// Kernel (`m4`, `m4-table`, `wendland-c4`).
     #[serde(default)]
     pub kernel: KernelChoice,
-    /// Smoothing-length mode.
+    /// Smoothing-length mode (the gather-scatter formulation; grad-h solves h with ρ).
     #[serde(default)]
     pub smoothing: SmoothingMode,
+    /// `gather-scatter` or `grad-h`; when not given, [`SphSection::formulation_for`] chooses.
+    #[serde(default)]
+    pub formulation: Option<crate::hydro::Formulation>,
+    /// `own-pressure` (default) or `symmetric`.
+    #[serde(default)]
+    pub energy_equation: crate::hydro::EnergyEquation,
+}
+
+impl SphSection {
+    /// The formulation of a run: the one given, else the default for a run with or without
+    /// self-gravity ([`default_formulation`]).
+    pub fn formulation_for(&self, self_gravity: bool) -> crate::hydro::Formulation {
+        self.formulation
+            .unwrap_or_else(|| default_formulation(self_gravity))
+    }
+}
+
+/// The formulation a run uses when `[sph] formulation` is not given: grad-h with self-gravity
+/// (it conserves energy with the softened gravity; docs/VALIDATION.md), gather-scatter without.
+pub fn default_formulation(self_gravity: bool) -> crate::hydro::Formulation {
+    if self_gravity {
+        crate::hydro::Formulation::GradH
+    } else {
+        crate::hydro::Formulation::GatherScatter
+    }
 }
 
 fn default_neighbours() -> usize {
@@ -177,6 +202,8 @@ impl Default for SphSection {
             neighbours: default_neighbours(),
             kernel: KernelChoice::M4,
             smoothing: SmoothingMode::Exact,
+            formulation: None,
+            energy_equation: crate::hydro::EnergyEquation::default(),
         }
     }
 }
@@ -516,6 +543,8 @@ macro_rules! deserialize_by_name {
 
 deserialize_by_name!(
     KernelChoice,
+    crate::hydro::Formulation,
+    crate::hydro::EnergyEquation,
     crate::gravity::SolverKind,
     crate::setup::lattice::LatticeKind,
 );

@@ -25,13 +25,15 @@
 use crate::boundary::{PeriodicBox, Smoothing};
 use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
 use crate::error::{Error, Result};
+use crate::gradh::{eta_for_neighbours, GradHOutput, GradHWorkspace};
+use crate::gravity::Softening;
 use crate::gravity::{compute_gravity_in, potential_energy, GravityOptions, GravityWorkspace};
 use crate::halo::{Built, Halo, MarginStart, Neighbours};
 use crate::hydro::{
-    balsara_factors, density_and_velocity_gradients_in, hydro_forces_in, HydroInput, HydroOutput,
-    Viscosity,
+    balsara_factors, density_and_velocity_gradients_in, hydro_forces_in, velocity_gradients_in,
+    EnergyEquation, Formulation, GradHTerms, HydroInput, HydroOutput, Viscosity,
 };
-use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
+use crate::kernel::{KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::norm2;
 use crate::math::Vec3;
 use crate::pairs::Workspace;
@@ -109,6 +111,10 @@ pub struct Physics {
     pub gravity: Option<GravityOptions>,
     /// Relaxation, if any.
     pub relaxation: Option<Relaxation>,
+    /// How density, h and forces are formed.
+    pub formulation: Formulation,
+    /// Which pressure heats a particle.
+    pub energy_equation: EnergyEquation,
 }
 
 /// StarSmasher's drag relaxation (nrelax = 1; Rasio & Shapiro 1992, §2.3): a drag −ṽ/t_relax and u
@@ -124,7 +130,8 @@ pub struct Relaxation {
 impl Physics {
     /// `kernel`, `eos` and N_N = `neighbours`, with the defaults of a parameter file for the rest:
     /// exact smoothing lengths, Monaghan–Balsara viscosity (α = 1, β = 2), open boundaries,
-    /// Courant and acceleration factors 0.3, no gravity, no relaxation.
+    /// Courant and acceleration factors 0.3, no gravity, no relaxation, the gather-scatter
+    /// formulation with the own-pressure energy equation.
     pub fn new(kernel: KernelChoice, eos: Box<dyn EquationOfState>, neighbours: usize) -> Physics {
         Physics {
             kernel,
@@ -137,7 +144,21 @@ impl Physics {
             acceleration: 0.3,
             gravity: None,
             relaxation: None,
+            formulation: Formulation::default(),
+            energy_equation: EnergyEquation::default(),
         }
+    }
+
+    /// With the formulation `formulation`.
+    pub fn with_formulation(mut self, formulation: Formulation) -> Physics {
+        self.formulation = formulation;
+        self
+    }
+
+    /// With the energy equation `energy_equation`.
+    pub fn with_energy_equation(mut self, energy_equation: EnergyEquation) -> Physics {
+        self.energy_equation = energy_equation;
+        self
     }
 
     /// With smoothing-length mode `smoothing`.
@@ -217,7 +238,9 @@ impl Physics {
             .with_boundary(boundary)
             .with_time_step_factors(params.run.courant, params.run.acceleration)
             .with_gravity(gravity)
-            .with_relaxation(relaxation))
+            .with_relaxation(relaxation)
+            .with_formulation(params.sph.formulation_for(params.gravity.is_some()))
+            .with_energy_equation(params.sph.energy_equation))
     }
 }
 
@@ -496,7 +519,7 @@ impl Simulation {
     /// tree over own + halo particles (ARCHITECTURE.md, one step): h solve, density with ∇·v and
     /// |∇×v|, EOS, Balsara factors and forces all use them; the halo copies of each column are
     /// filled from their sources once the own values are known.
-    fn rates<K: Kernel>(&mut self, kernel: &K, v: &[Vec3], u: &[f64]) -> Result<()> {
+    fn rates<K: Softening>(&mut self, kernel: &K, v: &[Vec3], u: &[f64]) -> Result<()> {
         let phys = &self.physics;
         let p = &mut self.particles;
         let sc = &mut self.scratch;
@@ -509,8 +532,12 @@ impl Simulation {
             clock = now;
             s
         };
-        let exact = phys.smoothing == SmoothingMode::Exact || !self.initialised_h;
-        if !exact {
+        let grad_h = phys.formulation == Formulation::GradH;
+        // The gather-scatter formulation sets h for N_N neighbours (exactly, or by the StarCrash
+        // update); the grad-h one solves h with ρ below, from the previous step's h, or on the
+        // first evaluation from the exact-N_N h.
+        let exact = !self.initialised_h || (!grad_h && phys.smoothing == SmoothingMode::Exact);
+        if !exact && !grad_h {
             starcrash_update(&mut p.smoothing_length, &p.neighbour_count, phys.neighbours)?;
         }
         // The halo, the tree over own + halo particles and the smoothing lengths. After the first
@@ -528,8 +555,15 @@ impl Simulation {
         };
         sc.h.clear();
         sc.h.extend_from_slice(&p.smoothing_length);
+        if grad_h && !exact {
+            // The halo's margin (periodic boxes) from h grown by the allowed growth of a step;
+            // the solve below starts from the unscaled h.
+            for h in &mut sc.h {
+                *h *= crate::halo::MARGIN_GROWTH;
+            }
+        }
         let smoothing_clock = std::time::Instant::now();
-        let Built { halo, tree, .. } = sc.neighbours.build(
+        let mut built = sc.neighbours.build(
             phys.boundary.as_ref(),
             &p.position,
             smoothing,
@@ -538,35 +572,110 @@ impl Simulation {
             kernel.support(),
             &mut sc.h,
         )?;
+        if exact {
+            p.smoothing_length.copy_from_slice(&sc.h[..n]);
+        }
+        halo_resize_all(built.halo, &mut sc.dc);
+        if grad_h {
+            let g = phys.gravity.as_ref().map(|g| g.gravitational_constant);
+            let eta = eta_for_neighbours(phys.neighbours, kernel.support());
+            let mut rounds = 0;
+            loop {
+                rounds += 1;
+                let halo = built.halo;
+                halo.extend_into(&p.mass, &mut sc.mass)?;
+                sc.h[..n].copy_from_slice(&p.smoothing_length);
+                crate::gradh::solve(
+                    &mut sc.gradh,
+                    kernel,
+                    built.tree,
+                    &sc.mass,
+                    eta,
+                    n,
+                    g,
+                    GradHOutput {
+                        h: &mut sc.h,
+                        density: &mut sc.dc.density,
+                        omega: &mut sc.dc.omega,
+                        gravity: &mut sc.dc.zeta,
+                        count: &mut sc.dc.count,
+                    },
+                )
+                .map_err(|e| own_index(halo, e))?;
+                let h_max = sc.h[..n].iter().copied().fold(0.0, f64::max);
+                if halo.is_empty() || kernel.support() * h_max <= halo.margin() || rounds >= 4 {
+                    break;
+                }
+                // The margin fell short of a grown h: a wider halo, solved again from this h.
+                p.smoothing_length.copy_from_slice(&sc.h[..n]);
+                sc.h.truncate(n);
+                for h in &mut sc.h {
+                    *h *= crate::halo::MARGIN_GROWTH;
+                }
+                built = sc.neighbours.build(
+                    phys.boundary.as_ref(),
+                    &p.position,
+                    Smoothing::Fixed,
+                    start,
+                    false,
+                    kernel.support(),
+                    &mut sc.h,
+                )?;
+                halo_resize_all(built.halo, &mut sc.dc);
+            }
+            p.smoothing_length.copy_from_slice(&sc.h[..n]);
+            let halo = built.halo;
+            for column in [
+                &mut sc.h,
+                &mut sc.dc.density,
+                &mut sc.dc.omega,
+                &mut sc.dc.zeta,
+            ] {
+                halo.fill(column)?;
+            }
+            halo.fill(&mut sc.dc.count)?;
+        }
+        let Built { halo, tree, .. } = built;
         timings.smoothing = smoothing_clock.elapsed().as_secs_f64();
-        p.smoothing_length.copy_from_slice(&sc.h[..n]);
         let own = |e: Error| own_index(halo, e);
         halo.extend_into(&p.mass, &mut sc.mass)?;
         halo.extend_into(v, &mut sc.velocity)?;
-        for column in [&mut sc.density, &mut sc.divergence, &mut sc.curl] {
-            halo.resize(column, 0.0);
+        if grad_h {
+            // ∇·v and |∇×v| for the Balsara factors, with the grad-h ρ and h.
+            velocity_gradients_in(
+                &mut sc.pairs,
+                kernel,
+                tree,
+                &sc.mass,
+                &sc.h,
+                &sc.dc.density,
+                &sc.velocity,
+                &mut sc.dc.divergence,
+                &mut sc.dc.curl,
+            )
+            .map_err(own)?;
+        } else {
+            // ∇·v and |∇×v| need ρ_i only, so they are summed in the density's walk over the
+            // pairs (the halo's rows are summed too and replaced by their sources' values).
+            density_and_velocity_gradients_in(
+                &mut sc.pairs,
+                kernel,
+                tree,
+                &sc.mass,
+                &sc.h,
+                &sc.velocity,
+                &mut sc.dc.density,
+                &mut sc.dc.count,
+                &mut sc.dc.divergence,
+                &mut sc.dc.curl,
+            )
+            .map_err(own)?;
         }
-        halo.resize(&mut sc.count, 0);
-        // ∇·v and |∇×v| need ρ_i only, so they are summed in the density's walk over the pairs
-        // (the halo's rows are summed too and replaced by their sources' values).
-        density_and_velocity_gradients_in(
-            &mut sc.pairs,
-            kernel,
-            tree,
-            &sc.mass,
-            &sc.h,
-            &sc.velocity,
-            &mut sc.density,
-            &mut sc.count,
-            &mut sc.divergence,
-            &mut sc.curl,
-        )
-        .map_err(own)?;
-        p.density.copy_from_slice(&sc.density[..n]);
-        p.neighbour_count.copy_from_slice(&sc.count[..n]);
+        p.density.copy_from_slice(&sc.dc.density[..n]);
+        p.neighbour_count.copy_from_slice(&sc.dc.count[..n]);
         self.initialised_h = true;
         timings.density = lap();
-        halo.fill(&mut sc.density)?;
+        halo.fill(&mut sc.dc.density)?;
         timings.ghosts = lap();
         // Relaxation: u on each particle's entropy at the new density (Rasio & Shapiro 1992, §2.3).
         let u = match phys.relaxation {
@@ -598,28 +707,39 @@ impl Simulation {
         halo.resize(&mut sc.balsara, 1.0);
         if phys.viscosity.uses_balsara() {
             balsara_factors(
-                &sc.divergence[..n],
-                &sc.curl[..n],
+                &sc.dc.divergence[..n],
+                &sc.dc.curl[..n],
                 &sc.sound_speed[..n],
                 &p.smoothing_length,
                 &mut sc.balsara[..n],
             )?;
             halo.fill(&mut sc.balsara)?;
         }
-        p.velocity_divergence.copy_from_slice(&sc.divergence[..n]);
+        p.velocity_divergence
+            .copy_from_slice(&sc.dc.divergence[..n]);
         timings.gradients = lap();
         halo.resize(&mut sc.acceleration, [0.0; 3]);
         halo.resize(&mut sc.energy_rate, 0.0);
         halo.resize(&mut sc.signal_speed, 0.0);
-        let input = HydroInput {
-            masses: &sc.mass,
-            smoothing_length: &sc.h,
-            density: &sc.density,
-            velocity: &sc.velocity,
-            pressure: &sc.pressure,
-            sound_speed: &sc.sound_speed,
-            balsara: &sc.balsara,
-        };
+        let terms = grad_h.then(|| GradHTerms {
+            omega: &sc.dc.omega,
+            gravity: if phys.gravity.is_some() {
+                &sc.dc.zeta
+            } else {
+                &[]
+            },
+        });
+        let input = HydroInput::new(
+            &sc.mass,
+            &sc.h,
+            &sc.dc.density,
+            &sc.velocity,
+            &sc.pressure,
+            &sc.sound_speed,
+            &sc.balsara,
+        )
+        .with_grad_h(terms)
+        .with_energy_equation(phys.energy_equation);
         let mut out = HydroOutput {
             acceleration: &mut sc.acceleration,
             internal_energy_rate: &mut sc.energy_rate,
@@ -672,6 +792,31 @@ impl Simulation {
     }
 }
 
+/// Resizes the extended columns the density stage writes to the halo's size.
+fn halo_resize_all(halo: &Halo, c: &mut DensityColumns) {
+    for column in [
+        &mut c.density,
+        &mut c.divergence,
+        &mut c.curl,
+        &mut c.omega,
+        &mut c.zeta,
+    ] {
+        halo.resize(column, 0.0);
+    }
+    halo.resize(&mut c.count, 0);
+}
+
+/// The extended columns of the density stage.
+#[derive(Debug, Default)]
+struct DensityColumns {
+    density: Vec<f64>,
+    count: Vec<u32>,
+    divergence: Vec<f64>,
+    curl: Vec<f64>,
+    omega: Vec<f64>,
+    zeta: Vec<f64>,
+}
+
 /// `e` with a particle index of the extended set (own + halo) replaced by its own particle's.
 fn own_index(halo: &Halo, e: Error) -> Error {
     match e {
@@ -700,13 +845,13 @@ struct StepScratch {
     pairs: Workspace,
     /// The gravity tree and its buffers.
     gravity: GravityWorkspace,
+    /// The grad-h solve's buffers.
+    gradh: GradHWorkspace,
+    /// ρ, N_i, ∇·v, |∇×v|, Ω, G ζ/2.
+    dc: DensityColumns,
     mass: Vec<f64>,
     h: Vec<f64>,
     velocity: Vec<Vec3>,
-    density: Vec<f64>,
-    count: Vec<u32>,
-    divergence: Vec<f64>,
-    curl: Vec<f64>,
     held_u: Vec<f64>,
     pressure: Vec<f64>,
     sound_speed: Vec<f64>,

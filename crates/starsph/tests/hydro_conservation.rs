@@ -40,6 +40,8 @@ impl Set {
             pressure: &self.pressure,
             sound_speed: &self.sound_speed,
             balsara: &self.balsara,
+            grad_h: None,
+            energy_equation: starsph::hydro::EnergyEquation::Symmetric,
         }
     }
 

@@ -5,8 +5,10 @@
 //! number of threads. The `_in` forms keep their tree-order columns and outputs in a reusable
 //! [`Workspace`].
 
-use super::pair::{force_pair, velocity_gradient_pair, ForceSide};
-use super::{check_gradients, check_hydro, check_values, HydroInput, HydroOutput, Viscosity};
+use super::pair::{force_pair, force_pair_grad_h, velocity_gradient_pair, ForceSide};
+use super::{
+    check_gradients, check_hydro, check_values, EnergyEquation, HydroInput, HydroOutput, Viscosity,
+};
 use crate::density::density_term;
 use crate::error::{check_lengths, Result};
 use crate::kernel::Kernel;
@@ -30,12 +32,16 @@ const CS: usize = 10;
 const RHO: usize = 11;
 const F: usize = 12;
 const S2: usize = 13;
+const WT: usize = 14;
 
 /// Columns of the velocity-gradient loop: x, y, z, vx, vy, vz, m, 1/h.
 const GRADIENT_COLUMNS: usize = 8;
-/// Columns of the force loop: those of the gradients and h, P/ρ², c, ρ, f, (support · h)².
+/// Columns of the force loop: those of the gradients and h, P/ρ² (or A of (G1)), c, ρ, f,
+/// (support · h)².
 const FORCE_COLUMNS: usize = 14;
-const _: () = assert!(FORCE_COLUMNS <= MAX_COLUMNS);
+/// Columns of the grad-h force loop: those of the force loop and the work term P/(Ω ρ²).
+const GRAD_H_FORCE_COLUMNS: usize = 15;
+const _: () = assert!(GRAD_H_FORCE_COLUMNS <= MAX_COLUMNS);
 
 /// Sets the columns x, y, z, vx, vy, vz, m, 1/h in tree order (of `width` columns in all).
 fn base_columns(
@@ -358,9 +364,11 @@ struct ForceSums {
 }
 
 /// (H2), (H3), (H7) for particle t (tree order) over the candidates `c`: −Σ m_j F_ij x_ij,
-/// Σ m_j F_ij v_ij·x_ij and max v_sig,ij over the pairs with r_ij² < max(s_i², s_j²).
+/// the energy sum and max v_sig,ij over the pairs with r_ij² < max(s_i², s_j²); `W` columns.
+/// With `GRAD_H` the pair is [`force_pair_grad_h`] ((G1)–(G2)); with `OWN` the energy sum is
+/// Σ m_j (own work) of (H3') / (G2), else Σ m_j F_ij v_ij·x_ij of (H3) (halved by the caller).
 #[inline(always)]
-fn force_row<K: Kernel>(
+fn force_row<K: Kernel, const W: usize, const GRAD_H: bool, const OWN: bool>(
     kernel: &K,
     c: &Columns,
     a: &Columns,
@@ -369,32 +377,41 @@ fn force_row<K: Kernel>(
     beta: f64,
 ) -> ForceSums {
     let (xi, vi) = own_position_velocity(a, t);
+    let pt_i = a.column(PT)[t];
     let side_i = ForceSide {
         h: a.column(H)[t],
         h_inv: a.column(H_INV)[t],
-        pressure_term: a.column(PT)[t],
+        pressure_term: pt_i,
+        work_term: if GRAD_H { a.column(WT)[t] } else { pt_i },
         sound_speed: a.column(CS)[t],
         density: a.column(RHO)[t],
         balsara: a.column(F)[t],
     };
     let s2_i = a.column(S2)[t];
-    let ([a0, a1, a2, work], [], [signal_speed]) = sum_row::<FORCE_COLUMNS, 4, 0, 1>(c, |j| {
+    let ([a0, a1, a2, work], [], [signal_speed]) = sum_row::<W, 4, 0, 1>(c, |j| {
         let (dx, dv, r2) = separation(&xi, &vi, j);
+        let pt_j = j(PT);
         let side_j = ForceSide {
             h: j(H),
             h_inv: j(H_INV),
-            pressure_term: j(PT),
+            pressure_term: pt_j,
+            work_term: if GRAD_H { j(WT) } else { pt_j },
             sound_speed: j(CS),
             density: j(RHO),
             balsara: j(F),
         };
-        let pair = force_pair(kernel, dx, dv, r2, &side_i, &side_j, alpha, beta);
+        let pair = if GRAD_H {
+            force_pair_grad_h(kernel, dx, dv, r2, &side_i, &side_j, alpha, beta)
+        } else {
+            force_pair(kernel, dx, dv, r2, &side_i, &side_j, alpha, beta)
+        };
         let m = j(M);
         let s = m * pair.factor;
         let inside = r2 < s2_i || r2 < j(S2);
         let signal = if inside { pair.signal_speed } else { 0.0 };
+        let w = if OWN { pair.own_work } else { pair.work };
         (
-            [-(s * dx[0]), -(s * dx[1]), -(s * dx[2]), m * pair.work],
+            [-(s * dx[0]), -(s * dx[1]), -(s * dx[2]), m * w],
             [],
             [signal],
         )
@@ -406,7 +423,8 @@ fn force_row<K: Kernel>(
     }
 }
 
-/// Sets the columns of the force loop in tree order.
+/// Sets the columns of the force loop in tree order (with the work column of the grad-h loop
+/// when `input.grad_h` is given).
 fn force_columns(
     a: &mut Columns,
     tree: &Tree,
@@ -414,17 +432,32 @@ fn force_columns(
     viscosity: Viscosity,
     support: f64,
 ) {
+    let width = if input.grad_h.is_some() {
+        GRAD_H_FORCE_COLUMNS
+    } else {
+        FORCE_COLUMNS
+    };
     base_columns(
         a,
         tree,
-        FORCE_COLUMNS,
+        width,
         input.masses,
         input.smoothing_length,
         input.velocity,
     );
     let (h, rho, p) = (input.smoothing_length, input.density, input.pressure);
     a.set(H, tree, |i| h[i]);
-    a.set(PT, tree, |i| p[i] / (rho[i] * rho[i]));
+    match &input.grad_h {
+        None => a.set(PT, tree, |i| p[i] / (rho[i] * rho[i])),
+        Some(g) => {
+            // (G1)–(G2): A_i = (P_i/ρ_i² + G ζ_i/2)/Ω_i and the work term P_i/(Ω_i ρ_i²).
+            let zeta = |i: usize| g.gravity.get(i).copied().unwrap_or(0.0);
+            a.set(PT, tree, |i| {
+                (p[i] / (rho[i] * rho[i]) + zeta(i)) / g.omega[i]
+            });
+            a.set(WT, tree, |i| p[i] / (rho[i] * rho[i]) / g.omega[i]);
+        }
+    }
     a.set(CS, tree, |i| input.sound_speed[i]);
     if viscosity.uses_balsara() {
         a.set(F, tree, |i| input.balsara[i]);
@@ -489,17 +522,24 @@ pub fn hydro_forces_in<K: Kernel>(
     let acc_t = zeroed(vectors, n);
     let (du_t, v_sig_t) = (zeroed(du_t, n), zeroed(v_sig_t, n));
     type Out<'s> = ((&'s mut [Vec3], &'s mut [f64]), &'s mut [f64]);
-    for_each_row(
-        tree,
-        a,
-        ((&mut acc_t[..], &mut du_t[..]), &mut v_sig_t[..]),
-        &|c, t, o, ((acc, du), v_sig): &mut Out| {
-            let sums = force_row(kernel, c, a, t, alpha, beta);
-            acc[o] = sums.acceleration;
-            du[o] = 0.5 * sums.work;
-            v_sig[o] = sums.signal_speed;
-        },
-    );
+    let out_t = ((&mut acc_t[..], &mut du_t[..]), &mut v_sig_t[..]);
+    // One monomorphised row per formulation and energy equation (the choice is per pass).
+    macro_rules! rows {
+        ($w:expr, $grad_h:expr, $own:expr) => {
+            for_each_row(tree, a, out_t, &|c, t, o, ((acc, du), v_sig): &mut Out| {
+                let sums = force_row::<K, { $w }, $grad_h, $own>(kernel, c, a, t, alpha, beta);
+                acc[o] = sums.acceleration;
+                du[o] = if $own { sums.work } else { 0.5 * sums.work };
+                v_sig[o] = sums.signal_speed;
+            })
+        };
+    }
+    match (input.grad_h.is_some(), input.energy_equation) {
+        (false, EnergyEquation::Symmetric) => rows!(FORCE_COLUMNS, false, false),
+        (false, EnergyEquation::OwnPressure) => rows!(FORCE_COLUMNS, false, true),
+        (true, EnergyEquation::Symmetric) => rows!(GRAD_H_FORCE_COLUMNS, true, false),
+        (true, EnergyEquation::OwnPressure) => rows!(GRAD_H_FORCE_COLUMNS, true, true),
+    }
     tree.scatter_to_original(acc_t, out.acceleration);
     tree.scatter_to_original(du_t, out.internal_energy_rate);
     tree.scatter_to_original(v_sig_t, out.max_signal_speed);
@@ -533,6 +573,8 @@ mod tests {
             pressure: &ones,
             sound_speed: &ones,
             balsara: &ones,
+            grad_h: None,
+            energy_equation: EnergyEquation::Symmetric,
         };
         let (mut a, mut du, mut vs) = ([[0.0; 3]; 3], [0.0; 3], [0.0; 3]);
         let mut out = HydroOutput {
@@ -725,6 +767,8 @@ mod tests {
             pressure: &pr,
             sound_speed: &c,
             balsara: &f,
+            grad_h: None,
+            energy_equation: EnergyEquation::Symmetric,
         };
         let run = |brute: bool| {
             let (mut a, mut du, mut vs) = (vec![[0.0; 3]; n], vec![0.0; n], vec![0.0; n]);
@@ -969,6 +1013,8 @@ mod tests {
             pressure: &pr,
             sound_speed: &c,
             balsara: &f,
+            grad_h: None,
+            energy_equation: EnergyEquation::Symmetric,
         };
         let mut tree = Tree::build(&p).unwrap();
         tree.set_smoothing_lengths(&h, 2.0).unwrap();
@@ -991,8 +1037,8 @@ mod tests {
             let (start, end) = tree.leaf_range(leaf);
             for t in start as usize..end as usize {
                 let (x, y) = (
-                    force_row(&M4, &full, &a, t, 1.0, 2.0),
-                    force_row(&M4, &near, &a, t, 1.0, 2.0),
+                    force_row::<_, FORCE_COLUMNS, false, false>(&M4, &full, &a, t, 1.0, 2.0),
+                    force_row::<_, FORCE_COLUMNS, false, false>(&M4, &near, &a, t, 1.0, 2.0),
                 );
                 assert_eq!(
                     x.acceleration.map(f64::to_bits),
@@ -1053,6 +1099,8 @@ mod tests {
             pressure: &pr,
             sound_speed: &c,
             balsara: &f,
+            grad_h: None,
+            energy_equation: EnergyEquation::Symmetric,
         };
         let mut tree = Tree::build(&p).unwrap();
         // Every output of the four passes (density, fused, gradients, forces), as bits.

@@ -14,6 +14,35 @@
 //!
 //! (H3) du_i/dt = ½ Σ_j m_j (P_i/ρ_i² + P_j/ρ_j² + Π_ij) v_ij · ∇_i W̄_ij.
 //!
+//! (H3) is the symmetric energy equation; the default is the *own-pressure* form, in which each
+//! particle is heated by its own pressure and half the viscous work (Monaghan 1992, eq. 2.23 with
+//! eq. 4.1; StarSmasher's form):
+//!
+//! (H3') du_i/dt = Σ_j m_j (P_i/ρ_i² + ½ Π_ij) v_ij · ∇_i W̄_ij.
+//!
+//! Both conserve Σ m_i (½ v_i² + u_i) exactly (summed over the pairs, the P_j term of (H3) and the
+//! P_i term of (H3') give the same total), but only (H3') keeps cold gas cold: with Π = 0 it is
+//! du_i/dt = −(P_i/ρ_i) (∇·v)_i, proportional to u_i, so u cannot cross zero, while in (H3) a
+//! cold particle beside hot ones is cooled by their pressure (the u ≥ 0 floor then acts).
+//!
+//! # The grad-h formulation
+//! With [`Formulation::GradH`] the density is the gather sum ρ_i = Σ_j m_j W(r_ij, h_i) with
+//! h_i = η (m_i/ρ_i)^{1/3} solved together ([`crate::gradh`]); the equations of motion follow
+//! from the Lagrangian (Springel & Hernquist 2002, eqs. 11–12; Monaghan 2002; Price 2012, eqs.
+//! 35–39), each pressure term with the particle's own kernel gradient:
+//!
+//! (G1) dv_i/dt = − Σ_j m_j [A_i ∇_i W_ij(h_i) + A_j ∇_i W_ij(h_j) + Π_ij ∇_i W̄_ij],
+//!      A_i = P_i/(Ω_i ρ_i²) + G ζ_i/(2 Ω_i),
+//!
+//! (G2) du_i/dt = Σ_j m_j [P_i/(Ω_i ρ_i²) ∇_i W_ij(h_i) + ½ Π_ij ∇_i W̄_ij] · v_ij,
+//!
+//! with Ω_i = 1 − (∂h_i/∂ρ_i) Σ_j m_j ∂W_ij(h_i)/∂h_i and, with self-gravity softened by the same
+//! kernel and h, ζ_i = (∂h_i/∂ρ_i) Σ_{j≠i} m_j ∂φ_ij(h_i)/∂h_i (Price & Monaghan 2007, eqs. 24–26):
+//! the ζ terms are the part of the softened gravitational force that comes from h changing with
+//! the positions, without which gravity and hydrodynamics do not conserve energy together. The
+//! symmetric energy equation (½ Σ_j m_j (P_i/(Ω_i ρ_i²) ∇_i W_ij(h_i) + P_j/(Ω_j ρ_j²) ∇_i W_ij(h_j)
+//! + Π_ij ∇_i W̄_ij) · v_ij) is kept as an option there too.
+//!
 //! The artificial viscosity is that of Monaghan (1992), eqs. (4.1)–(4.2), times the Balsara (1995)
 //! switch:
 //!
@@ -47,7 +76,7 @@
 //! (the production passes, on the symmetric pair loop of [`pairs`](crate::pairs)) and `reference`
 //! (the O(N²) references); everything public is re-exported here.
 //!
-//! - [`force_pair`] and [`velocity_gradient_pair`]: the pure pair terms (as SWIFT's
+//! - [`force_pair`], [`force_pair_grad_h`] and [`velocity_gradient_pair`]: the pure pair terms (as SWIFT's
 //!   `runner_iact_force`), used by every loop below;
 //! - [`hydro_forces`] and [`velocity_gradients`]: the production loops. Each particle's sum is a
 //!   gather over every j with r_ij < 2 max(h_i, h_j), with the pair terms evaluated as above; tree
@@ -92,12 +121,99 @@ pub use loops::{
     hydro_forces_in, velocity_gradients, velocity_gradients_in,
 };
 pub use pair::{
-    balsara_factors, balsara_switch, force_pair, velocity_gradient_pair, ForcePair, ForceSide,
+    balsara_factors, balsara_switch, force_pair, force_pair_grad_h, velocity_gradient_pair,
+    ForcePair, ForceSide,
 };
 pub use reference::{hydro_forces_brute_force, velocity_gradients_brute_force};
 
 use crate::error::{check_lengths, Error, Result};
 use crate::math::Vec3;
+use std::fmt;
+use std::str::FromStr;
+
+/// How density, smoothing lengths and forces are formed (module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Formulation {
+    /// StarCrash's (Rasio & Shapiro 1992): h_i for exactly N_N neighbours (or the StarCrash
+    /// update), the symmetrised kernel W̄ in density and forces, (H1)–(H3).
+    #[default]
+    GatherScatter,
+    /// The variational form (Springel & Hernquist 2002; Price & Monaghan 2007): h_i = η (m_i/ρ_i)^{1/3},
+    /// Ω and ζ terms, (G1)–(G2).
+    GradH,
+}
+
+impl Formulation {
+    /// The names accepted by [`FromStr`] (and written by [`Display`](fmt::Display)).
+    pub const NAMES: [&'static str; 2] = ["gather-scatter", "grad-h"];
+}
+
+impl fmt::Display for Formulation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Formulation::GatherScatter => "gather-scatter",
+            Formulation::GradH => "grad-h",
+        })
+    }
+}
+
+impl FromStr for Formulation {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "gather-scatter" => Ok(Formulation::GatherScatter),
+            "grad-h" => Ok(Formulation::GradH),
+            _ => Err(Error::InvalidParameter {
+                name: "formulation".into(),
+                message: format!("unknown formulation {s:?} (use gather-scatter or grad-h)"),
+            }),
+        }
+    }
+}
+
+/// Which particle's pressure heats it (module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum EnergyEquation {
+    /// (H3') / (G2): each particle by its own pressure and half the viscous work; keeps cold gas
+    /// cold.
+    #[default]
+    OwnPressure,
+    /// (H3): the pair's work shared equally.
+    Symmetric,
+}
+
+impl fmt::Display for EnergyEquation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            EnergyEquation::OwnPressure => "own-pressure",
+            EnergyEquation::Symmetric => "symmetric",
+        })
+    }
+}
+
+impl FromStr for EnergyEquation {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "own-pressure" => Ok(EnergyEquation::OwnPressure),
+            "symmetric" => Ok(EnergyEquation::Symmetric),
+            _ => Err(Error::InvalidParameter {
+                name: "energy_equation".into(),
+                message: format!("unknown energy equation {s:?} (use own-pressure or symmetric)"),
+            }),
+        }
+    }
+}
+
+/// The per-particle terms of the grad-h forces (G1)–(G2), in the particle order of the
+/// [`HydroInput`] they belong to ([`crate::gradh`] computes them).
+#[derive(Clone, Copy, Debug)]
+pub struct GradHTerms<'a> {
+    /// Ω_i (> 0).
+    pub omega: &'a [f64],
+    /// G ζ_i / 2 (zeros, or an empty slice, without self-gravity).
+    pub gravity: &'a [f64],
+}
 
 /// η² of the viscosity denominator r² + η² h̄² (Monaghan 1992, eq. 4.2): keeps μ finite as r → 0.
 pub const ETA2: f64 = 0.01;
@@ -192,6 +308,49 @@ pub struct HydroInput<'a> {
     /// Balsara factors f ([`balsara_factors`]); read only with [`Viscosity::MonaghanBalsara`]
     /// (pass ones otherwise).
     pub balsara: &'a [f64],
+    /// The grad-h terms: `Some` for the forces (G1)–(G2), `None` for (H2)–(H3).
+    pub grad_h: Option<GradHTerms<'a>>,
+    /// The energy equation.
+    pub energy_equation: EnergyEquation,
+}
+
+impl<'a> HydroInput<'a> {
+    /// The input of the gather-scatter forces with the own-pressure energy equation; see
+    /// [`with_grad_h`](Self::with_grad_h) and
+    /// [`with_energy_equation`](Self::with_energy_equation).
+    pub fn new(
+        masses: &'a [f64],
+        smoothing_length: &'a [f64],
+        density: &'a [f64],
+        velocity: &'a [Vec3],
+        pressure: &'a [f64],
+        sound_speed: &'a [f64],
+        balsara: &'a [f64],
+    ) -> Self {
+        HydroInput {
+            masses,
+            smoothing_length,
+            density,
+            velocity,
+            pressure,
+            sound_speed,
+            balsara,
+            grad_h: None,
+            energy_equation: EnergyEquation::default(),
+        }
+    }
+
+    /// With the grad-h terms `terms` (`None`: the gather-scatter forces).
+    pub fn with_grad_h(mut self, terms: Option<GradHTerms<'a>>) -> Self {
+        self.grad_h = terms;
+        self
+    }
+
+    /// With the energy equation `energy_equation`.
+    pub fn with_energy_equation(mut self, energy_equation: EnergyEquation) -> Self {
+        self.energy_equation = energy_equation;
+        self
+    }
 }
 
 /// Per-particle outputs of [`hydro_forces`], every slice in original particle order.
@@ -278,6 +437,16 @@ fn check_hydro(
             "Balsara factor must be finite and ≥ 0",
             |f| f.is_finite() && f >= 0.0,
         )?;
+    }
+    if let Some(g) = &input.grad_h {
+        check_lengths(n, &[("omega", g.omega.len())])?;
+        if !g.gravity.is_empty() {
+            check_lengths(n, &[("zeta", g.gravity.len())])?;
+        }
+        check_values(g.omega, "omega", "Ω must be finite and > 0", |w| {
+            w.is_finite() && w > 0.0
+        })?;
+        check_values(g.gravity, "zeta", "ζ must be finite", f64::is_finite)?;
     }
     Ok(())
 }

@@ -18,8 +18,13 @@ pub struct ForceSide {
     pub h: f64,
     /// 1/h.
     pub h_inv: f64,
-    /// P/ρ².
+    /// The factor of this particle's own kernel gradient in the momentum equation: P/ρ² (H2), or
+    /// in the grad-h form P/(Ω ρ²) + G ζ/(2Ω) (G1).
     pub pressure_term: f64,
+    /// The factor of this particle's own kernel gradient in its energy equation: P/ρ² (H3, H3'),
+    /// or P/(Ω ρ²) in the grad-h form (G2); without gravity's ζ term, which moves energy between
+    /// kinetic and potential only.
+    pub work_term: f64,
     /// Sound speed c.
     pub sound_speed: f64,
     /// Density ρ.
@@ -33,10 +38,12 @@ impl ForceSide {
     /// sound speed `sound_speed` and Balsara factor `balsara`.
     #[inline]
     pub fn new(h: f64, density: f64, pressure: f64, sound_speed: f64, balsara: f64) -> Self {
+        let pressure_term = pressure / (density * density);
         ForceSide {
             h,
             h_inv: 1.0 / h,
-            pressure_term: pressure / (density * density),
+            pressure_term,
+            work_term: pressure_term,
             sound_speed,
             density,
             balsara,
@@ -50,8 +57,13 @@ pub struct ForcePair {
     /// F_ij = (P_i/ρ_i² + P_j/ρ_j² + Π_ij) · ½ [W'(r, h_i) + W'(r, h_j)] / r: the pair adds
     /// −m_j F_ij x_ij to a_i. Symmetric in i and j, bit for bit.
     pub factor: f64,
-    /// F_ij v_ij·x_ij: the pair adds ½ m_j times this to du_i/dt. Symmetric, bit for bit.
+    /// F_ij v_ij·x_ij (without gravity's ζ terms in the grad-h form): the pair adds ½ m_j times
+    /// this to du_i/dt in the symmetric energy equation (H3). Symmetric, bit for bit.
     pub work: f64,
+    /// i's own share, (P_i/ρ_i² + ½ Π_ij) ∇_i W̄_ij · v_ij (H3'), or (P_i/(Ω_i ρ_i²) ∇_i W_ij(h_i) +
+    /// ½ Π_ij ∇_i W̄_ij) · v_ij in the grad-h form (G2): the pair adds m_j times this to du_i/dt in
+    /// the own-pressure energy equation. Not symmetric.
+    pub own_work: f64,
     /// v_sig,ij of (H7).
     pub signal_speed: f64,
 }
@@ -106,11 +118,67 @@ pub fn force_pair<K: Kernel>(
     let viscosity = balsara * (beta * mu * mu - alpha * c_mean * mu) / rho_mean;
     // (H2)–(H3): F_ij.
     let factor = (side_i.pressure_term + side_j.pressure_term + viscosity) * grad;
+    // (H3'), Monaghan (1992) eq. (2.23) with the viscous heating of eq. (4.1): i heated by its own
+    // pressure and half the viscous work.
+    let own_work = (side_i.work_term + 0.5 * viscosity) * grad * v_dot_x;
     // (H7), Monaghan (1997) as in Springel (2005): v_sig = c_i + c_j − 3 w_ij.
     let signal_speed = side_i.sound_speed + side_j.sound_speed - 3.0 * approach * r_inv;
     ForcePair {
         factor,
         work: factor * v_dot_x,
+        own_work,
+        signal_speed,
+    }
+}
+
+/// The grad-h force pair term of (G1)–(G2) with the viscosity (H4) and the signal speed (H7): as
+/// [`force_pair`], but each particle's pressure term multiplies the gradient of its own kernel,
+/// W'(r, h_i)/r and W'(r, h_j)/r, and the viscosity the mean of the two (Springel & Hernquist
+/// 2002, eq. 11; Price 2012, eqs. 35 and 39). With the ζ terms of self-gravity in
+/// [`ForceSide::pressure_term`] (Price & Monaghan 2007, eq. 24) the factor includes them; the
+/// work terms never do.
+///
+/// `factor` and `work` are symmetric in i and j bit for bit; `own_work` is i's.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn force_pair_grad_h<K: Kernel>(
+    kernel: &K,
+    dx: Vec3,
+    dv: Vec3,
+    r2: f64,
+    side_i: &ForceSide,
+    side_j: &ForceSide,
+    alpha: f64,
+    beta: f64,
+) -> ForcePair {
+    let r = r2.sqrt();
+    let r_inv = if r2 > 0.0 { 1.0 / r } else { 0.0 };
+    let g_i = dw_dr(kernel, r, side_i.h_inv) * r_inv;
+    let g_j = dw_dr(kernel, r, side_j.h_inv) * r_inv;
+    let grad = 0.5 * (g_i + g_j);
+    let v_dot_x = dot(&dv, &dx);
+    // (H4) as in force_pair.
+    let approach = v_dot_x.min(0.0);
+    let h_mean = 0.5 * (side_i.h + side_j.h);
+    let mu = h_mean * approach / (r2 + ETA2 * h_mean * h_mean);
+    let c_mean = 0.5 * (side_i.sound_speed + side_j.sound_speed);
+    let rho_mean = 0.5 * (side_i.density + side_j.density);
+    let balsara = 0.5 * (side_i.balsara + side_j.balsara);
+    let viscosity = balsara * (beta * mu * mu - alpha * c_mean * mu) / rho_mean;
+    // (G1): F_ij = A_i W'(h_i)/r + A_j W'(h_j)/r + Π_ij ½ [W'(h_i) + W'(h_j)]/r.
+    let own_i = side_i.pressure_term * g_i;
+    let own_j = side_j.pressure_term * g_j;
+    let factor = (own_i + own_j) + viscosity * grad;
+    // (G2): the work without the ζ terms.
+    let work_i = side_i.work_term * g_i;
+    let work_j = side_j.work_term * g_j;
+    let work = ((work_i + work_j) + viscosity * grad) * v_dot_x;
+    let own_work = (work_i + 0.5 * viscosity * grad) * v_dot_x;
+    let signal_speed = side_i.sound_speed + side_j.sound_speed - 3.0 * approach * r_inv;
+    ForcePair {
+        factor,
+        work,
+        own_work,
         signal_speed,
     }
 }
@@ -244,6 +312,7 @@ mod tests {
                     h: h_i,
                     h_inv: 1.0 / h_i,
                     pressure_term: 1.0,
+                    work_term: 1.0,
                     sound_speed: 1.0,
                     density: 1.0,
                     balsara: 1.0,

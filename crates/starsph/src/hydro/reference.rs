@@ -1,8 +1,8 @@
 //! The serial O(N²) references of the production passes: every pair, j in original order, with
 //! the same pair functions ([`force_pair`], [`velocity_gradient_pair`]); test oracles for small N.
 
-use super::pair::{force_pair, velocity_gradient_pair, ForceSide};
-use super::{check_gradients, check_hydro, HydroInput, HydroOutput, Viscosity};
+use super::pair::{force_pair, force_pair_grad_h, velocity_gradient_pair, ForceSide};
+use super::{check_gradients, check_hydro, EnergyEquation, HydroInput, HydroOutput, Viscosity};
 use crate::error::Result;
 use crate::kernel::Kernel;
 use crate::math::{distance2, Vec3};
@@ -11,13 +11,22 @@ use crate::math::{norm, sub};
 /// The side of original particle `i` in [`force_pair`].
 fn side(input: &HydroInput, balsara: bool, i: usize) -> ForceSide {
     let f = if balsara { input.balsara[i] } else { 1.0 };
-    ForceSide::new(
+    let mut side = ForceSide::new(
         input.smoothing_length[i],
         input.density[i],
         input.pressure[i],
         input.sound_speed[i],
         f,
-    )
+    );
+    if let Some(g) = &input.grad_h {
+        // (G1)–(G2): A_i = (P_i/ρ_i² + G ζ_i/2)/Ω_i, the work term P_i/(Ω_i ρ_i²).
+        let rho = input.density[i];
+        let p_term = input.pressure[i] / (rho * rho);
+        let zeta = g.gravity.get(i).copied().unwrap_or(0.0);
+        side.pressure_term = (p_term + zeta) / g.omega[i];
+        side.work_term = p_term / g.omega[i];
+    }
+    side
 }
 
 /// The O(N²) serial reference of [`hydro_forces`](super::hydro_forces): every pair (i, j) with r_ij < 2 max(h_i, h_j),
@@ -49,25 +58,25 @@ pub fn hydro_forces_brute_force<K: Kernel>(
                 continue;
             }
             let dv = sub(&input.velocity[i], &input.velocity[j]);
-            let pair = force_pair(
-                kernel,
-                dx,
-                dv,
-                r2,
-                &side_i,
-                &side(input, balsara, j),
-                alpha,
-                beta,
-            );
+            let side_j = side(input, balsara, j);
+            let pair = if input.grad_h.is_some() {
+                force_pair_grad_h(kernel, dx, dv, r2, &side_i, &side_j, alpha, beta)
+            } else {
+                force_pair(kernel, dx, dv, r2, &side_i, &side_j, alpha, beta)
+            };
             let s = input.masses[j] * pair.factor;
             for k in 0..3 {
                 acc[k] -= s * dx[k];
             }
-            du += input.masses[j] * pair.work;
+            du += input.masses[j]
+                * match input.energy_equation {
+                    EnergyEquation::Symmetric => 0.5 * pair.work,
+                    EnergyEquation::OwnPressure => pair.own_work,
+                };
             v_sig = v_sig.max(pair.signal_speed);
         }
         out.acceleration[i] = acc;
-        out.internal_energy_rate[i] = 0.5 * du;
+        out.internal_energy_rate[i] = du;
         out.max_signal_speed[i] = v_sig;
     }
     Ok(())
