@@ -22,6 +22,9 @@ pub(crate) struct BenchCollisionArgs {
     /// Worker threads (default: all cores).
     #[arg(short = 't', long)]
     threads: Option<usize>,
+    /// SPH formulation: grad-h (the default of a run with self-gravity) or gather-scatter.
+    #[arg(long, default_value = "grad-h")]
+    formulation: starsph::hydro::Formulation,
     #[command(flatten)]
     bench: BenchOptions,
 }
@@ -31,15 +34,15 @@ pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
     let threads = pool.current_num_threads();
     let per_star = (a.particles / 2).max(1);
     let toml = format!(
-        "[run]\nend_time = 1.0\noutput_interval = 1.0\n[sph]\nneighbours = 48\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\
+        "[run]\nend_time = 1.0\noutput_interval = 1.0\n[sph]\nneighbours = 48\nformulation = \"{}\"\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\
          [gravity]\nsolver = \"tree\"\ntheta = {}\n[initial]\nkind = \"collision\"\nstar = {{ profile = {{ kind = \"polytrope\", n = 1.5 }}, particles = {per_star} }}\n\
          periastron = 0.25\nseparation = 2.2\n",
-        a.theta
+        a.formulation, a.theta
     );
     let params = RunParameters::from_toml(&toml, Path::new("bench-collision.toml"))?;
     let particles = initial_particles(&params, Path::new("."))?;
     let n = particles.len();
-    rep.info(format!("bench collision: {n} particles (two n = 1.5 polytropes), θ = {}, {threads} thread(s), best of {} steps", a.theta, a.bench.repeat));
+    rep.info(format!("bench collision: {n} particles (two n = 1.5 polytropes), {} formulation, θ = {}, {threads} thread(s), best of {} steps", a.formulation, a.theta, a.bench.repeat));
     let physics = Physics::from_params(&params)?;
     let mut sim = pool.install(|| Simulation::new(physics, particles))?;
     let (best, best_wall) = crate::best_step(&pool, &mut sim, a.bench.repeat)?;
@@ -48,6 +51,7 @@ pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
         threads,
         &[
             ("h + density + ∇v", best.density),
+            ("  of which tree + h", best.smoothing),
             ("eos", best.eos),
             ("balsara", best.gradients),
             ("forces", best.forces),
@@ -58,8 +62,8 @@ pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
     );
     if a.bench.json {
         println!(
-            "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"gravity_seconds\":{},\"kick_drift_seconds\":{}}}",
-            a.theta, best.density, best.eos, best.gradients, best.forces, best.gravity, best.kick_drift
+            "{{\"particles\":{n},\"threads\":{threads},\"formulation\":\"{}\",\"theta\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"gravity_seconds\":{},\"kick_drift_seconds\":{}}}",
+            a.formulation, a.theta, best.density, best.eos, best.gradients, best.forces, best.gravity, best.kick_drift
         );
     }
     Ok(())

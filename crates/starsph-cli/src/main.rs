@@ -528,6 +528,11 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
         ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    rep.info(format!(
+        "formulation {}, energy equation {}",
+        params.sph.formulation_for(params.gravity.is_some()),
+        params.sph.energy_equation
+    ));
     if let starsph::params::InitialSection::Collision(c) = &params.initial {
         let relax_time = c.relax_time;
         if relax_time > 0.0 {

@@ -96,8 +96,8 @@ pub struct GradHWorkspace {
 struct Scratch {
     cache: NeighbourCache,
     ranges: Vec<TreeRange>,
-    /// The particle's list: squared distances and masses, tree order.
-    d2: Vec<f64>,
+    /// The particle's list: distances and masses, tree order.
+    r: Vec<f64>,
     m: Vec<f64>,
 }
 
@@ -291,7 +291,7 @@ pub fn solve<K: Softening>(
     Ok(())
 }
 
-/// Loads into `s.d2`, `s.m` the candidates of `ranges` within `radius` of tree particle `t`
+/// Loads into `s.r` (distances), `s.m` the candidates of `ranges` within `radius` of tree particle `t`
 /// (itself included), in tree order.
 #[allow(clippy::too_many_arguments)]
 fn gather(
@@ -304,7 +304,7 @@ fn gather(
     t: usize,
     radius: f64,
 ) {
-    s.d2.clear();
+    s.r.clear();
     s.m.clear();
     let r2_max = radius * radius;
     let (xi, yi, zi) = (x[t], y[t], z[t]);
@@ -313,7 +313,7 @@ fn gather(
             let (dx, dy, dz) = (xi - x[j], yi - y[j], zi - z[j]);
             let d2 = dx * dx + dy * dy + dz * dz;
             if d2 <= r2_max {
-                s.d2.push(d2);
+                s.r.push(d2.sqrt());
                 s.m.push(m[j]);
             }
         }
@@ -336,8 +336,8 @@ fn sums<K: Softening>(kernel: &K, s: &Scratch, h: f64) -> (f64, f64) {
     let h_inv3 = h_inv * h_inv * h_inv;
     let h_inv4 = h_inv3 * h_inv;
     let (mut rho, mut drho) = (0.0, 0.0);
-    for (&d2, &m) in s.d2.iter().zip(&s.m) {
-        let q = d2.sqrt() * h_inv;
+    for (&r, &m) in s.r.iter().zip(&s.m) {
+        let q = r * h_inv;
         let w = kernel.w_q(q);
         rho += m * w;
         // (R3): ∂W/∂h = −[3 w(q) + q w'(q)]/h⁴.
@@ -402,16 +402,15 @@ fn finish<K: Softening>(kernel: &K, s: &Scratch, h: f64, gravity: bool) -> Solve
     // (R4): Ω = 1 + h/(3ρ) Σ m_j ∂W/∂h.
     let omega = 1.0 + h / (3.0 * rho) * drho;
     let support = kernel.support();
-    let reach2 = (support * h) * (support * h);
-    let count = s.d2.iter().filter(|&&d2| d2 < reach2).count() as u32;
+    let reach = support * h;
+    let count = s.r.iter().filter(|&&r| r < reach).count() as u32;
     let zeta = if gravity {
         let h_inv = 1.0 / h;
         let mut sum = 0.0;
-        for (&d2, &m) in s.d2.iter().zip(&s.m) {
-            if d2 > 0.0 && d2 < reach2 {
-                let r = d2.sqrt();
+        for (&r, &m) in s.r.iter().zip(&s.m) {
+            if r > 0.0 && r < reach {
                 let (k, p) = kernel.factors(r, 1.0 / r, h_inv);
-                sum += m * (p - d2 * k);
+                sum += m * (p - r * r * k);
             }
         }
         // (R5): ζ = −(1/(3ρ)) Σ_{j≠i} m_j [P − r² K].

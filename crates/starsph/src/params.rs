@@ -399,6 +399,16 @@ impl RunParameters {
                 format!("must be at least 2, got {}", self.sph.neighbours),
             ));
         }
+        if self.sph.formulation_for(self.gravity.is_some()) == crate::hydro::Formulation::GradH
+            && self.sph.smoothing == SmoothingMode::Starcrash
+        {
+            return Err(bad(
+                "sph.smoothing",
+                "the grad-h formulation solves h with ρ; the StarCrash update needs \
+                 formulation = \"gather-scatter\""
+                    .into(),
+            ));
+        }
         match self.eos {
             EosSection::Ideal { gamma } => positive_above("eos.gamma", gamma, 1.0)?,
             EosSection::Isothermal { sound_speed } => {
@@ -648,6 +658,30 @@ internal_energy = 1.5
         let text = GOOD.replace("[run]", "[sph]\nkernel = \"gauss\"\n\n[run]");
         assert!(
             matches!(parse(&text), Err(Error::InvalidParameter { name, .. }) if name == "sph.kernel")
+        );
+        for (line, key) in [
+            ("formulation = \"grad\"", "sph.formulation"),
+            ("energy_equation = \"own\"", "sph.energy_equation"),
+            (
+                "formulation = \"grad-h\"\nsmoothing = \"starcrash\"",
+                "sph.smoothing",
+            ),
+        ] {
+            let text = GOOD.replace("[run]", &format!("[sph]\n{line}\n\n[run]"));
+            match parse(&text) {
+                Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key, "{line}"),
+                other => panic!("{line}: {other:?}"),
+            }
+        }
+        let text = GOOD.replace(
+            "[run]",
+            "[sph]\nformulation = \"grad-h\"\nenergy_equation = \"symmetric\"\n\n[run]",
+        );
+        let p = parse(&text).unwrap();
+        assert_eq!(p.sph.formulation, Some(crate::hydro::Formulation::GradH));
+        assert_eq!(
+            p.sph.energy_equation,
+            crate::hydro::EnergyEquation::Symmetric
         );
     }
 

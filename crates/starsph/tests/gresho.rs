@@ -125,8 +125,9 @@ fn gresho_vortex_converges() {
     );
 }
 
-/// L1(v_φ) measured at 32 cells (0.16698; examples/gresho/README.md).
-const L1_32: f64 = 0.16698;
+/// L1(v_φ) measured at 32 cells with the default own-pressure energy equation (0.18870;
+/// examples/gresho/README.md; the symmetric energy equation gave 0.16698).
+const L1_32: f64 = 0.18870;
 /// About twice the measured drift at 32 cells (+2.75·10⁻⁵).
 const ENERGY_DRIFT_BOUND: f64 = 6e-5;
 
