@@ -15,11 +15,31 @@ fn example() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/evrard/evrard.toml")
 }
 
+/// The shipped run: grad-h (the default with self-gravity), energy kept to 10⁻³ through the
+/// bounce.
 #[test]
 fn evrard_collapse_conserves_energy_through_the_bounce() {
+    check(None, 1e-3);
+}
+
+/// The gather-scatter formulation: its energy error through the bounce is larger (1.6 % measured
+/// with the symmetric energy equation; docs/VALIDATION.md).
+#[test]
+fn evrard_collapse_gather_scatter() {
+    check(Some(starsph::hydro::Formulation::GatherScatter), 0.03);
+}
+
+fn check(formulation: Option<starsph::hydro::Formulation>, bound_on_error: f64) {
     let mut params = RunParameters::read(&example()).unwrap();
     params.run.end_time = 1.25;
-    let out = std::env::temp_dir().join(format!("starsph-evrard-{}", std::process::id()));
+    if formulation.is_some() {
+        params.sph.formulation = formulation;
+    }
+    let out = std::env::temp_dir().join(format!(
+        "starsph-evrard-{}-{}",
+        formulation.map_or("shipped".to_string(), |f| f.to_string()),
+        std::process::id()
+    ));
     let summary = run(&params, example().parent().unwrap(), &out, |_| {}).unwrap();
     let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
     let bound = std::fs::read_to_string(out.join("bound.csv")).unwrap();
@@ -58,7 +78,7 @@ fn evrard_collapse_conserves_energy_through_the_bounce() {
         rows[0][epot]
     );
     assert!((rows[0][eint] - 0.05).abs() < 1e-12);
-    assert!(worst < 0.01, "largest energy drift {worst}");
+    assert!(worst < bound_on_error, "largest energy drift {worst}");
     assert!(
         peak[t] > 0.8 && peak[t] < 1.0,
         "kinetic energy peaks at t = {}",

@@ -25,8 +25,11 @@ struct Outcome {
 
 /// Runs the example at `resolution` cells per unit length (the z edge kept at 4 cells) and
 /// measures L1(v_φ) of the last snapshot against the initial profile.
-fn run_at(resolution: usize) -> Outcome {
+fn run_at(resolution: usize, formulation: Option<starsph::hydro::Formulation>) -> Outcome {
     let mut params = RunParameters::read(&example()).unwrap();
+    if formulation.is_some() {
+        params.sph.formulation = formulation;
+    }
     let InitialSection::Gresho(g) = &mut params.initial else {
         panic!("not a Gresho example")
     };
@@ -35,7 +38,8 @@ fn run_at(resolution: usize) -> Outcome {
     params.boundary.lo.as_mut().unwrap()[2] = -half_z;
     params.boundary.hi.as_mut().unwrap()[2] = half_z;
     let out = std::env::temp_dir().join(format!(
-        "starsph-gresho-{resolution}-{}",
+        "starsph-gresho-{resolution}-{}-{}",
+        formulation.map_or("shipped".to_string(), |f| f.to_string()),
         std::process::id()
     ));
     let start = std::time::Instant::now();
@@ -79,7 +83,17 @@ fn run_at(resolution: usize) -> Outcome {
 
 #[test]
 fn gresho_vortex_stays_steady() {
-    let o = run_at(32);
+    steady(None);
+}
+
+/// The same checks in the grad-h formulation (the shipped example runs gather-scatter).
+#[test]
+fn gresho_vortex_stays_steady_grad_h() {
+    steady(Some(starsph::hydro::Formulation::GradH));
+}
+
+fn steady(formulation: Option<starsph::hydro::Formulation>) {
+    let o = run_at(32, formulation);
     assert_eq!(o.particles, 32 * 32 * 4);
     assert!(
         o.l1 <= 1.1 * L1_32,
@@ -112,7 +126,7 @@ fn gresho_vortex_stays_steady() {
 #[test]
 #[ignore = "about 8 minutes on 2 cores (release); run with --ignored"]
 fn gresho_vortex_converges() {
-    let o = run_at(64);
+    let o = run_at(64, None);
     assert!(
         o.l1 < L1_32,
         "L1(v_φ) at 64 cells {} not below the 32-cell {L1_32}",

@@ -13,6 +13,7 @@
 mod common;
 
 use starsph::analysis::profile_r;
+use starsph::hydro::Formulation;
 use starsph::math::norm;
 use starsph::setup::implosion::{noh_post_shock_density, noh_pre_shock_density, noh_shock_radius};
 
@@ -22,7 +23,17 @@ fn radius(x: &[f64; 3]) -> f64 {
 
 #[test]
 fn noh_implosion_shock_radius_and_conservation() {
-    let (summary, snap, wall) = common::run_example("noh");
+    check(None);
+}
+
+/// The same checks in the grad-h formulation (the shipped example runs gather-scatter).
+#[test]
+fn noh_implosion_shock_radius_and_conservation_grad_h() {
+    check(Some(Formulation::GradH));
+}
+
+fn check(formulation: Option<Formulation>) {
+    let (summary, snap, wall) = common::run_example_as("noh", formulation);
     let t = snap.header.t;
     assert!((t - 0.6).abs() < 1e-12);
     let p = &snap.particles;

@@ -8,6 +8,7 @@
 mod common;
 
 use starsph::analysis::profile_r;
+use starsph::hydro::Formulation;
 use starsph::setup::blast::{sedov_taylor_radius, SEDOV_XI0_GAMMA_5_3};
 
 /// The radius of the largest binned density, refined by the vertex of the parabola through it and
@@ -57,7 +58,17 @@ fn steepest_drop_radius(profile: &[(f64, f64)], r_peak: f64) -> f64 {
 
 #[test]
 fn sedov_blast_shock_radius_and_conservation() {
-    let (summary, snap, wall) = common::run_example("sedov");
+    check(None);
+}
+
+/// The same checks in the grad-h formulation (the shipped example runs gather-scatter).
+#[test]
+fn sedov_blast_shock_radius_and_conservation_grad_h() {
+    check(Some(Formulation::GradH));
+}
+
+fn check(formulation: Option<Formulation>) {
+    let (summary, snap, wall) = common::run_example_as("sedov", formulation);
     let t = snap.header.t;
     assert!((t - 0.1).abs() < 1e-12);
     let p = &snap.particles;

@@ -61,6 +61,23 @@ fn sod_tube_matches_the_exact_solution() {
     }
 }
 
+/// The same checks in the grad-h formulation (the shipped example runs gather-scatter).
+#[test]
+fn sod_tube_matches_the_exact_solution_grad_h() {
+    let mut params = RunParameters::read(&example()).unwrap();
+    params.sph.formulation = Some(starsph::hydro::Formulation::GradH);
+    let l1 = check_sod(&params, "grad-h");
+    let pinned = [PIN_RHO, PIN_V, PIN_P];
+    for k in 0..3 {
+        assert!(
+            l1[k] <= 1.1 * pinned[k],
+            "L1[{k}] = {} regressed (pinned {})",
+            l1[k],
+            pinned[k]
+        );
+    }
+}
+
 /// The second resolution of docs/VALIDATION.md (8× the particles, ~5 min):
 /// `cargo test --release -p starsph --test sod -- --ignored --nocapture`.
 #[test]
