@@ -54,7 +54,8 @@ enum Command {
     /// Generate a particle set (uniform random or a lattice) of density 1 in a box.
     Generate(GenerateArgs),
     /// Run a simulation described by a TOML parameter file (see the library's `params` module
-    /// and `examples/`): snapshots out0000.sph, out0001.sph, … and energy.csv go to the output folder.
+    /// and `examples/`): snapshots out0000.sph, out0001.sph, … and energy.csv go to the output
+    /// folder, and with self-gravity bound.csv, remnants.csv and events.csv.
     Run(RunArgs),
     /// Profile of a snapshot along x (binned ρ, v, P, u) beside the exact solution of the run's
     /// problem where one is known (shock tubes), as a text table ready to plot.
@@ -570,6 +571,28 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
         summary.last.momentum[2],
         if summary.floored > 0 { format!(", u floored to 0 {} times (creating energy {:.3e})", summary.floored, summary.floor_energy) } else { String::new() }
     ));
+    // The cores of each pair of stars (events.csv).
+    for e in &summary.events {
+        let passages: Vec<String> = e
+            .periastra
+            .iter()
+            .map(|p| format!("{:.3} (separation {:.3})", p.time, p.separation))
+            .collect();
+        rep.info(format!(
+            "stars {} and {}: periastron passages at t = {}; {}",
+            e.stars.0,
+            e.stars.1,
+            if passages.is_empty() {
+                "none".to_string()
+            } else {
+                passages.join(", ")
+            },
+            match e.merger {
+                Some((t, _)) => format!("cores merged from t = {t:.3}"),
+                None => "cores not merged".to_string(),
+            }
+        ));
+    }
     Ok(())
 }
 

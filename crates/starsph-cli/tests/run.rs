@@ -101,3 +101,88 @@ internal_energy = 1.0
     }
     d.fails(&["run", "missing.toml"], 1, &["missing.toml"]);
 }
+
+/// A short self-gravitating run of two stars (the collision set-up with 300 particles per star,
+/// no relaxation, to t = 0.2): bound.csv, remnants.csv and events.csv, with one row per snapshot,
+/// the whole mass accounted for, the cores where the set-up put the stars (3 apart) and not merged.
+#[test]
+fn run_collision_writes_the_remnant_tables() {
+    let d = Dir::new("run-remnants");
+    d.write(
+        "pair.toml",
+        r#"
+[run]
+end_time = 0.2
+output_interval = 0.1
+
+[sph]
+neighbours = 32
+
+[eos]
+kind = "ideal"
+gamma = 1.6666666666666667
+
+[gravity]
+solver = "tree"
+theta = 0.5
+
+[initial]
+kind = "collision"
+star = { profile = { kind = "polytrope", n = 1.5 }, particles = 300 }
+relax_time = 0.0
+periastron = 0.25
+separation = 3.0
+"#,
+    );
+    d.ok(&["run", "pair.toml", "-o", "out", "-q"]);
+    let bound = d.read("out/bound.csv");
+    let remnants = d.read("out/remnants.csv");
+    let events = d.read("out/events.csv");
+    assert_eq!(bound.lines().count(), 1 + 3, "{bound}");
+    assert!(
+        bound.starts_with("t,bound_star1,bound_star2,ejected\n"),
+        "{bound}"
+    );
+    let header: Vec<&str> = remnants.lines().next().unwrap().split(',').collect();
+    let mut expected = vec!["t".to_string()];
+    for id in [1, 2] {
+        for c in [
+            "m", "x", "y", "z", "vx", "vy", "vz", "rcore", "lx", "ly", "lz",
+        ] {
+            expected.push(format!("{c}_{id}"));
+        }
+    }
+    expected.push("separation_1_2".into());
+    expected.push("merged_1_2".into());
+    assert_eq!(header, expected);
+    let rows: Vec<Vec<f64>> = remnants
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let bound_rows: Vec<Vec<f64>> = bound
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 3);
+    for (r, b) in rows.iter().zip(&bound_rows) {
+        assert_eq!(r.len(), header.len());
+        assert_eq!((r[0], r[1], r[12]), (b[0], b[1], b[2]), "same t and masses");
+        // Two stars of mass 1: remnants plus ejecta hold it all.
+        assert!((b[1] + b[2] + b[3] - 2.0).abs() < 1e-9, "{b:?}");
+        // The cores start 3 apart and close at under 2 per unit time; the core of an n = 1.5
+        // polytrope's densest tenth has a half-mass radius well inside R = 1.
+        let sep = r[23];
+        assert!(sep > 2.5 && sep < 3.0 + 1e-2, "{r:?}");
+        assert!(
+            r[8] > 0.0 && r[8] < 0.5 && r[19] > 0.0 && r[19] < 0.5,
+            "{r:?}"
+        );
+        assert_eq!(r[24], 0.0, "not merged");
+    }
+    assert!((rows[0][23] - 3.0).abs() < 1e-2, "{:?}", rows[0]);
+    assert!(rows[2][23] < rows[0][23], "falling together: {rows:?}");
+    assert_eq!(events, "event,t,star_a,star_b,separation\n");
+    d.assert_no_temp_files();
+}

@@ -3,8 +3,8 @@
 //! Smoothed particle hydrodynamics for stellar hydrodynamics, in the lineage of
 //! Rasio & Shapiro (1992, ApJ 401, 226), StarCrash (Faber 2003) and StarSmasher.
 //!
-//! Layers (a module uses only those of lower layers, except that in L5 [`analysis`] uses
-//! [`params`] and [`simulation`] uses both; see `ARCHITECTURE.md`):
+//! Layers (a module uses only those of lower layers, except that in L5 [`analysis`] and
+//! [`simulation`] use [`params`] and [`simulation`] uses [`remnants`]; see `ARCHITECTURE.md`):
 //!
 //! | layer | modules |
 //! |---|---|
@@ -13,7 +13,7 @@
 //! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum) |
 //! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`setup`] (particle generators and stars) |
-//! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML), [`analysis`] (profiles, bound mass), [`simulation`] (the time loop and its outputs) |
+//! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML), [`analysis`] (profiles beside exact solutions), [`remnants`] (cores, bound mass, periastra and mergers of a collision), [`simulation`] (the time loop and its outputs) |
 //!
 //! The default build needs nothing but cargo; no C library is linked.
 #![warn(missing_docs)]
@@ -34,6 +34,7 @@ pub mod pairs;
 pub mod params;
 pub mod particles;
 pub mod pipeline;
+pub mod remnants;
 pub mod setup;
 pub mod simulation;
 pub mod smoothing;

@@ -745,6 +745,9 @@ pub struct RunSummary {
     pub floored: u64,
     /// Energy the floor created (Σ m |u| of the floored kicks).
     pub floor_energy: f64,
+    /// Self-gravitating runs: the periastron passages and mergers of each pair of stars
+    /// (`events.csv`; empty with fewer than two stars).
+    pub events: Vec<crate::remnants::PairEvents>,
 }
 
 impl RunSummary {
@@ -827,7 +830,10 @@ fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
 
 /// Runs `params` to its end time, writing `out0000.sph`, `out0001.sph`, … at each output interval,
 /// `energy.csv` (a row per step) and, with self-gravity, `bound.csv` (a row per snapshot: t, the
-/// mass bound to each remnant, the ejected mass; [`crate::analysis::bound_masses`]) into `out_dir`. `base` is the parameter file's folder.
+/// mass bound to each remnant, the ejected mass), `remnants.csv` (a row per snapshot: each
+/// remnant's bound mass, core centre and size, spin; the core separations and merger flags) and
+/// `events.csv` (periastron passages, mergers), all from [`crate::remnants::RemnantFiles`], into
+/// `out_dir`. `base` is the parameter file's folder.
 /// `progress` is called after every step. Everything that can be checked before the first output
 /// (parameters, initial particles, the initial rates) is checked before anything is written.
 pub fn run(
@@ -860,41 +866,20 @@ pub fn run(
             &snapshot(sim, params, index, dt)?,
         )
     };
-    // Self-gravitating runs: bound.csv, a row per snapshot with the mass bound to each remnant
-    // (one per star id) and the ejected mass (analysis::bound_masses).
-    let bound_path = out_dir.join("bound.csv");
-    let mut bound = match &sim.physics.gravity {
-        Some(g) => {
-            let b = crate::analysis::bound_masses(&sim.particles, g.gravitational_constant);
-            let mut w = std::io::BufWriter::new(
-                std::fs::File::create(&bound_path).map_err(|e| Error::io(&bound_path, e))?,
-            );
-            let header: String = std::iter::once("t".to_string())
-                .chain(b.remnants.iter().map(|(id, _)| format!("bound_star{id}")))
-                .chain(std::iter::once("ejected".to_string()))
-                .collect::<Vec<_>>()
-                .join(",");
-            writeln!(w, "{header}").map_err(|e| Error::io(&bound_path, e))?;
-            Some((w, g.gravitational_constant))
-        }
+    // Self-gravitating runs: bound.csv and remnants.csv (a row per snapshot) and events.csv, from
+    // the cores picked in the first state (remnants::RemnantFiles).
+    let mut remnants = match &sim.physics.gravity {
+        Some(g) => Some(crate::remnants::RemnantFiles::create(
+            out_dir,
+            &sim.particles,
+            g.gravitational_constant,
+        )?),
         None => None,
     };
-    let mut write_bound = |sim: &Simulation| -> Result<()> {
-        use crate::io::text::format_g17 as g;
-        if let Some((w, constant)) = bound.as_mut() {
-            let b = crate::analysis::bound_masses(&sim.particles, *constant);
-            let row: Vec<String> = std::iter::once(g(sim.time))
-                .chain(b.remnants.iter().map(|(_, m)| g(*m)))
-                .chain(std::iter::once(g(b.ejected)))
-                .collect();
-            writeln!(w, "{}", row.join(","))
-                .and_then(|_| w.flush())
-                .map_err(|e| Error::io(&bound_path, e))?;
-        }
-        Ok(())
-    };
     write_snap(&sim, 0, 0.0)?;
-    write_bound(&sim)?;
+    if let Some(r) = remnants.as_mut() {
+        r.snapshot(&sim.particles, sim.time)?;
+    }
     snapshots += 1;
     let end = params.run.end_time;
     let interval = params.run.output_interval;
@@ -922,9 +907,18 @@ pub fn run(
         };
         sim.advance(dt)?;
         write_row(&mut energy, energy_row(sim.step, dt, &sim.diagnostics()))?;
-        if sim.time >= next_output - tol {
+        let output = sim.time >= next_output - tol;
+        if output {
             write_snap(&sim, snapshots, dt)?;
-            write_bound(&sim)?;
+        }
+        if let Some(r) = remnants.as_mut() {
+            // The core separations at every step (for the periastron times), the rows at outputs.
+            match output {
+                true => r.snapshot(&sim.particles, sim.time)?,
+                false => r.observe(&sim.particles, sim.time)?,
+            }
+        }
+        if output {
             snapshots += 1;
             next_output = (next_output + interval).min(end);
         }
@@ -937,5 +931,6 @@ pub fn run(
         last: sim.diagnostics(),
         floored: sim.floored,
         floor_energy: sim.floor_energy,
+        events: remnants.map(|r| r.tracker().events()).unwrap_or_default(),
     })
 }
