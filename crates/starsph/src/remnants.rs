@@ -39,8 +39,9 @@
 //! masses at that separation. A run cannot know the future, so this is how "stays below from then
 //! on" is decided: a bound pair on an orbit that still leaves d_merge spends less than about one
 //! such period inside it (the longest stay inside a sphere of radius d_merge is that of an orbit
-//! whose apocentre just grazes it, of semimajor axis at most d_merge); a periastron passage of the
-//! example (r_p = 0.25 R) spends a few hundredths of a time unit there. Once merged, the pair stays
+//! whose apocentre just grazes it, of semimajor axis at most d_merge). In examples/collision the
+//! cores' closest approach, 0.46 R at t ≈ 1.85, stays above d_merge (0.30 R then, the cores
+//! squeezed); later d_merge ≈ 0.6 R and P ≈ 2 time units. Once merged, the pair stays
 //! merged: their remnants are one, under the smaller id (the other then holds 0), and the merger
 //! time reported is the time the separation went below d_merge for good. With more than two stars
 //! the pairs are followed separately and merged pairs joined transitively.
