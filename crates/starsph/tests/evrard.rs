@@ -16,17 +16,17 @@ fn example() -> PathBuf {
 }
 
 /// The shipped run: grad-h (the default with self-gravity), energy kept to 10⁻³ through the
-/// bounce.
+/// bounce (2.3·10⁻⁴ measured).
 #[test]
 fn evrard_collapse_conserves_energy_through_the_bounce() {
     check(None, 1e-3);
 }
 
-/// The gather-scatter formulation: its energy error through the bounce is larger (1.6 % measured
-/// with the symmetric energy equation; docs/VALIDATION.md).
+/// The gather-scatter formulation: its energy error through the bounce is larger, that of the
+/// softening without ζ terms (0.81 % measured; docs/VALIDATION.md).
 #[test]
 fn evrard_collapse_gather_scatter() {
-    check(Some(starsph::hydro::Formulation::GatherScatter), 0.03);
+    check(Some(starsph::hydro::Formulation::GatherScatter), 0.015);
 }
 
 fn check(formulation: Option<starsph::hydro::Formulation>, bound_on_error: f64) {

@@ -150,8 +150,14 @@ fn check(formulation: Option<Formulation>) {
         summary.last.momentum
     );
 
+    // Measured −0.75 % (gather-scatter) and +9.9 % (grad-h, whose post-shock entropy is higher:
+    // u = 0.75 against 0.72 in the plateau; docs/VALIDATION.md).
+    let bound = match formulation {
+        Some(Formulation::GradH) => 0.12,
+        _ => 0.10,
+    };
     assert!(
-        (r_shock / exact - 1.0).abs() < 0.10,
+        (r_shock / exact - 1.0).abs() < bound,
         "shock radius {r_shock} vs exact {exact}"
     );
     assert!(

@@ -12,13 +12,9 @@ pub fn example(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../examples/{name}/{name}.toml"))
 }
 
-/// Runs `examples/<name>/<name>.toml` as shipped; returns the run's summary, its last snapshot and
-/// the wall time in seconds. The scratch folder is removed.
-pub fn run_example(name: &str) -> (RunSummary, SphSnapshot, f64) {
-    run_example_as(name, None)
-}
-
-/// [`run_example`] with `[sph] formulation` set to `formulation` (`None`: as shipped).
+/// Runs `examples/<name>/<name>.toml` with `[sph] formulation` set to `formulation` (`None`: as
+/// shipped); returns the run's summary, its last snapshot and the wall time in seconds. The
+/// scratch folder is removed.
 pub fn run_example_as(
     name: &str,
     formulation: Option<Formulation>,
