@@ -119,6 +119,7 @@ struct Solved {
 /// - [`Error::InvalidParticle`] naming `h` for a starting h not finite and > 0, or a particle
 ///   whose iteration does not converge in [`MAX_ITERATIONS`];
 /// - [`Error::InvalidParameter`] naming `eta` unless it is finite and > 0.
+#[allow(clippy::too_many_arguments)]
 pub fn solve<K: Softening>(
     ws: &mut GradHWorkspace,
     kernel: &K,
@@ -168,7 +169,7 @@ pub fn solve<K: Softening>(
     }
     let order = tree.order();
     let support = kernel.support();
-    for (dst, src) in [(&mut ws.m, &*masses), (&mut ws.h0, &*out.h)] {
+    for (dst, src) in [(&mut ws.m, masses), (&mut ws.h0, &*out.h)] {
         reserve_for(dst, n);
         dst.clear();
         dst.extend(order.iter().map(|&o| src[o as usize]));

@@ -143,7 +143,7 @@ fn worst_mismatch(c: &mut Cloud, gravity: bool, zeta_terms: bool) -> f64 {
     let n = c.x.len();
     let (h, ..) = solved(c, &vec![0.1; n]);
     let f = forces(c, &h, gravity, zeta_terms);
-    let scale = f.iter().map(|v| starsph::math::norm(v)).fold(0.0, f64::max);
+    let scale = f.iter().map(starsph::math::norm).fold(0.0, f64::max);
     let mut worst = 0.0f64;
     for k in (0..n).step_by(7) {
         for d in 0..3 {
