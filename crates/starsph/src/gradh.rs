@@ -48,14 +48,15 @@ use crate::error::{Error, Result};
 use crate::gravity::Softening;
 use crate::tree::{reserve_for, NeighbourCache, PairRule, Tree, TreeRange};
 
-/// The iteration stops when a step changes h by less than this fraction of h.
-pub const TOLERANCE: f64 = 1e-10;
+/// The iteration stops when a Newton step changes h by less than this fraction of h; the
+/// convergence being quadratic, the h returned is then exact to about its square.
+pub const TOLERANCE: f64 = 1e-7;
 
 /// Iterations before [`solve`] gives up on a particle.
 pub const MAX_ITERATIONS: usize = 100;
 
 /// Each particle's candidate list holds the particles within this many times support · h_start.
-pub const LIST_GROWTH: f64 = 1.25;
+pub const LIST_GROWTH: f64 = 1.15;
 
 /// η of (R1) giving a mean of `neighbours` particles within support · h in a uniform medium:
 /// (4π/3) (support · η)³ = N_N.
@@ -330,21 +331,36 @@ enum Iteration {
     Failed,
 }
 
+/// Lanes of the list sums in [`sums`]: independent partial sums the compiler can keep in vector
+/// registers, combined in lane order (so the result does not depend on anything but the list).
+const SUM_LANES: usize = 4;
+
 /// Σ_j m_j W(r_j, h) and Σ_j m_j ∂W/∂h (R3) over the list.
 #[inline]
 fn sums<K: Softening>(kernel: &K, s: &Scratch, h: f64) -> (f64, f64) {
     let h_inv = 1.0 / h;
     let h_inv3 = h_inv * h_inv * h_inv;
     let h_inv4 = h_inv3 * h_inv;
-    let (mut rho, mut drho) = (0.0, 0.0);
-    for (&r, &m) in s.r.iter().zip(&s.m) {
+    let (mut rho, mut drho) = ([0.0; SUM_LANES], [0.0; SUM_LANES]);
+    let mut term = |l: usize, r: f64, m: f64| {
         let q = r * h_inv;
         let w = kernel.w_q(q);
-        rho += m * w;
+        rho[l] += m * w;
         // (R3): ∂W/∂h = −[3 w(q) + q w'(q)]/h⁴.
-        drho -= m * (3.0 * w + q * kernel.dw_q(q));
+        drho[l] -= m * (3.0 * w + q * kernel.dw_q(q));
+    };
+    let (r_chunks, m_chunks) = (s.r.chunks_exact(SUM_LANES), s.m.chunks_exact(SUM_LANES));
+    let (r_rest, m_rest) = (r_chunks.remainder(), m_chunks.remainder());
+    for (r, m) in r_chunks.zip(m_chunks) {
+        for l in 0..SUM_LANES {
+            term(l, r[l], m[l]);
+        }
     }
-    (rho * h_inv3, drho * h_inv4)
+    for (l, (&r, &m)) in r_rest.iter().zip(m_rest).enumerate() {
+        term(l, r, m);
+    }
+    let combine = |v: [f64; SUM_LANES]| (v[0] + v[1]) + (v[2] + v[3]);
+    (combine(rho) * h_inv3, combine(drho) * h_inv4)
 }
 
 /// Newton–Raphson with bisection on f(h) of the module docs, from `h` in (0, `limit`], the list
