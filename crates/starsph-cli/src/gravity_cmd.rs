@@ -76,6 +76,9 @@ pub(crate) struct BenchGravityArgs {
     /// Maximum targets per group of the tree walk.
     #[arg(long, default_value_t = starsph::gravity::DEFAULT_GROUP_SIZE)]
     group_size: usize,
+    /// Leave the walk's net force and torque in (no momentum correction; for comparison).
+    #[arg(long)]
+    no_momentum_correction: bool,
     /// Worker threads (default: all cores).
     #[arg(short = 't', long)]
     threads: Option<usize>,
@@ -242,6 +245,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
     let solver = BarnesHut {
         leaf_size: a.leaf_size,
         group_size: a.group_size,
+        conserve_momentum: !a.no_momentum_correction,
         ..BarnesHut::new(M4, 1.0, a.theta)
     };
     // One workspace across the repeats, as a run keeps it across steps: the repeats after the
@@ -341,6 +345,23 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         per_particle(best.softened_interactions)
     );
     println!("E_pot                {e_pot:.9e} (analytic −0.75 for the continuous polytrope)");
+    // |Σ m a| / Σ m |a|: zero to round-off with the momentum correction.
+    let (mut net, mut scale) = ([0.0f64; 3], 0.0f64);
+    for (m, acc) in p.mass.iter().zip(&p.acceleration) {
+        for k in 0..3 {
+            net[k] += m * acc[k];
+        }
+        scale += m * (acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2]).sqrt();
+    }
+    let net_force = (net[0] * net[0] + net[1] * net[1] + net[2] * net[2]).sqrt() / scale;
+    println!(
+        "net force            {net_force:.3e} (|Σ m a| / Σ m |a|; momentum correction {})",
+        if solver.conserve_momentum {
+            "on"
+        } else {
+            "off"
+        }
+    );
     if let (Some(s), Some(e)) = (direct_seconds, rms_error) {
         println!("direct sum           {s:.4} s for {direct_targets} target(s)");
         println!("rms relative error   {e:.3e} (|Δa|/|a| against the direct sum)");
@@ -357,7 +378,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         let mut w = std::io::stdout().lock();
         writeln!(
             w,
-            "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"neighbours\":{},\"leaf_size\":{},\"group_size\":{},\"repeat\":{},\"build_seconds\":{},\"walk_seconds\":{},\"tree_seconds\":{total},\"us_per_particle_per_core\":{},\"cell_interactions\":{},\"far_interactions\":{},\"near_interactions\":{},\"softened_interactions\":{},\"direct_targets\":{direct_targets},\"direct_seconds\":{},\"rms_error\":{},\"potential_energy\":{e_pot},\"peak_rss_bytes\":{}}}",
+            "{{\"particles\":{n},\"threads\":{threads},\"theta\":{},\"neighbours\":{},\"leaf_size\":{},\"group_size\":{},\"repeat\":{},\"build_seconds\":{},\"walk_seconds\":{},\"tree_seconds\":{total},\"us_per_particle_per_core\":{},\"cell_interactions\":{},\"far_interactions\":{},\"near_interactions\":{},\"softened_interactions\":{},\"direct_targets\":{direct_targets},\"direct_seconds\":{},\"rms_error\":{},\"potential_energy\":{e_pot},\"net_force\":{net_force},\"momentum_correction\":{},\"peak_rss_bytes\":{}}}",
             a.theta,
             a.neighbours,
             a.leaf_size,
@@ -372,6 +393,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
             best.softened_interactions,
             opt(direct_seconds),
             opt(rms_error),
+            solver.conserve_momentum,
             rss.map_or("null".to_string(), |r| r.to_string())
         )?;
     }

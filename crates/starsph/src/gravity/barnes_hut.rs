@@ -35,6 +35,21 @@
 //! This yields, per group, three interaction lists (cells, far particles, near particles),
 //! evaluated by the loops of [`super::interact`] (the inner loop over the group's targets).
 //!
+//! # Momentum
+//! A tree code's forces are not mutual: the pull of a cell on a group and the pull of the group's
+//! particles on the cell's particles are different approximations (different cells, each with
+//! its own truncation error), so Σ m a and Σ m x × a are not zero, and a run drifts in linear and
+//! angular momentum. On two n = 1 polytropes of 2000 particles 3 R apart (a collision's
+//! start), |Σ m a| / Σ m|a| is 2.4·10⁻⁵ at θ = 0.5 and 5·10⁻⁶ at θ = 0.25, the net torque
+//! 7·10⁻⁵ and 4·10⁻⁵ (M = R = G = 1), the same in f64 as in f32, while θ = 0 (everything near
+//! field, f32) leaves 2·10⁻⁹: the far field's truncation error, not the f32 rounding, is the
+//! cause, and it falls only slowly with θ. With [`BarnesHut::conserve_momentum`] (the default)
+//! the walk's result is corrected by the smallest change δa (in Σ m |δa|²/|a|) that makes both
+//! sums vanish: δa_i = |a_i| (λ + μ × (x_i − c)), three numbers for the force and three for the
+//! torque, from two O(N) sums after the walk (see `restore_momenta`). The change is a relative
+//! ~10⁻⁵ of each acceleration, well below the walk's own rms error (~3·10⁻⁴ at θ = 0.5), and
+//! costs two passes over the particles (≲ 1 % of the walk).
+//!
 //! # Determinism
 //! The tree depends only on the positions; each group's lists are built in a fixed depth-first
 //! order and each target's sums run over them in that order; a group writes only its own targets.
@@ -81,6 +96,11 @@ pub struct BarnesHut<S: Softening = M4> {
     /// error at θ ≳ 0.1, and about twice as fast). Off: every interaction in f64 (with θ = 0 the
     /// result then equals [`super::DirectSum`] to round-off).
     pub single_precision: bool,
+    /// Remove the net force and the net torque of the walk's truncation errors (the default; see
+    /// [Momentum](self#momentum)): then Σ m a = 0 and Σ m x × a = 0 to round-off, as for the
+    /// direct sum, so that gravity conserves linear and angular momentum exactly. Off: the walk's
+    /// accelerations as they come.
+    pub conserve_momentum: bool,
 }
 
 impl Default for BarnesHut<M4> {
@@ -138,6 +158,7 @@ impl<S: Softening> BarnesHut<S> {
             leaf_size: DEFAULT_GRAVITY_LEAF_SIZE,
             group_size: DEFAULT_GROUP_SIZE,
             single_precision: true,
+            conserve_momentum: true,
         }
     }
 
@@ -256,6 +277,9 @@ impl<S: Softening> BarnesHut<S> {
         ws.pot.clear();
         ws.pot.resize(n, 0.0);
         let counts = walk.groups(first_group, first_group + groups, &mut ws.acc, &mut ws.pot);
+        if self.conserve_momentum {
+            restore_momenta(x, y, z, m, &mut ws.acc);
+        }
         tree.scatter_to_original(&ws.acc, acceleration);
         tree.scatter_to_original(&ws.pot, potential);
         stats.walk_seconds = t1.elapsed().as_secs_f64();
@@ -458,6 +482,114 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>)
         } else {
             open * open
         };
+    });
+}
+
+/// Particles per partial sum of [`restore_momenta`]: fixed, so that the sums (and the result) do
+/// not depend on the number of threads.
+const SUM_CHUNK: usize = 4096;
+
+/// Σ_i f(i) over `0..n` in parallel, as partial sums over fixed chunks of [`SUM_CHUNK`] added in
+/// chunk order (deterministic for any number of threads).
+fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -> [f64; K] {
+    let parts: Vec<[f64; K]> = (0..n.div_ceil(SUM_CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let mut s = [0.0; K];
+            for i in c * SUM_CHUNK..((c + 1) * SUM_CHUNK).min(n) {
+                for (a, b) in s.iter_mut().zip(f(i)) {
+                    *a += b;
+                }
+            }
+            s
+        })
+        .collect();
+    parts.iter().fold([0.0; K], |mut s, p| {
+        for (a, b) in s.iter_mut().zip(p) {
+            *a += b;
+        }
+        s
+    })
+}
+
+/// Removes the net force F = Σ m a and the net torque of the accelerations `acc` (tree order,
+/// positions `x`, `y`, `z`, masses `m`) by the smallest change in the norm Σ_i m_i |δa_i|² / w_i,
+/// w_i = |a_i| (module docs, [Momentum](self#momentum)).
+///
+/// Minimising that norm under the two linear constraints Σ m (a + δa) = 0 and
+/// Σ m x × (a + δa) = 0 with Lagrange multipliers gives δa_i = w_i (λ + μ × d_i), d_i = x_i − c
+/// about the w-weighted centre c = Σ m w x / W, W = Σ m w (where both parts decouple):
+/// λ = −F / W, and I_w μ = −τ_c with τ_c = Σ m d × a the torque about c and
+/// I_w = Σ m w (|d|² 1 − d dᵀ) the w-weighted inertia tensor. The change of each acceleration is
+/// |δa_i| ≤ |a_i| (|λ| + |μ| |d_i|): a relative change of the order of |F| / Σ m|a|, below the
+/// walk's own error. Where I_w is singular (all particles on a line) only F is removed.
+fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3]) {
+    let n = m.len();
+    let acc_r: &[Vec3] = acc;
+    let [w_sum, sx, sy, sz, fx, fy, fz] = chunked_sum(n, |i| {
+        let a = acc_r[i];
+        let mw = m[i] * norm(&a);
+        [
+            mw,
+            mw * x[i],
+            mw * y[i],
+            mw * z[i],
+            m[i] * a[0],
+            m[i] * a[1],
+            m[i] * a[2],
+        ]
+    });
+    if !(w_sum > 0.0 && w_sum.is_finite()) {
+        return;
+    }
+    let c = [sx / w_sum, sy / w_sum, sz / w_sum];
+    let lambda = [-fx / w_sum, -fy / w_sum, -fz / w_sum];
+    // τ_c and I_w = [xx, xy, xz, yy, yz, zz] about c.
+    let [tx, ty, tz, ixx, ixy, ixz, iyy, iyz, izz] = chunked_sum(n, |i| {
+        let a = acc_r[i];
+        let d = [x[i] - c[0], y[i] - c[1], z[i] - c[2]];
+        let mi = m[i];
+        let mw = mi * norm(&a);
+        let d2 = norm2(&d);
+        [
+            mi * (d[1] * a[2] - d[2] * a[1]),
+            mi * (d[2] * a[0] - d[0] * a[2]),
+            mi * (d[0] * a[1] - d[1] * a[0]),
+            mw * (d2 - d[0] * d[0]),
+            -mw * d[0] * d[1],
+            -mw * d[0] * d[2],
+            mw * (d2 - d[1] * d[1]),
+            -mw * d[1] * d[2],
+            mw * (d2 - d[2] * d[2]),
+        ]
+    });
+    // μ = −I_w⁻¹ τ_c by the adjugate, where I_w is well conditioned (det ≥ 10⁻¹⁰ (tr/3)³; a
+    // positive semi-definite matrix of trace tr has det ≤ (tr/3)³).
+    let cof = [
+        iyy * izz - iyz * iyz,
+        ixz * iyz - ixy * izz,
+        ixy * iyz - ixz * iyy,
+        ixx * izz - ixz * ixz,
+        ixy * ixz - ixx * iyz,
+        ixx * iyy - ixy * ixy,
+    ];
+    let det = ixx * cof[0] + ixy * cof[1] + ixz * cof[2];
+    let tr = (ixx + iyy + izz) / 3.0;
+    let mu = if det.is_finite() && det > 1e-10 * tr * tr * tr {
+        [
+            -(cof[0] * tx + cof[1] * ty + cof[2] * tz) / det,
+            -(cof[1] * tx + cof[3] * ty + cof[4] * tz) / det,
+            -(cof[2] * tx + cof[4] * ty + cof[5] * tz) / det,
+        ]
+    } else {
+        [0.0; 3]
+    };
+    acc.par_iter_mut().enumerate().for_each(|(i, a)| {
+        let w = norm(a);
+        let d = [x[i] - c[0], y[i] - c[1], z[i] - c[2]];
+        a[0] += w * (lambda[0] + mu[1] * d[2] - mu[2] * d[1]);
+        a[1] += w * (lambda[1] + mu[2] * d[0] - mu[0] * d[2]);
+        a[2] += w * (lambda[2] + mu[0] * d[1] - mu[1] * d[0]);
     });
 }
 

@@ -549,3 +549,83 @@ fn bad_input_is_an_error() {
     assert!("tree".parse::<SolverKind>().is_ok() && "octree".parse::<SolverKind>().is_err());
     assert!(potential_energy(&[1.0], &[1.0, 2.0]).is_err());
 }
+
+/// Net force Σ m a, net torque Σ m x × a, and their scales Σ m |a|, Σ m |x| |a|.
+fn net_force_and_torque(x: &[Vec3], m: &[f64], a: &[Vec3]) -> (f64, f64, f64, f64) {
+    let (mut f, mut t, mut fs, mut ts) = ([0.0; 3], [0.0; 3], 0.0, 0.0);
+    for ((xi, &mi), ai) in x.iter().zip(m).zip(a) {
+        for k in 0..3 {
+            f[k] += mi * ai[k];
+        }
+        t[0] += mi * (xi[1] * ai[2] - xi[2] * ai[1]);
+        t[1] += mi * (xi[2] * ai[0] - xi[0] * ai[2]);
+        t[2] += mi * (xi[0] * ai[1] - xi[1] * ai[0]);
+        fs += mi * norm(ai);
+        ts += mi * norm(xi) * norm(ai);
+    }
+    (norm(&f), norm(&t), fs, ts)
+}
+
+/// Two n = 1 polytropes of 1000 particles, 3 R apart and offset off the axes (a collision's
+/// start). Without the correction the tree leaves a net force of ~10⁻⁵ Σ m|a| at θ = 0.5 (its
+/// far field's truncation errors are not mutual), the same in f64, while θ = 0 (everything near
+/// field, in f32) leaves ~10⁻⁹: the far field is the cause. With it (the default) Σ m a and
+/// Σ m x × a vanish to f64 round-off of the sums (~√N 10⁻¹⁶ of their scales; 10⁻¹² allows for
+/// the correction's own rounding), and the force error against the direct sum does not grow.
+#[test]
+fn tree_conserves_linear_and_angular_momentum() {
+    let a = polytrope_n1(1000, 1).unwrap();
+    let b = polytrope_n1(1000, 2).unwrap();
+    let mut x = a.position.clone();
+    x.extend(
+        b.position
+            .iter()
+            .map(|p| [p[0] + 3.0, p[1] + 0.25, p[2] + 0.1]),
+    );
+    let m: Vec<f64> = a.mass.iter().chain(&b.mass).copied().collect();
+    let h = smoothing(&x);
+    let (a_direct, _) = solve(&DirectSum::default(), &x, &m, &h);
+    let (f, t, fs, ts) = net_force_and_torque(&x, &m, &a_direct);
+    assert!(f <= 1e-12 * fs && t <= 1e-12 * ts, "direct: {f:e} {t:e}");
+
+    let raw = |theta: f64, single_precision: bool| BarnesHut {
+        conserve_momentum: false,
+        single_precision,
+        ..BarnesHut::new(M4, 1.0, theta)
+    };
+    // θ = 0, f32 near field: rounding only.
+    let (a0, _) = solve(&raw(0.0, true), &x, &m, &h);
+    let (f0, t0, _, _) = net_force_and_torque(&x, &m, &a0);
+    assert!(f0 < 1e-8 * fs && t0 < 1e-8 * ts, "θ = 0: {f0:e} {t0:e}");
+    for theta in [0.5, 0.35] {
+        let err_raw = {
+            let (ar, _) = solve(&raw(theta, true), &x, &m, &h);
+            let (fr, tr, _, _) = net_force_and_torque(&x, &m, &ar);
+            let (a64, _) = solve(&raw(theta, false), &x, &m, &h);
+            let (f64_, _, _, _) = net_force_and_torque(&x, &m, &a64);
+            // The uncorrected walk: a net force far above the f32 rounding, the same in f64.
+            assert!(
+                fr > 1e-6 * fs && tr > 1e-6 * ts,
+                "θ = {theta}: {fr:e} {tr:e}"
+            );
+            assert!(
+                (fr - f64_).abs() < 0.01 * fr,
+                "θ = {theta}: f32 {fr:e} f64 {f64_:e}"
+            );
+            rms_relative_error(&ar, &a_direct).unwrap()
+        };
+        let bh = BarnesHut::new(M4, 1.0, theta);
+        assert!(bh.conserve_momentum);
+        let (ac, _) = solve(&bh, &x, &m, &h);
+        let (fc, tc, _, _) = net_force_and_torque(&x, &m, &ac);
+        assert!(
+            fc <= 1e-12 * fs && tc <= 1e-12 * ts,
+            "θ = {theta}: |Σ m a| {fc:e} of {fs:e}, |Σ m x × a| {tc:e} of {ts:e}"
+        );
+        let err = rms_relative_error(&ac, &a_direct).unwrap();
+        assert!(
+            err <= 1.01 * err_raw,
+            "θ = {theta}: rms error {err:e} vs {err_raw:e}"
+        );
+    }
+}
