@@ -97,7 +97,7 @@ pub struct BarnesHut<S: Softening = M4> {
     /// result then equals [`super::DirectSum`] to round-off).
     pub single_precision: bool,
     /// Remove the net force and the net torque of the walk's truncation errors (the default; see
-    /// [Momentum](self#momentum)): then Σ m a = 0 and Σ m x × a = 0 to round-off, as for the
+    /// "Momentum" in the module docs): then Σ m a = 0 and Σ m x × a = 0 to round-off, as for the
     /// direct sum, so that gravity conserves linear and angular momentum exactly. Off: the walk's
     /// accelerations as they come.
     pub conserve_momentum: bool,
@@ -514,7 +514,7 @@ fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -
 
 /// Removes the net force F = Σ m a and the net torque of the accelerations `acc` (tree order,
 /// positions `x`, `y`, `z`, masses `m`) by the smallest change in the norm Σ_i m_i |δa_i|² / w_i,
-/// w_i = |a_i| (module docs, [Momentum](self#momentum)).
+/// w_i = |a_i| ("Momentum" in the module docs).
 ///
 /// Minimising that norm under the two linear constraints Σ m (a + δa) = 0 and
 /// Σ m x × (a + δa) = 0 with Lagrange multipliers gives δa_i = w_i (λ + μ × d_i), d_i = x_i − c

@@ -23,11 +23,11 @@
 //! | [`rms_relative_error`] | √⟨\|Δa\|²/\|a\|²⟩ of one force field against another |
 //! | [`softening::Softening`] | K and P for [`M4`] and [`WendlandC4`] |
 //!
-//! The direct sum conserves linear and angular momentum to round-off by this symmetry. A tree code's
-//! forces are not mutual (a cell's pull on a group is not the reverse of the group's pull on the
-//! cell's particles), so [`BarnesHut`] removes the net force and net torque its far field leaves
-//! (~10⁻⁵ of Σ m|a|) by the smallest weighted change of the accelerations (its docs, "Momentum"):
-//! both are then conserved to round-off as well.
+//! The direct sum conserves linear and angular momentum to round-off by this symmetry. A tree
+//! code's forces are not mutual (a cell's pull on a group is not the reverse of the group's pull
+//! on the cell's particles), so [`BarnesHut`] removes the net force and net torque its far field
+//! leaves (~10⁻⁵ of Σ m|a|) by the smallest weighted change of the accelerations ("Momentum" in
+//! the docs of `barnes_hut`): both are then conserved to round-off as well.
 //!
 //! Both solvers are bit-identical for any number of threads. Accelerations are *written*, not
 //! added: a caller combining gravity with hydrodynamics sums them itself.
