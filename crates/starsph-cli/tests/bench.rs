@@ -177,6 +177,32 @@ fn bench_gravity_json() {
     let e_pot: f64 = json_value(last, "potential_energy").parse().unwrap();
     assert!((e_pot + 0.75).abs() < 0.02, "E_pot = {e_pot}");
     assert!(text.contains("rms relative error"), "{text}");
+    // The momentum correction (default) leaves |Σ m a| / Σ m|a| at f64 round-off; without it the
+    // tree's far field leaves ~10⁻⁵ (3000 particles) to ~3·10⁻⁶ (10⁵).
+    assert_eq!(json_value(last, "momentum_correction"), "true");
+    let net: f64 = json_value(last, "net_force").parse().unwrap();
+    assert!(net < 1e-12, "net force {net}");
+    let out = d.ok(&[
+        "bench",
+        "gravity",
+        "-N",
+        "3000",
+        "--repeat",
+        "1",
+        "--targets",
+        "0",
+        "--no-momentum-correction",
+        "--json",
+        "-q",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let last = text.lines().last().unwrap();
+    assert_eq!(json_value(last, "momentum_correction"), "false");
+    let net: f64 = json_value(last, "net_force").parse().unwrap();
+    assert!(
+        net > 1e-7 && net < 1e-3,
+        "net force without the correction {net}"
+    );
     // --direct times the full direct sum; --targets 0 leaves the error out.
     let out = d.ok(&[
         "bench", "gravity", "-N", "3000", "--repeat", "1", "--direct", "--json", "-q",
