@@ -329,9 +329,19 @@ impl RunParameters {
         Ok(params)
     }
 
-    /// Reads and parses a parameter file.
+    /// Reads and parses a parameter file of at most
+    /// [`MAX_PARAMETER_FILE_BYTES`](crate::io::limits::MAX_PARAMETER_FILE_BYTES) (16 MiB); a UTF-8
+    /// byte-order mark at its start is skipped.
+    ///
+    /// # Errors
+    /// Those of [`crate::io::limits::read_text`] (a file that cannot be read, is not UTF-8, is
+    /// larger than the limit or has CR-only line endings), then those of [`Self::from_toml`].
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::limits::read_text(
+            path,
+            crate::io::limits::MAX_PARAMETER_FILE_BYTES,
+            "a parameter file",
+        )?;
         Self::from_toml(&text, path)
     }
 

@@ -9,8 +9,10 @@
 //!
 //! [`read_input`] picks the reader from the file name ([`Format::from_path`]). Every writer goes
 //! through [`atomic_write`], so a failed or interrupted write never leaves a half-written file under
-//! the final name.
+//! the final name. Every reader works within the limits of [`limits`] (line length, column count,
+//! file size), so that no input makes it hang or exhaust memory.
 
+pub mod limits;
 pub mod sph;
 pub mod text;
 

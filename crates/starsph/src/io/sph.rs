@@ -28,10 +28,12 @@
 //!
 //! The reader checks every length marker and the final `ntot` record and reports the first
 //! inconsistency as [`Error::Record`] with the 1-based record number; it never allocates more
-//! particles than the file size can hold, so no byte sequence makes it panic or exhaust memory.
+//! particles than the file size can hold nor, before the records are there, more than a fixed
+//! number, so no byte sequence (a sparse file, `/dev/zero`, a pipe) makes it panic or exhaust
+//! memory.
 
 use std::fs::File;
-use std::io::{BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
 
 use super::{atomic_write, BUFFER_BYTES};
@@ -305,12 +307,14 @@ fn encode_header(out: &mut Vec<u8>, ntot: i32, ncooling: i32, h: &SphHeader) {
     w.f64(h.displacez);
 }
 
-/// Sequential record reader that knows the file size, so that every shortfall is reported with
-/// the record it happens in before any read is attempted.
+/// Sequential record reader. For a regular file it knows the size, so that the capacity reserved
+/// for the particles never exceeds what the file can hold and data after the final record can be
+/// counted; a device or pipe (`size` unknown) is read as it comes, trusting nothing in the header.
+/// A shortfall is reported with the record it happens in.
 struct RecordReader<'p> {
     path: &'p Path,
     reader: BufReader<File>,
-    size: u64,
+    size: Option<u64>,
     pos: u64,
 }
 
@@ -323,31 +327,68 @@ impl RecordReader<'_> {
         }
     }
 
-    fn remaining(&self) -> u64 {
-        self.size.saturating_sub(self.pos)
+    /// Bytes left in a regular file (`None` for a device or pipe).
+    fn remaining(&self) -> Option<u64> {
+        self.size.map(|size| size.saturating_sub(self.pos))
     }
 
-    fn read_exact(&mut self, buf: &mut [u8]) -> Result<()> {
-        self.reader
-            .read_exact(buf)
-            .map_err(|e| Error::io(self.path, e))?;
-        self.pos += buf.len() as u64;
-        Ok(())
+    /// Fills `buf` as far as the file goes; the number of bytes read (less than `buf.len()` only
+    /// at the end of the file).
+    fn read_up_to(&mut self, buf: &mut [u8]) -> Result<usize> {
+        let mut got = 0;
+        while got < buf.len() {
+            match self.reader.read(&mut buf[got..]) {
+                Ok(0) => break,
+                Ok(k) => got += k,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(Error::io(self.path, e)),
+            }
+        }
+        self.pos += got as u64;
+        Ok(got)
+    }
+
+    /// True when the file ends here (nothing more to read).
+    fn at_end(&mut self) -> Result<bool> {
+        loop {
+            match self.reader.fill_buf() {
+                Ok(bytes) => return Ok(bytes.is_empty()),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(Error::io(self.path, e)),
+            }
+        }
+    }
+
+    /// The bytes left after the final record: counted from the size of a regular file, read (up
+    /// to `BUFFER_BYTES`) from a device or pipe. `(count, true)` when there may be more.
+    fn trailing_bytes(&mut self) -> Result<(u64, bool)> {
+        if let Some(left) = self.remaining() {
+            return Ok((left, false));
+        }
+        let mut count = 0u64;
+        let mut scratch = [0u8; 4096];
+        while count < BUFFER_BYTES as u64 {
+            let got = self.read_up_to(&mut scratch)?;
+            if got == 0 {
+                return Ok((count, false));
+            }
+            count += got as u64;
+        }
+        Ok((count, true))
     }
 
     /// Reads record `record` (1-based), whose payload must be `payload.len()` bytes, into
     /// `payload`. `what` names the record kind in messages.
     fn read_record(&mut self, record: usize, what: &str, payload: &mut [u8]) -> Result<()> {
         let expected = payload.len();
-        let left = self.remaining();
-        if left < MARKER_BYTES as u64 {
+        let mut marker = [0u8; MARKER_BYTES];
+        let got = self.read_up_to(&mut marker)?;
+        if got < MARKER_BYTES {
             return Err(self.error(
                 record,
-                format!("file ends before the {what} record ({left} bytes left, its length marker needs 4)"),
+                format!("file ends before the {what} record ({got} bytes left, its length marker needs 4)"),
             ));
         }
-        let mut marker = [0u8; MARKER_BYTES];
-        self.read_exact(&mut marker)?;
         let leading = u32::from_le_bytes(marker);
         if leading as usize != expected {
             let hint = if leading.swap_bytes() as usize == expected {
@@ -362,18 +403,21 @@ impl RecordReader<'_> {
                 ),
             ));
         }
-        let left = self.remaining();
-        let needed = (expected + MARKER_BYTES) as u64;
-        if left < needed {
+        let needed = expected + MARKER_BYTES;
+        let got = self.read_up_to(payload)?;
+        let got = if got == expected {
+            got + self.read_up_to(&mut marker)?
+        } else {
+            got
+        };
+        if got < needed {
             return Err(self.error(
                 record,
                 format!(
-                    "file ends inside the {what} record ({left} of {needed} bytes of payload and trailing marker present)"
+                    "file ends inside the {what} record ({got} of {needed} bytes of payload and trailing marker present)"
                 ),
             ));
         }
-        self.read_exact(payload)?;
-        self.read_exact(&mut marker)?;
         let trailing = u32::from_le_bytes(marker);
         if trailing != leading {
             return Err(self.error(
@@ -385,7 +429,17 @@ impl RecordReader<'_> {
     }
 }
 
+/// The particles reserved before any particle record has been read: at most this many, however
+/// many the header claims. Later growth follows the records actually read (at most doubling).
+const INITIAL_PARTICLES: usize = 1 << 16;
+
 /// Reads a StarSmasher snapshot.
+///
+/// The header's `ntot` is never trusted for memory: the particles reserved are at most what the
+/// size of a regular file can hold and at most 65 536 before the first particle
+/// record, and they grow only with the records actually read. So a truncated or sparse file
+/// claiming 2³¹ particles fails at the first record that is short or not a particle record, having
+/// reserved little. A device or pipe is read the same way, its size unknown.
 ///
 /// Errors: [`Error::Io`] when the file cannot be opened or read, [`Error::File`] for an empty
 /// file, [`Error::Record`] (1-based record number, header = 1) for a truncated file, inconsistent
@@ -393,19 +447,20 @@ impl RecordReader<'_> {
 /// (record ntot+2), or data after it (reported as record ntot+3, where nothing should begin).
 pub fn read(path: &Path) -> Result<SphSnapshot> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let size = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    if size == 0 {
-        return Err(Error::File {
-            path: path.to_path_buf(),
-            message: "empty file".to_string(),
-        });
-    }
+    let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+    let size = meta.is_file().then(|| meta.len());
     let mut rr = RecordReader {
         path,
         reader: BufReader::with_capacity(BUFFER_BYTES, file),
         size,
         pos: 0,
     };
+    if size == Some(0) || (size.is_none() && rr.at_end()?) {
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "empty file".to_string(),
+        });
+    }
 
     let mut header_bytes = [0u8; HEADER_BYTES];
     rr.read_record(1, "header", &mut header_bytes)?;
@@ -421,10 +476,14 @@ pub fn read(path: &Path) -> Result<SphSnapshot> {
         PARTICLE_BYTES
     };
 
-    // Never trust ntot for the allocation: reserve only as many particles as the file can hold.
-    // A short file is then reported below at the record where it ends.
-    let fits = rr.remaining() / (record_bytes + 2 * MARKER_BYTES) as u64;
-    let capacity = n.min(usize::try_from(fits).unwrap_or(usize::MAX));
+    // Never trust ntot for the allocation: reserve only as many particles as the file can hold,
+    // and no more than INITIAL_PARTICLES before the records show that they are there. A short
+    // file is then reported below at the record where it ends.
+    let fits = rr.remaining().map_or(usize::MAX, |left| {
+        usize::try_from(left / (record_bytes + 2 * MARKER_BYTES) as u64).unwrap_or(usize::MAX)
+    });
+    let limit = n.min(fits);
+    let mut capacity = limit.min(INITIAL_PARTICLES);
     let mut p = Particles::new();
     reserve_all(&mut p, capacity);
     let mut cool = if cooling {
@@ -440,6 +499,17 @@ pub fn read(path: &Path) -> Result<SphSnapshot> {
     for i in 0..n {
         let payload = &mut buf[..record_bytes];
         rr.read_record(i + 2, "particle", payload)?;
+        if i == capacity {
+            // Every particle so far was in the file: grow by as many again, up to what the header
+            // claims and the file can hold.
+            let more = i.min(limit.saturating_sub(i)).max(1);
+            reserve_all(&mut p, more);
+            if let Some(c) = cool.as_mut() {
+                c.ueq.reserve_exact(more);
+                c.tthermal.reserve_exact(more);
+            }
+            capacity += more;
+        }
         let mut r = FieldReader::new(payload);
         p.position.push(r.vec3());
         p.mass.push(r.f64());
@@ -473,11 +543,12 @@ pub fn read(path: &Path) -> Result<SphSnapshot> {
             ),
         ));
     }
-    let extra = rr.remaining();
+    let (extra, more) = rr.trailing_bytes()?;
     if extra > 0 {
+        let at_least = if more { "at least " } else { "" };
         return Err(rr.error(
             last + 1,
-            format!("{extra} bytes of unexpected data after the final ntot record"),
+            format!("{at_least}{extra} bytes of unexpected data after the final ntot record"),
         ));
     }
     Ok(SphSnapshot {

@@ -12,6 +12,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::atomic_write;
+use super::limits::{name_list, shorten, too_many_columns, Limits, LineReader, MAX_COLUMNS};
 use crate::error::{Error, Result};
 use crate::particles::Particles;
 
@@ -70,17 +71,33 @@ pub(crate) fn split_fields(line: &str) -> Vec<&str> {
     }
 }
 
+/// [`split_fields`] of a header line, `None` when it has more than `max` fields (found without
+/// splitting the rest of the line).
+pub(crate) fn split_fields_at_most(line: &str, max: usize) -> Option<Vec<&str>> {
+    let fields: Vec<&str> = if line.contains(',') {
+        line.split(',').map(str::trim).take(max + 1).collect()
+    } else {
+        line.split_whitespace().take(max + 1).collect()
+    };
+    (fields.len() <= max).then_some(fields)
+}
+
 /// Parses `field` of column `column` as a finite number (Fortran's `D` exponent accepted): the one
 /// number parser of the particle tables and the stellar profiles. The error is the message of an
 /// [`Error::Parse`], naming the column: ``column m: `abc` is not a number`` or
-/// `column m: value NaN is not finite`.
+/// `column m: value NaN is not finite`; a long field or column name is quoted
+/// [`shorten`]ed.
 pub(crate) fn parse_field(field: &str, column: &str) -> std::result::Result<f64, String> {
-    let x =
-        parse_number(field).ok_or_else(|| format!("column {column}: `{field}` is not a number"))?;
+    let column = shorten(column);
+    let x = parse_number(field)
+        .ok_or_else(|| format!("column {column}: `{}` is not a number", shorten(field)))?;
     if x.is_finite() {
         Ok(x)
     } else {
-        Err(format!("column {column}: value {field} is not finite"))
+        Err(format!(
+            "column {column}: value {} is not finite",
+            shorten(field)
+        ))
     }
 }
 
@@ -101,24 +118,24 @@ fn parse_number(field: &str) -> Option<f64> {
 
 /// Reads a text table.
 ///
+/// The file is read line by line within [`Limits::TABLE`](super::limits::Limits::TABLE): a UTF-8
+/// byte-order mark at its start is skipped, lines end in LF or CRLF, and a device or pipe is read
+/// with the same limits as a file.
+///
 /// Errors: [`Error::Io`] when the file cannot be read; [`Error::File`] when it is empty or has no
-/// data lines; [`Error::Parse`] (1-based line) for a data line before the header comment, a header
-/// that lacks `x`, `y`, `z` or `m` or repeats a column name, a data line with the wrong number of
-/// fields, a field that is not a number, or a NaN or infinite value. Masses ≤ 0 are left to
-/// [`Particles::validate`].
+/// data lines; [`Error::Parse`] (1-based line) for a line longer than
+/// [`MAX_LINE_BYTES`](super::limits::MAX_LINE_BYTES), a carriage return that does not end a line
+/// (CR-only line endings), text that is not UTF-8, a data line before the header comment, a header
+/// that names more than [`MAX_COLUMNS`](super::limits::MAX_COLUMNS) columns, lacks `x`, `y`, `z` or
+/// `m` or repeats a column name, a data line with the wrong number of fields, a field that is not a
+/// number, or a NaN or infinite value. Masses ≤ 0 are left to [`Particles::validate`].
 pub fn read(path: &Path) -> Result<TextTable> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = LineReader::open(path, Limits::TABLE)?;
     let parse_err = |line: usize, message: String| Error::Parse {
         path: path.to_path_buf(),
         line,
         message,
     };
-    if bytes.is_empty() {
-        return Err(Error::File {
-            path: path.to_path_buf(),
-            message: "empty file".to_string(),
-        });
-    }
 
     let mut columns: Option<Vec<String>> = None;
     let mut targets: Vec<Option<Target>> = Vec::new();
@@ -126,11 +143,10 @@ pub fn read(path: &Path) -> Result<TextTable> {
     let mut p = Particles::new();
     let mut values: Vec<f64> = Vec::new();
     let mut lines: Vec<usize> = Vec::new();
+    let mut empty = true;
 
-    for (index, raw_line) in bytes.split(|&b| b == b'\n').enumerate() {
-        let line_no = index + 1;
-        let line = std::str::from_utf8(raw_line)
-            .map_err(|_| parse_err(line_no, "not valid UTF-8 text".to_string()))?;
+    while let Some((line_no, line)) = reader.next_line()? {
+        empty = false;
         let (data, comment) = match line.find('#') {
             Some(at) => (&line[..at], Some(&line[at + 1..])),
             None => (line, None),
@@ -146,7 +162,8 @@ pub fn read(path: &Path) -> Result<TextTable> {
                 ));
             }
             if let Some(comment) = comment {
-                let names: Vec<String> = split_fields(comment.trim())
+                let names: Vec<String> = split_fields_at_most(comment.trim(), MAX_COLUMNS)
+                    .ok_or_else(|| too_many_columns(path, line_no))?
                     .into_iter()
                     .map(str::to_string)
                     .collect();
@@ -184,6 +201,12 @@ pub fn read(path: &Path) -> Result<TextTable> {
         lines.push(line_no);
     }
 
+    if empty {
+        return Err(Error::File {
+            path: path.to_path_buf(),
+            message: "empty file".to_string(),
+        });
+    }
     let Some(columns) = columns else {
         return Err(Error::File {
             path: path.to_path_buf(),
@@ -228,10 +251,12 @@ fn check_header(names: &[String]) -> std::result::Result<Vec<Option<Target>>, St
     if let Some(k) = names.iter().position(String::is_empty) {
         return Err(format!("header column {} has an empty name", k + 1));
     }
-    for (k, name) in names.iter().enumerate() {
-        if names[..k].contains(name) {
-            return Err(format!("duplicate column name `{name}` in the header"));
-        }
+    let mut seen = std::collections::HashSet::with_capacity(names.len());
+    if let Some(name) = names.iter().find(|n| !seen.insert(n.as_str())) {
+        return Err(format!(
+            "duplicate column name `{}` in the header",
+            shorten(name)
+        ));
     }
     let missing: Vec<&str> = ["x", "y", "z", "m"]
         .into_iter()
@@ -242,7 +267,7 @@ fn check_header(names: &[String]) -> std::result::Result<Vec<Option<Target>>, St
             "header lacks column{} {} (found: {})",
             if missing.len() > 1 { "s" } else { "" },
             missing.join(" "),
-            names.join(" ")
+            name_list(names)
         ));
     }
     Ok(names.iter().map(|n| Target::from_name(n)).collect())

@@ -2,6 +2,10 @@
 //! `profile*.data` file ([`read_mesa`]). Both give a [`StellarProfile`] in code units; every error
 //! names the file and the line (and the column where one is at fault).
 //!
+//! Both read within the limits of [`crate::io::limits`]: lines of at most 1 MiB, headers of at most
+//! 4096 columns, files of at most 256 MiB. A UTF-8 byte-order mark at the start is skipped, lines
+//! end in LF or CRLF, and a carriage return that does not end a line is an error.
+//!
 //! ## Text table (`docs/FORMATS.md` §3 style)
 //! Fields separated by whitespace or commas, `#` starts a comment, the first comment line names the
 //! columns; names are matched ignoring case, unknown columns are ignored:
@@ -36,25 +40,23 @@ use std::path::Path;
 use super::profile::{check_columns, StellarProfile};
 use super::units::{DENSITY_CGS, PRESSURE_CGS, SOLAR_RADIUS_CM};
 use crate::error::{Error, Result};
-use crate::io::text::split_fields;
+use crate::io::limits::{name_list, shorten, too_many_columns, Limits, LineReader, MAX_COLUMNS};
+use crate::io::text::{split_fields, split_fields_at_most};
 
-/// The lines of a file as text, 1-based numbers attached.
+/// The lines of a file as text, 1-based numbers attached, read within
+/// [`Limits::PROFILE`] (lines of at most 1 MiB, 256 MiB in all; a UTF-8 byte-order mark skipped,
+/// LF or CRLF line endings, CR alone rejected).
 fn read_lines(path: &Path) -> Result<Vec<(usize, String)>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    if bytes.is_empty() {
+    let mut reader = LineReader::open(path, Limits::PROFILE)?;
+    let mut lines = Vec::new();
+    while let Some((number, text)) = reader.next_line()? {
+        lines.push((number, text.to_string()));
+    }
+    if lines.is_empty() {
         return Err(Error::File {
             path: path.to_path_buf(),
             message: "empty file".into(),
         });
-    }
-    let mut lines = Vec::new();
-    for (k, raw) in bytes.split(|&b| b == b'\n').enumerate() {
-        let text = std::str::from_utf8(raw).map_err(|_| Error::Parse {
-            path: path.to_path_buf(),
-            line: k + 1,
-            message: "not valid UTF-8 text".into(),
-        })?;
-        lines.push((k + 1, text.trim_end_matches('\r').to_string()));
     }
     Ok(lines)
 }
@@ -123,7 +125,8 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
                 ));
             }
             if let Some(c) = comment {
-                let names: Vec<String> = split_fields(c.trim())
+                let names: Vec<String> = split_fields_at_most(c.trim(), MAX_COLUMNS)
+                    .ok_or_else(|| too_many_columns(path, line_no))?
                     .into_iter()
                     .map(str::to_string)
                     .collect();
@@ -183,7 +186,7 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
             header_line,
             format!(
                 "no {what} column: name one {aliases} (header: {})",
-                names.join(" ")
+                name_list(&names)
             ),
         )
     };
@@ -223,7 +226,7 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
             if let Some(i) = u.iter().position(|&x| x < 0.0) {
                 return Err(parse_err(
                     lines[i],
-                    format!("column {}: {} is negative", names[k], u[i]),
+                    format!("column {}: {} is negative", shorten(&names[k]), u[i]),
                 ));
             }
             u.iter()
@@ -260,11 +263,15 @@ pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
     let (_, _header_numbers) = it
         .next()
         .ok_or_else(|| cut_short("the header column numbers"))?;
-    let (_, header_names) = it.next().ok_or_else(|| cut_short("the header names"))?;
+    let (header_names_line, header_names) =
+        it.next().ok_or_else(|| cut_short("the header names"))?;
     let (values_line, header_values) = it.next().ok_or_else(|| cut_short("the header values"))?;
+    let (names_line_no, values_line_no) = (*header_names_line, *values_line);
     let (nh, nv) = (
-        header_names.split_whitespace().count(),
-        header_values.split_whitespace().count(),
+        count_at_most(header_names, MAX_COLUMNS)
+            .ok_or_else(|| too_many_columns(path, names_line_no))?,
+        count_at_most(header_values, MAX_COLUMNS)
+            .ok_or_else(|| too_many_columns(path, values_line_no))?,
     );
     if nh != nv {
         return Err(parse_err(
@@ -278,7 +285,10 @@ pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
     let (names_line, names) = it
         .next()
         .ok_or_else(|| cut_short("the data column names"))?;
-    let names: Vec<&str> = names.split_whitespace().collect();
+    let names: Vec<&str> = names.split_whitespace().take(MAX_COLUMNS + 1).collect();
+    if names.len() > MAX_COLUMNS {
+        return Err(too_many_columns(path, *names_line));
+    }
     let find = |aliases: &[&str]| -> Option<(usize, &'static str)> {
         aliases
             .iter()
@@ -368,6 +378,12 @@ pub fn read_mesa(path: &Path) -> Result<StellarProfile> {
         return Err(parse_err(line, name_of(message)));
     }
     build(path, &rows, r, rho, p, mass)
+}
+
+/// The number of whitespace-separated fields of `line`, `None` when there are more than `max`.
+fn count_at_most(line: &str, max: usize) -> Option<usize> {
+    let count = line.split_whitespace().take(max + 1).count();
+    (count <= max).then_some(count)
 }
 
 /// The `'static` spelling of a MESA column name that [`read_mesa`] looks for.
