@@ -162,7 +162,15 @@ fn seeds(target: Target, scratch: &Path) -> Vec<Vec<u8>> {
         }
         Target::Toml => {
             let mut out = Vec::new();
-            for name in ["sod", "sedov", "evrard", "noh", "gresho", "collision", "relax"] {
+            for name in [
+                "sod",
+                "sedov",
+                "evrard",
+                "noh",
+                "gresho",
+                "collision",
+                "relax",
+            ] {
                 let path = manifest_dir().join(format!("../../examples/{name}/{name}.toml"));
                 if let Ok(bytes) = std::fs::read(&path) {
                     out.push(bytes);
@@ -177,7 +185,10 @@ fn seeds(target: Target, scratch: &Path) -> Vec<Vec<u8>> {
             // The fixture as shipped, and a short version (header and 12 rows), which mutations
             // explore faster.
             let short: Vec<&str> = full.lines().take(18).collect();
-            vec![full.clone().into_bytes(), (short.join("\n") + "\n").into_bytes()]
+            vec![
+                full.clone().into_bytes(),
+                (short.join("\n") + "\n").into_bytes(),
+            ]
         }
         Target::Profile => {
             let path = scratch.join("seed.profile.txt");
@@ -372,10 +383,22 @@ fn mutate_once(rng: &mut Rng, target: Target, b: &mut Vec<u8>, others: &[Vec<u8>
             } else {
                 // Line endings: all LF to CRLF or to CR, or a BOM in front.
                 match rng.below(3) {
-                    0 => *b = b.iter().flat_map(|&c| {
-                        if c == b'\n' { vec![b'\r', b'\n'] } else { vec![c] }
-                    }).collect(),
-                    1 => b.iter_mut().filter(|c| **c == b'\n').for_each(|c| *c = b'\r'),
+                    0 => {
+                        *b = b
+                            .iter()
+                            .flat_map(|&c| {
+                                if c == b'\n' {
+                                    vec![b'\r', b'\n']
+                                } else {
+                                    vec![c]
+                                }
+                            })
+                            .collect()
+                    }
+                    1 => b
+                        .iter_mut()
+                        .filter(|c| **c == b'\n')
+                        .for_each(|c| *c = b'\r'),
                     _ => {
                         b.splice(0..0, *b"\xEF\xBB\xBF");
                     }
@@ -390,7 +413,10 @@ fn mutate_once(rng: &mut Rng, target: Target, b: &mut Vec<u8>, others: &[Vec<u8>
                 let chunk = b[start..end].to_vec();
                 let times = 1 + rng.below(5000);
                 let at = rng.below(len + 1);
-                b.splice(at..at, chunk.iter().copied().cycle().take(chunk.len() * times));
+                b.splice(
+                    at..at,
+                    chunk.iter().copied().cycle().take(chunk.len() * times),
+                );
             }
         }
     }
@@ -497,7 +523,7 @@ fn fuzz_seed() -> u64 {
     std::env::var("STARSPH_FUZZ_SEED")
         .ok()
         .and_then(|s| s.parse::<u64>().ok())
-        .unwrap_or(0x5EED_0F_57A5)
+        .unwrap_or(0x005E_ED0F_57A5)
 }
 
 /// Replays the corpus and the seeds of `target`, then fuzzes it for [`fuzz_seconds`]; panics
@@ -519,7 +545,12 @@ fn fuzz(target: Target) {
     corpus.sort();
     for path in &corpus {
         let input = std::fs::read(path).unwrap();
-        failures.extend(run_case(target, &input, &scratch, &path.display().to_string()));
+        failures.extend(run_case(
+            target,
+            &input,
+            &scratch,
+            &path.display().to_string(),
+        ));
     }
     let seeds = seeds(target, &scratch);
     for (k, seed) in seeds.iter().enumerate() {

@@ -158,7 +158,7 @@ fn dev_zero_fails_fast_with_the_line_length_error() {
 fn a_two_mib_line_is_rejected_naming_its_line() {
     let dir = TempDir::new("long-line");
     let mut bytes = b"# x y z m\n1 2 3 4\n".to_vec();
-    bytes.extend(std::iter::repeat(b'7').take(2 << 20));
+    bytes.resize(bytes.len() + (2 << 20), b'7');
     bytes.extend_from_slice(b"\n1 2 3 4\n");
     let path = dir.write("long.txt", &bytes);
     assert_line_too_long(&text::read(&path).unwrap_err(), &path, 3);
@@ -166,7 +166,7 @@ fn a_two_mib_line_is_rejected_naming_its_line() {
     assert_line_too_long(&read_table(&path, 5.0 / 3.0).unwrap_err(), &path, 3);
     // A line of exactly the limit is read (and fails only for what it holds).
     let mut bytes = b"# x y z m\n".to_vec();
-    bytes.extend(std::iter::repeat(b' ').take(MAX_LINE_BYTES - 7));
+    bytes.resize(bytes.len() + MAX_LINE_BYTES - 7, b' ');
     bytes.extend_from_slice(b"1 2 3 4\n");
     let path = dir.write("at-limit.txt", &bytes);
     let table = text::read(&path).unwrap();
@@ -179,7 +179,7 @@ fn huge_headers_are_rejected_fast_by_the_column_limit() {
     let dir = TempDir::new("columns");
     // 10⁶ columns within the line limit: 999 999 commas.
     let mut header = b"#".to_vec();
-    header.extend(std::iter::repeat(b',').take(999_999));
+    header.resize(header.len() + 999_999, b',');
     header.extend_from_slice(b"\n1 2 3 4\n");
     let path = dir.write("million.txt", &header);
     let e = text::read(&path).unwrap_err();

@@ -448,7 +448,7 @@ const INITIAL_PARTICLES: usize = 1 << 16;
 pub fn read(path: &Path) -> Result<SphSnapshot> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let meta = file.metadata().map_err(|e| Error::io(path, e))?;
-    let size = meta.is_file().then(|| meta.len());
+    let size = meta.is_file().then_some(meta.len());
     let mut rr = RecordReader {
         path,
         reader: BufReader::with_capacity(BUFFER_BYTES, file),

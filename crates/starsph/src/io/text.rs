@@ -126,7 +126,7 @@ fn parse_number(field: &str) -> Option<f64> {
 /// data lines; [`Error::Parse`] (1-based line) for a line longer than
 /// [`MAX_LINE_BYTES`](super::limits::MAX_LINE_BYTES), a carriage return that does not end a line
 /// (CR-only line endings), text that is not UTF-8, a data line before the header comment, a header
-/// that names more than [`MAX_COLUMNS`](super::limits::MAX_COLUMNS) columns, lacks `x`, `y`, `z` or
+/// that names more than [`MAX_COLUMNS`] columns, lacks `x`, `y`, `z` or
 /// `m` or repeats a column name, a data line with the wrong number of fields, a field that is not a
 /// number, or a NaN or infinite value. Masses ≤ 0 are left to [`Particles::validate`].
 pub fn read(path: &Path) -> Result<TextTable> {
