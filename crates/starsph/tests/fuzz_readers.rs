@@ -483,7 +483,8 @@ fn hash(bytes: &[u8]) -> u64 {
     })
 }
 
-/// Runs one case; a failure is saved to the corpus and described.
+/// Runs one case; a failure is described and, unless the input came from the corpus (`from` is
+/// its path), saved there.
 fn run_case(target: Target, input: &[u8], scratch: &Path, from: &str) -> Option<String> {
     let path = scratch.join(target.file_name());
     std::fs::write(&path, input).unwrap();
@@ -501,6 +502,9 @@ fn run_case(target: Target, input: &[u8], scratch: &Path, from: &str) -> Option<
         }
     };
     let dir = corpus_dir(target);
+    if Path::new(from).starts_with(&dir) {
+        return Some(format!("{} ({from}): {failure}", target.name()));
+    }
     std::fs::create_dir_all(&dir).unwrap();
     let saved = dir.join(format!("crash-{:016x}", hash(input)));
     std::fs::write(&saved, input).unwrap();
