@@ -95,8 +95,10 @@ fn build(
 /// and is not used otherwise.
 ///
 /// # Errors
-/// [`Error::Io`] (cannot read), [`Error::File`] (empty, no header, no data rows),
-/// [`Error::Parse`] naming the line: a data line before the header, a header without a radius,
+/// [`Error::Io`] (cannot read), [`Error::File`] (empty, larger than 256 MiB, no header, no data
+/// rows), [`Error::Parse`] naming the line: a line longer than 1 MiB, a carriage return that does
+/// not end a line, text that is not UTF-8, a data line before the header, a header of more than
+/// 4096 columns, a header without a radius,
 /// density or pressure/energy column or repeating one, a row with the wrong number of fields (a file
 /// cut short), a field that is not a number, NaN or ±∞, a negative ρ, P, u or m, radii not strictly
 /// increasing, a decreasing mass. [`Error::InvalidParameter`] naming `gamma` when a `u` column needs
@@ -243,8 +245,10 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
 /// Reads a MESA `profile*.data` file (see the module docs) into code units.
 ///
 /// # Errors
-/// [`Error::Io`] (cannot read), [`Error::File`] (empty, no data rows), [`Error::Parse`] naming the
-/// line: header names and values that do not pair up, a file that ends before the column names (cut
+/// [`Error::Io`] (cannot read), [`Error::File`] (empty, larger than 256 MiB, no data rows),
+/// [`Error::Parse`] naming the line: a line longer than 1 MiB, a carriage return that does not end
+/// a line, text that is not UTF-8, more than 4096 header or column names, header names and values
+/// that do not pair up, a file that ends before the column names (cut
 /// short), no radius, density or pressure column, a row with the wrong number of fields (cut short),
 /// a field that is not a number, NaN or ±∞, a negative density or pressure, radii not monotonic, a
 /// mass that does not follow the radius.
