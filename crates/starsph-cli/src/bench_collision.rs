@@ -61,7 +61,7 @@ pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
         best_wall,
     );
     if a.bench.json {
-        println!(
+        outln!(
             "{{\"particles\":{n},\"threads\":{threads},\"formulation\":\"{}\",\"theta\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"gravity_seconds\":{},\"kick_drift_seconds\":{}}}",
             a.formulation, a.theta, best.density, best.eos, best.gradients, best.forces, best.gravity, best.kick_drift
         );

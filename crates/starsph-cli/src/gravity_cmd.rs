@@ -87,6 +87,10 @@ pub(crate) struct BenchGravityArgs {
 }
 
 pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
+    match &a.output {
+        Some(out) => io::check_not_input(out, &[&a.input])?,
+        None => crate::stdio::check_stdout()?,
+    }
     let pool = thread_pool(a.threads)?;
     let t0 = Instant::now();
     let mut input = read_particles(&a.input, false)?;
@@ -130,11 +134,7 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
     match &a.output {
         Some(out) => write_gravity(out, &input, a.neighbours)
             .with_context(|| format!("cannot write {}", out.display()))?,
-        None => match write_gravity_table_to(std::io::stdout().lock(), p) {
-            Ok(()) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
-            Err(e) => return Err(e).context("cannot write to standard output"),
-        },
+        None => crate::stdio::write_stdout(|w| write_gravity_table_to(w, p))?,
     }
     let e_pot = potential_energy(&p.mass, &p.potential)?;
     let theta = if a.solver == SolverKind::Tree {
@@ -319,32 +319,32 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
     let per_particle = |c: u64| c as f64 / n as f64;
     let e_pot = potential_energy(&p.mass, &p.potential)?;
     let rss = peak_rss_bytes();
-    println!("particles            {n}");
-    println!("threads              {threads}");
-    println!("theta                {}", a.theta);
-    println!(
+    outln!("particles            {n}");
+    outln!("threads              {threads}");
+    outln!("theta                {}", a.theta);
+    outln!(
         "tree build           {:.4} s  ({:.3} µs/particle/core)",
         best.build_seconds,
         us_core(best.build_seconds)
     );
-    println!(
+    outln!(
         "walk + forces        {:.4} s  ({:.3} µs/particle/core)",
         best.walk_seconds,
         us_core(best.walk_seconds)
     );
-    println!(
+    outln!(
         "tree total           {total:.4} s  ({:.3} µs/particle/core, {:.3e} particles/s/core)",
         us_core(total),
         n as f64 / (total * threads as f64)
     );
-    println!(
+    outln!(
         "interactions         {:.0} cells + {:.0} far + {:.0} near per particle ({:.0} of them softened)",
         per_particle(best.cell_interactions),
         per_particle(best.far_interactions),
         per_particle(best.near_interactions),
         per_particle(best.softened_interactions)
     );
-    println!("E_pot                {e_pot:.9e} (analytic −0.75 for the continuous polytrope)");
+    outln!("E_pot                {e_pot:.9e} (analytic −0.75 for the continuous polytrope)");
     // |Σ m a| / Σ m |a|: zero to round-off with the momentum correction.
     let (mut net, mut scale) = ([0.0f64; 3], 0.0f64);
     for (m, acc) in p.mass.iter().zip(&p.acceleration) {
@@ -354,7 +354,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         scale += m * (acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2]).sqrt();
     }
     let net_force = (net[0] * net[0] + net[1] * net[1] + net[2] * net[2]).sqrt() / scale;
-    println!(
+    outln!(
         "net force            {net_force:.3e} (|Σ m a| / Σ m |a|; momentum correction {})",
         if solver.conserve_momentum {
             "on"
@@ -363,11 +363,11 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         }
     );
     if let (Some(s), Some(e)) = (direct_seconds, rms_error) {
-        println!("direct sum           {s:.4} s for {direct_targets} target(s)");
-        println!("rms relative error   {e:.3e} (|Δa|/|a| against the direct sum)");
+        outln!("direct sum           {s:.4} s for {direct_targets} target(s)");
+        outln!("rms relative error   {e:.3e} (|Δa|/|a| against the direct sum)");
     }
     if let Some(r) = rss {
-        println!(
+        outln!(
             "peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)",
             r as f64 / 1048576.0,
             r as f64 / n as f64

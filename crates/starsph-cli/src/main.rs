@@ -17,6 +17,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+#[macro_use]
+mod stdio;
+
 mod bench_collision;
 mod gravity_cmd;
 mod setup_cmd;
@@ -94,6 +97,11 @@ struct RunArgs {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(short = 't', long)]
     threads: Option<usize>,
+    /// Delete the outputs of an earlier run in the output folder (out*.sph snapshots, energy.csv,
+    /// bound.csv, remnants.csv, events.csv; nothing else) before writing; without it such a folder
+    /// is refused.
+    #[arg(long)]
+    overwrite: bool,
 }
 
 #[derive(Args, Clone)]
@@ -253,7 +261,8 @@ struct BenchDensityArgs {
     bench: BenchOptions,
 }
 
-/// Where status messages go.
+/// Where status messages go: standard error, a line per message. A message that cannot be
+/// written (standard error closed or a broken pipe) is dropped; the work goes on.
 struct Reporter {
     quiet: bool,
     verbose: u8,
@@ -262,12 +271,12 @@ struct Reporter {
 impl Reporter {
     fn info(&self, msg: impl AsRef<str>) {
         if !self.quiet {
-            eprintln!("{}", msg.as_ref());
+            stdio::err_line(msg.as_ref());
         }
     }
     fn detail(&self, msg: impl AsRef<str>) {
         if self.verbose > 0 && !self.quiet {
-            eprintln!("{}", msg.as_ref());
+            stdio::err_line(msg.as_ref());
         }
     }
     /// A spinner with a message per stage (hidden with -q or when stderr is not a terminal).
@@ -288,7 +297,11 @@ impl Reporter {
 }
 
 fn main() {
+    stdio::init();
     let cli = Cli::parse();
+    if let Err(e) = stdio::remove_temporaries_on_signals() {
+        stdio::err_line(&format!("warning: cannot watch for SIGINT and SIGTERM: {e}"));
+    }
     let rep = Reporter {
         quiet: cli.quiet,
         verbose: cli.verbose,
@@ -305,9 +318,14 @@ fn main() {
         Command::Gravity(a) => gravity_cmd::cmd_gravity(a, &rep),
         Command::Bench(BenchCommand::Gravity(a)) => gravity_cmd::cmd_bench_gravity(a, &rep),
     };
+    // A line of output that could not be written fails a command that otherwise succeeded.
+    let result = result.and_then(|()| match stdio::take_stdout_failure() {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
+    });
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
+        stdio::err_line(&format!("error: {e:#}"));
+        std::process::exit(stdio::exit_code(&e));
     }
 }
 
@@ -347,6 +365,10 @@ fn read_particles(path: &Path, fixed_h: bool) -> Result<io::Input> {
 }
 
 fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
+    match &a.output {
+        Some(out) => io::check_not_input(out, &[&a.input])?,
+        None => stdio::check_stdout()?,
+    }
     let pool = thread_pool(a.physics.threads)?;
     let opts = options(&a.physics);
     let t0 = Instant::now();
@@ -364,14 +386,7 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
     match &a.output {
         Some(out) => write_output(out, &input, &opts)
             .with_context(|| format!("cannot write {}", out.display()))?,
-        None => {
-            let stdout = std::io::stdout();
-            match text::write_density_table_to(stdout.lock(), &input.particles) {
-                Ok(()) => {}
-                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
-                Err(e) => return Err(e).context("cannot write to standard output"),
-            }
-        }
+        None => stdio::write_stdout(|w| text::write_density_table_to(w, &input.particles))?,
     }
     pb.finish_and_clear();
     summary(
@@ -518,6 +533,14 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
             .map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
         PathBuf::from(format!("{stem}-out"))
     });
+    let run_options = starsph::simulation::RunOptions {
+        existing: if a.overwrite {
+            starsph::simulation::ExistingOutputs::Overwrite
+        } else {
+            starsph::simulation::ExistingOutputs::Refuse
+        },
+        inputs: vec![a.params.clone()],
+    };
     let end = params.run.end_time;
     const TICKS: u64 = 10_000;
     let pb = if rep.quiet {
@@ -550,7 +573,7 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
     let t0 = Instant::now();
     let summary = pool
         .install(|| {
-            starsph::simulation::run(&params, &base, &out, |sim| {
+            starsph::simulation::run(&params, &base, &out, &run_options, |sim| {
                 pb.set_position(if end > 0.0 {
                     ((sim.time / end) * TICKS as f64) as u64
                 } else {
@@ -606,6 +629,10 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
     if a.bins == 0 {
         bail!("--bins must be at least 1");
     }
+    match &a.output {
+        Some(out) => io::check_not_input(out, &[&a.params, &a.snapshot])?,
+        None => stdio::check_stdout()?,
+    }
     let params = starsph::params::RunParameters::read(&a.params)?;
     let snap = sph::read(&a.snapshot)?;
     let gamma = match params.eos {
@@ -647,7 +674,7 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
             io::atomic_write(out, |w| w.write_all(table.as_bytes()))?;
             rep.info(format!("wrote {} (t = {})", out.display(), snap.header.t));
         }
-        None => print!("{table}"),
+        None => stdio::write_stdout(|w| w.write_all(table.as_bytes()))?,
     }
     Ok(())
 }
@@ -687,12 +714,12 @@ pub(crate) fn print_step_split(
     step_seconds: f64,
 ) {
     let us_core = |s: f64| s * 1e6 * threads as f64 / particles as f64;
-    println!("particles            {particles}");
-    println!("threads              {threads}");
+    outln!("particles            {particles}");
+    outln!("threads              {threads}");
     for (name, s) in stages {
-        println!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(*s));
+        outln!("{name:<20} {s:.4} s  ({:.3} µs/particle/core)", us_core(*s));
     }
-    println!(
+    outln!(
         "step                 {step_seconds:.4} s  ({:.3} µs/particle/core)",
         us_core(step_seconds)
     );
@@ -754,7 +781,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         best_wall,
     );
     if a.bench.json {
-        println!(
+        outln!(
             "{{\"particles\":{},\"threads\":{threads},\"neighbours\":{},\"step_seconds\":{best_wall},\"density_seconds\":{},\"eos_seconds\":{},\"gradients_seconds\":{},\"forces_seconds\":{},\"kick_drift_seconds\":{},\"us_per_particle_per_core\":{}}}",
             a.particles, a.neighbours, best.density, best.eos, best.gradients, best.forces, best.kick_drift, us_core(best_wall)
         );
@@ -841,36 +868,36 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     })?;
     let per_neighbour = visited as f64 / pairs;
     let rss = peak_rss_bytes();
-    println!("particles            {n}");
-    println!("threads              {threads}");
-    println!(
+    outln!("particles            {n}");
+    outln!("threads              {threads}");
+    outln!(
         "neighbours (N_N)     {} (mean gather count {mean_count:.2})",
         opts.neighbours
     );
-    println!(
+    outln!(
         "index build          {:.4} s  ({:.3} µs/particle/core)",
         best.index_seconds,
         us_core(best.index_seconds)
     );
-    println!(
+    outln!(
         "h solve              {:.4} s  ({:.3} µs/particle/core)",
         best.h_seconds,
         us_core(best.h_seconds)
     );
-    println!(
+    outln!(
         "density              {:.4} s  ({:.3} µs/particle/core, {:.3e} gather interactions/s)",
         best.density_seconds,
         us_core(best.density_seconds),
         pairs / best.density_seconds
     );
-    println!("candidates visited   {per_neighbour:.2} per neighbour found");
-    println!(
+    outln!("candidates visited   {per_neighbour:.2} per neighbour found");
+    outln!(
         "total                {:.4} s  ({:.3} µs/particle/core)",
         total,
         us_core(total)
     );
     if let Some(r) = rss {
-        println!(
+        outln!(
             "peak memory          {:.1} MiB ({:.0} bytes/particle, whole process)",
             r as f64 / 1048576.0,
             r as f64 / n as f64

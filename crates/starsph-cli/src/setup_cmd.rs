@@ -121,6 +121,7 @@ fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
             .with_context(|| format!("star {}", path.display()))?;
         Ok(input.particles)
     };
+    starsph::io::check_not_input(&a.output, &[&a.star1, &a.star2])?;
     let (s1, s2) = (read(&a.star1)?, read(&a.star2)?);
     let mass_and_radius = |p: &starsph::Particles| {
         let c = centre_of_mass(p);
@@ -168,6 +169,9 @@ fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
 }
 
 fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
+    if let Some(profile) = a.table.as_deref().or(a.mesa.as_deref()) {
+        starsph::io::check_not_input(&a.output, &[profile])?;
+    }
     let t0 = Instant::now();
     let (profile, described) = match (a.polytrope, &a.table, &a.mesa) {
         (Some(n), _, _) => (ProfileSource::Polytrope { n }, format!("polytrope n = {n}")),

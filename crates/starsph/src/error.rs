@@ -104,6 +104,23 @@ pub enum Error {
         /// The expected length.
         expected: usize,
     },
+    /// An output would be written over one of the command's own inputs.
+    #[error("{}: this output is the input {}; writing it would destroy the input (choose another output)", output.display(), input.display())]
+    OutputIsInput {
+        /// The output.
+        output: PathBuf,
+        /// The input it is.
+        input: PathBuf,
+    },
+    /// A run's output folder already holds the outputs of an earlier run, and replacing them was
+    /// not asked for.
+    #[error("{}: the folder holds outputs of an earlier run ({found}); choose another folder, or delete them first with `starsph run --overwrite`", folder.display())]
+    OutputFolderInUse {
+        /// The folder.
+        folder: PathBuf,
+        /// The outputs found there (a few names and a count).
+        found: String,
+    },
 }
 
 /// `Result` with the library's [`Error`].

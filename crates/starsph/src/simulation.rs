@@ -973,6 +973,130 @@ fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
     row
 }
 
+/// What [`run`] does with the outputs of an earlier run (snapshots `out<digits>.sph`,
+/// `energy.csv`, `bound.csv`, `remnants.csv`, `events.csv`) found in its output folder.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ExistingOutputs {
+    /// Refuse the run ([`Error::OutputFolderInUse`]) and leave the folder as it is.
+    #[default]
+    Refuse,
+    /// Remove those files (and nothing else in the folder) before the first output.
+    Overwrite,
+}
+
+/// How [`run`] treats its output folder.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RunOptions {
+    /// What to do with the outputs of an earlier run in the folder.
+    pub existing: ExistingOutputs,
+    /// Files the run reads that `params` does not name (the parameter file itself): none of the
+    /// run's outputs may be one of them.
+    pub inputs: Vec<std::path::PathBuf>,
+}
+
+/// The fixed names of a run's outputs besides its snapshots.
+const RUN_TABLES: [&str; 4] = ["energy.csv", "bound.csv", "remnants.csv", "events.csv"];
+
+/// Whether a file called `name` is an output of a run: a snapshot `out<digits>.sph` (as
+/// [`snapshot_name`] makes them) or one of its tables.
+pub fn is_run_output(name: &str) -> bool {
+    let snapshot = name
+        .strip_prefix("out")
+        .and_then(|s| s.strip_suffix(".sph"))
+        .is_some_and(|d| d.len() >= 4 && d.bytes().all(|b| b.is_ascii_digit()));
+    snapshot || RUN_TABLES.contains(&name)
+}
+
+/// The files that the `[initial]` section of `params` reads (the particle file of
+/// `kind = "file"`, the profile files of stars), relative paths taken from `base`.
+fn run_inputs(params: &RunParameters, base: &std::path::Path) -> Vec<std::path::PathBuf> {
+    use crate::setup::star::{ProfileSource, StarSpec};
+    use crate::setup::InitialConditions;
+    let resolve = |p: &std::path::Path| {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            base.join(p)
+        }
+    };
+    let profile = |star: &StarSpec| match &star.profile {
+        ProfileSource::Table { path } | ProfileSource::Mesa { path } => Some(resolve(path)),
+        ProfileSource::Polytrope { .. } => None,
+    };
+    match &params.initial {
+        InitialConditions::File(f) => vec![resolve(&f.path)],
+        InitialConditions::Star(star) => profile(star).into_iter().collect(),
+        InitialConditions::Collision(c) => profile(&c.star)
+            .into_iter()
+            .chain(c.star2.as_ref().and_then(profile))
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// Checks the output folder of a run before anything is read or written, and returns the
+/// outputs of an earlier run in it that `existing` allows to remove.
+///
+/// # Errors
+/// [`Error::OutputIsInput`] when one of `inputs` is, or would be, an output of the run (an input
+/// in `out_dir` under an output's name, or an output there that is a link to an input);
+/// [`Error::OutputFolderInUse`] when the folder holds outputs of an earlier run and `existing`
+/// is [`ExistingOutputs::Refuse`]; [`Error::Io`] when the folder cannot be listed or is a file.
+fn check_output_folder(
+    out_dir: &std::path::Path,
+    inputs: &[std::path::PathBuf],
+    existing: ExistingOutputs,
+) -> Result<Vec<std::path::PathBuf>> {
+    let input_refs: Vec<&std::path::Path> = inputs.iter().map(std::path::PathBuf::as_path).collect();
+    // An input that the run would write over by name, whether or not that output exists yet.
+    if let Ok(dir) = std::fs::canonicalize(out_dir) {
+        for input in inputs {
+            let Ok(full) = std::fs::canonicalize(input) else {
+                continue;
+            };
+            let name = full.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if full.parent() == Some(dir.as_path()) && is_run_output(name) {
+                return Err(Error::OutputIsInput {
+                    output: out_dir.join(name),
+                    input: input.clone(),
+                });
+            }
+        }
+    }
+    let entries = match std::fs::read_dir(out_dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(Error::io(out_dir, e)),
+    };
+    let mut earlier = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(out_dir, e))?;
+        let name = entry.file_name();
+        if name.to_str().is_some_and(is_run_output) {
+            let path = out_dir.join(&name);
+            crate::io::check_not_input(&path, &input_refs)?;
+            earlier.push(path);
+        }
+    }
+    earlier.sort();
+    if earlier.is_empty() || existing == ExistingOutputs::Overwrite {
+        return Ok(earlier);
+    }
+    let names: Vec<String> = earlier
+        .iter()
+        .take(4)
+        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    let found = match earlier.len() {
+        n if n > names.len() => format!("{}, … {n} files", names.join(", ")),
+        _ => names.join(", "),
+    };
+    Err(Error::OutputFolderInUse {
+        folder: out_dir.to_path_buf(),
+        found,
+    })
+}
+
 /// Runs `params` to its end time, writing `out0000.sph`, `out0001.sph`, … at each output interval,
 /// `energy.csv` (a row per step) and, with self-gravity, `bound.csv` (a row per snapshot: t, the
 /// mass bound to each remnant, the ejected mass), `remnants.csv` (a row per snapshot: each
@@ -981,20 +1105,38 @@ fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
 /// `out_dir`. `base` is the parameter file's folder.
 /// `progress` is called after every step. Everything that can be checked before the first output
 /// (parameters, initial particles, the initial rates) is checked before anything is written.
+///
+/// `options` says what happens to the outputs of an earlier run found in `out_dir` (by default
+/// the run is refused: [`Error::OutputFolderInUse`]) and names the inputs beyond those in
+/// `params` (the parameter file). No input, including the `[initial]` file and star profiles,
+/// may be one of the run's outputs ([`Error::OutputIsInput`]). Both checks come before anything
+/// is read or written; outputs of an earlier run are removed (with
+/// [`ExistingOutputs::Overwrite`]) only after the initial particles are built and checked.
 pub fn run(
     params: &RunParameters,
     base: &std::path::Path,
     out_dir: &std::path::Path,
+    options: &RunOptions,
     mut progress: impl FnMut(&Simulation),
 ) -> Result<RunSummary> {
     use std::io::Write;
+    let mut inputs = run_inputs(params, base);
+    inputs.extend(options.inputs.iter().cloned());
+    let earlier = check_output_folder(out_dir, &inputs, options.existing)?;
     let physics = Physics::from_params(params)?;
     let particles = crate::setup::initial_particles(params, base)?;
     let mut sim = Simulation::new(physics, particles)?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    for path in &earlier {
+        std::fs::remove_file(path).map_err(|e| Error::io(path, e))?;
+    }
     let energy_path = out_dir.join("energy.csv");
     let mut energy = std::io::BufWriter::new(
-        std::fs::File::create(&energy_path).map_err(|e| Error::io(&energy_path, e))?,
+        std::fs::File::options()
+            .write(true)
+            .create_new(true)
+            .open(&energy_path)
+            .map_err(|e| Error::io(&energy_path, e))?,
     );
     let write_row = |w: &mut std::io::BufWriter<std::fs::File>, line: String| -> Result<()> {
         writeln!(w, "{line}")

@@ -14,9 +14,10 @@
 pub mod sph;
 pub mod text;
 
-use std::fs::File;
+use std::fs::{File, Permissions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, PoisonError};
 
 use crate::error::{Error, Result};
 use crate::particles::Particles;
@@ -32,17 +33,31 @@ const BUFFER_BYTES: usize = 1 << 20;
 /// On any error the temporary file is removed, an existing file at `path` is left untouched, and
 /// the error is returned as [`Error::Io`] naming `path`.
 ///
-/// A `path` that exists and is neither a regular file nor a directory (`/dev/null`, `/dev/stdout`,
-/// a named pipe) is written in place instead: renaming over it would replace the device.
+/// - A `path` that is a symbolic link is written through: the link is followed to its final
+///   target, and the temporary file is made and renamed beside that target, so the link stays a
+///   link and the target gets the new content.
+/// - When the file being replaced exists, the replacement gets its permission bits (the mode of a
+///   0600 file stays 0600; the temporary file is never more open than that while it is written).
+///   Its owner is not copied: the replacement belongs to the user writing it.
+/// - Temporary files of this output left by a process that no longer runs (a write that was
+///   killed) are removed before writing; on Linux a process is taken as gone when `/proc/<pid>`
+///   does not exist.
+/// - Each temporary file is recorded while it exists, so that [`remove_temporaries`] (called
+///   from a signal handler's thread) can delete it when the process is interrupted.
+/// - A `path` that exists and is neither a regular file nor a directory (`/dev/null`,
+///   `/dev/stdout`, a named pipe) is written in place instead: renaming over it would replace the
+///   device.
 pub fn atomic_write<F>(path: &Path, f: F) -> Result<()>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
+    let target = final_target(path).map_err(|source| Error::io(path, source))?;
+    let existing = std::fs::metadata(&target).ok();
     // A target that exists and is not a regular file (`/dev/null`, `/dev/stdout`, a fifo) is
     // written in place: renaming over it would replace the device with a file.
-    if let Ok(meta) = std::fs::metadata(path) {
+    if let Some(meta) = &existing {
         if !meta.is_file() && !meta.is_dir() {
-            let result = File::options().write(true).open(path).and_then(|file| {
+            let result = File::options().write(true).open(&target).and_then(|file| {
                 let mut w = BufWriter::with_capacity(BUFFER_BYTES, file);
                 f(&mut w)?;
                 w.flush()
@@ -50,13 +65,159 @@ where
             return result.map_err(|source| Error::io(path, source));
         }
     }
-    let tmp = temp_path(path)?;
-    let result = write_and_rename(&tmp, path, f);
+    let permissions = existing
+        .filter(|m| m.is_file())
+        .map(|m| m.permissions());
+    remove_stale_temporaries(&target);
+    let tmp = temp_path(&target)?;
+    let result = write_and_rename(&tmp, &target, permissions, f);
     if result.is_err() {
         // The temporary file may or may not exist at this point; either way it must not remain.
         let _ = std::fs::remove_file(&tmp);
     }
+    forget_temporary(&tmp);
     result.map_err(|source| Error::io(path, source))
+}
+
+/// Most symbolic links followed from one output path (as Linux's `MAXSYMLINKS`).
+const MAX_LINKS: usize = 40;
+
+/// `path` with every symbolic link at its last component followed: the file a write through
+/// `path` lands in (which need not exist yet: a dangling link gives the missing target).
+fn final_target(path: &Path) -> std::io::Result<PathBuf> {
+    let mut p = path.to_path_buf();
+    for _ in 0..MAX_LINKS {
+        match std::fs::symlink_metadata(&p) {
+            Ok(meta) if meta.file_type().is_symlink() => {
+                let link = std::fs::read_link(&p)?;
+                p = match p.parent() {
+                    Some(dir) if link.is_relative() => dir.join(link),
+                    _ => link,
+                };
+            }
+            _ => return Ok(p),
+        }
+    }
+    Err(std::io::Error::other(format!(
+        "more than {MAX_LINKS} symbolic links to follow"
+    )))
+}
+
+/// The temporary files of [`atomic_write`] that exist now, and whether [`remove_temporaries`]
+/// has run (after which no new temporary file is made).
+struct InFlight {
+    paths: Vec<PathBuf>,
+    stopping: bool,
+}
+
+static IN_FLIGHT: Mutex<InFlight> = Mutex::new(InFlight {
+    paths: Vec::new(),
+    stopping: false,
+});
+
+fn in_flight() -> std::sync::MutexGuard<'static, InFlight> {
+    // A writer that panicked leaves the list as it was, which is still right.
+    IN_FLIGHT.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Creates the temporary file `tmp` (it must not exist) and records it. With `permissions`, the
+/// file gets them before anything is written into it (and is created 0600 on Unix until then).
+fn create_temporary(tmp: &Path, permissions: Option<&Permissions>) -> std::io::Result<File> {
+    let mut list = in_flight();
+    if list.stopping {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::Interrupted,
+            "the process is stopping on a signal",
+        ));
+    }
+    let mut options = File::options();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    if permissions.is_some() {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.mode(0o600);
+    }
+    let file = options.open(tmp)?;
+    list.paths.push(tmp.to_path_buf());
+    drop(list);
+    if let Some(p) = permissions {
+        file.set_permissions(p.clone())?;
+    }
+    Ok(file)
+}
+
+/// Drops `tmp` from the record of temporary files (it was renamed or removed).
+fn forget_temporary(tmp: &Path) {
+    in_flight().paths.retain(|p| p != tmp);
+}
+
+/// Removes every temporary file that [`atomic_write`] has open in this process and makes later
+/// writes fail instead of creating new ones; returns how many files it removed. Meant for a
+/// process that is about to exit on SIGINT or SIGTERM (call it from an ordinary thread that
+/// waits for the signal, not from inside a signal handler, as it takes a lock).
+pub fn remove_temporaries() -> usize {
+    let mut list = in_flight();
+    list.stopping = true;
+    list.paths
+        .drain(..)
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count()
+}
+
+/// Whether process `pid` is known not to run: on Linux, `/proc/<pid>` is missing while `/proc`
+/// is mounted. Elsewhere nothing is known, and temporary files are left alone.
+fn process_is_gone(pid: u32) -> bool {
+    cfg!(target_os = "linux")
+        && Path::new("/proc/self").exists()
+        && !Path::new("/proc").join(pid.to_string()).exists()
+}
+
+/// Removes the temporary files `.<name>.tmp-<pid>-<k>` of `target` whose process no longer runs
+/// (and those of this process's id that this process is not writing: they come from an earlier
+/// process with the same id). Best effort: a file that cannot be removed is left.
+fn remove_stale_temporaries(target: &Path) {
+    let Some(name) = target.file_name().and_then(|n| n.to_str()) else {
+        return;
+    };
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let prefix = format!(".{name}.tmp-");
+    let own = std::process::id();
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let Some(pid) = file_name
+            .to_str()
+            .and_then(|s| s.strip_prefix(&prefix))
+            .and_then(temporary_pid)
+        else {
+            continue;
+        };
+        let path = target.with_file_name(&file_name);
+        let stale = if pid == own {
+            !in_flight().paths.contains(&path)
+        } else {
+            process_is_gone(pid)
+        };
+        if stale && entry.file_type().is_ok_and(|t| t.is_file()) {
+            let _ = std::fs::remove_file(&path);
+        }
+    }
+}
+
+/// The process id in the tail `<pid>-<k>` of a temporary file's name (both decimal numbers).
+fn temporary_pid(tail: &str) -> Option<u32> {
+    let (pid, k) = tail.split_once('-')?;
+    let decimal = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    if decimal(pid) && decimal(k) {
+        pid.parse().ok()
+    } else {
+        None
+    }
 }
 
 /// `.<name>.tmp-<pid>-<k>` beside `path`; `k` keeps two threads writing the same file apart.
@@ -77,11 +238,16 @@ fn temp_path(path: &Path) -> Result<PathBuf> {
     Ok(path.with_file_name(tmp_name))
 }
 
-fn write_and_rename<F>(tmp: &Path, path: &Path, f: F) -> std::io::Result<()>
+fn write_and_rename<F>(
+    tmp: &Path,
+    path: &Path,
+    permissions: Option<Permissions>,
+    f: F,
+) -> std::io::Result<()>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
-    let file = File::create(tmp)?;
+    let file = create_temporary(tmp, permissions.as_ref())?;
     let mut w = BufWriter::with_capacity(BUFFER_BYTES, file);
     f(&mut w)?;
     w.flush()?;
@@ -89,6 +255,55 @@ where
     file.sync_all()?;
     drop(file);
     std::fs::rename(tmp, path)
+}
+
+/// The path `p` will be known by once it exists: canonical when it exists, else its folder's
+/// canonical path joined with its name (symbolic links at the end followed first). `None` when
+/// the folder does not exist either.
+fn canonical_output(p: &Path) -> Option<PathBuf> {
+    let p = final_target(p).ok()?;
+    if let Ok(c) = std::fs::canonicalize(&p) {
+        return Some(c);
+    }
+    let name = p.file_name()?;
+    let dir = match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    Some(std::fs::canonicalize(dir).ok()?.join(name))
+}
+
+/// Whether `a` and `b` are the same file: same canonical path, or (on Unix) the same device and
+/// inode, which also catches hard links.
+fn same_file(a: &Path, b: &Path) -> bool {
+    if let (Some(ca), Some(cb)) = (canonical_output(a), canonical_output(b)) {
+        if ca == cb {
+            return true;
+        }
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if let (Ok(ma), Ok(mb)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            return ma.dev() == mb.dev() && ma.ino() == mb.ino();
+        }
+    }
+    false
+}
+
+/// Checks that writing `output` cannot destroy one of `inputs`: that it is not the same file by
+/// canonical path (symbolic links followed) nor, on Unix, by device and inode (hard links).
+///
+/// # Errors
+/// [`Error::OutputIsInput`] naming `output` and the input it would overwrite.
+pub fn check_not_input(output: &Path, inputs: &[&Path]) -> Result<()> {
+    match inputs.iter().find(|input| same_file(output, input)) {
+        Some(input) => Err(Error::OutputIsInput {
+            output: output.to_path_buf(),
+            input: input.to_path_buf(),
+        }),
+        None => Ok(()),
+    }
 }
 
 /// The snapshot formats [`read_input`] understands.
