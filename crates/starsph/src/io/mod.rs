@@ -398,4 +398,145 @@ mod tests {
         assert!(name.starts_with(".out.sph.tmp-"), "{name}");
         assert!(temp_path(Path::new("/")).is_err());
     }
+
+    /// A scratch folder for one test.
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("starsph-io-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn atomic_write_keeps_the_mode_of_the_file_it_replaces() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scratch("mode");
+        let path = dir.join("secret.txt");
+        std::fs::write(&path, "old").unwrap();
+        for mode in [0o600, 0o640, 0o755] {
+            std::fs::set_permissions(&path, Permissions::from_mode(mode)).unwrap();
+            atomic_write(&path, |w| w.write_all(b"new")).unwrap();
+            let meta = std::fs::metadata(&path).unwrap();
+            assert_eq!(meta.permissions().mode() & 0o7777, mode);
+            assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
+        }
+        assert_eq!(names(&dir), ["secret.txt"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn atomic_write_through_a_symlink_keeps_the_link() {
+        let dir = scratch("link");
+        std::fs::create_dir(dir.join("data")).unwrap();
+        let target = dir.join("data/real.txt");
+        std::fs::write(&target, "old").unwrap();
+        // A chain: link2 → link1 → data/real.txt (relative links).
+        std::os::unix::fs::symlink("data/real.txt", dir.join("link1")).unwrap();
+        std::os::unix::fs::symlink("link1", dir.join("link2")).unwrap();
+        atomic_write(&dir.join("link2"), |w| w.write_all(b"new")).unwrap();
+        for link in ["link1", "link2"] {
+            let meta = std::fs::symlink_metadata(dir.join(link)).unwrap();
+            assert!(meta.file_type().is_symlink(), "{link} is no longer a link");
+        }
+        assert_eq!(std::fs::read_link(dir.join("link2")).unwrap(), Path::new("link1"));
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
+        assert_eq!(names(&dir.join("data")), ["real.txt"]);
+        // A dangling link gets its target created.
+        std::os::unix::fs::symlink("data/new.txt", dir.join("dangling")).unwrap();
+        atomic_write(&dir.join("dangling"), |w| w.write_all(b"made")).unwrap();
+        assert!(std::fs::symlink_metadata(dir.join("dangling"))
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(std::fs::read_to_string(dir.join("data/new.txt")).unwrap(), "made");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn atomic_write_error_leaves_no_temporary_and_the_old_file() {
+        let dir = scratch("error");
+        let path = dir.join("out.txt");
+        std::fs::write(&path, "old").unwrap();
+        let e = atomic_write(&path, |w| {
+            w.write_all(b"partial")?;
+            Err(std::io::Error::other("disk full"))
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("out.txt") && e.to_string().contains("disk full"));
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "old");
+        assert_eq!(names(&dir), ["out.txt"]);
+        assert!(in_flight().paths.iter().all(|p| !p.starts_with(&dir)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn stale_temporaries_of_dead_processes_are_removed() {
+        let dir = scratch("stale");
+        let path = dir.join("out.txt");
+        // Above Linux's largest pid_max (2²²), so never a running process.
+        let dead = 4_194_399;
+        let alive = std::os::unix::process::parent_id();
+        let keep = [
+            format!(".out.txt.tmp-{alive}-0"),
+            format!(".other.txt.tmp-{dead}-0"),
+            format!(".out.txt.tmp-{dead}-x"),
+            "notes.txt".to_string(),
+        ];
+        for name in &keep {
+            std::fs::write(dir.join(name), "keep").unwrap();
+        }
+        std::fs::write(dir.join(format!(".out.txt.tmp-{dead}-3")), "stale").unwrap();
+        std::fs::write(dir.join(format!(".out.txt.tmp-{dead}-17")), "stale").unwrap();
+        atomic_write(&path, |w| w.write_all(b"new")).unwrap();
+        let mut expected: Vec<String> = keep.to_vec();
+        expected.push("out.txt".to_string());
+        expected.sort();
+        assert_eq!(names(&dir), expected);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn temporary_pid_reads_only_the_pattern() {
+        assert_eq!(temporary_pid("123-4"), Some(123));
+        assert_eq!(temporary_pid("123-"), None);
+        assert_eq!(temporary_pid("-4"), None);
+        assert_eq!(temporary_pid("12a-4"), None);
+        assert_eq!(temporary_pid("123-4-5"), None);
+    }
+
+    #[test]
+    fn check_not_input_finds_the_same_file_by_any_name() {
+        let dir = scratch("inputs");
+        let input = dir.join("in.txt");
+        std::fs::write(&input, "data").unwrap();
+        let other = dir.join("other.txt");
+        std::fs::write(&other, "data").unwrap();
+        std::fs::create_dir(dir.join("sub")).unwrap();
+        let err2 = check_not_input(&dir.join("sub/../in.txt"), &[&other, &input]).unwrap_err();
+        assert!(matches!(err2, Error::OutputIsInput { ref input, .. } if input.ends_with("in.txt")));
+        assert!(err2.to_string().contains("in.txt"), "{err2}");
+        assert!(check_not_input(&input, &[&input]).is_err());
+        check_not_input(&dir.join("new.txt"), &[&input, &other]).unwrap();
+        check_not_input(&other, &[&input]).unwrap();
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink("in.txt", dir.join("alias.txt")).unwrap();
+            assert!(check_not_input(&dir.join("alias.txt"), &[&input]).is_err());
+            std::fs::hard_link(&input, dir.join("hard.txt")).unwrap();
+            assert!(check_not_input(&dir.join("hard.txt"), &[&input]).is_err());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
