@@ -365,9 +365,10 @@ fn read_particles(path: &Path, fixed_h: bool) -> Result<io::Input> {
 }
 
 fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
-    match &a.output {
-        Some(out) => io::check_not_input(out, &[&a.input])?,
-        None => stdio::check_stdout()?,
+    // `-o` may name the input itself: it is read whole before the output replaces it
+    // atomically, and rewriting a table with its smoothing lengths and densities is a use.
+    if a.output.is_none() {
+        stdio::check_stdout()?;
     }
     let pool = thread_pool(a.physics.threads)?;
     let opts = options(&a.physics);

@@ -143,7 +143,7 @@ fn run_never_writes_over_its_input() {
 }
 
 #[test]
-fn profile_density_and_gravity_refuse_their_inputs_as_output() {
+fn profile_and_gravity_refuse_their_inputs_as_output() {
     let d = Dir::new("places-profile");
     d.write("lattice.toml", LATTICE);
     d.ok(&["run", "lattice.toml", "-o", "run", "-q"]);
@@ -175,11 +175,12 @@ fn profile_density_and_gravity_refuse_their_inputs_as_output() {
 
     common::generate(&d, 200, "cloud.txt");
     let cloud = d.read("cloud.txt");
-    for cmd in ["density", "gravity"] {
-        d.fails(&[cmd, "cloud.txt", "-o", "cloud.txt"], 1, &["cloud.txt", "input"]);
-        d.fails(&[cmd, "cloud.txt", "-o", "./cloud.txt"], 1, &["cloud.txt", "input"]);
-        assert_eq!(d.read("cloud.txt"), cloud, "{cmd} touched its input");
-    }
+    d.fails(&["gravity", "cloud.txt", "-o", "cloud.txt"], 1, &["cloud.txt", "input"]);
+    d.fails(&["gravity", "cloud.txt", "-o", "./cloud.txt"], 1, &["cloud.txt", "input"]);
+    assert_eq!(d.read("cloud.txt"), cloud, "gravity touched its input");
+    // `density -o INPUT` rewrites the table in place (it is read whole first).
+    d.ok(&["density", "cloud.txt", "-o", "./cloud.txt", "-q"]);
+    assert!(d.read("cloud.txt").starts_with("# x y z m h rho nn\n"));
     d.assert_no_temp_files();
 }
 

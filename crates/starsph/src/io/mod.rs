@@ -293,10 +293,15 @@ fn same_file(a: &Path, b: &Path) -> bool {
 
 /// Checks that writing `output` cannot destroy one of `inputs`: that it is not the same file by
 /// canonical path (symbolic links followed) nor, on Unix, by device and inode (hard links).
+/// An output that exists and is not a regular file (`/dev/stdout`, a named pipe) is written in
+/// place, destroys nothing, and always passes.
 ///
 /// # Errors
 /// [`Error::OutputIsInput`] naming `output` and the input it would overwrite.
 pub fn check_not_input(output: &Path, inputs: &[&Path]) -> Result<()> {
+    if std::fs::metadata(output).is_ok_and(|m| !m.is_file()) {
+        return Ok(());
+    }
     match inputs.iter().find(|input| same_file(output, input)) {
         Some(input) => Err(Error::OutputIsInput {
             output: output.to_path_buf(),
