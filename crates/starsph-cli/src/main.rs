@@ -300,7 +300,9 @@ fn main() {
     stdio::init();
     let cli = Cli::parse();
     if let Err(e) = stdio::remove_temporaries_on_signals() {
-        stdio::err_line(&format!("warning: cannot watch for SIGINT and SIGTERM: {e}"));
+        stdio::err_line(&format!(
+            "warning: cannot watch for SIGINT and SIGTERM: {e}"
+        ));
     }
     let rep = Reporter {
         quiet: cli.quiet,

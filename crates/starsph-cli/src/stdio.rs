@@ -100,7 +100,9 @@ pub(crate) fn write_stdout(
 ) -> Result<(), StdoutError> {
     check_stdout()?;
     let mut lock = io::stdout().lock();
-    f(&mut lock).and_then(|()| lock.flush()).map_err(StdoutError)
+    f(&mut lock)
+        .and_then(|()| lock.flush())
+        .map_err(StdoutError)
 }
 
 /// The body of [`outln!`].
@@ -136,9 +138,10 @@ pub(crate) fn err_line(msg: &str) {
 /// The exit status for a command that failed with `e`: 141 (as if killed by SIGPIPE) when its
 /// output could not be written because the pipe was closed, 1 otherwise.
 pub(crate) fn exit_code(e: &anyhow::Error) -> i32 {
-    let broken = e
-        .chain()
-        .any(|c| c.downcast_ref::<StdoutError>().is_some_and(StdoutError::is_broken_pipe));
+    let broken = e.chain().any(|c| {
+        c.downcast_ref::<StdoutError>()
+            .is_some_and(StdoutError::is_broken_pipe)
+    });
     if broken {
         141
     } else {
@@ -158,7 +161,11 @@ pub(crate) fn remove_temporaries_on_signals() -> io::Result<()> {
         .spawn(move || {
             if let Some(signal) = signals.forever().next() {
                 starsph::io::remove_temporaries();
-                let name = if signal == SIGINT { "SIGINT" } else { "SIGTERM" };
+                let name = if signal == SIGINT {
+                    "SIGINT"
+                } else {
+                    "SIGTERM"
+                };
                 err_line(&format!("stopped by {name}; temporary files removed"));
                 std::process::exit(128 + signal);
             }

@@ -37,7 +37,10 @@ internal_energy = 1.0
 /// The same run from the particles in `path`.
 fn from_file(path: &str) -> String {
     let i = LATTICE.find("[initial]").unwrap();
-    format!("{}[initial]\nkind = \"file\"\npath = \"{path}\"\n", &LATTICE[..i])
+    format!(
+        "{}[initial]\nkind = \"file\"\npath = \"{path}\"\n",
+        &LATTICE[..i]
+    )
 }
 
 fn plummer() -> PathBuf {
@@ -75,9 +78,19 @@ fn run_refuses_a_folder_with_an_earlier_run_and_overwrite_clears_it() {
     d.fails(
         &["run", "lattice.toml", "-o", "out"],
         1,
-        &["out", "earlier run", "energy.csv", "out0000.sph", "--overwrite"],
+        &[
+            "out",
+            "earlier run",
+            "energy.csv",
+            "out0000.sph",
+            "--overwrite",
+        ],
     );
-    assert_eq!(snapshot_of(&d, "out"), before, "the refused run touched out/");
+    assert_eq!(
+        snapshot_of(&d, "out"),
+        before,
+        "the refused run touched out/"
+    );
 
     d.ok(&["run", "lattice.toml", "-o", "out", "--overwrite", "-q"]);
     let files: Vec<String> = snapshot_of(&d, "out").into_iter().map(|(n, _)| n).collect();
@@ -149,7 +162,13 @@ fn profile_and_gravity_refuse_their_inputs_as_output() {
     d.ok(&["run", "lattice.toml", "-o", "run", "-q"]);
     let params = d.read("lattice.toml");
     d.fails(
-        &["profile", "lattice.toml", "run/out0002.sph", "-o", "lattice.toml"],
+        &[
+            "profile",
+            "lattice.toml",
+            "run/out0002.sph",
+            "-o",
+            "lattice.toml",
+        ],
         1,
         &["lattice.toml", "is the input", "destroy"],
     );
@@ -158,7 +177,13 @@ fn profile_and_gravity_refuse_their_inputs_as_output() {
     {
         std::os::unix::fs::symlink("lattice.toml", d.join("alias.toml")).unwrap();
         d.fails(
-            &["profile", "lattice.toml", "run/out0002.sph", "-o", "alias.toml"],
+            &[
+                "profile",
+                "lattice.toml",
+                "run/out0002.sph",
+                "-o",
+                "alias.toml",
+            ],
             1,
             &["alias.toml", "lattice.toml"],
         );
@@ -166,17 +191,38 @@ fn profile_and_gravity_refuse_their_inputs_as_output() {
     }
     let snap = fs::read(d.join("run/out0002.sph")).unwrap();
     d.fails(
-        &["profile", "lattice.toml", "run/out0002.sph", "-o", "run/./out0002.sph"],
+        &[
+            "profile",
+            "lattice.toml",
+            "run/out0002.sph",
+            "-o",
+            "run/./out0002.sph",
+        ],
         1,
         &["run/out0002.sph"],
     );
     assert_eq!(fs::read(d.join("run/out0002.sph")).unwrap(), snap);
-    d.ok(&["profile", "lattice.toml", "run/out0002.sph", "-o", "profile.txt", "-q"]);
+    d.ok(&[
+        "profile",
+        "lattice.toml",
+        "run/out0002.sph",
+        "-o",
+        "profile.txt",
+        "-q",
+    ]);
 
     common::generate(&d, 200, "cloud.txt");
     let cloud = d.read("cloud.txt");
-    d.fails(&["gravity", "cloud.txt", "-o", "cloud.txt"], 1, &["cloud.txt", "input"]);
-    d.fails(&["gravity", "cloud.txt", "-o", "./cloud.txt"], 1, &["cloud.txt", "input"]);
+    d.fails(
+        &["gravity", "cloud.txt", "-o", "cloud.txt"],
+        1,
+        &["cloud.txt", "input"],
+    );
+    d.fails(
+        &["gravity", "cloud.txt", "-o", "./cloud.txt"],
+        1,
+        &["cloud.txt", "input"],
+    );
     assert_eq!(d.read("cloud.txt"), cloud, "gravity touched its input");
     // `density -o INPUT` rewrites the table in place (it is read whole first).
     d.ok(&["density", "cloud.txt", "-o", "./cloud.txt", "-q"]);
@@ -205,7 +251,9 @@ fn outputs_keep_their_mode_and_links_and_stale_temporaries_go() {
         .unwrap()
         .file_type()
         .is_symlink());
-    assert!(d.read("store/table.txt").starts_with("# x y z m h rho nn\n"));
+    assert!(d
+        .read("store/table.txt")
+        .starts_with("# x y z m h rho nn\n"));
 
     // The temporaries of a killed write (a pid above Linux's largest pid_max) are removed.
     if cfg!(target_os = "linux") {
@@ -317,7 +365,10 @@ fn signals_stop_a_run_without_leaving_temporaries() {
     d.write(
         "long.toml",
         LATTICE
-            .replace("end_time = 0.02", "end_time = 1000.0\nmax_steps = 100000000")
+            .replace(
+                "end_time = 0.02",
+                "end_time = 1000.0\nmax_steps = 100000000",
+            )
             .replace("output_interval = 0.01", "output_interval = 0.0001"),
     );
     for (signal, code) in [("TERM", 143), ("INT", 130)] {

@@ -1047,7 +1047,8 @@ fn check_output_folder(
     inputs: &[std::path::PathBuf],
     existing: ExistingOutputs,
 ) -> Result<Vec<std::path::PathBuf>> {
-    let input_refs: Vec<&std::path::Path> = inputs.iter().map(std::path::PathBuf::as_path).collect();
+    let input_refs: Vec<&std::path::Path> =
+        inputs.iter().map(std::path::PathBuf::as_path).collect();
     // An input that the run would write over by name, whether or not that output exists yet.
     if let Ok(dir) = std::fs::canonicalize(out_dir) {
         for input in inputs {

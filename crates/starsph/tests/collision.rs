@@ -35,7 +35,14 @@ fn small(mut params: RunParameters) -> RunParameters {
 fn parabolic_collision_passes_periastron_and_accounts_for_the_mass() {
     let params = small(RunParameters::read(&example()).unwrap());
     let out = std::env::temp_dir().join(format!("starsph-collision-{}", std::process::id()));
-    let summary = run(&params, example().parent().unwrap(), &out, &Default::default(), |_| {}).unwrap();
+    let summary = run(
+        &params,
+        example().parent().unwrap(),
+        &out,
+        &Default::default(),
+        |_| {},
+    )
+    .unwrap();
     let bound = std::fs::read_to_string(out.join("bound.csv")).unwrap();
     let remnants = std::fs::read_to_string(out.join("remnants.csv")).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
@@ -113,7 +120,13 @@ fn overlapping_start_is_an_error_naming_the_separation() {
     }
     let out =
         std::env::temp_dir().join(format!("starsph-collision-overlap-{}", std::process::id()));
-    match run(&params, example().parent().unwrap(), &out, &Default::default(), |_| {}) {
+    match run(
+        &params,
+        example().parent().unwrap(),
+        &out,
+        &Default::default(),
+        |_| {},
+    ) {
         Err(starsph::Error::InvalidParameter { name, .. }) => {
             assert_eq!(name, "initial.separation")
         }

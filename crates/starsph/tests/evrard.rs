@@ -40,7 +40,14 @@ fn check(formulation: Option<starsph::hydro::Formulation>, bound_on_error: f64) 
         formulation.map_or("shipped".to_string(), |f| f.to_string()),
         std::process::id()
     ));
-    let summary = run(&params, example().parent().unwrap(), &out, &Default::default(), |_| {}).unwrap();
+    let summary = run(
+        &params,
+        example().parent().unwrap(),
+        &out,
+        &Default::default(),
+        |_| {},
+    )
+    .unwrap();
     let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
     let bound = std::fs::read_to_string(out.join("bound.csv")).unwrap();
     std::fs::remove_dir_all(&out).unwrap();

@@ -43,7 +43,14 @@ fn run_at(resolution: usize, formulation: Option<starsph::hydro::Formulation>) -
         std::process::id()
     ));
     let start = std::time::Instant::now();
-    let summary = run(&params, example().parent().unwrap(), &out, &Default::default(), |_| {}).unwrap();
+    let summary = run(
+        &params,
+        example().parent().unwrap(),
+        &out,
+        &Default::default(),
+        |_| {},
+    )
+    .unwrap();
     let wall = start.elapsed().as_secs_f64();
     let snap = sph::read(&out.join(snapshot_name(summary.snapshots - 1))).unwrap();
     std::fs::remove_dir_all(&out).unwrap();

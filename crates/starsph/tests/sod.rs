@@ -102,7 +102,14 @@ fn sod_tube_at_double_resolution() {
 /// Runs `params`, checks positions, plateaus and conservation, and returns the L1 errors of ρ, v, P.
 fn check_sod(params: &RunParameters, tag: &str) -> [f64; 3] {
     let out = std::env::temp_dir().join(format!("starsph-sod-{tag}-{}", std::process::id()));
-    let summary = run(params, example().parent().unwrap(), &out, &Default::default(), |_| {}).unwrap();
+    let summary = run(
+        params,
+        example().parent().unwrap(),
+        &out,
+        &Default::default(),
+        |_| {},
+    )
+    .unwrap();
     let snap = sph::read(&out.join(snapshot_name(summary.snapshots - 1))).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
     let t = snap.header.t;

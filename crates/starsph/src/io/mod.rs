@@ -65,9 +65,7 @@ where
             return result.map_err(|source| Error::io(path, source));
         }
     }
-    let permissions = existing
-        .filter(|m| m.is_file())
-        .map(|m| m.permissions());
+    let permissions = existing.filter(|m| m.is_file()).map(|m| m.permissions());
     remove_stale_temporaries(&target);
     let tmp = temp_path(&target)?;
     let result = write_and_rename(&tmp, &target, permissions, f);
@@ -454,7 +452,10 @@ mod tests {
             let meta = std::fs::symlink_metadata(dir.join(link)).unwrap();
             assert!(meta.file_type().is_symlink(), "{link} is no longer a link");
         }
-        assert_eq!(std::fs::read_link(dir.join("link2")).unwrap(), Path::new("link1"));
+        assert_eq!(
+            std::fs::read_link(dir.join("link2")).unwrap(),
+            Path::new("link1")
+        );
         assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
         assert_eq!(names(&dir.join("data")), ["real.txt"]);
         // A dangling link gets its target created.
@@ -464,7 +465,10 @@ mod tests {
             .unwrap()
             .file_type()
             .is_symlink());
-        assert_eq!(std::fs::read_to_string(dir.join("data/new.txt")).unwrap(), "made");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("data/new.txt")).unwrap(),
+            "made"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -530,7 +534,9 @@ mod tests {
         std::fs::write(&other, "data").unwrap();
         std::fs::create_dir(dir.join("sub")).unwrap();
         let err2 = check_not_input(&dir.join("sub/../in.txt"), &[&other, &input]).unwrap_err();
-        assert!(matches!(err2, Error::OutputIsInput { ref input, .. } if input.ends_with("in.txt")));
+        assert!(
+            matches!(err2, Error::OutputIsInput { ref input, .. } if input.ends_with("in.txt"))
+        );
         assert!(err2.to_string().contains("in.txt"), "{err2}");
         assert!(check_not_input(&input, &[&input]).is_err());
         check_not_input(&dir.join("new.txt"), &[&input, &other]).unwrap();

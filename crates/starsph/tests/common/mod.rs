@@ -27,7 +27,14 @@ pub fn run_example_as(
     let tag = formulation.map_or("shipped".to_string(), |f| f.to_string());
     let out = std::env::temp_dir().join(format!("starsph-{name}-{tag}-{}", std::process::id()));
     let start = std::time::Instant::now();
-    let summary = run(&params, path.parent().unwrap(), &out, &Default::default(), |_| {}).unwrap();
+    let summary = run(
+        &params,
+        path.parent().unwrap(),
+        &out,
+        &Default::default(),
+        |_| {},
+    )
+    .unwrap();
     let wall = start.elapsed().as_secs_f64();
     let snap = sph::read(&out.join(snapshot_name(summary.snapshots - 1))).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
