@@ -156,7 +156,7 @@ fn run_never_writes_over_its_input() {
 }
 
 #[test]
-fn profile_and_gravity_refuse_their_inputs_as_output() {
+fn profile_gravity_and_setup_refuse_their_inputs_as_output() {
     let d = Dir::new("places-profile");
     d.write("lattice.toml", LATTICE);
     d.ok(&["run", "lattice.toml", "-o", "run", "-q"]);
@@ -224,6 +224,26 @@ fn profile_and_gravity_refuse_their_inputs_as_output() {
         &["cloud.txt", "input"],
     );
     assert_eq!(d.read("cloud.txt"), cloud, "gravity touched its input");
+    d.fails(
+        &[
+            "setup",
+            "collision",
+            "cloud.txt",
+            "cloud.txt",
+            "--circular",
+            "--separation",
+            "3",
+            "-o",
+            "cloud.txt",
+        ],
+        1,
+        &["cloud.txt", "input"],
+    );
+    assert_eq!(
+        d.read("cloud.txt"),
+        cloud,
+        "setup collision touched its input"
+    );
     // `density -o INPUT` rewrites the table in place (it is read whole first).
     d.ok(&["density", "cloud.txt", "-o", "./cloud.txt", "-q"]);
     assert!(d.read("cloud.txt").starts_with("# x y z m h rho nn\n"));
