@@ -9,7 +9,7 @@
 //!
 //! [`read_input`] picks the reader from the file name ([`Format::from_path`]). Every writer goes
 //! through [`atomic_write`], so a failed or interrupted write never leaves a half-written file under
-//! the final name.
+//! the final name; [`check_not_input`] keeps a command from writing over one of its own inputs.
 
 pub mod sph;
 pub mod text;
