@@ -104,6 +104,18 @@ pub enum Error {
         /// The expected length.
         expected: usize,
     },
+    /// A parameter asks for more than a budget allows: more memory than the limit
+    /// ([`crate::budget`]), more snapshots than `run.max_snapshots`, more bins or iterations than
+    /// the program bounds. The message says what it needs and what is allowed.
+    #[error("{name} = {value} {message}")]
+    Budget {
+        /// The parameter as the user spells it (`initial.particles`, `--bins`, …).
+        name: String,
+        /// Its value as given.
+        value: String,
+        /// What it needs, the limit, and how to raise it.
+        message: String,
+    },
 }
 
 /// `Result` with the library's [`Error`].

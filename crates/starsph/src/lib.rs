@@ -8,7 +8,7 @@
 //!
 //! | layer | modules |
 //! |---|---|
-//! | L0 | [`error`], [`math`], [`exact`] (exact solutions of the test problems) |
+//! | L0 | [`error`], [`math`], [`exact`] (exact solutions of the test problems), [`budget`] (the memory budget of particle sets) |
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
 //! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum) |
@@ -20,6 +20,7 @@
 
 pub mod analysis;
 pub mod boundary;
+pub mod budget;
 pub mod density;
 pub mod eos;
 pub mod error;

@@ -11,6 +11,7 @@
 //! courant = 0.3            # dt ≤ courant · h / v_sig
 //! acceleration = 0.3       # dt ≤ acceleration · √(h / |a|)
 //! max_steps = 100000
+//! max_snapshots = 100000   # end_time / output_interval + 1 may not exceed it
 //!
 //! [sph]
 //! neighbours = 48
@@ -36,6 +37,7 @@
 //! path = "particles.sph"
 //! ```
 
+use crate::budget::MemoryBudget;
 use crate::error::{Error, Result};
 use crate::kernel::KernelChoice;
 use crate::math::Vec3;
@@ -132,6 +134,18 @@ pub struct RunSection {
     /// Largest number of steps before the run stops with an error.
     #[serde(default = "default_max_steps")]
     pub max_steps: u64,
+    /// Largest number of snapshots a run may write: [`RunParameters::validate`] refuses a run
+    /// whose `end_time / output_interval + 1` exceeds it, so that no interval can fill the disk.
+    #[serde(default = "default_max_snapshots")]
+    pub max_snapshots: u64,
+}
+
+impl RunSection {
+    /// The snapshots the run writes, the first at t = 0 included: ⌈end_time / output_interval⌉ + 1
+    /// (a float, so that no ratio overflows).
+    pub fn snapshot_count(&self) -> f64 {
+        (self.end_time / self.output_interval).ceil() + 1.0
+    }
 }
 
 fn default_courant() -> f64 {
@@ -139,6 +153,9 @@ fn default_courant() -> f64 {
 }
 fn default_max_steps() -> u64 {
     1_000_000
+}
+fn default_max_snapshots() -> u64 {
+    100_000
 }
 
 /// How smoothing lengths follow the flow.
@@ -367,8 +384,27 @@ impl RunParameters {
 
     /// Checks every value's range; the error names the key. The sections first, then the
     /// set-up of `[initial]` ([`crate::setup::SetUp::validate`]), which checks its own keys and
-    /// what it needs of the other sections.
+    /// what it needs of the other sections, then the particles it makes against the process-wide
+    /// memory budget ([`MemoryBudget::process`]); see [`validate_with`](Self::validate_with).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the key; [`Error::Budget`] for a run over a budget.
     pub fn validate(&self) -> Result<()> {
+        self.validate_with(&MemoryBudget::process()?)
+    }
+
+    /// [`validate`](Self::validate) with the memory budget `budget`. Besides the ranges it
+    /// refuses, before anything is allocated or written:
+    /// - more snapshots than `run.max_snapshots` ([`RunSection::snapshot_count`]), naming
+    ///   `run.output_interval` and `run.max_snapshots`;
+    /// - more outputs than `run.max_steps` steps can reach (each output ends a step), naming
+    ///   `run.max_steps`;
+    /// - a set-up whose particles need more memory than `budget`
+    ///   ([`crate::setup::check_budget`]), naming the key that sets their count.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the key; [`Error::Budget`] for a run over a budget.
+    pub fn validate_with(&self, budget: &MemoryBudget) -> Result<()> {
         let r = &self.run;
         if !(r.end_time.is_finite() && r.end_time >= 0.0) {
             return Err(bad(
@@ -392,6 +428,37 @@ impl RunParameters {
         }
         if r.max_steps == 0 {
             return Err(bad("run.max_steps", "must be at least 1".into()));
+        }
+        if r.max_snapshots == 0 {
+            return Err(bad("run.max_snapshots", "must be at least 1".into()));
+        }
+        let snapshots = r.snapshot_count();
+        if !(snapshots <= r.max_snapshots as f64) {
+            return Err(Error::Budget {
+                name: "run.output_interval".into(),
+                value: r.output_interval.to_string(),
+                message: format!(
+                    "with run.end_time = {} makes {} snapshots, more than run.max_snapshots = {} \
+                     (raise run.output_interval, or run.max_snapshots if the disk can hold them)",
+                    r.end_time,
+                    format_count(snapshots),
+                    r.max_snapshots
+                ),
+            });
+        }
+        // Every output but the first ends a step, so the run needs at least that many steps.
+        if snapshots - 1.0 > r.max_steps as f64 {
+            return Err(Error::Budget {
+                name: "run.max_steps".into(),
+                value: r.max_steps.to_string(),
+                message: format!(
+                    "is fewer than the {} steps that run.end_time = {} needs at one step per \
+                     run.output_interval = {} (raise run.max_steps or run.output_interval)",
+                    format_count(snapshots - 1.0),
+                    r.end_time,
+                    r.output_interval
+                ),
+            });
         }
         if self.sph.neighbours < 2 {
             return Err(bad(
@@ -459,7 +526,17 @@ impl RunParameters {
             (None, None) if !b.periodic.iter().any(|&p| p) => {}
             _ => return Err(bad("boundary", "periodic axes and lattice initial conditions need both boundary.lo and boundary.hi".into())),
         }
-        crate::setup::SetUp::validate(self.initial.set_up(), self)
+        crate::setup::SetUp::validate(self.initial.set_up(), self)?;
+        crate::setup::check_budget(self, budget)
+    }
+}
+
+/// A count for an error message: exact below 10¹⁵, else in scientific notation.
+fn format_count(n: f64) -> String {
+    if n < 1e15 {
+        format!("{n}")
+    } else {
+        format!("{n:.3e}")
     }
 }
 

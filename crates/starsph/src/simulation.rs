@@ -1029,8 +1029,7 @@ pub fn run(
     let end = params.run.end_time;
     let interval = params.run.output_interval;
     let mut next_output = interval.min(end);
-    // A time within this of a target counts as on it (round-off of the summed steps).
-    let tol = 1e-12 * end.max(interval);
+    let tol = output_tolerance(end, interval);
     while sim.time < end - tol {
         if sim.step >= params.run.max_steps {
             return Err(Error::InvalidParameter {
@@ -1041,15 +1040,7 @@ pub fn run(
                 ),
             });
         }
-        let allowed = sim.allowed_dt();
-        let to_output = next_output - sim.time;
-        let dt = if allowed >= to_output - tol {
-            to_output
-        } else if allowed > 0.5 * to_output {
-            0.5 * to_output
-        } else {
-            allowed
-        };
+        let dt = step_towards_output(sim.allowed_dt(), next_output - sim.time, tol);
         sim.advance(dt)?;
         write_row(&mut energy, energy_row(sim.step, dt, &sim.diagnostics()))?;
         let output = sim.time >= next_output - tol;
@@ -1078,4 +1069,64 @@ pub fn run(
         floor_energy: sim.floor_energy,
         events: remnants.map(|r| r.tracker().events()).unwrap_or_default(),
     })
+}
+
+/// How close to an output time (or the end time) the time must come to count as on it: 10⁻¹² of
+/// the larger of `end` and `interval` (the round-off of the summed steps), but at most 10⁻⁶ of
+/// `interval`, so that no end time, however large, makes every step an output.
+pub fn output_tolerance(end: f64, interval: f64) -> f64 {
+    (1e-12 * end.max(interval)).min(1e-6 * interval)
+}
+
+/// The step toward the next output, `to_output` ahead, when the physics allows `allowed`: the
+/// whole way when `allowed` reaches it (within `tol`, [`output_tolerance`]), half the way when
+/// `allowed` covers more than half (so that no sliver of a step is left), else `allowed`.
+pub fn step_towards_output(allowed: f64, to_output: f64, tol: f64) -> f64 {
+    if allowed >= to_output - tol {
+        to_output
+    } else if allowed > 0.5 * to_output {
+        0.5 * to_output
+    } else {
+        allowed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The outputs the time loop of [`run`] makes with a constant allowed step `allowed`, up to
+    /// `steps` steps: (steps taken, outputs written after the first).
+    fn outputs(end: f64, interval: f64, allowed: f64, steps: usize) -> (usize, usize) {
+        let tol = output_tolerance(end, interval);
+        let (mut time, mut next, mut written) = (0.0, interval.min(end), 0);
+        for step in 0..steps {
+            if time >= end - tol {
+                return (step, written);
+            }
+            time += step_towards_output(allowed, next - time, tol);
+            if time >= next - tol {
+                written += 1;
+                next = (next + interval).min(end);
+            }
+        }
+        (steps, written)
+    }
+
+    #[test]
+    fn a_large_end_time_does_not_make_every_step_an_output() {
+        // Steps of 0.01 toward outputs every 0.05: one output every five steps, whatever the end.
+        for end in [0.2, 1e6, 1e300] {
+            let (steps, written) = outputs(end, 0.05, 0.01, 100);
+            assert_eq!(steps, if end == 0.2 { 20 } else { 100 }, "end {end}");
+            assert_eq!(written, steps / 5, "end {end}");
+        }
+        assert!(output_tolerance(1e300, 0.05) <= 0.05e-6);
+        // The ordinary tolerance is unchanged where the end is within 10⁶ intervals.
+        assert_eq!(output_tolerance(0.2, 0.05), 1e-12 * 0.2);
+        assert_eq!(output_tolerance(0.01, 0.05), 1e-12 * 0.05);
+        assert_eq!(step_towards_output(1.0, 0.05, 1e-13), 0.05);
+        assert_eq!(step_towards_output(0.03, 0.05, 1e-13), 0.025);
+        assert_eq!(step_towards_output(0.01, 0.05, 1e-13), 0.01);
+    }
 }

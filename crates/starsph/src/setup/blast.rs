@@ -27,7 +27,7 @@
 
 use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};
-use super::SetUp;
+use super::{Demand, SetUp};
 use crate::error::{Error, Result};
 use crate::kernel::{Kernel, M4};
 use crate::math::Aabb;
@@ -191,6 +191,15 @@ impl SetUp for SedovSetup {
         positive_above("initial.energy", self.energy, 0.0)?;
         non_negative("initial.background_pressure", self.background_pressure)?;
         positive_above("initial.injection_radius", self.injection_radius, 0.0)
+    }
+
+    fn demand(&self, run: &RunParameters) -> Option<Demand> {
+        let extent = run.boundary_box("a Sedov blast").ok()?.extent();
+        Some(Demand::new(
+            "initial.resolution",
+            self.resolution,
+            super::box_lattice_sites(self.lattice, self.resolution, extent),
+        ))
     }
 
     fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {

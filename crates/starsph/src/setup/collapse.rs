@@ -13,7 +13,7 @@
 use super::blast::fcc;
 use super::lattice::one;
 use super::lattice::{lattice_sphere, LatticeKind};
-use super::SetUp;
+use super::{Demand, SetUp};
 use crate::error::{Error, Result};
 use crate::params::{at_least_one, bad, non_negative, positive_above, RunParameters};
 use crate::particles::Particles;
@@ -114,6 +114,15 @@ impl SetUp for EvrardSetup {
         }
         run.ideal_gamma("an Evrard collapse")?;
         Ok(())
+    }
+
+    fn demand(&self, _run: &RunParameters) -> Option<Demand> {
+        // The unit sphere's cube of cells, before the stretch (see `evrard_sphere`).
+        Some(Demand::new(
+            "initial.resolution",
+            self.resolution,
+            super::lattice::lattice_sphere_sites(self.lattice, self.resolution, 1.0),
+        ))
     }
 
     fn build(&self, _run: &RunParameters, _base: &Path) -> Result<Particles> {

@@ -16,7 +16,7 @@
 //! Dependencies: [`particles`](crate::particles), [`error`](crate::error).
 
 use super::star::StarSpec;
-use super::SetUp;
+use super::{Demand, SetUp};
 use crate::error::{Error, Result};
 use crate::math::norm;
 use crate::math::Vec3;
@@ -369,6 +369,24 @@ impl SetUp for CollisionSetup {
             }
         }
         Ok(())
+    }
+
+    fn demand(&self, _run: &RunParameters) -> Option<Demand> {
+        // Both stars are held at once; the larger one's key is named.
+        let first = self.star.particles as f64;
+        Some(match &self.star2 {
+            Some(s2) if s2.particles > self.star.particles => Demand::new(
+                "initial.star2.particles",
+                s2.particles,
+                first + s2.particles as f64,
+            ),
+            Some(s2) => Demand::new(
+                "initial.star.particles",
+                self.star.particles,
+                first + s2.particles as f64,
+            ),
+            None => Demand::new("initial.star.particles", self.star.particles, 2.0 * first),
+        })
     }
 
     fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles> {

@@ -21,7 +21,7 @@
 use super::blast::{cold_pressure, fcc};
 use super::lattice::one;
 use super::lattice::{lattice_sphere, LatticeKind};
-use super::SetUp;
+use super::{Demand, SetUp};
 use crate::error::{Error, Result};
 use crate::params::{at_least_one, bad, non_negative, positive_above, RunParameters};
 use crate::particles::Particles;
@@ -188,6 +188,14 @@ impl SetUp for NohSetup {
         positive_above("initial.density", self.density, 0.0)?;
         positive_above("initial.speed", self.speed, 0.0)?;
         non_negative("initial.background_pressure", self.background_pressure)
+    }
+
+    fn demand(&self, _run: &RunParameters) -> Option<Demand> {
+        Some(Demand::new(
+            "initial.resolution",
+            self.resolution,
+            super::lattice::lattice_sphere_sites(self.lattice, self.resolution, self.radius),
+        ))
     }
 
     fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {

@@ -35,8 +35,9 @@
 use std::fmt;
 use std::str::FromStr;
 
-use super::SetUp;
-use super::{check_particle_count, validate_box};
+use super::{check_addressable, check_particle_count, validate_box};
+use super::{Demand, SetUp};
+use crate::budget::MemoryBudget;
 use crate::error::{Error, Result};
 use crate::math::{Aabb, Vec3};
 use crate::params::{at_least_one, non_negative, positive_above, RunParameters};
@@ -200,10 +201,29 @@ pub fn lattice_cell_counts(kind: LatticeKind, n_target: usize, bounds: Aabb) -> 
     let extent = validate_box(&bounds)?;
     let aspect = kind.cell_aspect();
     let volume = extent[0] * extent[1] * extent[2];
-    let cell_edge = (kind.basis_size() as f64 * volume
-        / (n_target as f64 * aspect[0] * aspect[1] * aspect[2]))
-        .cbrt();
-    let ideal: Vec3 = std::array::from_fn(|k| extent[k] / (cell_edge * aspect[k]));
+    let basis = kind.basis_size() as f64;
+    let cell_edge =
+        (basis * volume / (n_target as f64 * aspect[0] * aspect[1] * aspect[2])).cbrt();
+    let mut ideal: Vec3 = std::array::from_fn(|k| extent[k] / (cell_edge * aspect[k]));
+    // An axis thinner than one ideal cell gets one cell; the cell edge is then solved again over
+    // the other axes (basis · Π_free L_k / (a aspect_k) = n_target), so that the count stays near
+    // n_target instead of keeping every plane of the other axes.
+    let mut thin = [false; 3];
+    while (0..3).any(|k| !thin[k] && ideal[k] < 1.0) {
+        for k in 0..3 {
+            thin[k] |= ideal[k] < 1.0;
+        }
+        let free: Vec<usize> = (0..3).filter(|&k| !thin[k]).collect();
+        let area: f64 = free.iter().map(|&k| extent[k] / aspect[k]).product();
+        let edge = (basis * area / n_target as f64).powf(1.0 / free.len().max(1) as f64);
+        ideal = std::array::from_fn(|k| {
+            if thin[k] {
+                1.0
+            } else {
+                extent[k] / (edge * aspect[k])
+            }
+        });
+    }
     let too_many = || {
         Error::InvalidParameter {
         name: "particles".into(),
@@ -285,6 +305,12 @@ pub fn lattice_sphere(kind: LatticeKind, resolution: usize, radius: f64) -> Resu
             format!("{resolution} cells per unit length over radius {radius} is too many"),
         ));
     }
+    // The whole cube of cells is built before the sphere is cut from it.
+    MemoryBudget::process()?.check_particles(
+        "initial.resolution",
+        &resolution,
+        lattice_sphere_sites(kind, resolution, radius),
+    )?;
     let cells: [usize; 3] = std::array::from_fn(|k| 2 * half_cells[k] as usize);
     let half: [f64; 3] = std::array::from_fn(|k| half_cells[k] * edge[k]);
     let cube = lattice_cells(
@@ -309,12 +335,28 @@ pub fn lattice_sphere(kind: LatticeKind, resolution: usize, radius: f64) -> Resu
     Particles::from_positions_masses(position, mass)
 }
 
+/// The sites of the cube of cells that [`lattice_sphere`] builds before it cuts the sphere:
+/// basis × Π 2 (⌈radius / edge_k⌉ + 1), edge_k = aspect_k / resolution (a float: it may exceed
+/// every integer type).
+pub(crate) fn lattice_sphere_sites(kind: LatticeKind, resolution: usize, radius: f64) -> f64 {
+    let aspect = kind.cell_aspect();
+    aspect
+        .iter()
+        .map(|a| 2.0 * ((radius * resolution as f64 / a).ceil() + 1.0))
+        .product::<f64>()
+        * kind.basis_size() as f64
+}
+
 /// A lattice of about `n_target` sites filling `bounds`, ρ = 1: [`lattice_cells`] with the cell
 /// counts of [`lattice_cell_counts`]. The exact count is `particles.len()`.
 ///
 /// # Errors
-/// [`Error::InvalidParameter`] naming `particles` or `box`.
+/// [`Error::InvalidParameter`] naming `particles` or `box`; [`Error::Budget`] naming `particles`
+/// when they do not fit the process-wide [`MemoryBudget`].
 pub fn lattice(kind: LatticeKind, n_target: usize, bounds: Aabb) -> Result<Particles> {
+    if n_target > 0 {
+        check_particle_count(n_target, "particles")?;
+    }
     let cells = lattice_cell_counts(kind, n_target, bounds)?;
     lattice_cells(kind, cells, bounds)
 }
@@ -343,7 +385,8 @@ pub fn lattice_cells(kind: LatticeKind, cells: [usize; 3], bounds: Aabb) -> Resu
             kind.basis_size()
         ),
     })?;
-    check_particle_count(n, "cells")?;
+    check_addressable(n, "cells")?;
+    MemoryBudget::process()?.check_particles("cells", &format!("{cells:?}"), n as f64)?;
     let cell_edge: Vec3 = std::array::from_fn(|k| extent[k] / cells[k] as f64);
     let mut position = Vec::with_capacity(n);
     for iz in 0..cells[2] {
@@ -390,6 +433,14 @@ impl SetUp for LatticeSetup {
         non_negative("initial.internal_energy", self.internal_energy)?;
         run.boundary_box("a lattice")?;
         Ok(())
+    }
+
+    fn demand(&self, _run: &RunParameters) -> Option<Demand> {
+        Some(Demand::new(
+            "initial.particles",
+            self.particles,
+            self.particles as f64,
+        ))
     }
 
     fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {

@@ -37,6 +37,10 @@
 //! | `evrard` | [`collapse::EvrardSetup`] |
 //! | `noh` | [`implosion::NohSetup`] |
 //!
+//! Before any set-up allocates, [`check_budget`] compares the particles its keys ask for
+//! ([`SetUp::demand`]) with a [`MemoryBudget`] ([`crate::budget`]); the generators also check
+//! their counts against the process-wide budget.
+//!
 //! Adding a set-up: its struct and `impl SetUp` in its file, a variant of [`InitialConditions`]
 //! and its arm in [`InitialConditions::set_up`].
 //!
@@ -60,6 +64,7 @@ pub use clustered::{clumps, plummer};
 pub use lattice::{lattice, lattice_cell_counts, lattice_cells, LatticeKind};
 pub use random::{uniform_random, uniform_random_density_one, Xoshiro256PlusPlus};
 
+use crate::budget::MemoryBudget;
 use crate::error::{Error, Result};
 use crate::math::{Aabb, Vec3};
 use crate::params::RunParameters;
@@ -74,6 +79,12 @@ pub trait SetUp {
     /// `[gravity]`, …); the error names the key (`initial.resolution`, `eos.kind`, `boundary`, …).
     /// [`RunParameters::validate`] calls it after checking the other sections.
     fn validate(&self, run: &RunParameters) -> Result<()>;
+
+    /// The number of particles the set-up makes, estimated from its keys without allocating or
+    /// searching (from above where the count is not exact), with the key that sets it; `None`
+    /// where only reading a file tells (`kind = "file"`). [`check_budget`] compares it with a
+    /// memory budget. Assumes [`validate`](Self::validate) passed.
+    fn demand(&self, run: &RunParameters) -> Option<Demand>;
 
     /// The initial particles; `base` is the folder of the parameter file (relative paths start
     /// there). Assumes [`validate`](Self::validate) passed.
@@ -126,11 +137,57 @@ impl InitialConditions {
 /// parameter file (relative paths start there).
 ///
 /// # Errors
-/// Those of the set-up's [`SetUp::validate`] and [`SetUp::build`].
+/// Those of the set-up's [`SetUp::validate`] and [`SetUp::build`];
+/// [`Error::Budget`] when the particles do not fit the process-wide [`MemoryBudget`].
 pub fn initial_particles(run: &RunParameters, base: &Path) -> Result<Particles> {
     let set_up = run.initial.set_up();
     set_up.validate(run)?;
+    check_budget(run, &MemoryBudget::process()?)?;
     set_up.build(run, base)
+}
+
+/// The particle count of a set-up and the key that sets it (see [`SetUp::demand`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demand {
+    /// The key as the user spells it (`initial.particles`, `initial.resolution`, …).
+    pub name: String,
+    /// Its value as given.
+    pub value: String,
+    /// The particles it makes (a float: a count from a resolution may exceed every integer type).
+    pub particles: f64,
+}
+
+impl Demand {
+    /// `particles` particles set by `name = value`.
+    pub fn new(name: &str, value: impl std::fmt::Display, particles: f64) -> Self {
+        Demand {
+            name: name.into(),
+            value: value.to_string(),
+            particles,
+        }
+    }
+}
+
+/// Checks that the particles of `run`'s set-up ([`SetUp::demand`]) fit `budget`. It only
+/// computes: nothing is allocated and no lattice is searched.
+///
+/// # Errors
+/// [`Error::Budget`] naming the key that sets the count.
+pub fn check_budget(run: &RunParameters, budget: &MemoryBudget) -> Result<()> {
+    match run.initial.set_up().demand(run) {
+        Some(d) => budget.check_particles(&d.name, &d.value, d.particles),
+        None => Ok(()),
+    }
+}
+
+/// The sites of a `kind` lattice of `resolution` cells per unit length in a box of edges
+/// `extent`, as the resolution-based set-ups tile it: basis × Π max(round(L_k · resolution), 1).
+pub(crate) fn box_lattice_sites(kind: LatticeKind, resolution: usize, extent: Vec3) -> f64 {
+    extent
+        .iter()
+        .map(|&e| (e * resolution as f64).round().max(1.0))
+        .product::<f64>()
+        * kind.basis_size() as f64
 }
 
 /// `kind = "file"`: particles from a file (`.sph` or a text table, as `starsph density` reads
@@ -145,6 +202,10 @@ pub struct FileSetup {
 impl SetUp for FileSetup {
     fn validate(&self, _run: &RunParameters) -> Result<()> {
         Ok(())
+    }
+
+    fn demand(&self, _run: &RunParameters) -> Option<Demand> {
+        None
     }
 
     fn build(&self, _run: &RunParameters, base: &Path) -> Result<Particles> {
@@ -189,8 +250,15 @@ pub(crate) fn validate_box(bounds: &Aabb) -> Result<Vec3> {
 }
 
 /// Checks that `n` particles fit in memory-addressable arrays (n · 24 bytes ≤ isize::MAX), so that
-/// allocating them cannot overflow; the error names `name`.
+/// allocating them cannot overflow, and in the process-wide [`MemoryBudget`]; the error names
+/// `name`. The generators call it before they allocate.
 pub(crate) fn check_particle_count(n: usize, name: &str) -> Result<()> {
+    check_addressable(n, name)?;
+    MemoryBudget::process()?.check_particles(name, &n, n as f64)
+}
+
+/// The first half of [`check_particle_count`]: n · 24 bytes ≤ isize::MAX.
+pub(crate) fn check_addressable(n: usize, name: &str) -> Result<()> {
     let fits = n
         .checked_mul(std::mem::size_of::<Vec3>())
         .is_some_and(|bytes| bytes <= isize::MAX as usize);

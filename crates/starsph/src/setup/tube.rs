@@ -8,7 +8,7 @@
 
 use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};
-use super::SetUp;
+use super::{Demand, SetUp};
 use crate::error::{Error, Result};
 use crate::math::Aabb;
 use crate::params::{bad, RunParameters};
@@ -167,6 +167,16 @@ impl SetUp for ShockTubeSetup {
         run.ideal_gamma("a shock tube")?;
         run.boundary_box("a shock tube")?;
         Ok(())
+    }
+
+    fn demand(&self, run: &RunParameters) -> Option<Demand> {
+        // The left state's fcc cells over the whole box bound both sides (the right is coarser).
+        let extent = run.boundary_box("a shock tube").ok()?.extent();
+        Some(Demand::new(
+            "initial.resolution",
+            self.resolution,
+            super::box_lattice_sites(LatticeKind::Fcc, self.resolution, extent),
+        ))
     }
 
     fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {

@@ -26,7 +26,7 @@
 
 use super::lattice::one;
 use super::lattice::{lattice_cells, LatticeKind};
-use super::SetUp;
+use super::{Demand, SetUp};
 use crate::error::{Error, Result};
 use crate::math::Aabb;
 use crate::params::{at_least_one, bad, non_negative, positive_above, RunParameters};
@@ -188,6 +188,15 @@ impl SetUp for GreshoSetup {
         at_least_one("initial.resolution", self.resolution)?;
         positive_above("initial.density", self.density, 0.0)?;
         non_negative("initial.background_pressure", self.background_pressure)
+    }
+
+    fn demand(&self, run: &RunParameters) -> Option<Demand> {
+        let extent = run.boundary_box("a Gresho vortex").ok()?.extent();
+        Some(Demand::new(
+            "initial.resolution",
+            self.resolution,
+            super::box_lattice_sites(self.lattice, self.resolution, extent),
+        ))
     }
 
     fn build(&self, run: &RunParameters, _base: &Path) -> Result<Particles> {

@@ -44,7 +44,7 @@ use serde::Deserialize;
 
 use super::check_particle_count;
 use super::lattice::LatticeKind;
-use super::SetUp;
+use super::{Demand, SetUp};
 use crate::error::{Error, Result};
 use crate::kernel::{Kernel, M4};
 use crate::math::Vec3;
@@ -137,14 +137,27 @@ pub struct PlacedStar {
     pub outer_tolerance: f64,
 }
 
+/// The most sites [`hcp_sphere`] counts for a target of `n_target`: 4 N + 64. A spacing whose
+/// sphere holds more is not counted to the end (the count stops there), so that no step of the
+/// search costs more than a few times the sites asked for.
+fn hcp_count_cap(n_target: usize) -> usize {
+    n_target.saturating_mul(4).saturating_add(64)
+}
+
 /// Calls `f` for every site of the hcp lattice of nearest-neighbour distance `spacing` strictly
-/// inside the sphere of radius `radius` about the origin. The lattice is the orthorhombic hcp cell
-/// of [`LatticeKind::Hcp`] tiled symmetrically about the origin (no site on the origin).
-fn for_each_hcp_site(spacing: f64, radius: f64, mut f: impl FnMut(Vec3)) {
+/// inside the sphere of radius `radius` about the origin, until `f` returns `false`. The lattice
+/// is the orthorhombic hcp cell of [`LatticeKind::Hcp`] tiled symmetrically about the origin (no
+/// site on the origin).
+fn for_each_hcp_site(spacing: f64, radius: f64, mut f: impl FnMut(Vec3) -> bool) {
     let aspect = LatticeKind::Hcp.cell_aspect();
     let edge: Vec3 = std::array::from_fn(|k| aspect[k] * spacing);
-    // An even number of cells per axis, at least one cell beyond the sphere on each side.
-    let cells: [usize; 3] = std::array::from_fn(|k| 2 * ((radius / edge[k]).ceil() as usize + 1));
+    // An even number of cells per axis, at least one cell beyond the sphere on each side (the
+    // float-to-integer cast saturates; `f` stops the sweep long before such a count is reached).
+    let cells: [usize; 3] = std::array::from_fn(|k| {
+        ((radius / edge[k]).ceil() as usize)
+            .saturating_add(1)
+            .saturating_mul(2)
+    });
     let lo: Vec3 = std::array::from_fn(|k| -0.5 * cells[k] as f64 * edge[k]);
     let r2_max = radius * radius;
     for iz in 0..cells[2] {
@@ -153,8 +166,8 @@ fn for_each_hcp_site(spacing: f64, radius: f64, mut f: impl FnMut(Vec3)) {
                 let index = [ix as f64, iy as f64, iz as f64];
                 for site in LatticeKind::Hcp.basis() {
                     let p: Vec3 = std::array::from_fn(|k| lo[k] + (index[k] + site[k]) * edge[k]);
-                    if norm2(&p) < r2_max {
-                        f(p);
+                    if norm2(&p) < r2_max && !f(p) {
+                        return;
                     }
                 }
             }
@@ -164,12 +177,15 @@ fn for_each_hcp_site(spacing: f64, radius: f64, mut f: impl FnMut(Vec3)) {
 
 /// The sites of an hcp lattice strictly inside the sphere of radius `radius` about the origin,
 /// with the spacing (nearest-neighbour distance, returned second) whose site count is nearest to
-/// `n_target`: starting from a = (√2 V/N)^{1/3} (hcp number density √2/a³), a bisection on a of at
-/// most 60 steps, stopping early on an exact hit.
+/// `n_target`: starting from a = (√2 V/N)^{1/3} (hcp number density √2/a³), a bracket of at most
+/// 20 steps either side and a bisection on a of at most 60 steps, stopping early on an exact hit.
+/// Each count stops at 4 N + 64 sites, so the whole search costs a bounded multiple of N.
 ///
 /// # Errors
-/// [`Error::InvalidParameter`] naming `particles` (0, or too many to store) or `radius` (not
-/// finite and > 0).
+/// [`Error::InvalidParameter`] naming `particles` (0, too many to store, or no spacing found with
+/// fewer than 4 N + 64 sites) or `radius` (not finite and > 0); [`Error::Budget`] naming
+/// `particles` when they do not fit the process-wide memory budget
+/// ([`crate::budget::MemoryBudget::process`]). Both are checked before any site is counted.
 pub fn hcp_sphere(n_target: usize, radius: f64) -> Result<(Vec<Vec3>, f64)> {
     if n_target == 0 {
         return Err(Error::InvalidParameter {
@@ -177,11 +193,15 @@ pub fn hcp_sphere(n_target: usize, radius: f64) -> Result<(Vec<Vec3>, f64)> {
             message: "need at least one particle".into(),
         });
     }
-    check_particle_count(n_target.saturating_mul(2), "particles")?;
+    check_particle_count(n_target, "particles")?;
     profile::check_positive("radius", radius)?;
+    let cap = hcp_count_cap(n_target);
     let count = |a: f64| {
         let mut c = 0usize;
-        for_each_hcp_site(a, radius, |_| c += 1);
+        for_each_hcp_site(a, radius, |_| {
+            c += 1;
+            c < cap
+        });
         c
     };
     let volume = 4.0 / 3.0 * std::f64::consts::PI * radius.powi(3);
@@ -228,9 +248,20 @@ pub fn hcp_sphere(n_target: usize, radius: f64) -> Result<(Vec<Vec3>, f64)> {
             hi = mid;
         }
     }
+    if best.0 >= cap - n_target {
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: format!(
+                "no hcp spacing puts fewer than {cap} sites in the sphere of radius {radius}"
+            ),
+        });
+    }
     let spacing = best.1;
     let mut sites = Vec::with_capacity(n_target + best.0);
-    for_each_hcp_site(spacing, radius, |p| sites.push(p));
+    for_each_hcp_site(spacing, radius, |p| {
+        sites.push(p);
+        true
+    });
     if sites.is_empty() {
         return Err(Error::InvalidParameter {
             name: "particles".into(),
@@ -542,7 +573,7 @@ impl StarSpec {
         if self.particles == 0 {
             return Err(bad("particles", "need at least one particle".into()));
         }
-        check_particle_count(self.particles.saturating_mul(2), &key("particles"))?;
+        check_particle_count(self.particles, &key("particles"))?;
         for (k, v) in [("mass", self.mass), ("radius", self.radius)] {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
@@ -680,6 +711,14 @@ impl SetUp for StarSpec {
             });
         }
         Ok(())
+    }
+
+    fn demand(&self, _run: &RunParameters) -> Option<Demand> {
+        Some(Demand::new(
+            "initial.particles",
+            self.particles,
+            self.particles as f64,
+        ))
     }
 
     fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles> {
