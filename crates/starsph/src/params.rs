@@ -436,9 +436,9 @@ impl RunParameters {
         if !(snapshots <= r.max_snapshots as f64) {
             return Err(Error::Budget {
                 name: "run.output_interval".into(),
-                value: r.output_interval.to_string(),
+                value: format!("{:?}", r.output_interval),
                 message: format!(
-                    "with run.end_time = {} makes {} snapshots, more than run.max_snapshots = {} \
+                    "with run.end_time = {:?} makes {} snapshots, more than run.max_snapshots = {} \
                      (raise run.output_interval, or run.max_snapshots if the disk can hold them)",
                     r.end_time,
                     format_count(snapshots),
@@ -452,8 +452,8 @@ impl RunParameters {
                 name: "run.max_steps".into(),
                 value: r.max_steps.to_string(),
                 message: format!(
-                    "is fewer than the {} steps that run.end_time = {} needs at one step per \
-                     run.output_interval = {} (raise run.max_steps or run.output_interval)",
+                    "is fewer than the {} steps that run.end_time = {:?} needs at one step per \
+                     run.output_interval = {:?} (raise run.max_steps or run.output_interval)",
                     format_count(snapshots - 1.0),
                     r.end_time,
                     r.output_interval
@@ -760,6 +760,91 @@ internal_energy = 1.5
             p.sph.energy_equation,
             crate::hydro::EnergyEquation::Symmetric
         );
+    }
+
+    /// The key an error names and its message, for [`Error::Budget`] and
+    /// [`Error::InvalidParameter`] alike.
+    fn key_of(r: Result<RunParameters>) -> (String, String) {
+        let e = r.expect_err("expected an error naming a key");
+        match &e {
+            Error::Budget { name, .. } | Error::InvalidParameter { name, .. } => {
+                (name.clone(), e.to_string())
+            }
+            other => panic!("expected a budget error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn snapshot_count_is_bounded_by_max_snapshots() {
+        // An output every 10⁻⁹ of a 0.2 run: 2·10⁸ snapshots.
+        let every_step = GOOD.replace("output_interval = 0.05", "output_interval = 1e-9");
+        let (name, message) = key_of(parse(&every_step));
+        assert_eq!(name, "run.output_interval");
+        assert!(message.contains("run.max_snapshots = 100000"), "{message}");
+        assert!(message.contains("200000001 snapshots"), "{message}");
+        // Accepted once max_snapshots (and max_steps, one step per output) allow it; only
+        // validated, not run.
+        let allowed = every_step.replace(
+            "output_interval = 1e-9",
+            "output_interval = 1e-9\nmax_snapshots = 300000000\nmax_steps = 300000000",
+        );
+        assert_eq!(parse(&allowed).unwrap().run.max_snapshots, 300_000_000);
+        // max_steps alone too small for that many outputs.
+        let (name, _) = key_of(parse(&every_step.replace(
+            "output_interval = 1e-9",
+            "output_interval = 1e-9\nmax_snapshots = 300000000",
+        )));
+        assert_eq!(name, "run.max_steps");
+        // A huge end time with a sane interval: refused by the count, not run.
+        let (name, message) = key_of(parse(&GOOD.replace("end_time = 0.2", "end_time = 1e300")));
+        assert_eq!(name, "run.output_interval");
+        assert!(message.contains("run.end_time = 1e300"), "{message}");
+        // The default fits the shipped examples: 0.2 / 0.05 + 1 = 5 snapshots.
+        let p = parse(GOOD).unwrap();
+        assert_eq!((p.run.max_snapshots, p.run.snapshot_count()), (100_000, 5.0));
+        let (name, _) = key_of(parse(&GOOD.replace("[run]", "[run]\nmax_snapshots = 0")));
+        assert_eq!(name, "run.max_snapshots");
+    }
+
+    #[test]
+    fn particle_counts_over_the_memory_budget_name_the_key() {
+        // 10⁹ lattice particles need about 1.9 TiB: refused at validation (no allocation, no
+        // abort) on any machine with less.
+        let huge = GOOD.replace("particles = 1000", "particles = 1000000000");
+        let (name, message) = key_of(parse(&huge));
+        assert_eq!(name, "initial.particles");
+        assert!(message.contains("1.9 TiB") && message.contains("--max-memory"), "{message}");
+        // With an explicit budget: 1000 particles (2 MiB counted) fit 1 GiB, not 1 MiB.
+        let p = parse(GOOD).unwrap();
+        assert!(p.validate_with(&MemoryBudget::new(1 << 30)).is_ok());
+        match p.validate_with(&MemoryBudget::new(1 << 20)) {
+            Err(Error::Budget { name, value, .. }) => {
+                assert_eq!((name.as_str(), value.as_str()), ("initial.particles", "1000"))
+            }
+            other => panic!("{other:?}"),
+        }
+        // A star and a collision of 10¹² particles: refused at once, before any lattice search.
+        let star = COLLISION.replace("kind = \"collision\"\nstar = { profile = { kind = \"polytrope\", n = 1.5 }, particles = 500 }\nperiastron = 0.25\nseparation = 3.0", "kind = \"star\"\nparticles = 1000000000000\nprofile = { kind = \"polytrope\", n = 1.5 }");
+        assert_eq!(key_of(parse(&star)).0, "initial.particles");
+        let collision = COLLISION.replace("particles = 500", "particles = 1000000000000");
+        assert_eq!(key_of(parse(&collision)).0, "initial.star.particles");
+        let p = parse(COLLISION).unwrap();
+        // Two stars of 500: 1000 particles, about 2 MiB.
+        let (name, message) = key_of(
+            p.validate_with(&MemoryBudget::new(1 << 20))
+                .map(|_| p.clone()),
+        );
+        assert_eq!(name, "initial.star.particles");
+        assert!(message.contains("makes about 1000 particles"), "{message}");
+        // A resolution: the count it makes is estimated from the box.
+        let sedov = "[run]\nend_time = 0.1\noutput_interval = 0.05\n[eos]\nkind = \"ideal\"\n[boundary]\nlo = [-0.5, -0.5, -0.5]\nhi = [0.5, 0.5, 0.5]\nperiodic = [true, true, true]\n[initial]\nkind = \"sedov\"\nlattice = \"fcc\"\nresolution = 20\nenergy = 1.0\ninjection_radius = 0.18\n";
+        let p = parse(sedov).unwrap();
+        assert!(p.validate_with(&MemoryBudget::new(1 << 30)).is_ok());
+        let (name, message) = key_of(p.validate_with(&MemoryBudget::new(1 << 20)).map(|_| p.clone()));
+        assert_eq!(name, "initial.resolution");
+        assert!(message.contains("makes about 32000 particles"), "{message}");
+        let (name, _) = key_of(parse(&sedov.replace("resolution = 20", "resolution = 100000")));
+        assert_eq!(name, "initial.resolution");
     }
 
     const COLLISION: &str = r#"

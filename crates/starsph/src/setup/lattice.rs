@@ -743,6 +743,60 @@ mod tests {
     }
 
     #[test]
+    fn a_box_thinner_than_the_spacing_gets_about_the_asked_count() {
+        // 500 sites in a 1 × 1 × 10⁻⁶ box: one cell across z, the rest spread over x and y
+        // (every plane of a 3-d spacing would be about 10⁶ sites).
+        let slab = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0, 1.0, 1e-6],
+        };
+        let needle = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0, 1e-6, 1e-6],
+        };
+        for kind in LatticeKind::ALL {
+            for (b, target) in [(slab, 500usize), (needle, 500), (slab, 20_000)] {
+                let cells = lattice_cell_counts(kind, target, b).unwrap();
+                let n = lattice(kind, target, b).unwrap().len();
+                let rel = (n as f64 - target as f64).abs() / target as f64;
+                assert!(rel < 0.2, "{kind} in {b:?}: {n} sites ({cells:?}) for {target}");
+            }
+            // A box thinner than the spacing on every axis: one cell.
+            let speck = Aabb {
+                lo: [0.0; 3],
+                hi: [1e-6; 3],
+            };
+            assert_eq!(lattice_cell_counts(kind, 1, speck).unwrap(), [1, 1, 1]);
+        }
+        // A box that fits the spacing keeps its cell counts (the 3-d formula).
+        assert_eq!(
+            lattice_cell_counts(LatticeKind::Sc, 1000, cube(1.0)).unwrap(),
+            [10; 3]
+        );
+    }
+
+    #[test]
+    fn counts_over_the_memory_budget_are_refused_before_allocating() {
+        let b = cube(1.0);
+        // 10¹² sites: more than the tree can index, refused whatever the memory.
+        match lattice(LatticeKind::Fcc, 1_000_000_000_000, b) {
+            Err(Error::Budget { name, .. }) => assert_eq!(name, "particles"),
+            other => panic!("{other:?}"),
+        }
+        match lattice_cells(LatticeKind::Fcc, [10_000; 3], b) {
+            Err(Error::Budget { name, value, .. }) => {
+                assert_eq!(name, "cells");
+                assert_eq!(value, "[10000, 10000, 10000]");
+            }
+            other => panic!("{other:?}"),
+        }
+        match lattice_sphere(LatticeKind::Fcc, 100_000, 1.0) {
+            Err(Error::Budget { name, .. }) => assert_eq!(name, "initial.resolution"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
     fn small_targets_still_give_a_lattice() {
         for kind in LatticeKind::ALL {
             let p = lattice(kind, 1, cube(1.0)).unwrap();

@@ -733,6 +733,31 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_star_of_too_many_particles_is_refused_before_the_search() {
+        // 10¹² sites would take the bisection hours of counting; the count is refused first.
+        for n in [1_000_000_000_000usize, usize::MAX / 4] {
+            match hcp_sphere(n, 1.0) {
+                Err(Error::Budget { name, .. } | Error::InvalidParameter { name, .. }) => {
+                    assert_eq!(name, "particles")
+                }
+                other => panic!("{n}: {other:?}"),
+            }
+        }
+        let spec = StarSpec::polytrope(1.5, 1_000_000_000_000);
+        assert!(
+            matches!(spec.build(Path::new("."), "initial.star"), Err(Error::Budget { name, .. }) if name == "initial.star.particles")
+        );
+        // The count cap: a sweep stops at 4 N + 64 sites.
+        assert_eq!(hcp_count_cap(100), 464);
+        let mut c = 0;
+        for_each_hcp_site(1e-3, 1.0, |_| {
+            c += 1;
+            c < 464
+        });
+        assert_eq!(c, 464);
+    }
+
+    #[test]
     fn hcp_sphere_hits_the_count_and_has_hcp_spacing() {
         for n in [100, 1000, 5000] {
             let (sites, a) = hcp_sphere(n, 2.0).unwrap();
