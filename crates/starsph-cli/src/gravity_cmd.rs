@@ -229,6 +229,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
     if a.bench.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
+    crate::check_particles_flag("--particles", a.particles)?;
     let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let mut p = polytrope_n1(a.particles, a.bench.seed)?;

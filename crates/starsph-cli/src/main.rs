@@ -35,8 +35,27 @@ struct Cli {
     /// Print more detail (repeat for more).
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     verbose: u8,
+    /// Memory limit for particle sets: bytes, or a number with K, M, G or T (powers of 1024).
+    /// Default: the environment variable STARSPH_MAX_MEMORY, else the memory available now. A
+    /// set-up, generator or benchmark that needs more is refused before it allocates.
+    #[arg(
+        long = "max-memory",
+        id = "max_memory",
+        global = true,
+        value_name = "SIZE",
+        value_parser = set_max_memory
+    )]
+    _max_memory: Option<u64>,
     #[command(subcommand)]
     command: Command,
+}
+
+/// Parses `--max-memory` and makes it the process-wide limit ([`starsph::budget`]) as it is
+/// parsed, before any command runs.
+fn set_max_memory(s: &str) -> Result<u64, String> {
+    let bytes = starsph::budget::parse_bytes(s)?;
+    starsph::budget::set_process_limit(bytes);
+    Ok(bytes)
 }
 
 #[derive(Subcommand)]
@@ -453,6 +472,7 @@ fn summary(
 }
 
 fn cmd_generate(a: GenerateArgs, rep: &Reporter) -> Result<()> {
+    check_particles_flag("--particles", a.particles)?;
     let p = match a.distribution {
         Distribution::Uniform => uniform_random(a.particles, a.bounds, volume(&a.bounds), a.seed)?,
         Distribution::Lattice => lattice(a.lattice, a.particles, a.bounds)?,
@@ -487,6 +507,13 @@ fn cmd_generate(a: GenerateArgs, rep: &Reporter) -> Result<()> {
         p.len(),
         a.output.display()
     ));
+    Ok(())
+}
+
+/// Checks `n` particles asked for by the command-line flag `flag` against the process-wide memory
+/// budget ([`starsph::budget::MemoryBudget::process`]), before anything is allocated.
+pub(crate) fn check_particles_flag(flag: &str, n: usize) -> Result<()> {
+    starsph::budget::MemoryBudget::process()?.check_particles(flag, &n, n as f64)?;
     Ok(())
 }
 
@@ -606,6 +633,12 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
     if a.bins == 0 {
         bail!("--bins must be at least 1");
     }
+    if a.bins > MAX_BINS {
+        bail!(
+            "--bins = {} is more than the {MAX_BINS} bins a profile may have",
+            a.bins
+        );
+    }
     let params = starsph::params::RunParameters::read(&a.params)?;
     let snap = sph::read(&a.snapshot)?;
     let gamma = match params.eos {
@@ -651,6 +684,9 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
     }
     Ok(())
 }
+
+/// The most bins `starsph profile` takes (each is a row of the table, up to about 200 bytes).
+const MAX_BINS: usize = 1_000_000;
 
 fn volume(b: &Aabb) -> f64 {
     let e = b.extent();
@@ -711,6 +747,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
     if a.bench.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
+    check_particles_flag("--particles", a.particles)?;
     let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let unit = Aabb {
@@ -778,6 +815,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
             input.particles
         }
         None => {
+            check_particles_flag("--particles", a.particles)?;
             let unit = Aabb {
                 lo: [0.0; 3],
                 hi: [1.0; 3],

@@ -168,6 +168,7 @@ fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
 }
 
 fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
+    crate::check_particles_flag("--particles", a.particles)?;
     let t0 = Instant::now();
     let (profile, described) = match (a.polytrope, &a.table, &a.mesa) {
         (Some(n), _, _) => (ProfileSource::Polytrope { n }, format!("polytrope n = {n}")),
