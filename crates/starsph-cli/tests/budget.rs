@@ -38,9 +38,25 @@ fn particle_counts_past_the_limit_are_refused_naming_the_flag() {
         vec!["bench", "density", "-N", huge],
         vec!["bench", "collision", "-N", huge],
         vec!["bench", "gravity", "-N", huge],
-        vec!["setup", "star", "--polytrope", "1.5", "-N", huge, "-o", "s.sph"],
+        vec![
+            "setup",
+            "star",
+            "--polytrope",
+            "1.5",
+            "-N",
+            huge,
+            "-o",
+            "s.sph",
+        ],
     ] {
-        d.fails(&args, 1, &["--particles = 1000000000000", "particles the tree can index"]);
+        d.fails(
+            &args,
+            1,
+            &[
+                "--particles = 1000000000000",
+                "particles the tree can index",
+            ],
+        );
     }
     assert!(d.entries().is_empty(), "files written: {:?}", d.entries());
 }
@@ -55,7 +71,10 @@ fn the_limit_comes_from_the_flag_then_the_environment() {
     d.fails(
         &with_flag,
         1,
-        &["--particles = 1000 needs about 2.0 MiB", "the 1.0 MiB of --max-memory"],
+        &[
+            "--particles = 1000 needs about 2.0 MiB",
+            "the 1.0 MiB of --max-memory",
+        ],
     );
     refused(
         &run_with_env(&d, "1M", &gen),
@@ -66,15 +85,32 @@ fn the_limit_comes_from_the_flag_then_the_environment() {
     let mut raised = gen.to_vec();
     raised.extend(["--max-memory", "1G"]);
     let out = run_with_env(&d, "1M", &raised);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(d.exists("l.txt"));
     // Sizes that are not sizes.
     refused(
-        &run_with_env(&d, "plenty", &["generate", "lattice", "-N", "10", "-o", "m.txt"]),
+        &run_with_env(
+            &d,
+            "plenty",
+            &["generate", "lattice", "-N", "10", "-o", "m.txt"],
+        ),
         &["STARSPH_MAX_MEMORY", "plenty"],
     );
     d.fails(
-        &["generate", "lattice", "-N", "10", "-o", "m.txt", "--max-memory", "12Q"],
+        &[
+            "generate",
+            "lattice",
+            "-N",
+            "10",
+            "-o",
+            "m.txt",
+            "--max-memory",
+            "12Q",
+        ],
         2,
         &["--max-memory"],
     );
@@ -91,7 +127,8 @@ fn profile_bins_are_bounded() {
     );
 }
 
-const SOD: &str = "[run]\nend_time = 0.2\noutput_interval = 0.05\n[eos]\nkind = \"ideal\"\ngamma = 1.4\n\
+const SOD: &str =
+    "[run]\nend_time = 0.2\noutput_interval = 0.05\n[eos]\nkind = \"ideal\"\ngamma = 1.4\n\
 [boundary]\nlo = [-0.5, 0.0, 0.0]\nhi = [1.5, 0.0625, 0.0625]\nperiodic = [true, true, true]\n\
 [initial]\nkind = \"shock-tube\"\nresolution = 16\n";
 
@@ -127,7 +164,10 @@ fn runs_over_a_budget_write_nothing() {
     d.fails(
         &["run", "lattice.toml", "-o", "out", "--max-memory", "1G"],
         1,
-        &["initial.particles = 1000000000 needs about 1.9 TiB", "--max-memory"],
+        &[
+            "initial.particles = 1000000000 needs about 1.9 TiB",
+            "--max-memory",
+        ],
     );
     assert!(!d.exists("out"));
 }

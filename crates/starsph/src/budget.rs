@@ -248,9 +248,9 @@ pub fn parse_bytes(text: &str) -> std::result::Result<u64, String> {
             ))
         }
     };
-    let value: f64 = number
-        .parse()
-        .map_err(|_| format!("'{number}' is not a number; give bytes or a number with K, M, G or T"))?;
+    let value: f64 = number.parse().map_err(|_| {
+        format!("'{number}' is not a number; give bytes or a number with K, M, G or T")
+    })?;
     let bytes = value * unit as f64;
     if !(bytes >= 1.0 && bytes < u64::MAX as f64) {
         return Err("must be at least 1 byte and below 16 EiB".into());
@@ -329,7 +329,10 @@ mod tests {
                 value,
                 message,
             }) => {
-                assert_eq!((name.as_str(), value.as_str()), ("initial.particles", "1000000000"));
+                assert_eq!(
+                    (name.as_str(), value.as_str()),
+                    ("initial.particles", "1000000000")
+                );
                 assert!(message.contains("1.9 TiB"), "{message}");
                 assert!(message.contains("1.0 MiB"), "{message}");
                 assert!(message.contains("STARSPH_MAX_MEMORY"), "{message}");
@@ -341,12 +344,20 @@ mod tests {
             .check_particles("initial.resolution", &1000, 4e9)
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("initial.resolution = 1000 makes about 4.00e9 particles"), "{e}");
+        assert!(
+            e.starts_with("initial.resolution = 1000 makes about 4.00e9 particles"),
+            "{e}"
+        );
         // Past what the tree can index, whatever the memory.
         let big = MemoryBudget::new(u64::MAX);
-        let e = big.check_particles("particles", &1e12, 1e12).unwrap_err().to_string();
+        let e = big
+            .check_particles("particles", &1e12, 1e12)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("the tree can index"), "{e}");
-        assert!(big.check_particles("particles", &f64::NAN, f64::NAN).is_err());
+        assert!(big
+            .check_particles("particles", &f64::NAN, f64::NAN)
+            .is_err());
         assert!(b.check_bytes("--bins", &10, 1e3).is_ok());
         assert!(
             matches!(b.check_bytes("--bins", &1e12, 1e14), Err(Error::Budget { name, .. }) if name == "--bins")

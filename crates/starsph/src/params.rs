@@ -801,7 +801,10 @@ internal_energy = 1.5
         assert!(message.contains("run.end_time = 1e300"), "{message}");
         // The default fits the shipped examples: 0.2 / 0.05 + 1 = 5 snapshots.
         let p = parse(GOOD).unwrap();
-        assert_eq!((p.run.max_snapshots, p.run.snapshot_count()), (100_000, 5.0));
+        assert_eq!(
+            (p.run.max_snapshots, p.run.snapshot_count()),
+            (100_000, 5.0)
+        );
         let (name, _) = key_of(parse(&GOOD.replace("[run]", "[run]\nmax_snapshots = 0")));
         assert_eq!(name, "run.max_snapshots");
     }
@@ -813,13 +816,19 @@ internal_energy = 1.5
         let huge = GOOD.replace("particles = 1000", "particles = 1000000000");
         let (name, message) = key_of(parse(&huge));
         assert_eq!(name, "initial.particles");
-        assert!(message.contains("1.9 TiB") && message.contains("--max-memory"), "{message}");
+        assert!(
+            message.contains("1.9 TiB") && message.contains("--max-memory"),
+            "{message}"
+        );
         // With an explicit budget: 1000 particles (2 MiB counted) fit 1 GiB, not 1 MiB.
         let p = parse(GOOD).unwrap();
         assert!(p.validate_with(&MemoryBudget::new(1 << 30)).is_ok());
         match p.validate_with(&MemoryBudget::new(1 << 20)) {
             Err(Error::Budget { name, value, .. }) => {
-                assert_eq!((name.as_str(), value.as_str()), ("initial.particles", "1000"))
+                assert_eq!(
+                    (name.as_str(), value.as_str()),
+                    ("initial.particles", "1000")
+                )
             }
             other => panic!("{other:?}"),
         }
@@ -840,10 +849,15 @@ internal_energy = 1.5
         let sedov = "[run]\nend_time = 0.1\noutput_interval = 0.05\n[eos]\nkind = \"ideal\"\n[boundary]\nlo = [-0.5, -0.5, -0.5]\nhi = [0.5, 0.5, 0.5]\nperiodic = [true, true, true]\n[initial]\nkind = \"sedov\"\nlattice = \"fcc\"\nresolution = 20\nenergy = 1.0\ninjection_radius = 0.18\n";
         let p = parse(sedov).unwrap();
         assert!(p.validate_with(&MemoryBudget::new(1 << 30)).is_ok());
-        let (name, message) = key_of(p.validate_with(&MemoryBudget::new(1 << 20)).map(|_| p.clone()));
+        let (name, message) = key_of(
+            p.validate_with(&MemoryBudget::new(1 << 20))
+                .map(|_| p.clone()),
+        );
         assert_eq!(name, "initial.resolution");
         assert!(message.contains("makes about 32000 particles"), "{message}");
-        let (name, _) = key_of(parse(&sedov.replace("resolution = 20", "resolution = 100000")));
+        let (name, _) = key_of(parse(
+            &sedov.replace("resolution = 20", "resolution = 100000"),
+        ));
         assert_eq!(name, "initial.resolution");
     }
 

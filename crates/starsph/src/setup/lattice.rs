@@ -202,8 +202,7 @@ pub fn lattice_cell_counts(kind: LatticeKind, n_target: usize, bounds: Aabb) -> 
     let aspect = kind.cell_aspect();
     let volume = extent[0] * extent[1] * extent[2];
     let basis = kind.basis_size() as f64;
-    let cell_edge =
-        (basis * volume / (n_target as f64 * aspect[0] * aspect[1] * aspect[2])).cbrt();
+    let cell_edge = (basis * volume / (n_target as f64 * aspect[0] * aspect[1] * aspect[2])).cbrt();
     let mut ideal: Vec3 = std::array::from_fn(|k| extent[k] / (cell_edge * aspect[k]));
     // An axis thinner than one ideal cell gets one cell; the cell edge is then solved again over
     // the other axes (basis · Π_free L_k / (a aspect_k) = n_target), so that the count stays near
@@ -759,7 +758,10 @@ mod tests {
                 let cells = lattice_cell_counts(kind, target, b).unwrap();
                 let n = lattice(kind, target, b).unwrap().len();
                 let rel = (n as f64 - target as f64).abs() / target as f64;
-                assert!(rel < 0.2, "{kind} in {b:?}: {n} sites ({cells:?}) for {target}");
+                assert!(
+                    rel < 0.2,
+                    "{kind} in {b:?}: {n} sites ({cells:?}) for {target}"
+                );
             }
             // A box thinner than the spacing on every axis: one cell.
             let speck = Aabb {
