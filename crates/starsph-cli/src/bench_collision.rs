@@ -31,6 +31,7 @@ pub(crate) struct BenchCollisionArgs {
 
 pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
     crate::check_particles_flag("--particles", a.particles)?;
+    crate::check_repeat(a.bench.repeat)?;
     let pool = crate::thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let per_star = (a.particles / 2).max(1);

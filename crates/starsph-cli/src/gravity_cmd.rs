@@ -230,6 +230,7 @@ pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<(
         bail!("--repeat must be at least 1");
     }
     crate::check_particles_flag("--particles", a.particles)?;
+    crate::check_repeat(a.bench.repeat)?;
     let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let mut p = polytrope_n1(a.particles, a.bench.seed)?;

@@ -517,6 +517,17 @@ pub(crate) fn check_particles_flag(flag: &str, n: usize) -> Result<()> {
     Ok(())
 }
 
+/// The most repetitions a benchmark takes (`--repeat`).
+const MAX_REPEAT: usize = 10_000;
+
+/// Checks that `--repeat` is at most [`MAX_REPEAT`], so that no benchmark runs for ever.
+pub(crate) fn check_repeat(repeat: usize) -> Result<()> {
+    if repeat > MAX_REPEAT {
+        bail!("--repeat = {repeat} is more than the {MAX_REPEAT} repetitions a benchmark may take");
+    }
+    Ok(())
+}
+
 /// A Plummer sphere of total mass 1, scale radius 0.1 of the box's shortest edge, truncated at 100
 /// scale radii, centred in the box.
 fn plummer_in_box(n: usize, b: &Aabb, seed: u64) -> Result<Particles> {
@@ -748,6 +759,7 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         bail!("--repeat must be at least 1");
     }
     check_particles_flag("--particles", a.particles)?;
+    check_repeat(a.bench.repeat)?;
     let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let unit = Aabb {
@@ -803,6 +815,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
     if a.bench.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
+    check_repeat(a.bench.repeat)?;
     let pool = thread_pool(a.physics.threads)?;
     let opts = options(&a.physics);
     let mut p = match &a.input {

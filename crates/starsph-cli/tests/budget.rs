@@ -118,13 +118,20 @@ fn the_limit_comes_from_the_flag_then_the_environment() {
 }
 
 #[test]
-fn profile_bins_are_bounded() {
+fn profile_bins_and_bench_repeats_are_bounded() {
     let d = Dir::new("budget-bins");
     d.fails(
         &["profile", "--bins", "1000000000000", "p.toml", "s.sph"],
         1,
         &["--bins = 1000000000000", "1000000 bins"],
     );
+    for bench in ["hydro", "density", "collision", "gravity"] {
+        d.fails(
+            &["bench", bench, "-N", "100", "--repeat", "1000000000000"],
+            1,
+            &["--repeat = 1000000000000", "10000 repetitions"],
+        );
+    }
 }
 
 const SOD: &str =
