@@ -1074,14 +1074,14 @@ pub fn run(
 /// How close to an output time (or the end time) the time must come to count as on it: 10⁻¹² of
 /// the larger of `end` and `interval` (the round-off of the summed steps), but at most 10⁻⁶ of
 /// `interval`, so that no end time, however large, makes every step an output.
-pub fn output_tolerance(end: f64, interval: f64) -> f64 {
+pub(crate) fn output_tolerance(end: f64, interval: f64) -> f64 {
     (1e-12 * end.max(interval)).min(1e-6 * interval)
 }
 
 /// The step toward the next output, `to_output` ahead, when the physics allows `allowed`: the
 /// whole way when `allowed` reaches it (within `tol`, [`output_tolerance`]), half the way when
 /// `allowed` covers more than half (so that no sliver of a step is left), else `allowed`.
-pub fn step_towards_output(allowed: f64, to_output: f64, tol: f64) -> f64 {
+pub(crate) fn step_towards_output(allowed: f64, to_output: f64, tol: f64) -> f64 {
     if allowed >= to_output - tol {
         to_output
     } else if allowed > 0.5 * to_output {
