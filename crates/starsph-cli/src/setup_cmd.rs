@@ -169,6 +169,7 @@ fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
 }
 
 fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
+    crate::check_particles_flag("--particles", a.particles)?;
     if let Some(profile) = a.table.as_deref().or(a.mesa.as_deref()) {
         starsph::io::check_not_input(&a.output, &[profile])?;
     }

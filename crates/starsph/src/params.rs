@@ -11,6 +11,7 @@
 //! courant = 0.3            # dt ≤ courant · h / v_sig
 //! acceleration = 0.3       # dt ≤ acceleration · √(h / |a|)
 //! max_steps = 100000
+//! max_snapshots = 100000   # end_time / output_interval + 1 may not exceed it
 //!
 //! [sph]
 //! neighbours = 48
@@ -36,6 +37,7 @@
 //! path = "particles.sph"
 //! ```
 
+use crate::budget::MemoryBudget;
 use crate::error::{Error, Result};
 use crate::kernel::KernelChoice;
 use crate::math::Vec3;
@@ -132,6 +134,18 @@ pub struct RunSection {
     /// Largest number of steps before the run stops with an error.
     #[serde(default = "default_max_steps")]
     pub max_steps: u64,
+    /// Largest number of snapshots a run may write: [`RunParameters::validate`] refuses a run
+    /// whose `end_time / output_interval + 1` exceeds it, so that no interval can fill the disk.
+    #[serde(default = "default_max_snapshots")]
+    pub max_snapshots: u64,
+}
+
+impl RunSection {
+    /// The snapshots the run writes, the first at t = 0 included: ⌈end_time / output_interval⌉ + 1
+    /// (a float, so that no ratio overflows).
+    pub fn snapshot_count(&self) -> f64 {
+        (self.end_time / self.output_interval).ceil() + 1.0
+    }
 }
 
 fn default_courant() -> f64 {
@@ -139,6 +153,9 @@ fn default_courant() -> f64 {
 }
 fn default_max_steps() -> u64 {
     1_000_000
+}
+fn default_max_snapshots() -> u64 {
+    100_000
 }
 
 /// How smoothing lengths follow the flow.
@@ -377,8 +394,27 @@ impl RunParameters {
 
     /// Checks every value's range; the error names the key. The sections first, then the
     /// set-up of `[initial]` ([`crate::setup::SetUp::validate`]), which checks its own keys and
-    /// what it needs of the other sections.
+    /// what it needs of the other sections, then the particles it makes against the process-wide
+    /// memory budget ([`MemoryBudget::process`]); see [`validate_with`](Self::validate_with).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the key; [`Error::Budget`] for a run over a budget.
     pub fn validate(&self) -> Result<()> {
+        self.validate_with(&MemoryBudget::process()?)
+    }
+
+    /// [`validate`](Self::validate) with the memory budget `budget`. Besides the ranges it
+    /// refuses, before anything is allocated or written:
+    /// - more snapshots than `run.max_snapshots` ([`RunSection::snapshot_count`]), naming
+    ///   `run.output_interval` and `run.max_snapshots`;
+    /// - more outputs than `run.max_steps` steps can reach (each output ends a step), naming
+    ///   `run.max_steps`;
+    /// - a set-up whose particles need more memory than `budget`
+    ///   ([`crate::setup::check_budget`]), naming the key that sets their count.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the key; [`Error::Budget`] for a run over a budget.
+    pub fn validate_with(&self, budget: &MemoryBudget) -> Result<()> {
         let r = &self.run;
         if !(r.end_time.is_finite() && r.end_time >= 0.0) {
             return Err(bad(
@@ -402,6 +438,37 @@ impl RunParameters {
         }
         if r.max_steps == 0 {
             return Err(bad("run.max_steps", "must be at least 1".into()));
+        }
+        if r.max_snapshots == 0 {
+            return Err(bad("run.max_snapshots", "must be at least 1".into()));
+        }
+        let snapshots = r.snapshot_count();
+        if !(snapshots <= r.max_snapshots as f64) {
+            return Err(Error::Budget {
+                name: "run.output_interval".into(),
+                value: format!("{:?}", r.output_interval),
+                message: format!(
+                    "with run.end_time = {:?} makes {} snapshots, more than run.max_snapshots = {} \
+                     (raise run.output_interval, or run.max_snapshots if the disk can hold them)",
+                    r.end_time,
+                    format_count(snapshots),
+                    r.max_snapshots
+                ),
+            });
+        }
+        // Every output but the first ends a step, so the run needs at least that many steps.
+        if snapshots - 1.0 > r.max_steps as f64 {
+            return Err(Error::Budget {
+                name: "run.max_steps".into(),
+                value: r.max_steps.to_string(),
+                message: format!(
+                    "is fewer than the {} steps that run.end_time = {:?} needs at one step per \
+                     run.output_interval = {:?} (raise run.max_steps or run.output_interval)",
+                    format_count(snapshots - 1.0),
+                    r.end_time,
+                    r.output_interval
+                ),
+            });
         }
         if self.sph.neighbours < 2 {
             return Err(bad(
@@ -469,7 +536,17 @@ impl RunParameters {
             (None, None) if !b.periodic.iter().any(|&p| p) => {}
             _ => return Err(bad("boundary", "periodic axes and lattice initial conditions need both boundary.lo and boundary.hi".into())),
         }
-        crate::setup::SetUp::validate(self.initial.set_up(), self)
+        crate::setup::SetUp::validate(self.initial.set_up(), self)?;
+        crate::setup::check_budget(self, budget)
+    }
+}
+
+/// A count for an error message: exact below 10¹⁵, else in scientific notation.
+fn format_count(n: f64) -> String {
+    if n < 1e15 {
+        format!("{n}")
+    } else {
+        format!("{n:.3e}")
     }
 }
 
@@ -693,6 +770,105 @@ internal_energy = 1.5
             p.sph.energy_equation,
             crate::hydro::EnergyEquation::Symmetric
         );
+    }
+
+    /// The key an error names and its message, for [`Error::Budget`] and
+    /// [`Error::InvalidParameter`] alike.
+    fn key_of(r: Result<RunParameters>) -> (String, String) {
+        let e = r.expect_err("expected an error naming a key");
+        match &e {
+            Error::Budget { name, .. } | Error::InvalidParameter { name, .. } => {
+                (name.clone(), e.to_string())
+            }
+            other => panic!("expected a budget error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn snapshot_count_is_bounded_by_max_snapshots() {
+        // An output every 10⁻⁹ of a 0.2 run: 2·10⁸ snapshots.
+        let every_step = GOOD.replace("output_interval = 0.05", "output_interval = 1e-9");
+        let (name, message) = key_of(parse(&every_step));
+        assert_eq!(name, "run.output_interval");
+        assert!(message.contains("run.max_snapshots = 100000"), "{message}");
+        assert!(message.contains("200000001 snapshots"), "{message}");
+        // Accepted once max_snapshots (and max_steps, one step per output) allow it; only
+        // validated, not run.
+        let allowed = every_step.replace(
+            "output_interval = 1e-9",
+            "output_interval = 1e-9\nmax_snapshots = 300000000\nmax_steps = 300000000",
+        );
+        assert_eq!(parse(&allowed).unwrap().run.max_snapshots, 300_000_000);
+        // max_steps alone too small for that many outputs.
+        let (name, _) = key_of(parse(&every_step.replace(
+            "output_interval = 1e-9",
+            "output_interval = 1e-9\nmax_snapshots = 300000000",
+        )));
+        assert_eq!(name, "run.max_steps");
+        // A huge end time with a sane interval: refused by the count, not run.
+        let (name, message) = key_of(parse(&GOOD.replace("end_time = 0.2", "end_time = 1e300")));
+        assert_eq!(name, "run.output_interval");
+        assert!(message.contains("run.end_time = 1e300"), "{message}");
+        // The default fits the shipped examples: 0.2 / 0.05 + 1 = 5 snapshots.
+        let p = parse(GOOD).unwrap();
+        assert_eq!(
+            (p.run.max_snapshots, p.run.snapshot_count()),
+            (100_000, 5.0)
+        );
+        let (name, _) = key_of(parse(&GOOD.replace("[run]", "[run]\nmax_snapshots = 0")));
+        assert_eq!(name, "run.max_snapshots");
+    }
+
+    #[test]
+    fn particle_counts_over_the_memory_budget_name_the_key() {
+        // 10⁹ lattice particles need about 1.9 TiB: refused at validation (no allocation, no
+        // abort) on any machine with less.
+        let huge = GOOD.replace("particles = 1000", "particles = 1000000000");
+        let (name, message) = key_of(parse(&huge));
+        assert_eq!(name, "initial.particles");
+        assert!(
+            message.contains("1.9 TiB") && message.contains("--max-memory"),
+            "{message}"
+        );
+        // With an explicit budget: 1000 particles (2 MiB counted) fit 1 GiB, not 1 MiB.
+        let p = parse(GOOD).unwrap();
+        assert!(p.validate_with(&MemoryBudget::new(1 << 30)).is_ok());
+        match p.validate_with(&MemoryBudget::new(1 << 20)) {
+            Err(Error::Budget { name, value, .. }) => {
+                assert_eq!(
+                    (name.as_str(), value.as_str()),
+                    ("initial.particles", "1000")
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        // A star and a collision of 10¹² particles: refused at once, before any lattice search.
+        let star = COLLISION.replace("kind = \"collision\"\nstar = { profile = { kind = \"polytrope\", n = 1.5 }, particles = 500 }\nperiastron = 0.25\nseparation = 3.0", "kind = \"star\"\nparticles = 1000000000000\nprofile = { kind = \"polytrope\", n = 1.5 }");
+        assert_eq!(key_of(parse(&star)).0, "initial.particles");
+        let collision = COLLISION.replace("particles = 500", "particles = 1000000000000");
+        assert_eq!(key_of(parse(&collision)).0, "initial.star.particles");
+        let p = parse(COLLISION).unwrap();
+        // Two stars of 500: 1000 particles, about 2 MiB.
+        let (name, message) = key_of(
+            p.validate_with(&MemoryBudget::new(1 << 20))
+                .map(|_| p.clone()),
+        );
+        assert_eq!(name, "initial.star.particles");
+        assert!(message.contains("makes about 1000 particles"), "{message}");
+        // A resolution: the count it makes is estimated from the box.
+        let sedov = "[run]\nend_time = 0.1\noutput_interval = 0.05\n[eos]\nkind = \"ideal\"\n[boundary]\nlo = [-0.5, -0.5, -0.5]\nhi = [0.5, 0.5, 0.5]\nperiodic = [true, true, true]\n[initial]\nkind = \"sedov\"\nlattice = \"fcc\"\nresolution = 20\nenergy = 1.0\ninjection_radius = 0.18\n";
+        let p = parse(sedov).unwrap();
+        assert!(p.validate_with(&MemoryBudget::new(1 << 30)).is_ok());
+        let (name, message) = key_of(
+            p.validate_with(&MemoryBudget::new(1 << 20))
+                .map(|_| p.clone()),
+        );
+        assert_eq!(name, "initial.resolution");
+        assert!(message.contains("makes about 32000 particles"), "{message}");
+        let (name, _) = key_of(parse(
+            &sedov.replace("resolution = 20", "resolution = 100000"),
+        ));
+        assert_eq!(name, "initial.resolution");
     }
 
     const COLLISION: &str = r#"
