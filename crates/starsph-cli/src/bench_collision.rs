@@ -30,6 +30,7 @@ pub(crate) struct BenchCollisionArgs {
 }
 
 pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
+    crate::check_theta(a.theta)?;
     let pool = crate::thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let per_star = (a.particles / 2).max(1);

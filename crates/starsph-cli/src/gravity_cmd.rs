@@ -1,7 +1,10 @@
 //! `starsph gravity` (accelerations and potentials of a particle file) and `starsph bench gravity`
 //! (tree build + walk on an n = 1 polytrope, error against the direct sum on a sample).
 
-use super::{parse_kernel, peak_rss_bytes, read_particles, thread_pool, BenchOptions, Reporter};
+use super::{
+    check_theta, located, parse_kernel, peak_rss_bytes, read_particles, thread_pool, BenchOptions,
+    Reporter,
+};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use starsph::gravity::{
@@ -87,16 +90,21 @@ pub(crate) struct BenchGravityArgs {
 }
 
 pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
+    check_theta(a.theta)?;
     let pool = thread_pool(a.threads)?;
     let t0 = Instant::now();
     let mut input = read_particles(&a.input, false)?;
     let n = input.particles.len();
+    // A snapshot whose h are all 0 (one written before any density pass) has none to give:
+    // solve them for N_N as for a table without an `h` column.
+    let h_all_zero = input.particles.smoothing_length.iter().all(|&h| h == 0.0);
+    let has_h = input.has_h && !h_all_zero;
     input
         .particles
-        .validate(input.has_h)
-        .map_err(|e| located(e, &input, &a.input))?;
+        .validate(has_h)
+        .map_err(|e| located(e, &input, &a.input, "gravity"))?;
     let mut h_note = "h from the input";
-    if !input.has_h {
+    if !has_h {
         let opts = DensityOptions {
             neighbours: a.neighbours,
             fixed_h: false,
@@ -104,8 +112,12 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
             ..Default::default()
         };
         pool.install(|| compute_density(&mut input.particles, &opts))
-            .map_err(|e| located(e, &input, &a.input))?;
-        h_note = "h for N_N";
+            .map_err(|e| located(e, &input, &a.input, "gravity"))?;
+        h_note = if input.has_h {
+            "h for N_N (the input's h are all 0)"
+        } else {
+            "h for N_N"
+        };
     }
     let options = GravityOptions {
         solver: a.solver,
@@ -125,7 +137,7 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
                 &mut p.potential,
             )
         })
-        .map_err(|e| located(e, &input, &a.input))?;
+        .map_err(|e| located(e, &input, &a.input, "gravity"))?;
     let p = &input.particles;
     match &a.output {
         Some(out) => write_gravity(out, &input, a.neighbours)
@@ -162,15 +174,6 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
 }
 
 /// Adds where a bad particle is in the input file, or which file the job was about.
-fn located(e: starsph::Error, input: &io::Input, path: &Path) -> anyhow::Error {
-    match e {
-        starsph::Error::InvalidParticle { index, .. } => {
-            anyhow::Error::new(e).context(format!("{}, {}", path.display(), input.locate(index)))
-        }
-        e => anyhow::Error::new(e).context(format!("gravity of {}", path.display())),
-    }
-}
-
 fn write_gravity(out: &Path, input: &io::Input, neighbours: usize) -> Result<()> {
     match Format::from_path(out) {
         Format::Sph => {
@@ -226,6 +229,7 @@ fn write_gravity_table_to<W: Write>(w: W, p: &starsph::Particles) -> std::io::Re
 }
 
 pub(crate) fn cmd_bench_gravity(a: BenchGravityArgs, rep: &Reporter) -> Result<()> {
+    check_theta(a.theta)?;
     if a.bench.repeat == 0 {
         bail!("--repeat must be at least 1");
     }

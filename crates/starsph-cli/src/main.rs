@@ -359,7 +359,7 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
     ));
     let timings = pool
         .install(|| compute_density(&mut input.particles, &opts))
-        .map_err(|e| located(e, &input, &a.input))?;
+        .map_err(|e| located(e, &input, &a.input, "density"))?;
     pb.set_message("writing");
     match &a.output {
         Some(out) => write_output(out, &input, &opts)
@@ -387,13 +387,24 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
 }
 
 /// Adds to an error about one particle where that particle is in the input file.
-fn located(e: starsph::Error, input: &io::Input, path: &Path) -> anyhow::Error {
-    match e {
-        starsph::Error::InvalidParticle { index, .. } => {
-            anyhow::Error::new(e).context(format!("{}, {}", path.display(), input.locate(index)))
-        }
-        e => anyhow::Error::new(e).context(format!("density of {}", path.display())),
+/// An error of the `what` job (`density`, `gravity`) on the particles of `path`: about one particle,
+/// with its line or record in the file; otherwise with the job and the file as context.
+pub(crate) fn located(
+    e: starsph::Error,
+    input: &io::Input,
+    path: &Path,
+    what: &str,
+) -> anyhow::Error {
+    match input.in_file(path, e) {
+        e @ starsph::Error::InFile { .. } => anyhow::Error::new(e),
+        e => anyhow::Error::new(e).context(format!("{what} of {}", path.display())),
     }
+}
+
+/// The check of every `--theta`, made before any work: the bounds of `[gravity] theta`
+/// ([`starsph::gravity::check_opening_angle`]).
+pub(crate) fn check_theta(theta: f64) -> Result<()> {
+    Ok(starsph::gravity::check_opening_angle("--theta", theta)?)
 }
 
 fn write_output(out: &Path, input: &io::Input, opts: &DensityOptions) -> Result<()> {
@@ -774,7 +785,7 @@ fn cmd_bench_density(a: BenchDensityArgs, rep: &Reporter) -> Result<()> {
             input
                 .particles
                 .validate(opts.fixed_h)
-                .map_err(|e| located(e, &input, path))?;
+                .map_err(|e| located(e, &input, path, "density"))?;
             input.particles
         }
         None => {

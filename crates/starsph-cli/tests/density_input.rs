@@ -414,3 +414,26 @@ fn io_error_message_not_repeated() {
     );
     assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
 }
+
+#[test]
+fn density_that_overflows_is_an_error_naming_the_particle() {
+    let d = Dir::new("density-overflow");
+    // m = 10³⁰⁰ with h = 10⁻¹⁰²: ρ ~ m/h³ is not representable. An error, not inf in a table.
+    d.write(
+        "heavy.txt",
+        "# x y z m h\n0 0 0 1e300 1e-102\n1e-100 0 0 1e300 1e-102\n",
+    );
+    d.fails(
+        &["density", "heavy.txt", "--fixed-h", "-o", "rho.txt"],
+        1,
+        &["heavy.txt", "line 2", "computed rho = inf", "overflowed"],
+    );
+    assert!(!d.exists("rho.txt"));
+    // A coordinate whose square overflows is blamed on the coordinate, not on h.
+    d.write("far.txt", "# x y z m h\n0 0 0 1 0.1\n0 -1e200 0 1 0.1\n");
+    d.fails(
+        &["density", "far.txt", "--fixed-h"],
+        1,
+        &["far.txt", "line 3", "y = -1e200", "beyond ±1e150"],
+    );
+}

@@ -218,3 +218,99 @@ fn gravity_rejects_bad_input() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("tree, direct"));
 }
+
+#[test]
+fn gravity_refuses_results_that_overflow() {
+    let d = Dir::new("gravity-overflow");
+    // A coordinate whose square overflows: rejected before any sum, naming the line and axis.
+    d.write("far.txt", "# x y z m h\n0 0 0 1 0.1\n1e160 0 0 1 0.1\n");
+    fails_with_and_without_output(
+        &d,
+        &["gravity", "far.txt"],
+        &["far.txt", "line 3", "x = 1e160", "beyond ±1e150"],
+    );
+    // Finite inputs whose forces overflow (m = 10³⁰⁰ at 10⁻¹⁰⁰): an error naming the particle,
+    // the field and the cause, with either solver; never NaN or inf in an output.
+    d.write(
+        "heavy.txt",
+        "# x y z m h\n0 0 0 1e300 1e-102\n1e-100 0 0 1e300 1e-102\n",
+    );
+    for solver in ["tree", "direct"] {
+        fails_with_and_without_output(
+            &d,
+            &["gravity", "heavy.txt", "--solver", solver],
+            &[
+                "heavy.txt",
+                "line 2",
+                "computed ax",
+                "is not finite",
+                "overflowed",
+            ],
+        );
+    }
+}
+
+#[test]
+fn gravity_solves_h_when_the_snapshot_has_none() {
+    let d = Dir::new("gravity-h0");
+    // The same particles with h = 0 in every row and without an h column give the same output
+    // (h solved for N_N in both), and a row with h = 0 beside positive ones stays an error.
+    let mut with_zero = String::from("# x y z m h\n");
+    let mut without = String::from("# x y z m\n");
+    for i in 0..80 {
+        let f = i as f64;
+        let (x, y, z) = ((f * 0.37).sin(), (f * 0.61).cos(), 0.013 * f);
+        with_zero.push_str(&format!("{x} {y} {z} 0.25 0\n"));
+        without.push_str(&format!("{x} {y} {z} 0.25\n"));
+    }
+    d.write("zero.txt", &with_zero);
+    d.write("none.txt", &without);
+    d.ok(&["gravity", "zero.txt", "-n", "20", "-o", "a.txt", "-q"]);
+    d.ok(&["gravity", "none.txt", "-n", "20", "-o", "b.txt", "-q"]);
+    let (_, a) = table(&d.read("a.txt"));
+    let (_, b) = table(&d.read("b.txt"));
+    assert_eq!(a.len(), 80);
+    assert_eq!(a, b);
+    assert!(a.iter().all(|r| r[4] > 0.0), "h solved");
+    d.write(
+        "mixed.txt",
+        "# x y z m h\n0 0 0 1 0.1\n1 0 0 1 0\n0 1 0 1 0.1\n",
+    );
+    fails_with_and_without_output(
+        &d,
+        &["gravity", "mixed.txt"],
+        &["mixed.txt", "line 3", "h = 0"],
+    );
+}
+
+#[test]
+fn theta_has_the_same_bounds_on_the_command_line_and_in_toml() {
+    let d = Dir::new("gravity-theta");
+    d.write("ok.txt", "# x y z m h\n0 0 0 1 0.1\n1 0 0 1 0.1\n");
+    for (theta, good) in [
+        ("0", true),
+        ("1.49", true),
+        ("1.5", false),
+        ("-0.1", false),
+        ("nan", false),
+    ] {
+        let out = d.run(&["gravity", "ok.txt", &format!("--theta={theta}"), "-q"]);
+        assert_eq!(out.status.success(), good, "--theta {theta}");
+        let toml = format!(
+            "[run]\nend_time = 0.0\noutput_interval = 1.0\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\
+             [gravity]\ntheta = {}\n[initial]\nkind = \"file\"\npath = \"ok.txt\"\n",
+            if theta == "nan" { "nan" } else { theta }
+        );
+        let toml_ok =
+            starsph::params::RunParameters::from_toml(&toml, std::path::Path::new("t.toml"))
+                .is_ok();
+        assert_eq!(toml_ok, good, "[gravity] theta = {theta}");
+        if !good {
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                stderr.contains("opening angle must be in [0, 1.5)"),
+                "{stderr}"
+            );
+        }
+    }
+}

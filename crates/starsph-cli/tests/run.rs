@@ -186,3 +186,60 @@ separation = 3.0
     assert_eq!(events, "event,t,star_a,star_b,separation\n");
     d.assert_no_temp_files();
 }
+
+#[test]
+fn run_names_the_file_and_place_of_a_bad_particle() {
+    let d = Dir::new("run-bad-particle");
+    let params = |path: &str| {
+        format!(
+            "[run]\nend_time = 0.01\noutput_interval = 0.01\n[sph]\nneighbours = 8\n\
+             [eos]\nkind = \"ideal\"\ngamma = 1.4\n[initial]\nkind = \"file\"\npath = \"{path}\"\n"
+        )
+    };
+    // u < 0 for particle 4, on the table's line 6: named by file, line, particle and field.
+    let mut bad = String::from("# x y z m u\n");
+    for i in 0..30 {
+        let f = i as f64;
+        let u = if i == 4 { -2.0 } else { 1.0 };
+        bad.push_str(&format!(
+            "{} {} {} 1 {u}\n",
+            (f * 0.37).sin(),
+            (f * 0.61).cos(),
+            0.05 * f
+        ));
+    }
+    d.write("bad.txt", &bad);
+    d.write("bad.toml", params("bad.txt"));
+    d.fails(
+        &["run", "bad.toml", "-o", "out-txt", "-q"],
+        1,
+        &["bad.txt", "line 6", "particle 4", "u = -2"],
+    );
+    assert!(!d.exists("out-txt/out0000.sph"), "nothing written");
+    // The same in a snapshot: the record of the particle (record 1 is the header).
+    let mut p = starsph::Particles::zeroed(30);
+    for (i, x) in p.position.iter_mut().enumerate() {
+        let f = i as f64;
+        *x = [(f * 0.37).sin(), (f * 0.61).cos(), 0.05 * f];
+    }
+    p.mass.fill(1.0);
+    p.smoothing_length.fill(0.3);
+    p.internal_energy.fill(1.0);
+    p.velocity[11][1] = f64::NAN;
+    starsph::io::sph::write(
+        &d.join("bad.sph"),
+        &starsph::io::SphSnapshot {
+            header: Default::default(),
+            particles: p,
+            cooling: None,
+        },
+    )
+    .unwrap();
+    d.write("badsph.toml", params("bad.sph"));
+    d.fails(
+        &["run", "badsph.toml", "-o", "out-sph", "-q"],
+        1,
+        &["bad.sph", "record 13", "particle 11", "vy = NaN"],
+    );
+    assert!(!d.exists("out-sph/out0000.sph"), "nothing written");
+}

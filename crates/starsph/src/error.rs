@@ -44,7 +44,7 @@ pub enum Error {
         message: String,
     },
     /// A particle carries a value that the physics cannot accept (NaN, m ≤ 0, h ≤ 0, ...).
-    #[error("particle {index} (0-based): {field} = {value}: {reason}")]
+    #[error("particle {index} (0-based): {field} = {}: {reason}", shown(*value))]
     InvalidParticle {
         /// 0-based particle index in input order.
         index: usize,
@@ -74,7 +74,7 @@ pub enum Error {
         message: String,
     },
     /// A run produced a value that is not finite.
-    #[error("step {step}: particle {index} (0-based) has {field} = {value}; the run stops here (outputs written so far are intact)")]
+    #[error("step {step}: particle {index} (0-based) has {field} = {}; the run stops here (outputs written so far are intact)", shown(*value))]
     Diverged {
         /// The step that produced it (1-based).
         step: u64,
@@ -94,6 +94,28 @@ pub enum Error {
         /// What was found.
         message: String,
     },
+    /// A computed output is not finite (NaN or ±inf): the command stops instead of writing it.
+    #[error("particle {index} (0-based): computed {field} = {} is not finite ({cause})", shown(*value))]
+    NonFinite {
+        /// 0-based particle index.
+        index: usize,
+        /// The output field (`ax`, `phi`, `rho`, `h`, ...).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What computed it, and what to try.
+        cause: &'static str,
+    },
+    /// An error about one particle of an input file, with the place in the file it came from.
+    #[error("{}, {place}: {error}", path.display())]
+    InFile {
+        /// The file the particle was read from.
+        path: PathBuf,
+        /// Where in it: `line L` of a text table, `record R` of a `.sph` file.
+        place: String,
+        /// The error about the particle.
+        error: Box<Error>,
+    },
     /// Arrays passed together have different lengths (a programming error in the caller).
     #[error("length mismatch: {what} has {found} entries, expected {expected}")]
     LengthMismatch {
@@ -104,6 +126,17 @@ pub enum Error {
         /// The expected length.
         expected: usize,
     },
+}
+
+/// A value as an error message shows it: as Rust prints it (shortest round trip) between 10⁻⁶
+/// and 10¹⁶ in magnitude, in exponent form beyond (`1e160`, not 161 digits).
+fn shown(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 || !v.is_finite() || (1e-6..1e16).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
 }
 
 /// `Result` with the library's [`Error`].

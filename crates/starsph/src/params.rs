@@ -426,12 +426,7 @@ impl RunParameters {
             non_negative("viscosity.beta", beta)?;
         }
         if let Some(g) = &self.gravity {
-            if !(g.theta.is_finite() && g.theta >= 0.0 && g.theta < 1.5) {
-                return Err(bad(
-                    "gravity.theta",
-                    format!("must be in [0, 1.5), got {}", g.theta),
-                ));
-            }
+            crate::gravity::check_opening_angle("gravity.theta", g.theta)?;
             positive_above("gravity.constant", g.constant, 0.0)?;
             if self.boundary.periodic.iter().any(|&p| p) {
                 return Err(bad("gravity", "self-gravity needs open boundaries: periodic gravity (Ewald sums) is not implemented".into()));

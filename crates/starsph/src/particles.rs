@@ -138,22 +138,12 @@ impl Particles {
         Ok(())
     }
 
-    /// Checks the values the density engine relies on: finite positions, finite masses > 0, and,
-    /// when `need_h` is set, finite smoothing lengths > 0. The error names the first bad particle.
+    /// Checks the values the density engine relies on: finite positions within
+    /// ±[`MAX_COORDINATE`], finite masses > 0, and, when `need_h` is set, finite smoothing lengths
+    /// > 0. The error names the first bad particle.
     pub fn validate(&self, need_h: bool) -> Result<()> {
         self.check_lengths()?;
-        for (i, p) in self.position.iter().enumerate() {
-            for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
-                if !p[k].is_finite() {
-                    return Err(Error::InvalidParticle {
-                        index: i,
-                        field: name,
-                        value: p[k],
-                        reason: "not a finite number",
-                    });
-                }
-            }
-        }
+        check_positions(&self.position)?;
         for (i, &m) in self.mass.iter().enumerate() {
             if !m.is_finite() {
                 return Err(Error::InvalidParticle {
@@ -194,6 +184,102 @@ impl Particles {
         }
         Ok(())
     }
+
+    /// Checks what a run needs of its initial state beyond [`Particles::validate`] (without h):
+    /// finite velocities and a finite internal energy u ≥ 0. The error names the first bad
+    /// particle.
+    pub fn validate_for_run(&self) -> Result<()> {
+        self.validate(false)?;
+        for (i, v) in self.velocity.iter().enumerate() {
+            for (k, name) in ["vx", "vy", "vz"].into_iter().enumerate() {
+                if !v[k].is_finite() {
+                    return Err(Error::InvalidParticle {
+                        index: i,
+                        field: name,
+                        value: v[k],
+                        reason: "not a finite number",
+                    });
+                }
+            }
+        }
+        for (i, &u) in self.internal_energy.iter().enumerate() {
+            if !(u.is_finite() && u >= 0.0) {
+                return Err(Error::InvalidParticle {
+                    index: i,
+                    field: "u",
+                    value: u,
+                    reason: "internal energy must be finite and ≥ 0",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The largest |coordinate| accepted: squared distances of points within ±10¹⁵⁰ (at most
+/// 3·(2·10¹⁵⁰)² ≈ 10³⁰¹) stay finite in f64, so every r², kernel argument and 1/r³ of the
+/// engines can be formed; a coordinate beyond it is rejected rather than left to overflow.
+pub const MAX_COORDINATE: f64 = 1e150;
+
+/// Checks that every coordinate is finite and within ±[`MAX_COORDINATE`]; the error names the
+/// first bad particle (0-based) and axis.
+pub fn check_positions(position: &[Vec3]) -> Result<()> {
+    for (i, p) in position.iter().enumerate() {
+        for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
+            if !p[k].is_finite() {
+                return Err(Error::InvalidParticle {
+                    index: i,
+                    field: name,
+                    value: p[k],
+                    reason: "not a finite number",
+                });
+            }
+            if p[k].abs() > MAX_COORDINATE {
+                return Err(Error::InvalidParticle {
+                    index: i,
+                    field: name,
+                    value: p[k],
+                    reason: "coordinate beyond ±1e150: squared distances would overflow",
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks that a computed output column is finite everywhere; the error
+/// ([`Error::NonFinite`]) names the first bad particle, the field and `cause`, what produced it.
+pub fn check_finite(field: &'static str, values: &[f64], cause: &'static str) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(Error::NonFinite {
+            index,
+            field,
+            value: values[index],
+            cause,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// [`check_finite`] for a column of vectors; `fields` names the three components.
+pub fn check_finite_vectors(
+    fields: [&'static str; 3],
+    values: &[Vec3],
+    cause: &'static str,
+) -> Result<()> {
+    for (index, v) in values.iter().enumerate() {
+        for k in 0..3 {
+            if !v[k].is_finite() {
+                return Err(Error::NonFinite {
+                    index,
+                    field: fields[k],
+                    value: v[k],
+                    cause,
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -230,6 +316,61 @@ mod tests {
             Err(Error::InvalidParticle {
                 index: 1,
                 field: "z",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn coordinates_beyond_the_bound_and_non_finite_outputs_are_named() {
+        let mut p =
+            Particles::from_positions_masses(vec![[0.0; 3], [1.0, 0.0, 0.0]], vec![1.0, 1.0])
+                .unwrap();
+        p.position[1][1] = -MAX_COORDINATE;
+        assert!(p.validate(false).is_ok(), "the bound itself is accepted");
+        p.position[1][1] = -2.0 * MAX_COORDINATE;
+        let e = p.validate(false).unwrap_err();
+        assert!(matches!(
+            e,
+            Error::InvalidParticle {
+                index: 1,
+                field: "y",
+                ..
+            }
+        ));
+        assert!(e.to_string().contains("y = -2e150"), "{e}");
+        // The largest squared distance within the bound is finite.
+        let d = 2.0 * MAX_COORDINATE;
+        assert!((3.0 * d * d).is_finite());
+        assert!(check_finite("rho", &[1.0, 2.0], "test").is_ok());
+        let e = check_finite("rho", &[1.0, f64::INFINITY], "the sum").unwrap_err();
+        assert!(matches!(
+            e,
+            Error::NonFinite {
+                index: 1,
+                field: "rho",
+                ..
+            }
+        ));
+        assert!(e.to_string().contains("rho = inf") && e.to_string().contains("the sum"));
+        let e = check_finite_vectors(["ax", "ay", "az"], &[[0.0; 3], [0.0, 0.0, f64::NAN]], "g")
+            .unwrap_err();
+        assert!(matches!(
+            e,
+            Error::NonFinite {
+                index: 1,
+                field: "az",
+                ..
+            }
+        ));
+        p.position[1][1] = 0.0;
+        p.velocity[0][2] = f64::NAN;
+        assert!(p.validate(false).is_ok());
+        assert!(matches!(
+            p.validate_for_run(),
+            Err(Error::InvalidParticle {
+                index: 0,
+                field: "vz",
                 ..
             })
         ));

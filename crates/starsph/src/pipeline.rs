@@ -105,6 +105,17 @@ fn run<K: Kernel>(
         &mut p.neighbour_count,
     )?;
     timings.density_seconds = t2.elapsed().as_secs_f64();
+    // A result that is not finite is an error, never an output.
+    crate::particles::check_finite(
+        "h",
+        &p.smoothing_length,
+        "the smoothing-length solve overflowed",
+    )?;
+    crate::particles::check_finite(
+        "rho",
+        &p.density,
+        "the density sum overflowed: masses too large for the smoothing lengths",
+    )?;
     Ok(timings)
 }
 

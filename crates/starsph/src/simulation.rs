@@ -315,17 +315,7 @@ impl Simulation {
     /// each particle's entropy A_i comes from its initial u and ρ as given (a star set-up gives
     /// the profile's ρ; where ρ ≤ 0, the SPH density of the first evaluation is used).
     pub fn new(physics: Physics, particles: Particles) -> Result<Simulation> {
-        particles.validate(false)?;
-        for (i, &u) in particles.internal_energy.iter().enumerate() {
-            if !(u.is_finite() && u >= 0.0) {
-                return Err(Error::InvalidParticle {
-                    index: i,
-                    field: "u",
-                    value: u,
-                    reason: "internal energy must be finite and ≥ 0",
-                });
-            }
-        }
+        particles.validate_for_run()?;
         if let Some(b) = &physics.boundary {
             b.check_inside(&particles.position)?;
         }

@@ -72,6 +72,24 @@ use std::time::Instant;
 /// Default opening angle θ.
 pub const DEFAULT_OPENING_ANGLE: f64 = 0.5;
 
+/// The opening angles accepted are 0 ≤ θ < `MAX_OPENING_ANGLE`: at θ ≥ 1.5 a cell is taken whole
+/// even when the target sits next to its edge, and the multipole expansion no longer converges
+/// there. The same bound holds for `[gravity] theta` and every `--theta`.
+pub const MAX_OPENING_ANGLE: f64 = 1.5;
+
+/// Checks an opening angle against [0, [`MAX_OPENING_ANGLE`]); the error names `name` (the key or
+/// flag the user set).
+pub fn check_opening_angle(name: &str, theta: f64) -> Result<()> {
+    if theta.is_finite() && (0.0..MAX_OPENING_ANGLE).contains(&theta) {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            name: name.into(),
+            message: format!("opening angle must be in [0, {MAX_OPENING_ANGLE}), got {theta}"),
+        })
+    }
+}
+
 /// Default maximum number of particles in a leaf of the gravity tree (measured: `docs/PERFORMANCE.md`).
 pub const DEFAULT_GRAVITY_LEAF_SIZE: usize = 4;
 
@@ -197,12 +215,7 @@ impl<S: Softening> BarnesHut<S> {
     ) -> Result<TreeGravityStats> {
         check_constant(self.gravitational_constant)?;
         let theta = self.opening_angle;
-        if !(theta.is_finite() && theta >= 0.0) {
-            return Err(Error::InvalidParameter {
-                name: "theta".into(),
-                message: format!("opening angle must be a finite number ≥ 0, got {theta}"),
-            });
-        }
+        check_opening_angle("theta", theta)?;
         if self.group_size == 0 {
             return Err(Error::InvalidParameter {
                 name: "group_size".into(),

@@ -44,8 +44,8 @@ mod real;
 pub mod softening;
 
 pub use barnes_hut::{
-    BarnesHut, TreeGravityStats, DEFAULT_GRAVITY_LEAF_SIZE, DEFAULT_GROUP_SIZE,
-    DEFAULT_OPENING_ANGLE,
+    check_opening_angle, BarnesHut, TreeGravityStats, DEFAULT_GRAVITY_LEAF_SIZE,
+    DEFAULT_GROUP_SIZE, DEFAULT_OPENING_ANGLE, MAX_OPENING_ANGLE,
 };
 pub use direct::DirectSum;
 pub use softening::Softening;
@@ -54,6 +54,7 @@ use crate::error::{check_lengths, Error, Result};
 use crate::kernel::{KernelChoice, WendlandC4, M4};
 use crate::math::norm2;
 use crate::math::Vec3;
+use crate::particles::{check_finite, check_finite_vectors, check_positions};
 use std::fmt;
 use std::str::FromStr;
 use std::sync::Mutex;
@@ -310,16 +311,21 @@ pub fn compute_gravity_in(
         positions,
         masses,
         smoothing_lengths,
-        acceleration,
-        potential,
+        &mut *acceleration,
+        &mut *potential,
     );
     let (ws, o) = (workspace, options);
-    match (options.solver, options.kernel) {
+    let stats = match (options.solver, options.kernel) {
         (SolverKind::Tree, KernelChoice::M4 | KernelChoice::M4Table) => tree(ws, o, M4, io),
         (SolverKind::Tree, KernelChoice::WendlandC4) => tree(ws, o, WendlandC4, io),
         (SolverKind::Direct, KernelChoice::M4 | KernelChoice::M4Table) => direct(ws, o, M4, io),
         (SolverKind::Direct, KernelChoice::WendlandC4) => direct(ws, o, WendlandC4, io),
-    }
+    }?;
+    // A result that is not finite is an error, never an output.
+    const CAUSE: &str = "kernel-softened gravity of this particle set overflowed";
+    check_finite_vectors(["ax", "ay", "az"], acceleration, CAUSE)?;
+    check_finite("phi", potential, CAUSE)?;
+    Ok(stats)
 }
 
 /// The total gravitational energy E_pot = ½ Σ m_i φ_i (each pair counted once), summed in index
@@ -389,18 +395,7 @@ fn check_inputs(positions: &[Vec3], masses: &[f64], smoothing_lengths: &[f64]) -
             ("smoothing_lengths", smoothing_lengths.len()),
         ],
     )?;
-    for (index, p) in positions.iter().enumerate() {
-        for (k, field) in ["x", "y", "z"].into_iter().enumerate() {
-            if !p[k].is_finite() {
-                return Err(Error::InvalidParticle {
-                    index,
-                    field,
-                    value: p[k],
-                    reason: "not a finite number",
-                });
-            }
-        }
-    }
+    check_positions(positions)?;
     for (index, (&m, &h)) in masses.iter().zip(smoothing_lengths).enumerate() {
         if !(m.is_finite() && m > 0.0) {
             return Err(Error::InvalidParticle {

@@ -136,6 +136,21 @@ impl Input {
             None => format!("record {}", index + 2),
         }
     }
+
+    /// `e` with the place of its particle in the file `path` ([`Error::InFile`]) when it is about
+    /// one particle ([`Error::InvalidParticle`], [`Error::NonFinite`]); other errors unchanged.
+    pub fn in_file(&self, path: &Path, e: Error) -> Error {
+        match e {
+            Error::InvalidParticle { index, .. } | Error::NonFinite { index, .. } => {
+                Error::InFile {
+                    path: path.to_path_buf(),
+                    place: self.locate(index),
+                    error: Box::new(e),
+                }
+            }
+            e => e,
+        }
+    }
 }
 
 /// Reads particles from `path`, choosing the reader with [`Format::from_path`].

@@ -153,7 +153,14 @@ impl SetUp for FileSetup {
         } else {
             base.join(&self.path)
         };
-        Ok(crate::io::read_input(&full)?.particles)
+        // The checks of the run's start, made here so that an error names the file and the
+        // line or record of the particle.
+        let input = crate::io::read_input(&full)?;
+        input
+            .particles
+            .validate_for_run()
+            .map_err(|e| input.in_file(&full, e))?;
+        Ok(input.particles)
     }
 }
 
