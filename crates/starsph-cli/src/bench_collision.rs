@@ -30,6 +30,7 @@ pub(crate) struct BenchCollisionArgs {
 }
 
 pub(crate) fn run(a: BenchCollisionArgs, rep: &Reporter) -> Result<()> {
+    crate::check_theta(a.theta)?;
     crate::check_particles_flag("--particles", a.particles)?;
     crate::check_repeat(a.bench.repeat)?;
     let pool = crate::thread_pool(a.threads)?;
