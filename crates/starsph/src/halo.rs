@@ -38,7 +38,7 @@ use crate::tree::{reserve_for, Tree};
 
 /// Halo builds before [`Neighbours::build`] gives up. One enlargement always suffices (module
 /// docs); the bound only guards the loop.
-const MAX_ROUNDS: usize = 4;
+pub(crate) const MAX_ROUNDS: usize = 4;
 
 /// The own particles' positions and the halo's: halo particle g sits at `positions()[own + g]`
 /// and copies own particle `source()[g]`. Built by [`Neighbours::build`]; its buffers are reused

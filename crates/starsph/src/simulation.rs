@@ -593,8 +593,21 @@ impl Simulation {
                 )
                 .map_err(|e| own_index(halo, e))?;
                 let h_max = sc.h[..n].iter().copied().fold(0.0, f64::max);
-                if halo.is_empty() || kernel.support() * h_max <= halo.margin() || rounds >= 4 {
+                if halo.is_empty() || kernel.support() * h_max <= halo.margin() {
                     break;
+                }
+                if rounds >= crate::halo::MAX_ROUNDS {
+                    // Never used with a halo too thin for its h: an error, as the halo's own
+                    // rounds give (halo::Neighbours::build).
+                    return Err(Error::InvalidParameter {
+                        name: "box".into(),
+                        message: format!(
+                            "the ghost margin {} did not reach the grad-h support {} after {} rounds",
+                            halo.margin(),
+                            kernel.support() * h_max,
+                            crate::halo::MAX_ROUNDS
+                        ),
+                    });
                 }
                 // The margin fell short of a grown h: a wider halo, solved again from this h.
                 p.smoothing_length.copy_from_slice(&sc.h[..n]);
