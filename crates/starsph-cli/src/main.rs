@@ -22,6 +22,7 @@ mod stdio;
 
 mod bench_collision;
 mod gravity_cmd;
+mod launcher;
 mod setup_cmd;
 
 #[derive(Parser)]
@@ -327,6 +328,10 @@ fn main() {
         quiet: cli.quiet,
         verbose: cli.verbose,
     };
+    if let Err(e) = launcher::check_single_process() {
+        stdio::err_line(&format!("error: {e:#}"));
+        std::process::exit(1);
+    }
     let result = match cli.command {
         Command::Density(a) => cmd_density(a, &rep),
         Command::Generate(a) => cmd_generate(a, &rep),

@@ -130,3 +130,36 @@ fn unwritable_outputs() {
     assert!(d.join("outdir.txt").join("inside").exists());
     d.assert_no_temp_files();
 }
+
+#[test]
+fn an_mpi_launch_of_several_processes_is_refused() {
+    // mpirun -np 4 would start four copies of the same job into the same outputs: each one stops
+    // before any work, naming the launcher's variable; -np 1 (or no launcher) runs.
+    let d = Dir::new("launcher");
+    common::generate(&d, 200, "in.txt");
+    for (var, size) in [("OMPI_COMM_WORLD_SIZE", "4"), ("PMI_SIZE", "2")] {
+        let out = std::process::Command::new(common::BIN)
+            .args(["density", "in.txt", "-o", "rho.txt"])
+            .current_dir(&d.path)
+            .env(var, size)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{stderr}");
+        assert!(stderr.contains(&format!("{var} = {size}")), "{stderr}");
+        assert!(stderr.contains("single process"), "{stderr}");
+        assert!(!d.exists("rho.txt"), "no output");
+    }
+    let out = std::process::Command::new(common::BIN)
+        .args(["density", "in.txt", "-o", "rho.txt", "-q"])
+        .current_dir(&d.path)
+        .env("OMPI_COMM_WORLD_SIZE", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(d.exists("rho.txt"));
+}

@@ -9,30 +9,7 @@ use std::fs;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
-/// A small periodic lattice run (3 snapshots, a few steps).
-const LATTICE: &str = r#"
-[run]
-end_time = 0.02
-output_interval = 0.01
-
-[sph]
-neighbours = 32
-
-[eos]
-kind = "ideal"
-gamma = 1.4
-
-[boundary]
-lo = [0.0, 0.0, 0.0]
-hi = [1.0, 1.0, 1.0]
-periodic = [true, true, true]
-
-[initial]
-kind = "lattice"
-lattice = "fcc"
-particles = 500
-internal_energy = 1.0
-"#;
+use common::LATTICE_RUN as LATTICE;
 
 /// The same run from the particles in `path`.
 fn from_file(path: &str) -> String {
@@ -387,7 +364,7 @@ fn signals_stop_a_run_without_leaving_temporaries() {
         LATTICE
             .replace(
                 "end_time = 0.02",
-                "end_time = 1000.0\nmax_steps = 100000000",
+                "end_time = 1000.0\nmax_steps = 100000000\nmax_snapshots = 100000000",
             )
             .replace("output_interval = 0.01", "output_interval = 0.0001"),
     );

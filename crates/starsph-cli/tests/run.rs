@@ -9,29 +9,7 @@ use common::Dir;
 #[test]
 fn run_small_lattice_and_bad_parameters() {
     let d = Dir::new("run");
-    let good = r#"
-[run]
-end_time = 0.02
-output_interval = 0.01
-
-[sph]
-neighbours = 32
-
-[eos]
-kind = "ideal"
-gamma = 1.4
-
-[boundary]
-lo = [0.0, 0.0, 0.0]
-hi = [1.0, 1.0, 1.0]
-periodic = [true, true, true]
-
-[initial]
-kind = "lattice"
-lattice = "fcc"
-particles = 500
-internal_energy = 1.0
-"#;
+    let good = common::LATTICE_RUN;
     d.write("good.toml", good);
     d.ok(&["run", "good.toml", "-o", "out", "-q"]);
     for f in [

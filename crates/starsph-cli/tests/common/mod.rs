@@ -13,6 +13,31 @@ use std::process::{Command, Output};
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_starsph");
 
+/// A small periodic lattice run (3 snapshots, a few steps).
+pub const LATTICE_RUN: &str = r#"
+[run]
+end_time = 0.02
+output_interval = 0.01
+
+[sph]
+neighbours = 32
+
+[eos]
+kind = "ideal"
+gamma = 1.4
+
+[boundary]
+lo = [0.0, 0.0, 0.0]
+hi = [1.0, 1.0, 1.0]
+periodic = [true, true, true]
+
+[initial]
+kind = "lattice"
+lattice = "fcc"
+particles = 500
+internal_energy = 1.0
+"#;
+
 /// A scratch folder of one test, removed when the test passes (kept for inspection on failure).
 pub struct Dir {
     pub path: PathBuf,

@@ -351,29 +351,7 @@ pub fn check_star(p: &Particles, mass: f64, radius: f64, outer_tolerance: f64) -
             message: "no particles".into(),
         });
     }
-    p.validate(false)?;
-    for (i, v) in p.velocity.iter().enumerate() {
-        for (k, name) in ["vx", "vy", "vz"].into_iter().enumerate() {
-            if !v[k].is_finite() {
-                return Err(Error::InvalidParticle {
-                    index: i,
-                    field: name,
-                    value: v[k],
-                    reason: "not a finite number",
-                });
-            }
-        }
-    }
-    for (i, &u) in p.internal_energy.iter().enumerate() {
-        if !(u.is_finite() && u >= 0.0) {
-            return Err(Error::InvalidParticle {
-                index: i,
-                field: "u",
-                value: u,
-                reason: "internal energy must be finite and ≥ 0",
-            });
-        }
-    }
+    p.validate_for_run()?;
     // Coincident particles: sort by position (exact comparison) and compare neighbours in that order.
     let mut order: Vec<usize> = (0..p.len()).collect();
     let key = |i: usize| p.position[i];
