@@ -454,9 +454,7 @@ impl Decomposition {
         // The last rank whose first particle is at or before t (ranks owning nothing share their
         // start with the next rank, so they are never the last such).
         let k = self.ranks();
-        Some(
-            self.rank_start[..k].partition_point(|&s| self.subtree_start[s] as usize <= t) - 1,
-        )
+        Some(self.rank_start[..k].partition_point(|&s| self.subtree_start[s] as usize <= t) - 1)
     }
 
     /// Largest rank cost over the mean rank cost (≥ 1; 1 when every cost is 0).
@@ -654,7 +652,12 @@ mod tests {
             assert_eq!(s.start, next_subtree, "rank {r} subtrees follow on");
             next_subtree = s.end;
             let (a, b) = d.rank_range(r).unwrap();
-            assert_eq!(a, next, "rank {r} starts where rank {} ends", r.wrapping_sub(1));
+            assert_eq!(
+                a,
+                next,
+                "rank {r} starts where rank {} ends",
+                r.wrapping_sub(1)
+            );
             assert!(b >= a);
             next = b;
             for t in a..b {
@@ -758,13 +761,18 @@ mod tests {
             assert!(new < old, "k {k}: by cost {new}, by count {old}");
             assert!(measured.needs_recut(1.1), "k {k}: by count {old}");
             assert!(!by_cost.needs_recut(1.1), "k {k}: by cost {new}");
-            let largest = by_cost.subtree_costs().iter().fold(0.0f64, |a, &c| a.max(c));
+            let largest = by_cost
+                .subtree_costs()
+                .iter()
+                .fold(0.0f64, |a, &c| a.max(c));
             let total: f64 = cost.iter().sum();
             assert!(new <= 1.0 + largest / (total / k as f64));
             // The optimum: no partition of the same subtrees does better (it is exact, see
             // `partition_is_optimal`), and counts do worse.
-            assert!(by_cost.rank_costs().iter().fold(0.0f64, |a, &c| a.max(c))
-                <= measured.rank_costs().iter().fold(0.0f64, |a, &c| a.max(c)));
+            assert!(
+                by_cost.rank_costs().iter().fold(0.0f64, |a, &c| a.max(c))
+                    <= measured.rank_costs().iter().fold(0.0f64, |a, &c| a.max(c))
+            );
         }
     }
 
@@ -830,8 +838,7 @@ mod tests {
         for bad in [-1.0, f64::NAN, f64::INFINITY] {
             let mut cost = vec![1.0; 5000];
             cost[1234] = bad;
-            let (name, message) =
-                invalid(Decomposition::with_costs(&tree, 3, &cost).unwrap_err());
+            let (name, message) = invalid(Decomposition::with_costs(&tree, 3, &cost).unwrap_err());
             assert_eq!(name, "cost");
             assert!(message.contains("tree index 1234"), "{message}");
             let (name, message) = invalid(partition(&cost[1000..1300], 2).unwrap_err());
@@ -855,10 +862,16 @@ mod tests {
         assert!(d.set_costs(&tree, &[-1.0; 5000]).is_err());
         assert_eq!(d.rank_costs(), &before[..]);
         let other = Tree::build(&points(4000, 6)).unwrap();
-        assert_eq!(invalid(d.set_costs(&other, &[1.0; 4000]).unwrap_err()).0, "decomposition");
+        assert_eq!(
+            invalid(d.set_costs(&other, &[1.0; 4000]).unwrap_err()).0,
+            "decomposition"
+        );
         assert_eq!(invalid(halo(&other, &d, 0).unwrap_err()).0, "decomposition");
         assert_eq!(invalid(halo(&tree, &d, 3).unwrap_err()).0, "rank");
-        assert_eq!(invalid(rank_partial_sums(&[], &d, 3).unwrap_err()).0, "rank");
+        assert_eq!(
+            invalid(rank_partial_sums(&[], &d, 3).unwrap_err()).0,
+            "rank"
+        );
         assert!(matches!(
             subtree_partial_sums(&[1.0; 3], &d),
             Err(Error::LengthMismatch { what: "values", .. })
@@ -914,13 +927,19 @@ mod tests {
                 }
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&partials), bits(&reference), "n {n}, k {k}");
-                assert_eq!(combine(&partials).to_bits(), total.to_bits(), "n {n}, k {k}");
+                assert_eq!(
+                    combine(&partials).to_bits(),
+                    total.to_bits(),
+                    "n {n}, k {k}"
+                );
                 per_rank_totals.push(naive);
             }
             if n == 10_000 {
                 // One partial per rank would not do: its bits change with the rank count.
                 assert!(
-                    per_rank_totals.iter().any(|t| t.to_bits() != per_rank_totals[0].to_bits()),
+                    per_rank_totals
+                        .iter()
+                        .any(|t| t.to_bits() != per_rank_totals[0].to_bits()),
                     "{per_rank_totals:?}"
                 );
             }
