@@ -114,7 +114,7 @@ fn assert_line_too_long(e: &Error, path: &Path, line: usize) {
     assert_eq!((p, l), (path, line), "{e}");
     assert_eq!(
         message,
-        format!("line {line} is longer than {MAX_LINE_BYTES} bytes, the most a line may have"),
+        format!("the line is longer than {MAX_LINE_BYTES} bytes, the most a line may have"),
         "{e}"
     );
 }

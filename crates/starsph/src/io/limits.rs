@@ -168,7 +168,7 @@ impl<R: BufRead> LineReader<R> {
                 return Err(self.parse_error(
                     number,
                     format!(
-                        "line {number} is longer than {} bytes, the most a line may have{hint}",
+                        "the line is longer than {} bytes, the most a line may have{hint}",
                         self.limits.max_line_bytes
                     ),
                 ));
@@ -365,7 +365,7 @@ mod tests {
         assert!(matches!(e, Error::Parse { line: 2, .. }), "{e}");
         assert_eq!(
             message(&e),
-            "line 2 is longer than 8 bytes, the most a line may have"
+            "the line is longer than 8 bytes, the most a line may have"
         );
         let e = lines(b"1\r2\r3\r4\r5\r", SMALL).unwrap_err();
         assert!(message(&e).contains("CR-only"), "{e}");
