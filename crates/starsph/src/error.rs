@@ -155,6 +155,13 @@ pub enum Error {
         /// What it needs, the limit, and how to raise it.
         message: String,
     },
+    /// A collective operation between ranks failed: a rank left the group or called another
+    /// operation, the ranks passed inconsistent buffers, or a lock was poisoned by a panic.
+    #[error("communication between ranks failed: {message}")]
+    Communication {
+        /// What went wrong, naming the operation and the rank.
+        message: String,
+    },
 }
 
 /// A value as an error message shows it: as Rust prints it (shortest round trip) between 10⁻⁶

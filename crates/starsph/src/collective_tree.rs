@@ -1,0 +1,663 @@
+//! The top of the k-d tree computed collectively, with the particles spread over `K` ranks, and
+//! the exchange that gives every rank the particles of its subtrees.
+//!
+//! # What is computed
+//! The serial tree ([`Tree`](crate::tree::Tree)) splits each node's particles at
+//! `half = len / 2` in the total order "coordinate on the longest axis of the node's tight
+//! bounding box (`f64::total_cmp`), then original index": the `half` smallest go to the left child
+//! (heap node `2k + 1`), the rest to the right (`2k + 2`). The axis is x if `e_x ≥ e_y` and
+//! `e_x ≥ e_z`, else y if `e_y ≥ e_z`, else z, for the box's edge lengths `e`. So the *set* of
+//! particles of every node is a function of the set of (position, index) pairs alone, not of the
+//! order in which the particles are stored, nor of how they are spread over ranks.
+//! [`TopTree::build`] computes, for a cut depth `d`, every node above depth `d` exactly as the
+//! serial tree does (its particle count, tight box, axis and split), and the subtree (`0..2^d`,
+//! the nodes of depth `d` in heap order, which is tree order) of every local particle.
+//! [`exchange`] then moves every particle to the rank that owns its subtree, for a map of
+//! subtrees to ranks in contiguous runs (the runs of a
+//! [`Decomposition`](crate::decomposition::Decomposition), or [`equal_count_owners`]).
+//!
+//! # The algorithm, level by level
+//! All nodes of one level are handled together, so the number of collective rounds depends on the
+//! depth, not on the number of nodes:
+//! 1. **Boxes.** Each rank forms the box of its own particles in each node of the level; one
+//!    minimum reduction of the `3 · 2^ℓ` lower corners and one maximum reduction of the upper
+//!    corners give the tight boxes. Minima and maxima are exact, so the box and therefore the
+//!    axis are the serial tree's (a zero's sign may differ, which changes no edge length
+//!    comparison).
+//! 2. **Selection.** A particle's key in a node is 96 bits: the 64 bits of its coordinate on the
+//!    node's axis, mapped so that unsigned order is `f64::total_cmp` order, then the 32 bits of its
+//!    original index. Keys are distinct, and the serial split puts the keys below the key of rank
+//!    `half` to the left. The key of rank `half` is found by a radix selection with
+//!    [`DIGIT_BITS`]-bit digits from the top: every node keeps a bracket `[lo, lo + 2^b)` holding
+//!    that key and the number of its keys below `lo`; one round counts, per node, the keys of the
+//!    bracket in each of its `2^DIGIT_BITS` sub-brackets (one sum reduction of `u64` counts for
+//!    all active nodes of the level), and every rank narrows every bracket to the sub-bracket
+//!    that holds rank `half`, from the same reduced counts. A node is done as soon as exactly
+//!    `half` of its keys lie below `lo` (then `lo` separates the two children, whatever lies in
+//!    the bracket); at the latest after `96 / DIGIT_BITS = 24` rounds, when the bracket is one key.
+//!    For particles spread in space the two keys on either side of the split differ within the
+//!    first few digits of the coordinate, so a level typically ends after 6–10 rounds; coincident
+//!    coordinates reach the index digits and take up to 24.
+//! 3. **Routing.** Every particle compares its key with its node's threshold `lo` and moves to a
+//!    child.
+//!
+//! Per level `ℓ` this is `2 + r_ℓ` reductions with `r_ℓ ≤ 24`, carrying `2 · 3 · 8 · 2^ℓ = 48 · 2^ℓ`
+//! bytes of boxes and at most `2^DIGIT_BITS · 8 = 128` bytes per active node and round. The
+//! whole top of depth `d` thus takes at most `26 d + 2` reductions (two more check the input
+//! first) and at most `(48 + 24 · 128) · 2^d ≈ 3 KiB · 2^d` bytes per rank in the worst case
+//! (coincident coordinates), about a third of that typically; [`TopTree::rounds`] and
+//! [`TopTree::reduced_bytes`] report what a build used. The local work per round is one pass
+//! over the rank's particles. A bisection (one bit per round) would send 8 bytes per node and
+//! round but need up to 96 rounds per level; sample-based splitters need fewer rounds for large
+//! nodes but an exact refinement afterwards, and the radix selection is exact from the start.
+//!
+//! # The exchange
+//! [`exchange`] sends each particle (position, original index, subtree) to the owner of its
+//! subtree with one [`Communicator::all_to_all`]; the receiver orders what it received by
+//! (subtree, original index), an order that depends neither on `K` nor on how the particles were
+//! spread, and reports where each of its subtrees starts.
+//!
+//! # What remains for bit-identical distributed sums
+//! Each rank now holds exactly the particle *sets* of the serial tree's subtrees, but not their
+//! serial *order*: inside a node, the serial tree orders the particles by
+//! `select_nth_unstable_by`, whose result (which particle of the left half comes first) depends
+//! on the order the particles arrived in. A rank building its subtree from the particles it
+//! received sees them in another arrival order than the serial build did, so its tree order, and
+//! with it the order of every sum over neighbours and every partial sum in tree order, would
+//! differ from the serial run's, and so would the bits of the results. Identical sets give
+//! identical neighbour *sets*, not identical sums. What is proposed: make the serial tree's order
+//! canonical, a function of the set alone, by sorting every leaf's particles by original index
+//! after the build (O(N log leaf_size), cheap beside the build). The node sets, and so the leaf
+//! sets, already are canonical, so every leaf (and every subtree, whose order is the
+//! concatenation of its leaves) would then be in the same order on every rank count. The
+//! distributed build of a subtree is then the serial split applied to the received set, followed
+//! by the same leaf sort: bit-identical tree order, and, with the order-fixed sums of
+//! [`decomposition`](crate::decomposition), bit-identical global sums. The change alters the
+//! serial tree order (not any node set), so the bits of today's serial results would change once.
+//!
+//! Dependencies: [`comm`](crate::comm), [`error`](crate::error), [`math`](crate::math).
+
+use std::ops::Range;
+
+use crate::comm::Communicator;
+use crate::error::{Error, Result};
+use crate::math::{Aabb, Vec3};
+
+/// Bits of the key decided per selection round: every active node sends `2^DIGIT_BITS` counts.
+pub const DIGIT_BITS: u32 = 4;
+
+const BUCKETS: usize = 1 << DIGIT_BITS;
+
+/// Bits of a selection key: 64 of the coordinate, 32 of the original index.
+const KEY_BITS: u32 = 96;
+
+/// Depth of the serial tree of `particles` particles with leaves of at most `leaf_size`: the
+/// smallest depth `D` with `⌈particles / 2^D⌉ ≤ leaf_size` (as in
+/// [`Tree::build_with_leaf_size`](crate::tree::Tree::build_with_leaf_size)).
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `leaf_size` for `leaf_size = 0`.
+pub fn tree_depth(particles: usize, leaf_size: usize) -> Result<u32> {
+    if leaf_size == 0 {
+        return Err(Error::InvalidParameter {
+            name: "leaf_size".into(),
+            message: "must be at least 1".into(),
+        });
+    }
+    let mut depth = 0u32;
+    while depth < usize::BITS - 1 && particles.div_ceil(1usize << depth) > leaf_size {
+        depth += 1;
+    }
+    Ok(depth)
+}
+
+/// The 64 bits of `x` mapped so that unsigned integer order is the order of `f64::total_cmp`.
+fn ordered_bits(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 {
+        !b
+    } else {
+        b | (1 << 63)
+    }
+}
+
+/// The inverse of [`ordered_bits`].
+fn from_ordered_bits(u: u64) -> f64 {
+    if u >> 63 == 1 {
+        f64::from_bits(u & !(1 << 63))
+    } else {
+        f64::from_bits(!u)
+    }
+}
+
+/// The selection key of a particle on `axis`: coordinate (total order), then original index.
+fn split_key(p: &Vec3, axis: usize, index: u32) -> u128 {
+    (u128::from(ordered_bits(p[axis])) << 32) | u128::from(index)
+}
+
+/// The longest axis of a box, with the serial tree's tie rule.
+fn longest_axis(b: &Aabb) -> usize {
+    let e = b.extent();
+    if e[0] >= e[1] && e[0] >= e[2] {
+        0
+    } else if e[1] >= e[2] {
+        1
+    } else {
+        2
+    }
+}
+
+/// One node above the cut, as the serial tree has it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TopNode {
+    /// Number of particles in the node.
+    pub len: usize,
+    /// Tight bounding box of its particles ([`Aabb::EMPTY`] for an empty node).
+    pub bounds: Aabb,
+    /// The split axis (0, 1, 2 for x, y, z).
+    pub axis: usize,
+    /// Keys below go to the left child; 0 (nothing left) for a node of fewer than 2 particles.
+    threshold: u128,
+}
+
+impl TopNode {
+    /// True when the particle at `p` with original index `index` belongs to the left child.
+    pub fn goes_left(&self, p: &Vec3, index: u32) -> bool {
+        split_key(p, self.axis, index) < self.threshold
+    }
+
+    /// The split as (coordinate on [`TopNode::axis`], original index): a particle goes left when
+    /// its (coordinate, index) is below this pair in the order (`f64::total_cmp`, index). `None`
+    /// for a node of fewer than 2 particles (all of them go right, as in the serial tree, whose
+    /// left child of such a node is empty).
+    pub fn split(&self) -> Option<(f64, u32)> {
+        if self.len < 2 {
+            return None;
+        }
+        let coordinate = from_ordered_bits((self.threshold >> 32) as u64);
+        Some((coordinate, (self.threshold & u128::from(u32::MAX)) as u32))
+    }
+}
+
+/// The nodes above a cut depth `d` of the tree of all ranks' particles, the same on every rank
+/// (module docs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TopTree {
+    particles: usize,
+    cut_depth: u32,
+    /// The `2^d − 1` nodes above the cut, heap order.
+    nodes: Vec<TopNode>,
+    /// Particle count of each subtree (node of depth `d`), subtree order.
+    subtree_len: Vec<usize>,
+    rounds: usize,
+    reduced_bytes: u64,
+}
+
+struct Selection {
+    lo: u128,
+    bits: u32,
+    below: u64,
+    half: u64,
+    active: bool,
+}
+
+fn inconsistent(what: String) -> Error {
+    Error::Communication { message: what }
+}
+
+impl TopTree {
+    /// Computes collectively the top of the tree of all ranks' particles down to `cut_depth`
+    /// (module docs). Each rank passes its own particles, `positions[i]` with original index
+    /// `indices[i]`; together the ranks hold indices `0..N` once each, split among them in any
+    /// way. Returns the top (identical on every rank) and the subtree of each local particle.
+    /// `leaf_size` is the serial tree's: `cut_depth` may not exceed that tree's depth
+    /// ([`tree_depth`]), so that every node above the cut is split in the serial tree too.
+    ///
+    /// Collective: every rank of `comm` must call it with the same `cut_depth` and `leaf_size`.
+    ///
+    /// # Errors
+    /// On every rank alike: [`Error::InvalidParameter`] naming `particles` for no particles or
+    /// more than the tree's 32-bit indices allow, `index` when the indices are not `0..N` once
+    /// each (found by their maximum and sum, or by keys that coincide), `cut_depth` for a depth
+    /// below which the serial tree does not reach, `leaf_size` for 0. On the rank that holds
+    /// it: [`Error::InvalidParticle`] (by original index) for a coordinate that is not finite,
+    /// [`Error::LengthMismatch`] for `indices` of another length than `positions`; the other
+    /// ranks get [`Error::InvalidParameter`] naming `particles`. [`Error::Communication`] from
+    /// `comm`.
+    pub fn build<C: Communicator>(
+        comm: &C,
+        positions: &[Vec3],
+        indices: &[u32],
+        cut_depth: u32,
+        leaf_size: usize,
+    ) -> Result<(TopTree, Vec<u32>)> {
+        let mut rounds = 0usize;
+        let mut reduced_bytes = 0u64;
+
+        // Local checks, reported collectively so that every rank stops alike.
+        let local_error = if indices.len() != positions.len() {
+            Some(Error::LengthMismatch {
+                what: "indices",
+                found: indices.len(),
+                expected: positions.len(),
+            })
+        } else {
+            positions
+                .iter()
+                .zip(indices)
+                .find_map(|(p, &index)| {
+                    (0..3).find(|&k| !p[k].is_finite()).map(|k| (p[k], k, index))
+                })
+                .map(|(value, k, index)| Error::InvalidParticle {
+                    index: index as usize,
+                    field: ["x", "y", "z"][k],
+                    value,
+                    reason: "not a finite number",
+                })
+        };
+        let index_sum: u64 = indices.iter().map(|&i| u64::from(i)).sum();
+        let mut head = [
+            positions.len() as u64,
+            u64::from(local_error.is_some()),
+            index_sum,
+        ];
+        comm.all_reduce_sum_u64(&mut head)?;
+        let mut max_index = [indices.iter().map(|&i| f64::from(i)).fold(-1.0, f64::max)];
+        comm.all_reduce_max_f64(&mut max_index)?;
+        rounds += 2;
+        reduced_bytes += 4 * 8;
+        if let Some(e) = local_error {
+            return Err(e);
+        }
+        if head[1] > 0 {
+            return Err(Error::InvalidParameter {
+                name: "particles".into(),
+                message: format!("{} rank(s) hold invalid particles", head[1]),
+            });
+        }
+        let n = head[0];
+        if n == 0 {
+            return Err(Error::InvalidParameter {
+                name: "particles".into(),
+                message: "no particles".into(),
+            });
+        }
+        if n > u64::from(u32::MAX / 2) {
+            return Err(Error::InvalidParameter {
+                name: "particles".into(),
+                message: format!("{n} particles exceed the tree's 32-bit indices"),
+            });
+        }
+        if max_index[0] != (n - 1) as f64 || head[2] != n * (n - 1) / 2 {
+            return Err(Error::InvalidParameter {
+                name: "index".into(),
+                message: format!(
+                    "the original indices of the {n} particles are not 0..{n} once each (largest {}, sum {})",
+                    max_index[0], head[2]
+                ),
+            });
+        }
+        let n = n as usize;
+        let depth = tree_depth(n, leaf_size)?;
+        if cut_depth > depth {
+            return Err(Error::InvalidParameter {
+                name: "cut_depth".into(),
+                message: format!(
+                    "{cut_depth} is below the tree of {n} particles with leaves of {leaf_size} (depth {depth})"
+                ),
+            });
+        }
+
+        let mut node = vec![0u32; positions.len()];
+        let mut lens = vec![n];
+        let mut nodes = Vec::with_capacity((1usize << cut_depth) - 1);
+        let mut keys = vec![0u128; positions.len()];
+        for _level in 0..cut_depth {
+            let m = lens.len();
+            // 1. Tight boxes.
+            let mut lo = vec![f64::INFINITY; 3 * m];
+            let mut hi = vec![f64::NEG_INFINITY; 3 * m];
+            for (p, &j) in positions.iter().zip(&node) {
+                let b = 3 * j as usize;
+                for k in 0..3 {
+                    lo[b + k] = lo[b + k].min(p[k]);
+                    hi[b + k] = hi[b + k].max(p[k]);
+                }
+            }
+            comm.all_reduce_min_f64(&mut lo)?;
+            comm.all_reduce_max_f64(&mut hi)?;
+            rounds += 2;
+            reduced_bytes += 2 * 8 * 3 * m as u64;
+            let mut level: Vec<TopNode> = (0..m)
+                .map(|j| {
+                    let bounds = Aabb {
+                        lo: [lo[3 * j], lo[3 * j + 1], lo[3 * j + 2]],
+                        hi: [hi[3 * j], hi[3 * j + 1], hi[3 * j + 2]],
+                    };
+                    TopNode {
+                        len: lens[j],
+                        bounds,
+                        axis: longest_axis(&bounds),
+                        threshold: 0,
+                    }
+                })
+                .collect();
+            for ((key, p), (&j, &index)) in keys
+                .iter_mut()
+                .zip(positions)
+                .zip(node.iter().zip(indices))
+            {
+                *key = split_key(p, level[j as usize].axis, index);
+            }
+
+            // 2. Radix selection of the key of rank `half` in every node of the level.
+            let mut sel: Vec<Selection> = lens
+                .iter()
+                .map(|&len| Selection {
+                    lo: 0,
+                    bits: KEY_BITS,
+                    below: 0,
+                    half: (len / 2) as u64,
+                    active: len >= 2,
+                })
+                .collect();
+            let mut slot = vec![usize::MAX; m];
+            let mut first_round = true;
+            loop {
+                let active: Vec<usize> = (0..m).filter(|&j| sel[j].active).collect();
+                if active.is_empty() {
+                    break;
+                }
+                slot.iter_mut().for_each(|s| *s = usize::MAX);
+                for (s, &j) in active.iter().enumerate() {
+                    slot[j] = s;
+                }
+                let mut counts = vec![0u64; active.len() * BUCKETS];
+                for (&key, &j) in keys.iter().zip(&node) {
+                    let s = slot[j as usize];
+                    if s == usize::MAX {
+                        continue;
+                    }
+                    let st = &sel[j as usize];
+                    if key >= st.lo && (key - st.lo) >> st.bits == 0 {
+                        let digit = ((key - st.lo) >> (st.bits - DIGIT_BITS)) as usize;
+                        counts[s * BUCKETS + digit] += 1;
+                    }
+                }
+                comm.all_reduce_sum_u64(&mut counts)?;
+                rounds += 1;
+                reduced_bytes += 8 * counts.len() as u64;
+                for (s, &j) in active.iter().enumerate() {
+                    let c = &counts[s * BUCKETS..(s + 1) * BUCKETS];
+                    let st = &mut sel[j];
+                    if first_round && c.iter().sum::<u64>() != lens[j] as u64 {
+                        return Err(inconsistent(format!(
+                            "node {} of {} particles: the ranks count {} of them",
+                            m - 1 + j,
+                            lens[j],
+                            c.iter().sum::<u64>()
+                        )));
+                    }
+                    let target = st.half - st.below;
+                    let mut cum = 0u64;
+                    let mut pick = None;
+                    for (d, &x) in c.iter().enumerate() {
+                        if cum + x > target {
+                            pick = Some(d);
+                            break;
+                        }
+                        cum += x;
+                    }
+                    let Some(d) = pick else {
+                        return Err(inconsistent(format!(
+                            "node {}: the counts of the selection do not hold rank {}",
+                            m - 1 + j,
+                            st.half
+                        )));
+                    };
+                    st.bits -= DIGIT_BITS;
+                    st.lo += (d as u128) << st.bits;
+                    st.below += cum;
+                    if st.below == st.half {
+                        st.active = false;
+                    } else if st.bits == 0 {
+                        return Err(Error::InvalidParameter {
+                            name: "index".into(),
+                            message: format!(
+                                "node {}: several particles have the same position and original index {}",
+                                m - 1 + j,
+                                (st.lo & u128::from(u32::MAX)) as u32
+                            ),
+                        });
+                    }
+                }
+                first_round = false;
+            }
+            for (t, st) in level.iter_mut().zip(&sel) {
+                if t.len >= 2 {
+                    t.threshold = st.lo;
+                }
+            }
+
+            // 3. Routing to the children.
+            for (j, &key) in node.iter_mut().zip(&keys) {
+                let right = key >= level[*j as usize].threshold;
+                *j = 2 * *j + u32::from(right);
+            }
+            lens = lens.iter().flat_map(|&l| [l / 2, l - l / 2]).collect();
+            nodes.extend(level);
+        }
+        Ok((
+            TopTree {
+                particles: n,
+                cut_depth,
+                nodes,
+                subtree_len: lens,
+                rounds,
+                reduced_bytes,
+            },
+            node,
+        ))
+    }
+
+    /// Number of particles over all ranks.
+    pub fn particles(&self) -> usize {
+        self.particles
+    }
+
+    /// The cut depth `d`.
+    pub fn cut_depth(&self) -> u32 {
+        self.cut_depth
+    }
+
+    /// Number of subtrees, `2^d`.
+    pub fn subtree_count(&self) -> usize {
+        self.subtree_len.len()
+    }
+
+    /// Node `node` above the cut (heap order, `node < 2^d − 1`); `None` below.
+    pub fn node(&self, node: usize) -> Option<&TopNode> {
+        self.nodes.get(node)
+    }
+
+    /// Particle count of each subtree, in subtree order.
+    pub fn subtree_lengths(&self) -> &[usize] {
+        &self.subtree_len
+    }
+
+    /// The subtree of the particle at `p` with original index `index`, found from the root.
+    pub fn subtree_of(&self, p: &Vec3, index: u32) -> usize {
+        let mut k = 0usize;
+        while let Some(t) = self.nodes.get(k) {
+            k = 2 * k + if t.goes_left(p, index) { 1 } else { 2 };
+        }
+        k - self.nodes.len()
+    }
+
+    /// Collective reductions the build used.
+    pub fn rounds(&self) -> usize {
+        self.rounds
+    }
+
+    /// Bytes this rank contributed to the reductions of the build.
+    pub fn reduced_bytes(&self) -> u64 {
+        self.reduced_bytes
+    }
+}
+
+/// A map of subtrees to ranks balancing particle counts: subtree `s` goes to the rank whose
+/// share `[r N / K, (r + 1) N / K)` of the tree order holds the subtree's middle particle.
+/// Contiguous runs; a rank may own none when there are fewer subtrees than ranks.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `ranks` for `ranks = 0`.
+pub fn equal_count_owners(top: &TopTree, ranks: usize) -> Result<Vec<usize>> {
+    if ranks == 0 {
+        return Err(Error::InvalidParameter {
+            name: "ranks".into(),
+            message: "must be at least 1".into(),
+        });
+    }
+    let n = top.particles as u128;
+    let mut start = 0u128;
+    Ok(top
+        .subtree_len
+        .iter()
+        .map(|&len| {
+            let middle = start + len as u128 / 2;
+            start += len as u128;
+            ((middle * ranks as u128 / n) as usize).min(ranks - 1)
+        })
+        .collect())
+}
+
+/// One particle on its way to the owner of its subtree.
+#[derive(Clone, Copy, Debug)]
+struct Routed {
+    subtree: u32,
+    index: u32,
+    position: Vec3,
+}
+
+/// The particles a rank holds after [`exchange`]: those of its subtrees, ordered by
+/// (subtree, original index).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RankParticles {
+    /// The subtrees of this rank, a run of consecutive subtree numbers.
+    pub subtrees: Range<usize>,
+    /// Where each subtree starts in `positions` and `indices` (`subtrees.len() + 1` entries, the
+    /// last the particle count).
+    pub subtree_start: Vec<usize>,
+    /// Positions.
+    pub positions: Vec<Vec3>,
+    /// Original indices.
+    pub indices: Vec<u32>,
+}
+
+/// Sends every local particle to the owner of its subtree (`owners[s]` for subtree `s`, a
+/// non-decreasing map of the `2^d` subtrees to ranks, the same on every rank) with one
+/// all-to-all, and returns what this rank then holds. `subtree` is the subtree of each local
+/// particle, as [`TopTree::build`] returned it.
+///
+/// Collective: every rank of `comm` must call it.
+///
+/// # Errors
+/// [`Error::LengthMismatch`] for `indices` or `subtree` of another length than `positions`, or
+/// `owners` of another length than the subtree count; [`Error::InvalidParameter`] naming
+/// `owners` for a rank out of range or a map that is not in contiguous runs, `subtree` for a
+/// subtree out of range, on the rank that passed it; the other ranks then get
+/// [`Error::InvalidParameter`] naming `owners` (a first reduction tells every rank whether all
+/// inputs are valid, so that all stop alike); [`Error::Communication`] from `comm`.
+pub fn exchange<C: Communicator>(
+    comm: &C,
+    top: &TopTree,
+    owners: &[usize],
+    positions: &[Vec3],
+    indices: &[u32],
+    subtree: &[u32],
+) -> Result<RankParticles> {
+    let size = comm.size();
+    let count = top.subtree_count();
+    let checked = check_exchange(size, count, owners, positions, indices, subtree);
+    let mut bad = [u64::from(checked.is_err())];
+    comm.all_reduce_sum_u64(&mut bad)?;
+    checked?;
+    if bad[0] > 0 {
+        return Err(Error::InvalidParameter {
+            name: "owners".into(),
+            message: format!("{} rank(s) passed invalid input to the exchange", bad[0]),
+        });
+    }
+    let mut send: Vec<Vec<Routed>> = vec![Vec::new(); size];
+    for ((&position, &index), &s) in positions.iter().zip(indices).zip(subtree) {
+        send[owners[s as usize]].push(Routed {
+            subtree: s,
+            index,
+            position,
+        });
+    }
+    let received = comm.all_to_all(send)?;
+    let rank = comm.rank();
+    let first = owners.partition_point(|&r| r < rank);
+    let last = owners.partition_point(|&r| r <= rank);
+    let mut all: Vec<Routed> = received.into_iter().flatten().collect();
+    all.sort_unstable_by_key(|q| (q.subtree, q.index));
+    let mut subtree_start = Vec::with_capacity(last - first + 1);
+    let mut at = 0usize;
+    for s in first..last {
+        subtree_start.push(at);
+        at += all[at..].partition_point(|q| q.subtree as usize == s);
+    }
+    subtree_start.push(at);
+    if at != all.len() {
+        return Err(Error::Communication {
+            message: format!(
+                "exchange on rank {rank}: received particles of subtrees this rank does not own"
+            ),
+        });
+    }
+    Ok(RankParticles {
+        subtrees: first..last,
+        subtree_start,
+        positions: all.iter().map(|q| q.position).collect(),
+        indices: all.iter().map(|q| q.index).collect(),
+    })
+}
+
+fn check_exchange(
+    size: usize,
+    count: usize,
+    owners: &[usize],
+    positions: &[Vec3],
+    indices: &[u32],
+    subtree: &[u32],
+) -> Result<()> {
+    crate::error::check_lengths(
+        positions.len(),
+        &[("indices", indices.len()), ("subtree", subtree.len())],
+    )?;
+    crate::error::check_lengths(count, &[("owners", owners.len())])?;
+    if let Some((s, &r)) = owners.iter().enumerate().find(|&(_, &r)| r >= size) {
+        return Err(Error::InvalidParameter {
+            name: "owners".into(),
+            message: format!("subtree {s}: rank {r} of {size} ranks"),
+        });
+    }
+    if let Some(s) = (1..owners.len()).find(|&s| owners[s] < owners[s - 1]) {
+        return Err(Error::InvalidParameter {
+            name: "owners".into(),
+            message: format!(
+                "subtree {s}: rank {} after rank {}; the runs must be contiguous",
+                owners[s],
+                owners[s - 1]
+            ),
+        });
+    }
+    if let Some(&s) = subtree.iter().find(|&&s| s as usize >= count) {
+        return Err(Error::InvalidParameter {
+            name: "subtree".into(),
+            message: format!("subtree {s} of {count}"),
+        });
+    }
+    Ok(())
+}
