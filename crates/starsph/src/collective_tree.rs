@@ -661,3 +661,313 @@ fn check_exchange(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::{run_ranks, SingleProcess};
+    use crate::decomposition::Decomposition;
+    use crate::tree::Tree;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// A uniform background, a clump 10³ denser in length, a thin sheet (equal z) and a group of
+    /// coincident points.
+    fn clustered(n: usize, seed: u64) -> Vec<Vec3> {
+        let mut s = seed;
+        (0..n)
+            .map(|i| match i % 4 {
+                0 => [lcg(&mut s), lcg(&mut s), lcg(&mut s)],
+                1 => [
+                    0.3 + 1e-3 * lcg(&mut s),
+                    0.3 + 1e-3 * lcg(&mut s),
+                    0.3 + 1e-3 * lcg(&mut s),
+                ],
+                2 => [lcg(&mut s), lcg(&mut s), 0.7],
+                _ if i % 40 == 3 => [0.6, 0.6, 0.6],
+                _ => [lcg(&mut s), lcg(&mut s), lcg(&mut s)],
+            })
+            .collect()
+    }
+
+    /// Equal coordinates everywhere: a coarse lattice with repeated sites, signed zeros and ties
+    /// of the longest axis.
+    fn ties(n: usize) -> Vec<Vec3> {
+        (0..n)
+            .map(|i| {
+                let z = if i % 3 == 0 { -0.0 } else { 0.0 };
+                [(i % 5) as f64, ((i / 5) % 5) as f64, z + ((i / 50) % 2) as f64]
+            })
+            .collect()
+    }
+
+    /// All particles at one point but two.
+    fn coincident(n: usize) -> Vec<Vec3> {
+        let mut p = vec![[0.25, -1.0, 3.0]; n];
+        p[n / 3] = [0.25, -1.0, 3.5];
+        p[n - 1] = [-2.0, -1.0, 3.0];
+        p
+    }
+
+    /// The original indices of each subtree of the serial tree at depth `d`, sorted.
+    fn serial_sets(tree: &Tree, d: u32) -> Vec<Vec<u32>> {
+        (0..1usize << d)
+            .map(|s| {
+                let (a, b) = tree.node_range((1 << d) - 1 + s);
+                let mut v = tree.order()[a as usize..b as usize].to_vec();
+                v.sort_unstable();
+                v
+            })
+            .collect()
+    }
+
+    /// The indices each of `k` ranks starts with: at random (`mode` 0), all on the last rank
+    /// (1), or in contiguous blocks (2); each rank's list in a scrambled order.
+    fn split(n: usize, k: usize, seed: u64, mode: usize) -> Vec<Vec<u32>> {
+        let mut s = seed;
+        let mut parts = vec![Vec::new(); k];
+        for i in 0..n {
+            let r = match mode {
+                0 => ((lcg(&mut s) * k as f64) as usize).min(k - 1),
+                1 => k - 1,
+                _ => i * k / n,
+            };
+            parts[r].push(i as u32);
+        }
+        for part in &mut parts {
+            for i in (1..part.len()).rev() {
+                let j = ((lcg(&mut s) * (i + 1) as f64) as usize).min(i);
+                part.swap(i, j);
+            }
+        }
+        parts
+    }
+
+    /// Runs the build and the exchange on `parts.len()` ranks; `owners` from the top when `None`.
+    fn distributed(
+        p: &[Vec3],
+        parts: &[Vec<u32>],
+        d: u32,
+        leaf: usize,
+        owners: Option<&[usize]>,
+    ) -> Vec<(TopTree, Vec<usize>, RankParticles)> {
+        run_ranks(parts.len(), |c| {
+            let mine = &parts[c.rank()];
+            let pos: Vec<Vec3> = mine.iter().map(|&i| p[i as usize]).collect();
+            let (top, subtree) = TopTree::build(&c, &pos, mine, d, leaf)?;
+            for ((q, &i), &s) in pos.iter().zip(mine).zip(&subtree) {
+                assert_eq!(top.subtree_of(q, i), s as usize);
+            }
+            let own = match owners {
+                Some(o) => o.to_vec(),
+                None => equal_count_owners(&top, c.size())?,
+            };
+            let held = exchange(&c, &top, &own, &pos, mine, &subtree)?;
+            Ok::<_, Error>((top, own, held))
+        })
+        .unwrap()
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect()
+    }
+
+    /// Checks every rank's subtrees against the serial tree and returns rank 0's top.
+    fn check_against_serial(
+        tree: &Tree,
+        p: &[Vec3],
+        results: &[(TopTree, Vec<usize>, RankParticles)],
+        d: u32,
+        what: &str,
+    ) -> TopTree {
+        let sets = serial_sets(tree, d);
+        let top = &results[0].0;
+        assert_eq!(top.subtree_count(), 1 << d);
+        for k in 0..(1usize << d) - 1 {
+            let node = top.node(k).unwrap();
+            let (a, b) = tree.node_range(k);
+            assert_eq!(node.len, (b - a) as usize, "{what}: node {k}");
+            assert_eq!(node.bounds, tree.node_bounds(k), "{what}: node {k}");
+            assert_eq!(node.split().is_some(), node.len >= 2);
+        }
+        assert!(top.node((1 << d) - 1).is_none());
+        assert!(top.rounds() <= 4 + 26 * d as usize, "{what}: {} rounds", top.rounds());
+        let mut covered = 0;
+        for (r, (t, owners, held)) in results.iter().enumerate() {
+            assert_eq!(t, top, "{what}: rank {r}'s top");
+            assert_eq!(owners, &results[0].1);
+            assert_eq!(held.subtrees.start, owners.partition_point(|&o| o < r));
+            assert_eq!(held.subtrees.end, owners.partition_point(|&o| o <= r));
+            assert_eq!(held.subtree_start.len(), held.subtrees.len() + 1);
+            for (j, s) in held.subtrees.clone().enumerate() {
+                let range = held.subtree_start[j]..held.subtree_start[j + 1];
+                assert_eq!(
+                    held.indices[range.clone()],
+                    sets[s][..],
+                    "{what}: rank {r}, subtree {s}"
+                );
+                assert_eq!(top.subtree_lengths()[s], sets[s].len());
+                for t in range {
+                    assert_eq!(held.positions[t], p[held.indices[t] as usize]);
+                }
+            }
+            covered += held.indices.len();
+        }
+        assert_eq!(covered, p.len(), "{what}");
+        top.clone()
+    }
+
+    #[test]
+    fn collective_subtrees_are_the_serial_tree_s_for_every_rank_count_and_split() {
+        let leaf = 6;
+        let sets: [(&str, Vec<Vec3>); 3] = [
+            ("clustered", clustered(300, 7)),
+            ("ties", ties(211)),
+            ("coincident", coincident(150)),
+        ];
+        for (name, p) in &sets {
+            let tree = Tree::build_with_leaf_size(p, leaf).unwrap();
+            let depth = tree_depth(p.len(), leaf).unwrap();
+            assert_eq!(depth, tree.depth());
+            for d in [0, 1, depth / 2 + 1, depth] {
+                let single = {
+                    let all: Vec<u32> = (0..p.len() as u32).rev().collect();
+                    let pos: Vec<Vec3> = all.iter().map(|&i| p[i as usize]).collect();
+                    TopTree::build(&SingleProcess, &pos, &all, d, leaf).unwrap().0
+                };
+                for k in 1..=4 {
+                    for mode in [0, 1, 2] {
+                        let parts = split(p.len(), k, 11 + k as u64, mode);
+                        let what = format!("{name}, d = {d}, K = {k}, split {mode}");
+                        let results = distributed(p, &parts, d, leaf, None);
+                        let top = check_against_serial(&tree, p, &results, d, &what);
+                        assert_eq!(top, single, "{what}: the top differs from one rank's");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn collective_small_sets_with_empty_and_single_particle_nodes() {
+        // Leaves of one particle: nodes of 1 and 0 particles above and at the cut, ranks with
+        // no particles.
+        for n in 1..=9 {
+            let p = clustered(n, 5 + n as u64);
+            let tree = Tree::build_with_leaf_size(&p, 1).unwrap();
+            for d in 0..=tree.depth() {
+                for k in [1, 3] {
+                    let parts = split(n, k, 3, 0);
+                    let results = distributed(&p, &parts, d, 1, None);
+                    check_against_serial(&tree, &p, &results, d, &format!("N = {n}, d = {d}"));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn collective_exchange_with_a_decomposition_s_runs() {
+        // The owners taken from a Decomposition of the serial tree: each rank ends up with
+        // exactly that rank's tree-order range.
+        let p = clustered(400, 21);
+        let tree = Tree::build_with_leaf_size(&p, 4).unwrap();
+        for k in 2..=4 {
+            let dec = Decomposition::new(&tree, k).unwrap();
+            let d = dec.cut_depth();
+            let mut owners = vec![0; dec.subtree_count()];
+            for r in 0..k {
+                for s in dec.rank_subtrees(r).unwrap() {
+                    owners[s] = r;
+                }
+            }
+            let parts = split(p.len(), k, 99, 0);
+            let results = distributed(&p, &parts, d, 4, Some(&owners));
+            check_against_serial(&tree, &p, &results, d, &format!("K = {k}"));
+            for (r, (_, _, held)) in results.iter().enumerate() {
+                let (a, b) = dec.rank_range(r).unwrap();
+                let mut expected = tree.order()[a as usize..b as usize].to_vec();
+                expected.sort_unstable();
+                let mut got = held.indices.clone();
+                got.sort_unstable();
+                assert_eq!(got, expected, "K = {k}, rank {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn collective_bad_input_fails_on_every_rank() {
+        let p = clustered(64, 1);
+        let parts = split(64, 3, 2, 0);
+        let run = |bad: usize| {
+            run_ranks(3, |c| {
+                let mut mine = parts[c.rank()].clone();
+                let mut pos: Vec<Vec3> = mine.iter().map(|&i| p[i as usize]).collect();
+                match bad {
+                    0 if c.rank() == 1 => pos[0][2] = f64::NAN,
+                    1 if c.rank() == 2 => mine[0] = parts[0][0],
+                    _ => {}
+                }
+                let depth = if bad == 2 { 9 } else { 2 };
+                TopTree::build(&c, &pos, &mine, depth, 4).map(|_| ())
+            })
+            .unwrap()
+        };
+        // A NaN coordinate: its rank names the particle, the others the particles.
+        let out = run(0);
+        let nan_index = parts[1][0] as usize;
+        assert!(matches!(&out[1], Err(Error::InvalidParticle { index, field: "z", .. }) if *index == nan_index));
+        for r in [0, 2] {
+            assert!(matches!(&out[r], Err(Error::InvalidParameter { name, .. }) if name == "particles"));
+        }
+        // A duplicated index.
+        for o in run(1) {
+            assert!(matches!(o, Err(Error::InvalidParameter { name, .. }) if name == "index"));
+        }
+        // A cut below the tree's depth (64 particles, leaves of 4: depth 4).
+        for o in run(2) {
+            let e = o.unwrap_err();
+            assert!(e.to_string().contains("depth 4"), "{e}");
+            assert!(matches!(e, Error::InvalidParameter { name, .. } if name == "cut_depth"));
+        }
+        // Owners not in contiguous runs, and a rank out of range.
+        for owners in [vec![0, 1, 0, 2], vec![0, 1, 2, 3]] {
+            let out = run_ranks(3, |c| {
+                let mine = &parts[c.rank()];
+                let pos: Vec<Vec3> = mine.iter().map(|&i| p[i as usize]).collect();
+                let (top, subtree) = TopTree::build(&c, &pos, mine, 2, 4)?;
+                exchange(&c, &top, &owners, &pos, mine, &subtree).map(|_| ())
+            })
+            .unwrap();
+            for o in out {
+                let e = o.unwrap_err();
+                assert!(matches!(&e, Error::InvalidParameter { name, .. } if name == "owners"), "{e}");
+            }
+        }
+        assert!(matches!(tree_depth(5, 0), Err(Error::InvalidParameter { name, .. }) if name == "leaf_size"));
+    }
+
+    #[test]
+    fn collective_ordered_bits_follow_total_order() {
+        let v = [
+            f64::NEG_INFINITY,
+            -1e300,
+            -1.0,
+            -f64::MIN_POSITIVE,
+            -0.0,
+            0.0,
+            f64::MIN_POSITIVE,
+            1.0,
+            f64::INFINITY,
+        ];
+        for w in v.windows(2) {
+            assert!(ordered_bits(w[0]) < ordered_bits(w[1]), "{} {}", w[0], w[1]);
+        }
+        for x in v {
+            assert_eq!(from_ordered_bits(ordered_bits(x)).to_bits(), x.to_bits());
+        }
+    }
+}
