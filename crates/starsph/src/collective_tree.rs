@@ -246,7 +246,9 @@ impl TopTree {
                 .iter()
                 .zip(indices)
                 .find_map(|(p, &index)| {
-                    (0..3).find(|&k| !p[k].is_finite()).map(|k| (p[k], k, index))
+                    (0..3)
+                        .find(|&k| !p[k].is_finite())
+                        .map(|k| (p[k], k, index))
                 })
                 .map(|(value, k, index)| Error::InvalidParticle {
                     index: index as usize,
@@ -342,10 +344,8 @@ impl TopTree {
                     }
                 })
                 .collect();
-            for ((key, p), (&j, &index)) in keys
-                .iter_mut()
-                .zip(positions)
-                .zip(node.iter().zip(indices))
+            for ((key, p), (&j, &index)) in
+                keys.iter_mut().zip(positions).zip(node.iter().zip(indices))
             {
                 *key = split_key(p, level[j as usize].axis, index);
             }
@@ -701,7 +701,11 @@ mod tests {
         (0..n)
             .map(|i| {
                 let z = if i % 3 == 0 { -0.0 } else { 0.0 };
-                [(i % 5) as f64, ((i / 5) % 5) as f64, z + ((i / 50) % 2) as f64]
+                [
+                    (i % 5) as f64,
+                    ((i / 5) % 5) as f64,
+                    z + ((i / 50) % 2) as f64,
+                ]
             })
             .collect()
     }
@@ -795,7 +799,11 @@ mod tests {
             assert_eq!(node.split().is_some(), node.len >= 2);
         }
         assert!(top.node((1 << d) - 1).is_none());
-        assert!(top.rounds() <= 4 + 26 * d as usize, "{what}: {} rounds", top.rounds());
+        assert!(
+            top.rounds() <= 4 + 26 * d as usize,
+            "{what}: {} rounds",
+            top.rounds()
+        );
         let mut covered = 0;
         for (r, (t, owners, held)) in results.iter().enumerate() {
             assert_eq!(t, top, "{what}: rank {r}'s top");
@@ -837,7 +845,9 @@ mod tests {
                 let single = {
                     let all: Vec<u32> = (0..p.len() as u32).rev().collect();
                     let pos: Vec<Vec3> = all.iter().map(|&i| p[i as usize]).collect();
-                    TopTree::build(&SingleProcess, &pos, &all, d, leaf).unwrap().0
+                    TopTree::build(&SingleProcess, &pos, &all, d, leaf)
+                        .unwrap()
+                        .0
                 };
                 for k in 1..=4 {
                     for mode in [0, 1, 2] {
@@ -919,9 +929,13 @@ mod tests {
         // A NaN coordinate: its rank names the particle, the others the particles.
         let out = run(0);
         let nan_index = parts[1][0] as usize;
-        assert!(matches!(&out[1], Err(Error::InvalidParticle { index, field: "z", .. }) if *index == nan_index));
+        assert!(
+            matches!(&out[1], Err(Error::InvalidParticle { index, field: "z", .. }) if *index == nan_index)
+        );
         for r in [0, 2] {
-            assert!(matches!(&out[r], Err(Error::InvalidParameter { name, .. }) if name == "particles"));
+            assert!(
+                matches!(&out[r], Err(Error::InvalidParameter { name, .. }) if name == "particles")
+            );
         }
         // A duplicated index.
         for o in run(1) {
@@ -944,10 +958,15 @@ mod tests {
             .unwrap();
             for o in out {
                 let e = o.unwrap_err();
-                assert!(matches!(&e, Error::InvalidParameter { name, .. } if name == "owners"), "{e}");
+                assert!(
+                    matches!(&e, Error::InvalidParameter { name, .. } if name == "owners"),
+                    "{e}"
+                );
             }
         }
-        assert!(matches!(tree_depth(5, 0), Err(Error::InvalidParameter { name, .. }) if name == "leaf_size"));
+        assert!(
+            matches!(tree_depth(5, 0), Err(Error::InvalidParameter { name, .. }) if name == "leaf_size")
+        );
     }
 
     #[test]

@@ -400,7 +400,7 @@ mod tests {
                 let r = c.rank() as u64;
                 let mut s = [u64::MAX / 8 + r, r * r, 1];
                 c.all_reduce_sum_u64(&mut s)?;
-                let mut lo = [r as f64 - 1.5, if r % 2 == 0 { 0.0 } else { -0.0 }];
+                let mut lo = [r as f64 - 1.5, if r.is_multiple_of(2) { 0.0 } else { -0.0 }];
                 c.all_reduce_min_f64(&mut lo)?;
                 let mut hi = [-(r as f64), f64::NEG_INFINITY];
                 c.all_reduce_max_f64(&mut hi)?;
@@ -409,7 +409,7 @@ mod tests {
             })
             .unwrap();
             let kk = k as u64;
-            let first = out[0].as_ref().unwrap().clone();
+            let first = *out[0].as_ref().unwrap();
             assert_eq!(
                 first.0,
                 [
@@ -465,15 +465,16 @@ mod tests {
         .unwrap();
         for o in out {
             let e = o.unwrap_err().to_string();
-            assert!(e.contains("all_reduce_sum_u64") && e.contains("values"), "{e}");
+            assert!(
+                e.contains("all_reduce_sum_u64") && e.contains("values"),
+                "{e}"
+            );
         }
         // An overflowing sum is an error, not a wrap.
         let out = run_ranks(2, |c| c.all_reduce_sum_u64(&mut [u64::MAX])).unwrap();
-        assert!(out.iter().all(|o| o
-            .as_ref()
-            .unwrap_err()
-            .to_string()
-            .contains("overflows")));
+        assert!(out
+            .iter()
+            .all(|o| o.as_ref().unwrap_err().to_string().contains("overflows")));
         // One rank sends the wrong number of buffers.
         let out = run_ranks(2, |c| {
             let n = if c.rank() == 1 { 1 } else { 2 };
