@@ -641,7 +641,10 @@ impl Simulation {
         let Built { halo, tree, .. } = built;
         timings.smoothing = smoothing_clock.elapsed().as_secs_f64();
         let own = |e: Error| own_index(halo, e);
-        halo.extend_into(&p.mass, &mut sc.mass)?;
+        if !grad_h {
+            // (The grad-h solve above extended the masses into this halo already.)
+            halo.extend_into(&p.mass, &mut sc.mass)?;
+        }
         halo.extend_into(v, &mut sc.velocity)?;
         if grad_h {
             // ∇·v and |∇×v| for the Balsara factors, with the grad-h ρ and h.
@@ -678,7 +681,10 @@ impl Simulation {
         p.neighbour_count.copy_from_slice(&sc.dc.count[..n]);
         self.initialised_h = true;
         timings.density = lap();
-        halo.fill(&mut sc.dc.density)?;
+        if !grad_h {
+            // (The grad-h path filled the halo's density with h, Ω and ζ above.)
+            halo.fill(&mut sc.dc.density)?;
+        }
         timings.ghosts = lap();
         // Relaxation: u on each particle's entropy at the new density (Rasio & Shapiro 1992, §2.3).
         let u = match phys.relaxation {
