@@ -165,8 +165,9 @@ pub enum Error {
 }
 
 /// A value as an error message shows it: as Rust prints it (shortest round trip) between 10⁻⁶
-/// and 10¹⁶ in magnitude, in exponent form beyond (`1e160`, not 161 digits).
-fn shown(v: f64) -> String {
+/// and 10¹⁶ in magnitude, in exponent form beyond (`1e160`, not 161 digits). Every message that
+/// quotes a number read from an input uses it, so that no value makes a message long.
+pub fn shown(v: f64) -> String {
     let a = v.abs();
     if v == 0.0 || !v.is_finite() || (1e-6..1e16).contains(&a) {
         format!("{v}")

@@ -23,7 +23,7 @@
 use std::path::Path;
 
 use super::lane_emden::LaneEmden;
-use crate::error::{Error, Result};
+use crate::error::{shown, Error, Result};
 use crate::io::{atomic_write, text::format_g17};
 use std::f64::consts::PI;
 use std::io::Write;
@@ -77,10 +77,13 @@ pub(crate) fn check_columns(
         let Some(col) = col else { continue };
         for (i, &x) in col.iter().enumerate() {
             if !x.is_finite() {
-                return Err((i, format!("column {name}: {x} is not a finite number")));
+                return Err((
+                    i,
+                    format!("column {name}: {} is not a finite number", shown(x)),
+                ));
             }
             if x < 0.0 {
-                return Err((i, format!("column {name}: {x} is negative")));
+                return Err((i, format!("column {name}: {} is negative", shown(x))));
             }
         }
     }
@@ -90,8 +93,8 @@ pub(crate) fn check_columns(
                 i,
                 format!(
                     "column r: radius {} does not increase (previous row {})",
-                    radius[i],
-                    radius[i - 1]
+                    shown(radius[i]),
+                    shown(radius[i - 1])
                 ),
             ));
         }
@@ -101,8 +104,8 @@ pub(crate) fn check_columns(
                     i,
                     format!(
                         "column m: enclosed mass {} decreases (previous row {})",
-                        m[i],
-                        m[i - 1]
+                        shown(m[i]),
+                        shown(m[i - 1])
                     ),
                 ));
             }
@@ -467,7 +470,7 @@ pub(crate) fn check_positive(name: &str, value: f64) -> Result<()> {
     } else {
         Err(Error::InvalidParameter {
             name: name.into(),
-            message: format!("{value}: must be finite and > 0"),
+            message: format!("{}: must be finite and > 0", shown(value)),
         })
     }
 }

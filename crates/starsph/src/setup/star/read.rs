@@ -39,7 +39,7 @@ use std::path::Path;
 
 use super::profile::{check_columns, StellarProfile};
 use super::units::{DENSITY_CGS, PRESSURE_CGS, SOLAR_RADIUS_CM};
-use crate::error::{Error, Result};
+use crate::error::{shown, Error, Result};
 use crate::io::limits::{name_list, shorten, too_many_columns, Limits, LineReader, MAX_COLUMNS};
 use crate::io::text::{split_fields, split_fields_at_most};
 
@@ -221,7 +221,7 @@ pub fn read_table(path: &Path, gamma: f64) -> Result<StellarProfile> {
             if !(gamma.is_finite() && gamma > 1.0) {
                 return Err(Error::InvalidParameter {
                     name: "gamma".into(),
-                    message: format!("γ = {gamma}: converting u to P needs γ > 1"),
+                    message: format!("γ = {}: converting u to P needs γ > 1", shown(gamma)),
                 });
             }
             let u = column(k);
