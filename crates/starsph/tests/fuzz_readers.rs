@@ -15,8 +15,12 @@
 //! committed, and its path is printed.
 //!
 //! Environment: `STARSPH_FUZZ_SECONDS` — seconds of fuzzing per target (default 2; 0 replays the
-//! corpus and the seeds only); `STARSPH_FUZZ_SEED` — the seed of the random mutations (default
-//! fixed, so that a run repeats). For a long run of every target:
+//! corpus and the seeds only); `STARSPH_FUZZ_CASES` — at most this many mutated cases per target
+//! (default: no limit); `STARSPH_FUZZ_SEED` — the seed of the random mutations (default fixed, so
+//! that a run repeats: the cases are the same sequence on every machine, a faster one goes further
+//! in the same time). CI bounds both, so that it replays a sequence that was explored before it
+//! landed; a longer run (more seconds and cases, another seed) explores new inputs. For a long run
+//! of every target:
 //!
 //! ```text
 //! STARSPH_FUZZ_SECONDS=60 cargo test -p starsph --test fuzz_readers -- --test-threads=1 --nocapture
@@ -523,6 +527,13 @@ fn fuzz_seconds() -> f64 {
         .unwrap_or(2.0)
 }
 
+fn fuzz_cases() -> u64 {
+    std::env::var("STARSPH_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse::<u64>().ok())
+        .unwrap_or(u64::MAX)
+}
+
 fn fuzz_seed() -> u64 {
     std::env::var("STARSPH_FUZZ_SEED")
         .ok()
@@ -566,7 +577,8 @@ fn fuzz(target: Target) {
     let budget = Duration::from_secs_f64(fuzz_seconds());
     let start = Instant::now();
     let mut cases = 0u64;
-    while start.elapsed() < budget && failures.len() < 10 {
+    let max_cases = fuzz_cases();
+    while start.elapsed() < budget && cases < max_cases && failures.len() < 10 {
         let mut input = rng.pick(&seeds).clone();
         for _ in 0..1 + rng.below(4) {
             mutate_once(&mut rng, target, &mut input, &seeds);
