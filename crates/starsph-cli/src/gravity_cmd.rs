@@ -91,10 +91,7 @@ pub(crate) struct BenchGravityArgs {
 
 pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
     check_theta(a.theta)?;
-    match &a.output {
-        Some(out) => io::check_not_input(out, &[&a.input])?,
-        None => crate::stdio::check_stdout()?,
-    }
+    crate::check_destination(a.output.as_deref(), &[&a.input])?;
     let pool = thread_pool(a.threads)?;
     let t0 = Instant::now();
     let mut input = read_particles(&a.input, false)?;

@@ -428,7 +428,6 @@ fn cmd_density(a: DensityArgs, rep: &Reporter) -> Result<()> {
     Ok(())
 }
 
-/// Adds to an error about one particle where that particle is in the input file.
 /// An error of the `what` job (`density`, `gravity`) on the particles of `path`: about one particle,
 /// with its line or record in the file; otherwise with the job and the file as context.
 pub(crate) fn located(
@@ -441,6 +440,16 @@ pub(crate) fn located(
         e @ starsph::Error::InFile { .. } => anyhow::Error::new(e),
         e => anyhow::Error::new(e).context(format!("{what} of {}", path.display())),
     }
+}
+
+/// Before any work: the output file `output` is none of `inputs`; without one, standard output
+/// (where the output goes) is open.
+pub(crate) fn check_destination(output: Option<&Path>, inputs: &[&Path]) -> Result<()> {
+    match output {
+        Some(out) => io::check_not_input(out, inputs)?,
+        None => stdio::check_stdout()?,
+    }
+    Ok(())
 }
 
 /// The check of every `--theta`, made before any work: the bounds of `[gravity] theta`
@@ -692,10 +701,7 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
             a.bins
         );
     }
-    match &a.output {
-        Some(out) => io::check_not_input(out, &[&a.params, &a.snapshot])?,
-        None => stdio::check_stdout()?,
-    }
+    check_destination(a.output.as_deref(), &[&a.params, &a.snapshot])?;
     let params = starsph::params::RunParameters::read(&a.params)?;
     let snap = sph::read(&a.snapshot)?;
     let gamma = match params.eos {

@@ -1019,25 +1019,15 @@ pub fn is_run_output(name: &str) -> bool {
 /// The files that the `[initial]` section of `params` reads (the particle file of
 /// `kind = "file"`, the profile files of stars), relative paths taken from `base`.
 fn run_inputs(params: &RunParameters, base: &std::path::Path) -> Vec<std::path::PathBuf> {
-    use crate::setup::star::{ProfileSource, StarSpec};
     use crate::setup::InitialConditions;
-    let resolve = |p: &std::path::Path| {
-        if p.is_absolute() {
-            p.to_path_buf()
-        } else {
-            base.join(p)
-        }
-    };
-    let profile = |star: &StarSpec| match &star.profile {
-        ProfileSource::Table { path } | ProfileSource::Mesa { path } => Some(resolve(path)),
-        ProfileSource::Polytrope { .. } => None,
-    };
     match &params.initial {
-        InitialConditions::File(f) => vec![resolve(&f.path)],
-        InitialConditions::Star(star) => profile(star).into_iter().collect(),
-        InitialConditions::Collision(c) => profile(&c.star)
+        InitialConditions::File(f) => vec![f.full_path(base)],
+        InitialConditions::Star(star) => star.profile_path(base).into_iter().collect(),
+        InitialConditions::Collision(c) => c
+            .star
+            .profile_path(base)
             .into_iter()
-            .chain(c.star2.as_ref().and_then(profile))
+            .chain(c.star2.as_ref().and_then(|s| s.profile_path(base)))
             .collect(),
         _ => Vec::new(),
     }

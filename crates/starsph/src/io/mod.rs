@@ -180,11 +180,7 @@ fn remove_stale_temporaries(target: &Path) {
     let Some(name) = target.file_name().and_then(|n| n.to_str()) else {
         return;
     };
-    let dir = match target.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let Ok(entries) = std::fs::read_dir(dir) else {
+    let Ok(entries) = std::fs::read_dir(folder_of(target)) else {
         return;
     };
     let prefix = format!(".{name}.tmp-");
@@ -267,11 +263,15 @@ fn canonical_output(p: &Path) -> Option<PathBuf> {
         return Some(c);
     }
     let name = p.file_name()?;
-    let dir = match p.parent() {
+    Some(std::fs::canonicalize(folder_of(&p)).ok()?.join(name))
+}
+
+/// The folder a file `p` is in: its parent, or `.` for a bare name.
+fn folder_of(p: &Path) -> &Path {
+    match p.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
-    };
-    Some(std::fs::canonicalize(dir).ok()?.join(name))
+    }
 }
 
 /// Whether `a` and `b` are the same file: same canonical path, or (on Unix) the same device and

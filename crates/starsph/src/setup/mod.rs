@@ -199,6 +199,13 @@ pub struct FileSetup {
     pub path: PathBuf,
 }
 
+impl FileSetup {
+    /// The file, a relative path taken from `base` (the parameter file's folder).
+    pub fn full_path(&self, base: &Path) -> PathBuf {
+        base.join(&self.path)
+    }
+}
+
 impl SetUp for FileSetup {
     fn validate(&self, _run: &RunParameters) -> Result<()> {
         Ok(())
@@ -209,11 +216,7 @@ impl SetUp for FileSetup {
     }
 
     fn build(&self, _run: &RunParameters, base: &Path) -> Result<Particles> {
-        let full = if self.path.is_absolute() {
-            self.path.clone()
-        } else {
-            base.join(&self.path)
-        };
+        let full = self.full_path(base);
         // The checks of the run's start, made here so that an error names the file and the
         // line or record of the particle.
         let input = crate::io::read_input(&full)?;

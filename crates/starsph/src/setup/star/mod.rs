@@ -580,6 +580,17 @@ impl StarSpec {
         Ok(())
     }
 
+    /// The file the profile is read from (a relative path taken from `base_dir`, as
+    /// [`profile`](Self::profile) reads it); `None` for a polytrope.
+    pub fn profile_path(&self, base_dir: &Path) -> Option<PathBuf> {
+        match &self.profile {
+            ProfileSource::Table { path } | ProfileSource::Mesa { path } => {
+                Some(base_dir.join(path))
+            }
+            ProfileSource::Polytrope { .. } => None,
+        }
+    }
+
     /// The profile, read (relative paths from `base_dir`) or integrated, scaled to `mass` and
     /// `radius` where given. Does not validate: call [`validate`](Self::validate) first.
     ///
@@ -587,13 +598,7 @@ impl StarSpec {
     /// Those of [`StellarProfile::polytrope`], [`read_table`], [`read_mesa`] and
     /// [`StellarProfile::scaled`].
     pub fn profile(&self, base_dir: &Path) -> Result<StellarProfile> {
-        let resolve = |p: &Path| {
-            if p.is_absolute() {
-                p.to_path_buf()
-            } else {
-                base_dir.join(p)
-            }
-        };
+        let resolve = |p: &Path| base_dir.join(p);
         let profile = match &self.profile {
             ProfileSource::Polytrope { n } => {
                 return StellarProfile::polytrope(
