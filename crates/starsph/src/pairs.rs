@@ -13,9 +13,11 @@
 //! - `for_each_row`: the leaves of the tree in parallel ([`Tree::par_for_each_leaf`]), each writing
 //!   only its own particles. A leaf's symmetric candidate list (the leaves that may hold a
 //!   neighbour of one of its particles) is copied into contiguous columns, its candidates beyond
-//!   every support of the leaf dropped with the others kept in their lanes (`Columns::load_near`);
-//!   where the leaf needs per-particle lists (mixed supports, or a list longer than
-//!   [`LEAF_LIST_LIMIT`]) each particle gets its own, copied whole;
+//!   every support of the leaf dropped, each kept one in the lane of its key
+//!   (`Columns::load_near`: key mod `LANES`, the key being the tree index, or for a tree of a
+//!   part of the particles their index in the whole set's tree, [`Tree::lane_key`]); where the
+//!   leaf needs per-particle lists (mixed supports, or a list longer than [`LEAF_LIST_LIMIT`])
+//!   each particle gets its own, loaded the same way;
 //! - `sum_row`: one particle's sum over the candidates, split over `LANES` = 8 accumulators (the
 //!   candidate at position o of the list goes to lane o mod `LANES`, each lane summed in list
 //!   order), the lanes then combined in lane order. A pass's pair term returns its values as
@@ -24,14 +26,16 @@
 //! - [`Workspace`]: the tree-order columns and output buffers of a pass, kept between calls so
 //!   that a caller that reuses it makes no N-sized allocation in the passes.
 //!
-//! Every sum depends only on the tree (its candidate lists and their order), never on the thread
-//! that computes it: the passes are bit-identical for any number of threads.
+//! Every sum depends only on the particle's neighbours and their keys (each lane adds its terms in
+//! key order), never on the thread that computes it nor on which other candidates the tree
+//! listed: the passes are bit-identical for any number of threads, and on a process's share of
+//! the particles with its halo they give the whole set's bits.
 //!
 //! Dependencies: [`math`](crate::math), [`tree`](crate::tree).
 
 use rayon::prelude::*;
 
-use crate::math::Vec3;
+use crate::math::{Aabb, Vec3};
 use crate::tree::{
     ranges_len, LeafOutput, NeighbourCache, PairRule, Tree, TreeRange, LEAF_LIST_LIMIT,
 };
@@ -54,6 +58,9 @@ pub(crate) const Z: usize = 2;
 /// max(reach, s_j)², reach the largest support radius in the leaf: a margin over rounding, so
 /// that every pair with a non-zero kernel term is kept.
 const KEEP_MARGIN: f64 = 1.0 + 1e-9;
+
+/// The row of [`Columns::load_near`]'s far padding candidate.
+const FAR: u32 = u32::MAX;
 
 /// Per-particle columns: in tree order for the whole set, or one leaf's candidates copied
 /// contiguously. The first `width` columns are in use.
@@ -119,31 +126,38 @@ impl Columns {
         gather_tree_order(&mut self.col[q], tree, f);
     }
 
-    /// Copies the particles of `ranges` of `source` into these columns.
-    pub(crate) fn load(&mut self, source: &Columns, ranges: &[TreeRange]) {
-        self.width = source.width;
-        for (dst, src) in self.col.iter_mut().zip(&source.col).take(source.width) {
-            dst.clear();
-            for &(b, e) in ranges {
-                dst.extend_from_slice(&src[b as usize..e as usize]);
-            }
-        }
-    }
-
     /// Copies the particles of `ranges` of `source` (tree order) that may interact with some
-    /// particle of `leaf` into these columns, each in its lane.
+    /// particle inside `bounds` whose support radius is at most `reach` (a leaf's box and largest
+    /// support, or one particle's point and support) into these columns, each in its lane.
     ///
     /// A leaf's candidate list (the leaves whose boxes may hold a neighbour of one of its
     /// particles) holds about 450 particles at N_N = 48, of which about 60 interact with any one
-    /// particle. The candidates j beyond both supports for every particle of the leaf (distance to
-    /// the leaf's box ≥ max(reach, s_j), reach the leaf's largest support radius) have pair terms
-    /// that are all exactly zero, and are dropped; every other one keeps its lane: the candidate at
-    /// position o of the full list goes to row k·[`LANES`] + o mod [`LANES`], k its rank among the
-    /// kept candidates of its lane. Shorter lanes are padded with dropped candidates, whose terms
-    /// are exactly zero. Each lane then adds the same non-zero terms in the same order as over the
-    /// full list, so every sum keeps its bits, with about half the pairs to evaluate. Where no
-    /// candidate can be dropped the full list is loaded.
+    /// particle. The candidates j beyond both supports for every particle inside `bounds`
+    /// (distance to the box ≥ max(reach, s_j)) have pair terms that are all exactly zero, and are
+    /// dropped. Every other one goes to the lane of its key ([`Tree::lane_key`], the tree index
+    /// for a tree of the whole set): row k·[`LANES`] + key mod [`LANES`], k its rank among the kept
+    /// candidates of its lane in list (tree) order. Shorter lanes are padded with a candidate
+    /// whose terms are exactly zero: a dropped one, or where none was dropped a copy of the
+    /// first candidate moved along x beyond every support. Each lane then adds the non-zero terms
+    /// of its keys in key order: the sum of each particle depends only on the set of its
+    /// neighbours and their keys, not on which other candidates the tree listed, so a tree of a
+    /// part of the particles with the whole set's keys gives the bits of the whole set's tree.
     pub(crate) fn load_near(
+        &mut self,
+        source: &Columns,
+        ranges: &[TreeRange],
+        tree: &Tree,
+        bounds: &Aabb,
+        reach: f64,
+        picks: &mut Picks,
+    ) {
+        self.load_lanes(source, ranges, tree, bounds, reach, false, picks);
+    }
+
+    /// The candidates of leaf `leaf`, every one kept, in the lanes of [`Columns::load_near`]:
+    /// the reference the dropping is checked against.
+    #[cfg(test)]
+    pub(crate) fn load_all(
         &mut self,
         source: &Columns,
         ranges: &[TreeRange],
@@ -151,8 +165,36 @@ impl Columns {
         leaf: usize,
         picks: &mut Picks,
     ) {
-        let bounds = tree.leaf_bounds(leaf);
-        let reach = tree.leaf_reach(leaf);
+        let (bounds, reach) = (tree.leaf_bounds(leaf), tree.leaf_reach(leaf));
+        self.load_lanes(source, ranges, tree, &bounds, reach, true, picks);
+    }
+
+    /// [`Columns::load_near`] of the leaf `leaf` (tests).
+    #[cfg(test)]
+    pub(crate) fn load_near_leaf(
+        &mut self,
+        source: &Columns,
+        ranges: &[TreeRange],
+        tree: &Tree,
+        leaf: usize,
+        picks: &mut Picks,
+    ) {
+        let (bounds, reach) = (tree.leaf_bounds(leaf), tree.leaf_reach(leaf));
+        self.load_near(source, ranges, tree, &bounds, reach, picks);
+    }
+
+    /// [`Columns::load_near`], keeping every candidate when `keep_all`.
+    #[allow(clippy::too_many_arguments)]
+    fn load_lanes(
+        &mut self,
+        source: &Columns,
+        ranges: &[TreeRange],
+        tree: &Tree,
+        bounds: &Aabb,
+        reach: f64,
+        keep_all: bool,
+        picks: &mut Picks,
+    ) {
         let support = tree.support_radii();
         let (x, y, z) = (&source.col[X], &source.col[Y], &source.col[Z]);
         picks.candidates.clear();
@@ -173,37 +215,58 @@ impl Columns {
                         d(bounds.lo[2], zj, bounds.hi[2]),
                     );
                     let s = reach.max(s_j);
-                    (dx * dx + dy * dy + dz * dz < KEEP_MARGIN * (s * s)) as u8
+                    (keep_all || dx * dx + dy * dy + dz * dz < KEEP_MARGIN * (s * s)) as u8
                 });
             picks.keep.extend(near);
         }
-        // Any dropped candidate pads the short lanes: its terms are zero for every particle here.
-        let Some(pad) = picks.keep.iter().position(|&k| k == 0) else {
-            self.load(source, ranges);
-            return;
-        };
-        let pad = picks.candidates[pad];
-        let n = picks.candidates.len();
-        let per_lane = n.div_ceil(LANES);
-        picks.rows.clear();
-        picks.rows.resize(per_lane * LANES, pad);
-        let mut rows = 0;
-        for l in 0..LANES {
-            let mut k = 0;
-            for o in (l..n).step_by(LANES) {
-                if let Some(slot) = picks.rows.get_mut(k * LANES + l) {
-                    *slot = picks.candidates[o];
-                }
-                k += picks.keep[o] as usize;
-            }
-            rows = rows.max(k);
+        let mut per_lane = [0usize; LANES];
+        for (&c, &k) in picks.candidates.iter().zip(&picks.keep) {
+            per_lane[tree.lane_key(c as usize) % LANES] += k as usize;
         }
-        // Past a lane's last kept candidate, its rows hold a dropped candidate or `pad`.
-        let picks = &picks.rows[..rows * LANES];
+        let rows = per_lane.iter().copied().max().unwrap_or(0);
+        // Any dropped candidate pads the short lanes: its terms are zero for every particle here.
+        let pad = match picks.keep.iter().position(|&k| k == 0) {
+            Some(o) => picks.candidates[o],
+            None => FAR,
+        };
+        picks.rows.clear();
+        picks.rows.resize(rows * LANES, pad);
+        let mut next = [0usize; LANES];
+        for (&c, &k) in picks.candidates.iter().zip(&picks.keep) {
+            if k == 1 {
+                let l = tree.lane_key(c as usize) % LANES;
+                if let Some(slot) = picks.rows.get_mut(next[l] * LANES + l) {
+                    *slot = c;
+                }
+                next[l] += 1;
+            }
+        }
+        // The far copy of the first candidate: beyond reach and its own support from every point
+        // of `bounds` (by twice both, and by |x| so that the shift is not lost to rounding).
+        let first = picks.candidates.first().map_or(0, |&c| c as usize);
+        let far_x = {
+            let hi = bounds.hi[0];
+            let s_first = support.get(first).copied().unwrap_or(0.0);
+            hi + (2.0 * (reach + s_first) + 1.0 + hi.abs())
+        };
         self.width = source.width;
-        for (dst, src) in self.col.iter_mut().zip(&source.col).take(source.width) {
+        for (q, (dst, src)) in self
+            .col
+            .iter_mut()
+            .zip(&source.col)
+            .take(source.width)
+            .enumerate()
+        {
+            let far = if q == X {
+                far_x
+            } else {
+                src.get(first).copied().unwrap_or(0.0)
+            };
             dst.clear();
-            dst.extend(picks.iter().map(|&t| src[t as usize]));
+            dst.extend(picks.rows.iter().map(|&t| match t {
+                FAR => far,
+                t => src[t as usize],
+            }));
         }
     }
 
@@ -331,13 +394,18 @@ where
             ranges_len(&s.ranges) > LEAF_LIST_LIMIT
         };
         if !per_particle {
+            let (bounds, reach) = (tree.leaf_bounds(leaf), tree.leaf_reach(leaf));
             s.candidates
-                .load_near(a, &s.ranges, tree, leaf, &mut s.picks);
+                .load_near(a, &s.ranges, tree, &bounds, reach, &mut s.picks);
         }
         for t in start as usize..end as usize {
             if per_particle {
                 tree.particle_neighbours(t, PairRule::Symmetric, &mut s.ranges);
-                s.candidates.load(a, &s.ranges);
+                let p = [a.col[X][t], a.col[Y][t], a.col[Z][t]];
+                let point = Aabb { lo: p, hi: p };
+                let reach = tree.support_radii()[t];
+                s.candidates
+                    .load_near(a, &s.ranges, tree, &point, reach, &mut s.picks);
             }
             row(&s.candidates, t, t - start as usize, &mut o);
         }

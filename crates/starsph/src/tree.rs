@@ -10,7 +10,18 @@
 //! The shape of the tree depends only on N, so nodes are numbered implicitly (heap order: the
 //! children of node k are 2k+1 and 2k+2) and every leaf sits at the same depth. After the build the
 //! particles are stored in tree order (the order of the leaves), so a leaf, and any node, is a
-//! contiguous range of particles: loops over a neighbour leaf read contiguous arrays.
+//! contiguous range of particles: loops over a neighbour leaf read contiguous arrays. Inside a
+//! leaf the particles are sorted by original index, so the tree order, like the node sets, is a
+//! function of the set of (position, index) pairs alone, not of the order they were given in: a
+//! subtree rebuilt from its particles on another process ([`Tree::build_with_depth`]) has the
+//! serial tree's order.
+//!
+//! # Lane keys
+//! The pair loops ([`pairs`](crate::pairs)) put each candidate's term in the accumulator lane of
+//! its *key*, the tree index itself for a tree built here. A tree of a process's share of the
+//! particles and its halo ([`Tree::build_keyed`]) keeps the particles in the order of keys given
+//! by the caller (their positions in the whole set's tree), so that every sum adds the same terms,
+//! in the same lanes and the same order, as the tree of the whole set.
 //!
 //! # Queries
 //! Every node stores its tight bounding box and, once smoothing lengths are known
@@ -69,6 +80,8 @@ pub struct Tree {
     support_radius: Vec<f64>,
     /// Work array of the build, kept (empty, with its capacity) by [`Tree::rebuild`].
     points: Vec<Point>,
+    /// Lane key of each particle, tree order ([`Tree::build_keyed`]); empty: the tree index.
+    key: Vec<u32>,
 }
 
 /// Leaves per group in [`Tree::leaf_neighbours_cached`] (a power of two; measured, see
@@ -141,7 +154,7 @@ impl Tree {
     /// Builds the tree with leaves of at most `leaf_size` particles. Runs on the current rayon
     /// pool; the result does not depend on the number of threads.
     pub fn build_with_leaf_size(positions: &[Vec3], leaf_size: usize) -> Result<Tree> {
-        let mut tree = Tree::build_with(positions, leaf_size, false)?;
+        let mut tree = Tree::build_with(positions, Shape::LeafSize(leaf_size), false)?;
         // A tree built once does not keep the build's work array.
         tree.points = Vec::new();
         Ok(tree)
@@ -151,13 +164,13 @@ impl Tree {
     /// as many particles: its buffers get room to spare ([`reserve_for`]). The same tree, bit for
     /// bit.
     pub(crate) fn build_for_reuse(positions: &[Vec3]) -> Result<Tree> {
-        Tree::build_with(positions, DEFAULT_LEAF_SIZE, true)
+        Tree::build_with(positions, Shape::LeafSize(DEFAULT_LEAF_SIZE), true)
     }
 
-    fn build_with(positions: &[Vec3], leaf_size: usize, headroom: bool) -> Result<Tree> {
+    fn build_with(positions: &[Vec3], shape: Shape, headroom: bool) -> Result<Tree> {
         let mut tree = Tree {
             depth: 0,
-            leaf_size,
+            leaf_size: 1,
             order: Vec::new(),
             rank: Vec::new(),
             x: Vec::new(),
@@ -169,9 +182,73 @@ impl Tree {
             reach_box: Vec::new(),
             support_radius: Vec::new(),
             points: Vec::new(),
+            key: Vec::new(),
         };
-        tree.fill(positions, leaf_size, headroom)?;
+        tree.fill(positions, shape, headroom)?;
         Ok(tree)
+    }
+
+    /// Builds the tree of exactly `depth` levels below the root (`2^depth` leaves), the shape the
+    /// subtree of a node at depth `d` has inside the tree of all particles of depth `d + depth`.
+    /// With the subtree's particles given in the order of their original indices (their index
+    /// here then orders them as the whole set's index does), the result is that subtree: the same
+    /// node sets and the same tree order.
+    ///
+    /// # Errors
+    /// As [`Tree::build_with_leaf_size`]; [`Error::InvalidParameter`] naming `depth` for a depth
+    /// over 31.
+    pub fn build_with_depth(positions: &[Vec3], depth: u32) -> Result<Tree> {
+        if depth > 31 {
+            return Err(Error::InvalidParameter {
+                name: "depth".into(),
+                message: format!("{depth}: at most 31"),
+            });
+        }
+        let mut tree = Tree::build_with(positions, Shape::Depth(depth), false)?;
+        tree.points = Vec::new();
+        Ok(tree)
+    }
+
+    /// Builds a tree over `positions` that keeps them in the order of `keys` (distinct), each
+    /// particle's key its lane key in the pair loops ([`Tree::lane_key`]): for the particles a
+    /// process holds (its own and its halo) with their positions in the tree of the whole set as
+    /// keys, every pair sum then has the bits of the whole set's tree (module docs). The nodes
+    /// split the key order in halves (`len / 2` to the left), leaves of at most `leaf_size`;
+    /// their boxes are the tight boxes of what they hold, so every query is exact (a key order
+    /// that is the whole set's tree order keeps the nodes compact).
+    ///
+    /// # Errors
+    /// As [`Tree::build_with_leaf_size`]; [`Error::LengthMismatch`] for `keys` of another length;
+    /// [`Error::InvalidParameter`] naming `keys` for two equal keys.
+    pub fn build_keyed(positions: &[Vec3], keys: &[u32], leaf_size: usize) -> Result<Tree> {
+        crate::error::check_lengths(positions.len(), &[("keys", keys.len())])?;
+        let mut by_key: Vec<u32> = (0..keys.len() as u32).collect();
+        by_key.sort_unstable_by_key(|&i| keys[i as usize]);
+        if let Some(w) = by_key
+            .windows(2)
+            .find(|w| keys[w[0] as usize] == keys[w[1] as usize])
+        {
+            return Err(Error::InvalidParameter {
+                name: "keys".into(),
+                message: format!(
+                    "particles {} and {} have the same key {}",
+                    w[0], w[1], keys[w[0] as usize]
+                ),
+            });
+        }
+        let mut tree = Tree::build_with(positions, Shape::Ordered(leaf_size, &by_key), false)?;
+        tree.key = by_key.iter().map(|&i| keys[i as usize]).collect();
+        tree.points = Vec::new();
+        Ok(tree)
+    }
+
+    /// The lane key of tree particle `t`: the key given to [`Tree::build_keyed`], else `t`.
+    #[inline(always)]
+    pub fn lane_key(&self, t: usize) -> usize {
+        match self.key.get(t) {
+            Some(&k) => k as usize,
+            None => t,
+        }
     }
 
     /// Rebuilds the tree on `positions` with the leaf size it was built with, reusing its buffers:
@@ -191,13 +268,18 @@ impl Tree {
     /// # Errors
     /// As [`Tree::build_with_leaf_size`].
     pub fn rebuild_with_leaf_size(&mut self, positions: &[Vec3], leaf_size: usize) -> Result<()> {
-        self.fill(positions, leaf_size, true)
+        self.key.clear();
+        self.fill(positions, Shape::LeafSize(leaf_size), true)
     }
 
     /// The build, into the tree's own buffers (resized, never shrunk; with `headroom`, grown with
     /// room to spare, see [`reserve_for`]).
-    fn fill(&mut self, positions: &[Vec3], leaf_size: usize, headroom: bool) -> Result<()> {
+    fn fill(&mut self, positions: &[Vec3], shape: Shape, headroom: bool) -> Result<()> {
         let n = positions.len();
+        let leaf_size = match shape {
+            Shape::LeafSize(l) | Shape::Ordered(l, _) => l,
+            Shape::Depth(d) => n.div_ceil(1usize << d).max(1),
+        };
         if n == 0 {
             return Err(Error::InvalidParameter {
                 name: "particles".into(),
@@ -228,10 +310,16 @@ impl Tree {
                 }
             }
         }
-        let mut depth = 0u32;
-        while n.div_ceil(1usize << depth) > leaf_size {
-            depth += 1;
-        }
+        let depth = match shape {
+            Shape::Depth(d) => d,
+            _ => {
+                let mut depth = 0u32;
+                while n.div_ceil(1usize << depth) > leaf_size {
+                    depth += 1;
+                }
+                depth
+            }
+        };
         self.depth = depth;
         self.leaf_size = leaf_size;
         let nleaves = 1usize << depth;
@@ -251,13 +339,20 @@ impl Tree {
         }
         let pts = &mut self.points;
         pts.clear();
-        pts.extend(
-            positions
-                .iter()
-                .enumerate()
-                .map(|(i, &p)| Point { p, index: i as u32 }),
-        );
-        split_rec(pts, depth);
+        if let Shape::Ordered(_, by_key) = shape {
+            pts.extend(by_key.iter().map(|&i| Point {
+                p: positions[i as usize],
+                index: i,
+            }));
+        } else {
+            pts.extend(
+                positions
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &p)| Point { p, index: i as u32 }),
+            );
+            split_rec(pts, depth);
+        }
 
         let leaf_start = &mut self.leaf_start;
         leaf_start.clear();
@@ -1003,8 +1098,23 @@ fn leaf_starts_rec(start: usize, len: usize, depth: u32, out: &mut Vec<u32>) {
     }
 }
 
+/// How a build shapes the tree.
+#[derive(Clone, Copy)]
+enum Shape<'a> {
+    /// Median splits down to leaves of at most this many particles.
+    LeafSize(usize),
+    /// Median splits to exactly this depth.
+    Depth(u32),
+    /// Leaves of at most this many particles, the particles kept in the given order
+    /// ([`Tree::build_keyed`]).
+    Ordered(usize, &'a [u32]),
+}
+
 fn split_rec(pts: &mut [Point], depth: u32) {
     if depth == 0 || pts.len() < 2 {
+        // A leaf's particles in the order of their indices: the tree order is then a function
+        // of the set, not of the order select_nth_unstable_by left them in.
+        pts.sort_unstable_by_key(|q| q.index);
         return;
     }
     let mut b = Aabb::EMPTY;

@@ -1028,10 +1028,10 @@ mod tests {
         let (mut all, mut kept) = (0, 0);
         for leaf in 0..tree.leaf_count() {
             tree.leaf_neighbours(leaf, PairRule::Symmetric, &mut ranges);
-            full.load(&a, &ranges);
-            near.load_near(&a, &ranges, &tree, leaf, &mut picks);
-            g_full.load(&g, &ranges);
-            g_near.load_near(&g, &ranges, &tree, leaf, &mut picks);
+            full.load_all(&a, &ranges, &tree, leaf, &mut picks);
+            near.load_near_leaf(&a, &ranges, &tree, leaf, &mut picks);
+            g_full.load_all(&g, &ranges, &tree, leaf, &mut picks);
+            g_near.load_near_leaf(&g, &ranges, &tree, leaf, &mut picks);
             all += full.len();
             kept += near.len();
             let (start, end) = tree.leaf_range(leaf);
