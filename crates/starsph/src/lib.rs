@@ -12,7 +12,7 @@
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state) |
 //! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum), [`decomposition`] (the tree cut into subtrees, contiguous runs of them per rank balanced by cost; sums independent of the rank count; each rank's halo), [`collective_tree`] (the top of the tree computed collectively from particles spread over ranks, and the exchange to the owners of the subtrees) |
-//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`gradh`] (grad-h smoothing lengths, densities, Ω and ζ; uses [`gravity`]'s softening), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`setup`] (particle generators and stars) |
+//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`gradh`] (grad-h smoothing lengths, densities, Ω and ζ; uses [`gravity`]'s softening), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`distributed`] (the density of particles spread over ranks, bit-identical to the serial one: decomposition, halos, scatter and gather; uses [`collective_tree`], [`smoothing`], [`density`]), [`setup`] (particle generators and stars) |
 //! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML), [`analysis`] (profiles beside exact solutions), [`remnants`] (cores, bound mass, periastra and mergers of a collision), [`simulation`] (the time loop and its outputs) |
 //!
 //! The default build needs nothing but cargo; no C library is linked.
@@ -25,6 +25,7 @@ pub mod collective_tree;
 pub mod comm;
 pub mod decomposition;
 pub mod density;
+pub mod distributed;
 pub mod eos;
 pub mod error;
 pub mod exact;

@@ -1,0 +1,787 @@
+//! The density of particles spread over `K` ranks, bit-identical to the serial
+//! [`pipeline::compute_density`](crate::pipeline::compute_density) for every `K`.
+//!
+//! # The algorithm
+//! 1. **Decomposition.** The top of the serial tree is computed collectively
+//!    ([`TopTree::build`], cut at the smallest depth `d` with `2^d ≥ 8 K`), and every particle
+//!    moves to the owner of its subtree ([`equal_count_owners`]: contiguous runs of subtrees of
+//!    equal particle counts). Each rank rebuilds its subtrees alone
+//!    ([`Tree::build_with_depth`]): they are the serial tree's, in its order, so every own
+//!    particle knows its *key*, its index in the serial tree order.
+//! 2. **Halo for the smoothing lengths.** The exact h solve needs every particle within
+//!    d_{N+1} of a particle (N = N_N). The rank's own particles alone give an upper bound: their
+//!    (N+1)-th neighbour among its own is at least as far as among all, and is at most
+//!    2 · support · h_own (since support · h = ½ (d_N + d_{N+1}), [`smoothing`]). Each rank
+//!    publishes, for runs of [`HALO_CHUNK`] consecutive own particles (compact: runs of tree
+//!    order), the run's box and the largest such radius; every other rank sends it each of its
+//!    particles within that radius of the box. With them the h solve of every own particle is
+//!    exact (the same N + 1 nearest particles as in the serial run). A rank with fewer than
+//!    N + 1 particles asks for everything.
+//! 3. **Halo for the density.** The symmetric sums need every j with r_ij < max(s_i, s_j),
+//!    s = support · h: each rank publishes its runs' boxes and largest s, and receives every
+//!    particle j of the others with distance to a box below max(that s, s_j) (the test of the
+//!    pair loop's candidates, [`pairs`](crate::pairs)), with its mass and h.
+//! 4. **Density.** A tree over own + halo particles kept in key order
+//!    ([`Tree::build_keyed`]) runs the serial density pass; since every pair sum depends only on
+//!    the particle's neighbours and their keys, each own particle gets the serial bits.
+//!
+//! [`scatter`] and [`gather_density`] move the input from and the results to rank 0, in the
+//! original particle order, for the reader and writer of files, which run there.
+//!
+//! Memory per rank: its own particles and its halo (reported in [`RankStats`]), plus the top of
+//! the tree (`2^d` nodes) and the published boxes (one per [`HALO_CHUNK`] particles of the whole
+//! set: 56 bytes per 64 particles). Nothing of length N is held, except by [`gather_density`] and
+//! [`scatter`] on rank 0.
+//!
+//! Dependencies: [`comm`](crate::comm), [`collective_tree`], [`tree`](crate::tree),
+//! [`smoothing`], [`density`](crate::density), [`kernel`](crate::kernel),
+//! [`particles`](crate::particles).
+
+use std::ops::Range;
+use std::time::Instant;
+
+use crate::collective_tree::{equal_count_owners, tree_depth, TopTree};
+use crate::comm::Communicator;
+use crate::decomposition::SUBTREES_PER_RANK;
+use crate::density::density_in;
+use crate::error::{Error, Result};
+use crate::kernel::Kernel;
+use crate::math::{Aabb, Vec3};
+use crate::pairs::Workspace;
+use crate::particles::Particles;
+use crate::smoothing::{
+    check_neighbour_number, exact_smoothing_lengths, exact_smoothing_lengths_into,
+    SmoothingWorkspace, Start,
+};
+use crate::tree::Tree;
+
+/// Own particles per published box of the halo exchanges.
+pub const HALO_CHUNK: usize = 64;
+
+/// Relative margin on the published radii, over rounding.
+const RADIUS_MARGIN: f64 = 1.0 + 1e-9;
+
+/// A rank's part of the particles, in any split of the whole set: positions, masses, smoothing
+/// lengths (used with fixed h only) and original indices (together the ranks hold `0..N` once
+/// each).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Share {
+    /// Positions.
+    pub positions: Vec<Vec3>,
+    /// Masses.
+    pub masses: Vec<f64>,
+    /// Smoothing lengths (read only with fixed h).
+    pub smoothing_length: Vec<f64>,
+    /// Original indices.
+    pub indices: Vec<u32>,
+}
+
+impl Share {
+    /// Number of particles of this share.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Whether the share is empty.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+}
+
+/// What one rank held and did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RankStats {
+    /// The subtrees of the rank (of `2^d`, [`RankStats::cut_depth`]).
+    pub subtrees: Range<usize>,
+    /// Depth of the cut.
+    pub cut_depth: u32,
+    /// Own particles.
+    pub own: usize,
+    /// Halo particles of the smoothing-length solve.
+    pub h_halo: usize,
+    /// Halo particles of the density.
+    pub halo: usize,
+    /// Bytes this rank sent (payloads of the all-to-all exchanges, itself excluded).
+    pub bytes_sent: u64,
+    /// Seconds in local work.
+    pub compute_seconds: f64,
+    /// Seconds in collective operations (waiting included).
+    pub communication_seconds: f64,
+}
+
+/// The result of [`distributed_density`] on one rank: its own particles, in the serial tree order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RankDensity {
+    /// Original indices.
+    pub indices: Vec<u32>,
+    /// Smoothing lengths (solved, or the given ones with fixed h).
+    pub smoothing_length: Vec<f64>,
+    /// Densities.
+    pub density: Vec<f64>,
+    /// Gather counts N_i.
+    pub neighbour_count: Vec<u32>,
+    /// What the rank held and did.
+    pub stats: RankStats,
+}
+
+/// A particle moved between ranks: its key (serial tree index; 0 before it is known), original
+/// index, subtree, position, mass and h.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+struct Carried {
+    key: u32,
+    index: u32,
+    position: Vec3,
+    mass: f64,
+    h: f64,
+    subtree: u32,
+    _pad: u32,
+}
+
+/// Times the local work and the collective operations of a rank.
+struct Clock {
+    stats: RankStats,
+    mark: Instant,
+}
+
+impl Clock {
+    fn new() -> Clock {
+        Clock {
+            stats: RankStats::default(),
+            mark: Instant::now(),
+        }
+    }
+
+    /// Ends a stretch of local work.
+    fn computed(&mut self) {
+        self.stats.compute_seconds += self.mark.elapsed().as_secs_f64();
+        self.mark = Instant::now();
+    }
+
+    /// Ends a stretch of communication.
+    fn communicated(&mut self) {
+        self.stats.communication_seconds += self.mark.elapsed().as_secs_f64();
+        self.mark = Instant::now();
+    }
+
+    /// An all-to-all, timed and counted.
+    fn all_to_all<C: Communicator, T: Copy + Send + 'static>(
+        &mut self,
+        comm: &C,
+        send: Vec<Vec<T>>,
+    ) -> Result<Vec<Vec<T>>> {
+        self.computed();
+        let rank = comm.rank();
+        self.stats.bytes_sent += send
+            .iter()
+            .enumerate()
+            .filter(|&(r, _)| r != rank)
+            .map(|(_, v)| (v.len() * std::mem::size_of::<T>()) as u64)
+            .sum::<u64>();
+        let received = comm.all_to_all(send);
+        self.communicated();
+        received
+    }
+}
+
+/// `⌈log₂ n⌉` for `n ≥ 1`.
+fn ceil_log2(n: usize) -> u32 {
+    n.next_power_of_two().trailing_zeros()
+}
+
+/// The own particles of a rank in the serial tree order, with their keys.
+#[derive(Default)]
+struct Own {
+    key: Vec<u32>,
+    index: Vec<u32>,
+    position: Vec<Vec3>,
+    mass: Vec<f64>,
+    h: Vec<f64>,
+}
+
+/// The density of the particles of all ranks' shares (module docs): on every rank, ρ, N_i and h
+/// of its own particles, bit for bit those of the serial
+/// [`compute_density`](crate::pipeline::compute_density) with the same kernel, N_N, leaf size
+/// and fixed-h choice, for any number of ranks and any split of the input.
+///
+/// Collective: every rank of `comm` must call it with the same arguments but `share`.
+///
+/// # Errors
+/// As the serial pass (on the rank holding the particle, by original index); the input checks of
+/// [`TopTree::build`]; [`Error::LengthMismatch`] for a share with fields of other lengths;
+/// [`Error::Communication`] from `comm`. A rank that fails leaves the others to fail in their
+/// next collective operation (an [`InProcess`](crate::comm::InProcess) group) or is expected to
+/// abort the job (MPI).
+pub fn distributed_density<C: Communicator, K: Kernel>(
+    comm: &C,
+    kernel: &K,
+    share: &Share,
+    neighbours: usize,
+    fixed_h: bool,
+    leaf_size: usize,
+) -> Result<RankDensity> {
+    let mut clock = Clock::new();
+    crate::error::check_lengths(
+        share.len(),
+        &[
+            ("masses", share.masses.len()),
+            ("indices", share.indices.len()),
+            ("smoothing_length", share.smoothing_length.len()),
+        ],
+    )?;
+    let mut total = [share.len() as u64];
+    clock.computed();
+    comm.all_reduce_sum_u64(&mut total)?;
+    clock.communicated();
+    let n = total[0] as usize;
+    if neighbours < 2 {
+        return Err(Error::InvalidParameter {
+            name: "neighbours".into(),
+            message: format!("N_N = {neighbours}: must be at least 2"),
+        });
+    }
+    if !fixed_h {
+        check_neighbour_number(neighbours, n)?;
+    }
+    let support = kernel.support();
+    let depth = tree_depth(n, leaf_size)?;
+    let cut = ceil_log2(SUBTREES_PER_RANK * comm.size()).min(depth);
+    let (top, subtree) = TopTree::build(comm, &share.positions, &share.indices, cut, leaf_size)?;
+    clock.communicated();
+    let owners = equal_count_owners(&top, comm.size())?;
+
+    // 1. Every particle to the owner of its subtree; the subtrees rebuilt alone.
+    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
+    for i in 0..share.len() {
+        let s = subtree[i];
+        send[owners[s as usize]].push(Carried {
+            key: 0,
+            index: share.indices[i],
+            position: share.positions[i],
+            mass: share.masses[i],
+            h: share.smoothing_length[i],
+            subtree: s,
+            _pad: 0,
+        });
+    }
+    let mut mine: Vec<Carried> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+    mine.sort_unstable_by_key(|c| (c.subtree, c.index));
+    let rank = comm.rank();
+    let first = owners.partition_point(|&r| r < rank);
+    let last = owners.partition_point(|&r| r <= rank);
+    let lengths = top.subtree_lengths();
+    let mut start: u64 = lengths[..first].iter().map(|&l| l as u64).sum();
+    let mut own = Own::default();
+    let mut at = 0usize;
+    for (s, &len) in lengths.iter().enumerate().take(last).skip(first) {
+        let part = mine.get(at..at + len).ok_or_else(|| Error::Communication {
+            message: format!("rank {rank}: subtree {s} arrived incomplete"),
+        })?;
+        if part.iter().any(|c| c.subtree as usize != s) {
+            return Err(Error::Communication {
+                message: format!("rank {rank}: subtree {s} arrived mixed with another"),
+            });
+        }
+        if len > 0 {
+            let positions: Vec<Vec3> = part.iter().map(|c| c.position).collect();
+            let sub = Tree::build_with_depth(&positions, depth - cut)?;
+            for (t, &o) in sub.order().iter().enumerate() {
+                let c = &part[o as usize];
+                own.key.push((start + t as u64) as u32);
+                own.index.push(c.index);
+                own.position.push(c.position);
+                own.mass.push(c.mass);
+                own.h.push(c.h);
+            }
+        }
+        start += len as u64;
+        at += len;
+    }
+    if at != mine.len() {
+        return Err(Error::Communication {
+            message: format!("rank {rank}: received particles of subtrees it does not own"),
+        });
+    }
+    drop(mine);
+    clock.stats.subtrees = first..last;
+    clock.stats.cut_depth = cut;
+    clock.stats.own = own.key.len();
+    let own_tree = if own.key.is_empty() {
+        None
+    } else {
+        Some(Tree::build_keyed(&own.position, &own.key, leaf_size)?)
+    };
+
+    // 2. The smoothing lengths, from the halo within the own particles' bound on d_{N+1}.
+    if !fixed_h {
+        let radius: Vec<f64> = match &own_tree {
+            Some(t) if own.key.len() > neighbours => {
+                let h_own = exact_smoothing_lengths(t, neighbours, support)?;
+                h_own
+                    .iter()
+                    .map(|&h| 2.0 * support * h * RADIUS_MARGIN)
+                    .collect()
+            }
+            _ => vec![f64::INFINITY; own.key.len()],
+        };
+        let boxes = publish(&own.position, &radius);
+        let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
+        let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
+        let halo: Vec<Carried> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+        clock.stats.h_halo = halo.len();
+        if !own.key.is_empty() {
+            let (positions, keys) = extended(&own, &halo);
+            let tree = Tree::build_keyed(&positions, &keys, leaf_size)?;
+            let mut h = vec![0.0; positions.len()];
+            exact_smoothing_lengths_into(
+                &tree,
+                neighbours,
+                support,
+                Start::Estimate,
+                own.key.len(),
+                &mut SmoothingWorkspace::default(),
+                &mut h,
+            )
+            .map_err(|e| by_original_index(e, &own.index))?;
+            h.truncate(own.key.len());
+            own.h = h;
+        }
+    }
+
+    // 3. The density halo: every j of the others with r_ij < max(s_i, s_j) for an own i.
+    let reach: Vec<f64> = own.h.iter().map(|&h| support * h * RADIUS_MARGIN).collect();
+    let boxes = publish(&own.position, &reach);
+    let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
+    let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), Some(support));
+    let halo: Vec<Carried> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+    clock.stats.halo = halo.len();
+
+    // 4. The serial density pass on own + halo, in key order.
+    let m = own.key.len();
+    let mut rho = vec![0.0; m + halo.len()];
+    let mut count = vec![0u32; m + halo.len()];
+    if m > 0 {
+        let (positions, keys) = extended(&own, &halo);
+        let mut tree = Tree::build_keyed(&positions, &keys, leaf_size)?;
+        let masses: Vec<f64> = own.mass.iter().copied().chain(halo.iter().map(|c| c.mass)).collect();
+        let h: Vec<f64> = own.h.iter().copied().chain(halo.iter().map(|c| c.h)).collect();
+        density_in(
+            &mut Workspace::new(),
+            kernel,
+            &mut tree,
+            &masses,
+            &h,
+            &mut rho,
+            &mut count,
+        )
+        .map_err(|e| by_original_index(e, &own.index))?;
+    }
+    rho.truncate(m);
+    count.truncate(m);
+    crate::particles::check_finite("h", &own.h, "the smoothing-length solve overflowed")
+        .map_err(|e| by_original_index(e, &own.index))?;
+    crate::particles::check_finite(
+        "rho",
+        &rho,
+        "the density sum overflowed: masses too large for the smoothing lengths",
+    )
+    .map_err(|e| by_original_index(e, &own.index))?;
+    clock.computed();
+    Ok(RankDensity {
+        indices: own.index,
+        smoothing_length: own.h,
+        density: rho,
+        neighbour_count: count,
+        stats: clock.stats,
+    })
+}
+
+/// An error about the particle of local index `i` restated by its original index.
+fn by_original_index(e: Error, index: &[u32]) -> Error {
+    let local = |i: usize| index.get(i).map_or(i, |&o| o as usize);
+    match e {
+        Error::InvalidParticle {
+            index: i,
+            field,
+            value,
+            reason,
+        } => Error::InvalidParticle {
+            index: local(i),
+            field,
+            value,
+            reason,
+        },
+        Error::NonFinite {
+            index: i,
+            field,
+            value,
+            cause,
+        } => Error::NonFinite {
+            index: local(i),
+            field,
+            value,
+            cause,
+        },
+        e => e,
+    }
+}
+
+/// The boxes a rank publishes: for each run of [`HALO_CHUNK`] consecutive own particles, its box
+/// and the largest of their radii, as 7 numbers (lo, hi, radius).
+fn publish(positions: &[Vec3], radius: &[f64]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(7 * positions.len().div_ceil(HALO_CHUNK));
+    for (p, r) in positions.chunks(HALO_CHUNK).zip(radius.chunks(HALO_CHUNK)) {
+        let mut b = Aabb::EMPTY;
+        for q in p {
+            b.grow(q);
+        }
+        out.extend_from_slice(&b.lo);
+        out.extend_from_slice(&b.hi);
+        out.push(r.iter().copied().fold(0.0, f64::max));
+    }
+    out
+}
+
+/// For every other rank, the own particles it asked for with the boxes it published: those
+/// within a box's radius of the box, or with `support`, also those whose own support
+/// (support · h) reaches the box.
+fn halo_sends(
+    rank: usize,
+    remote: &[Vec<f64>],
+    own: &Own,
+    tree: Option<&Tree>,
+    support: Option<f64>,
+) -> Vec<Vec<Carried>> {
+    let mut send = vec![Vec::new(); remote.len()];
+    let Some(tree) = tree else {
+        return send;
+    };
+    let own_reach = support.map_or(0.0, |s| {
+        own.h.iter().fold(0.0f64, |m, &h| m.max(s * h * RADIUS_MARGIN))
+    });
+    let (x, y, z) = tree.coordinates();
+    let first_leaf = tree.leaf_count() - 1;
+    let mut picked: Vec<u32> = Vec::new();
+    for (r, boxes) in remote.iter().enumerate() {
+        if r == rank {
+            continue;
+        }
+        picked.clear();
+        for b in boxes.chunks_exact(7) {
+            let bx = Aabb {
+                lo: [b[0], b[1], b[2]],
+                hi: [b[3], b[4], b[5]],
+            };
+            let radius = b[6];
+            let walk = radius.max(own_reach);
+            // Nodes within the larger of the box's radius and the largest own support.
+            let mut stack = vec![0usize];
+            while let Some(k) = stack.pop() {
+                let d2 = tree.node_bounds(k).distance2_to_box(&bx);
+                if !(d2 <= walk * walk) {
+                    continue;
+                }
+                if k < first_leaf {
+                    stack.push(2 * k + 2);
+                    stack.push(2 * k + 1);
+                    continue;
+                }
+                let (s, e) = tree.node_range(k);
+                for t in s as usize..e as usize {
+                    let d2 = bx.distance2_to_point(&[x[t], y[t], z[t]]);
+                    let o = tree.order()[t] as usize;
+                    let reach = support.map_or(0.0, |s| s * own.h[o] * RADIUS_MARGIN);
+                    let r_j = radius.max(reach);
+                    if d2 <= r_j * r_j {
+                        picked.push(o as u32);
+                    }
+                }
+            }
+        }
+        picked.sort_unstable();
+        picked.dedup();
+        send[r] = picked
+            .iter()
+            .map(|&o| {
+                let o = o as usize;
+                Carried {
+                    key: own.key[o],
+                    index: own.index[o],
+                    position: own.position[o],
+                    mass: own.mass[o],
+                    h: own.h[o],
+                    subtree: 0,
+                    _pad: 0,
+                }
+            })
+            .collect();
+    }
+    send
+}
+
+/// Positions and keys of own + halo particles (own first).
+fn extended(own: &Own, halo: &[Carried]) -> (Vec<Vec3>, Vec<u32>) {
+    let positions = own
+        .position
+        .iter()
+        .copied()
+        .chain(halo.iter().map(|c| c.position))
+        .collect();
+    let keys = own
+        .key
+        .iter()
+        .copied()
+        .chain(halo.iter().map(|c| c.key))
+        .collect();
+    (positions, keys)
+}
+
+/// Rank 0's particles (`Some` there, `None` elsewhere) split into `K` contiguous runs of original
+/// indices, run `r` sent to rank `r`: this rank's [`Share`]. With `fixed_h` false the smoothing
+/// lengths are not sent (zeros).
+///
+/// Collective.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `particles` when rank 0 passes none, or another rank
+/// passes some; [`Error::Communication`] from `comm`.
+pub fn scatter<C: Communicator>(comm: &C, particles: Option<&Particles>) -> Result<Share> {
+    let size = comm.size();
+    let mut bad = [u64::from(particles.is_some() != (comm.rank() == 0))];
+    comm.all_reduce_sum_u64(&mut bad)?;
+    if bad[0] > 0 {
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "rank 0, and only rank 0, must hold the particles to scatter".into(),
+        });
+    }
+    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); size];
+    if let Some(p) = particles {
+        let n = p.len();
+        for (r, out) in send.iter_mut().enumerate() {
+            let range = r * n / size..(r + 1) * n / size;
+            out.extend(range.map(|i| Carried {
+                key: 0,
+                index: i as u32,
+                position: p.position[i],
+                mass: p.mass[i],
+                h: p.smoothing_length[i],
+                subtree: 0,
+                _pad: 0,
+            }));
+        }
+    }
+    let got: Vec<Carried> = comm.all_to_all(send)?.into_iter().flatten().collect();
+    Ok(Share {
+        positions: got.iter().map(|c| c.position).collect(),
+        masses: got.iter().map(|c| c.mass).collect(),
+        smoothing_length: got.iter().map(|c| c.h).collect(),
+        indices: got.iter().map(|c| c.index).collect(),
+    })
+}
+
+/// The results of all ranks on rank 0, in original order (h, ρ, N_i for indices `0..n`);
+/// `None` on the other ranks.
+///
+/// Collective.
+///
+/// # Errors
+/// [`Error::Communication`] from `comm`, or when the ranks' indices are not `0..n` once each.
+#[allow(clippy::type_complexity)]
+pub fn gather_density<C: Communicator>(
+    comm: &C,
+    result: &RankDensity,
+    n: usize,
+) -> Result<Option<(Vec<f64>, Vec<f64>, Vec<u32>)>> {
+    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
+    send[0] = (0..result.indices.len())
+        .map(|i| Carried {
+            key: result.neighbour_count[i],
+            index: result.indices[i],
+            position: [0.0; 3],
+            mass: result.density[i],
+            h: result.smoothing_length[i],
+            subtree: 0,
+            _pad: 0,
+        })
+        .collect();
+    let got = comm.all_to_all(send)?;
+    if comm.rank() != 0 {
+        return Ok(None);
+    }
+    let (mut h, mut rho, mut count) = (vec![0.0; n], vec![0.0; n], vec![0u32; n]);
+    let mut seen = vec![false; n];
+    for c in got.iter().flatten() {
+        let i = c.index as usize;
+        if i >= n || seen[i] {
+            return Err(Error::Communication {
+                message: format!("gather: particle {i} twice or out of 0..{n}"),
+            });
+        }
+        seen[i] = true;
+        h[i] = c.h;
+        rho[i] = c.mass;
+        count[i] = c.key;
+    }
+    if let Some(i) = seen.iter().position(|&s| !s) {
+        return Err(Error::Communication {
+            message: format!("gather: particle {i} missing"),
+        });
+    }
+    Ok(Some((h, rho, count)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::run_ranks;
+    use crate::kernel::M4;
+    use crate::pipeline::{compute_density, DensityOptions};
+    use crate::setup::clustered::clumps;
+    use crate::setup::random::uniform_random;
+
+    /// The serial pipeline's h, ρ, N_i of `p`.
+    fn serial(p: &Particles, fixed_h: bool) -> Particles {
+        let mut q = p.clone();
+        compute_density(
+            &mut q,
+            &DensityOptions {
+                neighbours: 40,
+                fixed_h,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        q
+    }
+
+    /// A share of `p` for rank `r` of `k`: every `k`-th particle from `r` (a split unlike the
+    /// scatter's runs, so that the test covers any split).
+    fn strided(p: &Particles, r: usize, k: usize) -> Share {
+        let idx: Vec<usize> = (r..p.len()).step_by(k).collect();
+        Share {
+            positions: idx.iter().map(|&i| p.position[i]).collect(),
+            masses: idx.iter().map(|&i| p.mass[i]).collect(),
+            smoothing_length: idx.iter().map(|&i| p.smoothing_length[i]).collect(),
+            indices: idx.iter().map(|&i| i as u32).collect(),
+        }
+    }
+
+    fn check(p: &Particles, fixed_h: bool, ranks: usize, scattered: bool) -> Vec<RankStats> {
+        let want = serial(p, fixed_h);
+        let n = p.len();
+        let out = run_ranks(ranks, |c| {
+            let share = if scattered {
+                scatter(&c, (c.rank() == 0).then_some(p))?
+            } else {
+                strided(p, c.rank(), ranks)
+            };
+            let mut mine = share.clone();
+            if !fixed_h {
+                mine.smoothing_length.fill(0.0);
+            }
+            let r = distributed_density(&c, &M4, &mine, 40, fixed_h, crate::tree::DEFAULT_LEAF_SIZE)?;
+            let all = gather_density(&c, &r, n)?;
+            Ok::<_, Error>((r.stats, all))
+        })
+        .unwrap();
+        let mut stats = Vec::new();
+        for (r, o) in out.into_iter().enumerate() {
+            let (s, all) = o.unwrap();
+            if r == 0 {
+                let (h, rho, count) = all.unwrap();
+                for i in 0..n {
+                    assert_eq!(
+                        (h[i].to_bits(), rho[i].to_bits(), count[i]),
+                        (
+                            want.smoothing_length[i].to_bits(),
+                            want.density[i].to_bits(),
+                            want.neighbour_count[i]
+                        ),
+                        "particle {i}, {ranks} ranks, fixed h {fixed_h}"
+                    );
+                }
+            }
+            stats.push(s);
+        }
+        stats
+    }
+
+    #[test]
+    fn distributed_density_has_the_serial_bits_for_one_to_five_ranks() {
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
+        let mut clumps = clumps(3000, b, 3).unwrap();
+        let uniform = uniform_random(2500, b, 1.0, 9).unwrap();
+        for k in 1..=5 {
+            check(&clumps, false, k, k % 2 == 0);
+            check(&uniform, false, k, k % 2 == 1);
+        }
+        // Fixed h: the given smoothing lengths, spread over a factor 4.
+        let h = serial(&clumps, false).smoothing_length;
+        for (i, v) in clumps.smoothing_length.iter_mut().enumerate() {
+            *v = h[i] * (0.5 + 1.5 * ((i * 7919) % 1000) as f64 / 1000.0);
+        }
+        for k in [2, 3] {
+            check(&clumps, true, k, true);
+        }
+    }
+
+    #[test]
+    fn each_of_four_ranks_holds_its_share_and_a_thin_halo() {
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
+        let p = uniform_random(200_000, b, 1.0, 5).unwrap();
+        let stats = check(&p, false, 4, true);
+        let n = p.len() as f64;
+        for s in &stats {
+            eprintln!("{s:?}");
+            assert!((s.own as f64) <= 0.30 * n, "own {} of {n}", s.own);
+            assert!((s.halo as f64) <= 0.15 * n, "halo {} of {n}", s.halo);
+            assert!((s.h_halo as f64) <= 0.15 * n, "h halo {} of {n}", s.h_halo);
+        }
+        let own: usize = stats.iter().map(|s| s.own).sum();
+        assert_eq!(own, p.len());
+    }
+
+    #[test]
+    fn too_few_particles_per_rank_still_match() {
+        // 60 particles on 5 ranks: shares below N_N + 1, so ranks ask for everything.
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
+        let p = uniform_random(60, b, 1.0, 2).unwrap();
+        check(&p, false, 5, true);
+    }
+
+    #[test]
+    fn bad_input_is_an_error_on_every_rank() {
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
+        let p = uniform_random(100, b, 1.0, 2).unwrap();
+        // N_N above the particle count: every rank fails alike.
+        let out = run_ranks(3, |c| {
+            let share = scatter(&c, (c.rank() == 0).then_some(&p))?;
+            distributed_density(&c, &M4, &share, 200, false, 12).map(|_| ())
+        })
+        .unwrap();
+        for o in out {
+            assert!(matches!(o, Err(Error::TooFewParticles { .. })), "{o:?}");
+        }
+        // Scatter from a rank other than 0.
+        let out = run_ranks(2, |c| scatter(&c, (c.rank() == 1).then_some(&p)).map(|_| ())).unwrap();
+        for o in out {
+            assert!(
+                matches!(&o, Err(Error::InvalidParameter { name, .. }) if name == "particles"),
+                "{o:?}"
+            );
+        }
+    }
+}
