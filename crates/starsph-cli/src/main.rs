@@ -23,6 +23,7 @@ mod stdio;
 mod bench_collision;
 mod gravity_cmd;
 mod launcher;
+mod ranks;
 mod setup_cmd;
 
 #[derive(Parser)]
@@ -153,6 +154,11 @@ struct DensityArgs {
     output: Option<PathBuf>,
     #[command(flatten)]
     physics: PhysicsArgs,
+    /// Run the distributed algorithm on this many ranks inside this process (threads standing for
+    /// the processes of `mpirun -np K`): the same messages and the same output, bit for bit, as the
+    /// single-process command; for checking the distributed code without MPI.
+    #[arg(long, value_name = "K")]
+    ranks: Option<usize>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -333,7 +339,10 @@ fn main() {
         std::process::exit(1);
     }
     let result = match cli.command {
-        Command::Density(a) => cmd_density(a, &rep),
+        Command::Density(a) => match a.ranks {
+            Some(k) => ranks::density_in_process(k, &a, &rep),
+            None => cmd_density(a, &rep),
+        },
         Command::Generate(a) => cmd_generate(a, &rep),
         Command::Run(a) => cmd_run(a, &rep),
         Command::Profile(a) => cmd_profile(a, &rep),

@@ -1,0 +1,187 @@
+//! `starsph density` on several ranks: under `mpirun` (a build with the `mpi` feature) or on
+//! in-process ranks (`--ranks K`, threads of this process, the same algorithm and messages). Rank 0
+//! reads the input, scatters it, gathers the results and writes the output, byte-identical to the
+//! single-process command's; every rank computes its part with the library's
+//! [`starsph::distributed`].
+
+use anyhow::{Context, Result};
+use starsph::comm::Communicator;
+use starsph::distributed::{distributed_density, gather_density, scatter, RankDensity, RankStats};
+use starsph::kernel::{KernelChoice, Tabulated, WendlandC4, M4};
+use starsph::pipeline::DensityTimings;
+use starsph::tree::DEFAULT_LEAF_SIZE;
+use std::time::Instant;
+
+use crate::{options, read_particles, stdio, summary, text, write_output};
+use crate::{DensityArgs, Reporter};
+
+/// Runs the density command of `a` on `k` in-process ranks; the error of a failed rank (the one
+/// that failed first on its own, not one that saw the group break).
+pub(crate) fn density_in_process(k: usize, a: &DensityArgs, rep: &Reporter) -> Result<()> {
+    if k == 0 {
+        anyhow::bail!("--ranks must be at least 1");
+    }
+    global_threads(a.physics.threads)?;
+    let results = starsph::comm::run_ranks(k, |c| density_on(&c, a, rep))?;
+    let mut errors: Vec<anyhow::Error> = results.into_iter().filter_map(|r| r.err()).collect();
+    let own = errors.iter().position(|e| {
+        !matches!(
+            e.downcast_ref::<starsph::Error>(),
+            Some(starsph::Error::Communication { .. })
+        )
+    });
+    match own {
+        Some(i) => Err(errors.swap_remove(i)),
+        None => errors.into_iter().next().map_or(Ok(()), Err),
+    }
+}
+
+/// Sets the threads of the global pool, the one every rank computes on: the communication stays on
+/// the rank's own thread (MPI's "funneled" level), the work goes to the pool.
+pub(crate) fn global_threads(threads: Option<usize>) -> Result<()> {
+    if threads == Some(0) {
+        anyhow::bail!("--threads must be at least 1");
+    }
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        b = b.num_threads(t);
+    }
+    b.build_global()
+        .context("cannot start the worker threads")
+}
+
+/// Runs the density command of `a` as rank `comm.rank()` of `comm.size()`.
+pub(crate) fn density_on<C: Communicator>(comm: &C, a: &DensityArgs, rep: &Reporter) -> Result<()> {
+    let rank0 = comm.rank() == 0;
+    let opts = options(&a.physics);
+    let t0 = Instant::now();
+    let mut input = if rank0 {
+        if a.output.is_none() {
+            stdio::check_stdout()?;
+        }
+        let input = read_particles(&a.input, opts.fixed_h)?;
+        input
+            .particles
+            .validate(opts.fixed_h)
+            .map_err(|e| crate::located(e, &input, &a.input, "density"))?;
+        Some(input)
+    } else {
+        None
+    };
+    let share = scatter(comm, input.as_ref().map(|i| &i.particles))?;
+    let run = || match opts.kernel {
+        KernelChoice::M4 => distributed_density(
+            comm,
+            &M4,
+            &share,
+            opts.neighbours,
+            opts.fixed_h,
+            DEFAULT_LEAF_SIZE,
+        ),
+        KernelChoice::M4Table => distributed_density(
+            comm,
+            &Tabulated::default_for(M4),
+            &share,
+            opts.neighbours,
+            opts.fixed_h,
+            DEFAULT_LEAF_SIZE,
+        ),
+        KernelChoice::WendlandC4 => distributed_density(
+            comm,
+            &WendlandC4,
+            &share,
+            opts.neighbours,
+            opts.fixed_h,
+            DEFAULT_LEAF_SIZE,
+        ),
+    };
+    let result: RankDensity = match (run(), &input) {
+        (Ok(r), _) => r,
+        (Err(e), Some(input)) => return Err(crate::located(e, input, &a.input, "density")),
+        (Err(e), None) => {
+            return Err(anyhow::Error::new(e).context(format!("density on rank {}", comm.rank())))
+        }
+    };
+    let n = input.as_ref().map_or(0, |i| i.particles.len());
+    let mut total = [n as u64];
+    comm.all_reduce_sum_u64(&mut total)?;
+    let gathered = gather_density(comm, &result, total[0] as usize)?;
+    let stats = gather_stats(comm, &result.stats)?;
+    let (Some(mut input), Some((h, rho, count))) = (input.take(), gathered) else {
+        return Ok(());
+    };
+    let p = &mut input.particles;
+    p.smoothing_length = h;
+    p.density = rho;
+    p.neighbour_count = count;
+    match &a.output {
+        Some(out) => write_output(out, &input, &opts)
+            .with_context(|| format!("cannot write {}", out.display()))?,
+        None => stdio::write_stdout(|w| text::write_density_table_to(w, &input.particles))?,
+    }
+    let compute = stats.iter().map(|s| s.compute_seconds).fold(0.0, f64::max);
+    let timings = DensityTimings {
+        density_seconds: compute,
+        ..Default::default()
+    };
+    summary(
+        rep,
+        &input.particles,
+        &opts,
+        &timings,
+        rayon::current_num_threads(),
+        t0.elapsed().as_secs_f64(),
+        a.output.as_deref(),
+    );
+    rep.info(format!(
+        "{} ranks × {} thread(s)",
+        comm.size(),
+        rayon::current_num_threads()
+    ));
+    for (r, s) in stats.iter().enumerate() {
+        rep.detail(format!(
+            "rank {r}: subtrees {}..{} of {}, {} own particles, halo {} (h solve {}), {} bytes sent, compute {:.3} s, communication {:.3} s",
+            s.subtrees.start,
+            s.subtrees.end,
+            1usize << s.cut_depth,
+            s.own,
+            s.halo,
+            s.h_halo,
+            s.bytes_sent,
+            s.compute_seconds,
+            s.communication_seconds
+        ));
+    }
+    Ok(())
+}
+
+/// Every rank's statistics on rank 0 (rank order); empty elsewhere.
+fn gather_stats<C: Communicator>(comm: &C, s: &RankStats) -> Result<Vec<RankStats>> {
+    let mut send = vec![Vec::new(); comm.size()];
+    send[0] = vec![
+        s.subtrees.start as u64,
+        s.subtrees.end as u64,
+        u64::from(s.cut_depth),
+        s.own as u64,
+        s.h_halo as u64,
+        s.halo as u64,
+        s.bytes_sent,
+        s.compute_seconds.to_bits(),
+        s.communication_seconds.to_bits(),
+    ];
+    let got = comm.all_to_all(send)?;
+    Ok(got
+        .into_iter()
+        .filter(|v| v.len() == 9)
+        .map(|v| RankStats {
+            subtrees: v[0] as usize..v[1] as usize,
+            cut_depth: v[2] as u32,
+            own: v[3] as usize,
+            h_halo: v[4] as usize,
+            halo: v[5] as usize,
+            bytes_sent: v[6],
+            compute_seconds: f64::from_bits(v[7]),
+            communication_seconds: f64::from_bits(v[8]),
+        })
+        .collect())
+}
