@@ -46,8 +46,7 @@ pub(crate) fn global_threads(threads: Option<usize>) -> Result<()> {
     if let Some(t) = threads {
         b = b.num_threads(t);
     }
-    b.build_global()
-        .context("cannot start the worker threads")
+    b.build_global().context("cannot start the worker threads")
 }
 
 /// Runs the density command of `a` as rank `comm.rank()` of `comm.size()`.

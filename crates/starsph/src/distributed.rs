@@ -264,7 +264,11 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
             _pad: 0,
         });
     }
-    let mut mine: Vec<Carried> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+    let mut mine: Vec<Carried> = clock
+        .all_to_all(comm, send)?
+        .into_iter()
+        .flatten()
+        .collect();
     mine.sort_unstable_by_key(|c| (c.subtree, c.index));
     let rank = comm.rank();
     let first = owners.partition_point(|&r| r < rank);
@@ -327,7 +331,11 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
         let boxes = publish(&own.position, &radius);
         let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
         let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
-        let halo: Vec<Carried> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+        let halo: Vec<Carried> = clock
+            .all_to_all(comm, send)?
+            .into_iter()
+            .flatten()
+            .collect();
         clock.stats.h_halo = halo.len();
         if !own.key.is_empty() {
             let (positions, keys) = extended(&own, &halo);
@@ -353,7 +361,11 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     let boxes = publish(&own.position, &reach);
     let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
     let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), Some(support));
-    let halo: Vec<Carried> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+    let halo: Vec<Carried> = clock
+        .all_to_all(comm, send)?
+        .into_iter()
+        .flatten()
+        .collect();
     clock.stats.halo = halo.len();
 
     // 4. The serial density pass on own + halo, in key order.
@@ -363,8 +375,18 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     if m > 0 {
         let (positions, keys) = extended(&own, &halo);
         let mut tree = Tree::build_keyed(&positions, &keys, leaf_size)?;
-        let masses: Vec<f64> = own.mass.iter().copied().chain(halo.iter().map(|c| c.mass)).collect();
-        let h: Vec<f64> = own.h.iter().copied().chain(halo.iter().map(|c| c.h)).collect();
+        let masses: Vec<f64> = own
+            .mass
+            .iter()
+            .copied()
+            .chain(halo.iter().map(|c| c.mass))
+            .collect();
+        let h: Vec<f64> = own
+            .h
+            .iter()
+            .copied()
+            .chain(halo.iter().map(|c| c.h))
+            .collect();
         density_in(
             &mut Workspace::new(),
             kernel,
@@ -457,7 +479,9 @@ fn halo_sends(
         return send;
     };
     let own_reach = support.map_or(0.0, |s| {
-        own.h.iter().fold(0.0f64, |m, &h| m.max(s * h * RADIUS_MARGIN))
+        own.h
+            .iter()
+            .fold(0.0f64, |m, &h| m.max(s * h * RADIUS_MARGIN))
     });
     let (x, y, z) = tree.coordinates();
     let first_leaf = tree.leaf_count() - 1;
@@ -680,7 +704,8 @@ mod tests {
             if !fixed_h {
                 mine.smoothing_length.fill(0.0);
             }
-            let r = distributed_density(&c, &M4, &mine, 40, fixed_h, crate::tree::DEFAULT_LEAF_SIZE)?;
+            let r =
+                distributed_density(&c, &M4, &mine, 40, fixed_h, crate::tree::DEFAULT_LEAF_SIZE)?;
             let all = gather_density(&c, &r, n)?;
             Ok::<_, Error>((r.stats, all))
         })
@@ -776,7 +801,10 @@ mod tests {
             assert!(matches!(o, Err(Error::TooFewParticles { .. })), "{o:?}");
         }
         // Scatter from a rank other than 0.
-        let out = run_ranks(2, |c| scatter(&c, (c.rank() == 1).then_some(&p)).map(|_| ())).unwrap();
+        let out = run_ranks(2, |c| {
+            scatter(&c, (c.rank() == 1).then_some(&p)).map(|_| ())
+        })
+        .unwrap();
         for o in out {
             assert!(
                 matches!(&o, Err(Error::InvalidParameter { name, .. }) if name == "particles"),
