@@ -33,7 +33,7 @@ mod setup_cmd;
     about = "Smoothed particle hydrodynamics for stellar collisions",
     propagate_version = true
 )]
-struct Cli {
+pub(crate) struct Cli {
     /// Print nothing but errors (and the requested output).
     #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
@@ -64,7 +64,7 @@ fn set_max_memory(s: &str) -> Result<u64, String> {
 }
 
 #[derive(Subcommand)]
-enum Command {
+pub(crate) enum Command {
     /// Compute smoothing lengths and the gather-scatter SPH density of a particle set.
     ///
     /// INPUT and OUTPUT formats follow the extension: `.sph` is a StarSmasher snapshot, anything
@@ -330,6 +330,10 @@ fn main() {
             "warning: cannot watch for SIGINT and SIGTERM: {e}"
         ));
     }
+    #[cfg(feature = "mpi")]
+    if launcher::launcher_size(|name| std::env::var(name).ok()).is_some() {
+        std::process::exit(ranks::mpi_main(cli));
+    }
     let rep = Reporter {
         quiet: cli.quiet,
         verbose: cli.verbose,
@@ -338,30 +342,35 @@ fn main() {
         stdio::err_line(&format!("error: {e:#}"));
         std::process::exit(1);
     }
-    let result = match cli.command {
-        Command::Density(a) => match a.ranks {
-            Some(k) => ranks::density_in_process(k, &a, &rep),
-            None => cmd_density(a, &rep),
-        },
-        Command::Generate(a) => cmd_generate(a, &rep),
-        Command::Run(a) => cmd_run(a, &rep),
-        Command::Profile(a) => cmd_profile(a, &rep),
-        Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, &rep),
-        Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, &rep),
-        Command::Bench(BenchCommand::Collision(a)) => bench_collision::run(a, &rep),
-        Command::Setup(c) => setup_cmd::run(c, &rep),
-        Command::Gravity(a) => gravity_cmd::cmd_gravity(a, &rep),
-        Command::Bench(BenchCommand::Gravity(a)) => gravity_cmd::cmd_bench_gravity(a, &rep),
-    };
-    // A line of output that could not be written fails a command that otherwise succeeded.
-    let result = result.and_then(|()| match stdio::take_stdout_failure() {
-        Some(e) => Err(e.into()),
-        None => Ok(()),
-    });
-    if let Err(e) = result {
+    if let Err(e) = dispatch(cli.command, &rep) {
         stdio::err_line(&format!("error: {e:#}"));
         std::process::exit(stdio::exit_code(&e));
     }
+}
+
+/// Runs one command; a line of output that could not be written fails a command that otherwise
+/// succeeded.
+fn dispatch(command: Command, rep: &Reporter) -> Result<()> {
+    let rep = &rep;
+    let result = match command {
+        Command::Density(a) => match a.ranks {
+            Some(k) => ranks::density_in_process(k, &a, rep),
+            None => cmd_density(a, rep),
+        },
+        Command::Generate(a) => cmd_generate(a, rep),
+        Command::Run(a) => cmd_run(a, rep),
+        Command::Profile(a) => cmd_profile(a, rep),
+        Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, rep),
+        Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, rep),
+        Command::Bench(BenchCommand::Collision(a)) => bench_collision::run(a, rep),
+        Command::Setup(c) => setup_cmd::run(c, rep),
+        Command::Gravity(a) => gravity_cmd::cmd_gravity(a, rep),
+        Command::Bench(BenchCommand::Gravity(a)) => gravity_cmd::cmd_bench_gravity(a, rep),
+    };
+    result.and_then(|()| match stdio::take_stdout_failure() {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
+    })
 }
 
 pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {

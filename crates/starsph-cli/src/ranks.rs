@@ -184,3 +184,54 @@ fn gather_stats<C: Communicator>(comm: &C, s: &RankStats) -> Result<Vec<RankStat
         })
         .collect())
 }
+
+/// The whole program as one process of an MPI job (a build with the `mpi` feature started by a
+/// launcher): MPI initialised, the command run as this rank, the exit code returned. Only rank 0
+/// reports progress. With one process every command runs as without MPI; with several, the
+/// commands that are distributed (`density`) run on all of them and the others are refused. An
+/// error on any rank prints its message (with the rank) and aborts the whole job, so that no
+/// process waits forever for one that has stopped.
+#[cfg(feature = "mpi")]
+pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
+    use starsph::mpi_comm::MpiCommunicator;
+    let world = match MpiCommunicator::initialize() {
+        Ok(w) => w,
+        Err(e) => {
+            stdio::err_line(&format!("error: cannot start MPI: {e}"));
+            return 1;
+        }
+    };
+    let (rank, size) = (world.rank(), world.size());
+    let rep = Reporter {
+        quiet: cli.quiet || rank != 0,
+        verbose: cli.verbose,
+    };
+    let result = match cli.command {
+        _ if size == 1 => crate::dispatch(cli.command, &rep),
+        crate::Command::Density(a) if a.ranks.is_none() => global_threads(a.physics.threads)
+            .and_then(|()| density_on(&world, &a, &rep))
+            .and_then(|()| match stdio::take_stdout_failure() {
+                Some(e) => Err(e.into()),
+                None => Ok(()),
+            }),
+        crate::Command::Density(_) => Err(anyhow::anyhow!(
+            "--ranks runs in-process ranks; under mpirun the processes are the ranks: drop --ranks"
+        )),
+        _ => Err(anyhow::anyhow!(
+            "started as one of {size} MPI processes, but only `starsph density` runs distributed \
+             so far: start this command without mpirun (its threads use every core)"
+        )),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            let code = stdio::exit_code(&e);
+            if size > 1 {
+                stdio::err_line(&format!("error (rank {rank} of {size}): {e:#}"));
+                world.abort(code)
+            }
+            stdio::err_line(&format!("error: {e:#}"));
+            code
+        }
+    }
+}
