@@ -82,7 +82,7 @@
 
 use std::ops::Range;
 
-use crate::comm::Communicator;
+use crate::comm::{Communicator, Plain};
 use crate::error::{Error, Result};
 use crate::math::{Aabb, Vec3};
 
@@ -551,11 +551,18 @@ pub fn equal_count_owners(top: &TopTree, ranks: usize) -> Result<Vec<usize>> {
 
 /// One particle on its way to the owner of its subtree.
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Routed {
     subtree: u32,
     index: u32,
     position: Vec3,
 }
+
+// SAFETY: `repr(C)` lays out two `u32` (bytes 0..8) and then three `f64` (8..32, aligned to 8)
+// without gaps, so there is no padding (the size is checked below), and every bit pattern of the
+// fields is a valid `u32` or `f64`.
+unsafe impl Plain for Routed {}
+const _: () = assert!(std::mem::size_of::<Routed>() == 32);
 
 /// The particles a rank holds after [`exchange`]: those of its subtrees, ordered by
 /// (subtree, original index).

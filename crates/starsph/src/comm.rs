@@ -8,12 +8,15 @@
 //! a rank that calls another operation, passes a buffer of another length, or leaves the group
 //! makes the operation fail with [`Error::Communication`] on every rank instead of hanging.
 //!
-//! The result of a reduction is the same on every rank and does not depend on timing: the `u64`
-//! sum is exact (an overflow is an error, not a wrap), and the minimum and maximum are combined in
-//! rank order, so even the sign of a zero (`f64::min(0.0, -0.0)` may give either) is the same
-//! on every rank and in every run. A message-passing implementation (MPI) provides the same
-//! guarantees with `MPI_Allreduce` on `MPI_UINT64_T` (with an overflow check), `MPI_MIN` and
-//! `MPI_MAX` on `MPI_DOUBLE`, `MPI_Alltoallv` and `MPI_Barrier`.
+//! The result of a reduction is the same on every rank and does not depend on timing or on the
+//! order in which the ranks' values are combined: the `u64` sum is exact (an overflow is an
+//! error, not a wrap), and the minimum and maximum ([`min_f64`], [`max_f64`]) follow the order of
+//! `f64::total_cmp` among numbers, so that `−0 < +0` and even the sign of a zero
+//! (`f64::min(0.0, -0.0)` may give either) is the same on every rank and in every run; a NaN is
+//! ignored unless every rank has one there, as with `f64::min`. Both are commutative and
+//! associative on the bits, so any combination order gives the same bits.
+//!
+//! The all-to-all moves buffers of [`Plain`] values, types that may be sent as their bytes.
 //!
 //! # Implementations
 //! - [`SingleProcess`]: one rank; every operation is the identity.
@@ -24,6 +27,9 @@
 //!   is dropped (its thread returns early or panics) marks the group broken, so the others' next
 //!   operation fails instead of waiting forever. [`run_ranks`] runs a closure on `K` such ranks
 //!   and collects the results in rank order.
+//! - `mpi_comm::MpiCommunicator` (with the cargo feature `mpi`): the ranks of an MPI job, with the
+//!   same guarantees (the reductions on `u64` bits, the ranks' agreement on each call checked by
+//!   a small reduction before the payload moves).
 //!
 //! Dependencies: [`error`](crate::error).
 
@@ -31,6 +37,98 @@ use std::any::Any;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
 use crate::error::{Error, Result};
+
+/// A type whose values may be sent between ranks as their bytes and rebuilt from bytes.
+///
+/// # Safety
+/// The type has no padding bytes (every byte of a value is initialized) and every bit pattern of
+/// its size is a valid value, so that a buffer of it may be viewed as bytes, sent, and the bytes
+/// received copied back into a buffer of the type. It holds no pointers or references (it is
+/// `'static` and `Copy`), and its meaning does not depend on the process it lives in.
+pub unsafe trait Plain: Copy + Send + Sync + 'static {}
+
+// SAFETY: integers and floats have no padding, and every bit pattern is a value (a float's may be
+// a NaN).
+unsafe impl Plain for u8 {}
+// SAFETY: as for `u8`.
+unsafe impl Plain for u32 {}
+// SAFETY: as for `u8`.
+unsafe impl Plain for u64 {}
+// SAFETY: as for `u8`.
+unsafe impl Plain for usize {}
+// SAFETY: as for `u8`.
+unsafe impl Plain for i64 {}
+// SAFETY: as for `u8`.
+unsafe impl Plain for f64 {}
+// SAFETY: an array's elements follow each other without gaps (its size is `N` times the element's,
+// whose size is a multiple of its alignment), so an array of a type without padding has none,
+// and its bit patterns are those of `N` elements, each valid.
+unsafe impl<T: Plain, const N: usize> Plain for [T; N] {}
+// SAFETY: two fields of the same size and alignment leave no room for padding (checked below:
+// the pair is exactly two `usize`), and every pair of valid `usize` values is a valid pair.
+unsafe impl Plain for (usize, usize) {}
+const _: () = assert!(std::mem::size_of::<(usize, usize)>() == 2 * std::mem::size_of::<usize>());
+
+/// The 64 bits of `x` mapped so that unsigned integer order is the order of `f64::total_cmp`.
+fn ordered_bits(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 {
+        !b
+    } else {
+        b | (1 << 63)
+    }
+}
+
+/// The inverse of [`ordered_bits`].
+fn from_ordered_bits(u: u64) -> f64 {
+    if u >> 63 == 1 {
+        f64::from_bits(u & !(1 << 63))
+    } else {
+        f64::from_bits(!u)
+    }
+}
+
+/// The key under which a minimum compares `x`: `f64::total_cmp` order, a NaN above everything.
+/// 0 and `u64::MAX` are the keys of NaNs only.
+pub(crate) fn min_key(x: f64) -> u64 {
+    if x.is_nan() {
+        u64::MAX
+    } else {
+        ordered_bits(x)
+    }
+}
+
+/// The key under which a maximum compares `x`: `f64::total_cmp` order, a NaN below everything.
+pub(crate) fn max_key(x: f64) -> u64 {
+    if x.is_nan() {
+        0
+    } else {
+        ordered_bits(x)
+    }
+}
+
+/// The value of a key of [`min_key`] or [`max_key`]: `f64::NAN` for the keys of NaNs.
+pub(crate) fn from_key(u: u64) -> f64 {
+    if u == 0 || u == u64::MAX {
+        f64::NAN
+    } else {
+        from_ordered_bits(u)
+    }
+}
+
+/// The minimum of two values as the reductions take it: the smaller in the order of
+/// `f64::total_cmp` (so `min_f64(0.0, -0.0)` is `-0.0`), a NaN ignored unless both are NaN
+/// (then `f64::NAN`). Commutative and associative on the bits.
+pub fn min_f64(a: f64, b: f64) -> f64 {
+    from_key(min_key(a).min(min_key(b)))
+}
+
+/// The maximum of two values as the reductions take it: the larger in the order of
+/// `f64::total_cmp` (so `max_f64(0.0, -0.0)` is `0.0`), a NaN ignored unless both are NaN
+/// (then `f64::NAN`). Commutative and associative on the bits.
+pub fn max_f64(a: f64, b: f64) -> f64 {
+    from_key(max_key(a).max(max_key(b)))
+}
 
 /// The collective operations between the ranks of a group. All ranks must call the same
 /// operations in the same order.
@@ -48,13 +146,13 @@ pub trait Communicator {
     /// or the group is broken.
     fn all_reduce_sum_u64(&self, values: &mut [u64]) -> Result<()>;
 
-    /// Replaces each entry by its minimum over all ranks (combined in rank order).
+    /// Replaces each entry by its minimum over all ranks, as [`min_f64`] takes it.
     ///
     /// # Errors
     /// [`Error::Communication`] if the ranks' buffers differ in length or the group is broken.
     fn all_reduce_min_f64(&self, values: &mut [f64]) -> Result<()>;
 
-    /// Replaces each entry by its maximum over all ranks (combined in rank order).
+    /// Replaces each entry by its maximum over all ranks, as [`max_f64`] takes it.
     ///
     /// # Errors
     /// [`Error::Communication`] if the ranks' buffers differ in length or the group is broken.
@@ -66,7 +164,7 @@ pub trait Communicator {
     /// # Errors
     /// [`Error::Communication`] if `send` does not hold `size()` buffers on some rank, the ranks
     /// exchange different types, or the group is broken.
-    fn all_to_all<T: Copy + Send + 'static>(&self, send: Vec<Vec<T>>) -> Result<Vec<Vec<T>>>;
+    fn all_to_all<T: Plain>(&self, send: Vec<Vec<T>>) -> Result<Vec<Vec<T>>>;
 
     /// Returns once every rank has called it.
     ///
@@ -107,7 +205,7 @@ impl Communicator for SingleProcess {
         Ok(())
     }
 
-    fn all_to_all<T: Copy + Send + 'static>(&self, send: Vec<Vec<T>>) -> Result<Vec<Vec<T>>> {
+    fn all_to_all<T: Plain>(&self, send: Vec<Vec<T>>) -> Result<Vec<Vec<T>>> {
         if send.len() != 1 {
             return Err(comm_error(format!(
                 "all_to_all on rank 0: {} send buffers for 1 rank",
@@ -316,14 +414,14 @@ impl Communicator for InProcess {
     }
 
     fn all_reduce_min_f64(&self, values: &mut [f64]) -> Result<()> {
-        self.reduce("all_reduce_min_f64", values, |a, b| Ok(a.min(b)))
+        self.reduce("all_reduce_min_f64", values, |a, b| Ok(min_f64(a, b)))
     }
 
     fn all_reduce_max_f64(&self, values: &mut [f64]) -> Result<()> {
-        self.reduce("all_reduce_max_f64", values, |a, b| Ok(a.max(b)))
+        self.reduce("all_reduce_max_f64", values, |a, b| Ok(max_f64(a, b)))
     }
 
-    fn all_to_all<T: Copy + Send + 'static>(&self, send: Vec<Vec<T>>) -> Result<Vec<Vec<T>>> {
+    fn all_to_all<T: Plain>(&self, send: Vec<Vec<T>>) -> Result<Vec<Vec<T>>> {
         let (rank, size) = (self.rank, self.shared.size);
         self.exchange(Box::new(send), |slots| {
             // Every rank checks every slot, so that all of them fail alike.
@@ -423,6 +521,77 @@ mod tests {
             assert_eq!(f64::from_bits(first.2[1]), f64::NEG_INFINITY);
             for o in &out {
                 assert_eq!(o.as_ref().unwrap(), &first, "K = {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn min_and_max_order_signed_zeros_and_ignore_nans_whatever_the_rank_order() {
+        let values = [
+            f64::NEG_INFINITY,
+            -1.0,
+            -0.0,
+            0.0,
+            f64::MIN_POSITIVE,
+            f64::INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        for &a in &values {
+            // A NaN is ignored beside a number; two NaNs give a NaN.
+            for nan in [f64::NAN, -f64::NAN] {
+                for r in [min_f64(a, nan), max_f64(nan, a)] {
+                    if a.is_nan() {
+                        assert!(r.is_nan());
+                    } else {
+                        assert_eq!(r.to_bits(), a.to_bits(), "{a}");
+                    }
+                }
+            }
+            for &b in &values {
+                let (lo, hi) = (min_f64(a, b), max_f64(a, b));
+                // Commutative on the bits, and the total order among numbers.
+                assert_eq!(lo.to_bits(), min_f64(b, a).to_bits(), "{a} {b}");
+                assert_eq!(hi.to_bits(), max_f64(b, a).to_bits(), "{a} {b}");
+                if !a.is_nan() && !b.is_nan() {
+                    let (small, large) = if a.total_cmp(&b).is_le() { (a, b) } else { (b, a) };
+                    assert_eq!(lo.to_bits(), small.to_bits(), "{a} {b}");
+                    assert_eq!(hi.to_bits(), large.to_bits(), "{a} {b}");
+                }
+                for &c in &values {
+                    let l = min_f64(min_f64(a, b), c).to_bits();
+                    assert_eq!(l, min_f64(a, min_f64(b, c)).to_bits(), "{a} {b} {c}");
+                    let h = max_f64(max_f64(a, b), c).to_bits();
+                    assert_eq!(h, max_f64(a, max_f64(b, c)).to_bits(), "{a} {b} {c}");
+                }
+            }
+        }
+        // On K ranks: −0 below +0 whichever rank holds which, a NaN ignored unless all have one.
+        for k in 2..=4 {
+            for zero_rank in 0..k {
+                let out = run_ranks(k, |c| {
+                    let r = c.rank();
+                    let z = if r == zero_rank { -0.0 } else { 0.0 };
+                    let mine = if r == zero_rank { f64::NAN } else { r as f64 };
+                    let mut lo = [z, -z, mine, f64::NAN];
+                    c.all_reduce_min_f64(&mut lo)?;
+                    let mut hi = [z, -z, mine, f64::NAN];
+                    c.all_reduce_max_f64(&mut hi)?;
+                    Ok::<_, Error>((lo.map(f64::to_bits), hi.map(f64::to_bits)))
+                })
+                .unwrap();
+                let smallest: f64 = if zero_rank == 0 { 1.0 } else { 0.0 };
+                let largest = (if zero_rank == k - 1 { k - 2 } else { k - 1 }) as f64;
+                for o in out {
+                    let (lo, hi) = o.unwrap();
+                    assert_eq!(lo[0], (-0.0f64).to_bits(), "K = {k}");
+                    assert_eq!(lo[1], (-0.0f64).to_bits(), "K = {k}");
+                    assert_eq!(hi[0], 0.0f64.to_bits(), "K = {k}");
+                    assert_eq!(hi[1], 0.0f64.to_bits(), "K = {k}");
+                    assert_eq!(lo[2], smallest.to_bits(), "K = {k}");
+                    assert_eq!(hi[2], largest.to_bits(), "K = {k}");
+                    assert!(f64::from_bits(lo[3]).is_nan() && f64::from_bits(hi[3]).is_nan());
+                }
             }
         }
     }
