@@ -142,7 +142,8 @@ fn minima_and_maxima(comm: &MpiCommunicator) {
         f64::NAN,
         -0.0,
     ];
-    let expected_hi = [0.0, 0.0, nan_hi, f64::NAN, 0.0];
+    // -(0.0) is -0.0: the largest of 0, -1, … is -0.0.
+    let expected_hi = [-0.0, 0.0, nan_hi, f64::NAN, 0.0];
     let same = |got: &[u64; 5], expected: &[f64; 5]| {
         got.iter().zip(expected).all(|(&g, &e)| {
             let g = f64::from_bits(g);
@@ -310,16 +311,8 @@ fn collective_tree_check(comm: &MpiCommunicator) {
     let n = 3000;
     let leaf = 8;
     let p = clustered(n, 17);
-    let tree = must(
-        comm,
-        "serial tree",
-        Tree::build_with_leaf_size(&p, leaf),
-    );
-    let depth = must(
-        comm,
-        "tree depth",
-        collective_tree::tree_depth(n, leaf),
-    );
+    let tree = must(comm, "serial tree", Tree::build_with_leaf_size(&p, leaf));
+    let depth = must(comm, "tree depth", collective_tree::tree_depth(n, leaf));
     ensure(comm, depth == tree.depth(), "tree depth", || {
         format!("{depth} against the serial tree's {}", tree.depth())
     });
@@ -351,7 +344,10 @@ fn collective_tree_check(comm: &MpiCommunicator) {
             }
             for ((q, &i), &s) in pos.iter().zip(&mine).zip(&subtree) {
                 ensure(comm, top.subtree_of(q, i) == s as usize, check, || {
-                    format!("particle {i}: subtree {s}, found from the root {}", top.subtree_of(q, i))
+                    format!(
+                        "particle {i}: subtree {s}, found from the root {}",
+                        top.subtree_of(q, i)
+                    )
                 });
             }
             let owners = must(comm, check, collective_tree::equal_count_owners(&top, k));
@@ -363,16 +359,22 @@ fn collective_tree_check(comm: &MpiCommunicator) {
             let first = owners.partition_point(|&o| o < r);
             let last = owners.partition_point(|&o| o <= r);
             ensure(comm, held.subtrees == (first..last), check, || {
-                format!("subtrees {:?}, the owners give {first}..{last}", held.subtrees)
+                format!(
+                    "subtrees {:?}, the owners give {first}..{last}",
+                    held.subtrees
+                )
             });
             for (j, s) in held.subtrees.clone().enumerate() {
                 let (a, b) = tree.node_range((1 << d) - 1 + s);
                 let mut serial = tree.order()[a as usize..b as usize].to_vec();
                 serial.sort_unstable();
                 let range = held.subtree_start[j]..held.subtree_start[j + 1];
-                ensure(comm, held.indices[range.clone()] == serial[..], check, || {
-                    format!("subtree {s}: not the serial tree's particles")
-                });
+                ensure(
+                    comm,
+                    held.indices[range.clone()] == serial[..],
+                    check,
+                    || format!("subtree {s}: not the serial tree's particles"),
+                );
                 ensure(
                     comm,
                     range
@@ -411,7 +413,21 @@ fn main() {
     routing(&comm);
     collective_tree_check(&comm);
     must(&comm, "final barrier", comm.barrier());
-    if comm.rank() == 0 {
-        println!("mpi_selftest: {} ranks, all checks passed", comm.size());
+    let (rank, size) = (comm.rank(), comm.size());
+    // Dropping the communicator finalizes MPI, which cannot be initialized again.
+    drop(comm);
+    match MpiCommunicator::initialize() {
+        Err(Error::Communication { message }) if message.contains("finalized already") => {}
+        other => {
+            eprintln!(
+                "mpi_selftest: rank {rank} of {size}: check \"no initialization after MPI is \
+                 finalized\" failed: {:?}",
+                other.map(|_| ())
+            );
+            std::process::exit(1);
+        }
+    }
+    if rank == 0 {
+        println!("mpi_selftest: {size} ranks, all checks passed");
     }
 }

@@ -554,7 +554,11 @@ mod tests {
                 assert_eq!(lo.to_bits(), min_f64(b, a).to_bits(), "{a} {b}");
                 assert_eq!(hi.to_bits(), max_f64(b, a).to_bits(), "{a} {b}");
                 if !a.is_nan() && !b.is_nan() {
-                    let (small, large) = if a.total_cmp(&b).is_le() { (a, b) } else { (b, a) };
+                    let (small, large) = if a.total_cmp(&b).is_le() {
+                        (a, b)
+                    } else {
+                        (b, a)
+                    };
                     assert_eq!(lo.to_bits(), small.to_bits(), "{a} {b}");
                     assert_eq!(hi.to_bits(), large.to_bits(), "{a} {b}");
                 }

@@ -1,7 +1,7 @@
 //! The ranks of an MPI job as a [`Communicator`] (cargo feature `mpi`; it links the system's MPI
 //! library through the `mpi` crate).
 //!
-//! # The guarantees of [`comm`](crate::comm), over MPI
+//! # The guarantees of [`comm`], over MPI
 //! Section numbers are those of the MPI standard, version 3.1 (MPI Forum, 2015).
 //! - **The ranks agree before the payload moves.** Every operation starts with one small
 //!   `MPI_Allreduce` (§5.9.6) with `MPI_MAX` (§5.9.2) on nine `MPI_UINT64_T` (§3.2.2): the
@@ -41,7 +41,7 @@
 //! its error code. Errors inside the MPI library itself end the job too, under MPI's default
 //! error handler `MPI_ERRORS_ARE_FATAL` (§8.3).
 //!
-//! Dependencies: [`comm`](crate::comm), [`error`](crate::error).
+//! Dependencies: [`comm`], [`error`](crate::error).
 
 use std::marker::PhantomData;
 
@@ -218,10 +218,7 @@ impl MpiCommunicator {
         if a.len.0 != a.len.1 {
             return Err(comm_error(format!(
                 "{} on rank {}: {len} values here, between {} and {} on the ranks",
-                OPERATIONS[operation as usize],
-                self.rank,
-                a.len.0,
-                a.len.1
+                OPERATIONS[operation as usize], self.rank, a.len.0, a.len.1
             )));
         }
         Ok(())
@@ -419,18 +416,18 @@ impl Communicator for MpiCommunicator {
             bytes.extend_from_slice(as_bytes(buffer));
         }
         drop(send);
-        let (send_bytes, send_displacements) =
-            counts_and_displacements(&send_counts, element_size);
-        let (recv_bytes, recv_displacements) =
-            counts_and_displacements(&recv_counts, element_size);
-        let mut received = vec![0u8; recv_total];
+        // Never an empty buffer: the dangling address of an empty `Vec<u8>` is 1, which Open MPI
+        // takes for `MPI_IN_PLACE`. The counts say what is sent; the extra byte is not.
+        if bytes.is_empty() {
+            bytes.push(0);
+        }
+        let (send_bytes, send_displacements) = counts_and_displacements(&send_counts, element_size);
+        let (recv_bytes, recv_displacements) = counts_and_displacements(&recv_counts, element_size);
+        let mut received = vec![0u8; recv_total.max(1)];
         {
             let outgoing = Partition::new(&bytes[..], &send_bytes[..], &send_displacements[..]);
-            let mut incoming = PartitionMut::new(
-                &mut received[..],
-                &recv_bytes[..],
-                &recv_displacements[..],
-            );
+            let mut incoming =
+                PartitionMut::new(&mut received[..], &recv_bytes[..], &recv_displacements[..]);
             self.world
                 .all_to_all_varcount_into(&outgoing, &mut incoming);
         }
@@ -469,7 +466,7 @@ mod tests {
         let v: Vec<[u32; 2]> = vec![[1, u32::MAX], [7, 0]];
         let b = as_bytes(&v);
         assert_eq!(b.len(), 16);
-        assert_eq!(from_bytes::<[u32; 2]>(b, 2), Some(v));
+        assert_eq!(from_bytes::<[u32; 2]>(b, 2), Some(v.clone()));
         assert_eq!(from_bytes::<[u32; 2]>(b, 1), None);
         assert_eq!(from_bytes::<[u32; 2]>(&b[..15], 2), None);
         assert_eq!(from_bytes::<u8>(&[], 0), Some(Vec::new()));
@@ -478,7 +475,10 @@ mod tests {
     #[test]
     fn byte_totals_stop_at_the_limit_of_one_alltoallv() {
         assert_eq!(total_bytes([1u64, 2, 3].into_iter(), 8), Some(48));
-        assert_eq!(total_bytes([MAX_BYTES as u64].into_iter(), 1), Some(MAX_BYTES));
+        assert_eq!(
+            total_bytes([MAX_BYTES as u64].into_iter(), 1),
+            Some(MAX_BYTES)
+        );
         assert_eq!(total_bytes([MAX_BYTES as u64, 1].into_iter(), 1), None);
         assert_eq!(total_bytes([u64::MAX].into_iter(), 8), None);
         let (c, d) = counts_and_displacements(&[2, 0, 3], 4);
