@@ -43,8 +43,8 @@ use crate::error::{Error, Result};
 /// # Safety
 /// The type has no padding bytes (every byte of a value is initialized) and every bit pattern of
 /// its size is a valid value, so that a buffer of it may be viewed as bytes, sent, and the bytes
-/// received copied back into a buffer of the type. It holds no pointers or references (it is
-/// `'static` and `Copy`), and its meaning does not depend on the process it lives in.
+/// received copied back into a buffer of the type. It holds no pointers or references (an
+/// address means nothing in another process), so that a value means the same on every rank.
 pub unsafe trait Plain: Copy + Send + Sync + 'static {}
 
 // SAFETY: integers and floats have no padding, and every bit pattern is a value (a float's may be
