@@ -217,6 +217,11 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
         crate::Command::Density(_) => Err(anyhow::anyhow!(
             "--ranks runs in-process ranks; under mpirun the processes are the ranks: drop --ranks"
         )),
+        _ if rank != 0 => {
+            // Rank 0 says why and aborts the job; this one waits for that.
+            let _ = world.barrier();
+            return 1;
+        }
         _ => Err(anyhow::anyhow!(
             "started as one of {size} MPI processes, but only `starsph density` runs distributed \
              so far: start this command without mpirun (its threads use every core)"

@@ -41,7 +41,7 @@ use std::ops::Range;
 use std::time::Instant;
 
 use crate::collective_tree::{equal_count_owners, tree_depth, TopTree};
-use crate::comm::Communicator;
+use crate::comm::{Communicator, Plain};
 use crate::decomposition::SUBTREES_PER_RANK;
 use crate::density::density_in;
 use crate::error::{Error, Result};
@@ -138,6 +138,11 @@ struct Carried {
     _pad: u32,
 }
 
+// SAFETY: `repr(C)` of two u32, four f64 ([f64; 3] and two) and two u32: 56 bytes, every field
+// 8-aligned at its offset, so no padding; every bit pattern is a value of each field.
+unsafe impl Plain for Carried {}
+const _: () = assert!(std::mem::size_of::<Carried>() == 56);
+
 /// Times the local work and the collective operations of a rank.
 struct Clock {
     stats: RankStats,
@@ -165,7 +170,7 @@ impl Clock {
     }
 
     /// An all-to-all, timed and counted.
-    fn all_to_all<C: Communicator, T: Copy + Send + 'static>(
+    fn all_to_all<C: Communicator, T: Plain>(
         &mut self,
         comm: &C,
         send: Vec<Vec<T>>,
