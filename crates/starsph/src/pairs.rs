@@ -59,8 +59,6 @@ pub(crate) const Z: usize = 2;
 /// that every pair with a non-zero kernel term is kept.
 const KEEP_MARGIN: f64 = 1.0 + 1e-9;
 
-/// The row of [`Columns::load_near`]'s far padding candidate.
-const FAR: u32 = u32::MAX;
 
 /// Per-particle columns: in tree order for the whole set, or one leaf's candidates copied
 /// contiguously. The first `width` columns are in use.
@@ -196,6 +194,7 @@ impl Columns {
         picks: &mut Picks,
     ) {
         let support = tree.support_radii();
+        let keys = tree.keys();
         let (x, y, z) = (&source.col[X], &source.col[Y], &source.col[Z]);
         picks.candidates.clear();
         picks.keep.clear();
@@ -219,54 +218,34 @@ impl Columns {
                 });
             picks.keep.extend(near);
         }
-        let mut per_lane = [0usize; LANES];
-        for (&c, &k) in picks.candidates.iter().zip(&picks.keep) {
-            per_lane[tree.lane_key(c as usize) % LANES] += k as usize;
-        }
-        let rows = per_lane.iter().copied().max().unwrap_or(0);
-        // Any dropped candidate pads the short lanes: its terms are zero for every particle here.
-        let pad = match picks.keep.iter().position(|&k| k == 0) {
-            Some(o) => picks.candidates[o],
-            None => FAR,
+        let (count, rows) = match keys {
+            None => place(picks, |t| t as usize % LANES),
+            Some(key) => place(picks, |t| key[t as usize] as usize % LANES),
         };
-        picks.rows.clear();
-        picks.rows.resize(rows * LANES, pad);
-        let mut next = [0usize; LANES];
-        for (&c, &k) in picks.candidates.iter().zip(&picks.keep) {
-            if k == 1 {
-                let l = tree.lane_key(c as usize) % LANES;
-                if let Some(slot) = picks.rows.get_mut(next[l] * LANES + l) {
-                    *slot = c;
-                }
-                next[l] += 1;
-            }
-        }
-        // The far copy of the first candidate: beyond reach and its own support from every point
-        // of `bounds` (by twice both, and by |x| so that the shift is not lost to rounding).
-        let first = picks.candidates.first().map_or(0, |&c| c as usize);
-        let far_x = {
-            let hi = bounds.hi[0];
-            let s_first = support.get(first).copied().unwrap_or(0.0);
-            hi + (2.0 * (reach + s_first) + 1.0 + hi.abs())
-        };
+        let dropped = picks.keep.contains(&0);
+        let first = picks.candidates.first().map_or(0, |&c| c);
         self.width = source.width;
-        for (q, (dst, src)) in self
-            .col
-            .iter_mut()
-            .zip(&source.col)
-            .take(source.width)
-            .enumerate()
-        {
-            let far = if q == X {
-                far_x
-            } else {
-                src.get(first).copied().unwrap_or(0.0)
-            };
+        // Whole rows of LANES (a length the copy loop is unrolled for).
+        let picked = &picks.rows[..rows * LANES];
+        for (dst, src) in self.col.iter_mut().zip(&source.col).take(source.width) {
             dst.clear();
-            dst.extend(picks.rows.iter().map(|&t| match t {
-                FAR => far,
-                t => src[t as usize],
-            }));
+            dst.extend(picked.iter().map(|&t| src[t as usize]));
+        }
+        if !dropped {
+            // The far copy of the first candidate: beyond reach and its own support from every
+            // point of `bounds` (by twice both, and by |x| so that the shift is not lost to
+            // rounding).
+            let hi = bounds.hi[0];
+            let s_first = support.get(first as usize).copied().unwrap_or(0.0);
+            let far_x = hi + (2.0 * (reach + s_first) + 1.0 + hi.abs());
+            let x_rows = &mut self.col[X];
+            for (l, &n) in count.iter().enumerate() {
+                for k in n..rows {
+                    if let Some(v) = x_rows.get_mut(k * LANES + l) {
+                        *v = far_x;
+                    }
+                }
+            }
         }
     }
 
@@ -280,6 +259,39 @@ impl Columns {
         }
         Some(out)
     }
+}
+
+/// Fills `picks.rows` from its candidates and keep flags: kept candidate c to row
+/// k·[`LANES`] + `lane(c)`, k its rank among the kept of its lane; the rows past a lane's last kept
+/// candidate hold a dropped candidate, or where none was dropped the first candidate. Returns the
+/// kept count of each lane and the number of rows. Branch-free (each candidate is written to the
+/// next free row of its lane, which a later kept candidate of the lane overwrites when this one
+/// is dropped).
+#[inline(always)]
+fn place(picks: &mut Picks, lane: impl Fn(u32) -> usize) -> ([usize; LANES], usize) {
+    let mut count = [0usize; LANES];
+    for (&c, &k) in picks.candidates.iter().zip(&picks.keep) {
+        count[lane(c)] += k as usize;
+    }
+    let rows = count.iter().copied().max().unwrap_or(0);
+    let pad = match picks.keep.iter().position(|&k| k == 0) {
+        Some(o) => picks.candidates[o],
+        None => picks.candidates.first().map_or(0, |&c| c),
+    };
+    picks.rows.clear();
+    picks.rows.resize((rows + 1) * LANES, pad);
+    let mut next = [0usize; LANES];
+    for (&c, &k) in picks.candidates.iter().zip(&picks.keep) {
+        let l = lane(c);
+        if let Some(slot) = picks.rows.get_mut(next[l] * LANES + l) {
+            *slot = c;
+        }
+        next[l] += k as usize;
+    }
+    // A dropped candidate written past its lane's kept ones may sit in the spare last row, or in
+    // a padding row (where its terms are zero, as every pad's).
+    picks.rows.truncate(rows * LANES);
+    (count, rows)
 }
 
 /// Scratch space of [`Columns::load_near`].

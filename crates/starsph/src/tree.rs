@@ -242,6 +242,12 @@ impl Tree {
         Ok(tree)
     }
 
+    /// The lane keys of [`Tree::build_keyed`] in tree order; `None` for a tree whose keys are
+    /// its tree indices.
+    pub fn keys(&self) -> Option<&[u32]> {
+        (!self.key.is_empty()).then_some(&self.key[..])
+    }
+
     /// The lane key of tree particle `t`: the key given to [`Tree::build_keyed`], else `t`.
     #[inline(always)]
     pub fn lane_key(&self, t: usize) -> usize {
