@@ -7,6 +7,7 @@ use super::{
 };
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use starsph::comm::Communicator;
 use starsph::gravity::{
     compute_gravity, potential_energy, rms_relative_error, BarnesHut, DirectSum, GravityOptions,
     GravitySolver, GravityWorkspace, SolverKind, TreeGravityStats,
@@ -52,7 +53,11 @@ pub(crate) struct GravityArgs {
     gravitational_constant: f64,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(short = 't', long)]
-    threads: Option<usize>,
+    pub(crate) threads: Option<usize>,
+    /// Run distributed on this many ranks inside this process (threads standing for the processes
+    /// of `mpirun -np K`; the direct-sum solver only, for now): the same output, bit for bit.
+    #[arg(long, value_name = "K")]
+    pub(crate) ranks: Option<usize>,
 }
 
 /// Arguments of `starsph bench gravity`.
@@ -90,20 +95,9 @@ pub(crate) struct BenchGravityArgs {
 }
 
 pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
-    check_theta(a.theta)?;
-    crate::check_destination(a.output.as_deref(), &[&a.input])?;
     let pool = thread_pool(a.threads)?;
     let t0 = Instant::now();
-    let mut input = read_particles(&a.input, false)?;
-    let n = input.particles.len();
-    // A snapshot whose h are all 0 (one written before any density pass) has none to give:
-    // solve them for N_N as for a table without an `h` column.
-    let h_all_zero = input.particles.smoothing_length.iter().all(|&h| h == 0.0);
-    let has_h = input.has_h && !h_all_zero;
-    input
-        .particles
-        .validate(has_h)
-        .map_err(|e| located(e, &input, &a.input, "gravity"))?;
+    let (mut input, has_h) = read_gravity_input(&a)?;
     let mut h_note = "h from the input";
     if !has_h {
         let opts = DensityOptions {
@@ -114,11 +108,7 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
         };
         pool.install(|| compute_density(&mut input.particles, &opts))
             .map_err(|e| located(e, &input, &a.input, "gravity"))?;
-        h_note = if input.has_h {
-            "h for N_N (the input's h are all 0)"
-        } else {
-            "h for N_N"
-        };
+        h_note = solved_h_note(&input);
     }
     let options = GravityOptions {
         solver: a.solver,
@@ -139,9 +129,49 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
             )
         })
         .map_err(|e| located(e, &input, &a.input, "gravity"))?;
+    let threads = pool.current_num_threads().to_string();
+    finish_gravity(&a, &input, h_note, &stats, &threads, t0, rep)
+}
+
+/// The input of `starsph gravity`, checked before any work, and whether it has smoothing lengths
+/// to use (a snapshot whose h are all 0, written before any density pass, has none to give: they
+/// are solved for N_N as for a table without an `h` column).
+fn read_gravity_input(a: &GravityArgs) -> Result<(io::Input, bool)> {
+    check_theta(a.theta)?;
+    crate::check_destination(a.output.as_deref(), &[&a.input])?;
+    let input = read_particles(&a.input, false)?;
+    let h_all_zero = input.particles.smoothing_length.iter().all(|&h| h == 0.0);
+    let has_h = input.has_h && !h_all_zero;
+    input
+        .particles
+        .validate(has_h)
+        .map_err(|e| located(e, &input, &a.input, "gravity"))?;
+    Ok((input, has_h))
+}
+
+/// How the smoothing lengths were found when the input had none to give.
+fn solved_h_note(input: &io::Input) -> &'static str {
+    if input.has_h {
+        "h for N_N (the input's h are all 0)"
+    } else {
+        "h for N_N"
+    }
+}
+
+/// Writes the result of `starsph gravity` and its summary.
+fn finish_gravity(
+    a: &GravityArgs,
+    input: &io::Input,
+    h_note: &str,
+    stats: &TreeGravityStats,
+    threads: &str,
+    t0: Instant,
+    rep: &Reporter,
+) -> Result<()> {
     let p = &input.particles;
+    let n = p.len();
     match &a.output {
-        Some(out) => write_gravity(out, &input, a.neighbours)
+        Some(out) => write_gravity(out, input, a.neighbours)
             .with_context(|| format!("cannot write {}", out.display()))?,
         None => crate::stdio::write_stdout(|w| write_gravity_table_to(w, p))?,
     }
@@ -152,11 +182,10 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
         String::new()
     };
     rep.info(format!(
-        "{n} particles, solver {}{theta}, kernel {}, {h_note}, G = {}, {} thread(s): E_pot = {e_pot:.9e}",
+        "{n} particles, solver {}{theta}, kernel {}, {h_note}, G = {}, {threads} thread(s): E_pot = {e_pot:.9e}",
         a.solver,
         a.kernel,
         a.gravitational_constant,
-        pool.current_num_threads()
     ));
     rep.detail(format!(
         "tree {:.3} s, walk {:.3} s, wall {:.3} s (with I/O)",
@@ -170,7 +199,114 @@ pub(crate) fn cmd_gravity(a: GravityArgs, rep: &Reporter) -> Result<()> {
     Ok(())
 }
 
-/// Adds where a bad particle is in the input file, or which file the job was about.
+/// Why `starsph gravity` with these arguments cannot run on several ranks, if it cannot.
+pub(crate) fn refused_on_ranks(a: &GravityArgs) -> Option<String> {
+    (a.solver == SolverKind::Tree).then(|| {
+        "the tree solver does not run distributed yet (its local essential tree is not built): \
+         on several ranks use --solver direct, or run the tree in one process"
+            .to_string()
+    })
+}
+
+/// `starsph gravity` as rank `comm.rank()` of `comm.size()` with the direct-sum solver: rank 0
+/// reads the input; the smoothing lengths, when the input has none, come from the distributed
+/// density; the sources pass rank by rank ([`DirectSum::accelerations_distributed`]); rank 0
+/// writes the same bytes as the single-process command.
+pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Reporter) -> Result<()> {
+    use starsph::distributed::{distributed_density, gather_density, gather_gravity, scatter};
+    use starsph::kernel::{Tabulated, WendlandC4};
+    if let Some(why) = refused_on_ranks(a) {
+        bail!("{why}");
+    }
+    let t0 = Instant::now();
+    let mut input = if comm.rank() == 0 {
+        Some(read_gravity_input(a)?)
+    } else {
+        None
+    };
+    let mut flag = [u64::from(input.as_ref().is_some_and(|(_, has_h)| !has_h))];
+    comm.all_reduce_sum_u64(&mut flag)?;
+    let mut h_note = "h from the input";
+    let located_here = |e: starsph::Error, input: &Option<(io::Input, bool)>| match input {
+        Some((i, _)) => located(e, i, &a.input, "gravity"),
+        None => anyhow::Error::new(e).context(format!("gravity on rank {}", comm.rank())),
+    };
+    if flag[0] > 0 {
+        let share = scatter(comm, input.as_ref().map(|(i, _)| &i.particles))?;
+        let leaf = starsph::tree::DEFAULT_LEAF_SIZE;
+        let n = a.neighbours;
+        let r = match a.kernel {
+            KernelChoice::M4 => distributed_density(comm, &M4, &share, n, false, leaf),
+            KernelChoice::M4Table => {
+                distributed_density(comm, &Tabulated::default_for(M4), &share, n, false, leaf)
+            }
+            KernelChoice::WendlandC4 => {
+                distributed_density(comm, &WendlandC4, &share, n, false, leaf)
+            }
+        }
+        .map_err(|e| located_here(e, &input))?;
+        let mut total = [input.as_ref().map_or(0, |(i, _)| i.particles.len() as u64)];
+        comm.all_reduce_sum_u64(&mut total)?;
+        if let (Some((h, rho, count)), Some((i, _))) =
+            (gather_density(comm, &r, total[0] as usize)?, input.as_mut())
+        {
+            i.particles.smoothing_length = h;
+            i.particles.density = rho;
+            i.particles.neighbour_count = count;
+            h_note = solved_h_note(i);
+        }
+    }
+    let share = scatter(comm, input.as_ref().map(|(i, _)| &i.particles))?;
+    let m = share.len();
+    let first = share.indices.first().map_or(0, |&i| i as usize);
+    let (mut acc, mut pot) = (vec![[0.0; 3]; m], vec![0.0; m]);
+    let t1 = Instant::now();
+    let g = a.gravitational_constant;
+    match a.kernel {
+        KernelChoice::M4 | KernelChoice::M4Table => DirectSum::new(M4, g)
+            .accelerations_distributed(
+                comm,
+                first,
+                &share.positions,
+                &share.masses,
+                &share.smoothing_length,
+                &mut acc,
+                &mut pot,
+            ),
+        KernelChoice::WendlandC4 => DirectSum::new(WendlandC4, g).accelerations_distributed(
+            comm,
+            first,
+            &share.positions,
+            &share.masses,
+            &share.smoothing_length,
+            &mut acc,
+            &mut pot,
+        ),
+    }
+    .map_err(|e| located_here(e, &input))?;
+    let stats = TreeGravityStats {
+        walk_seconds: t1.elapsed().as_secs_f64(),
+        ..Default::default()
+    };
+    let gathered = gather_gravity(comm, &share.indices, &acc, &pot)?;
+    let (Some((mut input, _)), Some((acc, pot))) = (input.take(), gathered) else {
+        return Ok(());
+    };
+    input.particles.acceleration = acc;
+    input.particles.potential = pot;
+    // As the single-process solver: a result that is not finite is an error, never an output.
+    const CAUSE: &str = "kernel-softened gravity of this particle set overflowed";
+    starsph::particles::check_finite_vectors(
+        ["ax", "ay", "az"],
+        &input.particles.acceleration,
+        CAUSE,
+    )
+    .and_then(|()| starsph::particles::check_finite("phi", &input.particles.potential, CAUSE))
+    .map_err(|e| located(e, &input, &a.input, "gravity"))?;
+    let threads = format!("{} ranks × {}", comm.size(), rayon::current_num_threads());
+    finish_gravity(a, &input, h_note, &stats, &threads, t0, rep)
+}
+
 fn write_gravity(out: &Path, input: &io::Input, neighbours: usize) -> Result<()> {
     match Format::from_path(out) {
         Format::Sph => {

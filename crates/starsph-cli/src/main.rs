@@ -354,7 +354,7 @@ fn dispatch(command: Command, rep: &Reporter) -> Result<()> {
     let rep = &rep;
     let result = match command {
         Command::Density(a) => match a.ranks {
-            Some(k) => ranks::density_in_process(k, &a, rep),
+            Some(k) => ranks::in_process(k, a.physics.threads, |c| ranks::density_on(c, &a, rep)),
             None => cmd_density(a, rep),
         },
         Command::Generate(a) => cmd_generate(a, rep),
@@ -364,7 +364,10 @@ fn dispatch(command: Command, rep: &Reporter) -> Result<()> {
         Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, rep),
         Command::Bench(BenchCommand::Collision(a)) => bench_collision::run(a, rep),
         Command::Setup(c) => setup_cmd::run(c, rep),
-        Command::Gravity(a) => gravity_cmd::cmd_gravity(a, rep),
+        Command::Gravity(a) => match a.ranks {
+            Some(k) => ranks::in_process(k, a.threads, |c| gravity_cmd::gravity_on(c, &a, rep)),
+            None => gravity_cmd::cmd_gravity(a, rep),
+        },
         Command::Bench(BenchCommand::Gravity(a)) => gravity_cmd::cmd_bench_gravity(a, rep),
     };
     result.and_then(|()| match stdio::take_stdout_failure() {

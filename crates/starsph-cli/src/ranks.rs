@@ -15,14 +15,17 @@ use std::time::Instant;
 use crate::{options, read_particles, stdio, summary, text, write_output};
 use crate::{DensityArgs, Reporter};
 
-/// Runs the density command of `a` on `k` in-process ranks; the error of a failed rank (the one
-/// that failed first on its own, not one that saw the group break).
-pub(crate) fn density_in_process(k: usize, a: &DensityArgs, rep: &Reporter) -> Result<()> {
+/// Runs a command as `f` on `k` in-process ranks (`--ranks K`) with `threads` worker threads;
+/// the error of a failed rank (the one that failed on its own, not one that saw the group break).
+pub(crate) fn in_process<F>(k: usize, threads: Option<usize>, f: F) -> Result<()>
+where
+    F: Fn(&starsph::comm::InProcess) -> Result<()> + Sync,
+{
     if k == 0 {
         anyhow::bail!("--ranks must be at least 1");
     }
-    global_threads(a.physics.threads)?;
-    let results = starsph::comm::run_ranks(k, |c| density_on(&c, a, rep))?;
+    global_threads(threads)?;
+    let results = starsph::comm::run_ranks(k, |c| f(&c))?;
     let mut errors: Vec<anyhow::Error> = results.into_iter().filter_map(|r| r.err()).collect();
     let own = errors.iter().position(|e| {
         !matches!(
@@ -214,17 +217,37 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
                 Some(e) => Err(e.into()),
                 None => Ok(()),
             }),
-        crate::Command::Density(_) => Err(anyhow::anyhow!(
-            "--ranks runs in-process ranks; under mpirun the processes are the ranks: drop --ranks"
-        )),
+        crate::Command::Gravity(a)
+            if a.ranks.is_none() && crate::gravity_cmd::refused_on_ranks(&a).is_none() =>
+        {
+            global_threads(a.threads)
+                .and_then(|()| crate::gravity_cmd::gravity_on(&world, &a, &rep))
+                .and_then(|()| match stdio::take_stdout_failure() {
+                    Some(e) => Err(e.into()),
+                    None => Ok(()),
+                })
+        }
+        crate::Command::Density(_) | crate::Command::Gravity(_) if rank == 0 => {
+            Err(match cli.command {
+                crate::Command::Gravity(a) if a.ranks.is_none() => anyhow::anyhow!(
+                    "{}",
+                    crate::gravity_cmd::refused_on_ranks(&a).unwrap_or_default()
+                ),
+                _ => anyhow::anyhow!(
+                    "--ranks runs in-process ranks; under mpirun the processes are the ranks: \
+                     drop --ranks"
+                ),
+            })
+        }
         _ if rank != 0 => {
             // Rank 0 says why and aborts the job; this one waits for that.
             let _ = world.barrier();
             return 1;
         }
         _ => Err(anyhow::anyhow!(
-            "started as one of {size} MPI processes, but only `starsph density` runs distributed \
-             so far: start this command without mpirun (its threads use every core)"
+            "started as one of {size} MPI processes, but only `starsph density` and `starsph \
+             gravity --solver direct` run distributed so far: start this command without mpirun \
+             (its threads use every core)"
         )),
     };
     match result {

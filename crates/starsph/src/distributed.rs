@@ -660,6 +660,61 @@ pub fn gather_density<C: Communicator>(
     Ok(Some((h, rho, count)))
 }
 
+/// Accelerations and potentials of all ranks on rank 0, in original order (the ranks' indices
+/// together `0..N` once each); `None` on the other ranks.
+///
+/// Collective.
+///
+/// # Errors
+/// [`Error::LengthMismatch`] for slices of other lengths than `indices`;
+/// [`Error::Communication`] from `comm`, or when the ranks' indices are not `0..N` once each.
+#[allow(clippy::type_complexity)]
+pub fn gather_gravity<C: Communicator>(
+    comm: &C,
+    indices: &[u32],
+    acceleration: &[Vec3],
+    potential: &[f64],
+) -> Result<Option<(Vec<Vec3>, Vec<f64>)>> {
+    crate::error::check_lengths(
+        indices.len(),
+        &[
+            ("acceleration", acceleration.len()),
+            ("potential", potential.len()),
+        ],
+    )?;
+    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
+    send[0] = (0..indices.len())
+        .map(|i| Carried {
+            key: 0,
+            index: indices[i],
+            position: acceleration[i],
+            mass: potential[i],
+            h: 0.0,
+            subtree: 0,
+            _pad: 0,
+        })
+        .collect();
+    let got = comm.all_to_all(send)?;
+    if comm.rank() != 0 {
+        return Ok(None);
+    }
+    let n: usize = got.iter().map(Vec::len).sum();
+    let (mut acc, mut pot) = (vec![[0.0; 3]; n], vec![0.0; n]);
+    let mut seen = vec![false; n];
+    for c in got.iter().flatten() {
+        let i = c.index as usize;
+        if i >= n || seen[i] {
+            return Err(Error::Communication {
+                message: format!("gather: particle {i} twice or out of 0..{n}"),
+            });
+        }
+        seen[i] = true;
+        acc[i] = c.position;
+        pot[i] = c.mass;
+    }
+    Ok(Some((acc, pot)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -776,6 +831,83 @@ mod tests {
         }
         let own: usize = stats.iter().map(|s| s.own).sum();
         assert_eq!(own, p.len());
+    }
+
+    #[test]
+    fn distributed_direct_sum_has_the_serial_bits() {
+        use crate::gravity::{DirectSum, GravitySolver};
+        let b = Aabb {
+            lo: [0.0; 3],
+            hi: [1.0; 3],
+        };
+        let p = serial(&clumps(1500, b, 4).unwrap(), false);
+        let n = p.len();
+        let solver = DirectSum::default();
+        let (mut acc, mut pot) = (vec![[0.0; 3]; n], vec![0.0; n]);
+        solver
+            .accelerations(
+                &p.position,
+                &p.mass,
+                &p.smoothing_length,
+                &mut acc,
+                &mut pot,
+            )
+            .unwrap();
+        for k in 1..=4 {
+            let out = run_ranks(k, |c| {
+                let share = scatter(&c, (c.rank() == 0).then_some(&p))?;
+                let m = share.len();
+                let first = share.indices.first().map_or(0, |&i| i as usize);
+                let (mut a, mut f) = (vec![[0.0; 3]; m], vec![0.0; m]);
+                solver.accelerations_distributed(
+                    &c,
+                    first,
+                    &share.positions,
+                    &share.masses,
+                    &share.smoothing_length,
+                    &mut a,
+                    &mut f,
+                )?;
+                Ok::<_, Error>((share.indices, a, f))
+            })
+            .unwrap();
+            let mut seen = 0;
+            for o in out {
+                let (idx, a, f) = o.unwrap();
+                for (j, &i) in idx.iter().enumerate() {
+                    let i = i as usize;
+                    assert_eq!(
+                        a[j].map(f64::to_bits),
+                        acc[i].map(f64::to_bits),
+                        "a {i}, {k} ranks"
+                    );
+                    assert_eq!(f[j].to_bits(), pot[i].to_bits(), "φ {i}, {k} ranks");
+                    seen += 1;
+                }
+            }
+            assert_eq!(seen, n);
+        }
+        // Runs out of order are refused on every rank.
+        let out = run_ranks(2, |c| {
+            let first = if c.rank() == 0 { 5 } else { 0 };
+            let (mut a, mut f) = (vec![[0.0; 3]; 5], vec![0.0; 5]);
+            solver.accelerations_distributed(
+                &c,
+                first,
+                &p.position[first..first + 5],
+                &p.mass[first..first + 5],
+                &p.smoothing_length[first..first + 5],
+                &mut a,
+                &mut f,
+            )
+        })
+        .unwrap();
+        for o in out {
+            assert!(
+                matches!(&o, Err(Error::InvalidParameter { name, .. }) if name == "first"),
+                "{o:?}"
+            );
+        }
     }
 
     #[test]

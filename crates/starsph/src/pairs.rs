@@ -59,7 +59,6 @@ pub(crate) const Z: usize = 2;
 /// that every pair with a non-zero kernel term is kept.
 const KEEP_MARGIN: f64 = 1.0 + 1e-9;
 
-
 /// Per-particle columns: in tree order for the whole set, or one leaf's candidates copied
 /// contiguously. The first `width` columns are in use.
 #[derive(Debug)]

@@ -4,7 +4,8 @@
 use super::interact::{near, Sources, Sums, Targets};
 use super::softening::Softening;
 use super::{check_constant, check_inputs, GravitySolver, GravityWorkspace, Pool};
-use crate::error::{check_lengths, Result};
+use crate::comm::Communicator;
+use crate::error::{check_lengths, Error, Result};
 use crate::kernel::M4;
 use crate::math::Vec3;
 use rayon::prelude::*;
@@ -155,6 +156,125 @@ impl<S: Softening> DirectSum<S> {
             *a = [g * sums.ax[i], g * sums.ay[i], g * sums.az[i]];
             *p = g * sums.pot[i];
         }
+    }
+}
+
+impl<S: Softening> DirectSum<S> {
+    /// The direct sum of particles spread over the ranks of `comm`, bit for bit the
+    /// single-process [`DirectSum::accelerations_in`] of the whole set, for any number of ranks.
+    /// Each rank holds a contiguous run of original indices, `first..first + n` (`n` its
+    /// particles), the runs in rank order and together `0..N` (the split of
+    /// [`distributed::scatter`](crate::distributed::scatter)); it gets the accelerations and
+    /// potentials of its own particles.
+    ///
+    /// The sources pass block by block, in rank order: in round `b` rank `b` sends its particles
+    /// to every other rank, and every rank adds their pull to the sums of its targets. Each
+    /// target thus sums every source in index order, as the single-process sum does, holding at
+    /// most its own particles and one other rank's.
+    ///
+    /// Collective: every rank of `comm` must call it.
+    ///
+    /// # Errors
+    /// As [`DirectSum::accelerations_in`] for this rank's particles; [`Error::InvalidParameter`]
+    /// naming `first` on every rank when the runs are not contiguous from 0 in rank order;
+    /// [`Error::Communication`] from `comm`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn accelerations_distributed<C: Communicator>(
+        &self,
+        comm: &C,
+        first: usize,
+        positions: &[Vec3],
+        masses: &[f64],
+        smoothing_lengths: &[f64],
+        acceleration: &mut [Vec3],
+        potential: &mut [f64],
+    ) -> Result<()> {
+        check_constant(self.gravitational_constant)?;
+        let n = positions.len();
+        check_lengths(
+            n,
+            &[
+                ("masses", masses.len()),
+                ("smoothing_length", smoothing_lengths.len()),
+                ("acceleration", acceleration.len()),
+                ("potential", potential.len()),
+            ],
+        )?;
+        if n > 0 {
+            check_inputs(positions, masses, smoothing_lengths)?;
+        }
+        let (rank, size) = (comm.rank(), comm.size());
+        let runs = comm.all_to_all(vec![vec![first as u64, n as u64]; size])?;
+        let mut next = 0u64;
+        for (r, run) in runs.iter().enumerate() {
+            if run.len() != 2 || run[0] != next {
+                return Err(Error::InvalidParameter {
+                    name: "first".into(),
+                    message: format!(
+                        "rank {r}'s particles do not start at index {next}: the ranks must hold \
+                         contiguous runs of indices in rank order"
+                    ),
+                });
+            }
+            next += run[1];
+        }
+        if next > u32::MAX as u64 {
+            return Err(Error::InvalidParameter {
+                name: "particles".into(),
+                message: format!("{next} particles exceed the 32-bit indices"),
+            });
+        }
+        let soa = SoA::new(positions, smoothing_lengths);
+        let id: Vec<u32> = (first as u32..(first + n) as u32).collect();
+        let mut sums: Vec<Sums> = (0..n.div_ceil(BLOCK))
+            .map(|b| {
+                let mut s = Sums::default();
+                s.reset(BLOCK.min(n - b * BLOCK));
+                s
+            })
+            .collect();
+        let own: Vec<[f64; 5]> = (0..n)
+            .map(|i| [soa.x[i], soa.y[i], soa.z[i], masses[i], soa.h_inv[i]])
+            .collect();
+        for (b, run) in runs.iter().enumerate() {
+            let send = if b == rank {
+                vec![own.clone(); size]
+            } else {
+                vec![Vec::new(); size]
+            };
+            let got = comm.all_to_all(send)?;
+            let block = got.get(b).map(Vec::as_slice).unwrap_or_default();
+            let column = |k: usize| block.iter().map(|r| r[k]).collect::<Vec<f64>>();
+            let (x, y, z, m, h_inv) = (column(0), column(1), column(2), column(3), column(4));
+            let sources = Sources {
+                x: &x,
+                y: &y,
+                z: &z,
+                m: &m,
+                h_inv: &h_inv,
+                first_id: run[0] as u32,
+            };
+            sums.par_iter_mut().enumerate().for_each(|(k, sum)| {
+                let (s, e) = (k * BLOCK, (k * BLOCK + BLOCK).min(n));
+                let t = Targets {
+                    x: &soa.x[s..e],
+                    y: &soa.y[s..e],
+                    z: &soa.z[s..e],
+                    h_inv: &soa.h_inv[s..e],
+                    id: &id[s..e],
+                };
+                near(&self.kernel, &t, &sources, sum);
+            });
+        }
+        let g = self.gravitational_constant;
+        for (k, sum) in sums.iter().enumerate() {
+            for i in 0..sum.ax.len() {
+                let t = k * BLOCK + i;
+                acceleration[t] = [g * sum.ax[i], g * sum.ay[i], g * sum.az[i]];
+                potential[t] = g * sum.pot[i];
+            }
+        }
+        Ok(())
     }
 }
 
