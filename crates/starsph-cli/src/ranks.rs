@@ -142,16 +142,20 @@ pub(crate) fn density_on<C: Communicator>(comm: &C, a: &DensityArgs, rep: &Repor
     ));
     for (r, s) in stats.iter().enumerate() {
         rep.detail(format!(
-            "rank {r}: subtrees {}..{} of {}, {} own particles, halo {} (h solve {}), {} bytes sent, compute {:.3} s, communication {:.3} s",
+            "rank {r}: subtrees {}..{} of {}, {} own particles, halo {} (h solve {}, {} solved again), {} bytes sent, compute {:.3} s, communication {:.3} s (decomposition {:.3} s, h {:.3} s, density {:.3} s)",
             s.subtrees.start,
             s.subtrees.end,
             1usize << s.cut_depth,
             s.own,
             s.halo,
             s.h_halo,
+            s.h_retried,
             s.bytes_sent,
             s.compute_seconds,
-            s.communication_seconds
+            s.communication_seconds,
+            s.decomposition_seconds,
+            s.h_seconds,
+            s.density_seconds
         ));
     }
     Ok(())
@@ -170,11 +174,15 @@ fn gather_stats<C: Communicator>(comm: &C, s: &RankStats) -> Result<Vec<RankStat
         s.bytes_sent,
         s.compute_seconds.to_bits(),
         s.communication_seconds.to_bits(),
+        s.h_retried as u64,
+        s.decomposition_seconds.to_bits(),
+        s.h_seconds.to_bits(),
+        s.density_seconds.to_bits(),
     ];
     let got = comm.all_to_all(send)?;
     Ok(got
         .into_iter()
-        .filter(|v| v.len() == 9)
+        .filter(|v| v.len() == 13)
         .map(|v| RankStats {
             subtrees: v[0] as usize..v[1] as usize,
             cut_depth: v[2] as u32,
@@ -184,6 +192,10 @@ fn gather_stats<C: Communicator>(comm: &C, s: &RankStats) -> Result<Vec<RankStat
             bytes_sent: v[6],
             compute_seconds: f64::from_bits(v[7]),
             communication_seconds: f64::from_bits(v[8]),
+            h_retried: v[9] as usize,
+            decomposition_seconds: f64::from_bits(v[10]),
+            h_seconds: f64::from_bits(v[11]),
+            density_seconds: f64::from_bits(v[12]),
         })
         .collect())
 }

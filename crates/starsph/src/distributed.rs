@@ -22,7 +22,7 @@
 //!    particle j of the others with distance to a box below max(that s, s_j) (the test of the
 //!    pair loop's candidates, [`pairs`](crate::pairs)), with its mass and h.
 //! 4. **Density.** A tree over own + halo particles kept in key order
-//!    ([`Tree::build_keyed`]) runs the serial density pass; since every pair sum depends only on
+//!    ([`Tree::build_keyed_in_leaves`]: leaves that are parts of the serial tree's) runs the serial density pass; since every pair sum depends only on
 //!    the particle's neighbours and their keys, each own particle gets the serial bits.
 //!
 //! [`scatter`] and [`gather_density`] move the input from and the results to rank 0, in the
@@ -50,13 +50,17 @@ use crate::math::{Aabb, Vec3};
 use crate::pairs::Workspace;
 use crate::particles::Particles;
 use crate::smoothing::{
-    check_neighbour_number, exact_smoothing_lengths, exact_smoothing_lengths_into,
-    SmoothingWorkspace, Start,
+    check_neighbour_number, exact_smoothing_lengths_with_reach_into, SmoothingWorkspace, Start,
 };
 use crate::tree::Tree;
 
 /// Own particles per published box of the halo exchanges.
 pub const HALO_CHUNK: usize = 64;
+
+/// The first search radius of the halo for the h solve, in units of the tree's density estimate
+/// of the radius holding N_N + 1 particles ([`Tree::radius_estimate`]); a particle whose
+/// d_{N+1} lies beyond it gets a second halo.
+pub const GUESS_FACTOR: f64 = 1.3;
 
 /// Relative margin on the published radii, over rounding.
 const RADIUS_MARGIN: f64 = 1.0 + 1e-9;
@@ -97,12 +101,20 @@ pub struct RankStats {
     pub cut_depth: u32,
     /// Own particles.
     pub own: usize,
-    /// Halo particles of the smoothing-length solve.
+    /// Halo particles of the smoothing-length solve (both rounds).
     pub h_halo: usize,
+    /// Own particles whose d_{N+1} lay beyond the first halo's radius (solved again).
+    pub h_retried: usize,
     /// Halo particles of the density.
     pub halo: usize,
     /// Bytes this rank sent (payloads of the all-to-all exchanges, itself excluded).
     pub bytes_sent: u64,
+    /// Seconds of the decomposition (tree top, routing, subtrees rebuilt), wall.
+    pub decomposition_seconds: f64,
+    /// Seconds of the smoothing-length solve with its halos, wall.
+    pub h_seconds: f64,
+    /// Seconds of the density with its halo, wall.
+    pub density_seconds: f64,
     /// Seconds in local work.
     pub compute_seconds: f64,
     /// Seconds in collective operations (waiting included).
@@ -226,6 +238,7 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     leaf_size: usize,
 ) -> Result<RankDensity> {
     let mut clock = Clock::new();
+    let start_time = Instant::now();
     crate::error::check_lengths(
         share.len(),
         &[
@@ -318,23 +331,35 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     let own_tree = if own.key.is_empty() {
         None
     } else {
-        Some(Tree::build_keyed(&own.position, &own.key, leaf_size)?)
+        Some(Tree::build_keyed_in_leaves(
+            &own.position,
+            &own.key,
+            n,
+            depth,
+        )?)
     };
 
-    // 2. The smoothing lengths, from the halo within the own particles' bound on d_{N+1}.
+    let h_start = Instant::now();
+    clock.stats.decomposition_seconds = (h_start - start_time).as_secs_f64();
+    // 2. The smoothing lengths: a halo within a first guess of d_{N+1}, then, for the particles
+    // whose d_{N+1} came out beyond it, a second within that d_{N+1} (an upper bound).
     if !fixed_h {
-        let radius: Vec<f64> = match &own_tree {
+        let guess: Vec<f64> = match &own_tree {
             Some(t) if own.key.len() > neighbours => {
-                let h_own = exact_smoothing_lengths(t, neighbours, support)?;
-                h_own
-                    .iter()
-                    .map(|&h| 2.0 * support * h * RADIUS_MARGIN)
-                    .collect()
+                let mut r = vec![0.0; own.key.len()];
+                for leaf in 0..t.leaf_count() {
+                    let estimate = GUESS_FACTOR * t.radius_estimate(leaf, neighbours + 1);
+                    let (a, b) = t.leaf_range(leaf);
+                    for &o in &t.order()[a as usize..b as usize] {
+                        r[o as usize] = estimate * RADIUS_MARGIN;
+                    }
+                }
+                r
             }
             _ => vec![f64::INFINITY; own.key.len()],
         };
-        let boxes = publish(&own.position, &radius);
-        let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
+        let boxes = publish(&own.position, &guess);
+        let remote = clock.all_to_all(comm, vec![boxes.clone(); comm.size()])?;
         let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
         let halo: Vec<Carried> = clock
             .all_to_all(comm, send)?
@@ -342,25 +367,63 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
             .flatten()
             .collect();
         clock.stats.h_halo = halo.len();
+        let mut reach = vec![0.0; own.key.len()];
         if !own.key.is_empty() {
-            let (positions, keys) = extended(&own, &halo);
-            let tree = Tree::build_keyed(&positions, &keys, leaf_size)?;
-            let mut h = vec![0.0; positions.len()];
-            exact_smoothing_lengths_into(
-                &tree,
+            let (positions, keys) = extended(&own, &halo, None);
+            let (h, r) = solve_h(
+                &positions,
+                &keys,
+                own.key.len(),
                 neighbours,
                 support,
-                Start::Estimate,
-                own.key.len(),
-                &mut SmoothingWorkspace::default(),
-                &mut h,
+                (n, depth),
             )
             .map_err(|e| by_original_index(e, &own.index))?;
-            h.truncate(own.key.len());
             own.h = h;
+            reach = r;
+        }
+        drop(halo);
+        // Complete for particle i: every particle within its chunk's published radius is here.
+        let failed: Vec<usize> = (0..own.key.len())
+            .filter(|&i| !(reach[i] <= boxes[7 * (i / HALO_CHUNK) + 6]))
+            .collect();
+        let mut any = [failed.len() as u64];
+        clock.computed();
+        comm.all_reduce_sum_u64(&mut any)?;
+        clock.communicated();
+        if any[0] > 0 {
+            let positions: Vec<Vec3> = failed.iter().map(|&i| own.position[i]).collect();
+            let radius: Vec<f64> = failed.iter().map(|&i| reach[i] * RADIUS_MARGIN).collect();
+            let boxes = publish(&positions, &radius);
+            let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
+            let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
+            let halo: Vec<Carried> = clock
+                .all_to_all(comm, send)?
+                .into_iter()
+                .flatten()
+                .collect();
+            clock.stats.h_halo += halo.len();
+            clock.stats.h_retried = failed.len();
+            if !failed.is_empty() {
+                let (positions, keys) = extended(&own, &halo, Some(&failed));
+                let (h, _) = solve_h(
+                    &positions,
+                    &keys,
+                    failed.len(),
+                    neighbours,
+                    support,
+                    (n, depth),
+                )
+                .map_err(|e| by_original_index(e, &own.index))?;
+                for (j, &i) in failed.iter().enumerate() {
+                    own.h[i] = h[j];
+                }
+            }
         }
     }
 
+    let density_start = Instant::now();
+    clock.stats.h_seconds = (density_start - h_start).as_secs_f64();
     // 3. The density halo: every j of the others with r_ij < max(s_i, s_j) for an own i.
     let reach: Vec<f64> = own.h.iter().map(|&h| support * h * RADIUS_MARGIN).collect();
     let boxes = publish(&own.position, &reach);
@@ -378,8 +441,8 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     let mut rho = vec![0.0; m + halo.len()];
     let mut count = vec![0u32; m + halo.len()];
     if m > 0 {
-        let (positions, keys) = extended(&own, &halo);
-        let mut tree = Tree::build_keyed(&positions, &keys, leaf_size)?;
+        let (positions, keys) = extended(&own, &halo, None);
+        let mut tree = Tree::build_keyed_in_leaves(&positions, &keys, n, depth)?;
         let masses: Vec<f64> = own
             .mass
             .iter()
@@ -414,6 +477,7 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     )
     .map_err(|e| by_original_index(e, &own.index))?;
     clock.computed();
+    clock.stats.density_seconds = density_start.elapsed().as_secs_f64();
     Ok(RankDensity {
         indices: own.index,
         smoothing_length: own.h,
@@ -548,21 +612,59 @@ fn halo_sends(
     send
 }
 
-/// Positions and keys of own + halo particles (own first).
-fn extended(own: &Own, halo: &[Carried]) -> (Vec<Vec3>, Vec<u32>) {
-    let positions = own
-        .position
+/// Positions and keys of own + halo particles: own first (with `first`, those own particles
+/// first, then the other own ones), then the halo.
+fn extended(own: &Own, halo: &[Carried], first: Option<&[usize]>) -> (Vec<Vec3>, Vec<u32>) {
+    let mut order: Vec<usize> = Vec::with_capacity(own.key.len());
+    match first {
+        Some(f) => {
+            let mut lead = vec![false; own.key.len()];
+            for &i in f {
+                lead[i] = true;
+            }
+            order.extend_from_slice(f);
+            order.extend((0..own.key.len()).filter(|&i| !lead[i]));
+        }
+        None => order.extend(0..own.key.len()),
+    }
+    let positions = order
         .iter()
-        .copied()
+        .map(|&i| own.position[i])
         .chain(halo.iter().map(|c| c.position))
         .collect();
-    let keys = own
-        .key
+    let keys = order
         .iter()
-        .copied()
+        .map(|&i| own.key[i])
         .chain(halo.iter().map(|c| c.key))
         .collect();
     (positions, keys)
+}
+
+/// The exact h (and d_{N+1}) of the first `solved` of `positions`, on a tree kept in key order.
+fn solve_h(
+    positions: &[Vec3],
+    keys: &[u32],
+    solved: usize,
+    neighbours: usize,
+    support: f64,
+    (total, depth): (usize, u32),
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let tree = Tree::build_keyed_in_leaves(positions, keys, total, depth)?;
+    let mut h = vec![0.0; positions.len()];
+    let mut reach = vec![0.0; positions.len()];
+    exact_smoothing_lengths_with_reach_into(
+        &tree,
+        neighbours,
+        support,
+        Start::Estimate,
+        solved,
+        &mut SmoothingWorkspace::default(),
+        &mut h,
+        &mut reach,
+    )?;
+    h.truncate(solved);
+    reach.truncate(solved);
+    Ok((h, reach))
 }
 
 /// Rank 0's particles (`Some` there, `None` elsewhere) split into `K` contiguous runs of original

@@ -79,6 +79,8 @@ pub enum Start {
 #[derive(Clone, Debug, Default)]
 pub struct SmoothingWorkspace {
     h_tree: Vec<f64>,
+    /// d_{N+1} of each particle, tree order.
+    reach_tree: Vec<f64>,
 }
 
 struct Scratch {
@@ -225,6 +227,52 @@ pub fn exact_smoothing_lengths_into(
     workspace: &mut SmoothingWorkspace,
     h: &mut [f64],
 ) -> Result<()> {
+    solve(tree, neighbours, support, start, solved, workspace, h, None)
+}
+
+/// [`exact_smoothing_lengths_into`], also setting `reach[i]` to d_{N+1} of each solved particle i
+/// (the distance of its (N_N + 1)-th nearest particle, itself the first: every particle closer
+/// than it is one of the N_N that set h). A process holding only part of the particles finds a
+/// d_{N+1} at least the true one (fewer candidates), and its h is then exact when every particle
+/// within that distance is present.
+///
+/// # Errors
+/// As [`exact_smoothing_lengths_into`]; [`Error::LengthMismatch`] for `reach` of another length.
+#[allow(clippy::too_many_arguments)]
+pub fn exact_smoothing_lengths_with_reach_into(
+    tree: &Tree,
+    neighbours: usize,
+    support: f64,
+    start: Start,
+    solved: usize,
+    workspace: &mut SmoothingWorkspace,
+    h: &mut [f64],
+    reach: &mut [f64],
+) -> Result<()> {
+    crate::error::check_lengths(tree.len(), &[("reach", reach.len())])?;
+    solve(
+        tree,
+        neighbours,
+        support,
+        start,
+        solved,
+        workspace,
+        h,
+        Some(reach),
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve(
+    tree: &Tree,
+    neighbours: usize,
+    support: f64,
+    start: Start,
+    solved: usize,
+    workspace: &mut SmoothingWorkspace,
+    h: &mut [f64],
+    reach: Option<&mut [f64]>,
+) -> Result<()> {
     check_neighbour_number(neighbours, tree.len())?;
     for (what, found) in [("smoothing_length", h.len()), ("solved", solved)] {
         if found > tree.len() || (what == "smoothing_length" && found != tree.len()) {
@@ -240,6 +288,10 @@ pub fn exact_smoothing_lengths_into(
     reserve_for(h_tree, tree.len());
     h_tree.clear();
     h_tree.extend(order.iter().map(|&o| h[o as usize]));
+    let reach_tree = &mut workspace.reach_tree;
+    reserve_for(reach_tree, tree.len());
+    reach_tree.clear();
+    reach_tree.resize(tree.len(), 0.0);
     let given = &*h;
     let warm = start == Start::Given;
     let (x, y, z) = tree.coordinates();
@@ -271,8 +323,8 @@ pub fn exact_smoothing_lengths_into(
         }
     };
     tree.par_for_each_leaf(
-        &mut h_tree[..],
-        &|s: &mut Scratch, leaf, out: &mut [f64]| {
+        (&mut h_tree[..], &mut reach_tree[..]),
+        &|s: &mut Scratch, leaf, (out, out_reach): (&mut [f64], &mut [f64])| {
             let (start, end) = tree.leaf_range(leaf);
             s.pending.clear();
             s.pending.extend(
@@ -337,6 +389,7 @@ pub fn exact_smoothing_lengths_into(
                     let dn1 = dn1_2.sqrt();
                     s.previous = dn1;
                     out[li] = 0.5 * (dn2.sqrt() + dn1) / support;
+                    out_reach[li] = dn1;
                 }
                 s.pending = pending;
                 if s.next.is_empty() {
@@ -352,6 +405,9 @@ pub fn exact_smoothing_lengths_into(
         },
     );
     tree.scatter_to_original(h_tree, h);
+    if let Some(reach) = reach {
+        tree.scatter_to_original(reach_tree, reach);
+    }
     if let Some(i) = h[..solved].iter().position(|&v| !(v > 0.0)) {
         return Err(Error::InvalidParticle {
             index: i,

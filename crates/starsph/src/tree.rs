@@ -242,6 +242,55 @@ impl Tree {
         Ok(tree)
     }
 
+    /// [`Tree::build_keyed`] for keys that are tree indices of a tree of `total` particles and
+    /// `total_depth` levels (the whole set's tree, of which these particles are a part): its leaves
+    /// hold the particles of one or two leaves of that tree each, so that a part with gaps in its
+    /// keys (a process's halo) is not put into leaves spanning them. Every query stays exact, as
+    /// for any tree; the pair sums have the bits of [`Tree::build_keyed`] and of the whole set's
+    /// tree.
+    ///
+    /// # Errors
+    /// As [`Tree::build_keyed`]; [`Error::InvalidParameter`] naming `keys` for a key not below
+    /// `total`.
+    pub fn build_keyed_in_leaves(
+        positions: &[Vec3],
+        keys: &[u32],
+        total: usize,
+        total_depth: u32,
+    ) -> Result<Tree> {
+        crate::error::check_lengths(positions.len(), &[("keys", keys.len())])?;
+        let mut by_key: Vec<u32> = (0..keys.len() as u32).collect();
+        by_key.sort_unstable_by_key(|&i| keys[i as usize]);
+        let mut groups: Vec<u32> = Vec::new();
+        let mut last: Option<(u32, u64)> = None;
+        for (t, &i) in by_key.iter().enumerate() {
+            let k = keys[i as usize];
+            if k as usize >= total {
+                return Err(Error::InvalidParameter {
+                    name: "keys".into(),
+                    message: format!("key {k} of particle {i} is not below {total}"),
+                });
+            }
+            let leaf = leaf_of(k as usize, total, total_depth);
+            match last {
+                Some((prev, _)) if prev == k => {
+                    return Err(Error::InvalidParameter {
+                        name: "keys".into(),
+                        message: format!("two particles have the same key {k}"),
+                    })
+                }
+                Some((_, l)) if l == leaf => {}
+                _ => groups.push(t as u32),
+            }
+            last = Some((k, leaf));
+        }
+        groups.push(by_key.len() as u32);
+        let mut tree = Tree::build_with(positions, Shape::Grouped(&by_key, &groups), false)?;
+        tree.key = by_key.iter().map(|&i| keys[i as usize]).collect();
+        tree.points = Vec::new();
+        Ok(tree)
+    }
+
     /// The lane keys of [`Tree::build_keyed`] in tree order; `None` for a tree whose keys are
     /// its tree indices.
     pub fn keys(&self) -> Option<&[u32]> {
@@ -284,6 +333,14 @@ impl Tree {
         let n = positions.len();
         let leaf_size = match shape {
             Shape::LeafSize(l) | Shape::Ordered(l, _) => l,
+            // At most two groups per leaf (below).
+            Shape::Grouped(_, g) => {
+                2 * g
+                    .windows(2)
+                    .map(|w| (w[1] - w[0]) as usize)
+                    .max()
+                    .unwrap_or(1)
+            }
             Shape::Depth(d) => n.div_ceil(1usize << d).max(1),
         };
         if n == 0 {
@@ -318,6 +375,8 @@ impl Tree {
         }
         let depth = match shape {
             Shape::Depth(d) => d,
+            // One or two groups per leaf: leaves as full as the whole set's, few empty ones.
+            Shape::Grouped(_, g) => ceil_log2(g.len().saturating_sub(1).max(1)).saturating_sub(1),
             _ => {
                 let mut depth = 0u32;
                 while n.div_ceil(1usize << depth) > leaf_size {
@@ -345,7 +404,7 @@ impl Tree {
         }
         let pts = &mut self.points;
         pts.clear();
-        if let Shape::Ordered(_, by_key) = shape {
+        if let Shape::Ordered(_, by_key) | Shape::Grouped(by_key, _) = shape {
             pts.extend(by_key.iter().map(|&i| Point {
                 p: positions[i as usize],
                 index: i,
@@ -362,7 +421,10 @@ impl Tree {
 
         let leaf_start = &mut self.leaf_start;
         leaf_start.clear();
-        leaf_starts_rec(0, n, depth, leaf_start);
+        match shape {
+            Shape::Grouped(_, groups) => group_starts_rec(groups, depth, leaf_start),
+            _ => leaf_starts_rec(0, n, depth, leaf_start),
+        }
         leaf_start.push(n as u32);
 
         self.order.clear();
@@ -1114,6 +1176,46 @@ enum Shape<'a> {
     /// Leaves of at most this many particles, the particles kept in the given order
     /// ([`Tree::build_keyed`]).
     Ordered(usize, &'a [u32]),
+    /// The particles kept in the given order, one group (the given starts, then the count) per
+    /// leaf ([`Tree::build_keyed_in_leaves`]).
+    Grouped(&'a [u32], &'a [u32]),
+}
+
+/// `⌈log₂ n⌉` for `n ≥ 1`.
+fn ceil_log2(n: usize) -> u32 {
+    n.next_power_of_two().trailing_zeros()
+}
+
+/// The leaf of tree index `key` in the tree of `total` particles and `depth` levels (its leaves
+/// as [`leaf_starts_rec`] makes them).
+fn leaf_of(key: usize, total: usize, depth: u32) -> u64 {
+    let (mut start, mut len, mut leaf) = (0usize, total, 0u64);
+    for _ in 0..depth {
+        let half = len / 2;
+        leaf *= 2;
+        if key < start + half {
+            len = half;
+        } else {
+            start += half;
+            len -= half;
+            leaf += 1;
+        }
+    }
+    leaf
+}
+
+/// Leaf starts for groups (`groups` their starts, then the count) spread over `2^depth` leaves by
+/// halving the list of groups: a leaf gets the groups left when the depth is reached (for
+/// `2^depth` at least half the groups: one or two, none only where the halving leaves none).
+fn group_starts_rec(groups: &[u32], depth: u32, out: &mut Vec<u32>) {
+    let count = groups.len() - 1;
+    if depth == 0 {
+        out.push(groups[0]);
+    } else {
+        let half = count / 2;
+        group_starts_rec(&groups[..=half], depth - 1, out);
+        group_starts_rec(&groups[half..], depth - 1, out);
+    }
 }
 
 fn split_rec(pts: &mut [Point], depth: u32) {
@@ -1433,6 +1535,46 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn subtrees_rebuilt_alone_and_keyed_parts_keep_the_whole_tree_s_order() {
+        // A subtree of the whole tree rebuilt from its particles (in index order) with
+        // build_with_depth is that subtree, order included; a part of the particles rebuilt with
+        // their tree indices as keys keeps them in key order with the lane keys given.
+        let p = uniform(5000, 21);
+        let whole = Tree::build(&p).unwrap();
+        let d = 3u32;
+        for s in 0..(1usize << d) {
+            let (a, b) = whole.node_range((1 << d) - 1 + s);
+            let mut idx: Vec<u32> = whole.order()[a as usize..b as usize].to_vec();
+            idx.sort_unstable();
+            let pos: Vec<Vec3> = idx.iter().map(|&i| p[i as usize]).collect();
+            let sub = Tree::build_with_depth(&pos, whole.depth() - d).unwrap();
+            let order: Vec<u32> = sub.order().iter().map(|&o| idx[o as usize]).collect();
+            assert_eq!(
+                &order[..],
+                &whole.order()[a as usize..b as usize],
+                "subtree {s}"
+            );
+        }
+        // Every third particle of the whole tree, with gaps in the keys.
+        let keys: Vec<u32> = (0..whole.len() as u32).filter(|t| t % 3 != 1).collect();
+        let pos: Vec<Vec3> = keys
+            .iter()
+            .map(|&t| p[whole.order()[t as usize] as usize])
+            .collect();
+        for part in [
+            Tree::build_keyed(&pos, &keys, 12).unwrap(),
+            Tree::build_keyed_in_leaves(&pos, &keys, whole.len(), whole.depth()).unwrap(),
+        ] {
+            let got: Vec<u32> = (0..part.len()).map(|t| part.lane_key(t) as u32).collect();
+            assert_eq!(got, keys);
+            assert!(part.leaf_count() >= 1);
+        }
+        let dup = [keys[0], keys[0]];
+        assert!(Tree::build_keyed(&pos[..2], &dup, 12).is_err());
+        assert!(Tree::build_keyed_in_leaves(&pos[..2], &dup, whole.len(), whole.depth()).is_err());
     }
 
     #[test]
