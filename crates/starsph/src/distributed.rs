@@ -9,14 +9,17 @@
 //!    ([`Tree::build_with_depth`]): they are the serial tree's, in its order, so every own
 //!    particle knows its *key*, its index in the serial tree order.
 //! 2. **Halo for the smoothing lengths.** The exact h solve needs every particle within
-//!    d_{N+1} of a particle (N = N_N). The rank's own particles alone give an upper bound: their
-//!    (N+1)-th neighbour among its own is at least as far as among all, and is at most
-//!    2 · support · h_own (since support · h = ½ (d_N + d_{N+1}), [`smoothing`]). Each rank
-//!    publishes, for runs of [`HALO_CHUNK`] consecutive own particles (compact: runs of tree
-//!    order), the run's box and the largest such radius; every other rank sends it each of its
-//!    particles within that radius of the box. With them the h solve of every own particle is
-//!    exact (the same N + 1 nearest particles as in the serial run). A rank with fewer than
-//!    N + 1 particles asks for everything.
+//!    d_{N+1} of a particle (N = N_N). Each rank publishes, for its particles in each node
+//!    [`HALO_CHUNK_LEVELS`] levels above the serial tree's leaves (about 64, a compact run of
+//!    tree order), their box and a radius, and
+//!    every other rank sends it each of its particles within that radius of the box. The first
+//!    radius is a guess, [`GUESS_FACTOR`] times the radius holding N + 1 particles at the
+//!    chunk's mean density; the solve on own +
+//!    halo then gives each particle a d_{N+1}, at least the true one (fewer candidates). Where it
+//!    lies within the run's radius, every particle closer than it is present and the h is exact
+//!    (the serial one); the others (about 1 % for uniform sets) publish their d_{N+1}, an upper
+//!    bound, get a second halo and are solved again, exactly. A rank with fewer than N + 1
+//!    particles asks for everything.
 //! 3. **Halo for the density.** The symmetric sums need every j with r_ij < max(s_i, s_j),
 //!    s = support · h: each rank publishes its runs' boxes and largest s, and receives every
 //!    particle j of the others with distance to a box below max(that s, s_j) (the test of the
@@ -29,9 +32,13 @@
 //! original particle order, for the reader and writer of files, which run there.
 //!
 //! Memory per rank: its own particles and its halo (reported in [`RankStats`]), plus the top of
-//! the tree (`2^d` nodes) and the published boxes (one per [`HALO_CHUNK`] particles of the whole
-//! set: 56 bytes per 64 particles). Nothing of length N is held, except by [`gather_density`] and
-//! [`scatter`] on rank 0.
+//! the tree (`2^d` nodes) and the boxes the others publish (one per chunk of about 64 particles of
+//! the whole set: 56 bytes each, under 1 byte per particle of the whole set). Nothing
+//! of length N is held, except by [`gather_density`], [`gather_gravity`] and [`scatter`] on rank 0,
+//! which read and write the files. The halo is a surface effect: for a rank's share of n
+//! particles in a compact domain, its halo is about 6 n^{2/3} times the thickness of one or two
+//! supports in interparticle spacings, a fraction that falls as n^{-1/3} (measured in
+//! docs/PERFORMANCE.md).
 //!
 //! Dependencies: [`comm`](crate::comm), [`collective_tree`], [`tree`](crate::tree),
 //! [`smoothing`], [`density`](crate::density), [`kernel`](crate::kernel),
@@ -52,14 +59,16 @@ use crate::particles::Particles;
 use crate::smoothing::{
     check_neighbour_number, exact_smoothing_lengths_with_reach_into, SmoothingWorkspace, Start,
 };
-use crate::tree::Tree;
+use crate::tree::{leaf_of, Tree};
 
-/// Own particles per published box of the halo exchanges.
-pub const HALO_CHUNK: usize = 64;
+/// The published boxes of the halo exchanges are those of the own particles in one node of the
+/// serial tree this many levels above its leaves (2³ leaves: about 64 particles at the default
+/// leaf size), so that every box is compact.
+pub const HALO_CHUNK_LEVELS: u32 = 3;
 
-/// The first search radius of the halo for the h solve, in units of the tree's density estimate
-/// of the radius holding N_N + 1 particles ([`Tree::radius_estimate`]); a particle whose
-/// d_{N+1} lies beyond it gets a second halo.
+/// The first search radius of the halo for the h solve, in units of the radius holding N_N + 1
+/// particles at the mean density of the published chunk; a particle whose d_{N+1} lies beyond it
+/// gets a second halo.
 pub const GUESS_FACTOR: f64 = 1.3;
 
 /// Relative margin on the published radii, over rounding.
@@ -328,6 +337,7 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     clock.stats.subtrees = first..last;
     clock.stats.cut_depth = cut;
     clock.stats.own = own.key.len();
+    let chunks = chunk_runs(&own.key, n, depth);
     let own_tree = if own.key.is_empty() {
         None
     } else {
@@ -344,21 +354,27 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     // 2. The smoothing lengths: a halo within a first guess of d_{N+1}, then, for the particles
     // whose d_{N+1} came out beyond it, a second within that d_{N+1} (an upper bound).
     if !fixed_h {
-        let guess: Vec<f64> = match &own_tree {
-            Some(t) if own.key.len() > neighbours => {
-                let mut r = vec![0.0; own.key.len()];
-                for leaf in 0..t.leaf_count() {
-                    let estimate = GUESS_FACTOR * t.radius_estimate(leaf, neighbours + 1);
-                    let (a, b) = t.leaf_range(leaf);
-                    for &o in &t.order()[a as usize..b as usize] {
-                        r[o as usize] = estimate * RADIUS_MARGIN;
-                    }
+        let guess: Vec<f64> = if own.key.len() > neighbours {
+            // Per chunk: the radius holding N + 1 particles at the chunk's mean density.
+            let mut r = vec![0.0; own.key.len()];
+            for c in &chunks {
+                let mut b = Aabb::EMPTY;
+                for q in &own.position[c.clone()] {
+                    b.grow(q);
                 }
-                r
+                let e = b.extent();
+                let volume = e[0] * e[1] * e[2];
+                let estimate = (3.0 * (neighbours + 1) as f64 * volume
+                    / (4.0 * std::f64::consts::PI * c.len() as f64))
+                    .cbrt();
+                let estimate = if estimate.is_finite() { estimate } else { 0.0 };
+                r[c.clone()].fill(GUESS_FACTOR * estimate * RADIUS_MARGIN);
             }
-            _ => vec![f64::INFINITY; own.key.len()],
+            r
+        } else {
+            vec![f64::INFINITY; own.key.len()]
         };
-        let boxes = publish(&own.position, &guess);
+        let boxes = publish(&own.position, &guess, &chunks);
         let remote = clock.all_to_all(comm, vec![boxes.clone(); comm.size()])?;
         let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
         let halo: Vec<Carried> = clock
@@ -384,8 +400,12 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
         }
         drop(halo);
         // Complete for particle i: every particle within its chunk's published radius is here.
-        let failed: Vec<usize> = (0..own.key.len())
-            .filter(|&i| !(reach[i] <= boxes[7 * (i / HALO_CHUNK) + 6]))
+        let failed: Vec<usize> = chunks
+            .iter()
+            .enumerate()
+            .flat_map(|(c, run)| run.clone().map(move |i| (c, i)))
+            .filter(|&(c, i)| !(reach[i] <= boxes[7 * c + 6]))
+            .map(|(_, i)| i)
             .collect();
         let mut any = [failed.len() as u64];
         clock.computed();
@@ -394,7 +414,8 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
         if any[0] > 0 {
             let positions: Vec<Vec3> = failed.iter().map(|&i| own.position[i]).collect();
             let radius: Vec<f64> = failed.iter().map(|&i| reach[i] * RADIUS_MARGIN).collect();
-            let boxes = publish(&positions, &radius);
+            let failed_keys: Vec<u32> = failed.iter().map(|&i| own.key[i]).collect();
+            let boxes = publish(&positions, &radius, &chunk_runs(&failed_keys, n, depth));
             let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
             let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
             let halo: Vec<Carried> = clock
@@ -426,7 +447,7 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     clock.stats.h_seconds = (density_start - h_start).as_secs_f64();
     // 3. The density halo: every j of the others with r_ij < max(s_i, s_j) for an own i.
     let reach: Vec<f64> = own.h.iter().map(|&h| support * h * RADIUS_MARGIN).collect();
-    let boxes = publish(&own.position, &reach);
+    let boxes = publish(&own.position, &reach, &chunks);
     let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
     let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), Some(support));
     let halo: Vec<Carried> = clock
@@ -517,18 +538,33 @@ fn by_original_index(e: Error, index: &[u32]) -> Error {
     }
 }
 
-/// The boxes a rank publishes: for each run of [`HALO_CHUNK`] consecutive own particles, its box
-/// and the largest of their radii, as 7 numbers (lo, hi, radius).
-fn publish(positions: &[Vec3], radius: &[f64]) -> Vec<f64> {
-    let mut out = Vec::with_capacity(7 * positions.len().div_ceil(HALO_CHUNK));
-    for (p, r) in positions.chunks(HALO_CHUNK).zip(radius.chunks(HALO_CHUNK)) {
+/// The runs of particles (given by their keys, ascending) in one node [`HALO_CHUNK_LEVELS`] above
+/// the leaves of the serial tree of `total` particles and `depth` levels.
+fn chunk_runs(keys: &[u32], total: usize, depth: u32) -> Vec<Range<usize>> {
+    let node = |k: u32| leaf_of(k as usize, total, depth) >> HALO_CHUNK_LEVELS.min(depth);
+    let mut runs = Vec::new();
+    let mut start = 0;
+    for i in 1..=keys.len() {
+        if i == keys.len() || node(keys[i]) != node(keys[start]) {
+            runs.push(start..i);
+            start = i;
+        }
+    }
+    runs
+}
+
+/// The boxes a rank publishes: for each run of `chunks`, its box and the largest of its
+/// particles' radii, as 7 numbers (lo, hi, radius).
+fn publish(positions: &[Vec3], radius: &[f64], chunks: &[Range<usize>]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(7 * chunks.len());
+    for c in chunks {
         let mut b = Aabb::EMPTY;
-        for q in p {
+        for q in &positions[c.clone()] {
             b.grow(q);
         }
         out.extend_from_slice(&b.lo);
         out.extend_from_slice(&b.hi);
-        out.push(r.iter().copied().fold(0.0, f64::max));
+        out.push(radius[c.clone()].iter().copied().fold(0.0, f64::max));
     }
     out
 }

@@ -1187,8 +1187,8 @@ fn ceil_log2(n: usize) -> u32 {
 }
 
 /// The leaf of tree index `key` in the tree of `total` particles and `depth` levels (its leaves
-/// as [`leaf_starts_rec`] makes them).
-fn leaf_of(key: usize, total: usize, depth: u32) -> u64 {
+/// as the build makes them: each node's first `len / 2` particles to the left).
+pub fn leaf_of(key: usize, total: usize, depth: u32) -> u64 {
     let (mut start, mut len, mut leaf) = (0usize, total, 0u64);
     for _ in 0..depth {
         let half = len / 2;
