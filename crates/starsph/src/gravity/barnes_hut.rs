@@ -291,7 +291,8 @@ impl<S: Softening> BarnesHut<S> {
         ws.pot.resize(n, 0.0);
         let counts = walk.groups(first_group, first_group + groups, &mut ws.acc, &mut ws.pot);
         if self.conserve_momentum {
-            restore_momenta(x, y, z, m, &mut ws.acc);
+            let ranges = sum_ranges(tree);
+            restore_momenta(x, y, z, m, &mut ws.acc, &ranges, &LocalSums)?;
         }
         tree.scatter_to_original(&ws.acc, acceleration);
         tree.scatter_to_original(&ws.pot, potential);
@@ -498,25 +499,41 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>)
     });
 }
 
-/// Particles per partial sum of [`restore_momenta`]: fixed, so that the sums (and the result) do
-/// not depend on the number of threads.
-const SUM_CHUNK: usize = 4096;
+/// The deepest level of the gravity tree whose nodes hold the partial sums of
+/// [`restore_momenta`]: the sums run at depth `min(tree depth, MAX_SUM_DEPTH)`.
+pub(super) const MAX_SUM_DEPTH: u32 = 15;
 
-/// Σ_i f(i) over `0..n` in parallel, as partial sums over fixed chunks of [`SUM_CHUNK`] added in
-/// chunk order (deterministic for any number of threads).
-fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -> [f64; K] {
-    let parts: Vec<[f64; K]> = (0..n.div_ceil(SUM_CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            let mut s = [0.0; K];
-            for i in c * SUM_CHUNK..((c + 1) * SUM_CHUNK).min(n) {
-                for (a, b) in s.iter_mut().zip(f(i)) {
-                    *a += b;
-                }
-            }
-            s
-        })
-        .collect();
+/// The depth of the partial sums of [`restore_momenta`] for a gravity tree of depth `depth`.
+pub(super) fn sum_depth(depth: u32) -> u32 {
+    depth.min(MAX_SUM_DEPTH)
+}
+
+/// The tree-order ranges of the nodes at depth [`sum_depth`] of `tree`, in node order.
+pub(super) fn sum_ranges(tree: &Tree) -> Vec<TreeRange> {
+    let d = sum_depth(tree.depth());
+    let first = (1usize << d) - 1;
+    (first..2 * first + 1).map(|k| tree.node_range(k)).collect()
+}
+
+/// How the per-node partial sums of [`restore_momenta`] become totals: added in node order, on
+/// one process by [`LocalSums`]; across ranks, by gathering every rank's partials first.
+pub(super) trait PartialSums {
+    /// Σ of `parts` (this process's nodes, in node order) and of every other rank's, added one by
+    /// one in node order from zero.
+    fn total<const K: usize>(&self, parts: Vec<[f64; K]>) -> Result<[f64; K]>;
+}
+
+/// The partial sums of one process: all nodes are here.
+pub(super) struct LocalSums;
+
+impl PartialSums for LocalSums {
+    fn total<const K: usize>(&self, parts: Vec<[f64; K]>) -> Result<[f64; K]> {
+        Ok(fold_sums(&parts))
+    }
+}
+
+/// Σ of `parts` added in order from zero.
+pub(super) fn fold_sums<const K: usize>(parts: &[[f64; K]]) -> [f64; K] {
     parts.iter().fold([0.0; K], |mut s, p| {
         for (a, b) in s.iter_mut().zip(p) {
             *a += b;
@@ -525,9 +542,30 @@ fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -
     })
 }
 
+/// Σ_i f(i) over each range of `ranges` (in parallel, each range in order from zero), so that the
+/// sums (and the result) do not depend on the number of threads.
+fn node_sums<const K: usize>(
+    ranges: &[TreeRange],
+    f: impl Fn(usize) -> [f64; K] + Sync,
+) -> Vec<[f64; K]> {
+    ranges
+        .par_iter()
+        .map(|&(a, b)| {
+            let mut s = [0.0; K];
+            for i in a as usize..b as usize {
+                for (a, b) in s.iter_mut().zip(f(i)) {
+                    *a += b;
+                }
+            }
+            s
+        })
+        .collect()
+}
+
 /// Removes the net force F = Σ m a and the net torque of the accelerations `acc` (tree order,
 /// positions `x`, `y`, `z`, masses `m`) by the smallest change in the norm Σ_i m_i |δa_i|² / w_i,
-/// w_i = |a_i| ("Momentum" in the module docs).
+/// w_i = |a_i| ("Momentum" in the module docs). The sums run over the nodes `ranges` (the
+/// nodes of depth [`sum_depth`], local indices into the slices) and become totals by `sums`.
 ///
 /// Minimising that norm under the two linear constraints Σ m (a + δa) = 0 and
 /// Σ m x × (a + δa) = 0 with Lagrange multipliers gives δa_i = w_i (λ + μ × d_i), d_i = x_i − c
@@ -536,10 +574,17 @@ fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -
 /// I_w = Σ m w (|d|² 1 − d dᵀ) the w-weighted inertia tensor. The change of each acceleration is
 /// |δa_i| ≤ |a_i| (|λ| + |μ| |d_i|): a relative change of the order of |F| / Σ m|a|, below the
 /// walk's own error. Where I_w is singular (all particles on a line) only F is removed.
-fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3]) {
-    let n = m.len();
+pub(super) fn restore_momenta(
+    x: &[f64],
+    y: &[f64],
+    z: &[f64],
+    m: &[f64],
+    acc: &mut [Vec3],
+    ranges: &[TreeRange],
+    sums: &impl PartialSums,
+) -> Result<()> {
     let acc_r: &[Vec3] = acc;
-    let [w_sum, sx, sy, sz, fx, fy, fz] = chunked_sum(n, |i| {
+    let parts = node_sums(ranges, |i| {
         let a = acc_r[i];
         let mw = m[i] * norm(&a);
         [
@@ -552,13 +597,14 @@ fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3])
             m[i] * a[2],
         ]
     });
+    let [w_sum, sx, sy, sz, fx, fy, fz] = sums.total(parts)?;
     if !(w_sum > 0.0 && w_sum.is_finite()) {
-        return;
+        return Ok(());
     }
     let c = [sx / w_sum, sy / w_sum, sz / w_sum];
     let lambda = [-fx / w_sum, -fy / w_sum, -fz / w_sum];
     // τ_c and I_w = [xx, xy, xz, yy, yz, zz] about c.
-    let [tx, ty, tz, ixx, ixy, ixz, iyy, iyz, izz] = chunked_sum(n, |i| {
+    let parts = node_sums(ranges, |i| {
         let a = acc_r[i];
         let d = [x[i] - c[0], y[i] - c[1], z[i] - c[2]];
         let mi = m[i];
@@ -576,6 +622,7 @@ fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3])
             mw * (d2 - d[2] * d[2]),
         ]
     });
+    let [tx, ty, tz, ixx, ixy, ixz, iyy, iyz, izz] = sums.total(parts)?;
     // μ = −I_w⁻¹ τ_c by the adjugate, where I_w is well conditioned (det ≥ 10⁻¹⁰ (tr/3)³; a
     // positive semi-definite matrix of trace tr has det ≤ (tr/3)³).
     let cof = [
@@ -604,6 +651,7 @@ fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3])
         a[1] += w * (lambda[1] + mu[2] * d[0] - mu[0] * d[2]);
         a[2] += w * (lambda[2] + mu[0] * d[1] - mu[1] * d[0]);
     });
+    Ok(())
 }
 
 /// Adds m (3 d_a d_b − d² δ_ab) to a traceless quadrupole (xx, xy, xz, yy, yz, zz).
