@@ -154,15 +154,16 @@ impl TreeGravityStats {
     }
 }
 
-#[derive(Clone, Copy, Default)]
-struct Node {
-    mass: f64,
-    com: Vec3,
-    quad: [f64; 6],
-    h_max: f64,
-    h_min: f64,
+/// The moments of one node of the gravity tree.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(super) struct Node {
+    pub(super) mass: f64,
+    pub(super) com: Vec3,
+    pub(super) quad: [f64; 6],
+    pub(super) h_max: f64,
+    pub(super) h_min: f64,
     /// (b_max/θ)², the squared distance from the centre of mass beyond which a target may use it.
-    open2: f64,
+    pub(super) open2: f64,
 }
 
 impl<S: Softening> BarnesHut<S> {
@@ -263,10 +264,7 @@ impl<S: Softening> BarnesHut<S> {
             h_inv,
             first_id: 0,
         };
-        let mut group_depth = 0u32;
-        while group_depth < tree.depth() && n.div_ceil(1usize << group_depth) > self.group_size {
-            group_depth += 1;
-        }
+        let group_depth = group_depth(n, tree.depth(), self.group_size);
         let first_group = (1usize << group_depth) - 1;
         let groups = 1usize << group_depth;
         let (m_min, m_max) = masses
@@ -389,8 +387,18 @@ fn gather(order: &[u32], values: &[f64], out: &mut Vec<f64>) {
     out.par_extend(order.par_iter().map(|&o| values[o as usize]));
 }
 
+/// The depth of the walk's groups in a gravity tree of `n` particles and depth `depth`: the
+/// smallest where a node holds at most `group_size` particles (or the leaves).
+pub(super) fn group_depth(n: usize, depth: u32, group_size: usize) -> u32 {
+    let mut d = 0u32;
+    while d < depth && n.div_ceil(1usize << d) > group_size {
+        d += 1;
+    }
+    d
+}
+
 /// Moments of every node (heap order) into `nodes`, from tree-order masses and smoothing lengths.
-fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>) {
+pub(super) fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>) {
     let (x, y, z) = tree.coordinates();
     let nleaves = tree.leaf_count();
     let first_leaf = nleaves - 1;
@@ -401,40 +409,7 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>)
         .enumerate()
         .for_each(|(l, node)| {
             let (s, e) = tree.leaf_range(l);
-            let (s, e) = (s as usize, e as usize);
-            let mut mass = 0.0;
-            let mut mx = [0.0; 3];
-            let mut h_max = 0.0f64;
-            let mut h_min = f64::INFINITY;
-            for t in s..e {
-                h_min = h_min.min(h[t]);
-                mass += m[t];
-                mx[0] += m[t] * x[t];
-                mx[1] += m[t] * y[t];
-                mx[2] += m[t] * z[t];
-                h_max = h_max.max(h[t]);
-            }
-            let com = if mass > 0.0 {
-                [mx[0] / mass, mx[1] / mass, mx[2] / mass]
-            } else {
-                [x[s], y[s], z[s]]
-            };
-            let mut quad = [0.0; 6];
-            for t in s..e {
-                add_quadrupole(
-                    &mut quad,
-                    m[t],
-                    [x[t] - com[0], y[t] - com[1], z[t] - com[2]],
-                );
-            }
-            *node = Node {
-                mass,
-                com,
-                quad,
-                h_max,
-                h_min,
-                open2: 0.0,
-            };
+            *node = leaf_moments(x, y, z, m, h, s as usize, e as usize);
         });
     for depth in (0..tree.depth()).rev() {
         let start = (1usize << depth) - 1;
@@ -445,58 +420,111 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>)
             .enumerate()
             .for_each(|(i, node)| {
                 let k = start + i;
-                let a = &lower[2 * k + 1 - end];
-                let b = &lower[2 * k + 2 - end];
-                let mass = a.mass + b.mass;
-                let com = if mass > 0.0 {
-                    [
-                        (a.mass * a.com[0] + b.mass * b.com[0]) / mass,
-                        (a.mass * a.com[1] + b.mass * b.com[1]) / mass,
-                        (a.mass * a.com[2] + b.mass * b.com[2]) / mass,
-                    ]
-                } else {
-                    a.com
-                };
-                let mut quad = [0.0; 6];
-                for c in [a, b] {
-                    for (q, &qc) in quad.iter_mut().zip(&c.quad) {
-                        *q += qc;
-                    }
-                    add_quadrupole(
-                        &mut quad,
-                        c.mass,
-                        [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]],
-                    );
-                }
-                *node = Node {
-                    mass,
-                    com,
-                    quad,
-                    h_max: a.h_max.max(b.h_max),
-                    h_min: a.h_min.min(b.h_min),
-                    open2: 0.0,
-                };
+                *node = parent_moments(&lower[2 * k + 1 - end], &lower[2 * k + 2 - end]);
             });
     }
     nodes.par_iter_mut().enumerate().for_each(|(k, node)| {
-        let b = tree.node_bounds(k);
-        let b_max = ((0..3)
-            .map(|a| {
-                (node.com[a] - b.lo[a])
-                    .abs()
-                    .max((b.hi[a] - node.com[a]).abs())
-                    .powi(2)
-            })
-            .sum::<f64>())
-        .sqrt();
-        // θ = 0 gives b_max/θ = ∞ (or NaN for a single point, b_max = 0): never accepted.
-        let open = b_max / theta;
-        node.open2 = if open.is_nan() {
-            f64::INFINITY
-        } else {
-            open * open
-        };
+        node.open2 = open2(node, &tree.node_bounds(k), theta);
     });
+}
+
+/// The moments of the leaf of tree-order particles `s..e` (`open2` left 0).
+pub(super) fn leaf_moments(
+    x: &[f64],
+    y: &[f64],
+    z: &[f64],
+    m: &[f64],
+    h: &[f64],
+    s: usize,
+    e: usize,
+) -> Node {
+    let mut mass = 0.0;
+    let mut mx = [0.0; 3];
+    let mut h_max = 0.0f64;
+    let mut h_min = f64::INFINITY;
+    for t in s..e {
+        h_min = h_min.min(h[t]);
+        mass += m[t];
+        mx[0] += m[t] * x[t];
+        mx[1] += m[t] * y[t];
+        mx[2] += m[t] * z[t];
+        h_max = h_max.max(h[t]);
+    }
+    let com = if mass > 0.0 {
+        [mx[0] / mass, mx[1] / mass, mx[2] / mass]
+    } else {
+        [x[s], y[s], z[s]]
+    };
+    let mut quad = [0.0; 6];
+    for t in s..e {
+        add_quadrupole(
+            &mut quad,
+            m[t],
+            [x[t] - com[0], y[t] - com[1], z[t] - com[2]],
+        );
+    }
+    Node {
+        mass,
+        com,
+        quad,
+        h_max,
+        h_min,
+        open2: 0.0,
+    }
+}
+
+/// The moments of a node from those of its children `a` (left) and `b` (`open2` left 0).
+pub(super) fn parent_moments(a: &Node, b: &Node) -> Node {
+    let mass = a.mass + b.mass;
+    let com = if mass > 0.0 {
+        [
+            (a.mass * a.com[0] + b.mass * b.com[0]) / mass,
+            (a.mass * a.com[1] + b.mass * b.com[1]) / mass,
+            (a.mass * a.com[2] + b.mass * b.com[2]) / mass,
+        ]
+    } else {
+        a.com
+    };
+    let mut quad = [0.0; 6];
+    for c in [a, b] {
+        for (q, &qc) in quad.iter_mut().zip(&c.quad) {
+            *q += qc;
+        }
+        add_quadrupole(
+            &mut quad,
+            c.mass,
+            [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]],
+        );
+    }
+    Node {
+        mass,
+        com,
+        quad,
+        h_max: a.h_max.max(b.h_max),
+        h_min: a.h_min.min(b.h_min),
+        open2: 0.0,
+    }
+}
+
+/// (b_max/θ)² of `node` with box `b` (b_max: the distance from its centre of mass to the
+/// farthest corner of its box).
+pub(super) fn open2(node: &Node, b: &Aabb, theta: f64) -> f64 {
+    let b_max = ((0..3)
+        .map(|a| {
+            (node.com[a] - b.lo[a])
+                .abs()
+                .max((b.hi[a] - node.com[a]).abs())
+                .powi(2)
+        })
+        .sum::<f64>())
+    .sqrt();
+    // θ = 0 gives b_max/θ = ∞ (or NaN for a single point, b_max = 0): never accepted.
+    let open = b_max / theta;
+    if open.is_nan() {
+        f64::INFINITY
+    } else {
+        open * open
+    }
 }
 
 /// The deepest level of the gravity tree whose nodes hold the partial sums of

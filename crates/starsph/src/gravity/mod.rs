@@ -39,6 +39,7 @@
 
 mod barnes_hut;
 mod direct;
+mod distributed;
 mod interact;
 mod real;
 pub mod softening;
