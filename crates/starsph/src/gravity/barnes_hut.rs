@@ -696,15 +696,15 @@ fn add_quadrupole(q: &mut [f64; 6], m: f64, d: Vec3) {
 
 /// Scratch of one run of groups.
 #[derive(Default)]
-struct Scratch {
-    stack: Vec<usize>,
-    cells: Cells,
-    far: Vec<TreeRange>,
-    near: Vec<TreeRange>,
+pub(super) struct Scratch {
+    pub(super) stack: Vec<usize>,
+    pub(super) cells: Cells,
+    pub(super) far: Vec<TreeRange>,
+    pub(super) near: Vec<TreeRange>,
     sums: Sums,
     f32: F32Scratch,
     id: Vec<u32>,
-    counts: [u64; 4],
+    pub(super) counts: [u64; 4],
 }
 
 struct Walk<'a, S: Softening> {
@@ -791,80 +791,124 @@ impl<S: Softening> Walk<'_, S> {
         }
 
         let (s, e) = tree.node_range(g);
-        let (s, e) = (s as usize, e as usize);
-        let src = self.sources;
-        sc.id.clear();
-        sc.id.extend(s as u32..e as u32);
-        let targets = Targets {
-            x: &src.x[s..e],
-            y: &src.y[s..e],
-            z: &src.z[s..e],
-            h_inv: &src.h_inv[s..e],
-            id: &sc.id,
+        let group = Group {
+            node: &self.nodes[g],
+            bounds: group_box,
+            targets: (s as usize, e as usize),
+            h_min,
+            nearest_cell2,
         };
-        let n = e - s;
-        sc.sums.reset(n);
-        let single = self.solver.single_precision;
-        let centre = [
-            0.5 * (group_box.lo[0] + group_box.hi[0]),
-            0.5 * (group_box.lo[1] + group_box.hi[1]),
-            0.5 * (group_box.lo[2] + group_box.hi[2]),
-        ];
-        // Cells in f32 (see `cells_f32`) unless their distances span too many decades.
-        let scale = nearest_cell2.sqrt();
-        if single && sc.cells.len() > 0 && scale > 0.0 && self.diagonal <= F32_RANGE * scale {
-            cells_f32(
+        evaluate(
+            self.solver,
+            self.sources,
+            self.diagonal,
+            self.mass_ratio,
+            &group,
+            sc,
+            acc,
+            pot,
+        );
+    }
+}
+
+/// One group of the walk with its lists built: its node, box, targets (in the numbering of the
+/// sources), the smallest h of it and of its near sources, and the squared distance of its
+/// nearest cell.
+pub(super) struct Group<'a> {
+    pub(super) node: &'a Node,
+    pub(super) bounds: Aabb,
+    pub(super) targets: (usize, usize),
+    pub(super) h_min: f64,
+    pub(super) nearest_cell2: f64,
+}
+
+/// Evaluates the interaction lists in `sc` (cells, far and near ranges of `src`) for the targets
+/// of `group`, into `acc` and `pot` (a·G and φ·G, the group's targets in order). `diagonal` is
+/// that of the root box, `mass_ratio` the largest over the smallest mass of all particles.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn evaluate<S: Softening>(
+    solver: &BarnesHut<S>,
+    src: &Sources,
+    diagonal: f64,
+    mass_ratio: f64,
+    group: &Group,
+    sc: &mut Scratch,
+    acc: &mut [Vec3],
+    pot: &mut [f64],
+) {
+    let (s, e) = group.targets;
+    let group_box = group.bounds;
+    let h_min = group.h_min;
+    let nearest_cell2 = group.nearest_cell2;
+    let group_soft = solver.kernel.support() * group.node.h_max;
+    sc.id.clear();
+    sc.id.extend(s as u32..e as u32);
+    let targets = Targets {
+        x: &src.x[s..e],
+        y: &src.y[s..e],
+        z: &src.z[s..e],
+        h_inv: &src.h_inv[s..e],
+        id: &sc.id,
+    };
+    let n = e - s;
+    sc.sums.reset(n);
+    let single = solver.single_precision;
+    let centre = [
+        0.5 * (group_box.lo[0] + group_box.hi[0]),
+        0.5 * (group_box.lo[1] + group_box.hi[1]),
+        0.5 * (group_box.lo[2] + group_box.hi[2]),
+    ];
+    // Cells in f32 (see `cells_f32`) unless their distances span too many decades.
+    let scale = nearest_cell2.sqrt();
+    if single && sc.cells.len() > 0 && scale > 0.0 && diagonal <= F32_RANGE * scale {
+        cells_f32(
+            &targets,
+            &sc.cells,
+            centre,
+            scale,
+            &mut sc.f32,
+            &mut sc.sums,
+        );
+    } else {
+        cells(&targets, &sc.cells, &mut sc.sums);
+    }
+    for &(a, b) in &sc.far {
+        far(&targets, &src.range(a as usize, b as usize), &mut sc.sums);
+    }
+    let ge = group_box.extent();
+    let near_scale = ge[0].max(ge[1]).max(ge[2]) + group_soft;
+    let mass_scale = group.node.mass / n as f64;
+    let nt = n as u64;
+    let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
+    if single && !sc.near.is_empty() && near_f32_fits(near_scale, h_min, diagonal, mass_ratio) {
+        sc.counts[3] += near_f32(
+            &solver.kernel,
+            &targets,
+            src,
+            &sc.near,
+            centre,
+            near_scale,
+            mass_scale,
+            &mut sc.f32,
+            &mut sc.sums,
+        );
+    } else {
+        for &(a, b) in &sc.near {
+            near(
+                &solver.kernel,
                 &targets,
-                &sc.cells,
-                centre,
-                scale,
-                &mut sc.f32,
+                &src.range(a as usize, b as usize),
                 &mut sc.sums,
             );
-        } else {
-            cells(&targets, &sc.cells, &mut sc.sums);
         }
-        for &(a, b) in &sc.far {
-            far(&targets, &src.range(a as usize, b as usize), &mut sc.sums);
-        }
-        let ge = group_box.extent();
-        let near_scale = ge[0].max(ge[1]).max(ge[2]) + group_soft;
-        let mass_scale = self.nodes[g].mass / n as f64;
-        let nt = n as u64;
-        let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
-        if single
-            && !sc.near.is_empty()
-            && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio)
-        {
-            sc.counts[3] += near_f32(
-                &self.solver.kernel,
-                &targets,
-                src,
-                &sc.near,
-                centre,
-                near_scale,
-                mass_scale,
-                &mut sc.f32,
-                &mut sc.sums,
-            );
-        } else {
-            for &(a, b) in &sc.near {
-                near(
-                    &self.solver.kernel,
-                    &targets,
-                    &src.range(a as usize, b as usize),
-                    &mut sc.sums,
-                );
-            }
-            sc.counts[3] += near_pairs;
-        }
-        sc.counts[0] += nt * sc.cells.len() as u64;
-        sc.counts[1] += nt * crate::tree::ranges_len(&sc.far) as u64;
-        sc.counts[2] += near_pairs;
-        let gc = self.solver.gravitational_constant;
-        for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
-            *a = [gc * sc.sums.ax[i], gc * sc.sums.ay[i], gc * sc.sums.az[i]];
-            *p = gc * sc.sums.pot[i];
-        }
+        sc.counts[3] += near_pairs;
+    }
+    sc.counts[0] += nt * sc.cells.len() as u64;
+    sc.counts[1] += nt * crate::tree::ranges_len(&sc.far) as u64;
+    sc.counts[2] += near_pairs;
+    let gc = solver.gravitational_constant;
+    for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
+        *a = [gc * sc.sums.ax[i], gc * sc.sums.ay[i], gc * sc.sums.az[i]];
+        *p = gc * sc.sums.pot[i];
     }
 }

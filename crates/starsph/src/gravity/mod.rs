@@ -49,6 +49,7 @@ pub use barnes_hut::{
     DEFAULT_GROUP_SIZE, DEFAULT_OPENING_ANGLE, MAX_OPENING_ANGLE,
 };
 pub use direct::DirectSum;
+pub use distributed::{DistributedGravity, DistributedGravityStats};
 pub use softening::Softening;
 
 use crate::error::{check_lengths, Error, Result};
