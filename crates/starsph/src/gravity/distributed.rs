@@ -16,6 +16,32 @@
 //! Since c is at most the group depth, every group of the walk lies inside one subtree, on one
 //! rank; and since c is at most the depth of the momentum sums, every node of those sums too.
 //!
+//! # The local essential tree
+//! Each rank needs of the others only what the walks of its own groups reach (the "locally
+//! essential tree" of Salmon & Warren 1994, J. Comput. Phys. 111, 136). Every rank publishes
+//! boxes of its target groups: its nodes of the smallest depth (not above the cut, not below the
+//! groups) holding at most [`PUBLISHED_BOX_PARTICLES`] particles, each with its box and largest
+//! h. A group inside such a box P, with h no larger, is at least as far from any node box and any
+//! centre of mass as P, so it takes a node as a multipole cell whenever P does under the serial
+//! criterion (separated by the softened reach and beyond (b_max/θ)², module docs of
+//! `barnes_hut`). Each rank walks its own subtrees for each other rank: a node taken whole by
+//! every published box of that rank is not opened; otherwise its children are sent (heap index,
+//! moments, box, key range), and at a leaf its particles (key, position, mass, h). Every node a
+//! serial walk of the receiver's groups visits, and every leaf it opens, then arrives.
+//!
+//! # The walk
+//! Each rank runs the serial group walk for its own groups over the top, own and remote nodes,
+//! with the sources (remote particles below the own keys, the own ones, the remote ones above)
+//! in key order: every list holds the serial cells and the serial particles in the serial order
+//! (ranges of adjacent leaves joined where their keys are adjacent, as in the serial walk),
+//! with the serial group box, h, root-box diagonal and global mass ratio, so every target's sums
+//! run over the same terms in the same order. The momentum correction sums per node of the sum
+//! depth (at or below the cut, so each node on one rank) and adds the partials of all ranks in
+//! node order, as the serial code does.
+//!
+//! Memory per rank: its own particles, the top of the tree (`2^(c+1)` nodes), and its local
+//! essential tree (reported in [`DistributedGravityStats`]).
+//!
 //! Dependencies: [`comm`](crate::comm), [`collective_tree`](crate::collective_tree),
 //! [`tree`](crate::tree), [`super::barnes_hut`].
 
@@ -556,6 +582,36 @@ pub(super) fn essential_tree<C: Communicator>(
     Ok(out)
 }
 
+/// `e` with a local particle index replaced by the original index `index[i]`.
+fn by_original_index(e: Error, index: &[u32]) -> Error {
+    let original = |i: usize| index.get(i).map_or(i, |&o| o as usize);
+    match e {
+        Error::InvalidParticle {
+            index: i,
+            field,
+            value,
+            reason,
+        } => Error::InvalidParticle {
+            index: original(i),
+            field,
+            value,
+            reason,
+        },
+        Error::NonFinite {
+            index: i,
+            field,
+            value,
+            cause,
+        } => Error::NonFinite {
+            index: original(i),
+            field,
+            value,
+            cause,
+        },
+        e => e,
+    }
+}
+
 /// A node as the walk sees it.
 struct View<'a> {
     node: &'a Node,
@@ -618,7 +674,7 @@ impl Combined {
     /// The indices here of the particles of keys `a..b`, all present.
     fn range(&self, (a, b): (u32, u32)) -> Option<TreeRange> {
         let s = self.keys.partition_point(|&k| k < a);
-        let e = s + (b - a) as usize;
+        let e = s + b.checked_sub(a)? as usize;
         if b > a && (self.keys.get(s) != Some(&a) || self.keys.get(e - 1) != Some(&(b - 1))) {
             return None;
         }
@@ -839,7 +895,20 @@ impl<S: Softening> BarnesHut<S> {
                     message: "must be at least 1".into(),
                 });
             }
+            check_lengths(
+                positions.len(),
+                &[
+                    ("masses", masses.len()),
+                    ("smoothing_lengths", smoothing_lengths.len()),
+                    ("indices", indices.len()),
+                ],
+            )?;
+            // A rank may hold no particle; the whole set may not (`TopTree::build`).
+            if positions.is_empty() {
+                return Ok(());
+            }
             check_inputs(positions, masses, smoothing_lengths)
+                .map_err(|e| by_original_index(e, indices))
         })();
         let mut bad = [u64::from(checked.is_err())];
         comm.all_reduce_sum_u64(&mut bad)?;
@@ -1177,6 +1246,74 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn uneven_shares_with_an_empty_rank_have_the_serial_bits() {
+        let p = clumps(1500);
+        let solver = BarnesHut::new(M4, 1.0, 0.5);
+        let n = p.len();
+        let mut acc = vec![[0.0; 3]; n];
+        let mut pot = vec![0.0; n];
+        solver
+            .compute(
+                &p.position,
+                &p.mass,
+                &p.smoothing_length,
+                &mut acc,
+                &mut pot,
+            )
+            .unwrap();
+        // Rank 0 holds everything, rank 1 nothing, rank 2 nothing.
+        let out = run_ranks(3, |comm| {
+            let (x, m, h, i) = if comm.rank() == 0 {
+                strided(&p, 0, 1)
+            } else {
+                Default::default()
+            };
+            solver.compute_distributed(&comm, &x, &m, &h, &i).unwrap()
+        })
+        .unwrap();
+        assert_eq!(out.iter().map(|d| d.indices.len()).sum::<usize>(), n);
+        for d in &out {
+            assert!(
+                d.stats.own > 0,
+                "every rank owns subtrees after the exchange"
+            );
+            for (t, &i) in d.indices.iter().enumerate() {
+                let i = i as usize;
+                assert_eq!(
+                    d.acceleration[t].map(f64::to_bits),
+                    acc[i].map(f64::to_bits)
+                );
+                assert_eq!(d.potential[t].to_bits(), pot[i].to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn bad_input_is_an_error_on_every_rank_naming_the_original_index() {
+        let p = clumps(800);
+        let solver = BarnesHut::new(M4, 1.0, 0.5);
+        let out = run_ranks(2, |comm| {
+            let (x, mut m, h, i) = strided(&p, comm.rank(), 2);
+            if comm.rank() == 1 {
+                m[3] = -1.0;
+            }
+            solver.compute_distributed(&comm, &x, &m, &h, &i)
+        })
+        .unwrap();
+        match &out[1] {
+            Err(Error::InvalidParticle { index, field, .. }) => {
+                assert_eq!(*index, 7, "original index of the 4th particle of rank 1");
+                assert_eq!(*field, "m");
+            }
+            other => panic!("rank 1: {other:?}"),
+        }
+        match &out[0] {
+            Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, "particles"),
+            other => panic!("rank 0: {other:?}"),
         }
     }
 }
