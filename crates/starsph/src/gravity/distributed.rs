@@ -1316,4 +1316,47 @@ mod tests {
             other => panic!("rank 0: {other:?}"),
         }
     }
+
+    #[test]
+    fn cut_at_the_leaves_and_other_sizes_have_the_serial_bits() {
+        // N = 100, leaves of 4, groups of 4: the cut falls on the leaves (depth 5) for 2-4
+        // ranks; leaves of 2 and groups of 16 on 700 particles cut above the groups.
+        for (n, leaf, group) in [(100, 4, 4), (700, 2, 16)] {
+            let p = polytrope(n);
+            let mut solver = BarnesHut::new(M4, 1.0, 0.35);
+            solver.leaf_size = leaf;
+            solver.group_size = group;
+            let mut acc = vec![[0.0; 3]; n];
+            let mut pot = vec![0.0; n];
+            solver
+                .compute(
+                    &p.position,
+                    &p.mass,
+                    &p.smoothing_length,
+                    &mut acc,
+                    &mut pot,
+                )
+                .unwrap();
+            for k in 1..=4 {
+                let out = run_ranks(k, |comm| {
+                    let (x, m, h, i) = strided(&p, comm.rank(), k);
+                    solver.compute_distributed(&comm, &x, &m, &h, &i).unwrap()
+                })
+                .unwrap();
+                assert_eq!(out.iter().map(|d| d.indices.len()).sum::<usize>(), n);
+                for d in &out {
+                    for (t, &i) in d.indices.iter().enumerate() {
+                        let i = i as usize;
+                        let what = format!("N = {n}, K = {k}, particle {i}");
+                        assert_eq!(
+                            d.acceleration[t].map(f64::to_bits),
+                            acc[i].map(f64::to_bits),
+                            "{what}"
+                        );
+                        assert_eq!(d.potential[t].to_bits(), pot[i].to_bits(), "{what}");
+                    }
+                }
+            }
+        }
+    }
 }
