@@ -53,7 +53,10 @@
 //! # Determinism
 //! The tree depends only on the positions; each group's lists are built in a fixed depth-first
 //! order and each target's sums run over them in that order; a group writes only its own targets.
-//! The result is therefore bit-identical for any number of threads.
+//! The two sums of the momentum correction run per node of depth min(tree depth, 15), each over
+//! its particles in tree order, the node partials added in node order (so that ranks holding
+//! whole subtrees above that depth reproduce them). The result is therefore bit-identical for
+//! any number of threads.
 
 use super::interact::{
     cells, cells_f32, far, near, near_f32, near_f32_fits, Cells, F32Scratch, Sources, Sums,
