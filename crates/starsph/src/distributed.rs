@@ -40,8 +40,8 @@
 //! supports in interparticle spacings, a fraction that falls as n^{-1/3} (measured in
 //! docs/PERFORMANCE.md).
 //!
-//! Dependencies: [`comm`](crate::comm), [`collective_tree`], [`tree`](crate::tree),
-//! [`smoothing`], [`density`](crate::density), [`kernel`](crate::kernel),
+//! Dependencies: [`comm`](crate::comm), [`collective_tree`](crate::collective_tree),
+//! [`tree`](crate::tree), [`smoothing`](crate::smoothing), [`density`](crate::density), [`kernel`](crate::kernel),
 //! [`particles`](crate::particles).
 
 use std::ops::Range;

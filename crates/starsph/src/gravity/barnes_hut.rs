@@ -53,7 +53,10 @@
 //! # Determinism
 //! The tree depends only on the positions; each group's lists are built in a fixed depth-first
 //! order and each target's sums run over them in that order; a group writes only its own targets.
-//! The result is therefore bit-identical for any number of threads.
+//! The two sums of the momentum correction run per node of depth min(tree depth, 15), each over
+//! its particles in tree order, the node partials added in node order (so that ranks holding
+//! whole subtrees above that depth reproduce them). The result is therefore bit-identical for
+//! any number of threads.
 
 use super::interact::{
     cells, cells_f32, far, near, near_f32, near_f32_fits, Cells, F32Scratch, Sources, Sums,
@@ -154,15 +157,16 @@ impl TreeGravityStats {
     }
 }
 
-#[derive(Clone, Copy, Default)]
-struct Node {
-    mass: f64,
-    com: Vec3,
-    quad: [f64; 6],
-    h_max: f64,
-    h_min: f64,
+/// The moments of one node of the gravity tree.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(super) struct Node {
+    pub(super) mass: f64,
+    pub(super) com: Vec3,
+    pub(super) quad: [f64; 6],
+    pub(super) h_max: f64,
+    pub(super) h_min: f64,
     /// (b_max/θ)², the squared distance from the centre of mass beyond which a target may use it.
-    open2: f64,
+    pub(super) open2: f64,
 }
 
 impl<S: Softening> BarnesHut<S> {
@@ -263,10 +267,7 @@ impl<S: Softening> BarnesHut<S> {
             h_inv,
             first_id: 0,
         };
-        let mut group_depth = 0u32;
-        while group_depth < tree.depth() && n.div_ceil(1usize << group_depth) > self.group_size {
-            group_depth += 1;
-        }
+        let group_depth = group_depth(n, tree.depth(), self.group_size);
         let first_group = (1usize << group_depth) - 1;
         let groups = 1usize << group_depth;
         let (m_min, m_max) = masses
@@ -291,7 +292,8 @@ impl<S: Softening> BarnesHut<S> {
         ws.pot.resize(n, 0.0);
         let counts = walk.groups(first_group, first_group + groups, &mut ws.acc, &mut ws.pot);
         if self.conserve_momentum {
-            restore_momenta(x, y, z, m, &mut ws.acc);
+            let ranges = sum_ranges(tree);
+            restore_momenta(x, y, z, m, &mut ws.acc, &ranges, &LocalSums)?;
         }
         tree.scatter_to_original(&ws.acc, acceleration);
         tree.scatter_to_original(&ws.pot, potential);
@@ -388,8 +390,18 @@ fn gather(order: &[u32], values: &[f64], out: &mut Vec<f64>) {
     out.par_extend(order.par_iter().map(|&o| values[o as usize]));
 }
 
+/// The depth of the walk's groups in a gravity tree of `n` particles and depth `depth`: the
+/// smallest where a node holds at most `group_size` particles (or the leaves).
+pub(super) fn group_depth(n: usize, depth: u32, group_size: usize) -> u32 {
+    let mut d = 0u32;
+    while d < depth && n.div_ceil(1usize << d) > group_size {
+        d += 1;
+    }
+    d
+}
+
 /// Moments of every node (heap order) into `nodes`, from tree-order masses and smoothing lengths.
-fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>) {
+pub(super) fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>) {
     let (x, y, z) = tree.coordinates();
     let nleaves = tree.leaf_count();
     let first_leaf = nleaves - 1;
@@ -400,40 +412,7 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>)
         .enumerate()
         .for_each(|(l, node)| {
             let (s, e) = tree.leaf_range(l);
-            let (s, e) = (s as usize, e as usize);
-            let mut mass = 0.0;
-            let mut mx = [0.0; 3];
-            let mut h_max = 0.0f64;
-            let mut h_min = f64::INFINITY;
-            for t in s..e {
-                h_min = h_min.min(h[t]);
-                mass += m[t];
-                mx[0] += m[t] * x[t];
-                mx[1] += m[t] * y[t];
-                mx[2] += m[t] * z[t];
-                h_max = h_max.max(h[t]);
-            }
-            let com = if mass > 0.0 {
-                [mx[0] / mass, mx[1] / mass, mx[2] / mass]
-            } else {
-                [x[s], y[s], z[s]]
-            };
-            let mut quad = [0.0; 6];
-            for t in s..e {
-                add_quadrupole(
-                    &mut quad,
-                    m[t],
-                    [x[t] - com[0], y[t] - com[1], z[t] - com[2]],
-                );
-            }
-            *node = Node {
-                mass,
-                com,
-                quad,
-                h_max,
-                h_min,
-                open2: 0.0,
-            };
+            *node = leaf_moments(x, y, z, m, h, s as usize, e as usize);
         });
     for depth in (0..tree.depth()).rev() {
         let start = (1usize << depth) - 1;
@@ -444,79 +423,148 @@ fn moments(tree: &Tree, m: &[f64], h: &[f64], theta: f64, nodes: &mut Vec<Node>)
             .enumerate()
             .for_each(|(i, node)| {
                 let k = start + i;
-                let a = &lower[2 * k + 1 - end];
-                let b = &lower[2 * k + 2 - end];
-                let mass = a.mass + b.mass;
-                let com = if mass > 0.0 {
-                    [
-                        (a.mass * a.com[0] + b.mass * b.com[0]) / mass,
-                        (a.mass * a.com[1] + b.mass * b.com[1]) / mass,
-                        (a.mass * a.com[2] + b.mass * b.com[2]) / mass,
-                    ]
-                } else {
-                    a.com
-                };
-                let mut quad = [0.0; 6];
-                for c in [a, b] {
-                    for (q, &qc) in quad.iter_mut().zip(&c.quad) {
-                        *q += qc;
-                    }
-                    add_quadrupole(
-                        &mut quad,
-                        c.mass,
-                        [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]],
-                    );
-                }
-                *node = Node {
-                    mass,
-                    com,
-                    quad,
-                    h_max: a.h_max.max(b.h_max),
-                    h_min: a.h_min.min(b.h_min),
-                    open2: 0.0,
-                };
+                *node = parent_moments(&lower[2 * k + 1 - end], &lower[2 * k + 2 - end]);
             });
     }
     nodes.par_iter_mut().enumerate().for_each(|(k, node)| {
-        let b = tree.node_bounds(k);
-        let b_max = ((0..3)
-            .map(|a| {
-                (node.com[a] - b.lo[a])
-                    .abs()
-                    .max((b.hi[a] - node.com[a]).abs())
-                    .powi(2)
-            })
-            .sum::<f64>())
-        .sqrt();
-        // θ = 0 gives b_max/θ = ∞ (or NaN for a single point, b_max = 0): never accepted.
-        let open = b_max / theta;
-        node.open2 = if open.is_nan() {
-            f64::INFINITY
-        } else {
-            open * open
-        };
+        node.open2 = open2(node, &tree.node_bounds(k), theta);
     });
 }
 
-/// Particles per partial sum of [`restore_momenta`]: fixed, so that the sums (and the result) do
-/// not depend on the number of threads.
-const SUM_CHUNK: usize = 4096;
+/// The moments of the leaf of tree-order particles `s..e` (`open2` left 0).
+pub(super) fn leaf_moments(
+    x: &[f64],
+    y: &[f64],
+    z: &[f64],
+    m: &[f64],
+    h: &[f64],
+    s: usize,
+    e: usize,
+) -> Node {
+    let mut mass = 0.0;
+    let mut mx = [0.0; 3];
+    let mut h_max = 0.0f64;
+    let mut h_min = f64::INFINITY;
+    for t in s..e {
+        h_min = h_min.min(h[t]);
+        mass += m[t];
+        mx[0] += m[t] * x[t];
+        mx[1] += m[t] * y[t];
+        mx[2] += m[t] * z[t];
+        h_max = h_max.max(h[t]);
+    }
+    let com = if mass > 0.0 {
+        [mx[0] / mass, mx[1] / mass, mx[2] / mass]
+    } else {
+        [x[s], y[s], z[s]]
+    };
+    let mut quad = [0.0; 6];
+    for t in s..e {
+        add_quadrupole(
+            &mut quad,
+            m[t],
+            [x[t] - com[0], y[t] - com[1], z[t] - com[2]],
+        );
+    }
+    Node {
+        mass,
+        com,
+        quad,
+        h_max,
+        h_min,
+        open2: 0.0,
+    }
+}
 
-/// Σ_i f(i) over `0..n` in parallel, as partial sums over fixed chunks of [`SUM_CHUNK`] added in
-/// chunk order (deterministic for any number of threads).
-fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -> [f64; K] {
-    let parts: Vec<[f64; K]> = (0..n.div_ceil(SUM_CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            let mut s = [0.0; K];
-            for i in c * SUM_CHUNK..((c + 1) * SUM_CHUNK).min(n) {
-                for (a, b) in s.iter_mut().zip(f(i)) {
-                    *a += b;
-                }
-            }
-            s
+/// The moments of a node from those of its children `a` (left) and `b` (`open2` left 0).
+pub(super) fn parent_moments(a: &Node, b: &Node) -> Node {
+    let mass = a.mass + b.mass;
+    let com = if mass > 0.0 {
+        [
+            (a.mass * a.com[0] + b.mass * b.com[0]) / mass,
+            (a.mass * a.com[1] + b.mass * b.com[1]) / mass,
+            (a.mass * a.com[2] + b.mass * b.com[2]) / mass,
+        ]
+    } else {
+        a.com
+    };
+    let mut quad = [0.0; 6];
+    for c in [a, b] {
+        for (q, &qc) in quad.iter_mut().zip(&c.quad) {
+            *q += qc;
+        }
+        add_quadrupole(
+            &mut quad,
+            c.mass,
+            [c.com[0] - com[0], c.com[1] - com[1], c.com[2] - com[2]],
+        );
+    }
+    Node {
+        mass,
+        com,
+        quad,
+        h_max: a.h_max.max(b.h_max),
+        h_min: a.h_min.min(b.h_min),
+        open2: 0.0,
+    }
+}
+
+/// (b_max/θ)² of `node` with box `b` (b_max: the distance from its centre of mass to the
+/// farthest corner of its box).
+pub(super) fn open2(node: &Node, b: &Aabb, theta: f64) -> f64 {
+    let b_max = ((0..3)
+        .map(|a| {
+            (node.com[a] - b.lo[a])
+                .abs()
+                .max((b.hi[a] - node.com[a]).abs())
+                .powi(2)
         })
-        .collect();
+        .sum::<f64>())
+    .sqrt();
+    // θ = 0 gives b_max/θ = ∞ (or NaN for a single point, b_max = 0): never accepted.
+    let open = b_max / theta;
+    if open.is_nan() {
+        f64::INFINITY
+    } else {
+        open * open
+    }
+}
+
+/// The deepest level of the gravity tree whose nodes hold the partial sums of
+/// [`restore_momenta`]: the sums run at depth `min(tree depth, MAX_SUM_DEPTH)`.
+pub(super) const MAX_SUM_DEPTH: u32 = 15;
+
+/// The depth of the partial sums of [`restore_momenta`] for a gravity tree of depth `depth`.
+pub(super) fn sum_depth(depth: u32) -> u32 {
+    depth.min(MAX_SUM_DEPTH)
+}
+
+/// The tree-order ranges of the nodes at depth [`sum_depth`] of `tree`, in node order.
+pub(super) fn sum_ranges(tree: &Tree) -> Vec<TreeRange> {
+    let d = sum_depth(tree.depth());
+    let first = (1usize << d) - 1;
+    (first..2 * first + 1).map(|k| tree.node_range(k)).collect()
+}
+
+/// How the per-node partial sums of [`restore_momenta`] become totals: added in node order, on
+/// one process by [`LocalSums`]; across ranks, by gathering every rank's partials first.
+pub(super) trait PartialSums {
+    /// Σ of `parts` (this process's nodes, in node order) and of every other rank's, added one by
+    /// one in node order from zero.
+    fn total<const K: usize>(&self, parts: Vec<[f64; K]>) -> Result<[f64; K]>;
+}
+
+/// The partial sums of one process: all nodes are here.
+pub(super) struct LocalSums;
+
+impl PartialSums for LocalSums {
+    fn total<const K: usize>(&self, parts: Vec<[f64; K]>) -> Result<[f64; K]> {
+        Ok(fold_sums(&parts))
+    }
+}
+
+/// Σ of `parts` added in order from zero.
+pub(super) fn fold_sums<const K: usize>(parts: &[[f64; K]]) -> [f64; K] {
     parts.iter().fold([0.0; K], |mut s, p| {
         for (a, b) in s.iter_mut().zip(p) {
             *a += b;
@@ -525,9 +573,30 @@ fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -
     })
 }
 
+/// Σ_i f(i) over each range of `ranges` (in parallel, each range in order from zero), so that the
+/// sums (and the result) do not depend on the number of threads.
+fn node_sums<const K: usize>(
+    ranges: &[TreeRange],
+    f: impl Fn(usize) -> [f64; K] + Sync,
+) -> Vec<[f64; K]> {
+    ranges
+        .par_iter()
+        .map(|&(a, b)| {
+            let mut s = [0.0; K];
+            for i in a as usize..b as usize {
+                for (a, b) in s.iter_mut().zip(f(i)) {
+                    *a += b;
+                }
+            }
+            s
+        })
+        .collect()
+}
+
 /// Removes the net force F = Σ m a and the net torque of the accelerations `acc` (tree order,
 /// positions `x`, `y`, `z`, masses `m`) by the smallest change in the norm Σ_i m_i |δa_i|² / w_i,
-/// w_i = |a_i| ("Momentum" in the module docs).
+/// w_i = |a_i| ("Momentum" in the module docs). The sums run over the nodes `ranges` (the
+/// nodes of depth [`sum_depth`], local indices into the slices) and become totals by `sums`.
 ///
 /// Minimising that norm under the two linear constraints Σ m (a + δa) = 0 and
 /// Σ m x × (a + δa) = 0 with Lagrange multipliers gives δa_i = w_i (λ + μ × d_i), d_i = x_i − c
@@ -536,10 +605,17 @@ fn chunked_sum<const K: usize>(n: usize, f: impl Fn(usize) -> [f64; K] + Sync) -
 /// I_w = Σ m w (|d|² 1 − d dᵀ) the w-weighted inertia tensor. The change of each acceleration is
 /// |δa_i| ≤ |a_i| (|λ| + |μ| |d_i|): a relative change of the order of |F| / Σ m|a|, below the
 /// walk's own error. Where I_w is singular (all particles on a line) only F is removed.
-fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3]) {
-    let n = m.len();
+pub(super) fn restore_momenta(
+    x: &[f64],
+    y: &[f64],
+    z: &[f64],
+    m: &[f64],
+    acc: &mut [Vec3],
+    ranges: &[TreeRange],
+    sums: &impl PartialSums,
+) -> Result<()> {
     let acc_r: &[Vec3] = acc;
-    let [w_sum, sx, sy, sz, fx, fy, fz] = chunked_sum(n, |i| {
+    let parts = node_sums(ranges, |i| {
         let a = acc_r[i];
         let mw = m[i] * norm(&a);
         [
@@ -552,13 +628,14 @@ fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3])
             m[i] * a[2],
         ]
     });
+    let [w_sum, sx, sy, sz, fx, fy, fz] = sums.total(parts)?;
     if !(w_sum > 0.0 && w_sum.is_finite()) {
-        return;
+        return Ok(());
     }
     let c = [sx / w_sum, sy / w_sum, sz / w_sum];
     let lambda = [-fx / w_sum, -fy / w_sum, -fz / w_sum];
     // τ_c and I_w = [xx, xy, xz, yy, yz, zz] about c.
-    let [tx, ty, tz, ixx, ixy, ixz, iyy, iyz, izz] = chunked_sum(n, |i| {
+    let parts = node_sums(ranges, |i| {
         let a = acc_r[i];
         let d = [x[i] - c[0], y[i] - c[1], z[i] - c[2]];
         let mi = m[i];
@@ -576,6 +653,7 @@ fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3])
             mw * (d2 - d[2] * d[2]),
         ]
     });
+    let [tx, ty, tz, ixx, ixy, ixz, iyy, iyz, izz] = sums.total(parts)?;
     // μ = −I_w⁻¹ τ_c by the adjugate, where I_w is well conditioned (det ≥ 10⁻¹⁰ (tr/3)³; a
     // positive semi-definite matrix of trace tr has det ≤ (tr/3)³).
     let cof = [
@@ -604,6 +682,7 @@ fn restore_momenta(x: &[f64], y: &[f64], z: &[f64], m: &[f64], acc: &mut [Vec3])
         a[1] += w * (lambda[1] + mu[2] * d[0] - mu[0] * d[2]);
         a[2] += w * (lambda[2] + mu[0] * d[1] - mu[1] * d[0]);
     });
+    Ok(())
 }
 
 /// Adds m (3 d_a d_b − d² δ_ab) to a traceless quadrupole (xx, xy, xz, yy, yz, zz).
@@ -620,15 +699,15 @@ fn add_quadrupole(q: &mut [f64; 6], m: f64, d: Vec3) {
 
 /// Scratch of one run of groups.
 #[derive(Default)]
-struct Scratch {
-    stack: Vec<usize>,
-    cells: Cells,
-    far: Vec<TreeRange>,
-    near: Vec<TreeRange>,
+pub(super) struct Scratch {
+    pub(super) stack: Vec<usize>,
+    pub(super) cells: Cells,
+    pub(super) far: Vec<TreeRange>,
+    pub(super) near: Vec<TreeRange>,
     sums: Sums,
     f32: F32Scratch,
     id: Vec<u32>,
-    counts: [u64; 4],
+    pub(super) counts: [u64; 4],
 }
 
 struct Walk<'a, S: Softening> {
@@ -715,80 +794,124 @@ impl<S: Softening> Walk<'_, S> {
         }
 
         let (s, e) = tree.node_range(g);
-        let (s, e) = (s as usize, e as usize);
-        let src = self.sources;
-        sc.id.clear();
-        sc.id.extend(s as u32..e as u32);
-        let targets = Targets {
-            x: &src.x[s..e],
-            y: &src.y[s..e],
-            z: &src.z[s..e],
-            h_inv: &src.h_inv[s..e],
-            id: &sc.id,
+        let group = Group {
+            node: &self.nodes[g],
+            bounds: group_box,
+            targets: (s as usize, e as usize),
+            h_min,
+            nearest_cell2,
         };
-        let n = e - s;
-        sc.sums.reset(n);
-        let single = self.solver.single_precision;
-        let centre = [
-            0.5 * (group_box.lo[0] + group_box.hi[0]),
-            0.5 * (group_box.lo[1] + group_box.hi[1]),
-            0.5 * (group_box.lo[2] + group_box.hi[2]),
-        ];
-        // Cells in f32 (see `cells_f32`) unless their distances span too many decades.
-        let scale = nearest_cell2.sqrt();
-        if single && sc.cells.len() > 0 && scale > 0.0 && self.diagonal <= F32_RANGE * scale {
-            cells_f32(
+        evaluate(
+            self.solver,
+            self.sources,
+            self.diagonal,
+            self.mass_ratio,
+            &group,
+            sc,
+            acc,
+            pot,
+        );
+    }
+}
+
+/// One group of the walk with its lists built: its node, box, targets (in the numbering of the
+/// sources), the smallest h of it and of its near sources, and the squared distance of its
+/// nearest cell.
+pub(super) struct Group<'a> {
+    pub(super) node: &'a Node,
+    pub(super) bounds: Aabb,
+    pub(super) targets: (usize, usize),
+    pub(super) h_min: f64,
+    pub(super) nearest_cell2: f64,
+}
+
+/// Evaluates the interaction lists in `sc` (cells, far and near ranges of `src`) for the targets
+/// of `group`, into `acc` and `pot` (a·G and φ·G, the group's targets in order). `diagonal` is
+/// that of the root box, `mass_ratio` the largest over the smallest mass of all particles.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn evaluate<S: Softening>(
+    solver: &BarnesHut<S>,
+    src: &Sources,
+    diagonal: f64,
+    mass_ratio: f64,
+    group: &Group,
+    sc: &mut Scratch,
+    acc: &mut [Vec3],
+    pot: &mut [f64],
+) {
+    let (s, e) = group.targets;
+    let group_box = group.bounds;
+    let h_min = group.h_min;
+    let nearest_cell2 = group.nearest_cell2;
+    let group_soft = solver.kernel.support() * group.node.h_max;
+    sc.id.clear();
+    sc.id.extend(s as u32..e as u32);
+    let targets = Targets {
+        x: &src.x[s..e],
+        y: &src.y[s..e],
+        z: &src.z[s..e],
+        h_inv: &src.h_inv[s..e],
+        id: &sc.id,
+    };
+    let n = e - s;
+    sc.sums.reset(n);
+    let single = solver.single_precision;
+    let centre = [
+        0.5 * (group_box.lo[0] + group_box.hi[0]),
+        0.5 * (group_box.lo[1] + group_box.hi[1]),
+        0.5 * (group_box.lo[2] + group_box.hi[2]),
+    ];
+    // Cells in f32 (see `cells_f32`) unless their distances span too many decades.
+    let scale = nearest_cell2.sqrt();
+    if single && sc.cells.len() > 0 && scale > 0.0 && diagonal <= F32_RANGE * scale {
+        cells_f32(
+            &targets,
+            &sc.cells,
+            centre,
+            scale,
+            &mut sc.f32,
+            &mut sc.sums,
+        );
+    } else {
+        cells(&targets, &sc.cells, &mut sc.sums);
+    }
+    for &(a, b) in &sc.far {
+        far(&targets, &src.range(a as usize, b as usize), &mut sc.sums);
+    }
+    let ge = group_box.extent();
+    let near_scale = ge[0].max(ge[1]).max(ge[2]) + group_soft;
+    let mass_scale = group.node.mass / n as f64;
+    let nt = n as u64;
+    let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
+    if single && !sc.near.is_empty() && near_f32_fits(near_scale, h_min, diagonal, mass_ratio) {
+        sc.counts[3] += near_f32(
+            &solver.kernel,
+            &targets,
+            src,
+            &sc.near,
+            centre,
+            near_scale,
+            mass_scale,
+            &mut sc.f32,
+            &mut sc.sums,
+        );
+    } else {
+        for &(a, b) in &sc.near {
+            near(
+                &solver.kernel,
                 &targets,
-                &sc.cells,
-                centre,
-                scale,
-                &mut sc.f32,
+                &src.range(a as usize, b as usize),
                 &mut sc.sums,
             );
-        } else {
-            cells(&targets, &sc.cells, &mut sc.sums);
         }
-        for &(a, b) in &sc.far {
-            far(&targets, &src.range(a as usize, b as usize), &mut sc.sums);
-        }
-        let ge = group_box.extent();
-        let near_scale = ge[0].max(ge[1]).max(ge[2]) + group_soft;
-        let mass_scale = self.nodes[g].mass / n as f64;
-        let nt = n as u64;
-        let near_pairs = nt * crate::tree::ranges_len(&sc.near) as u64;
-        if single
-            && !sc.near.is_empty()
-            && near_f32_fits(near_scale, h_min, self.diagonal, self.mass_ratio)
-        {
-            sc.counts[3] += near_f32(
-                &self.solver.kernel,
-                &targets,
-                src,
-                &sc.near,
-                centre,
-                near_scale,
-                mass_scale,
-                &mut sc.f32,
-                &mut sc.sums,
-            );
-        } else {
-            for &(a, b) in &sc.near {
-                near(
-                    &self.solver.kernel,
-                    &targets,
-                    &src.range(a as usize, b as usize),
-                    &mut sc.sums,
-                );
-            }
-            sc.counts[3] += near_pairs;
-        }
-        sc.counts[0] += nt * sc.cells.len() as u64;
-        sc.counts[1] += nt * crate::tree::ranges_len(&sc.far) as u64;
-        sc.counts[2] += near_pairs;
-        let gc = self.solver.gravitational_constant;
-        for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
-            *a = [gc * sc.sums.ax[i], gc * sc.sums.ay[i], gc * sc.sums.az[i]];
-            *p = gc * sc.sums.pot[i];
-        }
+        sc.counts[3] += near_pairs;
+    }
+    sc.counts[0] += nt * sc.cells.len() as u64;
+    sc.counts[1] += nt * crate::tree::ranges_len(&sc.far) as u64;
+    sc.counts[2] += near_pairs;
+    let gc = solver.gravitational_constant;
+    for (i, (a, p)) in acc.iter_mut().zip(pot.iter_mut()).enumerate() {
+        *a = [gc * sc.sums.ax[i], gc * sc.sums.ay[i], gc * sc.sums.az[i]];
+        *p = gc * sc.sums.pot[i];
     }
 }
