@@ -55,7 +55,7 @@ pub(crate) struct GravityArgs {
     #[arg(short = 't', long)]
     pub(crate) threads: Option<usize>,
     /// Run distributed on this many ranks inside this process (threads standing for the processes
-    /// of `mpirun -np K`; the direct-sum solver only, for now): the same output, bit for bit.
+    /// of `mpirun -np K`): the same output, bit for bit.
     #[arg(long, value_name = "K")]
     pub(crate) ranks: Option<usize>,
 }
@@ -199,25 +199,14 @@ fn finish_gravity(
     Ok(())
 }
 
-/// Why `starsph gravity` with these arguments cannot run on several ranks, if it cannot.
-pub(crate) fn refused_on_ranks(a: &GravityArgs) -> Option<String> {
-    (a.solver == SolverKind::Tree).then(|| {
-        "the tree solver does not run distributed yet (its local essential tree is not built): \
-         on several ranks use --solver direct, or run the tree in one process"
-            .to_string()
-    })
-}
-
-/// `starsph gravity` as rank `comm.rank()` of `comm.size()` with the direct-sum solver: rank 0
-/// reads the input; the smoothing lengths, when the input has none, come from the distributed
-/// density; the sources pass rank by rank ([`DirectSum::accelerations_distributed`]); rank 0
-/// writes the same bytes as the single-process command.
+/// `starsph gravity` as rank `comm.rank()` of `comm.size()`: rank 0 reads the input; the
+/// smoothing lengths, when the input has none, come from the distributed density; the tree runs
+/// on local essential trees ([`BarnesHut::compute_distributed`]), the direct sum passes the
+/// sources rank by rank ([`DirectSum::accelerations_distributed`]); rank 0 writes the same bytes
+/// as the single-process command.
 pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Reporter) -> Result<()> {
     use starsph::distributed::{distributed_density, gather_density, gather_gravity, scatter};
     use starsph::kernel::{Tabulated, WendlandC4};
-    if let Some(why) = refused_on_ranks(a) {
-        bail!("{why}");
-    }
     let t0 = Instant::now();
     let mut input = if comm.rank() == 0 {
         Some(read_gravity_input(a)?)
@@ -259,36 +248,37 @@ pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Repor
     let share = scatter(comm, input.as_ref().map(|(i, _)| &i.particles))?;
     let m = share.len();
     let first = share.indices.first().map_or(0, |&i| i as usize);
-    let (mut acc, mut pot) = (vec![[0.0; 3]; m], vec![0.0; m]);
     let t1 = Instant::now();
     let g = a.gravitational_constant;
-    match a.kernel {
-        KernelChoice::M4 | KernelChoice::M4Table => DirectSum::new(M4, g)
-            .accelerations_distributed(
-                comm,
-                first,
-                &share.positions,
-                &share.masses,
-                &share.smoothing_length,
-                &mut acc,
-                &mut pot,
-            ),
-        KernelChoice::WendlandC4 => DirectSum::new(WendlandC4, g).accelerations_distributed(
-            comm,
-            first,
-            &share.positions,
-            &share.masses,
-            &share.smoothing_length,
-            &mut acc,
-            &mut pot,
-        ),
-    }
-    .map_err(|e| located_here(e, &input))?;
+    let (x, mass, h) = (&share.positions, &share.masses, &share.smoothing_length);
+    let (indices, acc, pot) = match a.solver {
+        SolverKind::Tree => {
+            let r = match a.kernel {
+                KernelChoice::M4 | KernelChoice::M4Table => BarnesHut::new(M4, g, a.theta)
+                    .compute_distributed(comm, x, mass, h, &share.indices),
+                KernelChoice::WendlandC4 => BarnesHut::new(WendlandC4, g, a.theta)
+                    .compute_distributed(comm, x, mass, h, &share.indices),
+            }
+            .map_err(|e| located_here(e, &input))?;
+            (r.indices, r.acceleration, r.potential)
+        }
+        SolverKind::Direct => {
+            let (mut acc, mut pot) = (vec![[0.0; 3]; m], vec![0.0; m]);
+            match a.kernel {
+                KernelChoice::M4 | KernelChoice::M4Table => DirectSum::new(M4, g)
+                    .accelerations_distributed(comm, first, x, mass, h, &mut acc, &mut pot),
+                KernelChoice::WendlandC4 => DirectSum::new(WendlandC4, g)
+                    .accelerations_distributed(comm, first, x, mass, h, &mut acc, &mut pot),
+            }
+            .map_err(|e| located_here(e, &input))?;
+            (share.indices.clone(), acc, pot)
+        }
+    };
     let stats = TreeGravityStats {
         walk_seconds: t1.elapsed().as_secs_f64(),
         ..Default::default()
     };
-    let gathered = gather_gravity(comm, &share.indices, &acc, &pot)?;
+    let gathered = gather_gravity(comm, &indices, &acc, &pot)?;
     let (Some((mut input, _)), Some((acc, pot))) = (input.take(), gathered) else {
         return Ok(());
     };

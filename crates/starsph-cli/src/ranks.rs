@@ -229,27 +229,16 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
                 Some(e) => Err(e.into()),
                 None => Ok(()),
             }),
-        crate::Command::Gravity(a)
-            if a.ranks.is_none() && crate::gravity_cmd::refused_on_ranks(&a).is_none() =>
-        {
-            global_threads(a.threads)
-                .and_then(|()| crate::gravity_cmd::gravity_on(&world, &a, &rep))
-                .and_then(|()| match stdio::take_stdout_failure() {
-                    Some(e) => Err(e.into()),
-                    None => Ok(()),
-                })
-        }
+        crate::Command::Gravity(a) if a.ranks.is_none() => global_threads(a.threads)
+            .and_then(|()| crate::gravity_cmd::gravity_on(&world, &a, &rep))
+            .and_then(|()| match stdio::take_stdout_failure() {
+                Some(e) => Err(e.into()),
+                None => Ok(()),
+            }),
         crate::Command::Density(_) | crate::Command::Gravity(_) if rank == 0 => {
-            Err(match cli.command {
-                crate::Command::Gravity(a) if a.ranks.is_none() => anyhow::anyhow!(
-                    "{}",
-                    crate::gravity_cmd::refused_on_ranks(&a).unwrap_or_default()
-                ),
-                _ => anyhow::anyhow!(
-                    "--ranks runs in-process ranks; under mpirun the processes are the ranks: \
-                     drop --ranks"
-                ),
-            })
+            Err(anyhow::anyhow!(
+            "--ranks runs in-process ranks; under mpirun the processes are the ranks: drop --ranks"
+        ))
         }
         _ if rank != 0 => {
             // Rank 0 says why and aborts the job; this one waits for that.
@@ -258,7 +247,7 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
         }
         _ => Err(anyhow::anyhow!(
             "started as one of {size} MPI processes, but only `starsph density` and `starsph \
-             gravity --solver direct` run distributed so far: start this command without mpirun \
+             gravity` run distributed so far: start this command without mpirun \
              (its threads use every core)"
         )),
     };

@@ -1,4 +1,4 @@
-//! `starsph density` on several ranks: `--ranks K` (in-process ranks) and, in a build with the
+//! `starsph density` and `starsph gravity` on several ranks: `--ranks K` (in-process ranks) and, in a build with the
 //! `mpi` feature, `mpirun -np K`, against the single-process command, byte for byte.
 
 mod common;
@@ -71,31 +71,28 @@ fn fixed_h_and_every_kernel_on_ranks() {
 }
 
 #[test]
-fn direct_gravity_on_one_to_four_ranks_is_byte_identical() {
+fn gravity_on_one_to_four_ranks_is_byte_identical() {
     let d = Dir::new("ranks-gravity");
     d.ok(&["generate", "clumps", "-N", "2000", "-o", "in.txt", "-q"]);
     d.ok(&["density", "in.txt", "-o", "in.sph", "-q"]);
-    // Without h (solved for N_N on the ranks first) and with the snapshot's h.
-    for (input, out, ranked) in [("in.txt", "g.txt", "r.txt"), ("in.sph", "g.sph", "r.sph")] {
-        let args = ["gravity", input, "--solver", "direct", "-q", "-o"];
-        let mut serial = args.to_vec();
-        serial.push(out);
-        d.ok(&serial);
-        let want = bytes(&d, out);
-        for k in ["1", "2", "3", "4"] {
-            let mut a = args.to_vec();
-            a.extend_from_slice(&[ranked, "--ranks", k]);
-            d.ok(&a);
-            assert!(bytes(&d, ranked) == want, "{input}, {k} ranks");
+    // Both solvers; without h (solved for N_N on the ranks first) and with the snapshot's h.
+    for solver in [["--solver", "tree"], ["--solver", "direct"]] {
+        for (input, out, ranked) in [("in.txt", "g.txt", "r.txt"), ("in.sph", "g.sph", "r.sph")] {
+            let mut args = vec!["gravity", input, "--theta", "0.4", "-q", "-o"];
+            let mut serial = args.clone();
+            serial.push(out);
+            serial.extend_from_slice(&solver);
+            d.ok(&serial);
+            let want = bytes(&d, out);
+            args.extend_from_slice(&[ranked, solver[0], solver[1], "--ranks"]);
+            for k in ["1", "2", "3", "4"] {
+                let mut a = args.clone();
+                a.push(k);
+                d.ok(&a);
+                assert!(bytes(&d, ranked) == want, "{solver:?}, {input}, {k} ranks");
+            }
         }
     }
-    // The tree is refused on ranks, before any output.
-    d.fails(
-        &["gravity", "in.txt", "--ranks", "2", "-o", "t.txt"],
-        1,
-        &["--solver direct"],
-    );
-    assert!(!d.exists("t.txt"));
 }
 
 #[test]
