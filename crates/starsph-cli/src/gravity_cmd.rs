@@ -251,6 +251,7 @@ pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Repor
     let t1 = Instant::now();
     let g = a.gravitational_constant;
     let (x, mass, h) = (&share.positions, &share.masses, &share.smoothing_length);
+    let mut rank_line = [0u64; 5];
     let (indices, acc, pot) = match a.solver {
         SolverKind::Tree => {
             let r = match a.kernel {
@@ -260,6 +261,14 @@ pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Repor
                     .compute_distributed(comm, x, mass, h, &share.indices),
             }
             .map_err(|e| located_here(e, &input))?;
+            let st = &r.stats;
+            rank_line = [
+                st.own as u64,
+                st.remote_nodes as u64,
+                st.remote_particles as u64,
+                st.bytes_sent,
+                t1.elapsed().as_secs_f64().to_bits(),
+            ];
             (r.indices, r.acceleration, r.potential)
         }
         SolverKind::Direct => {
@@ -279,6 +288,9 @@ pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Repor
         ..Default::default()
     };
     let gathered = gather_gravity(comm, &indices, &acc, &pot)?;
+    let mut send = vec![Vec::new(); comm.size()];
+    send[0] = rank_line.to_vec();
+    let lines = comm.all_to_all(send)?;
     let (Some((mut input, _)), Some((acc, pot))) = (input.take(), gathered) else {
         return Ok(());
     };
@@ -294,7 +306,16 @@ pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Repor
     .and_then(|()| starsph::particles::check_finite("phi", &input.particles.potential, CAUSE))
     .map_err(|e| located(e, &input, &a.input, "gravity"))?;
     let threads = format!("{} ranks × {}", comm.size(), rayon::current_num_threads());
-    finish_gravity(a, &input, h_note, &stats, &threads, t0, rep)
+    finish_gravity(a, &input, h_note, &stats, &threads, t0, rep)?;
+    if a.solver == SolverKind::Tree {
+        for (r, l) in lines.iter().enumerate().filter(|(_, l)| l.len() == 5) {
+            rep.detail(format!(
+                "rank {r}: {} own particles, essential tree {} nodes and {} particles of other ranks, {} bytes sent, gravity {:.3} s",
+                l[0], l[1], l[2], l[3], f64::from_bits(l[4])
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn write_gravity(out: &Path, input: &io::Input, neighbours: usize) -> Result<()> {
