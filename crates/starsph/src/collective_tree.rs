@@ -82,7 +82,7 @@
 
 use std::ops::Range;
 
-use crate::comm::{Communicator, Plain};
+use crate::comm::{from_ordered_bits, ordered_bits, Communicator, Plain};
 use crate::error::{Error, Result};
 use crate::math::{Aabb, Vec3};
 
@@ -112,25 +112,6 @@ pub fn tree_depth(particles: usize, leaf_size: usize) -> Result<u32> {
         depth += 1;
     }
     Ok(depth)
-}
-
-/// The 64 bits of `x` mapped so that unsigned integer order is the order of `f64::total_cmp`.
-fn ordered_bits(x: f64) -> u64 {
-    let b = x.to_bits();
-    if b >> 63 == 1 {
-        !b
-    } else {
-        b | (1 << 63)
-    }
-}
-
-/// The inverse of [`ordered_bits`].
-fn from_ordered_bits(u: u64) -> f64 {
-    if u >> 63 == 1 {
-        f64::from_bits(u & !(1 << 63))
-    } else {
-        f64::from_bits(!u)
-    }
 }
 
 /// The selection key of a particle on `axis`: coordinate (total order), then original index.

@@ -70,7 +70,7 @@ unsafe impl Plain for (usize, usize) {}
 const _: () = assert!(std::mem::size_of::<(usize, usize)>() == 2 * std::mem::size_of::<usize>());
 
 /// The 64 bits of `x` mapped so that unsigned integer order is the order of `f64::total_cmp`.
-fn ordered_bits(x: f64) -> u64 {
+pub(crate) fn ordered_bits(x: f64) -> u64 {
     let b = x.to_bits();
     if b >> 63 == 1 {
         !b
@@ -80,7 +80,7 @@ fn ordered_bits(x: f64) -> u64 {
 }
 
 /// The inverse of [`ordered_bits`].
-fn from_ordered_bits(u: u64) -> f64 {
+pub(crate) fn from_ordered_bits(u: u64) -> f64 {
     if u >> 63 == 1 {
         f64::from_bits(u & !(1 << 63))
     } else {

@@ -508,34 +508,9 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     })
 }
 
-/// An error about the particle of local index `i` restated by its original index.
+/// `e` with a local particle index replaced by the original index `index[i]`.
 fn by_original_index(e: Error, index: &[u32]) -> Error {
-    let local = |i: usize| index.get(i).map_or(i, |&o| o as usize);
-    match e {
-        Error::InvalidParticle {
-            index: i,
-            field,
-            value,
-            reason,
-        } => Error::InvalidParticle {
-            index: local(i),
-            field,
-            value,
-            reason,
-        },
-        Error::NonFinite {
-            index: i,
-            field,
-            value,
-            cause,
-        } => Error::NonFinite {
-            index: local(i),
-            field,
-            value,
-            cause,
-        },
-        e => e,
-    }
+    e.with_particle_index(index)
 }
 
 /// The runs of particles (given by their keys, ascending) in one node [`HALO_CHUNK_LEVELS`] above

@@ -201,3 +201,37 @@ impl Error {
         }
     }
 }
+
+impl Error {
+    /// This error with the particle index of [`Error::InvalidParticle`] and [`Error::NonFinite`]
+    /// mapped through `index` (a local index `i` becomes `index[i]`, e.g. the original index of a
+    /// rank's particle `i`); other errors unchanged.
+    pub fn with_particle_index(self, index: &[u32]) -> Error {
+        let map = |i: usize| index.get(i).map_or(i, |&o| o as usize);
+        match self {
+            Error::InvalidParticle {
+                index: i,
+                field,
+                value,
+                reason,
+            } => Error::InvalidParticle {
+                index: map(i),
+                field,
+                value,
+                reason,
+            },
+            Error::NonFinite {
+                index: i,
+                field,
+                value,
+                cause,
+            } => Error::NonFinite {
+                index: map(i),
+                field,
+                value,
+                cause,
+            },
+            e => e,
+        }
+    }
+}

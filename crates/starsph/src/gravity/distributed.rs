@@ -584,32 +584,7 @@ pub(super) fn essential_tree<C: Communicator>(
 
 /// `e` with a local particle index replaced by the original index `index[i]`.
 fn by_original_index(e: Error, index: &[u32]) -> Error {
-    let original = |i: usize| index.get(i).map_or(i, |&o| o as usize);
-    match e {
-        Error::InvalidParticle {
-            index: i,
-            field,
-            value,
-            reason,
-        } => Error::InvalidParticle {
-            index: original(i),
-            field,
-            value,
-            reason,
-        },
-        Error::NonFinite {
-            index: i,
-            field,
-            value,
-            cause,
-        } => Error::NonFinite {
-            index: original(i),
-            field,
-            value,
-            cause,
-        },
-        e => e,
-    }
+    e.with_particle_index(index)
 }
 
 /// A node as the walk sees it.
