@@ -735,8 +735,7 @@ pub fn gather_density<C: Communicator>(
     result: &RankDensity,
     n: usize,
 ) -> Result<Option<(Vec<f64>, Vec<f64>, Vec<u32>)>> {
-    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
-    send[0] = (0..result.indices.len())
+    let mine: Vec<Carried> = (0..result.indices.len())
         .map(|i| Carried {
             key: result.neighbour_count[i],
             index: result.indices[i],
@@ -747,30 +746,48 @@ pub fn gather_density<C: Communicator>(
             _pad: 0,
         })
         .collect();
+    let Some(all) = gather_to_root(comm, mine, Some(n))? else {
+        return Ok(None);
+    };
+    Ok(Some((
+        all.iter().map(|c| c.h).collect(),
+        all.iter().map(|c| c.mass).collect(),
+        all.iter().map(|c| c.key).collect(),
+    )))
+}
+
+/// The records of every rank on rank 0, in the order of their original indices, which must be
+/// `0..n` once each (`n` given, or the number of records); `None` on the other ranks.
+fn gather_to_root<C: Communicator>(
+    comm: &C,
+    mine: Vec<Carried>,
+    n: Option<usize>,
+) -> Result<Option<Vec<Carried>>> {
+    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
+    send[0] = mine;
     let got = comm.all_to_all(send)?;
     if comm.rank() != 0 {
         return Ok(None);
     }
-    let (mut h, mut rho, mut count) = (vec![0.0; n], vec![0.0; n], vec![0u32; n]);
-    let mut seen = vec![false; n];
-    for c in got.iter().flatten() {
-        let i = c.index as usize;
-        if i >= n || seen[i] {
+    let mut all: Vec<Carried> = got.into_iter().flatten().collect();
+    let n = n.unwrap_or(all.len());
+    all.sort_unstable_by_key(|c| c.index);
+    for (i, c) in all.iter().enumerate() {
+        if c.index as usize != i {
             return Err(Error::Communication {
-                message: format!("gather: particle {i} twice or out of 0..{n}"),
+                message: format!(
+                    "gather: particle {} where {i} belongs (a particle twice or missing)",
+                    c.index
+                ),
             });
         }
-        seen[i] = true;
-        h[i] = c.h;
-        rho[i] = c.mass;
-        count[i] = c.key;
     }
-    if let Some(i) = seen.iter().position(|&s| !s) {
+    if all.len() != n {
         return Err(Error::Communication {
-            message: format!("gather: particle {i} missing"),
+            message: format!("gather: {} particles for {n}", all.len()),
         });
     }
-    Ok(Some((h, rho, count)))
+    Ok(Some(all))
 }
 
 /// Accelerations and potentials of all ranks on rank 0, in original order (the ranks' indices
@@ -795,8 +812,7 @@ pub fn gather_gravity<C: Communicator>(
             ("potential", potential.len()),
         ],
     )?;
-    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
-    send[0] = (0..indices.len())
+    let mine: Vec<Carried> = (0..indices.len())
         .map(|i| Carried {
             key: 0,
             index: indices[i],
@@ -807,25 +823,13 @@ pub fn gather_gravity<C: Communicator>(
             _pad: 0,
         })
         .collect();
-    let got = comm.all_to_all(send)?;
-    if comm.rank() != 0 {
+    let Some(all) = gather_to_root(comm, mine, None)? else {
         return Ok(None);
-    }
-    let n: usize = got.iter().map(Vec::len).sum();
-    let (mut acc, mut pot) = (vec![[0.0; 3]; n], vec![0.0; n]);
-    let mut seen = vec![false; n];
-    for c in got.iter().flatten() {
-        let i = c.index as usize;
-        if i >= n || seen[i] {
-            return Err(Error::Communication {
-                message: format!("gather: particle {i} twice or out of 0..{n}"),
-            });
-        }
-        seen[i] = true;
-        acc[i] = c.position;
-        pot[i] = c.mass;
-    }
-    Ok(Some((acc, pot)))
+    };
+    Ok(Some((
+        all.iter().map(|c| c.position).collect(),
+        all.iter().map(|c| c.mass).collect(),
+    )))
 }
 
 #[cfg(test)]
