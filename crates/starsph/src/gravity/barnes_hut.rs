@@ -292,8 +292,8 @@ impl<S: Softening> BarnesHut<S> {
         ws.pot.resize(n, 0.0);
         let counts = walk.groups(first_group, first_group + groups, &mut ws.acc, &mut ws.pot);
         if self.conserve_momentum {
-            let ranges = sum_ranges(tree);
-            restore_momenta(x, y, z, m, &mut ws.acc, &ranges, &LocalSums)?;
+            sum_ranges(tree, group_depth, &mut ws.momentum.ranges);
+            restore_momenta(x, y, z, m, &mut ws.acc, &mut ws.momentum, &LocalSums)?;
         }
         tree.scatter_to_original(&ws.acc, acceleration);
         tree.scatter_to_original(&ws.pot, potential);
@@ -358,6 +358,7 @@ pub(super) struct TreeBuffers {
     acc: Vec<Vec3>,
     pot: Vec<f64>,
     scratch: Pool<Scratch>,
+    momentum: MomentumSums,
 }
 
 impl TreeBuffers {
@@ -531,19 +532,24 @@ pub(super) fn open2(node: &Node, b: &Aabb, theta: f64) -> f64 {
 }
 
 /// The deepest level of the gravity tree whose nodes hold the partial sums of
-/// [`restore_momenta`]: the sums run at depth `min(tree depth, MAX_SUM_DEPTH)`.
+/// [`restore_momenta`]: the sums run at depth `min(group depth, MAX_SUM_DEPTH)`.
 pub(super) const MAX_SUM_DEPTH: u32 = 15;
 
-/// The depth of the partial sums of [`restore_momenta`] for a gravity tree of depth `depth`.
-pub(super) fn sum_depth(depth: u32) -> u32 {
-    depth.min(MAX_SUM_DEPTH)
+/// The depth of the partial sums of [`restore_momenta`] for a gravity tree whose walk groups sit
+/// at depth `group_depth` (at most the tree's depth): nodes of at least a group each, so that the
+/// partials take less memory than the particles (and a distributed run, cut at most at the group
+/// depth, owns whole sum nodes).
+pub(super) fn sum_depth(group_depth: u32) -> u32 {
+    group_depth.min(MAX_SUM_DEPTH)
 }
 
-/// The tree-order ranges of the nodes at depth [`sum_depth`] of `tree`, in node order.
-pub(super) fn sum_ranges(tree: &Tree) -> Vec<TreeRange> {
-    let d = sum_depth(tree.depth());
+/// The tree-order ranges of the nodes at depth [`sum_depth`] of `tree`, in node order, into
+/// `out`.
+pub(super) fn sum_ranges(tree: &Tree, group_depth: u32, out: &mut Vec<TreeRange>) {
+    let d = sum_depth(group_depth);
     let first = (1usize << d) - 1;
-    (first..2 * first + 1).map(|k| tree.node_range(k)).collect()
+    out.clear();
+    out.extend((first..2 * first + 1).map(|k| tree.node_range(k)));
 }
 
 /// How the per-node partial sums of [`restore_momenta`] become totals: added in node order, on
@@ -551,15 +557,15 @@ pub(super) fn sum_ranges(tree: &Tree) -> Vec<TreeRange> {
 pub(super) trait PartialSums {
     /// Σ of `parts` (this process's nodes, in node order) and of every other rank's, added one by
     /// one in node order from zero.
-    fn total<const K: usize>(&self, parts: Vec<[f64; K]>) -> Result<[f64; K]>;
+    fn total<const K: usize>(&self, parts: &[[f64; K]]) -> Result<[f64; K]>;
 }
 
 /// The partial sums of one process: all nodes are here.
 pub(super) struct LocalSums;
 
 impl PartialSums for LocalSums {
-    fn total<const K: usize>(&self, parts: Vec<[f64; K]>) -> Result<[f64; K]> {
-        Ok(fold_sums(&parts))
+    fn total<const K: usize>(&self, parts: &[[f64; K]]) -> Result<[f64; K]> {
+        Ok(fold_sums(parts))
     }
 }
 
@@ -578,7 +584,8 @@ pub(super) fn fold_sums<const K: usize>(parts: &[[f64; K]]) -> [f64; K] {
 fn node_sums<const K: usize>(
     ranges: &[TreeRange],
     f: impl Fn(usize) -> [f64; K] + Sync,
-) -> Vec<[f64; K]> {
+    out: &mut Vec<[f64; K]>,
+) {
     ranges
         .par_iter()
         .map(|&(a, b)| {
@@ -590,7 +597,16 @@ fn node_sums<const K: usize>(
             }
             s
         })
-        .collect()
+        .collect_into_vec(out);
+}
+
+/// The buffers of [`restore_momenta`]'s partial sums (kept across steps).
+#[derive(Default)]
+pub(super) struct MomentumSums {
+    /// Tree-order ranges of the sum nodes.
+    pub(super) ranges: Vec<TreeRange>,
+    force: Vec<[f64; 7]>,
+    torque: Vec<[f64; 9]>,
 }
 
 /// Removes the net force F = Σ m a and the net torque of the accelerations `acc` (tree order,
@@ -611,49 +627,62 @@ pub(super) fn restore_momenta(
     z: &[f64],
     m: &[f64],
     acc: &mut [Vec3],
-    ranges: &[TreeRange],
+    buffers: &mut MomentumSums,
     sums: &impl PartialSums,
 ) -> Result<()> {
     let acc_r: &[Vec3] = acc;
-    let parts = node_sums(ranges, |i| {
-        let a = acc_r[i];
-        let mw = m[i] * norm(&a);
-        [
-            mw,
-            mw * x[i],
-            mw * y[i],
-            mw * z[i],
-            m[i] * a[0],
-            m[i] * a[1],
-            m[i] * a[2],
-        ]
-    });
-    let [w_sum, sx, sy, sz, fx, fy, fz] = sums.total(parts)?;
+    let MomentumSums {
+        ranges,
+        force,
+        torque,
+    } = buffers;
+    node_sums(
+        ranges,
+        |i| {
+            let a = acc_r[i];
+            let mw = m[i] * norm(&a);
+            [
+                mw,
+                mw * x[i],
+                mw * y[i],
+                mw * z[i],
+                m[i] * a[0],
+                m[i] * a[1],
+                m[i] * a[2],
+            ]
+        },
+        force,
+    );
+    let [w_sum, sx, sy, sz, fx, fy, fz] = sums.total(force)?;
     if !(w_sum > 0.0 && w_sum.is_finite()) {
         return Ok(());
     }
     let c = [sx / w_sum, sy / w_sum, sz / w_sum];
     let lambda = [-fx / w_sum, -fy / w_sum, -fz / w_sum];
     // τ_c and I_w = [xx, xy, xz, yy, yz, zz] about c.
-    let parts = node_sums(ranges, |i| {
-        let a = acc_r[i];
-        let d = [x[i] - c[0], y[i] - c[1], z[i] - c[2]];
-        let mi = m[i];
-        let mw = mi * norm(&a);
-        let d2 = norm2(&d);
-        [
-            mi * (d[1] * a[2] - d[2] * a[1]),
-            mi * (d[2] * a[0] - d[0] * a[2]),
-            mi * (d[0] * a[1] - d[1] * a[0]),
-            mw * (d2 - d[0] * d[0]),
-            -mw * d[0] * d[1],
-            -mw * d[0] * d[2],
-            mw * (d2 - d[1] * d[1]),
-            -mw * d[1] * d[2],
-            mw * (d2 - d[2] * d[2]),
-        ]
-    });
-    let [tx, ty, tz, ixx, ixy, ixz, iyy, iyz, izz] = sums.total(parts)?;
+    node_sums(
+        ranges,
+        |i| {
+            let a = acc_r[i];
+            let d = [x[i] - c[0], y[i] - c[1], z[i] - c[2]];
+            let mi = m[i];
+            let mw = mi * norm(&a);
+            let d2 = norm2(&d);
+            [
+                mi * (d[1] * a[2] - d[2] * a[1]),
+                mi * (d[2] * a[0] - d[0] * a[2]),
+                mi * (d[0] * a[1] - d[1] * a[0]),
+                mw * (d2 - d[0] * d[0]),
+                -mw * d[0] * d[1],
+                -mw * d[0] * d[2],
+                mw * (d2 - d[1] * d[1]),
+                -mw * d[1] * d[2],
+                mw * (d2 - d[2] * d[2]),
+            ]
+        },
+        torque,
+    );
+    let [tx, ty, tz, ixx, ixy, ixz, iyy, iyz, izz] = sums.total(torque)?;
     // μ = −I_w⁻¹ τ_c by the adjugate, where I_w is well conditioned (det ≥ 10⁻¹⁰ (tr/3)³; a
     // positive semi-definite matrix of trace tr has det ≤ (tr/3)³).
     let cof = [

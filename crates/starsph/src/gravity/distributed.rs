@@ -53,7 +53,7 @@ use rayon::prelude::*;
 
 use super::barnes_hut::{
     check_opening_angle, evaluate, fold_sums, group_depth, moments, open2, parent_moments,
-    restore_momenta, sum_depth, BarnesHut, Group, Node, PartialSums, Scratch,
+    restore_momenta, sum_depth, BarnesHut, Group, MomentumSums, Node, PartialSums, Scratch,
 };
 use super::interact::Sources;
 use super::softening::Softening;
@@ -803,10 +803,10 @@ struct RankSums<'a, C: Communicator> {
 }
 
 impl<C: Communicator> PartialSums for RankSums<'_, C> {
-    fn total<const K: usize>(&self, parts: Vec<[f64; K]>) -> Result<[f64; K]> {
+    fn total<const K: usize>(&self, parts: &[[f64; K]]) -> Result<[f64; K]> {
         let all = self
             .sender
-            .all_to_all(self.comm, vec![parts; self.comm.size()])?;
+            .all_to_all(self.comm, vec![parts.to_vec(); self.comm.size()])?;
         let all: Vec<[f64; K]> = all.into_iter().flatten().collect();
         Ok(fold_sums(&all))
     }
@@ -949,7 +949,7 @@ impl<S: Softening> BarnesHut<S> {
             .collect::<Result<Vec<()>>>()?;
 
         if self.conserve_momentum {
-            let sd = sum_depth(tree.depth);
+            let sd = sum_depth(gd);
             let sl = sd
                 .checked_sub(tree.cut)
                 .ok_or_else(|| Error::InvalidParameter {
@@ -959,7 +959,8 @@ impl<S: Softening> BarnesHut<S> {
                         tree.cut
                     ),
                 })?;
-            let ranges: Vec<TreeRange> = tree
+            let mut momentum = MomentumSums::default();
+            momentum.ranges = tree
                 .sub
                 .iter()
                 .flat_map(|sub| {
@@ -976,7 +977,7 @@ impl<S: Softening> BarnesHut<S> {
                 &tree.z,
                 &tree.m,
                 &mut acc,
-                &ranges,
+                &mut momentum,
                 &RankSums {
                     comm,
                     sender: &sender,
