@@ -205,8 +205,8 @@ fn finish_gravity(
 /// sources rank by rank ([`DirectSum::accelerations_distributed`]); rank 0 writes the same bytes
 /// as the single-process command.
 pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Reporter) -> Result<()> {
-    use starsph::distributed::{distributed_density, gather_density, gather_gravity, scatter};
-    use starsph::kernel::{Tabulated, WendlandC4};
+    use starsph::distributed::{distributed_density_for, gather_density, gather_gravity, scatter};
+    use starsph::kernel::WendlandC4;
     let t0 = Instant::now();
     let mut input = if comm.rank() == 0 {
         Some(read_gravity_input(a)?)
@@ -224,16 +224,8 @@ pub(crate) fn gravity_on<C: Communicator>(comm: &C, a: &GravityArgs, rep: &Repor
         let share = scatter(comm, input.as_ref().map(|(i, _)| &i.particles))?;
         let leaf = starsph::tree::DEFAULT_LEAF_SIZE;
         let n = a.neighbours;
-        let r = match a.kernel {
-            KernelChoice::M4 => distributed_density(comm, &M4, &share, n, false, leaf),
-            KernelChoice::M4Table => {
-                distributed_density(comm, &Tabulated::default_for(M4), &share, n, false, leaf)
-            }
-            KernelChoice::WendlandC4 => {
-                distributed_density(comm, &WendlandC4, &share, n, false, leaf)
-            }
-        }
-        .map_err(|e| located_here(e, &input))?;
+        let r = distributed_density_for(comm, a.kernel, &share, n, false, leaf)
+            .map_err(|e| located_here(e, &input))?;
         let mut total = [input.as_ref().map_or(0, |(i, _)| i.particles.len() as u64)];
         comm.all_reduce_sum_u64(&mut total)?;
         if let (Some((h, rho, count)), Some((i, _))) =

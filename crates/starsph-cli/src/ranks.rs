@@ -6,8 +6,9 @@
 
 use anyhow::{Context, Result};
 use starsph::comm::Communicator;
-use starsph::distributed::{distributed_density, gather_density, scatter, RankDensity, RankStats};
-use starsph::kernel::{KernelChoice, Tabulated, WendlandC4, M4};
+use starsph::distributed::{
+    distributed_density_for, gather_density, scatter, RankDensity, RankStats,
+};
 use starsph::pipeline::DensityTimings;
 use starsph::tree::DEFAULT_LEAF_SIZE;
 use std::time::Instant;
@@ -71,31 +72,15 @@ pub(crate) fn density_on<C: Communicator>(comm: &C, a: &DensityArgs, rep: &Repor
         None
     };
     let share = scatter(comm, input.as_ref().map(|i| &i.particles))?;
-    let run = || match opts.kernel {
-        KernelChoice::M4 => distributed_density(
+    let run = || {
+        distributed_density_for(
             comm,
-            &M4,
+            opts.kernel,
             &share,
             opts.neighbours,
             opts.fixed_h,
             DEFAULT_LEAF_SIZE,
-        ),
-        KernelChoice::M4Table => distributed_density(
-            comm,
-            &Tabulated::default_for(M4),
-            &share,
-            opts.neighbours,
-            opts.fixed_h,
-            DEFAULT_LEAF_SIZE,
-        ),
-        KernelChoice::WendlandC4 => distributed_density(
-            comm,
-            &WendlandC4,
-            &share,
-            opts.neighbours,
-            opts.fixed_h,
-            DEFAULT_LEAF_SIZE,
-        ),
+        )
     };
     let result: RankDensity = match (run(), &input) {
         (Ok(r), _) => r,

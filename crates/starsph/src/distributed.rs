@@ -52,7 +52,7 @@ use crate::comm::{Communicator, Plain};
 use crate::decomposition::SUBTREES_PER_RANK;
 use crate::density::density_in;
 use crate::error::{Error, Result};
-use crate::kernel::Kernel;
+use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::{Aabb, Vec3};
 use crate::pairs::Workspace;
 use crate::particles::Particles;
@@ -508,6 +508,31 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     })
 }
 
+/// [`distributed_density`] with the kernel chosen at run time (as
+/// [`compute_density`](crate::pipeline::compute_density) chooses it).
+///
+/// # Errors
+/// As [`distributed_density`].
+pub fn distributed_density_for<C: Communicator>(
+    comm: &C,
+    kernel: KernelChoice,
+    share: &Share,
+    neighbours: usize,
+    fixed_h: bool,
+    leaf_size: usize,
+) -> Result<RankDensity> {
+    match kernel {
+        KernelChoice::M4 => distributed_density(comm, &M4, share, neighbours, fixed_h, leaf_size),
+        KernelChoice::M4Table => {
+            let table = Tabulated::default_for(M4);
+            distributed_density(comm, &table, share, neighbours, fixed_h, leaf_size)
+        }
+        KernelChoice::WendlandC4 => {
+            distributed_density(comm, &WendlandC4, share, neighbours, fixed_h, leaf_size)
+        }
+    }
+}
+
 /// `e` with a local particle index replaced by the original index `index[i]`.
 fn by_original_index(e: Error, index: &[u32]) -> Error {
     e.with_particle_index(index)
@@ -566,6 +591,7 @@ fn halo_sends(
     let (x, y, z) = tree.coordinates();
     let first_leaf = tree.leaf_count() - 1;
     let mut picked: Vec<u32> = Vec::new();
+    let mut stack: Vec<usize> = Vec::new();
     for (r, boxes) in remote.iter().enumerate() {
         if r == rank {
             continue;
@@ -579,7 +605,8 @@ fn halo_sends(
             let radius = b[6];
             let walk = radius.max(own_reach);
             // Nodes within the larger of the box's radius and the largest own support.
-            let mut stack = vec![0usize];
+            stack.clear();
+            stack.push(0);
             while let Some(k) = stack.pop() {
                 let d2 = tree.node_bounds(k).distance2_to_box(&bx);
                 if !(d2 <= walk * walk) {
@@ -836,7 +863,6 @@ pub fn gather_gravity<C: Communicator>(
 mod tests {
     use super::*;
     use crate::comm::run_ranks;
-    use crate::kernel::M4;
     use crate::pipeline::{compute_density, DensityOptions};
     use crate::setup::clustered::clumps;
     use crate::setup::random::uniform_random;

@@ -15,7 +15,7 @@
 //!   neighbour of one of its particles) is copied into contiguous columns, its candidates beyond
 //!   every support of the leaf dropped, each kept one in the lane of its key
 //!   (`Columns::load_near`: key mod `LANES`, the key being the tree index, or for a tree of a
-//!   part of the particles their index in the whole set's tree, [`Tree::lane_key`]); where the
+//!   part of the particles their index in the whole set's tree, [`Tree::keys`]); where the
 //!   leaf needs per-particle lists (mixed supports, or a list longer than [`LEAF_LIST_LIMIT`])
 //!   each particle gets its own, loaded the same way;
 //! - `sum_row`: one particle's sum over the candidates, split over `LANES` = 8 accumulators (the
@@ -131,7 +131,7 @@ impl Columns {
     /// particles) holds about 450 particles at N_N = 48, of which about 60 interact with any one
     /// particle. The candidates j beyond both supports for every particle inside `bounds`
     /// (distance to the box ≥ max(reach, s_j)) have pair terms that are all exactly zero, and are
-    /// dropped. Every other one goes to the lane of its key ([`Tree::lane_key`], the tree index
+    /// dropped. Every other one goes to the lane of its key ([`Tree::keys`], the tree index
     /// for a tree of the whole set): row k·[`LANES`] + key mod [`LANES`], k its rank among the kept
     /// candidates of its lane in list (tree) order. Shorter lanes are padded with a candidate
     /// whose terms are exactly zero: a dropped one, or where none was dropped a copy of the

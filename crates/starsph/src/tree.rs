@@ -19,7 +19,7 @@
 //! # Lane keys
 //! The pair loops ([`pairs`](crate::pairs)) put each candidate's term in the accumulator lane of
 //! its *key*, the tree index itself for a tree built here. A tree of a process's share of the
-//! particles and its halo ([`Tree::build_keyed`]) keeps the particles in the order of keys given
+//! particles and its halo ([`Tree::build_keyed_in_leaves`]) keeps the particles in the order of keys given
 //! by the caller (their positions in the whole set's tree), so that every sum adds the same terms,
 //! in the same lanes and the same order, as the tree of the whole set.
 //!
@@ -80,7 +80,8 @@ pub struct Tree {
     support_radius: Vec<f64>,
     /// Work array of the build, kept (empty, with its capacity) by [`Tree::rebuild`].
     points: Vec<Point>,
-    /// Lane key of each particle, tree order ([`Tree::build_keyed`]); empty: the tree index.
+    /// Lane key of each particle, tree order ([`Tree::build_keyed_in_leaves`]); empty: the tree
+    /// index.
     key: Vec<u32>,
 }
 
@@ -210,48 +211,17 @@ impl Tree {
     }
 
     /// Builds a tree over `positions` that keeps them in the order of `keys` (distinct), each
-    /// particle's key its lane key in the pair loops ([`Tree::lane_key`]): for the particles a
-    /// process holds (its own and its halo) with their positions in the tree of the whole set as
-    /// keys, every pair sum then has the bits of the whole set's tree (module docs). The nodes
-    /// split the key order in halves (`len / 2` to the left), leaves of at most `leaf_size`;
-    /// their boxes are the tight boxes of what they hold, so every query is exact (a key order
-    /// that is the whole set's tree order keeps the nodes compact).
+    /// particle's key its lane key in the pair loops ([`Tree::keys`]). The keys are tree indices
+    /// of a tree of `total` particles and `total_depth` levels (the whole set's tree, of which
+    /// these particles are a part): for the particles a process holds (its own and its halo),
+    /// every pair sum then has the bits of the whole set's tree (module docs). Its leaves hold
+    /// the particles of one or two leaves of that tree each, so that a part with gaps in its keys
+    /// (a process's halo) is not put into leaves spanning them; the nodes halve the list of
+    /// leaves, and their boxes are the tight boxes of what they hold, so every query is exact.
     ///
     /// # Errors
     /// As [`Tree::build_with_leaf_size`]; [`Error::LengthMismatch`] for `keys` of another length;
-    /// [`Error::InvalidParameter`] naming `keys` for two equal keys.
-    pub fn build_keyed(positions: &[Vec3], keys: &[u32], leaf_size: usize) -> Result<Tree> {
-        crate::error::check_lengths(positions.len(), &[("keys", keys.len())])?;
-        let mut by_key: Vec<u32> = (0..keys.len() as u32).collect();
-        by_key.sort_unstable_by_key(|&i| keys[i as usize]);
-        if let Some(w) = by_key
-            .windows(2)
-            .find(|w| keys[w[0] as usize] == keys[w[1] as usize])
-        {
-            return Err(Error::InvalidParameter {
-                name: "keys".into(),
-                message: format!(
-                    "particles {} and {} have the same key {}",
-                    w[0], w[1], keys[w[0] as usize]
-                ),
-            });
-        }
-        let mut tree = Tree::build_with(positions, Shape::Ordered(leaf_size, &by_key), false)?;
-        tree.key = by_key.iter().map(|&i| keys[i as usize]).collect();
-        tree.points = Vec::new();
-        Ok(tree)
-    }
-
-    /// [`Tree::build_keyed`] for keys that are tree indices of a tree of `total` particles and
-    /// `total_depth` levels (the whole set's tree, of which these particles are a part): its leaves
-    /// hold the particles of one or two leaves of that tree each, so that a part with gaps in its
-    /// keys (a process's halo) is not put into leaves spanning them. Every query stays exact, as
-    /// for any tree; the pair sums have the bits of [`Tree::build_keyed`] and of the whole set's
-    /// tree.
-    ///
-    /// # Errors
-    /// As [`Tree::build_keyed`]; [`Error::InvalidParameter`] naming `keys` for a key not below
-    /// `total`.
+    /// [`Error::InvalidParameter`] naming `keys` for two equal keys or a key not below `total`.
     pub fn build_keyed_in_leaves(
         positions: &[Vec3],
         keys: &[u32],
@@ -291,19 +261,10 @@ impl Tree {
         Ok(tree)
     }
 
-    /// The lane keys of [`Tree::build_keyed`] in tree order; `None` for a tree whose keys are
-    /// its tree indices.
+    /// The lane keys of [`Tree::build_keyed_in_leaves`] in tree order; `None` for a tree whose
+    /// keys are its tree indices.
     pub fn keys(&self) -> Option<&[u32]> {
         (!self.key.is_empty()).then_some(&self.key[..])
-    }
-
-    /// The lane key of tree particle `t`: the key given to [`Tree::build_keyed`], else `t`.
-    #[inline(always)]
-    pub fn lane_key(&self, t: usize) -> usize {
-        match self.key.get(t) {
-            Some(&k) => k as usize,
-            None => t,
-        }
     }
 
     /// Rebuilds the tree on `positions` with the leaf size it was built with, reusing its buffers:
@@ -332,7 +293,7 @@ impl Tree {
     fn fill(&mut self, positions: &[Vec3], shape: Shape, headroom: bool) -> Result<()> {
         let n = positions.len();
         let leaf_size = match shape {
-            Shape::LeafSize(l) | Shape::Ordered(l, _) => l,
+            Shape::LeafSize(l) => l,
             // At most two groups per leaf (below).
             Shape::Grouped(_, g) => {
                 2 * g
@@ -404,7 +365,7 @@ impl Tree {
         }
         let pts = &mut self.points;
         pts.clear();
-        if let Shape::Ordered(_, by_key) | Shape::Grouped(by_key, _) = shape {
+        if let Shape::Grouped(by_key, _) = shape {
             pts.extend(by_key.iter().map(|&i| Point {
                 p: positions[i as usize],
                 index: i,
@@ -1173,9 +1134,6 @@ enum Shape<'a> {
     LeafSize(usize),
     /// Median splits to exactly this depth.
     Depth(u32),
-    /// Leaves of at most this many particles, the particles kept in the given order
-    /// ([`Tree::build_keyed`]).
-    Ordered(usize, &'a [u32]),
     /// The particles kept in the given order, one group (the given starts, then the count) per
     /// leaf ([`Tree::build_keyed_in_leaves`]).
     Grouped(&'a [u32], &'a [u32]),
@@ -1564,16 +1522,11 @@ mod tests {
             .iter()
             .map(|&t| p[whole.order()[t as usize] as usize])
             .collect();
-        for part in [
-            Tree::build_keyed(&pos, &keys, 12).unwrap(),
-            Tree::build_keyed_in_leaves(&pos, &keys, whole.len(), whole.depth()).unwrap(),
-        ] {
-            let got: Vec<u32> = (0..part.len()).map(|t| part.lane_key(t) as u32).collect();
-            assert_eq!(got, keys);
-            assert!(part.leaf_count() >= 1);
-        }
+        let part = Tree::build_keyed_in_leaves(&pos, &keys, whole.len(), whole.depth()).unwrap();
+        assert_eq!(part.keys(), Some(&keys[..]));
+        assert!(part.leaf_count() >= 1);
+        assert_eq!(whole.keys(), None);
         let dup = [keys[0], keys[0]];
-        assert!(Tree::build_keyed(&pos[..2], &dup, 12).is_err());
         assert!(Tree::build_keyed_in_leaves(&pos[..2], &dup, whole.len(), whole.depth()).is_err());
     }
 
