@@ -149,12 +149,12 @@ pub struct RankDensity {
 /// index, subtree, position, mass and h.
 #[derive(Clone, Copy, Debug)]
 #[repr(C)]
-struct Carried {
-    key: u32,
-    index: u32,
-    position: Vec3,
-    mass: f64,
-    h: f64,
+pub(crate) struct Carried {
+    pub(crate) key: u32,
+    pub(crate) index: u32,
+    pub(crate) position: Vec3,
+    pub(crate) mass: f64,
+    pub(crate) h: f64,
     subtree: u32,
     _pad: u32,
 }
@@ -165,13 +165,13 @@ unsafe impl Plain for Carried {}
 const _: () = assert!(std::mem::size_of::<Carried>() == 56);
 
 /// Times the local work and the collective operations of a rank.
-struct Clock {
-    stats: RankStats,
+pub(crate) struct Clock {
+    pub(crate) stats: RankStats,
     mark: Instant,
 }
 
 impl Clock {
-    fn new() -> Clock {
+    pub(crate) fn new() -> Clock {
         Clock {
             stats: RankStats::default(),
             mark: Instant::now(),
@@ -179,19 +179,19 @@ impl Clock {
     }
 
     /// Ends a stretch of local work.
-    fn computed(&mut self) {
+    pub(crate) fn computed(&mut self) {
         self.stats.compute_seconds += self.mark.elapsed().as_secs_f64();
         self.mark = Instant::now();
     }
 
     /// Ends a stretch of communication.
-    fn communicated(&mut self) {
+    pub(crate) fn communicated(&mut self) {
         self.stats.communication_seconds += self.mark.elapsed().as_secs_f64();
         self.mark = Instant::now();
     }
 
     /// An all-to-all, timed and counted.
-    fn all_to_all<C: Communicator, T: Plain>(
+    pub(crate) fn all_to_all<C: Communicator, T: Plain>(
         &mut self,
         comm: &C,
         send: Vec<Vec<T>>,
@@ -208,6 +208,14 @@ impl Clock {
         self.communicated();
         received
     }
+
+    /// An exact sum over the ranks, timed.
+    pub(crate) fn sum_u64<C: Communicator>(&mut self, comm: &C, values: &mut [u64]) -> Result<()> {
+        self.computed();
+        let r = comm.all_reduce_sum_u64(values);
+        self.communicated();
+        r
+    }
 }
 
 /// `⌈log₂ n⌉` for `n ≥ 1`.
@@ -217,12 +225,385 @@ fn ceil_log2(n: usize) -> u32 {
 
 /// The own particles of a rank in the serial tree order, with their keys.
 #[derive(Default)]
-struct Own {
-    key: Vec<u32>,
-    index: Vec<u32>,
-    position: Vec<Vec3>,
-    mass: Vec<f64>,
-    h: Vec<f64>,
+pub(crate) struct Own {
+    pub(crate) key: Vec<u32>,
+    pub(crate) index: Vec<u32>,
+    pub(crate) position: Vec<Vec3>,
+    pub(crate) mass: Vec<f64>,
+    pub(crate) h: Vec<f64>,
+}
+
+/// A rank's part after the decomposition (step 1 of the module docs): its own particles in the
+/// serial tree order, the chunks it publishes, a tree over them, and the whole set's size, depth
+/// and box.
+pub(crate) struct Layout {
+    /// Particles of the whole set.
+    pub(crate) n: usize,
+    /// Depth of the serial tree.
+    pub(crate) depth: u32,
+    /// The whole set's box (the serial tree's root box).
+    pub(crate) bounds: Aabb,
+    pub(crate) own: Own,
+    chunks: Vec<Range<usize>>,
+    own_tree: Option<Tree>,
+}
+
+impl Layout {
+    /// Own particles.
+    pub(crate) fn len(&self) -> usize {
+        self.own.key.len()
+    }
+}
+
+/// The decomposition (step 1 of the module docs): the collective top of the serial tree, every
+/// particle of `share` sent to the owner of its subtree with its `payload` record (none when
+/// `payload` is empty; else one per particle), the subtrees rebuilt alone. Returns the layout and
+/// the payload of the own particles, in their order.
+pub(crate) fn decompose<C: Communicator, P: Plain>(
+    comm: &C,
+    clock: &mut Clock,
+    share: &Share,
+    payload: &[P],
+    leaf_size: usize,
+) -> Result<(Layout, Vec<P>)> {
+    let start_time = Instant::now();
+    let mut lengths = vec![
+        ("masses", share.masses.len()),
+        ("indices", share.indices.len()),
+        ("smoothing_length", share.smoothing_length.len()),
+    ];
+    if !payload.is_empty() {
+        lengths.push(("payload", payload.len()));
+    }
+    crate::error::check_lengths(share.len(), &lengths)?;
+    let mut total = [share.len() as u64];
+    clock.sum_u64(comm, &mut total)?;
+    let n = total[0] as usize;
+    let depth = tree_depth(n, leaf_size)?;
+    let cut = ceil_log2(SUBTREES_PER_RANK * comm.size()).min(depth);
+    let (top, subtree) = TopTree::build(comm, &share.positions, &share.indices, cut, leaf_size)?;
+    clock.communicated();
+    let bounds = top.node(0).map_or(Aabb::EMPTY, |r| r.bounds);
+    let owners = equal_count_owners(&top, comm.size())?;
+
+    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
+    let mut send_payload: Vec<Vec<P>> = vec![Vec::new(); comm.size()];
+    for i in 0..share.len() {
+        let s = subtree[i];
+        let r = owners[s as usize];
+        send[r].push(Carried {
+            key: 0,
+            index: share.indices[i],
+            position: share.positions[i],
+            mass: share.masses[i],
+            h: share.smoothing_length[i],
+            subtree: s,
+            _pad: 0,
+        });
+        if !payload.is_empty() {
+            send_payload[r].push(payload[i]);
+        }
+    }
+    let mine: Vec<Carried> = clock
+        .all_to_all(comm, send)?
+        .into_iter()
+        .flatten()
+        .collect();
+    let mine_payload: Vec<P> = if payload.is_empty() {
+        Vec::new()
+    } else {
+        clock
+            .all_to_all(comm, send_payload)?
+            .into_iter()
+            .flatten()
+            .collect()
+    };
+    if !payload.is_empty() && mine_payload.len() != mine.len() {
+        return Err(Error::Communication {
+            message: format!(
+                "rank {}: {} payload records for {} particles",
+                comm.rank(),
+                mine_payload.len(),
+                mine.len()
+            ),
+        });
+    }
+    let mut sorted: Vec<usize> = (0..mine.len()).collect();
+    sorted.sort_unstable_by_key(|&i| (mine[i].subtree, mine[i].index));
+    let rank = comm.rank();
+    let first = owners.partition_point(|&r| r < rank);
+    let last = owners.partition_point(|&r| r <= rank);
+    let lengths = top.subtree_lengths();
+    let mut start: u64 = lengths[..first].iter().map(|&l| l as u64).sum();
+    let mut own = Own::default();
+    let mut own_payload = Vec::with_capacity(mine_payload.len());
+    let mut at = 0usize;
+    for (s, &len) in lengths.iter().enumerate().take(last).skip(first) {
+        let part = sorted.get(at..at + len).ok_or_else(|| Error::Communication {
+            message: format!("rank {rank}: subtree {s} arrived incomplete"),
+        })?;
+        if part.iter().any(|&c| mine[c].subtree as usize != s) {
+            return Err(Error::Communication {
+                message: format!("rank {rank}: subtree {s} arrived mixed with another"),
+            });
+        }
+        if len > 0 {
+            let positions: Vec<Vec3> = part.iter().map(|&c| mine[c].position).collect();
+            let sub = Tree::build_with_depth(&positions, depth - cut)?;
+            for (t, &o) in sub.order().iter().enumerate() {
+                let m = part[o as usize];
+                let c = &mine[m];
+                own.key.push((start + t as u64) as u32);
+                own.index.push(c.index);
+                own.position.push(c.position);
+                own.mass.push(c.mass);
+                own.h.push(c.h);
+                if !payload.is_empty() {
+                    own_payload.push(mine_payload[m]);
+                }
+            }
+        }
+        start += len as u64;
+        at += len;
+    }
+    if at != mine.len() {
+        return Err(Error::Communication {
+            message: format!("rank {rank}: received particles of subtrees it does not own"),
+        });
+    }
+    clock.stats.subtrees = first..last;
+    clock.stats.cut_depth = cut;
+    clock.stats.own = own.key.len();
+    let chunks = chunk_runs(&own.key, n, depth);
+    let own_tree = if own.key.is_empty() {
+        None
+    } else {
+        Some(Tree::build_keyed_in_leaves(
+            &own.position,
+            &own.key,
+            n,
+            depth,
+        )?)
+    };
+    clock.stats.decomposition_seconds += start_time.elapsed().as_secs_f64();
+    Ok((
+        Layout {
+            n,
+            depth,
+            bounds,
+            own,
+            chunks,
+            own_tree,
+        },
+        own_payload,
+    ))
+}
+
+/// The exact-N_N smoothing lengths of the own particles (step 2 of the module docs) into
+/// `layout.own.h`: a halo within a first guess of d_{N+1}, then, for the particles whose d_{N+1}
+/// came out beyond it, a second within that d_{N+1} (an upper bound).
+pub(crate) fn solve_exact_h<C: Communicator>(
+    comm: &C,
+    clock: &mut Clock,
+    layout: &mut Layout,
+    neighbours: usize,
+    support: f64,
+) -> Result<()> {
+    let h_start = Instant::now();
+    let (n, depth, rank) = (layout.n, layout.depth, comm.rank());
+    let own = &layout.own;
+    let guess: Vec<f64> = if own.key.len() > neighbours {
+        // Per chunk: the radius holding N + 1 particles at the chunk's mean density.
+        let mut r = vec![0.0; own.key.len()];
+        for c in &layout.chunks {
+            let mut b = Aabb::EMPTY;
+            for q in &own.position[c.clone()] {
+                b.grow(q);
+            }
+            let e = b.extent();
+            let volume = e[0] * e[1] * e[2];
+            let estimate = (3.0 * (neighbours + 1) as f64 * volume
+                / (4.0 * std::f64::consts::PI * c.len() as f64))
+                .cbrt();
+            let estimate = if estimate.is_finite() { estimate } else { 0.0 };
+            r[c.clone()].fill(GUESS_FACTOR * estimate * RADIUS_MARGIN);
+        }
+        r
+    } else {
+        vec![f64::INFINITY; own.key.len()]
+    };
+    let boxes = publish(&own.position, &guess, &layout.chunks);
+    let remote = clock.all_to_all(comm, vec![boxes.clone(); comm.size()])?;
+    let picks = halo_sends(rank, &remote, own, layout.own_tree.as_ref(), None);
+    let halo: Vec<Carried> = clock
+        .all_to_all(comm, carry(own, &picks))?
+        .into_iter()
+        .flatten()
+        .collect();
+    clock.stats.h_halo += halo.len();
+    let mut reach = vec![0.0; own.key.len()];
+    let mut solved_h = None;
+    if !own.key.is_empty() {
+        let (positions, keys) = extended(own, &halo, None);
+        let (h, r) = solve_h(
+            &positions,
+            &keys,
+            own.key.len(),
+            neighbours,
+            support,
+            (n, depth),
+        )
+        .map_err(|e| by_original_index(e, &own.index))?;
+        solved_h = Some(h);
+        reach = r;
+    }
+    drop(halo);
+    if let Some(h) = solved_h {
+        layout.own.h = h;
+    }
+    let own = &layout.own;
+    // Complete for particle i: every particle within its chunk's published radius is here.
+    let failed: Vec<usize> = layout
+        .chunks
+        .iter()
+        .enumerate()
+        .flat_map(|(c, run)| run.clone().map(move |i| (c, i)))
+        .filter(|&(c, i)| !(reach[i] <= boxes[7 * c + 6]))
+        .map(|(_, i)| i)
+        .collect();
+    let mut any = [failed.len() as u64];
+    clock.sum_u64(comm, &mut any)?;
+    if any[0] > 0 {
+        let positions: Vec<Vec3> = failed.iter().map(|&i| own.position[i]).collect();
+        let radius: Vec<f64> = failed.iter().map(|&i| reach[i] * RADIUS_MARGIN).collect();
+        let failed_keys: Vec<u32> = failed.iter().map(|&i| own.key[i]).collect();
+        let boxes = publish(&positions, &radius, &chunk_runs(&failed_keys, n, depth));
+        let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
+        let picks = halo_sends(rank, &remote, own, layout.own_tree.as_ref(), None);
+        let halo: Vec<Carried> = clock
+            .all_to_all(comm, carry(own, &picks))?
+            .into_iter()
+            .flatten()
+            .collect();
+        clock.stats.h_halo += halo.len();
+        clock.stats.h_retried += failed.len();
+        if !failed.is_empty() {
+            let (positions, keys) = extended(own, &halo, Some(&failed));
+            let (h, _) = solve_h(
+                &positions,
+                &keys,
+                failed.len(),
+                neighbours,
+                support,
+                (n, depth),
+            )
+            .map_err(|e| by_original_index(e, &own.index))?;
+            for (j, &i) in failed.iter().enumerate() {
+                layout.own.h[i] = h[j];
+            }
+        }
+    }
+    clock.stats.h_seconds += h_start.elapsed().as_secs_f64();
+    Ok(())
+}
+
+/// Halo particles of a rank (other ranks' particles, with their keys, positions, masses and h)
+/// and, for each other rank, the own particles sent to it, so that any column of the own
+/// particles can be sent again to the same halos ([`HaloSet::refresh`]).
+pub(crate) struct HaloSet {
+    /// The halo, in rank order (rank 0's particles first), each rank's in its own order.
+    pub(crate) particles: Vec<Carried>,
+    sends: Vec<Vec<u32>>,
+}
+
+impl HaloSet {
+    /// Halo particles.
+    pub(crate) fn len(&self) -> usize {
+        self.particles.len()
+    }
+
+    /// The values of `own_values` (one per own particle) of the halo particles, in halo order:
+    /// each rank sends its entries of the particles it sent before.
+    pub(crate) fn refresh<C: Communicator, T: Plain>(
+        &self,
+        comm: &C,
+        clock: &mut Clock,
+        own_values: &[T],
+    ) -> Result<Vec<T>> {
+        let send = self
+            .sends
+            .iter()
+            .map(|p| p.iter().map(|&o| own_values[o as usize]).collect())
+            .collect();
+        let got: Vec<T> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+        if got.len() != self.particles.len() {
+            return Err(Error::Communication {
+                message: format!(
+                    "rank {}: {} halo values for {} halo particles",
+                    comm.rank(),
+                    got.len(),
+                    self.particles.len()
+                ),
+            });
+        }
+        Ok(got)
+    }
+}
+
+/// The halo of the symmetric sums (step 3 of the module docs): every j of the others with
+/// r_ij < max(s_i, s_j) for an own i, s = support · h, with the h of `layout.own.h`.
+pub(crate) fn symmetric_halo<C: Communicator>(
+    comm: &C,
+    clock: &mut Clock,
+    layout: &Layout,
+    support: f64,
+) -> Result<HaloSet> {
+    let own = &layout.own;
+    let reach: Vec<f64> = own.h.iter().map(|&h| support * h * RADIUS_MARGIN).collect();
+    let boxes = publish(&own.position, &reach, &layout.chunks);
+    let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
+    let sends = halo_sends(
+        comm.rank(),
+        &remote,
+        own,
+        layout.own_tree.as_ref(),
+        Some(support),
+    );
+    let particles = clock
+        .all_to_all(comm, carry(own, &sends))?
+        .into_iter()
+        .flatten()
+        .collect();
+    Ok(HaloSet { particles, sends })
+}
+
+/// The halo within `radius[k]` of own particle `which[k]` (every own particle when `which` is
+/// `None`): every particle of the others that close to one of them.
+pub(crate) fn radius_halo<C: Communicator>(
+    comm: &C,
+    clock: &mut Clock,
+    layout: &Layout,
+    radius: &[f64],
+    which: Option<&[usize]>,
+) -> Result<HaloSet> {
+    let own = &layout.own;
+    let (n, depth) = (layout.n, layout.depth);
+    let boxes = match which {
+        None => publish(&own.position, radius, &layout.chunks),
+        Some(w) => {
+            let positions: Vec<Vec3> = w.iter().map(|&i| own.position[i]).collect();
+            let keys: Vec<u32> = w.iter().map(|&i| own.key[i]).collect();
+            publish(&positions, radius, &chunk_runs(&keys, n, depth))
+        }
+    };
+    let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
+    let sends = halo_sends(comm.rank(), &remote, own, layout.own_tree.as_ref(), None);
+    let particles = clock
+        .all_to_all(comm, carry(own, &sends))?
+        .into_iter()
+        .flatten()
+        .collect();
+    Ok(HaloSet { particles, sends })
 }
 
 /// The density of the particles of all ranks' shares (module docs): on every rank, ρ, N_i and h
@@ -247,223 +628,32 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     leaf_size: usize,
 ) -> Result<RankDensity> {
     let mut clock = Clock::new();
-    let start_time = Instant::now();
-    crate::error::check_lengths(
-        share.len(),
-        &[
-            ("masses", share.masses.len()),
-            ("indices", share.indices.len()),
-            ("smoothing_length", share.smoothing_length.len()),
-        ],
-    )?;
-    let mut total = [share.len() as u64];
-    clock.computed();
-    comm.all_reduce_sum_u64(&mut total)?;
-    clock.communicated();
-    let n = total[0] as usize;
     if neighbours < 2 {
         return Err(Error::InvalidParameter {
             name: "neighbours".into(),
             message: format!("N_N = {neighbours}: must be at least 2"),
         });
     }
-    if !fixed_h {
-        check_neighbour_number(neighbours, n)?;
-    }
     let support = kernel.support();
-    let depth = tree_depth(n, leaf_size)?;
-    let cut = ceil_log2(SUBTREES_PER_RANK * comm.size()).min(depth);
-    let (top, subtree) = TopTree::build(comm, &share.positions, &share.indices, cut, leaf_size)?;
-    clock.communicated();
-    let owners = equal_count_owners(&top, comm.size())?;
-
-    // 1. Every particle to the owner of its subtree; the subtrees rebuilt alone.
-    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
-    for i in 0..share.len() {
-        let s = subtree[i];
-        send[owners[s as usize]].push(Carried {
-            key: 0,
-            index: share.indices[i],
-            position: share.positions[i],
-            mass: share.masses[i],
-            h: share.smoothing_length[i],
-            subtree: s,
-            _pad: 0,
-        });
-    }
-    let mut mine: Vec<Carried> = clock
-        .all_to_all(comm, send)?
-        .into_iter()
-        .flatten()
-        .collect();
-    mine.sort_unstable_by_key(|c| (c.subtree, c.index));
-    let rank = comm.rank();
-    let first = owners.partition_point(|&r| r < rank);
-    let last = owners.partition_point(|&r| r <= rank);
-    let lengths = top.subtree_lengths();
-    let mut start: u64 = lengths[..first].iter().map(|&l| l as u64).sum();
-    let mut own = Own::default();
-    let mut at = 0usize;
-    for (s, &len) in lengths.iter().enumerate().take(last).skip(first) {
-        let part = mine.get(at..at + len).ok_or_else(|| Error::Communication {
-            message: format!("rank {rank}: subtree {s} arrived incomplete"),
-        })?;
-        if part.iter().any(|c| c.subtree as usize != s) {
-            return Err(Error::Communication {
-                message: format!("rank {rank}: subtree {s} arrived mixed with another"),
-            });
-        }
-        if len > 0 {
-            let positions: Vec<Vec3> = part.iter().map(|c| c.position).collect();
-            let sub = Tree::build_with_depth(&positions, depth - cut)?;
-            for (t, &o) in sub.order().iter().enumerate() {
-                let c = &part[o as usize];
-                own.key.push((start + t as u64) as u32);
-                own.index.push(c.index);
-                own.position.push(c.position);
-                own.mass.push(c.mass);
-                own.h.push(c.h);
-            }
-        }
-        start += len as u64;
-        at += len;
-    }
-    if at != mine.len() {
-        return Err(Error::Communication {
-            message: format!("rank {rank}: received particles of subtrees it does not own"),
-        });
-    }
-    drop(mine);
-    clock.stats.subtrees = first..last;
-    clock.stats.cut_depth = cut;
-    clock.stats.own = own.key.len();
-    let chunks = chunk_runs(&own.key, n, depth);
-    let own_tree = if own.key.is_empty() {
-        None
-    } else {
-        Some(Tree::build_keyed_in_leaves(
-            &own.position,
-            &own.key,
-            n,
-            depth,
-        )?)
-    };
-
-    let h_start = Instant::now();
-    clock.stats.decomposition_seconds = (h_start - start_time).as_secs_f64();
-    // 2. The smoothing lengths: a halo within a first guess of d_{N+1}, then, for the particles
-    // whose d_{N+1} came out beyond it, a second within that d_{N+1} (an upper bound).
+    let (mut layout, _) = decompose::<C, Carried>(comm, &mut clock, share, &[], leaf_size)?;
     if !fixed_h {
-        let guess: Vec<f64> = if own.key.len() > neighbours {
-            // Per chunk: the radius holding N + 1 particles at the chunk's mean density.
-            let mut r = vec![0.0; own.key.len()];
-            for c in &chunks {
-                let mut b = Aabb::EMPTY;
-                for q in &own.position[c.clone()] {
-                    b.grow(q);
-                }
-                let e = b.extent();
-                let volume = e[0] * e[1] * e[2];
-                let estimate = (3.0 * (neighbours + 1) as f64 * volume
-                    / (4.0 * std::f64::consts::PI * c.len() as f64))
-                    .cbrt();
-                let estimate = if estimate.is_finite() { estimate } else { 0.0 };
-                r[c.clone()].fill(GUESS_FACTOR * estimate * RADIUS_MARGIN);
-            }
-            r
-        } else {
-            vec![f64::INFINITY; own.key.len()]
-        };
-        let boxes = publish(&own.position, &guess, &chunks);
-        let remote = clock.all_to_all(comm, vec![boxes.clone(); comm.size()])?;
-        let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
-        let halo: Vec<Carried> = clock
-            .all_to_all(comm, send)?
-            .into_iter()
-            .flatten()
-            .collect();
-        clock.stats.h_halo = halo.len();
-        let mut reach = vec![0.0; own.key.len()];
-        if !own.key.is_empty() {
-            let (positions, keys) = extended(&own, &halo, None);
-            let (h, r) = solve_h(
-                &positions,
-                &keys,
-                own.key.len(),
-                neighbours,
-                support,
-                (n, depth),
-            )
-            .map_err(|e| by_original_index(e, &own.index))?;
-            own.h = h;
-            reach = r;
-        }
-        drop(halo);
-        // Complete for particle i: every particle within its chunk's published radius is here.
-        let failed: Vec<usize> = chunks
-            .iter()
-            .enumerate()
-            .flat_map(|(c, run)| run.clone().map(move |i| (c, i)))
-            .filter(|&(c, i)| !(reach[i] <= boxes[7 * c + 6]))
-            .map(|(_, i)| i)
-            .collect();
-        let mut any = [failed.len() as u64];
-        clock.computed();
-        comm.all_reduce_sum_u64(&mut any)?;
-        clock.communicated();
-        if any[0] > 0 {
-            let positions: Vec<Vec3> = failed.iter().map(|&i| own.position[i]).collect();
-            let radius: Vec<f64> = failed.iter().map(|&i| reach[i] * RADIUS_MARGIN).collect();
-            let failed_keys: Vec<u32> = failed.iter().map(|&i| own.key[i]).collect();
-            let boxes = publish(&positions, &radius, &chunk_runs(&failed_keys, n, depth));
-            let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
-            let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), None);
-            let halo: Vec<Carried> = clock
-                .all_to_all(comm, send)?
-                .into_iter()
-                .flatten()
-                .collect();
-            clock.stats.h_halo += halo.len();
-            clock.stats.h_retried = failed.len();
-            if !failed.is_empty() {
-                let (positions, keys) = extended(&own, &halo, Some(&failed));
-                let (h, _) = solve_h(
-                    &positions,
-                    &keys,
-                    failed.len(),
-                    neighbours,
-                    support,
-                    (n, depth),
-                )
-                .map_err(|e| by_original_index(e, &own.index))?;
-                for (j, &i) in failed.iter().enumerate() {
-                    own.h[i] = h[j];
-                }
-            }
-        }
+        check_neighbour_number(neighbours, layout.n)?;
+        solve_exact_h(comm, &mut clock, &mut layout, neighbours, support)?;
     }
 
     let density_start = Instant::now();
-    clock.stats.h_seconds = (density_start - h_start).as_secs_f64();
-    // 3. The density halo: every j of the others with r_ij < max(s_i, s_j) for an own i.
-    let reach: Vec<f64> = own.h.iter().map(|&h| support * h * RADIUS_MARGIN).collect();
-    let boxes = publish(&own.position, &reach, &chunks);
-    let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
-    let send = halo_sends(rank, &remote, &own, own_tree.as_ref(), Some(support));
-    let halo: Vec<Carried> = clock
-        .all_to_all(comm, send)?
-        .into_iter()
-        .flatten()
-        .collect();
+    let halo = symmetric_halo(comm, &mut clock, &layout, support)?;
     clock.stats.halo = halo.len();
+    let halo = halo.particles;
 
     // 4. The serial density pass on own + halo, in key order.
+    let own = &layout.own;
     let m = own.key.len();
     let mut rho = vec![0.0; m + halo.len()];
     let mut count = vec![0u32; m + halo.len()];
     if m > 0 {
-        let (positions, keys) = extended(&own, &halo, None);
-        let mut tree = Tree::build_keyed_in_leaves(&positions, &keys, n, depth)?;
+        let (positions, keys) = extended(own, &halo, None);
+        let mut tree = Tree::build_keyed_in_leaves(&positions, &keys, layout.n, layout.depth)?;
         let masses: Vec<f64> = own
             .mass
             .iter()
@@ -499,6 +689,7 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     .map_err(|e| by_original_index(e, &own.index))?;
     clock.computed();
     clock.stats.density_seconds = density_start.elapsed().as_secs_f64();
+    let Layout { own, .. } = layout;
     Ok(RankDensity {
         indices: own.index,
         smoothing_length: own.h,
@@ -534,7 +725,7 @@ pub fn distributed_density_for<C: Communicator>(
 }
 
 /// `e` with a local particle index replaced by the original index `index[i]`.
-fn by_original_index(e: Error, index: &[u32]) -> Error {
+pub(crate) fn by_original_index(e: Error, index: &[u32]) -> Error {
     e.with_particle_index(index)
 }
 
@@ -578,7 +769,7 @@ fn halo_sends(
     own: &Own,
     tree: Option<&Tree>,
     support: Option<f64>,
-) -> Vec<Vec<Carried>> {
+) -> Vec<Vec<u32>> {
     let mut send = vec![Vec::new(); remote.len()];
     let Some(tree) = tree else {
         return send;
@@ -631,28 +822,41 @@ fn halo_sends(
         }
         picked.sort_unstable();
         picked.dedup();
-        send[r] = picked
-            .iter()
-            .map(|&o| {
-                let o = o as usize;
-                Carried {
-                    key: own.key[o],
-                    index: own.index[o],
-                    position: own.position[o],
-                    mass: own.mass[o],
-                    h: own.h[o],
-                    subtree: 0,
-                    _pad: 0,
-                }
-            })
-            .collect();
+        send[r] = picked.clone();
     }
     send
 }
 
+/// The own particles `picks[r]` of each rank `r`, as records to send.
+fn carry(own: &Own, picks: &[Vec<u32>]) -> Vec<Vec<Carried>> {
+    picks
+        .iter()
+        .map(|p| {
+            p.iter()
+                .map(|&o| {
+                    let o = o as usize;
+                    Carried {
+                        key: own.key[o],
+                        index: own.index[o],
+                        position: own.position[o],
+                        mass: own.mass[o],
+                        h: own.h[o],
+                        subtree: 0,
+                        _pad: 0,
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Positions and keys of own + halo particles: own first (with `first`, those own particles
 /// first, then the other own ones), then the halo.
-fn extended(own: &Own, halo: &[Carried], first: Option<&[usize]>) -> (Vec<Vec3>, Vec<u32>) {
+pub(crate) fn extended(
+    own: &Own,
+    halo: &[Carried],
+    first: Option<&[usize]>,
+) -> (Vec<Vec3>, Vec<u32>) {
     let mut order: Vec<usize> = Vec::with_capacity(own.key.len());
     match first {
         Some(f) => {
@@ -785,7 +989,7 @@ pub fn gather_density<C: Communicator>(
 
 /// The records of every rank on rank 0, in the order of their original indices, which must be
 /// `0..n` once each (`n` given, or the number of records); `None` on the other ranks.
-fn gather_to_root<C: Communicator>(
+pub(crate) fn gather_to_root<C: Communicator>(
     comm: &C,
     mine: Vec<Carried>,
     n: Option<usize>,

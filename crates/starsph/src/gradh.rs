@@ -131,6 +131,37 @@ pub fn solve<K: Softening>(
     gravitational_constant: Option<f64>,
     out: GradHOutput,
 ) -> Result<()> {
+    solve_within(
+        ws,
+        kernel,
+        tree,
+        masses,
+        eta,
+        solved,
+        gravitational_constant,
+        None,
+        out,
+    )
+}
+
+/// [`solve`] on a part of a larger set (a rank's particles and halo), whose box has the diagonal
+/// `diameter` (`None`: the tree's own): a list reaching that far is the whole set, as in the
+/// serial solve on the larger set.
+///
+/// # Errors
+/// As [`solve`].
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn solve_within<K: Softening>(
+    ws: &mut GradHWorkspace,
+    kernel: &K,
+    tree: &Tree,
+    masses: &[f64],
+    eta: f64,
+    solved: usize,
+    gravitational_constant: Option<f64>,
+    diameter: Option<f64>,
+    out: GradHOutput,
+) -> Result<()> {
     let n = tree.len();
     let with_gravity = gravitational_constant.is_some();
     let mut lengths = vec![
@@ -185,7 +216,7 @@ pub fn solve<K: Softening>(
     ws.count.resize(n, 0);
     let (x, y, z) = tree.coordinates();
     let m_t = &ws.m[..];
-    let diameter = crate::math::norm(&tree.bounds().extent());
+    let diameter = diameter.unwrap_or_else(|| crate::math::norm(&tree.bounds().extent()));
     // The first failure (tree index), reported after the loop.
     let failed = std::sync::atomic::AtomicUsize::new(usize::MAX);
     let h_start = &ws.h0[..];
