@@ -109,7 +109,7 @@ struct ProfileArgs {
 }
 
 #[derive(Args)]
-struct RunArgs {
+pub(crate) struct RunArgs {
     /// The parameter file.
     params: PathBuf,
     /// Output folder (created if missing; default: `<name of the parameter file>-out` here).
@@ -123,6 +123,11 @@ struct RunArgs {
     /// is refused.
     #[arg(long)]
     overwrite: bool,
+    /// Run the distributed algorithm on this many ranks inside this process (threads standing for
+    /// the processes of `mpirun -np K`): the same outputs, byte for byte, as the single-process
+    /// run; for checking the distributed code without MPI.
+    #[arg(long, value_name = "K")]
+    ranks: Option<usize>,
 }
 
 #[derive(Args, Clone)]
@@ -358,7 +363,10 @@ fn dispatch(command: Command, rep: &Reporter) -> Result<()> {
             None => cmd_density(a, rep),
         },
         Command::Generate(a) => cmd_generate(a, rep),
-        Command::Run(a) => cmd_run(a, rep),
+        Command::Run(a) => match a.ranks {
+            Some(k) => ranks::in_process(k, a.threads, |c| ranks::run_on(c, &a, rep)),
+            None => cmd_run(a, rep),
+        },
         Command::Profile(a) => cmd_profile(a, rep),
         Command::Bench(BenchCommand::Density(a)) => cmd_bench_density(a, rep),
         Command::Bench(BenchCommand::Hydro(a)) => cmd_bench_hydro(a, rep),
@@ -606,8 +614,17 @@ fn plummer_in_box(n: usize, b: &Aabb, seed: u64) -> Result<Particles> {
     Ok(p)
 }
 
-fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
-    let pool = thread_pool(a.threads)?;
+/// What `starsph run` needs before it starts: the parameters, the folder of the parameter file,
+/// the output folder and the run's options.
+pub(crate) struct RunSetup {
+    pub(crate) params: starsph::params::RunParameters,
+    pub(crate) base: PathBuf,
+    pub(crate) out: PathBuf,
+    pub(crate) options: starsph::simulation::RunOptions,
+}
+
+/// Reads the parameters of `starsph run` and says what the run will do.
+pub(crate) fn run_setup(a: &RunArgs, rep: &Reporter) -> Result<RunSetup> {
     let params = starsph::params::RunParameters::read(&a.params)?;
     let base = a
         .params
@@ -620,7 +637,7 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
             .map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
         PathBuf::from(format!("{stem}-out"))
     });
-    let run_options = starsph::simulation::RunOptions {
+    let options = starsph::simulation::RunOptions {
         existing: if a.overwrite {
             starsph::simulation::ExistingOutputs::Overwrite
         } else {
@@ -628,17 +645,6 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
         },
         inputs: vec![a.params.clone()],
     };
-    let end = params.run.end_time;
-    const TICKS: u64 = 10_000;
-    let pb = if rep.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr())
-    };
-    pb.set_style(
-        ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
     rep.info(format!(
         "formulation {}, energy equation {}",
         params.sph.formulation_for(params.gravity.is_some()),
@@ -657,27 +663,54 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
             ));
         }
     }
-    let t0 = Instant::now();
-    let summary = pool
-        .install(|| {
-            starsph::simulation::run(&params, &base, &out, &run_options, |sim| {
-                pb.set_position(if end > 0.0 {
-                    ((sim.time / end) * TICKS as f64) as u64
-                } else {
-                    TICKS
-                });
-                pb.set_message(format!("{:.5} / {end} (step {})", sim.time, sim.step));
-            })
-        })
-        .with_context(|| format!("run of {}", a.params.display()))?;
-    pb.finish_and_clear();
+    Ok(RunSetup {
+        params,
+        base,
+        out,
+        options,
+    })
+}
+
+/// The progress bar of a run to `end` (hidden with `-q`) and its update after a step.
+pub(crate) fn run_progress(rep: &Reporter, end: f64) -> ProgressBar {
+    const TICKS: u64 = 10_000;
+    let pb = if rep.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr())
+    };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:30} t = {msg} [{elapsed} < {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb
+}
+
+/// Moves the bar of [`run_progress`] to time `time` after step `step`.
+pub(crate) fn show_progress(pb: &ProgressBar, end: f64, time: f64, step: u64) {
+    const TICKS: u64 = 10_000;
+    pb.set_position(if end > 0.0 {
+        ((time / end) * TICKS as f64) as u64
+    } else {
+        TICKS
+    });
+    pb.set_message(format!("{time:.5} / {end} (step {step})"));
+}
+
+/// The summary of a finished run.
+pub(crate) fn report_run(
+    rep: &Reporter,
+    summary: &starsph::simulation::RunSummary,
+    out: &Path,
+    wall: f64,
+) {
     rep.info(format!(
         "{} steps, t = {:.6}, {} snapshots in {}, wall {:.2} s; energy drift {:.3e} (E = {:.9e} → {:.9e}), momentum ({:.2e}, {:.2e}, {:.2e}){}",
         summary.steps,
         summary.last.time,
         summary.snapshots,
         out.display(),
-        t0.elapsed().as_secs_f64(),
+        wall,
         summary.energy_drift(),
         summary.first.total(),
         summary.last.total(),
@@ -708,6 +741,27 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
             }
         ));
     }
+}
+
+fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
+    let pool = thread_pool(a.threads)?;
+    let setup = run_setup(&a, rep)?;
+    let end = setup.params.run.end_time;
+    let pb = run_progress(rep, end);
+    let t0 = Instant::now();
+    let summary = pool
+        .install(|| {
+            starsph::simulation::run(
+                &setup.params,
+                &setup.base,
+                &setup.out,
+                &setup.options,
+                |time, step| show_progress(&pb, end, time, step),
+            )
+        })
+        .with_context(|| format!("run of {}", a.params.display()))?;
+    pb.finish_and_clear();
+    report_run(rep, &summary, &setup.out, t0.elapsed().as_secs_f64());
     Ok(())
 }
 

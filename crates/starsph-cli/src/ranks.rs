@@ -249,3 +249,71 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
         }
     }
 }
+
+/// Runs `starsph run` of `a` as rank `comm.rank()` of `comm.size()`: rank 0 sets up, shows the
+/// progress and writes every file; with `-v`, one line per rank on the last step's decomposition
+/// and the whole run's traffic and times.
+pub(crate) fn run_on<C: Communicator>(comm: &C, a: &crate::RunArgs, rep: &Reporter) -> Result<()> {
+    let rank0 = comm.rank() == 0;
+    let quiet = Reporter {
+        quiet: rep.quiet || !rank0,
+        verbose: if rank0 { rep.verbose } else { 0 },
+    };
+    let setup = crate::run_setup(a, &quiet)?;
+    let end = setup.params.run.end_time;
+    let pb = crate::run_progress(&quiet, end);
+    let t0 = Instant::now();
+    let (summary, stats) = starsph::distributed_run::run_distributed(
+        comm,
+        &setup.params,
+        &setup.base,
+        &setup.out,
+        &setup.options,
+        |time, step| crate::show_progress(&pb, end, time, step),
+    )
+    .with_context(|| {
+        format!(
+            "run of {} (rank {} of {})",
+            a.params.display(),
+            comm.rank(),
+            comm.size()
+        )
+    })?;
+    pb.finish_and_clear();
+    let s = &stats;
+    let mut send = vec![Vec::new(); comm.size()];
+    send[0] = vec![
+        s.own as u64,
+        s.halo as u64,
+        s.gradh_halo as u64,
+        s.gravity_nodes as u64,
+        s.gravity_particles as u64,
+        s.bytes_sent,
+        s.compute_seconds.to_bits(),
+        s.communication_seconds.to_bits(),
+        s.gravity_seconds.to_bits(),
+        s.evaluations,
+    ];
+    let lines = comm.all_to_all(send)?;
+    if !rank0 {
+        return Ok(());
+    }
+    crate::report_run(rep, &summary, &setup.out, t0.elapsed().as_secs_f64());
+    for (r, v) in lines.iter().enumerate().filter(|(_, v)| v.len() == 10) {
+        let per = v[9].max(1);
+        rep.detail(format!(
+            "rank {r}: last step {} own particles, halo {} (grad-h lists {}), essential tree {} nodes and {} particles; per step {} bytes sent, compute {:.4} s, communication {:.4} s, gravity {:.4} s ({} rate evaluations)",
+            v[0],
+            v[1],
+            v[2],
+            v[3],
+            v[4],
+            v[5] / per,
+            f64::from_bits(v[6]) / per as f64,
+            f64::from_bits(v[7]) / per as f64,
+            f64::from_bits(v[8]) / per as f64,
+            v[9]
+        ));
+    }
+    Ok(())
+}

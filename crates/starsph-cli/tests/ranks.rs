@@ -175,3 +175,141 @@ fn density_under_mpirun_is_byte_identical() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.txt"));
     assert!(!d.exists("o.txt"));
 }
+
+/// Every file of a run's output folder, by name.
+fn outputs(d: &Dir, folder: &str) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = fs::read_dir(d.join(folder))
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+/// Runs `params` once in one process and on 1–4 in-process ranks; every output file is the same,
+/// byte for byte.
+fn run_on_ranks_is_byte_identical(name: &str, params: &str, expect: &[&str]) {
+    let d = Dir::new(name);
+    d.write("p.toml", params);
+    d.ok(&["run", "p.toml", "-o", "serial", "-q"]);
+    let serial = outputs(&d, "serial");
+    let names: Vec<&str> = serial.iter().map(|(n, _)| n.as_str()).collect();
+    for e in expect {
+        assert!(names.contains(e), "{e} missing from {names:?}");
+    }
+    for k in ["1", "2", "3", "4"] {
+        let folder = format!("r{k}");
+        d.ok(&["run", "p.toml", "--ranks", k, "-o", &folder, "-q"]);
+        let got = outputs(&d, &folder);
+        assert_eq!(
+            got.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(),
+            names,
+            "{k} ranks: the same files"
+        );
+        for ((n, a), (_, b)) in got.iter().zip(&serial) {
+            assert!(a == b, "{name}: {n} differs on {k} ranks");
+        }
+    }
+    d.assert_no_temp_files();
+}
+
+const EVRARD: &str = r#"
+[run]
+end_time = 0.12
+output_interval = 0.06
+courant = 0.3
+acceleration = 0.3
+[sph]
+neighbours = 40
+[eos]
+kind = "ideal"
+gamma = 1.6666666666666667
+[viscosity]
+kind = "balsara"
+alpha = 1.0
+beta = 2.0
+[gravity]
+solver = "tree"
+theta = 0.5
+[initial]
+kind = "evrard"
+lattice = "fcc"
+resolution = 4
+mass = 1.0
+radius = 1.0
+internal_energy = 0.05
+"#;
+
+#[test]
+fn evrard_collapse_on_one_to_four_ranks_is_byte_identical() {
+    run_on_ranks_is_byte_identical(
+        "ranks-run-evrard",
+        EVRARD,
+        &["out0000.sph", "out0002.sph", "energy.csv", "bound.csv"],
+    );
+}
+
+#[test]
+fn gather_scatter_direct_sum_and_starcrash_h_on_ranks_are_byte_identical() {
+    let params = EVRARD
+        .replace("[sph]\n", "[sph]\nformulation = \"gather-scatter\"\n")
+        .replace("solver = \"tree\"", "solver = \"direct\"");
+    run_on_ranks_is_byte_identical("ranks-run-gs", &params, &["out0002.sph", "energy.csv"]);
+    let params = EVRARD.replace(
+        "[sph]\n",
+        "[sph]\nformulation = \"gather-scatter\"\nsmoothing = \"starcrash\"\n",
+    );
+    run_on_ranks_is_byte_identical("ranks-run-starcrash", &params, &["out0002.sph"]);
+}
+
+#[test]
+fn collision_on_one_to_four_ranks_is_byte_identical() {
+    let params = r#"
+[run]
+end_time = 0.4
+output_interval = 0.2
+[sph]
+neighbours = 40
+[eos]
+kind = "ideal"
+gamma = 1.6666666666666667
+[viscosity]
+kind = "balsara"
+alpha = 1.0
+beta = 2.0
+[gravity]
+solver = "tree"
+theta = 0.5
+[initial]
+kind = "collision"
+star = { profile = { kind = "polytrope", n = 1.5 }, particles = 700 }
+relax_time = 0.3
+damping_time = 1.0
+periastron = 0.25
+separation = 2.2
+"#;
+    run_on_ranks_is_byte_identical(
+        "ranks-run-collision",
+        params,
+        &["out0002.sph", "energy.csv", "bound.csv", "remnants.csv", "events.csv"],
+    );
+}
+
+#[test]
+fn a_periodic_run_on_ranks_is_refused_naming_the_box() {
+    let d = Dir::new("ranks-run-periodic");
+    let sod = fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/sod/sod.toml"
+    ))
+    .unwrap();
+    d.write("sod.toml", sod);
+    d.fails(&["run", "sod.toml", "--ranks", "2", "-o", "o"], 1, &["box", "periodic"]);
+    assert!(!d.exists("o/energy.csv"));
+}

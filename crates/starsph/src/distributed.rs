@@ -1021,6 +1021,32 @@ pub(crate) fn gather_to_root<C: Communicator>(
     Ok(Some(all))
 }
 
+/// The records of every rank on rank 0, sorted by `key` (each key once: a repeated key is an
+/// error); `None` on the other ranks.
+///
+/// # Errors
+/// [`Error::Communication`] from `comm`, or for a key twice.
+pub(crate) fn gather_records<C: Communicator, T: Plain>(
+    comm: &C,
+    mine: Vec<T>,
+    key: impl Fn(&T) -> u64,
+) -> Result<Option<Vec<T>>> {
+    let mut send: Vec<Vec<T>> = vec![Vec::new(); comm.size()];
+    send[0] = mine;
+    let got = comm.all_to_all(send)?;
+    if comm.rank() != 0 {
+        return Ok(None);
+    }
+    let mut all: Vec<T> = got.into_iter().flatten().collect();
+    all.sort_unstable_by_key(&key);
+    if let Some(w) = all.windows(2).find(|w| key(&w[0]) == key(&w[1])) {
+        return Err(Error::Communication {
+            message: format!("gather: particle {} twice", key(&w[0])),
+        });
+    }
+    Ok(Some(all))
+}
+
 /// Accelerations and potentials of all ranks on rank 0, in original order (the ranks' indices
 /// together `0..N` once each); `None` on the other ranks.
 ///

@@ -28,6 +28,7 @@ pub mod comm;
 pub mod decomposition;
 pub mod density;
 pub mod distributed;
+pub mod distributed_run;
 pub mod eos;
 pub mod error;
 pub mod exact;

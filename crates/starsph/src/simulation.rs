@@ -926,6 +926,27 @@ pub fn snapshot(
     index: usize,
     dt: f64,
 ) -> Result<crate::io::SphSnapshot> {
+    snapshot_of(
+        sim.particles.clone(),
+        &sim.physics,
+        sim.step,
+        sim.time,
+        params,
+        index,
+        dt,
+    )
+}
+
+/// The snapshot of `particles` at step `step` and time `time` (see [`snapshot`]).
+pub(crate) fn snapshot_of(
+    particles: Particles,
+    physics: &Physics,
+    step: u64,
+    time: f64,
+    params: &RunParameters,
+    index: usize,
+    dt: f64,
+) -> Result<crate::io::SphSnapshot> {
     let nnopt = i32::try_from(params.sph.neighbours).map_err(|_| Error::InvalidParameter {
         name: "sph.neighbours".into(),
         message: "too large for the snapshot header".into(),
@@ -935,17 +956,17 @@ pub fn snapshot(
         tf: params.run.end_time,
         dtout: params.run.output_interval,
         nout: i32::try_from(index).unwrap_or(i32::MAX),
-        nit: i32::try_from(sim.step).unwrap_or(i32::MAX),
-        t: sim.time,
+        nit: i32::try_from(step).unwrap_or(i32::MAX),
+        t: time,
         dt,
         ..Default::default()
     };
-    let (alpha, beta) = sim.physics.viscosity.coefficients();
+    let (alpha, beta) = physics.viscosity.coefficients();
     header.alpha = alpha;
     header.beta = beta;
     Ok(crate::io::SphSnapshot {
         header,
-        particles: sim.particles.clone(),
+        particles,
         cooling: None,
     })
 }
@@ -1117,98 +1138,219 @@ pub fn run(
     base: &std::path::Path,
     out_dir: &std::path::Path,
     options: &RunOptions,
-    mut progress: impl FnMut(&Simulation),
+    progress: impl FnMut(f64, u64),
 ) -> Result<RunSummary> {
-    use std::io::Write;
-    let mut inputs = run_inputs(params, base);
-    inputs.extend(options.inputs.iter().cloned());
-    let earlier = check_output_folder(out_dir, &inputs, options.existing)?;
+    let earlier = prepare_outputs(params, base, out_dir, options)?;
     let physics = Physics::from_params(params)?;
     let particles = crate::setup::initial_particles(params, base)?;
     let mut sim = Simulation::new(physics, particles)?;
-    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-    for path in &earlier {
-        std::fs::remove_file(path).map_err(|e| Error::io(path, e))?;
+    run_loop(&mut sim, true, params, out_dir, &earlier, progress)
+}
+
+/// The check of the output folder before a run: the outputs of an earlier run it holds (to
+/// remove once the run starts), or the error of [`ExistingOutputs::Refuse`].
+pub(crate) fn prepare_outputs(
+    params: &RunParameters,
+    base: &std::path::Path,
+    out_dir: &std::path::Path,
+    options: &RunOptions,
+) -> Result<Vec<std::path::PathBuf>> {
+    let mut inputs = run_inputs(params, base);
+    inputs.extend(options.inputs.iter().cloned());
+    check_output_folder(out_dir, &inputs, options.existing)
+}
+
+/// A run's state as the time loop drives it: the whole set in one process ([`Simulation`]) or
+/// one rank's part of it
+/// ([`RankSimulation`](crate::distributed_run::RankSimulation)). The methods that take `&mut
+/// self` are collective over the ranks.
+pub(crate) trait Evolution {
+    /// Time.
+    fn time(&self) -> f64;
+    /// Steps taken.
+    fn steps(&self) -> u64;
+    /// The physics.
+    fn physics(&self) -> &Physics;
+    /// The step the rates allow.
+    fn allowed_dt(&mut self) -> Result<f64>;
+    /// One step.
+    fn advance(&mut self, dt: f64) -> Result<()>;
+    /// Totals of the state.
+    fn totals(&mut self) -> Result<Diagnostics>;
+    /// Kicks floored and the energy they created.
+    fn floors(&mut self) -> Result<(u64, f64)>;
+    /// On the writer, the state, of which at least the particles `members` (sorted original
+    /// indices; all with `None`) are current; `None` elsewhere.
+    fn writer_state(
+        &mut self,
+        members: Option<&[u32]>,
+    ) -> Result<Option<std::borrow::Cow<'_, Particles>>>;
+    /// The writer's `members` on every rank.
+    fn share_members(&mut self, members: Vec<u32>) -> Result<Vec<u32>>;
+}
+
+impl Evolution for Simulation {
+    fn time(&self) -> f64 {
+        self.time
     }
+    fn steps(&self) -> u64 {
+        self.step
+    }
+    fn physics(&self) -> &Physics {
+        &self.physics
+    }
+    fn allowed_dt(&mut self) -> Result<f64> {
+        Ok(Simulation::allowed_dt(self))
+    }
+    fn advance(&mut self, dt: f64) -> Result<()> {
+        Simulation::advance(self, dt)
+    }
+    fn totals(&mut self) -> Result<Diagnostics> {
+        Ok(self.diagnostics())
+    }
+    fn floors(&mut self) -> Result<(u64, f64)> {
+        Ok((self.floored, self.floor_energy))
+    }
+    fn writer_state(
+        &mut self,
+        _members: Option<&[u32]>,
+    ) -> Result<Option<std::borrow::Cow<'_, Particles>>> {
+        Ok(Some(std::borrow::Cow::Borrowed(&self.particles)))
+    }
+    fn share_members(&mut self, members: Vec<u32>) -> Result<Vec<u32>> {
+        Ok(members)
+    }
+}
+
+/// The time loop of [`run`] on `sim` (files written where `writer`): snapshots, `energy.csv`,
+/// and with self-gravity the remnant tables.
+pub(crate) fn run_loop<S: Evolution>(
+    sim: &mut S,
+    writer: bool,
+    params: &RunParameters,
+    out_dir: &std::path::Path,
+    earlier: &[std::path::PathBuf],
+    mut progress: impl FnMut(f64, u64),
+) -> Result<RunSummary> {
+    use std::io::Write;
     let energy_path = out_dir.join("energy.csv");
-    let mut energy = std::io::BufWriter::new(
-        std::fs::File::options()
-            .write(true)
-            .create_new(true)
-            .open(&energy_path)
-            .map_err(|e| Error::io(&energy_path, e))?,
-    );
-    let write_row = |w: &mut std::io::BufWriter<std::fs::File>, line: String| -> Result<()> {
-        writeln!(w, "{line}")
-            .and_then(|_| w.flush())
-            .map_err(|e| Error::io(&energy_path, e))
+    let mut energy = None;
+    if writer {
+        std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+        for path in earlier {
+            std::fs::remove_file(path).map_err(|e| Error::io(path, e))?;
+        }
+        energy = Some(std::io::BufWriter::new(
+            std::fs::File::options()
+                .write(true)
+                .create_new(true)
+                .open(&energy_path)
+                .map_err(|e| Error::io(&energy_path, e))?,
+        ));
+    }
+    let mut write_row = |line: String| -> Result<()> {
+        match energy.as_mut() {
+            Some(w) => writeln!(w, "{line}")
+                .and_then(|_| w.flush())
+                .map_err(|e| Error::io(&energy_path, e)),
+            None => Ok(()),
+        }
     };
-    write_row(&mut energy, ENERGY_HEADER.to_string())?;
-    let first = sim.diagnostics();
-    write_row(&mut energy, energy_row(0, 0.0, &first))?;
+    write_row(ENERGY_HEADER.to_string())?;
+    let first = sim.totals()?;
+    write_row(energy_row(0, 0.0, &first))?;
     let mut snapshots = 0usize;
-    let write_snap = |sim: &Simulation, index: usize, dt: f64| -> Result<()> {
-        crate::io::sph::write(
-            &out_dir.join(snapshot_name(index)),
-            &snapshot(sim, params, index, dt)?,
-        )
+    let write_snap = |sim: &mut S, index: usize, dt: f64| -> Result<Option<Particles>> {
+        let (step, time) = (sim.steps(), sim.time());
+        let Some(p) = sim.writer_state(None)? else {
+            return Ok(None);
+        };
+        let p = p.into_owned();
+        let snap = snapshot_of(p, sim.physics(), step, time, params, index, dt)?;
+        crate::io::sph::write(&out_dir.join(snapshot_name(index)), &snap)?;
+        Ok(Some(snap.particles))
     };
     // Self-gravitating runs: bound.csv and remnants.csv (a row per snapshot) and events.csv, from
     // the cores picked in the first state (remnants::RemnantFiles).
-    let mut remnants = match &sim.physics.gravity {
-        Some(g) => Some(crate::remnants::RemnantFiles::create(
-            out_dir,
-            &sim.particles,
-            g.gravitational_constant,
-        )?),
-        None => None,
+    let gravity = sim.physics().gravity.as_ref().map(|g| g.gravitational_constant);
+    let state = write_snap(sim, 0, 0.0)?;
+    let mut remnants = match (gravity, &state) {
+        (Some(g), Some(p)) => Some(crate::remnants::RemnantFiles::create(out_dir, p, g)?),
+        _ => None,
     };
-    write_snap(&sim, 0, 0.0)?;
-    if let Some(r) = remnants.as_mut() {
-        r.snapshot(&sim.particles, sim.time)?;
+    let members = remnants
+        .as_ref()
+        .map(|r| {
+            let mut m: Vec<u32> = r
+                .tracker()
+                .core_members()
+                .iter()
+                .flat_map(|c| c.iter().map(|&i| i as u32))
+                .collect();
+            m.sort_unstable();
+            m.dedup();
+            m
+        })
+        .unwrap_or_default();
+    let members = if gravity.is_some() {
+        sim.share_members(members)?
+    } else {
+        members
+    };
+    if let (Some(r), Some(p)) = (remnants.as_mut(), &state) {
+        r.snapshot(p, sim.time())?;
     }
+    drop(state);
     snapshots += 1;
     let end = params.run.end_time;
     let interval = params.run.output_interval;
     let mut next_output = interval.min(end);
     let tol = output_tolerance(end, interval);
-    while sim.time < end - tol {
-        if sim.step >= params.run.max_steps {
+    while sim.time() < end - tol {
+        if sim.steps() >= params.run.max_steps {
             return Err(Error::InvalidParameter {
                 name: "run.max_steps".into(),
                 message: format!(
                     "{} steps taken and t = {} < end_time = {end}",
-                    sim.step, sim.time
+                    sim.steps(),
+                    sim.time()
                 ),
             });
         }
-        let dt = step_towards_output(sim.allowed_dt(), next_output - sim.time, tol);
+        let dt = step_towards_output(sim.allowed_dt()?, next_output - sim.time(), tol);
         sim.advance(dt)?;
-        write_row(&mut energy, energy_row(sim.step, dt, &sim.diagnostics()))?;
-        let output = sim.time >= next_output - tol;
+        let totals = sim.totals()?;
+        write_row(energy_row(sim.steps(), dt, &totals))?;
+        let output = sim.time() >= next_output - tol;
+        let t = sim.time();
         if output {
-            write_snap(&sim, snapshots, dt)?;
-        }
-        if let Some(r) = remnants.as_mut() {
-            // The core separations at every step (for the periastron times), the rows at outputs.
-            match output {
-                true => r.snapshot(&sim.particles, sim.time)?,
-                false => r.observe(&sim.particles, sim.time)?,
+            let p = write_snap(sim, snapshots, dt)?;
+            if let (Some(r), Some(p)) = (remnants.as_mut(), &p) {
+                // The rows of the remnant tables at outputs.
+                r.snapshot(p, t)?;
+            }
+        } else if gravity.is_some() {
+            // The core separations at every step (for the periastron times).
+            if let Some(p) = sim.writer_state(Some(&members))? {
+                if let Some(r) = remnants.as_mut() {
+                    r.observe(&p, t)?;
+                }
             }
         }
         if output {
             snapshots += 1;
             next_output = (next_output + interval).min(end);
         }
-        progress(&sim);
+        progress(sim.time(), sim.steps());
     }
+    let (floored, floor_energy) = sim.floors()?;
     Ok(RunSummary {
-        steps: sim.step,
+        steps: sim.steps(),
         snapshots,
         first,
-        last: sim.diagnostics(),
-        floored: sim.floored,
-        floor_energy: sim.floor_energy,
+        last: sim.totals()?,
+        floored,
+        floor_energy,
         events: remnants.map(|r| r.tracker().events()).unwrap_or_default(),
     })
 }

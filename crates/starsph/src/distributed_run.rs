@@ -1,0 +1,1301 @@
+//! The run of [`simulation`](crate::simulation) on particles spread over `K` ranks, bit-identical
+//! to the serial [`Simulation`](crate::simulation::Simulation) for every `K`: the same snapshots,
+//! `energy.csv` and `bound.csv`, byte for byte.
+//!
+//! # One rate evaluation on a rank
+//! 1. **Decomposition** ([`distributed`](crate::distributed), step 1): the collective top of the
+//!    serial tree, every particle (with its whole state: velocity, predicted velocity and energy,
+//!    rates, entropy, …) sent to the owner of its subtree, the subtrees rebuilt alone. Particles
+//!    thus move between ranks as they move in space, every evaluation.
+//! 2. **Smoothing lengths.** Exact N_N: the two-round halo of the distributed h solve. The
+//!    StarCrash update: per particle, before the decomposition. Grad-h: a halo within
+//!    1.5 · [`LIST_GROWTH`] · support · h_start of each own particle (the serial solve's candidate
+//!    list, grown once), the serial solve on own + halo in key order (so each list holds the
+//!    serial candidates in the serial order), and a second round, with a halo of twice the
+//!    support of the solution, for the particles whose h grew past 1.7 h_start (their list may
+//!    have grown twice).
+//! 3. **The symmetric halo** (`distributed`, step 3) for the new h, and one tree over own + halo
+//!    in key order: the density with ∇·v and |∇×v| (gather-scatter) or ∇·v and |∇×v| (grad-h),
+//!    the equation of state, the Balsara factors and the forces run on it as in the serial step,
+//!    each column of the halo sent again by its owner once the owner knows it
+//!    ([`HaloSet::refresh`]). Every pair sum depends only on the particle's neighbours and their
+//!    keys ([`pairs`](crate::pairs)), so each own particle gets the serial bits.
+//! 4. **Gravity**: the distributed tree ([`BarnesHut::compute_distributed`]) or direct sum
+//!    ([`DirectSum::accelerations_distributed`], on contiguous runs of original indices); the
+//!    results go back to the particles' owners by a rendezvous on original indices ([`route`]).
+//!
+//! Kicks, drifts and the checks are per particle. The time step is a minimum over the ranks
+//! (exact). The totals of `energy.csv` are exact sums ([`ExactSum`]), merged over the ranks, so
+//! they do not depend on the split. Rank 0 writes every file: it gathers the whole state at
+//! outputs (and, with self-gravity, the cores' particles at every step for the remnant tracker),
+//! in original order, and the serial writers run on it.
+//!
+//! Not distributed (refused with an error naming the parameter): periodic boundaries.
+//!
+//! Memory per rank: its own particles and halos, the top of the tree, the published boxes, and
+//! with the tree gravity its local essential tree. Rank 0 holds in addition the whole state for
+//! the writers (the input and output arrays, as a reader and writer of files must).
+
+use crate::comm::{Communicator, Plain};
+use crate::distributed::{
+    by_original_index, decompose, extended, gather_records, radius_halo, solve_exact_h,
+    symmetric_halo, Clock, HaloSet, Layout, RankStats, Share,
+};
+use crate::eos::pressure_and_sound_speed;
+use crate::error::{Error, Result};
+use crate::exact_sum::ExactSum;
+use crate::gradh::{eta_for_neighbours, solve_within, GradHOutput, GradHWorkspace, LIST_GROWTH};
+use crate::gravity::{BarnesHut, DirectSum, Softening, SolverKind};
+use crate::hydro::{
+    balsara_factors, density_and_velocity_gradients_in, hydro_forces_in, velocity_gradients_in,
+    Formulation, GradHTerms, HydroInput, HydroOutput,
+};
+use crate::kernel::{KernelChoice, Tabulated, WendlandC4, M4};
+use crate::math::{norm, norm2, Vec3};
+use crate::pairs::Workspace;
+use crate::params::SmoothingMode;
+use crate::particles::Particles;
+use crate::params::RunParameters;
+use crate::simulation::{
+    prepare_outputs, run_loop, DiagnosticSums, Diagnostics, Evolution, Physics, Relaxation,
+    RunOptions, RunSummary,
+};
+use crate::smoothing::{check_neighbour_number, starcrash_update};
+use crate::tree::{Tree, DEFAULT_LEAF_SIZE};
+
+/// The state of a particle beside its position, mass and h, as it travels between ranks.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+struct State {
+    velocity: Vec3,
+    acceleration: Vec3,
+    v_pred: Vec3,
+    u: f64,
+    du: f64,
+    u_pred: f64,
+    density: f64,
+    potential: f64,
+    mu: f64,
+    divergence: f64,
+    entropy: f64,
+    signal_speed: f64,
+    pressure: f64,
+    given_density: f64,
+    star: i32,
+    count: u32,
+}
+
+// SAFETY: `repr(C)` of twenty f64 (three [f64; 3] and eleven) then an i32 and a u32: 168 bytes,
+// every field aligned at its offset, no padding; every bit pattern is a value of each field.
+unsafe impl Plain for State {}
+const _: () = assert!(std::mem::size_of::<State>() == 168);
+
+/// A particle's record on its way to rank 0 (original index, position, mass, h, state).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+struct Record {
+    index: u64,
+    position: Vec3,
+    mass: f64,
+    h: f64,
+    state: State,
+}
+
+// SAFETY: `repr(C)` of a u64, five f64 and a `State` (8-aligned, no padding): 208 bytes, no
+// padding; every bit pattern is a value of each field.
+unsafe impl Plain for Record {}
+const _: () = assert!(std::mem::size_of::<Record>() == 208);
+
+/// What a rank did in its last rate evaluation (`-v` under MPI).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RankStepStats {
+    /// Decomposition, halos, density: as for [`distributed_density`](crate::distributed::distributed_density).
+    pub sph: RankStats,
+    /// Halo particles of the grad-h solve (both rounds).
+    pub gradh_halo: usize,
+    /// Nodes of other ranks in the local essential tree of the gravity (tree code).
+    pub gravity_nodes: usize,
+    /// Particles of other ranks in it.
+    pub gravity_particles: usize,
+    /// Bytes sent by the gravity and its routing.
+    pub gravity_bytes: u64,
+    /// Seconds of the gravity, wall.
+    pub gravity_seconds: f64,
+}
+
+/// What a rank did over a whole run (`-v` under MPI): the sizes of its last rate evaluation, and
+/// the traffic and times of all of them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RankRunStats {
+    /// Own particles in the last evaluation.
+    pub own: usize,
+    /// Halo particles of its symmetric sums.
+    pub halo: usize,
+    /// Halo particles of its grad-h solve.
+    pub gradh_halo: usize,
+    /// Nodes of other ranks in its gravity's local essential tree.
+    pub gravity_nodes: usize,
+    /// Particles of other ranks in it.
+    pub gravity_particles: usize,
+    /// Bytes sent, all evaluations.
+    pub bytes_sent: u64,
+    /// Seconds of local work (SPH), all evaluations.
+    pub compute_seconds: f64,
+    /// Seconds in collective operations (SPH), all evaluations.
+    pub communication_seconds: f64,
+    /// Seconds of the gravity, all evaluations.
+    pub gravity_seconds: f64,
+    /// Rate evaluations.
+    pub evaluations: u64,
+}
+
+/// The run on one rank: its own particles (a changing part of the whole set, in the serial tree
+/// order after each rate evaluation) and the physics, with the same steps as
+/// [`Simulation`](crate::simulation::Simulation). Every method that takes `&mut self` is
+/// collective: every rank of the communicator calls it with the same arguments.
+pub struct RankSimulation<'c, C: Communicator> {
+    comm: &'c C,
+    /// The physics.
+    pub physics: Physics,
+    /// Particles of the whole set.
+    n: usize,
+    /// Original indices of the own particles.
+    index: Vec<u32>,
+    /// The own particles.
+    particles: Particles,
+    v_pred: Vec<Vec3>,
+    u_pred: Vec<f64>,
+    entropy: Vec<f64>,
+    given_density: Vec<f64>,
+    signal_speed: Vec<f64>,
+    pressure: Vec<f64>,
+    /// Time.
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    floored: u64,
+    floor_energy: ExactSum,
+    initialised_h: bool,
+    /// Whether the entropies of the relaxation are set.
+    holding: bool,
+    /// What the rank did in the last rate evaluation.
+    pub stats: RankStepStats,
+    /// What the rank did over the run.
+    pub run_stats: RankRunStats,
+    pairs: Workspace,
+    gradh: GradHWorkspace,
+}
+
+impl<'c, C: Communicator> RankSimulation<'c, C> {
+    /// The run of `particles` (`Some` on rank 0, the whole set; `None` elsewhere), scattered over
+    /// the ranks; computes the rates of the initial state as [`Simulation::new`](crate::simulation::Simulation::new) does, with the same checks.
+    ///
+    /// # Errors
+    /// As `Simulation::new` (on every rank); [`Error::InvalidParameter`] naming `box` for periodic
+    /// boundaries (not distributed); [`Error::Communication`] from `comm`.
+    pub fn new(comm: &'c C, physics: Physics, particles: Option<Particles>) -> Result<Self> {
+        let rank0 = comm.rank() == 0;
+        let checked = (|| -> Result<()> {
+            if physics.boundary.is_some() {
+                return Err(periodic_refused());
+            }
+            if particles.is_some() != rank0 {
+                return Err(Error::InvalidParameter {
+                    name: "particles".into(),
+                    message: "rank 0, and only rank 0, must hold the particles".into(),
+                });
+            }
+            if let Some(p) = &particles {
+                p.validate_for_run()?;
+                check_neighbour_number(physics.neighbours, p.len())?;
+            }
+            Ok(())
+        })();
+        let mut bad = [u64::from(checked.is_err())];
+        comm.all_reduce_sum_u64(&mut bad)?;
+        checked?;
+        if bad[0] > 0 {
+            return Err(Error::InvalidParameter {
+                name: "particles".into(),
+                message: "rank 0 could not start the run".into(),
+            });
+        }
+        let mut send: Vec<Vec<Record>> = vec![Vec::new(); comm.size()];
+        if let Some(p) = &particles {
+            let (n, k) = (p.len(), comm.size());
+            for (r, out) in send.iter_mut().enumerate() {
+                out.extend((r * n / k..(r + 1) * n / k).map(|i| Record {
+                    index: i as u64,
+                    position: p.position[i],
+                    mass: p.mass[i],
+                    h: p.smoothing_length[i],
+                    state: State {
+                        velocity: p.velocity[i],
+                        acceleration: p.acceleration[i],
+                        v_pred: p.velocity[i],
+                        u: p.internal_energy[i],
+                        du: p.internal_energy_rate[i],
+                        u_pred: p.internal_energy[i],
+                        density: p.density[i],
+                        potential: p.potential[i],
+                        mu: p.mean_molecular_weight[i],
+                        divergence: p.velocity_divergence[i],
+                        given_density: p.density[i],
+                        star: p.star[i],
+                        count: p.neighbour_count[i],
+                        ..Default::default()
+                    },
+                }));
+            }
+        }
+        drop(particles);
+        let got: Vec<Record> = comm.all_to_all(send)?.into_iter().flatten().collect();
+        let mut total = [got.len() as u64];
+        comm.all_reduce_sum_u64(&mut total)?;
+        let mut sim = RankSimulation {
+            comm,
+            physics,
+            n: total[0] as usize,
+            index: Vec::new(),
+            particles: Particles::new(),
+            v_pred: Vec::new(),
+            u_pred: Vec::new(),
+            entropy: Vec::new(),
+            given_density: Vec::new(),
+            signal_speed: Vec::new(),
+            pressure: Vec::new(),
+            time: 0.0,
+            step: 0,
+            floored: 0,
+            floor_energy: ExactSum::default(),
+            initialised_h: false,
+            holding: false,
+            stats: RankStepStats::default(),
+            run_stats: RankRunStats::default(),
+            pairs: Workspace::new(),
+            gradh: GradHWorkspace::default(),
+        };
+        sim.unpack(&got);
+        if let Some(Relaxation { gamma, .. }) = sim.physics.relaxation {
+            // A first pass for the SPH density where the input has none (as the serial run).
+            let mut missing = [u64::from(sim.given_density.iter().any(|&rho| !(rho > 0.0)))];
+            comm.all_reduce_sum_u64(&mut missing)?;
+            if missing[0] > 0 {
+                sim.compute_rates()?;
+            }
+            let p = &sim.particles;
+            sim.entropy = (0..p.len())
+                .map(|i| {
+                    let given = sim.given_density[i];
+                    let rho = if given > 0.0 && given.is_finite() {
+                        given
+                    } else {
+                        p.density[i]
+                    };
+                    (gamma - 1.0) * p.internal_energy[i] / rho.powf(gamma - 1.0)
+                })
+                .collect();
+            sim.holding = true;
+        }
+        sim.compute_rates()?;
+        Ok(sim)
+    }
+
+    /// Particles of the whole set.
+    pub fn total_particles(&self) -> usize {
+        self.n
+    }
+
+    /// Own particles.
+    pub fn own_particles(&self) -> usize {
+        self.index.len()
+    }
+
+    /// The records of the own particles.
+    fn pack(&self) -> (Share, Vec<State>) {
+        let p = &self.particles;
+        let m = p.len();
+        let share = Share {
+            positions: p.position.clone(),
+            masses: p.mass.clone(),
+            smoothing_length: p.smoothing_length.clone(),
+            indices: self.index.clone(),
+        };
+        let states = (0..m)
+            .map(|i| State {
+                velocity: p.velocity[i],
+                acceleration: p.acceleration[i],
+                v_pred: self.v_pred[i],
+                u: p.internal_energy[i],
+                du: p.internal_energy_rate[i],
+                u_pred: self.u_pred[i],
+                density: p.density[i],
+                potential: p.potential[i],
+                mu: p.mean_molecular_weight[i],
+                divergence: p.velocity_divergence[i],
+                entropy: self.entropy.get(i).copied().unwrap_or(0.0),
+                signal_speed: self.signal_speed[i],
+                pressure: self.pressure[i],
+                given_density: self.given_density.get(i).copied().unwrap_or(0.0),
+                star: p.star[i],
+                count: p.neighbour_count[i],
+            })
+            .collect();
+        (share, states)
+    }
+
+    /// Sets the own particles from records.
+    fn unpack(&mut self, records: &[Record]) {
+        let layout_like: Vec<(u32, Vec3, f64, f64)> = records
+            .iter()
+            .map(|r| (r.index as u32, r.position, r.mass, r.h))
+            .collect();
+        let states: Vec<State> = records.iter().map(|r| r.state).collect();
+        self.set_own(
+            layout_like.iter().map(|t| t.0).collect(),
+            layout_like.iter().map(|t| t.1).collect(),
+            layout_like.iter().map(|t| t.2).collect(),
+            layout_like.iter().map(|t| t.3).collect(),
+            &states,
+        );
+    }
+
+    fn set_own(
+        &mut self,
+        index: Vec<u32>,
+        position: Vec<Vec3>,
+        mass: Vec<f64>,
+        h: Vec<f64>,
+        states: &[State],
+    ) {
+        let p = &mut self.particles;
+        p.position = position;
+        p.mass = mass;
+        p.smoothing_length = h;
+        p.velocity = states.iter().map(|s| s.velocity).collect();
+        p.acceleration = states.iter().map(|s| s.acceleration).collect();
+        p.density = states.iter().map(|s| s.density).collect();
+        p.internal_energy = states.iter().map(|s| s.u).collect();
+        p.internal_energy_rate = states.iter().map(|s| s.du).collect();
+        p.potential = states.iter().map(|s| s.potential).collect();
+        p.mean_molecular_weight = states.iter().map(|s| s.mu).collect();
+        p.star = states.iter().map(|s| s.star).collect();
+        p.velocity_divergence = states.iter().map(|s| s.divergence).collect();
+        p.neighbour_count = states.iter().map(|s| s.count).collect();
+        self.v_pred = states.iter().map(|s| s.v_pred).collect();
+        self.u_pred = states.iter().map(|s| s.u_pred).collect();
+        self.entropy = states.iter().map(|s| s.entropy).collect();
+        self.given_density = states.iter().map(|s| s.given_density).collect();
+        self.signal_speed = states.iter().map(|s| s.signal_speed).collect();
+        self.pressure = states.iter().map(|s| s.pressure).collect();
+        self.index = index;
+    }
+
+    /// The time step the current rates allow (the serial rule, minimum over the ranks).
+    ///
+    /// # Errors
+    /// [`Error::Communication`] from `comm`.
+    pub fn allowed_dt(&mut self) -> Result<f64> {
+        let p = &self.particles;
+        let mut dt = f64::INFINITY;
+        for i in 0..p.len() {
+            let h = p.smoothing_length[i];
+            if self.signal_speed[i] > 0.0 {
+                dt = dt.min(self.physics.courant * h / self.signal_speed[i]);
+            }
+            let a2 = norm2(&p.acceleration[i]);
+            if a2 > 0.0 {
+                dt = dt.min(self.physics.acceleration * (h / a2.sqrt()).sqrt());
+            }
+        }
+        let mut all = [dt];
+        self.comm.all_reduce_min_f64(&mut all)?;
+        Ok(all[0])
+    }
+
+    /// Totals of the current state (exact sums over all ranks).
+    ///
+    /// # Errors
+    /// [`Error::Communication`] from `comm`.
+    pub fn diagnostics(&mut self) -> Result<Diagnostics> {
+        let p = &self.particles;
+        let mut sums = DiagnosticSums::default();
+        for i in 0..p.len() {
+            sums.add(
+                p.mass[i],
+                &p.position[i],
+                &p.velocity[i],
+                p.internal_energy[i],
+                p.potential[i],
+            );
+        }
+        let words = sums.to_words();
+        let all = self.comm.all_to_all(vec![words; self.comm.size()])?;
+        let mut total = DiagnosticSums::default();
+        for w in &all {
+            total.merge(&DiagnosticSums::from_words(w)?);
+        }
+        Ok(total.finish(self.time))
+    }
+
+    /// The kicks that met the floor u = 0 and the energy they created, over all ranks.
+    ///
+    /// # Errors
+    /// [`Error::Communication`] from `comm`.
+    pub fn floored(&mut self) -> Result<(u64, f64)> {
+        let mut count = [self.floored];
+        self.comm.all_reduce_sum_u64(&mut count)?;
+        let words = self.floor_energy.to_words();
+        let all = self.comm.all_to_all(vec![words; self.comm.size()])?;
+        let mut total = ExactSum::default();
+        for w in &all {
+            total.merge(&ExactSum::from_words(w)?);
+        }
+        Ok((count[0], total.value()))
+    }
+
+    /// Advances by one kick-drift-kick step of `dt`, as
+    /// [`Simulation::advance`](crate::simulation::Simulation::advance).
+    ///
+    /// # Errors
+    /// As `Simulation::advance`, on the rank holding the particle (by original index); the others
+    /// fail in their next collective operation.
+    pub fn advance(&mut self, dt: f64) -> Result<()> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "dt".into(),
+                message: format!(
+                    "step {}: time step {dt} is not finite and > 0",
+                    self.step + 1
+                ),
+            });
+        }
+        let n = self.particles.len();
+        let half = 0.5 * dt;
+        {
+            let p = &mut self.particles;
+            for i in 0..n {
+                for k in 0..3 {
+                    p.velocity[i][k] += p.acceleration[i][k] * half;
+                    p.position[i][k] += p.velocity[i][k] * dt;
+                    self.v_pred[i][k] = p.velocity[i][k] + p.acceleration[i][k] * half;
+                }
+                let du = p.internal_energy_rate[i] * half;
+                p.internal_energy[i] = floor_u(
+                    p.internal_energy[i] + du,
+                    p.mass[i],
+                    &mut self.floored,
+                    &mut self.floor_energy,
+                );
+                let predicted = p.internal_energy[i] + du;
+                self.u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
+            }
+        }
+        self.step += 1;
+        self.check_finite()?;
+        let step = self.step;
+        self.compute_rates().map_err(|e| match e {
+            Error::InvalidParticle {
+                index,
+                field,
+                value,
+                ..
+            } => Error::Diverged {
+                step,
+                index,
+                field,
+                value,
+            },
+            e => e,
+        })?;
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            for k in 0..3 {
+                p.velocity[i][k] += p.acceleration[i][k] * half;
+            }
+            p.internal_energy[i] = floor_u(
+                p.internal_energy[i] + p.internal_energy_rate[i] * half,
+                p.mass[i],
+                &mut self.floored,
+                &mut self.floor_energy,
+            );
+        }
+        self.time += dt;
+        self.check_finite()
+    }
+
+    fn check_finite(&self) -> Result<()> {
+        let p = &self.particles;
+        // The particle of the smallest original index first, as the serial check reports it.
+        let mut order: Vec<usize> = (0..p.len()).collect();
+        order.sort_unstable_by_key(|&i| self.index[i]);
+        for i in order {
+            let fields: [(&'static str, f64); 8] = [
+                ("x", p.position[i][0]),
+                ("y", p.position[i][1]),
+                ("z", p.position[i][2]),
+                ("vx", p.velocity[i][0]),
+                ("vy", p.velocity[i][1]),
+                ("vz", p.velocity[i][2]),
+                ("u", p.internal_energy[i]),
+                ("rho", p.density[i]),
+            ];
+            for (field, value) in fields {
+                if !value.is_finite() {
+                    return Err(Error::Diverged {
+                        step: self.step,
+                        index: self.index[i] as usize,
+                        field,
+                        value,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The rates of the current positions with the predicted velocities and energies (module
+    /// docs), on the particles' new owners.
+    fn compute_rates(&mut self) -> Result<()> {
+        match self.physics.kernel {
+            KernelChoice::M4 => self.rates(&M4),
+            KernelChoice::M4Table => self.rates(&Tabulated::default_for(M4)),
+            KernelChoice::WendlandC4 => self.rates(&WendlandC4),
+        }
+    }
+
+    fn rates<K: Softening>(&mut self, kernel: &K) -> Result<()> {
+        let comm = self.comm;
+        let grad_h = self.physics.formulation == Formulation::GradH;
+        let exact = !self.initialised_h
+            || (!grad_h && self.physics.smoothing == SmoothingMode::Exact);
+        if !exact && !grad_h {
+            starcrash_update(
+                &mut self.particles.smoothing_length,
+                &self.particles.neighbour_count,
+                self.physics.neighbours,
+            )
+            .map_err(|e| by_original_index(e, &self.index))?;
+        }
+        let mut clock = Clock::new();
+        let (share, states) = self.pack();
+        let (mut layout, states) =
+            decompose(comm, &mut clock, &share, &states, DEFAULT_LEAF_SIZE)?;
+        drop(share);
+        let support = kernel.support();
+        if exact {
+            solve_exact_h(
+                comm,
+                &mut clock,
+                &mut layout,
+                self.physics.neighbours,
+                support,
+            )?;
+        }
+        let m = layout.len();
+        let (n, depth) = (layout.n, layout.depth);
+        let mut omega = Vec::new();
+        let mut zeta = Vec::new();
+        let mut gradh_density = Vec::new();
+        let mut gradh_count = Vec::new();
+        let mut gradh_halo = 0;
+        if grad_h {
+            let g = self.physics.gravity.as_ref().map(|g| g.gravitational_constant);
+            let eta = eta_for_neighbours(self.physics.neighbours, support);
+            let diameter = norm(&layout.bounds.extent());
+            let h_start = layout.own.h.clone();
+            let radius: Vec<f64> = h_start
+                .iter()
+                .map(|&h| 1.5 * LIST_GROWTH * support * h * (1.0 + 1e-9))
+                .collect();
+            let halo = radius_halo(comm, &mut clock, &layout, &radius, None)?;
+            gradh_halo += halo.len();
+            let solved = grad_h_solve(
+                kernel,
+                &mut self.gradh,
+                &layout,
+                &halo,
+                None,
+                &h_start,
+                eta,
+                g,
+                diameter,
+            )?;
+            let (mut h, mut rho, mut om, mut ze, mut count) = solved;
+            // Particles whose h grew past 1.7 h_start may have grown their list twice: solved
+            // again with a halo within twice the support of that h (more than the final list).
+            let again: Vec<usize> = (0..m).filter(|&i| !(h[i] <= 1.7 * h_start[i])).collect();
+            let mut any = [again.len() as u64];
+            clock.sum_u64(comm, &mut any)?;
+            if any[0] > 0 {
+                let radius: Vec<f64> = again
+                    .iter()
+                    .map(|&i| (2.0 * support * h[i]).max(radius[i]) * (1.0 + 1e-9))
+                    .collect();
+                let halo = radius_halo(comm, &mut clock, &layout, &radius, Some(&again))?;
+                gradh_halo += halo.len();
+                if !again.is_empty() {
+                    let (h2, rho2, om2, ze2, count2) = grad_h_solve(
+                        kernel,
+                        &mut self.gradh,
+                        &layout,
+                        &halo,
+                        Some(&again),
+                        &h_start,
+                        eta,
+                        g,
+                        diameter,
+                    )?;
+                    for (j, &i) in again.iter().enumerate() {
+                        h[i] = h2[j];
+                        rho[i] = rho2[j];
+                        om[i] = om2[j];
+                        ze[i] = ze2[j];
+                        count[i] = count2[j];
+                    }
+                }
+            }
+            layout.own.h = h;
+            gradh_density = rho;
+            omega = om;
+            zeta = ze;
+            gradh_count = count;
+        }
+        // The symmetric halo and one tree over own + halo, in key order.
+        let halo = symmetric_halo(comm, &mut clock, &layout, support)?;
+        clock.stats.halo = halo.len();
+        let own = &layout.own;
+        let e = m + halo.len();
+        let (positions, keys) = extended(own, &halo.particles, None);
+        let mut tree = if m > 0 {
+            Some(Tree::build_keyed_in_leaves(&positions, &keys, n, depth)?)
+        } else {
+            None
+        };
+        let mass: Vec<f64> = own
+            .mass
+            .iter()
+            .copied()
+            .chain(halo.particles.iter().map(|c| c.mass))
+            .collect();
+        let h: Vec<f64> = own
+            .h
+            .iter()
+            .copied()
+            .chain(halo.particles.iter().map(|c| c.h))
+            .collect();
+        let v_pred: Vec<Vec3> = states.iter().map(|s| s.v_pred).collect();
+        let velocity = extend(&v_pred, halo.refresh(comm, &mut clock, &v_pred)?);
+        let index = own.index.clone();
+        let own_err = |e: Error| by_original_index(e, &index);
+        let mut density = vec![0.0; e];
+        let mut count = vec![0u32; e];
+        let mut divergence = vec![0.0; e];
+        let mut curl = vec![0.0; e];
+        if grad_h {
+            density = extend(&gradh_density, halo.refresh(comm, &mut clock, &gradh_density)?);
+            count[..m].copy_from_slice(&gradh_count);
+            omega = extend(&omega, halo.refresh(comm, &mut clock, &omega)?);
+            if g_present(&self.physics) {
+                zeta = extend(&zeta, halo.refresh(comm, &mut clock, &zeta)?);
+            } else {
+                zeta.clear();
+            }
+            if let Some(tree) = tree.as_mut() {
+                velocity_gradients_in(
+                    &mut self.pairs,
+                    kernel,
+                    tree,
+                    &mass,
+                    &h,
+                    &density,
+                    &velocity,
+                    &mut divergence,
+                    &mut curl,
+                )
+                .map_err(own_err)?;
+            }
+        } else if let Some(tree) = tree.as_mut() {
+            density_and_velocity_gradients_in(
+                &mut self.pairs,
+                kernel,
+                tree,
+                &mass,
+                &h,
+                &velocity,
+                &mut density,
+                &mut count,
+                &mut divergence,
+                &mut curl,
+            )
+            .map_err(own_err)?;
+        }
+        if !grad_h {
+            let own_density = density[..m].to_vec();
+            density = extend(&own_density, halo.refresh(comm, &mut clock, &own_density)?);
+        }
+        // Relaxation: u on each particle's entropy at the new density.
+        let mut u: Vec<f64> = states.iter().map(|s| s.u_pred).collect();
+        let mut internal_energy: Vec<f64> = states.iter().map(|s| s.u).collect();
+        let entropy: Vec<f64> = states.iter().map(|s| s.entropy).collect();
+        if let (Some(Relaxation { gamma, .. }), true) = (self.physics.relaxation, self.holding) {
+            for i in 0..m {
+                let held = entropy[i] * density[i].powf(gamma - 1.0) / (gamma - 1.0);
+                u[i] = held;
+                internal_energy[i] = held;
+            }
+        }
+        let mut pressure = vec![0.0; m];
+        let mut sound_speed = vec![0.0; m];
+        pressure_and_sound_speed(
+            self.physics.eos.as_ref(),
+            &density[..m],
+            &u,
+            &mut pressure,
+            &mut sound_speed,
+        )
+        .map_err(own_err)?;
+        let mut balsara = vec![1.0; m];
+        if self.physics.viscosity.uses_balsara() {
+            balsara_factors(
+                &divergence[..m],
+                &curl[..m],
+                &sound_speed,
+                &own.h,
+                &mut balsara,
+            )
+            .map_err(own_err)?;
+        }
+        let pressure_e = extend(&pressure, halo.refresh(comm, &mut clock, &pressure)?);
+        let sound_e = extend(&sound_speed, halo.refresh(comm, &mut clock, &sound_speed)?);
+        let balsara_e = extend(&balsara, halo.refresh(comm, &mut clock, &balsara)?);
+        let mut acceleration = vec![[0.0; 3]; e];
+        let mut energy_rate = vec![0.0; e];
+        let mut signal_speed = vec![0.0; e];
+        if let Some(tree) = tree.as_mut() {
+            let terms = grad_h.then(|| GradHTerms {
+                omega: &omega,
+                gravity: &zeta,
+            });
+            let input = HydroInput::new(
+                &mass,
+                &h,
+                &density,
+                &velocity,
+                &pressure_e,
+                &sound_e,
+                &balsara_e,
+            )
+            .with_grad_h(terms)
+            .with_energy_equation(self.physics.energy_equation);
+            let mut out = HydroOutput {
+                acceleration: &mut acceleration,
+                internal_energy_rate: &mut energy_rate,
+                max_signal_speed: &mut signal_speed,
+            };
+            hydro_forces_in(
+                &mut self.pairs,
+                kernel,
+                tree,
+                &input,
+                self.physics.viscosity,
+                &mut out,
+            )
+            .map_err(own_err)?;
+        }
+        drop(tree);
+        clock.computed();
+        let mut gravity_stats = (0, 0, 0u64, 0.0);
+        let mut potential: Vec<f64> = states.iter().map(|s| s.potential).collect();
+        if let Some(g) = &self.physics.gravity {
+            let t0 = std::time::Instant::now();
+            let (acc, pot, st) = self.gravity(g, &layout, kernel)?;
+            for (a, ag) in acceleration.iter_mut().zip(&acc) {
+                for k in 0..3 {
+                    a[k] += ag[k];
+                }
+            }
+            potential = pot;
+            gravity_stats = (st.0, st.1, st.2, t0.elapsed().as_secs_f64());
+        }
+        let mut energy_rate = energy_rate;
+        if let Some(Relaxation { damping_time, .. }) = self.physics.relaxation {
+            for i in 0..m {
+                for k in 0..3 {
+                    acceleration[i][k] -= v_pred[i][k] / damping_time;
+                }
+            }
+            energy_rate[..m].fill(0.0);
+        }
+        crate::particles::check_finite("h", &layout.own.h, "the smoothing-length solve overflowed")
+            .map_err(own_err)?;
+        // The new own particles: their state with the rates of this evaluation.
+        let new_states: Vec<State> = (0..m)
+            .map(|i| State {
+                acceleration: acceleration[i],
+                u: internal_energy[i],
+                du: energy_rate[i],
+                density: density[i],
+                potential: potential[i],
+                divergence: divergence[i],
+                signal_speed: signal_speed[i],
+                pressure: pressure[i],
+                count: count[i],
+                ..states[i]
+            })
+            .collect();
+        let Layout { own, .. } = layout;
+        self.set_own(own.index, own.position, own.mass, own.h, &new_states);
+        self.initialised_h = true;
+        let t = &mut self.run_stats;
+        t.own = m;
+        t.halo = clock.stats.halo;
+        t.gradh_halo = gradh_halo;
+        t.gravity_nodes = gravity_stats.0;
+        t.gravity_particles = gravity_stats.1;
+        t.bytes_sent += clock.stats.bytes_sent + gravity_stats.2;
+        t.compute_seconds += clock.stats.compute_seconds;
+        t.communication_seconds += clock.stats.communication_seconds;
+        t.gravity_seconds += gravity_stats.3;
+        t.evaluations += 1;
+        self.stats = RankStepStats {
+            sph: clock.stats,
+            gradh_halo,
+            gravity_nodes: gravity_stats.0,
+            gravity_particles: gravity_stats.1,
+            gravity_bytes: gravity_stats.2,
+            gravity_seconds: gravity_stats.3,
+        };
+        Ok(())
+    }
+
+    /// Self-gravity of the own particles of `layout`: accelerations, potentials and (remote
+    /// nodes, remote particles, bytes).
+    #[allow(clippy::type_complexity)]
+    fn gravity<K: Softening>(
+        &self,
+        g: &crate::gravity::GravityOptions,
+        layout: &Layout,
+        _kernel: &K,
+    ) -> Result<(Vec<Vec3>, Vec<f64>, (usize, usize, u64))> {
+        let comm = self.comm;
+        let own = &layout.own;
+        let mut clock = Clock::new();
+        let (indices, acc, pot, nodes, parts, bytes) = match g.solver {
+            SolverKind::Tree => {
+                let r = match g.kernel {
+                    KernelChoice::M4 | KernelChoice::M4Table => {
+                        BarnesHut::new(M4, g.gravitational_constant, g.opening_angle)
+                            .compute_distributed(comm, &own.position, &own.mass, &own.h, &own.index)
+                    }
+                    KernelChoice::WendlandC4 => {
+                        BarnesHut::new(WendlandC4, g.gravitational_constant, g.opening_angle)
+                            .compute_distributed(comm, &own.position, &own.mass, &own.h, &own.index)
+                    }
+                }?;
+                let st = r.stats;
+                (
+                    r.indices,
+                    r.acceleration,
+                    r.potential,
+                    st.remote_nodes,
+                    st.remote_particles,
+                    st.bytes_sent,
+                )
+            }
+            SolverKind::Direct => {
+                // Contiguous runs of original indices, rank by rank, for the direct sum.
+                let x = route_to_blocks(comm, &mut clock, layout.n, &own.index, &own.position)?;
+                let m = route_to_blocks(comm, &mut clock, layout.n, &own.index, &own.mass)?;
+                let h = route_to_blocks(comm, &mut clock, layout.n, &own.index, &own.h)?;
+                let (first, last) = block(comm.rank(), comm.size(), layout.n);
+                let mut acc = vec![[0.0; 3]; last - first];
+                let mut pot = vec![0.0; last - first];
+                match g.kernel {
+                    KernelChoice::M4 | KernelChoice::M4Table => {
+                        DirectSum::new(M4, g.gravitational_constant)
+                            .accelerations_distributed(comm, first, &x, &m, &h, &mut acc, &mut pot)
+                    }
+                    KernelChoice::WendlandC4 => DirectSum::new(WendlandC4, g.gravitational_constant)
+                        .accelerations_distributed(comm, first, &x, &m, &h, &mut acc, &mut pot),
+                }?;
+                let indices = (first as u32..last as u32).collect();
+                (indices, acc, pot, 0, 0, 0)
+            }
+        };
+        const CAUSE: &str = "kernel-softened gravity of this particle set overflowed";
+        crate::particles::check_finite_vectors(["ax", "ay", "az"], &acc, CAUSE)
+            .and_then(|_| crate::particles::check_finite("phi", &pot, CAUSE))
+            .map_err(|e| by_original_index(e, &indices))?;
+        let acc = route(comm, &mut clock, layout.n, &indices, &acc, &own.index)?;
+        let pot = route(comm, &mut clock, layout.n, &indices, &pot, &own.index)?;
+        Ok((acc, pot, (nodes, parts, bytes + clock.stats.bytes_sent)))
+    }
+
+    /// The whole state on rank 0, in original order (`Some` there, `None` elsewhere).
+    ///
+    /// # Errors
+    /// [`Error::Communication`] from `comm`.
+    pub fn gather(&mut self) -> Result<Option<Particles>> {
+        self.gather_only(None)
+    }
+
+    /// On rank 0, a state of the whole set's length whose particles `members` (sorted original
+    /// indices, the same on every rank; all particles when `None`) are current; the others are
+    /// left as in `into` (or zero).
+    fn gather_only(&mut self, members: Option<&[u32]>) -> Result<Option<Particles>> {
+        let (share, states) = self.pack();
+        let records: Vec<Record> = (0..share.len())
+            .filter(|&i| members.is_none_or(|m| m.binary_search(&share.indices[i]).is_ok()))
+            .map(|i| Record {
+                index: u64::from(share.indices[i]),
+                position: share.positions[i],
+                mass: share.masses[i],
+                h: share.smoothing_length[i],
+                state: states[i],
+            })
+            .collect();
+        let Some(all) = gather_records(self.comm, records, |r| r.index)? else {
+            return Ok(None);
+        };
+        let mut p = Particles::zeroed(self.n);
+        for r in &all {
+            let i = r.index as usize;
+            if i >= self.n {
+                return Err(Error::Communication {
+                    message: format!("gather: particle {i} of {}", self.n),
+                });
+            }
+            let s = &r.state;
+            p.position[i] = r.position;
+            p.mass[i] = r.mass;
+            p.smoothing_length[i] = r.h;
+            p.velocity[i] = s.velocity;
+            p.acceleration[i] = s.acceleration;
+            p.density[i] = s.density;
+            p.internal_energy[i] = s.u;
+            p.internal_energy_rate[i] = s.du;
+            p.potential[i] = s.potential;
+            p.mean_molecular_weight[i] = s.mu;
+            p.star[i] = s.star;
+            p.velocity_divergence[i] = s.divergence;
+            p.neighbour_count[i] = s.count;
+        }
+        if members.is_none() && all.len() != self.n {
+            return Err(Error::Communication {
+                message: format!("gather: {} particles for {}", all.len(), self.n),
+            });
+        }
+        Ok(Some(p))
+    }
+
+    /// [`gather_only`](Self::gather_only) for the sorted original indices `members`.
+    ///
+    /// # Errors
+    /// [`Error::Communication`] from `comm`.
+    pub fn gather_members(&mut self, members: &[u32]) -> Result<Option<Particles>> {
+        self.gather_only(Some(members))
+    }
+}
+
+/// The refusal of periodic boundaries on several ranks.
+fn periodic_refused() -> Error {
+    Error::InvalidParameter {
+        name: "box".into(),
+        message: "periodic boundaries are not yet distributed over ranks: run this set-up in one \
+                  process"
+            .into(),
+    }
+}
+
+fn g_present(physics: &Physics) -> bool {
+    physics.gravity.is_some()
+}
+
+/// `own` followed by `halo`.
+fn extend<T: Copy>(own: &[T], halo: Vec<T>) -> Vec<T> {
+    let mut v = Vec::with_capacity(own.len() + halo.len());
+    v.extend_from_slice(own);
+    v.extend(halo);
+    v
+}
+
+/// The grad-h solve of the own particles `which` (all when `None`) on own + `halo` in key order:
+/// h, ρ, Ω, G ζ/2 and N_i of each, in the order of `which`.
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn grad_h_solve<K: Softening>(
+    kernel: &K,
+    ws: &mut GradHWorkspace,
+    layout: &Layout,
+    halo: &HaloSet,
+    which: Option<&[usize]>,
+    h_start: &[f64],
+    eta: f64,
+    g: Option<f64>,
+    diameter: f64,
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<u32>)> {
+    let own = &layout.own;
+    let m = own.key.len();
+    let solved = which.map_or(m, <[usize]>::len);
+    if m == 0 {
+        return Ok(Default::default());
+    }
+    // Own particles in the order of `extended` (those of `which` first).
+    let order: Vec<usize> = match which {
+        Some(w) => {
+            let mut lead = vec![false; m];
+            for &i in w {
+                lead[i] = true;
+            }
+            w.iter().copied().chain((0..m).filter(|&i| !lead[i])).collect()
+        }
+        None => (0..m).collect(),
+    };
+    let (positions, keys) = extended(own, &halo.particles, which);
+    let tree = Tree::build_keyed_in_leaves(&positions, &keys, layout.n, layout.depth)?;
+    let e = positions.len();
+    let mass: Vec<f64> = order
+        .iter()
+        .map(|&i| own.mass[i])
+        .chain(halo.particles.iter().map(|c| c.mass))
+        .collect();
+    let mut h: Vec<f64> = order
+        .iter()
+        .map(|&i| h_start[i])
+        .chain(halo.particles.iter().map(|c| c.h))
+        .collect();
+    let mut rho = vec![0.0; e];
+    let mut omega = vec![0.0; e];
+    let mut zeta = if g.is_some() { vec![0.0; e] } else { Vec::new() };
+    let mut count = vec![0u32; e];
+    let index: Vec<u32> = order.iter().map(|&i| own.index[i]).collect();
+    solve_within(
+        ws,
+        kernel,
+        &tree,
+        &mass,
+        eta,
+        solved,
+        g,
+        Some(diameter),
+        GradHOutput {
+            h: &mut h,
+            density: &mut rho,
+            omega: &mut omega,
+            gravity: &mut zeta,
+            count: &mut count,
+        },
+    )
+    .map_err(|e| by_original_index(e, &index))?;
+    h.truncate(solved);
+    rho.truncate(solved);
+    omega.truncate(solved);
+    count.truncate(solved);
+    if g.is_some() {
+        zeta.truncate(solved);
+    } else {
+        zeta = vec![0.0; solved];
+    }
+    Ok((h, rho, omega, zeta, count))
+}
+
+/// The contiguous run of original indices of rank `r` of `k` for `n` particles (as
+/// [`scatter`](crate::distributed::scatter) splits them).
+fn block(r: usize, k: usize, n: usize) -> (usize, usize) {
+    (r * n / k, (r + 1) * n / k)
+}
+
+/// The rank whose [`block`] holds original index `i`.
+fn home(i: u32, k: usize, n: usize) -> usize {
+    // The largest r with ⌊r n / k⌋ ≤ i, i.e. r < (i + 1) k / n.
+    let r = ((i as u64 + 1) * k as u64).div_ceil(n as u64) - 1;
+    (r as usize).min(k - 1)
+}
+
+/// Values of the particles `indices` (this rank's; the ranks' together each original index at
+/// most once) sent to the ranks of their [`block`]s: on each rank, the values of its block in
+/// index order.
+fn route_to_blocks<C: Communicator, T: Plain>(
+    comm: &C,
+    clock: &mut Clock,
+    n: usize,
+    indices: &[u32],
+    values: &[T],
+) -> Result<Vec<T>> {
+    let k = comm.size();
+    let mut send_i: Vec<Vec<u32>> = vec![Vec::new(); k];
+    let mut send_v: Vec<Vec<T>> = vec![Vec::new(); k];
+    for (&i, &v) in indices.iter().zip(values) {
+        let r = home(i, k, n);
+        send_i[r].push(i);
+        send_v[r].push(v);
+    }
+    let got_i: Vec<u32> = clock.all_to_all(comm, send_i)?.into_iter().flatten().collect();
+    let got_v: Vec<T> = clock.all_to_all(comm, send_v)?.into_iter().flatten().collect();
+    let (first, last) = block(comm.rank(), k, n);
+    let mut out: Vec<Option<T>> = vec![None; last - first];
+    for (&i, &v) in got_i.iter().zip(&got_v) {
+        let slot = (i as usize)
+            .checked_sub(first)
+            .and_then(|j| out.get_mut(j))
+            .ok_or_else(|| Error::Communication {
+                message: format!("rank {}: particle {i} outside its block", comm.rank()),
+            })?;
+        *slot = Some(v);
+    }
+    out.into_iter()
+        .enumerate()
+        .map(|(j, v)| {
+            v.ok_or_else(|| Error::Communication {
+                message: format!("rank {}: particle {} missing", comm.rank(), first + j),
+            })
+        })
+        .collect()
+}
+
+/// The values of the particles `want` (original indices), wherever they are: each rank passes
+/// the values it has (`have`, `values`; the ranks' together every wanted index) and gets those it
+/// wants, in the order of `want`, by a rendezvous on the ranks of their [`block`]s.
+fn route<C: Communicator, T: Plain>(
+    comm: &C,
+    clock: &mut Clock,
+    n: usize,
+    have: &[u32],
+    values: &[T],
+    want: &[u32],
+) -> Result<Vec<T>> {
+    let k = comm.size();
+    let at_home = route_to_blocks(comm, clock, n, have, values)?;
+    let (first, _) = block(comm.rank(), k, n);
+    let mut ask: Vec<Vec<u32>> = vec![Vec::new(); k];
+    for &i in want {
+        ask[home(i, k, n)].push(i);
+    }
+    let asked = clock.all_to_all(comm, ask.clone())?;
+    let answers: Vec<Vec<T>> = asked
+        .iter()
+        .map(|list| {
+            list.iter()
+                .map(|&i| {
+                    at_home
+                        .get((i as usize).wrapping_sub(first))
+                        .copied()
+                        .ok_or_else(|| Error::Communication {
+                            message: format!("rank {}: asked for particle {i}", comm.rank()),
+                        })
+                })
+                .collect::<Result<Vec<T>>>()
+        })
+        .collect::<Result<_>>()?;
+    let got = clock.all_to_all(comm, answers)?;
+    let mut next = vec![0usize; k];
+    want.iter()
+        .map(|&i| {
+            let r = home(i, k, n);
+            let v = got[r].get(next[r]).copied().ok_or_else(|| Error::Communication {
+                message: format!("rank {}: no answer for particle {i}", comm.rank()),
+            });
+            next[r] += 1;
+            v
+        })
+        .collect()
+}
+
+/// The serial floor (`simulation`): u < 0 becomes 0, counted, its energy added to `created`.
+fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut ExactSum) -> f64 {
+    if u < 0.0 {
+        *floored += 1;
+        created.add(-mass * u);
+        0.0
+    } else {
+        u
+    }
+}
+
+impl<C: Communicator> Evolution for RankSimulation<'_, C> {
+    fn time(&self) -> f64 {
+        self.time
+    }
+    fn steps(&self) -> u64 {
+        self.step
+    }
+    fn physics(&self) -> &Physics {
+        &self.physics
+    }
+    fn allowed_dt(&mut self) -> Result<f64> {
+        RankSimulation::allowed_dt(self)
+    }
+    fn advance(&mut self, dt: f64) -> Result<()> {
+        RankSimulation::advance(self, dt)
+    }
+    fn totals(&mut self) -> Result<Diagnostics> {
+        self.diagnostics()
+    }
+    fn floors(&mut self) -> Result<(u64, f64)> {
+        self.floored()
+    }
+    fn writer_state(
+        &mut self,
+        members: Option<&[u32]>,
+    ) -> Result<Option<std::borrow::Cow<'_, Particles>>> {
+        Ok(self.gather_only(members)?.map(std::borrow::Cow::Owned))
+    }
+    fn share_members(&mut self, members: Vec<u32>) -> Result<Vec<u32>> {
+        let mut send = vec![Vec::new(); self.comm.size()];
+        if self.comm.rank() == 0 {
+            send = vec![members; self.comm.size()];
+        }
+        let got = self.comm.all_to_all(send)?;
+        Ok(got.into_iter().next().unwrap_or_default())
+    }
+}
+
+/// [`simulation::run`](crate::simulation::run) on the ranks of `comm`: rank 0 checks the output
+/// folder, builds the initial particles and writes every file; the particles and the work are
+/// spread over the ranks (module docs). The outputs are byte-identical to the serial run's for
+/// any number of ranks. `progress` is called on every rank after each step.
+///
+/// Collective: every rank calls it with the same arguments.
+///
+/// # Errors
+/// As `simulation::run` (rank 0's set-up and file errors on every rank, as
+/// [`Error::InvalidParameter`] naming `particles` on the others); the errors of
+/// [`RankSimulation::new`]; [`Error::Communication`] from `comm`.
+pub fn run_distributed<C: Communicator>(
+    comm: &C,
+    params: &RunParameters,
+    base: &std::path::Path,
+    out_dir: &std::path::Path,
+    options: &RunOptions,
+    progress: impl FnMut(f64, u64),
+) -> Result<(RunSummary, RankRunStats)> {
+    let rank0 = comm.rank() == 0;
+    let physics = Physics::from_params(params)?;
+    if physics.boundary.is_some() {
+        return Err(periodic_refused());
+    }
+    let prepared = if rank0 {
+        prepare_outputs(params, base, out_dir, options)
+            .and_then(|earlier| Ok((earlier, crate::setup::initial_particles(params, base)?)))
+            .map(Some)
+    } else {
+        Ok(None)
+    };
+    // Rank 0's error stops every rank before the run starts.
+    let mut bad = [u64::from(prepared.is_err())];
+    comm.all_reduce_sum_u64(&mut bad)?;
+    let prepared = prepared?;
+    if bad[0] > 0 {
+        return Err(Error::InvalidParameter {
+            name: "particles".into(),
+            message: "rank 0 could not set up the run".into(),
+        });
+    }
+    let (earlier, particles) = match prepared {
+        Some((e, p)) => (e, Some(p)),
+        None => (Vec::new(), None),
+    };
+    let mut sim = RankSimulation::new(comm, physics, particles)?;
+    let summary = run_loop(&mut sim, rank0, params, out_dir, &earlier, progress)?;
+    Ok((summary, sim.run_stats))
+}
