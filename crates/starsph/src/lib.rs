@@ -9,7 +9,7 @@
 //!
 //! | layer | modules |
 //! |---|---|
-//! | L0 | [`error`], [`math`], [`exact`] (exact solutions of the test problems), [`budget`] (the memory budget of particle sets), [`comm`] (collective operations between ranks: the trait, one rank, ranks as threads) |
+//! | L0 | [`error`], [`math`], [`exact`] (exact solutions of the test problems), [`budget`] (the memory budget of particle sets), [`comm`] (collective operations between ranks: the trait, one rank, ranks as threads), [`exact_sum`] (exactly rounded sums independent of the order of the terms) |
 //! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state), `mpi_comm` (feature `mpi`: the ranks of an MPI job as a `Communicator`; uses `comm`) |
 //! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum, each also distributed), [`decomposition`] (the tree cut into subtrees, contiguous runs of them per rank balanced by cost; sums independent of the rank count; each rank's halo), [`collective_tree`] (the top of the tree computed collectively from particles spread over ranks, and the exchange to the owners of the subtrees) |
@@ -31,6 +31,7 @@ pub mod distributed;
 pub mod eos;
 pub mod error;
 pub mod exact;
+pub mod exact_sum;
 pub mod gradh;
 pub mod gravity;
 pub mod halo;
