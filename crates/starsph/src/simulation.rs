@@ -25,9 +25,10 @@
 use crate::boundary::{PeriodicBox, Smoothing};
 use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
 use crate::error::{Error, Result};
+use crate::exact_sum::{self, ExactSum};
 use crate::gradh::{eta_for_neighbours, GradHOutput, GradHWorkspace};
 use crate::gravity::Softening;
-use crate::gravity::{compute_gravity_in, potential_energy, GravityOptions, GravityWorkspace};
+use crate::gravity::{compute_gravity_in, GravityOptions, GravityWorkspace};
 use crate::halo::{Built, Halo, MarginStart, Neighbours};
 use crate::hydro::{
     balsara_factors, density_and_velocity_gradients_in, hydro_forces_in, velocity_gradients_in,
@@ -64,25 +65,269 @@ impl Diagnostics {
         self.kinetic + self.internal + self.potential
     }
 
-    /// Totals of `p` at time `time`.
+    /// Totals of `p` at time `time`: [`DiagnosticSums`] over every particle. Each total is the
+    /// exactly rounded sum of its per-particle terms, independent of the order of the particles;
+    /// the potential energy is NaN when `p.potential` and `p.mass` differ in length.
     pub fn of(p: &Particles, time: f64) -> Diagnostics {
-        let mut d = Diagnostics {
-            time,
-            ..Default::default()
-        };
-        for i in 0..p.len() {
-            let (m, x, v) = (p.mass[i], p.position[i], p.velocity[i]);
-            d.kinetic += 0.5 * m * (norm2(&v));
-            d.internal += m * p.internal_energy[i];
-            for k in 0..3 {
-                d.momentum[k] += m * v[k];
-            }
-            d.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
-            d.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
-            d.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
+        let mut sums = DiagnosticSums::default();
+        sums.add_particles(p);
+        sums.finish(time)
+    }
+}
+
+/// The sums behind [`Diagnostics`], exact ([`ExactSum`]) so that they can be accumulated over
+/// any part of the particles and merged in any order with the same result: Σ ½ m v², Σ m u,
+/// Σ m φ, the three components of Σ m v and of Σ m x × v.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DiagnosticSums {
+    kinetic: ExactSum,
+    internal: ExactSum,
+    potential: ExactSum,
+    momentum: [ExactSum; 3],
+    angular_momentum: [ExactSum; 3],
+}
+
+impl DiagnosticSums {
+    /// Number of words of [`to_words`](Self::to_words): nine accumulators.
+    pub const WORDS: usize = 9 * exact_sum::WORDS;
+
+    /// Adds the terms of one particle of mass `m`, position `x`, velocity `v`, specific internal
+    /// energy `u` and potential `phi`.
+    pub fn add(&mut self, m: f64, x: &Vec3, v: &Vec3, u: f64, phi: f64) {
+        self.kinetic.add(0.5 * m * (norm2(v)));
+        self.internal.add(m * u);
+        self.potential.add(m * phi);
+        for k in 0..3 {
+            self.momentum[k].add(m * v[k]);
         }
-        d.potential = potential_energy(&p.mass, &p.potential).unwrap_or(f64::NAN);
-        d
+        self.angular_momentum[0].add(m * (x[1] * v[2] - x[2] * v[1]));
+        self.angular_momentum[1].add(m * (x[2] * v[0] - x[0] * v[2]));
+        self.angular_momentum[2].add(m * (x[0] * v[1] - x[1] * v[0]));
+    }
+
+    /// Adds the terms of every particle of `p`. Where `p.potential` and `p.mass` differ in length,
+    /// the potential sum becomes NaN.
+    pub fn add_particles(&mut self, p: &Particles) {
+        let potential_ok = p.potential.len() == p.len();
+        for i in 0..p.len() {
+            let phi = if potential_ok { p.potential[i] } else { 0.0 };
+            self.add(
+                p.mass[i],
+                &p.position[i],
+                &p.velocity[i],
+                p.internal_energy[i],
+                phi,
+            );
+        }
+        if !potential_ok {
+            self.potential.add(f64::NAN);
+        }
+    }
+
+    /// Adds the sums of `other` (exact).
+    pub fn merge(&mut self, other: &DiagnosticSums) {
+        for (a, b) in self.sums_mut().into_iter().zip(other.sums()) {
+            a.merge(b);
+        }
+    }
+
+    /// The nine accumulators as [`WORDS`](Self::WORDS) words (each [`ExactSum::to_words`], in the
+    /// order kinetic, internal, potential, momentum x, y, z, angular momentum x, y, z).
+    pub fn to_words(&self) -> Vec<u64> {
+        self.sums().iter().flat_map(|s| s.to_words()).collect()
+    }
+
+    /// The sums of [`to_words`](Self::to_words). Errors: [`Error::LengthMismatch`] when `words`
+    /// does not hold [`WORDS`](Self::WORDS) words, and those of [`ExactSum::from_words`].
+    pub fn from_words(words: &[u64]) -> Result<DiagnosticSums> {
+        if words.len() != Self::WORDS {
+            return Err(Error::LengthMismatch {
+                what: "diagnostic sums words",
+                found: words.len(),
+                expected: Self::WORDS,
+            });
+        }
+        let mut d = DiagnosticSums::default();
+        for (s, w) in d
+            .sums_mut()
+            .into_iter()
+            .zip(words.chunks_exact(exact_sum::WORDS))
+        {
+            *s = ExactSum::from_words(w)?;
+        }
+        Ok(d)
+    }
+
+    /// The totals at time `time`: each sum rounded once, and the potential energy ½ Σ m φ.
+    pub fn finish(&self, time: f64) -> Diagnostics {
+        let value = |s: &[ExactSum; 3]| [s[0].value(), s[1].value(), s[2].value()];
+        Diagnostics {
+            time,
+            kinetic: self.kinetic.value(),
+            internal: self.internal.value(),
+            potential: 0.5 * self.potential.value(),
+            momentum: value(&self.momentum),
+            angular_momentum: value(&self.angular_momentum),
+        }
+    }
+
+    fn sums(&self) -> [&ExactSum; 9] {
+        let [m0, m1, m2] = &self.momentum;
+        let [a0, a1, a2] = &self.angular_momentum;
+        [
+            &self.kinetic,
+            &self.internal,
+            &self.potential,
+            m0,
+            m1,
+            m2,
+            a0,
+            a1,
+            a2,
+        ]
+    }
+
+    fn sums_mut(&mut self) -> [&mut ExactSum; 9] {
+        let [m0, m1, m2] = &mut self.momentum;
+        let [a0, a1, a2] = &mut self.angular_momentum;
+        [
+            &mut self.kinetic,
+            &mut self.internal,
+            &mut self.potential,
+            m0,
+            m1,
+            m2,
+            a0,
+            a1,
+            a2,
+        ]
+    }
+}
+
+#[cfg(test)]
+mod diagnostic_sums_tests {
+    use super::*;
+    use crate::exact_sum::exact_sum;
+    use crate::gravity::potential_energy;
+
+    /// Particles of mixed signs and magnitudes from a small xorshift generator.
+    fn particles(n: usize) -> Particles {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let unit = (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            unit * 10f64.powi((state % 9) as i32 - 4)
+        };
+        let mut p = Particles::zeroed(n);
+        for i in 0..n {
+            p.mass[i] = next().abs() + 1e-3;
+            p.position[i] = [next(), next(), next()];
+            p.velocity[i] = [next(), next(), next()];
+            p.internal_energy[i] = next().abs();
+            p.potential[i] = -next().abs();
+        }
+        p
+    }
+
+    #[test]
+    fn totals_are_the_exact_sums_of_the_particle_terms() {
+        let p = particles(500);
+        let d = Diagnostics::of(&p, 2.5);
+        let sum = |f: &dyn Fn(usize) -> f64| exact_sum((0..p.len()).map(f));
+        let (m, x, v) = (&p.mass, &p.position, &p.velocity);
+        assert_eq!(d.time, 2.5);
+        assert_eq!(d.kinetic, sum(&|i| 0.5 * m[i] * norm2(&v[i])));
+        assert_eq!(d.internal, sum(&|i| m[i] * p.internal_energy[i]));
+        assert_eq!(d.potential, potential_energy(m, &p.potential).unwrap());
+        assert_eq!(d.potential, 0.5 * sum(&|i| m[i] * p.potential[i]));
+        for k in 0..3 {
+            assert_eq!(d.momentum[k], sum(&|i| m[i] * v[i][k]));
+        }
+        assert_eq!(
+            d.angular_momentum[2],
+            sum(&|i| m[i] * (x[i][0] * v[i][1] - x[i][1] * v[i][0]))
+        );
+        // Close to the plain sums in index order.
+        let plain: f64 = (0..p.len()).map(|i| 0.5 * m[i] * norm2(&v[i])).sum();
+        assert!((plain - d.kinetic).abs() <= 1e-12 * d.kinetic);
+    }
+
+    #[test]
+    fn parts_merged_in_any_order_give_the_same_bits() {
+        let p = particles(1000);
+        let whole = Diagnostics::of(&p, 1.0);
+        // Parts in reverse order, each through words as between ranks.
+        let mut merged = DiagnosticSums::default();
+        for part in [700..1000, 0..1, 350..700, 1..350] {
+            let mut s = DiagnosticSums::default();
+            for i in part.rev() {
+                s.add(
+                    p.mass[i],
+                    &p.position[i],
+                    &p.velocity[i],
+                    p.internal_energy[i],
+                    p.potential[i],
+                );
+            }
+            let words = s.to_words();
+            assert_eq!(words.len(), DiagnosticSums::WORDS);
+            merged.merge(&DiagnosticSums::from_words(&words).unwrap());
+        }
+        assert_eq!(merged.finish(1.0), whole);
+        let mut all = DiagnosticSums::default();
+        all.add_particles(&p);
+        assert_eq!(merged, all);
+    }
+
+    #[test]
+    fn a_potential_of_another_length_gives_a_nan_potential_energy() {
+        let mut p = particles(10);
+        p.potential.pop();
+        let d = Diagnostics::of(&p, 0.0);
+        assert!(d.potential.is_nan());
+        assert!(d.kinetic.is_finite() && d.kinetic > 0.0);
+    }
+
+    #[test]
+    fn words_of_the_wrong_length_are_an_error() {
+        let words = DiagnosticSums::default().to_words();
+        match DiagnosticSums::from_words(&words[..words.len() - 1]) {
+            Err(Error::LengthMismatch {
+                what,
+                found,
+                expected,
+            }) => {
+                assert_eq!(what, "diagnostic sums words");
+                assert_eq!((found, expected), (words.len() - 1, DiagnosticSums::WORDS));
+            }
+            other => panic!("{other:?}"),
+        }
+        let mut bad = words;
+        bad[exact_sum::WORDS + 2] = u64::MAX;
+        assert!(matches!(
+            DiagnosticSums::from_words(&bad),
+            Err(Error::Communication { .. })
+        ));
+    }
+
+    #[test]
+    fn the_floor_energy_does_not_depend_on_the_order_of_the_particles() {
+        let us = [-1e-3, -2.5e10, -3.0, 4.0, -1e-9, -2.5e10];
+        let masses = [1.0, 1e-7, 3.0, 1.0, 2.0, 1e-7];
+        let floor = |order: &[usize]| {
+            let (mut floored, mut created) = (0, ExactSum::new());
+            for &i in order {
+                let u = floor_u(us[i], masses[i], &mut floored, &mut created);
+                assert!(u >= 0.0);
+            }
+            (floored, created.value())
+        };
+        let forward = floor(&[0, 1, 2, 3, 4, 5]);
+        assert_eq!(forward.0, 5);
+        assert_eq!(forward, floor(&[5, 3, 1, 4, 2, 0]));
+        assert_eq!(forward.1, exact_sum([1e-3, 2.5e3, 9.0, 2e-9, 2.5e3]));
     }
 }
 
@@ -260,8 +505,11 @@ pub struct Simulation {
     pub pressure: Vec<f64>,
     /// Times a kick would have made u negative and the floor u = 0 was applied.
     pub floored: u64,
-    /// Energy the floor has created, Σ m_i |u_i| over the floored kicks.
+    /// Energy the floor has created, Σ m_i |u_i| over the floored kicks (exactly rounded, the
+    /// same for any order of the particles; set after each kick).
     pub floor_energy: f64,
+    /// The exact sum behind [`floor_energy`](Self::floor_energy).
+    floor_sum: ExactSum,
     /// Wall-clock seconds of the stages of the last rate evaluation and step.
     pub timings: StepTimings,
     /// The entropy A_i = (γ − 1) u_i / ρ_i^{γ−1} each particle is held on while relaxing (empty
@@ -330,6 +578,7 @@ impl Simulation {
             pressure: vec![0.0; n],
             floored: 0,
             floor_energy: 0.0,
+            floor_sum: ExactSum::new(),
             timings: StepTimings::default(),
             entropy: Vec::new(),
             initialised_h: false,
@@ -415,7 +664,7 @@ impl Simulation {
                     p.internal_energy[i] + du,
                     p.mass[i],
                     &mut self.floored,
-                    &mut self.floor_energy,
+                    &mut self.floor_sum,
                 );
                 // Not f64::max, which would turn a NaN into 0 and hide it.
                 let predicted = p.internal_energy[i] + du;
@@ -425,6 +674,7 @@ impl Simulation {
                 }
             }
         }
+        self.floor_energy = self.floor_sum.value();
         self.step += 1;
         self.check_finite()?;
         let drift_seconds = clock.elapsed().as_secs_f64();
@@ -458,9 +708,10 @@ impl Simulation {
                 p.internal_energy[i] + p.internal_energy_rate[i] * half,
                 p.mass[i],
                 &mut self.floored,
-                &mut self.floor_energy,
+                &mut self.floor_sum,
             );
         }
+        self.floor_energy = self.floor_sum.value();
         self.time += dt;
         let checked = self.check_finite();
         self.timings.kick_drift = drift_seconds + clock.elapsed().as_secs_f64();
@@ -874,10 +1125,10 @@ struct StepScratch {
     u_pred: Vec<f64>,
 }
 
-fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut f64) -> f64 {
+fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut ExactSum) -> f64 {
     if u < 0.0 {
         *floored += 1;
-        *created -= mass * u;
+        created.add(-(mass * u));
         0.0
     } else {
         u

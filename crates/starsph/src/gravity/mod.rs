@@ -330,16 +330,11 @@ pub fn compute_gravity_in(
     Ok(stats)
 }
 
-/// The total gravitational energy E_pot = ½ Σ m_i φ_i (each pair counted once), summed in index
-/// order.
+/// The total gravitational energy E_pot = ½ Σ m_i φ_i (each pair counted once): the exactly
+/// rounded sum of the terms m_i φ_i ([`crate::exact_sum`]), independent of their order, times ½.
 pub fn potential_energy(masses: &[f64], potential: &[f64]) -> Result<f64> {
     check_lengths(masses.len(), &[("potential", potential.len())])?;
-    Ok(0.5
-        * masses
-            .iter()
-            .zip(potential)
-            .map(|(&m, &phi)| m * phi)
-            .sum::<f64>())
+    Ok(0.5 * crate::exact_sum::exact_sum(masses.iter().zip(potential).map(|(&m, &phi)| m * phi)))
 }
 
 /// The rms relative error of `approx` against `exact`, √(mean_i |a_i − e_i|² / |e_i|²), over the
