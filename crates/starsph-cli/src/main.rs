@@ -672,7 +672,7 @@ pub(crate) fn run_setup(a: &RunArgs, rep: &Reporter) -> Result<RunSetup> {
 }
 
 /// The progress bar of a run to `end` (hidden with `-q`) and its update after a step.
-pub(crate) fn run_progress(rep: &Reporter, end: f64) -> ProgressBar {
+pub(crate) fn run_progress(rep: &Reporter) -> ProgressBar {
     const TICKS: u64 = 10_000;
     let pb = if rep.quiet {
         ProgressBar::hidden()
@@ -747,7 +747,7 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
     let pool = thread_pool(a.threads)?;
     let setup = run_setup(&a, rep)?;
     let end = setup.params.run.end_time;
-    let pb = run_progress(rep, end);
+    let pb = run_progress(rep);
     let t0 = Instant::now();
     let summary = pool
         .install(|| {

@@ -261,7 +261,7 @@ pub(crate) fn run_on<C: Communicator>(comm: &C, a: &crate::RunArgs, rep: &Report
     };
     let setup = crate::run_setup(a, &quiet)?;
     let end = setup.params.run.end_time;
-    let pb = crate::run_progress(&quiet, end);
+    let pb = crate::run_progress(&quiet);
     let t0 = Instant::now();
     let (summary, stats) = starsph::distributed_run::run_distributed(
         comm,

@@ -101,10 +101,10 @@ struct Record {
     state: State,
 }
 
-// SAFETY: `repr(C)` of a u64, five f64 and a `State` (8-aligned, no padding): 208 bytes, no
+// SAFETY: `repr(C)` of a u64, five f64 and a `State` (8-aligned, no padding): 216 bytes, no
 // padding; every bit pattern is a value of each field.
 unsafe impl Plain for Record {}
-const _: () = assert!(std::mem::size_of::<Record>() == 208);
+const _: () = assert!(std::mem::size_of::<Record>() == 216);
 
 /// What a rank did in its last rate evaluation (`-v` under MPI).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -1205,7 +1205,7 @@ fn route<C: Communicator, T: Plain>(
 fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut ExactSum) -> f64 {
     if u < 0.0 {
         *floored += 1;
-        created.add(-mass * u);
+        created.add(-(mass * u));
         0.0
     } else {
         u
