@@ -415,9 +415,9 @@ mod tests {
         let tiny = f64::from_bits(1);
         assert_eq!(exact_sum([tiny, f64::MAX, -f64::MAX, tiny]), 2.0 * tiny);
         // Far beyond the range, and back.
-        let mut s: ExactSum = std::iter::repeat(f64::MAX).take(100_000).collect();
+        let mut s: ExactSum = std::iter::repeat_n(f64::MAX, 100_000).collect();
         assert_eq!(s.value(), f64::INFINITY);
-        s.extend(std::iter::repeat(-f64::MAX).take(99_999));
+        s.extend(std::iter::repeat_n(-f64::MAX, 99_999));
         assert_eq!(s.value(), f64::MAX);
         s.add(-f64::MAX);
         assert!(s.is_zero());
@@ -644,6 +644,31 @@ mod tests {
         assert_ne!(s, [2.0].into_iter().collect::<ExactSum>());
         s.add(1.0);
         assert_eq!(ExactSum::from_words(&s.to_words()).unwrap().value(), inf);
+    }
+
+    #[test]
+    fn carries_are_propagated_at_the_limit_of_deferred_additions() {
+        // Every digit at the largest magnitude 2^30 additions can give it (each below 2^32):
+        // no digit overflows, and the next addition propagates the carries.
+        let limit = (NORMALISE_EVERY as i64) * DIGIT_MASK;
+        let mut s = ExactSum::new();
+        s.digits[..DIGITS - 1].fill(limit);
+        s.pending = NORMALISE_EVERY - 1;
+        let mut reference = ExactSum::new();
+        reference.digits[..DIGITS - 1].fill(limit);
+        reference.normalise();
+        reference.add(-1.5);
+        s.add(-1.5);
+        assert_eq!(s.pending, 0);
+        assert!(s.digits[..DIGITS - 1]
+            .iter()
+            .all(|&d| (0..=DIGIT_MASK).contains(&d)));
+        assert_eq!(s, reference);
+        assert_eq!(s.value(), f64::INFINITY);
+        for d in s.digits.iter_mut() {
+            *d = -*d;
+        }
+        assert_eq!(s.value(), f64::NEG_INFINITY);
     }
 
     #[test]
