@@ -188,7 +188,7 @@ fn gather_stats<C: Communicator>(comm: &C, s: &RankStats) -> Result<Vec<RankStat
 /// The whole program as one process of an MPI job (a build with the `mpi` feature started by a
 /// launcher): MPI initialised, the command run as this rank, the exit code returned. Only rank 0
 /// reports progress. With one process every command runs as without MPI; with several, the
-/// commands that are distributed (`density`) run on all of them and the others are refused. An
+/// commands that are distributed (`run`, `density`, `gravity`) run on all of them and the others are refused. An
 /// error on any rank prints its message (with the rank) and aborts the whole job, so that no
 /// process waits forever for one that has stopped.
 #[cfg(feature = "mpi")]
@@ -220,7 +220,12 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
                 Some(e) => Err(e.into()),
                 None => Ok(()),
             }),
-        crate::Command::Density(_) | crate::Command::Gravity(_) if rank == 0 => {
+        crate::Command::Run(a) if a.ranks.is_none() => {
+            global_threads(a.threads).and_then(|()| run_on(&world, &a, &rep))
+        }
+        crate::Command::Density(_) | crate::Command::Gravity(_) | crate::Command::Run(_)
+            if rank == 0 =>
+        {
             Err(anyhow::anyhow!(
             "--ranks runs in-process ranks; under mpirun the processes are the ranks: drop --ranks"
         ))
@@ -231,8 +236,8 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
             return 1;
         }
         _ => Err(anyhow::anyhow!(
-            "started as one of {size} MPI processes, but only `starsph density` and `starsph \
-             gravity` run distributed so far: start this command without mpirun \
+            "started as one of {size} MPI processes, but only `starsph run`, `starsph density` \
+             and `starsph gravity` run distributed so far: start this command without mpirun \
              (its threads use every core)"
         )),
     };

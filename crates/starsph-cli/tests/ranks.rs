@@ -313,3 +313,40 @@ fn a_periodic_run_on_ranks_is_refused_naming_the_box() {
     d.fails(&["run", "sod.toml", "--ranks", "2", "-o", "o"], 1, &["box", "periodic"]);
     assert!(!d.exists("o/energy.csv"));
 }
+
+/// `mpirun -np K starsph run …` (a build with the `mpi` feature) against the single-process
+/// run: every output file byte-identical; a command not distributed is refused by rank 0.
+#[cfg(feature = "mpi")]
+#[test]
+fn run_under_mpirun_is_byte_identical() {
+    use common::BIN;
+    let d = Dir::new("ranks-run-mpirun");
+    d.write("p.toml", EVRARD);
+    d.ok(&["run", "p.toml", "-o", "serial", "-q"]);
+    let serial = outputs(&d, "serial");
+    for k in ["1", "2", "3", "4"] {
+        let folder = format!("mpi{k}");
+        let out = std::process::Command::new("mpirun")
+            .args(["--allow-run-as-root", "--oversubscribe", "-np", k, BIN])
+            .args(["run", "p.toml", "-o", &folder, "-q", "--threads", "1"])
+            .current_dir(&d.path)
+            .output()
+            .expect("mpirun not found: install Open MPI (openmpi-bin)");
+        assert!(
+            out.status.success(),
+            "mpirun -np {k}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(outputs(&d, &folder) == serial, "{k} processes");
+    }
+    let out = std::process::Command::new("mpirun")
+        .args(["--allow-run-as-root", "--oversubscribe", "-np", "2", BIN])
+        .args(["profile", "serial/out0001.sph", "-o", "prof.txt"])
+        .current_dir(&d.path)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("distributed so far"), "{stderr}");
+    assert!(!d.exists("prof.txt"));
+}
