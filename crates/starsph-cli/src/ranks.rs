@@ -298,25 +298,32 @@ pub(crate) fn run_on<C: Communicator>(comm: &C, a: &crate::RunArgs, rep: &Report
         s.communication_seconds.to_bits(),
         s.gravity_seconds.to_bits(),
         s.evaluations,
+        s.decomposition_seconds.to_bits(),
+        s.smoothing_seconds.to_bits(),
+        s.passes_seconds.to_bits(),
     ];
     let lines = comm.all_to_all(send)?;
     if !rank0 {
         return Ok(());
     }
     crate::report_run(rep, &summary, &setup.out, t0.elapsed().as_secs_f64());
-    for (r, v) in lines.iter().enumerate().filter(|(_, v)| v.len() == 10) {
+    for (r, v) in lines.iter().enumerate().filter(|(_, v)| v.len() == 13) {
         let per = v[9].max(1);
+        let each = |k: usize| f64::from_bits(v[k]) / per as f64;
         rep.detail(format!(
-            "rank {r}: last step {} own particles, halo {} (grad-h lists {}), essential tree {} nodes and {} particles; per step {} bytes sent, compute {:.4} s, communication {:.4} s, gravity {:.4} s ({} rate evaluations)",
+            "rank {r}: last step {} own particles, halo {} (grad-h lists {}), essential tree {} nodes and {} particles; per step {} bytes sent, compute {:.4} s, communication {:.4} s (decomposition {:.4} s, smoothing lengths {:.4} s, passes {:.4} s), gravity {:.4} s ({} rate evaluations)",
             v[0],
             v[1],
             v[2],
             v[3],
             v[4],
             v[5] / per,
-            f64::from_bits(v[6]) / per as f64,
-            f64::from_bits(v[7]) / per as f64,
-            f64::from_bits(v[8]) / per as f64,
+            each(6),
+            each(7),
+            each(10),
+            each(11),
+            each(12),
+            each(8),
             v[9]
         ));
     }

@@ -297,7 +297,13 @@ separation = 2.2
     run_on_ranks_is_byte_identical(
         "ranks-run-collision",
         params,
-        &["out0002.sph", "energy.csv", "bound.csv", "remnants.csv", "events.csv"],
+        &[
+            "out0002.sph",
+            "energy.csv",
+            "bound.csv",
+            "remnants.csv",
+            "events.csv",
+        ],
     );
 }
 
@@ -310,7 +316,11 @@ fn a_periodic_run_on_ranks_is_refused_naming_the_box() {
     ))
     .unwrap();
     d.write("sod.toml", sod);
-    d.fails(&["run", "sod.toml", "--ranks", "2", "-o", "o"], 1, &["box", "periodic"]);
+    d.fails(
+        &["run", "sod.toml", "--ranks", "2", "-o", "o"],
+        1,
+        &["box", "periodic"],
+    );
     assert!(!d.exists("o/energy.csv"));
 }
 
@@ -349,4 +359,33 @@ fn run_under_mpirun_is_byte_identical() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("distributed so far"), "{stderr}");
     assert!(!d.exists("prof.txt"));
+}
+
+#[test]
+fn relaxation_of_a_star_on_ranks_is_byte_identical() {
+    let params = r#"
+[run]
+end_time = 0.3
+output_interval = 0.15
+[sph]
+neighbours = 40
+[eos]
+kind = "ideal"
+gamma = 1.6666666666666667
+[gravity]
+solver = "tree"
+theta = 0.5
+[relaxation]
+damping_time = 1.0
+[initial]
+kind = "star"
+particles = 800
+profile = { kind = "polytrope", n = 1.5 }
+mode = "stretch"
+"#;
+    run_on_ranks_is_byte_identical(
+        "ranks-run-relax",
+        params,
+        &["out0002.sph", "energy.csv", "bound.csv"],
+    );
 }

@@ -339,9 +339,11 @@ pub(crate) fn decompose<C: Communicator, P: Plain>(
     let mut own_payload = Vec::with_capacity(mine_payload.len());
     let mut at = 0usize;
     for (s, &len) in lengths.iter().enumerate().take(last).skip(first) {
-        let part = sorted.get(at..at + len).ok_or_else(|| Error::Communication {
-            message: format!("rank {rank}: subtree {s} arrived incomplete"),
-        })?;
+        let part = sorted
+            .get(at..at + len)
+            .ok_or_else(|| Error::Communication {
+                message: format!("rank {rank}: subtree {s} arrived incomplete"),
+            })?;
         if part.iter().any(|&c| mine[c].subtree as usize != s) {
             return Err(Error::Communication {
                 message: format!("rank {rank}: subtree {s} arrived mixed with another"),
@@ -535,7 +537,11 @@ impl HaloSet {
             .iter()
             .map(|p| p.iter().map(|&o| own_values[o as usize]).collect())
             .collect();
-        let got: Vec<T> = clock.all_to_all(comm, send)?.into_iter().flatten().collect();
+        let got: Vec<T> = clock
+            .all_to_all(comm, send)?
+            .into_iter()
+            .flatten()
+            .collect();
         if got.len() != self.particles.len() {
             return Err(Error::Communication {
                 message: format!(

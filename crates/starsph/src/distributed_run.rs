@@ -53,9 +53,9 @@ use crate::hydro::{
 use crate::kernel::{KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::{norm, norm2, Vec3};
 use crate::pairs::Workspace;
+use crate::params::RunParameters;
 use crate::params::SmoothingMode;
 use crate::particles::Particles;
-use crate::params::RunParameters;
 use crate::simulation::{
     prepare_outputs, run_loop, DiagnosticSums, Diagnostics, Evolution, Physics, Relaxation,
     RunOptions, RunSummary,
@@ -145,6 +145,13 @@ pub struct RankRunStats {
     pub communication_seconds: f64,
     /// Seconds of the gravity, all evaluations.
     pub gravity_seconds: f64,
+    /// Seconds of the decompositions (tree top, routing, subtrees rebuilt), all evaluations.
+    pub decomposition_seconds: f64,
+    /// Seconds of the smoothing lengths with their halos (exact N_N and grad-h), all evaluations.
+    pub smoothing_seconds: f64,
+    /// Seconds of the symmetric halo and the passes on it (density or gradients, EOS, Balsara,
+    /// forces), all evaluations.
+    pub passes_seconds: f64,
     /// Rate evaluations.
     pub evaluations: u64,
 }
@@ -567,8 +574,8 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
     fn rates<K: Softening>(&mut self, kernel: &K) -> Result<()> {
         let comm = self.comm;
         let grad_h = self.physics.formulation == Formulation::GradH;
-        let exact = !self.initialised_h
-            || (!grad_h && self.physics.smoothing == SmoothingMode::Exact);
+        let exact =
+            !self.initialised_h || (!grad_h && self.physics.smoothing == SmoothingMode::Exact);
         if !exact && !grad_h {
             starcrash_update(
                 &mut self.particles.smoothing_length,
@@ -579,10 +586,10 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         }
         let mut clock = Clock::new();
         let (share, states) = self.pack();
-        let (mut layout, states) =
-            decompose(comm, &mut clock, &share, &states, DEFAULT_LEAF_SIZE)?;
+        let (mut layout, states) = decompose(comm, &mut clock, &share, &states, DEFAULT_LEAF_SIZE)?;
         drop(share);
         let support = kernel.support();
+        let smoothing_start = std::time::Instant::now();
         if exact {
             solve_exact_h(
                 comm,
@@ -600,7 +607,11 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         let mut gradh_count = Vec::new();
         let mut gradh_halo = 0;
         if grad_h {
-            let g = self.physics.gravity.as_ref().map(|g| g.gravitational_constant);
+            let g = self
+                .physics
+                .gravity
+                .as_ref()
+                .map(|g| g.gravitational_constant);
             let eta = eta_for_neighbours(self.physics.neighbours, support);
             let diameter = norm(&layout.bounds.extent());
             let h_start = layout.own.h.clone();
@@ -661,6 +672,8 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             zeta = ze;
             gradh_count = count;
         }
+        let smoothing_seconds = smoothing_start.elapsed().as_secs_f64();
+        let passes_start = std::time::Instant::now();
         // The symmetric halo and one tree over own + halo, in key order.
         let halo = symmetric_halo(comm, &mut clock, &layout, support)?;
         clock.stats.halo = halo.len();
@@ -693,7 +706,10 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         let mut divergence = vec![0.0; e];
         let mut curl = vec![0.0; e];
         if grad_h {
-            density = extend(&gradh_density, halo.refresh(comm, &mut clock, &gradh_density)?);
+            density = extend(
+                &gradh_density,
+                halo.refresh(comm, &mut clock, &gradh_density)?,
+            );
             count[..m].copy_from_slice(&gradh_count);
             omega = extend(&omega, halo.refresh(comm, &mut clock, &omega)?);
             if g_present(&self.physics) {
@@ -805,6 +821,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         }
         drop(tree);
         clock.computed();
+        let passes_seconds = passes_start.elapsed().as_secs_f64();
         let mut gravity_stats = (0, 0, 0u64, 0.0);
         let mut potential: Vec<f64> = states.iter().map(|s| s.potential).collect();
         if let Some(g) = &self.physics.gravity {
@@ -857,6 +874,9 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         t.compute_seconds += clock.stats.compute_seconds;
         t.communication_seconds += clock.stats.communication_seconds;
         t.gravity_seconds += gravity_stats.3;
+        t.decomposition_seconds += clock.stats.decomposition_seconds;
+        t.smoothing_seconds += smoothing_seconds;
+        t.passes_seconds += passes_seconds;
         t.evaluations += 1;
         self.stats = RankStepStats {
             sph: clock.stats,
@@ -916,8 +936,10 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
                         DirectSum::new(M4, g.gravitational_constant)
                             .accelerations_distributed(comm, first, &x, &m, &h, &mut acc, &mut pot)
                     }
-                    KernelChoice::WendlandC4 => DirectSum::new(WendlandC4, g.gravitational_constant)
-                        .accelerations_distributed(comm, first, &x, &m, &h, &mut acc, &mut pot),
+                    KernelChoice::WendlandC4 => {
+                        DirectSum::new(WendlandC4, g.gravitational_constant)
+                            .accelerations_distributed(comm, first, &x, &m, &h, &mut acc, &mut pot)
+                    }
                 }?;
                 let indices = (first as u32..last as u32).collect();
                 (indices, acc, pot, 0, 0, 0)
@@ -1047,7 +1069,10 @@ fn grad_h_solve<K: Softening>(
             for &i in w {
                 lead[i] = true;
             }
-            w.iter().copied().chain((0..m).filter(|&i| !lead[i])).collect()
+            w.iter()
+                .copied()
+                .chain((0..m).filter(|&i| !lead[i]))
+                .collect()
         }
         None => (0..m).collect(),
     };
@@ -1066,7 +1091,11 @@ fn grad_h_solve<K: Softening>(
         .collect();
     let mut rho = vec![0.0; e];
     let mut omega = vec![0.0; e];
-    let mut zeta = if g.is_some() { vec![0.0; e] } else { Vec::new() };
+    let mut zeta = if g.is_some() {
+        vec![0.0; e]
+    } else {
+        Vec::new()
+    };
     let mut count = vec![0u32; e];
     let index: Vec<u32> = order.iter().map(|&i| own.index[i]).collect();
     solve_within(
@@ -1130,8 +1159,16 @@ fn route_to_blocks<C: Communicator, T: Plain>(
         send_i[r].push(i);
         send_v[r].push(v);
     }
-    let got_i: Vec<u32> = clock.all_to_all(comm, send_i)?.into_iter().flatten().collect();
-    let got_v: Vec<T> = clock.all_to_all(comm, send_v)?.into_iter().flatten().collect();
+    let got_i: Vec<u32> = clock
+        .all_to_all(comm, send_i)?
+        .into_iter()
+        .flatten()
+        .collect();
+    let got_v: Vec<T> = clock
+        .all_to_all(comm, send_v)?
+        .into_iter()
+        .flatten()
+        .collect();
     let (first, last) = block(comm.rank(), k, n);
     let mut out: Vec<Option<T>> = vec![None; last - first];
     for (&i, &v) in got_i.iter().zip(&got_v) {
@@ -1192,9 +1229,12 @@ fn route<C: Communicator, T: Plain>(
     want.iter()
         .map(|&i| {
             let r = home(i, k, n);
-            let v = got[r].get(next[r]).copied().ok_or_else(|| Error::Communication {
-                message: format!("rank {}: no answer for particle {i}", comm.rank()),
-            });
+            let v = got[r]
+                .get(next[r])
+                .copied()
+                .ok_or_else(|| Error::Communication {
+                    message: format!("rank {}: no answer for particle {i}", comm.rank()),
+                });
             next[r] += 1;
             v
         })

@@ -1523,7 +1523,11 @@ pub(crate) fn run_loop<S: Evolution>(
     };
     // Self-gravitating runs: bound.csv and remnants.csv (a row per snapshot) and events.csv, from
     // the cores picked in the first state (remnants::RemnantFiles).
-    let gravity = sim.physics().gravity.as_ref().map(|g| g.gravitational_constant);
+    let gravity = sim
+        .physics()
+        .gravity
+        .as_ref()
+        .map(|g| g.gravitational_constant);
     let state = write_snap(sim, 0, 0.0)?;
     let mut remnants = match (gravity, &state) {
         (Some(g), Some(p)) => Some(crate::remnants::RemnantFiles::create(out_dir, p, g)?),
