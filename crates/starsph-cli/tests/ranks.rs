@@ -308,18 +308,36 @@ separation = 2.2
 }
 
 #[test]
-fn a_periodic_run_on_ranks_is_refused_naming_the_box() {
+fn periodic_sod_tube_on_one_to_four_ranks_is_byte_identical() {
+    // The periodic images are halo particles: numbered and placed as the serial halo's, they
+    // join the decomposition, and their columns come from their particles.
+    let sod = fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/sod/sod.toml"
+    ))
+    .unwrap()
+    .replace("end_time = 0.2", "end_time = 0.02")
+    .replace("output_interval = 0.05", "output_interval = 0.01");
+    run_on_ranks_is_byte_identical("ranks-run-sod", &sod, &["out0002.sph", "energy.csv"]);
+    let starcrash = sod.replace("[sph]\n", "[sph]\nsmoothing = \"starcrash\"\n");
+    assert!(starcrash.contains("starcrash"));
+    run_on_ranks_is_byte_identical("ranks-run-sod-starcrash", &starcrash, &["out0002.sph"]);
+}
+
+#[test]
+fn a_periodic_grad_h_run_on_ranks_is_refused_naming_the_box() {
     let d = Dir::new("ranks-run-periodic");
     let sod = fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../examples/sod/sod.toml"
     ))
-    .unwrap();
+    .unwrap()
+    .replace("[sph]\n", "[sph]\nformulation = \"grad-h\"\n");
     d.write("sod.toml", sod);
     d.fails(
         &["run", "sod.toml", "--ranks", "2", "-o", "o"],
         1,
-        &["box", "periodic"],
+        &["box", "periodic", "grad-h"],
     );
     assert!(!d.exists("o/energy.csv"));
 }
@@ -331,27 +349,37 @@ fn a_periodic_run_on_ranks_is_refused_naming_the_box() {
 fn run_under_mpirun_is_byte_identical() {
     use common::BIN;
     let d = Dir::new("ranks-run-mpirun");
-    d.write("p.toml", EVRARD);
-    d.ok(&["run", "p.toml", "-o", "serial", "-q"]);
-    let serial = outputs(&d, "serial");
-    for k in ["1", "2", "3", "4"] {
-        let folder = format!("mpi{k}");
-        let out = std::process::Command::new("mpirun")
-            .args(["--allow-run-as-root", "--oversubscribe", "-np", k, BIN])
-            .args(["run", "p.toml", "-o", &folder, "-q", "--threads", "1"])
-            .current_dir(&d.path)
-            .output()
-            .expect("mpirun not found: install Open MPI (openmpi-bin)");
-        assert!(
-            out.status.success(),
-            "mpirun -np {k}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        assert!(outputs(&d, &folder) == serial, "{k} processes");
+    let sod = fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/sod/sod.toml"
+    ))
+    .unwrap()
+    .replace("end_time = 0.2", "end_time = 0.02")
+    .replace("output_interval = 0.05", "output_interval = 0.01");
+    for (name, params) in [("evrard", EVRARD.to_string()), ("sod", sod)] {
+        d.write("p.toml", params);
+        let serial_folder = format!("serial-{name}");
+        d.ok(&["run", "p.toml", "-o", &serial_folder, "-q"]);
+        let serial = outputs(&d, &serial_folder);
+        for k in ["1", "2", "3", "4"] {
+            let folder = format!("mpi{k}-{name}");
+            let out = std::process::Command::new("mpirun")
+                .args(["--allow-run-as-root", "--oversubscribe", "-np", k, BIN])
+                .args(["run", "p.toml", "-o", &folder, "-q", "--threads", "1"])
+                .current_dir(&d.path)
+                .output()
+                .expect("mpirun not found: install Open MPI (openmpi-bin)");
+            assert!(
+                out.status.success(),
+                "mpirun -np {k}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            assert!(outputs(&d, &folder) == serial, "{name}: {k} processes");
+        }
     }
     let out = std::process::Command::new("mpirun")
         .args(["--allow-run-as-root", "--oversubscribe", "-np", "2", BIN])
-        .args(["profile", "serial/out0001.sph", "-o", "prof.txt"])
+        .args(["profile", "serial-sod/out0001.sph", "-o", "prof.txt"])
         .current_dir(&d.path)
         .output()
         .unwrap();

@@ -512,11 +512,21 @@ pub(crate) fn first_margin(bx: &PeriodicBox, positions: &[Vec3], neighbours: usi
     for p in positions {
         extent.grow(p);
     }
+    first_margin_of(bx, &extent, positions.len(), neighbours)
+}
+
+/// [`first_margin`] of `count` particles whose box is `extent`.
+pub(crate) fn first_margin_of(
+    bx: &PeriodicBox,
+    extent: &Aabb,
+    count: usize,
+    neighbours: usize,
+) -> f64 {
     let e = extent.extent();
     let volume: f64 = (0..3)
         .map(|k| if bx.periodic[k] { bx.length(k) } else { e[k] })
         .product();
-    let number_density = positions.len() as f64 / volume;
+    let number_density = count as f64 / volume;
     let d = (3.0 * (neighbours + 1) as f64 / (4.0 * std::f64::consts::PI * number_density)).cbrt();
     let margin = MARGIN_ESTIMATE_FACTOR * d;
     if margin.is_finite() && margin > 0.0 {

@@ -403,17 +403,28 @@ pub(crate) fn decompose<C: Communicator, P: Plain>(
 
 /// The exact-N_N smoothing lengths of the own particles (step 2 of the module docs) into
 /// `layout.own.h`: a halo within a first guess of d_{N+1}, then, for the particles whose d_{N+1}
-/// came out beyond it, a second within that d_{N+1} (an upper bound).
+/// came out beyond it, a second within that d_{N+1} (an upper bound). With `subset`, only those
+/// own particles are solved (the others, periodic images, keep their h and serve as
+/// neighbours). Returns d_{N+1} of each own particle (0 for those not solved).
 pub(crate) fn solve_exact_h<C: Communicator>(
     comm: &C,
     clock: &mut Clock,
     layout: &mut Layout,
     neighbours: usize,
     support: f64,
-) -> Result<()> {
+    subset: Option<&[usize]>,
+) -> Result<Vec<f64>> {
     let h_start = Instant::now();
     let (n, depth, rank) = (layout.n, layout.depth, comm.rank());
     let own = &layout.own;
+    let all: Vec<usize>;
+    let solve: &[usize] = match subset {
+        Some(s) => s,
+        None => {
+            all = (0..own.key.len()).collect();
+            &all
+        }
+    };
     let guess: Vec<f64> = if own.key.len() > neighbours {
         // Per chunk: the radius holding N + 1 particles at the chunk's mean density.
         let mut r = vec![0.0; own.key.len()];
@@ -445,33 +456,40 @@ pub(crate) fn solve_exact_h<C: Communicator>(
     clock.stats.h_halo += halo.len();
     let mut reach = vec![0.0; own.key.len()];
     let mut solved_h = None;
-    if !own.key.is_empty() {
-        let (positions, keys) = extended(own, &halo, None);
+    if !solve.is_empty() {
+        let first = subset.map(|_| solve);
+        let (positions, keys) = extended(own, &halo, first);
         let (h, r) = solve_h(
             &positions,
             &keys,
-            own.key.len(),
+            solve.len(),
             neighbours,
             support,
             (n, depth),
         )
-        .map_err(|e| by_original_index(e, &own.index))?;
+        .map_err(|e| by_original_index(e, &reordered(&own.index, first)))?;
         solved_h = Some(h);
-        reach = r;
+        for (j, &i) in solve.iter().enumerate() {
+            reach[i] = r[j];
+        }
     }
     drop(halo);
     if let Some(h) = solved_h {
-        layout.own.h = h;
+        for (j, &i) in solve.iter().enumerate() {
+            layout.own.h[i] = h[j];
+        }
     }
     let own = &layout.own;
+    // The chunk of each own particle.
+    let mut chunk_of = vec![0usize; own.key.len()];
+    for (c, run) in layout.chunks.iter().enumerate() {
+        chunk_of[run.clone()].fill(c);
+    }
     // Complete for particle i: every particle within its chunk's published radius is here.
-    let failed: Vec<usize> = layout
-        .chunks
+    let failed: Vec<usize> = solve
         .iter()
-        .enumerate()
-        .flat_map(|(c, run)| run.clone().map(move |i| (c, i)))
-        .filter(|&(c, i)| !(reach[i] <= boxes[7 * c + 6]))
-        .map(|(_, i)| i)
+        .copied()
+        .filter(|&i| !(reach[i] <= boxes[7 * chunk_of[i] + 6]))
         .collect();
     let mut any = [failed.len() as u64];
     clock.sum_u64(comm, &mut any)?;
@@ -491,7 +509,7 @@ pub(crate) fn solve_exact_h<C: Communicator>(
         clock.stats.h_retried += failed.len();
         if !failed.is_empty() {
             let (positions, keys) = extended(own, &halo, Some(&failed));
-            let (h, _) = solve_h(
+            let (h, r) = solve_h(
                 &positions,
                 &keys,
                 failed.len(),
@@ -499,14 +517,32 @@ pub(crate) fn solve_exact_h<C: Communicator>(
                 support,
                 (n, depth),
             )
-            .map_err(|e| by_original_index(e, &own.index))?;
+            .map_err(|e| by_original_index(e, &reordered(&own.index, Some(&failed))))?;
             for (j, &i) in failed.iter().enumerate() {
                 layout.own.h[i] = h[j];
+                reach[i] = r[j];
             }
         }
     }
     clock.stats.h_seconds += h_start.elapsed().as_secs_f64();
-    Ok(())
+    Ok(reach)
+}
+
+/// `index` in the order [`extended`] puts the own particles with `first`.
+fn reordered(index: &[u32], first: Option<&[usize]>) -> Vec<u32> {
+    match first {
+        None => index.to_vec(),
+        Some(f) => {
+            let mut lead = vec![false; index.len()];
+            for &i in f {
+                lead[i] = true;
+            }
+            f.iter()
+                .map(|&i| index[i])
+                .chain((0..index.len()).filter(|&i| !lead[i]).map(|i| index[i]))
+                .collect()
+        }
+    }
 }
 
 /// Halo particles of a rank (other ranks' particles, with their keys, positions, masses and h)
@@ -644,7 +680,7 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
     let (mut layout, _) = decompose::<C, Carried>(comm, &mut clock, share, &[], leaf_size)?;
     if !fixed_h {
         check_neighbour_number(neighbours, layout.n)?;
-        solve_exact_h(comm, &mut clock, &mut layout, neighbours, support)?;
+        solve_exact_h(comm, &mut clock, &mut layout, neighbours, support, None)?;
     }
 
     let density_start = Instant::now();

@@ -30,12 +30,21 @@
 //! outputs (and, with self-gravity, the cores' particles at every step for the remnant tracker),
 //! in original order, and the serial writers run on it.
 //!
-//! Not distributed (refused with an error naming the parameter): periodic boundaries.
+//! Periodic boxes (gather-scatter formulation): the periodic images of the serial halo
+//! ([`halo`](crate::halo)) are halo particles too. Each rank makes the images of its own
+//! particles within the serial margin (the same margin: its start and its rounds from global
+//! maxima), numbers them as the serial halo does (N + the images of all particles of smaller
+//! index, an exclusive prefix sum over original indices, [`exclusive_prefix`]), and the
+//! decomposition runs over particles and images together, as the serial tree does. Only the
+//! particles are solved for h; every column of an image (h, ρ, P, c, the Balsara factor) is its
+//! particle's, fetched by a rendezvous on original indices ([`fill_images`]). Not distributed
+//! (refused with an error naming `box`): the grad-h formulation in a periodic box.
 //!
 //! Memory per rank: its own particles and halos, the top of the tree, the published boxes, and
 //! with the tree gravity its local essential tree. Rank 0 holds in addition the whole state for
 //! the writers (the input and output arrays, as a reader and writer of files must).
 
+use crate::boundary::{first_margin_of, ghosts_into, padded, PeriodicBox};
 use crate::comm::{Communicator, Plain};
 use crate::distributed::{
     by_original_index, decompose, extended, gather_records, radius_halo, solve_exact_h,
@@ -46,11 +55,13 @@ use crate::error::{Error, Result};
 use crate::exact_sum::ExactSum;
 use crate::gradh::{eta_for_neighbours, solve_within, GradHOutput, GradHWorkspace, LIST_GROWTH};
 use crate::gravity::{BarnesHut, DirectSum, Softening, SolverKind};
+use crate::halo::{face_distance, MARGIN_GROWTH, MAX_ROUNDS};
 use crate::hydro::{
     balsara_factors, density_and_velocity_gradients_in, hydro_forces_in, velocity_gradients_in,
     Formulation, GradHTerms, HydroInput, HydroOutput,
 };
 use crate::kernel::{KernelChoice, Tabulated, WendlandC4, M4};
+use crate::math::Aabb;
 use crate::math::{norm, norm2, Vec3};
 use crate::pairs::Workspace;
 use crate::params::RunParameters;
@@ -89,6 +100,20 @@ struct State {
 // every field aligned at its offset, no padding; every bit pattern is a value of each field.
 unsafe impl Plain for State {}
 const _: () = assert!(std::mem::size_of::<State>() == 168);
+
+/// A particle's state with the original index of the particle it is an image of ([`REAL`] for
+/// a particle).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+struct Imaged {
+    state: State,
+    source: u64,
+}
+
+// SAFETY: `repr(C)` of a `State` (168 bytes, 8-aligned, no padding) and a u64: 176 bytes, no
+// padding; every bit pattern is a value of each field.
+unsafe impl Plain for Imaged {}
+const _: () = assert!(std::mem::size_of::<Imaged>() == 176);
 
 /// A particle's record on its way to rank 0 (original index, position, mass, h, state).
 #[derive(Clone, Copy, Debug, Default)]
@@ -203,7 +228,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
     pub fn new(comm: &'c C, physics: Physics, particles: Option<Particles>) -> Result<Self> {
         let rank0 = comm.rank() == 0;
         let checked = (|| -> Result<()> {
-            if physics.boundary.is_some() {
+            if periodic_grad_h(&physics) {
                 return Err(periodic_refused());
             }
             if particles.is_some() != rank0 {
@@ -214,6 +239,9 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             }
             if let Some(p) = &particles {
                 p.validate_for_run()?;
+                if let Some(b) = &physics.boundary {
+                    b.check_inside(&p.position)?;
+                }
                 check_neighbour_number(physics.neighbours, p.len())?;
             }
             Ok(())
@@ -496,6 +524,9 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
                 );
                 let predicted = p.internal_energy[i] + du;
                 self.u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
+                if let Some(b) = &self.physics.boundary {
+                    b.wrap(&mut p.position[i]);
+                }
             }
         }
         self.step += 1;
@@ -585,20 +616,36 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             .map_err(|e| by_original_index(e, &self.index))?;
         }
         let mut clock = Clock::new();
-        let (share, states) = self.pack();
-        let (mut layout, states) = decompose(comm, &mut clock, &share, &states, DEFAULT_LEAF_SIZE)?;
-        drop(share);
         let support = kernel.support();
         let smoothing_start = std::time::Instant::now();
-        if exact {
-            solve_exact_h(
-                comm,
-                &mut clock,
-                &mut layout,
-                self.physics.neighbours,
-                support,
-            )?;
-        }
+        let periodic = self.physics.boundary.filter(|b| b.any_periodic());
+        let (mut layout, states, source) = match &periodic {
+            None => {
+                let (share, states) = self.pack();
+                let (mut layout, states) =
+                    decompose(comm, &mut clock, &share, &states, DEFAULT_LEAF_SIZE)?;
+                if exact {
+                    solve_exact_h(
+                        comm,
+                        &mut clock,
+                        &mut layout,
+                        self.physics.neighbours,
+                        support,
+                        None,
+                    )?;
+                }
+                (layout, states, Vec::new())
+            }
+            Some(b) => self.periodic_layout(b, &mut clock, exact, support)?,
+        };
+        // Fills the entries of the own periodic images from their sources (a no-op without them).
+        let n_real = self.n;
+        let fill = |clock: &mut Clock, index: &[u32], values: &mut [f64]| -> Result<()> {
+            if periodic.is_none() {
+                return Ok(());
+            }
+            fill_images(comm, clock, n_real, index, &source, values)
+        };
         let m = layout.len();
         let (n, depth) = (layout.n, layout.depth);
         let mut omega = Vec::new();
@@ -747,7 +794,8 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             .map_err(own_err)?;
         }
         if !grad_h {
-            let own_density = density[..m].to_vec();
+            let mut own_density = density[..m].to_vec();
+            fill(&mut clock, &index, &mut own_density)?;
             density = extend(&own_density, halo.refresh(comm, &mut clock, &own_density)?);
         }
         // Relaxation: u on each particle's entropy at the new density.
@@ -782,6 +830,9 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             )
             .map_err(own_err)?;
         }
+        fill(&mut clock, &index, &mut pressure)?;
+        fill(&mut clock, &index, &mut sound_speed)?;
+        fill(&mut clock, &index, &mut balsara)?;
         let pressure_e = extend(&pressure, halo.refresh(comm, &mut clock, &pressure)?);
         let sound_e = extend(&sound_speed, halo.refresh(comm, &mut clock, &sound_speed)?);
         let balsara_e = extend(&balsara, halo.refresh(comm, &mut clock, &balsara)?);
@@ -862,10 +913,25 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             })
             .collect();
         let Layout { own, .. } = layout;
-        self.set_own(own.index, own.position, own.mass, own.h, &new_states);
+        if periodic.is_some() {
+            // The images are dropped; the real particles keep their state.
+            let real: Vec<usize> = (0..m).filter(|&i| source[i] == REAL).collect();
+            let pick = |v: &[Vec3]| real.iter().map(|&i| v[i]).collect::<Vec<_>>();
+            let pick_f = |v: &[f64]| real.iter().map(|&i| v[i]).collect::<Vec<_>>();
+            let states: Vec<State> = real.iter().map(|&i| new_states[i]).collect();
+            self.set_own(
+                real.iter().map(|&i| own.index[i]).collect(),
+                pick(&own.position),
+                pick_f(&own.mass),
+                pick_f(&own.h),
+                &states,
+            );
+        } else {
+            self.set_own(own.index, own.position, own.mass, own.h, &new_states);
+        }
         self.initialised_h = true;
         let t = &mut self.run_stats;
-        t.own = m;
+        t.own = self.index.len();
         t.halo = clock.stats.halo;
         t.gradh_halo = gradh_halo;
         t.gravity_nodes = gravity_stats.0;
@@ -887,6 +953,142 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             gravity_seconds: gravity_stats.3,
         };
         Ok(())
+    }
+
+    /// The layout of a rate evaluation in a periodic box: the own particles and the periodic
+    /// images of the serial halo (those within the serial margin, numbered N + g in the serial
+    /// order of the images, by particle and then shift) decomposed together as the serial tree
+    /// over particles and images, with the exact h of the particles (`exact`) and the serial
+    /// margin rounds. Returns the layout, the states, and for each own entry the original index
+    /// of its particle if it is an image ([`REAL`] otherwise).
+    fn periodic_layout(
+        &self,
+        b: &PeriodicBox,
+        clock: &mut Clock,
+        exact: bool,
+        support: f64,
+    ) -> Result<(Layout, Vec<State>, Vec<u32>)> {
+        let comm = self.comm;
+        let (n, neighbours) = (self.n, self.physics.neighbours);
+        let (mut share, mut states) = self.pack();
+        b.check_inside(&share.positions)
+            .map_err(|e| by_original_index(e, &share.indices))?;
+        let shortest = b.shortest_periodic_length();
+        // The serial halo's first margin (halo::Neighbours::build).
+        let mut h_max = [share.smoothing_length.iter().copied().fold(0.0, f64::max)];
+        comm.all_reduce_max_f64(&mut h_max)?;
+        let h_max = h_max[0];
+        let mut margin = if !exact {
+            padded(support * h_max)
+        } else {
+            let m = if self.initialised_h && h_max.is_finite() && h_max > 0.0 {
+                padded(MARGIN_GROWTH * support * h_max)
+            } else {
+                let mut extent = Aabb::EMPTY;
+                for p in &share.positions {
+                    extent.grow(p);
+                }
+                comm.all_reduce_min_f64(&mut extent.lo)?;
+                comm.all_reduce_max_f64(&mut extent.hi)?;
+                first_margin_of(b, &extent, n, neighbours)
+            };
+            m.min(0.5 * shortest)
+        };
+        let mut rounds = 0;
+        loop {
+            rounds += 1;
+            let (mut src, mut shift) = (Vec::new(), Vec::new());
+            ghosts_into(&share.positions, b, margin, &mut src, &mut shift)?;
+            let mut counts = vec![0u64; share.len()];
+            for &s in &src {
+                counts[s as usize] += 1;
+            }
+            let offsets = exclusive_prefix(comm, clock, n, &share.indices, &counts)?;
+            let mut ext = share.clone();
+            let mut payload: Vec<Imaged> = states
+                .iter()
+                .map(|&state| Imaged {
+                    state,
+                    source: u64::from(REAL),
+                })
+                .collect();
+            let mut next = vec![0u64; share.len()];
+            for (&s, d) in src.iter().zip(&shift) {
+                let s = s as usize;
+                let p = share.positions[s];
+                ext.positions.push([p[0] + d[0], p[1] + d[1], p[2] + d[2]]);
+                ext.masses.push(share.masses[s]);
+                ext.smoothing_length.push(share.smoothing_length[s]);
+                let g = n as u64 + offsets[s] + next[s];
+                next[s] += 1;
+                ext.indices
+                    .push(u32::try_from(g).map_err(|_| Error::InvalidParameter {
+                        name: "particles".into(),
+                        message: format!("{g} particles and periodic images: more than 2³² − 1"),
+                    })?);
+                payload.push(Imaged {
+                    state: states[s],
+                    source: u64::from(share.indices[s]),
+                });
+            }
+            let (mut layout, got) = decompose(comm, clock, &ext, &payload, DEFAULT_LEAF_SIZE)?;
+            drop(ext);
+            let source: Vec<u32> = got.iter().map(|g| g.source as u32).collect();
+            let got: Vec<State> = got.iter().map(|g| g.state).collect();
+            if !exact {
+                return Ok((layout, got, source));
+            }
+            let real: Vec<usize> = (0..layout.len()).filter(|&i| source[i] == REAL).collect();
+            let reach = solve_exact_h(comm, clock, &mut layout, neighbours, support, Some(&real))?;
+            let index = layout.own.index.clone();
+            fill_images(comm, clock, n, &index, &source, &mut layout.own.h)?;
+            // The serial check of the margin (halo::needed_margin): it must hold the supports and,
+            // near a face, the (N_N + 1)-th nearest image.
+            let own = &layout.own;
+            let mut need = [real.iter().map(|&i| own.h[i]).fold(0.0, f64::max), 0.0];
+            for &i in &real {
+                let r = 2.0 * support * own.h[i];
+                if r <= margin || face_distance(b, &own.position[i]) >= r {
+                    continue;
+                }
+                if reach[i] > margin {
+                    need[1] = need[1].max(reach[i]);
+                }
+            }
+            comm.all_reduce_max_f64(&mut need)?;
+            let needed = (support * need[0]).max(need[1]);
+            if needed <= margin {
+                return Ok((layout, got, source));
+            }
+            margin = padded(needed);
+            if margin >= shortest {
+                return Err(Error::InvalidParameter {
+                    name: "box".into(),
+                    message: format!(
+                        "the shortest periodic edge (L = {shortest}) is not larger than the \
+                         neighbour radius {margin} that N_N = {neighbours} needs: one layer of \
+                         periodic images cannot hold every neighbour; use a larger box or a \
+                         smaller N_N"
+                    ),
+                });
+            }
+            if rounds >= MAX_ROUNDS {
+                return Err(Error::InvalidParameter {
+                    name: "box".into(),
+                    message: format!(
+                        "the ghost margin did not settle after {MAX_ROUNDS} rounds (last {margin})"
+                    ),
+                });
+            }
+            // Again from the particles as they are now spread (their exact h solved).
+            share = Share {
+                positions: real.iter().map(|&i| own.position[i]).collect(),
+                masses: real.iter().map(|&i| own.mass[i]).collect(),
+                smoothing_length: real.iter().map(|&i| own.h[i]).collect(),
+                indices: real.iter().map(|&i| own.index[i]).collect(),
+            };
+            states = real.iter().map(|&i| got[i]).collect();
+        }
     }
 
     /// Self-gravity of the own particles of `layout`: accelerations, potentials and (remote
@@ -1020,14 +1222,73 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
     }
 }
 
-/// The refusal of periodic boundaries on several ranks.
+/// Whether `physics` asks for the grad-h formulation in a periodic box (not distributed).
+fn periodic_grad_h(physics: &Physics) -> bool {
+    physics.boundary.is_some_and(|b| b.any_periodic()) && physics.formulation == Formulation::GradH
+}
+
+/// The refusal of the grad-h formulation in a periodic box on several ranks.
 fn periodic_refused() -> Error {
     Error::InvalidParameter {
         name: "box".into(),
-        message: "periodic boundaries are not yet distributed over ranks: run this set-up in one \
-                  process"
+        message: "periodic boundaries with the grad-h formulation are not yet distributed over \
+                  ranks: run this set-up in one process, or with formulation = \"gather-scatter\""
             .into(),
     }
+}
+
+/// The `source` entry of a real particle (not a periodic image).
+const REAL: u32 = u32::MAX;
+
+/// Sets the entries of `values` (one per own particle of original or image index `index`) of
+/// the images (`source[i]` the original index of image i's particle, [`REAL`] for the others)
+/// to their particles' values, wherever those are.
+fn fill_images<C: Communicator>(
+    comm: &C,
+    clock: &mut Clock,
+    n: usize,
+    index: &[u32],
+    source: &[u32],
+    values: &mut [f64],
+) -> Result<()> {
+    let real: Vec<usize> = (0..index.len()).filter(|&i| source[i] == REAL).collect();
+    let images: Vec<usize> = (0..index.len()).filter(|&i| source[i] != REAL).collect();
+    let have: Vec<u32> = real.iter().map(|&i| index[i]).collect();
+    let have_values: Vec<f64> = real.iter().map(|&i| values[i]).collect();
+    let want: Vec<u32> = images.iter().map(|&i| source[i]).collect();
+    let got = route(comm, clock, n, &have, &have_values, &want)?;
+    for (&i, v) in images.iter().zip(got) {
+        values[i] = v;
+    }
+    Ok(())
+}
+
+/// For each own particle (original indices `index`, `counts[i]` of something each), the sum of
+/// the counts of all particles of smaller original index, over all ranks.
+fn exclusive_prefix<C: Communicator>(
+    comm: &C,
+    clock: &mut Clock,
+    n: usize,
+    index: &[u32],
+    counts: &[u64],
+) -> Result<Vec<u64>> {
+    let k = comm.size();
+    let in_block = route_to_blocks(comm, clock, n, index, counts)?;
+    let block_total: u64 = in_block.iter().sum();
+    let totals = clock.all_to_all(comm, vec![vec![block_total]; k])?;
+    let mut at: u64 = totals
+        .iter()
+        .take(comm.rank())
+        .map(|t| t.first().copied().unwrap_or(0))
+        .sum();
+    let mut prefix = Vec::with_capacity(in_block.len());
+    for c in &in_block {
+        prefix.push(at);
+        at += c;
+    }
+    let (first, last) = block(comm.rank(), k, n);
+    let block_index: Vec<u32> = (first as u32..last as u32).collect();
+    route(comm, clock, n, &block_index, &prefix, index)
 }
 
 fn g_present(physics: &Physics) -> bool {
@@ -1311,7 +1572,7 @@ pub fn run_distributed<C: Communicator>(
 ) -> Result<(RunSummary, RankRunStats)> {
     let rank0 = comm.rank() == 0;
     let physics = Physics::from_params(params)?;
-    if physics.boundary.is_some() {
+    if periodic_grad_h(&physics) {
         return Err(periodic_refused());
     }
     let prepared = if rank0 {
@@ -1338,4 +1599,83 @@ pub fn run_distributed<C: Communicator>(
     let mut sim = RankSimulation::new(comm, physics, particles)?;
     let summary = run_loop(&mut sim, rank0, params, out_dir, &earlier, progress)?;
     Ok((summary, sim.run_stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::run_ranks;
+
+    /// A deterministic pseudo-random split of `0..n` over `k` ranks (every index once).
+    fn split(n: usize, k: usize, seed: u64) -> Vec<Vec<u32>> {
+        let mut parts = vec![Vec::new(); k];
+        let mut x = seed;
+        for i in 0..n as u32 {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            parts[(x >> 33) as usize % k].push(i);
+        }
+        parts
+    }
+
+    #[test]
+    fn blocks_and_homes_agree() {
+        for n in [1usize, 2, 7, 100, 1001] {
+            for k in 1..=5 {
+                let mut covered = 0;
+                for r in 0..k {
+                    let (a, b) = block(r, k, n);
+                    for i in a..b {
+                        assert_eq!(home(i as u32, k, n), r, "n {n} k {k} i {i}");
+                    }
+                    covered += b - a;
+                }
+                assert_eq!(covered, n);
+            }
+        }
+    }
+
+    #[test]
+    fn route_and_prefix_match_the_obvious_serial_answers() {
+        let n = 997;
+        for k in 1..=4 {
+            let have = split(n, k, 1);
+            let want = split(n, k, 2);
+            let counts = |i: u32| u64::from(i % 5);
+            let out = run_ranks(k, |c| {
+                let r = c.rank();
+                let mut clock = Clock::new();
+                let values: Vec<f64> = have[r].iter().map(|&i| f64::from(i) * 0.5).collect();
+                let got = route(&c, &mut clock, n, &have[r], &values, &want[r])?;
+                let cs: Vec<u64> = have[r].iter().map(|&i| counts(i)).collect();
+                let prefix = exclusive_prefix(&c, &mut clock, n, &have[r], &cs)?;
+                Ok::<_, Error>((got, prefix))
+            })
+            .unwrap();
+            for (r, res) in out.into_iter().enumerate() {
+                let (got, prefix) = res.unwrap();
+                let expect: Vec<f64> = want[r].iter().map(|&i| f64::from(i) * 0.5).collect();
+                assert_eq!(got, expect, "route, {k} ranks, rank {r}");
+                let expect: Vec<u64> = have[r].iter().map(|&i| (0..i).map(counts).sum()).collect();
+                assert_eq!(prefix, expect, "prefix, {k} ranks, rank {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_wanted_particle_nobody_has_is_an_error_not_a_hang() {
+        let out = run_ranks(2, |c| {
+            let mut clock = Clock::new();
+            // Rank 1 does not pass particle 3, which rank 0 wants.
+            let have: Vec<u32> = if c.rank() == 0 { vec![0, 1] } else { vec![2] };
+            let values = vec![1.0; have.len()];
+            let want: Vec<u32> = if c.rank() == 0 { vec![3] } else { vec![] };
+            route(&c, &mut clock, 4, &have, &values, &want)
+        })
+        .unwrap();
+        assert!(out
+            .iter()
+            .any(|r| matches!(r, Err(Error::Communication { .. }))));
+    }
 }

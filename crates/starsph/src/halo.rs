@@ -408,7 +408,7 @@ fn max_of(values: &[f64]) -> f64 {
 }
 
 /// Distance from `p` to the nearest periodic face (∞ when no axis is periodic).
-fn face_distance(bx: &PeriodicBox, p: &Vec3) -> f64 {
+pub(crate) fn face_distance(bx: &PeriodicBox, p: &Vec3) -> f64 {
     (0..3)
         .filter(|&k| bx.periodic[k])
         .map(|k| (p[k] - bx.lo[k]).min(bx.hi[k] - p[k]))
