@@ -18,11 +18,11 @@
 //!    in key order: the density with ∇·v and |∇×v| (gather-scatter) or ∇·v and |∇×v| (grad-h),
 //!    the equation of state, the Balsara factors and the forces run on it as in the serial step,
 //!    each column of the halo sent again by its owner once the owner knows it
-//!    ([`HaloSet::refresh`]). Every pair sum depends only on the particle's neighbours and their
+//!    (`HaloSet::refresh`). Every pair sum depends only on the particle's neighbours and their
 //!    keys ([`pairs`](crate::pairs)), so each own particle gets the serial bits.
 //! 4. **Gravity**: the distributed tree ([`BarnesHut::compute_distributed`]) or direct sum
 //!    ([`DirectSum::accelerations_distributed`], on contiguous runs of original indices); the
-//!    results go back to the particles' owners by a rendezvous on original indices ([`route`]).
+//!    results go back to the particles' owners by a rendezvous on original indices (`route`).
 //!
 //! Kicks, drifts and the checks are per particle. The time step is a minimum over the ranks
 //! (exact). The totals of `energy.csv` are exact sums ([`ExactSum`]), merged over the ranks, so
@@ -34,10 +34,10 @@
 //! ([`halo`](crate::halo)) are halo particles too. Each rank makes the images of its own
 //! particles within the serial margin (the same margin: its start and its rounds from global
 //! maxima), numbers them as the serial halo does (N + the images of all particles of smaller
-//! index, an exclusive prefix sum over original indices, [`exclusive_prefix`]), and the
+//! index, an exclusive prefix sum over original indices, `exclusive_prefix`), and the
 //! decomposition runs over particles and images together, as the serial tree does. Only the
 //! particles are solved for h; every column of an image (h, ρ, P, c, the Balsara factor) is its
-//! particle's, fetched by a rendezvous on original indices ([`fill_images`]). Not distributed
+//! particle's, fetched by a rendezvous on original indices (`fill_images`). Not distributed
 //! (refused with an error naming `box`): the grad-h formulation in a periodic box.
 //!
 //! Memory per rank: its own particles and halos, the top of the tree, the published boxes, and
@@ -886,7 +886,6 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             potential = pot;
             gravity_stats = (st.0, st.1, st.2, t0.elapsed().as_secs_f64());
         }
-        let mut energy_rate = energy_rate;
         if let Some(Relaxation { damping_time, .. }) = self.physics.relaxation {
             for i in 0..m {
                 for k in 0..3 {
@@ -1213,7 +1212,8 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         Ok(Some(p))
     }
 
-    /// [`gather_only`](Self::gather_only) for the sorted original indices `members`.
+    /// On rank 0, a state of the whole set's length whose particles `members` (sorted original
+    /// indices, the same on every rank) are current, the others zero; `None` elsewhere.
     ///
     /// # Errors
     /// [`Error::Communication`] from `comm`.

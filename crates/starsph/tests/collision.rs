@@ -40,7 +40,7 @@ fn parabolic_collision_passes_periastron_and_accounts_for_the_mass() {
         example().parent().unwrap(),
         &out,
         &Default::default(),
-        |_| {},
+        |_, _| {},
     )
     .unwrap();
     let bound = std::fs::read_to_string(out.join("bound.csv")).unwrap();
@@ -125,7 +125,7 @@ fn overlapping_start_is_an_error_naming_the_separation() {
         example().parent().unwrap(),
         &out,
         &Default::default(),
-        |_| {},
+        |_, _| {},
     ) {
         Err(starsph::Error::InvalidParameter { name, .. }) => {
             assert_eq!(name, "initial.separation")

@@ -45,7 +45,7 @@ fn check(formulation: Option<starsph::hydro::Formulation>, bound_on_error: f64) 
         example().parent().unwrap(),
         &out,
         &Default::default(),
-        |_| {},
+        |_, _| {},
     )
     .unwrap();
     let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();

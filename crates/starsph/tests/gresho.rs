@@ -48,7 +48,7 @@ fn run_at(resolution: usize, formulation: Option<starsph::hydro::Formulation>) -
         example().parent().unwrap(),
         &out,
         &Default::default(),
-        |_| {},
+        |_, _| {},
     )
     .unwrap();
     let wall = start.elapsed().as_secs_f64();

@@ -107,7 +107,7 @@ fn check_sod(params: &RunParameters, tag: &str) -> [f64; 3] {
         example().parent().unwrap(),
         &out,
         &Default::default(),
-        |_| {},
+        |_, _| {},
     )
     .unwrap();
     let snap = sph::read(&out.join(snapshot_name(summary.snapshots - 1))).unwrap();

@@ -64,13 +64,13 @@ fn relaxed_polytrope_holds_its_structure_for_ten_dynamical_times() {
         "[run]\nend_time = 5.0\noutput_interval = 5.0\n{COMMON}\n[relaxation]\ndamping_time = 1.0\n\n[initial]\nkind = \"star\"\nparticles = 3000\nprofile = {{ kind = \"polytrope\", n = 1.5 }}\n"
     );
     let params = RunParameters::from_toml(&relax, std::path::Path::new("relax.toml")).unwrap();
-    let relaxed = run(&params, &out, &relax_dir, &Default::default(), |_| {}).unwrap();
+    let relaxed = run(&params, &out, &relax_dir, &Default::default(), |_, _| {}).unwrap();
     let relaxed_path = relax_dir.join(snapshot_name(relaxed.snapshots - 1));
 
     let free_dir = out.join("free");
     let free = format!("[run]\nend_time = 10.0\noutput_interval = 2.5\n{COMMON}\n[initial]\nkind = \"file\"\npath = \"{}\"\n", relaxed_path.display());
     let params = RunParameters::from_toml(&free, std::path::Path::new("free.toml")).unwrap();
-    let summary = run(&params, &out, &free_dir, &Default::default(), |_| {}).unwrap();
+    let summary = run(&params, &out, &free_dir, &Default::default(), |_, _| {}).unwrap();
 
     let rho_bar = 1.0 / (4.0 / 3.0 * std::f64::consts::PI);
     let (rho0, r0) = structure(

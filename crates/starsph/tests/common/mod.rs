@@ -32,7 +32,7 @@ pub fn run_example_as(
         path.parent().unwrap(),
         &out,
         &Default::default(),
-        |_| {},
+        |_, _| {},
     )
     .unwrap();
     let wall = start.elapsed().as_secs_f64();
