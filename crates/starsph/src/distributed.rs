@@ -1031,20 +1031,15 @@ pub fn gather_density<C: Communicator>(
 
 /// The records of every rank on rank 0, in the order of their original indices, which must be
 /// `0..n` once each (`n` given, or the number of records); `None` on the other ranks.
-pub(crate) fn gather_to_root<C: Communicator>(
+fn gather_to_root<C: Communicator>(
     comm: &C,
     mine: Vec<Carried>,
     n: Option<usize>,
 ) -> Result<Option<Vec<Carried>>> {
-    let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
-    send[0] = mine;
-    let got = comm.all_to_all(send)?;
-    if comm.rank() != 0 {
+    let Some(all) = gather_records(comm, mine, |c| u64::from(c.index))? else {
         return Ok(None);
-    }
-    let mut all: Vec<Carried> = got.into_iter().flatten().collect();
+    };
     let n = n.unwrap_or(all.len());
-    all.sort_unstable_by_key(|c| c.index);
     for (i, c) in all.iter().enumerate() {
         if c.index as usize != i {
             return Err(Error::Communication {

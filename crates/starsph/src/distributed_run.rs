@@ -62,14 +62,14 @@ use crate::hydro::{
 };
 use crate::kernel::{KernelChoice, Tabulated, WendlandC4, M4};
 use crate::math::Aabb;
-use crate::math::{norm, norm2, Vec3};
+use crate::math::{norm, Vec3};
 use crate::pairs::Workspace;
 use crate::params::RunParameters;
 use crate::params::SmoothingMode;
 use crate::particles::Particles;
 use crate::simulation::{
-    prepare_outputs, run_loop, DiagnosticSums, Diagnostics, Evolution, Physics, Relaxation,
-    RunOptions, RunSummary,
+    allowed_step, kick, kick_drift, non_finite, prepare_outputs, run_loop, DiagnosticSums,
+    Diagnostics, Evolution, Physics, Relaxation, RunOptions, RunSummary,
 };
 use crate::smoothing::{check_neighbour_number, starcrash_update};
 use crate::tree::{Tree, DEFAULT_LEAF_SIZE};
@@ -432,17 +432,12 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
     /// [`Error::Communication`] from `comm`.
     pub fn allowed_dt(&mut self) -> Result<f64> {
         let p = &self.particles;
-        let mut dt = f64::INFINITY;
-        for i in 0..p.len() {
-            let h = p.smoothing_length[i];
-            if self.signal_speed[i] > 0.0 {
-                dt = dt.min(self.physics.courant * h / self.signal_speed[i]);
-            }
-            let a2 = norm2(&p.acceleration[i]);
-            if a2 > 0.0 {
-                dt = dt.min(self.physics.acceleration * (h / a2.sqrt()).sqrt());
-            }
-        }
+        let dt = allowed_step(
+            &self.physics,
+            &p.smoothing_length,
+            &self.signal_speed,
+            &p.acceleration,
+        );
         let mut all = [dt];
         self.comm.all_reduce_min_f64(&mut all)?;
         Ok(all[0])
@@ -505,30 +500,17 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
                 ),
             });
         }
-        let n = self.particles.len();
         let half = 0.5 * dt;
-        {
-            let p = &mut self.particles;
-            for i in 0..n {
-                for k in 0..3 {
-                    p.velocity[i][k] += p.acceleration[i][k] * half;
-                    p.position[i][k] += p.velocity[i][k] * dt;
-                    self.v_pred[i][k] = p.velocity[i][k] + p.acceleration[i][k] * half;
-                }
-                let du = p.internal_energy_rate[i] * half;
-                p.internal_energy[i] = floor_u(
-                    p.internal_energy[i] + du,
-                    p.mass[i],
-                    &mut self.floored,
-                    &mut self.floor_energy,
-                );
-                let predicted = p.internal_energy[i] + du;
-                self.u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
-                if let Some(b) = &self.physics.boundary {
-                    b.wrap(&mut p.position[i]);
-                }
-            }
-        }
+        let mut floors = (self.floored, std::mem::take(&mut self.floor_energy));
+        kick_drift(
+            &mut self.particles,
+            dt,
+            self.physics.boundary.as_ref(),
+            &mut self.v_pred,
+            &mut self.u_pred,
+            &mut floors,
+        );
+        (self.floored, self.floor_energy) = floors;
         self.step += 1;
         self.check_finite()?;
         let step = self.step;
@@ -546,18 +528,9 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             },
             e => e,
         })?;
-        let p = &mut self.particles;
-        for i in 0..p.len() {
-            for k in 0..3 {
-                p.velocity[i][k] += p.acceleration[i][k] * half;
-            }
-            p.internal_energy[i] = floor_u(
-                p.internal_energy[i] + p.internal_energy_rate[i] * half,
-                p.mass[i],
-                &mut self.floored,
-                &mut self.floor_energy,
-            );
-        }
+        let mut floors = (self.floored, std::mem::take(&mut self.floor_energy));
+        kick(&mut self.particles, half, &mut floors);
+        (self.floored, self.floor_energy) = floors;
         self.time += dt;
         self.check_finite()
     }
@@ -568,25 +541,13 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         let mut order: Vec<usize> = (0..p.len()).collect();
         order.sort_unstable_by_key(|&i| self.index[i]);
         for i in order {
-            let fields: [(&'static str, f64); 8] = [
-                ("x", p.position[i][0]),
-                ("y", p.position[i][1]),
-                ("z", p.position[i][2]),
-                ("vx", p.velocity[i][0]),
-                ("vy", p.velocity[i][1]),
-                ("vz", p.velocity[i][2]),
-                ("u", p.internal_energy[i]),
-                ("rho", p.density[i]),
-            ];
-            for (field, value) in fields {
-                if !value.is_finite() {
-                    return Err(Error::Diverged {
-                        step: self.step,
-                        index: self.index[i] as usize,
-                        field,
-                        value,
-                    });
-                }
+            if let Some((field, value)) = non_finite(p, i) {
+                return Err(Error::Diverged {
+                    step: self.step,
+                    index: self.index[i] as usize,
+                    field,
+                    value,
+                });
             }
         }
         Ok(())
@@ -1500,17 +1461,6 @@ fn route<C: Communicator, T: Plain>(
             v
         })
         .collect()
-}
-
-/// The serial floor (`simulation`): u < 0 becomes 0, counted, its energy added to `created`.
-fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut ExactSum) -> f64 {
-    if u < 0.0 {
-        *floored += 1;
-        created.add(-(mass * u));
-        0.0
-    } else {
-        u
-    }
 }
 
 impl<C: Communicator> Evolution for RankSimulation<'_, C> {

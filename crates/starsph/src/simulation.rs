@@ -618,19 +618,12 @@ impl Simulation {
     /// The time step the current rates allow: min_i [C h_i / v_sig,i, C_a √(h_i/|a_i|)].
     pub fn allowed_dt(&self) -> f64 {
         let p = &self.particles;
-        let mut dt = f64::INFINITY;
-        for i in 0..p.len() {
-            let h = p.smoothing_length[i];
-            if self.signal_speed[i] > 0.0 {
-                dt = dt.min(self.physics.courant * h / self.signal_speed[i]);
-            }
-            let a = p.acceleration[i];
-            let a2 = norm2(&a);
-            if a2 > 0.0 {
-                dt = dt.min(self.physics.acceleration * (h / a2.sqrt()).sqrt());
-            }
-        }
-        dt
+        allowed_step(
+            &self.physics,
+            &p.smoothing_length,
+            &self.signal_speed,
+            &p.acceleration,
+        )
     }
 
     /// Advances by one kick-drift-kick step of `dt` (see the module docs).
@@ -651,29 +644,16 @@ impl Simulation {
         let mut u_pred = std::mem::take(&mut self.scratch.u_pred);
         v_pred.resize(n, [0.0; 3]);
         u_pred.resize(n, 0.0);
-        {
-            let p = &mut self.particles;
-            for i in 0..n {
-                for k in 0..3 {
-                    p.velocity[i][k] += p.acceleration[i][k] * half;
-                    p.position[i][k] += p.velocity[i][k] * dt;
-                    v_pred[i][k] = p.velocity[i][k] + p.acceleration[i][k] * half;
-                }
-                let du = p.internal_energy_rate[i] * half;
-                p.internal_energy[i] = floor_u(
-                    p.internal_energy[i] + du,
-                    p.mass[i],
-                    &mut self.floored,
-                    &mut self.floor_sum,
-                );
-                // Not f64::max, which would turn a NaN into 0 and hide it.
-                let predicted = p.internal_energy[i] + du;
-                u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
-                if let Some(b) = &self.physics.boundary {
-                    b.wrap(&mut p.position[i]);
-                }
-            }
-        }
+        let mut floors = (self.floored, std::mem::take(&mut self.floor_sum));
+        kick_drift(
+            &mut self.particles,
+            dt,
+            self.physics.boundary.as_ref(),
+            &mut v_pred,
+            &mut u_pred,
+            &mut floors,
+        );
+        (self.floored, self.floor_sum) = floors;
         self.floor_energy = self.floor_sum.value();
         self.step += 1;
         self.check_finite()?;
@@ -699,18 +679,9 @@ impl Simulation {
             e => e,
         })?;
         let clock = std::time::Instant::now();
-        let p = &mut self.particles;
-        for i in 0..n {
-            for k in 0..3 {
-                p.velocity[i][k] += p.acceleration[i][k] * half;
-            }
-            p.internal_energy[i] = floor_u(
-                p.internal_energy[i] + p.internal_energy_rate[i] * half,
-                p.mass[i],
-                &mut self.floored,
-                &mut self.floor_sum,
-            );
-        }
+        let mut floors = (self.floored, std::mem::take(&mut self.floor_sum));
+        kick(&mut self.particles, half, &mut floors);
+        (self.floored, self.floor_sum) = floors;
         self.floor_energy = self.floor_sum.value();
         self.time += dt;
         let checked = self.check_finite();
@@ -721,25 +692,13 @@ impl Simulation {
     fn check_finite(&self) -> Result<()> {
         let p = &self.particles;
         for i in 0..p.len() {
-            let fields: [(&'static str, f64); 8] = [
-                ("x", p.position[i][0]),
-                ("y", p.position[i][1]),
-                ("z", p.position[i][2]),
-                ("vx", p.velocity[i][0]),
-                ("vy", p.velocity[i][1]),
-                ("vz", p.velocity[i][2]),
-                ("u", p.internal_energy[i]),
-                ("rho", p.density[i]),
-            ];
-            for (field, value) in fields {
-                if !value.is_finite() {
-                    return Err(Error::Diverged {
-                        step: self.step,
-                        index: i,
-                        field,
-                        value,
-                    });
-                }
+            if let Some((field, value)) = non_finite(p, i) {
+                return Err(Error::Diverged {
+                    step: self.step,
+                    index: i,
+                    field,
+                    value,
+                });
             }
         }
         Ok(())
@@ -1123,6 +1082,91 @@ struct StepScratch {
     /// Velocities and internal energies predicted to the end of the step (in [`Simulation::advance`]).
     v_pred: Vec<Vec3>,
     u_pred: Vec<f64>,
+}
+
+/// The time step that the rates allow (module docs, step 5): min_i [C h_i / v_sig,i,
+/// C_a √(h_i / |a_i|)] over the particles given (Monaghan 1992, §10.3).
+pub(crate) fn allowed_step(
+    physics: &Physics,
+    smoothing_length: &[f64],
+    signal_speed: &[f64],
+    acceleration: &[Vec3],
+) -> f64 {
+    let mut dt = f64::INFINITY;
+    for ((&h, &v), a) in smoothing_length.iter().zip(signal_speed).zip(acceleration) {
+        if v > 0.0 {
+            dt = dt.min(physics.courant * h / v);
+        }
+        let a2 = norm2(a);
+        if a2 > 0.0 {
+            dt = dt.min(physics.acceleration * (h / a2.sqrt()).sqrt());
+        }
+    }
+    dt
+}
+
+/// The first kick and the drift of a step of `dt` (module docs, steps 1–2), with the velocities
+/// and energies predicted to its end (`v_pred`, `u_pred`, of the particles' length); positions
+/// wrapped into `boundary`; the floored kicks counted and their energy summed in `floors`.
+pub(crate) fn kick_drift(
+    p: &mut Particles,
+    dt: f64,
+    boundary: Option<&PeriodicBox>,
+    v_pred: &mut [Vec3],
+    u_pred: &mut [f64],
+    floors: &mut (u64, ExactSum),
+) {
+    let half = 0.5 * dt;
+    for i in 0..p.len() {
+        for k in 0..3 {
+            p.velocity[i][k] += p.acceleration[i][k] * half;
+            p.position[i][k] += p.velocity[i][k] * dt;
+            v_pred[i][k] = p.velocity[i][k] + p.acceleration[i][k] * half;
+        }
+        let du = p.internal_energy_rate[i] * half;
+        p.internal_energy[i] = floor_u(
+            p.internal_energy[i] + du,
+            p.mass[i],
+            &mut floors.0,
+            &mut floors.1,
+        );
+        // Not f64::max, which would turn a NaN into 0 and hide it.
+        let predicted = p.internal_energy[i] + du;
+        u_pred[i] = if predicted < 0.0 { 0.0 } else { predicted };
+        if let Some(b) = boundary {
+            b.wrap(&mut p.position[i]);
+        }
+    }
+}
+
+/// The second kick of a step (module docs, step 4), by `half` the step.
+pub(crate) fn kick(p: &mut Particles, half: f64, floors: &mut (u64, ExactSum)) {
+    for i in 0..p.len() {
+        for k in 0..3 {
+            p.velocity[i][k] += p.acceleration[i][k] * half;
+        }
+        p.internal_energy[i] = floor_u(
+            p.internal_energy[i] + p.internal_energy_rate[i] * half,
+            p.mass[i],
+            &mut floors.0,
+            &mut floors.1,
+        );
+    }
+}
+
+/// The first field of particle `i` that is not finite (position, velocity, u, ρ), with its value.
+pub(crate) fn non_finite(p: &Particles, i: usize) -> Option<(&'static str, f64)> {
+    let fields: [(&'static str, f64); 8] = [
+        ("x", p.position[i][0]),
+        ("y", p.position[i][1]),
+        ("z", p.position[i][2]),
+        ("vx", p.velocity[i][0]),
+        ("vy", p.velocity[i][1]),
+        ("vz", p.velocity[i][2]),
+        ("u", p.internal_energy[i]),
+        ("rho", p.density[i]),
+    ];
+    fields.into_iter().find(|(_, v)| !v.is_finite())
 }
 
 fn floor_u(u: f64, mass: f64, floored: &mut u64, created: &mut ExactSum) -> f64 {
