@@ -216,6 +216,8 @@ pub struct RankSimulation<'c, C: Communicator> {
     pub run_stats: RankRunStats,
     pairs: Workspace,
     gradh: GradHWorkspace,
+    /// On rank 0, the whole state for the writers (filled by the gathers).
+    mirror: Option<Particles>,
 }
 
 impl<'c, C: Communicator> RankSimulation<'c, C> {
@@ -309,6 +311,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             run_stats: RankRunStats::default(),
             pairs: Workspace::new(),
             gradh: GradHWorkspace::default(),
+            mirror: None,
         };
         sim.unpack(&got);
         if let Some(Relaxation { gamma, .. }) = sim.physics.relaxation {
@@ -1121,33 +1124,51 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
     /// # Errors
     /// [`Error::Communication`] from `comm`.
     pub fn gather(&mut self) -> Result<Option<Particles>> {
-        self.gather_only(None)
+        Ok(self.gather_only(None)?.cloned())
     }
 
-    /// On rank 0, a state of the whole set's length whose particles `members` (sorted original
-    /// indices, the same on every rank; all particles when `None`) are current; the others are
-    /// left as in `into` (or zero).
-    fn gather_only(&mut self, members: Option<&[u32]>) -> Result<Option<Particles>> {
-        let (share, states) = self.pack();
-        let records: Vec<Record> = (0..share.len())
-            .filter(|&i| members.is_none_or(|m| m.binary_search(&share.indices[i]).is_ok()))
+    /// On rank 0, the state of the whole set kept there for the writers (allocated once), whose
+    /// particles `members` (sorted original indices, the same on every rank; all particles when
+    /// `None`) are now current; `None` on the other ranks.
+    fn gather_only(&mut self, members: Option<&[u32]>) -> Result<Option<&Particles>> {
+        let p = &self.particles;
+        let records: Vec<Record> = (0..p.len())
+            .filter(|&i| members.is_none_or(|m| m.binary_search(&self.index[i]).is_ok()))
             .map(|i| Record {
-                index: u64::from(share.indices[i]),
-                position: share.positions[i],
-                mass: share.masses[i],
-                h: share.smoothing_length[i],
-                state: states[i],
+                index: u64::from(self.index[i]),
+                position: p.position[i],
+                mass: p.mass[i],
+                h: p.smoothing_length[i],
+                state: State {
+                    velocity: p.velocity[i],
+                    acceleration: p.acceleration[i],
+                    density: p.density[i],
+                    u: p.internal_energy[i],
+                    du: p.internal_energy_rate[i],
+                    potential: p.potential[i],
+                    mu: p.mean_molecular_weight[i],
+                    star: p.star[i],
+                    divergence: p.velocity_divergence[i],
+                    count: p.neighbour_count[i],
+                    ..Default::default()
+                },
             })
             .collect();
         let Some(all) = gather_records(self.comm, records, |r| r.index)? else {
             return Ok(None);
         };
-        let mut p = Particles::zeroed(self.n);
+        if members.is_none() && all.len() != self.n {
+            return Err(Error::Communication {
+                message: format!("gather: {} particles for {}", all.len(), self.n),
+            });
+        }
+        let n = self.n;
+        let p = self.mirror.get_or_insert_with(|| Particles::zeroed(n));
         for r in &all {
             let i = r.index as usize;
-            if i >= self.n {
+            if i >= n {
                 return Err(Error::Communication {
-                    message: format!("gather: particle {i} of {}", self.n),
+                    message: format!("gather: particle {i} of {n}"),
                 });
             }
             let s = &r.state;
@@ -1165,21 +1186,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             p.velocity_divergence[i] = s.divergence;
             p.neighbour_count[i] = s.count;
         }
-        if members.is_none() && all.len() != self.n {
-            return Err(Error::Communication {
-                message: format!("gather: {} particles for {}", all.len(), self.n),
-            });
-        }
         Ok(Some(p))
-    }
-
-    /// On rank 0, a state of the whole set's length whose particles `members` (sorted original
-    /// indices, the same on every rank) are current, the others zero; `None` elsewhere.
-    ///
-    /// # Errors
-    /// [`Error::Communication`] from `comm`.
-    pub fn gather_members(&mut self, members: &[u32]) -> Result<Option<Particles>> {
-        self.gather_only(Some(members))
     }
 }
 
@@ -1489,7 +1496,7 @@ impl<C: Communicator> Evolution for RankSimulation<'_, C> {
         &mut self,
         members: Option<&[u32]>,
     ) -> Result<Option<std::borrow::Cow<'_, Particles>>> {
-        Ok(self.gather_only(members)?.map(std::borrow::Cow::Owned))
+        Ok(self.gather_only(members)?.map(std::borrow::Cow::Borrowed))
     }
     fn share_members(&mut self, members: Vec<u32>) -> Result<Vec<u32>> {
         let mut send = vec![Vec::new(); self.comm.size()];
