@@ -49,7 +49,7 @@ use std::time::Instant;
 
 use crate::collective_tree::{equal_count_owners, tree_depth, TopTree};
 use crate::comm::{Communicator, Plain};
-use crate::decomposition::SUBTREES_PER_RANK;
+use crate::decomposition::{partition, SUBTREES_PER_RANK};
 use crate::density::density_in;
 use crate::error::{Error, Result};
 use crate::kernel::{Kernel, KernelChoice, Tabulated, WendlandC4, M4};
@@ -257,13 +257,17 @@ impl Layout {
 
 /// The decomposition (step 1 of the module docs): the collective top of the serial tree, every
 /// particle of `share` sent to the owner of its subtree with its `payload` record (none when
-/// `payload` is empty; else one per particle), the subtrees rebuilt alone. Returns the layout and
-/// the payload of the own particles, in their order.
+/// `payload` is empty; else one per particle), the subtrees rebuilt alone. The ranks own
+/// contiguous runs of subtrees of equal particle counts, or with `weights` (a cost per particle
+/// of the share, such as its neighbour count from the last step) of the least largest run cost
+/// ([`partition`]): the ownership never changes a result, only who computes it. Returns the
+/// layout and the payload of the own particles, in their order.
 pub(crate) fn decompose<C: Communicator, P: Plain>(
     comm: &C,
     clock: &mut Clock,
     share: &Share,
     payload: &[P],
+    weights: Option<&[u64]>,
     leaf_size: usize,
 ) -> Result<(Layout, Vec<P>)> {
     let start_time = Instant::now();
@@ -284,7 +288,24 @@ pub(crate) fn decompose<C: Communicator, P: Plain>(
     let (top, subtree) = TopTree::build(comm, &share.positions, &share.indices, cut, leaf_size)?;
     clock.communicated();
     let bounds = top.node(0).map_or(Aabb::EMPTY, |r| r.bounds);
-    let owners = equal_count_owners(&top, comm.size())?;
+    let owners = match weights {
+        None => equal_count_owners(&top, comm.size())?,
+        Some(w) => {
+            crate::error::check_lengths(share.len(), &[("weights", w.len())])?;
+            let mut cost = vec![0u64; top.subtree_count()];
+            for (i, &s) in subtree.iter().enumerate() {
+                cost[s as usize] += w[i];
+            }
+            clock.sum_u64(comm, &mut cost)?;
+            let cost: Vec<f64> = cost.iter().map(|&c| c as f64).collect();
+            let bounds = partition(&cost, comm.size())?;
+            let mut owners = vec![0usize; cost.len()];
+            for r in 0..comm.size() {
+                owners[bounds[r]..bounds[r + 1]].fill(r);
+            }
+            owners
+        }
+    };
 
     let mut send: Vec<Vec<Carried>> = vec![Vec::new(); comm.size()];
     let mut send_payload: Vec<Vec<P>> = vec![Vec::new(); comm.size()];
@@ -677,7 +698,7 @@ pub fn distributed_density<C: Communicator, K: Kernel>(
         });
     }
     let support = kernel.support();
-    let (mut layout, _) = decompose::<C, Carried>(comm, &mut clock, share, &[], leaf_size)?;
+    let (mut layout, _) = decompose::<C, Carried>(comm, &mut clock, share, &[], None, leaf_size)?;
     if !fixed_h {
         check_neighbour_number(neighbours, layout.n)?;
         solve_exact_h(comm, &mut clock, &mut layout, neighbours, support, None)?;

@@ -6,7 +6,12 @@
 //! 1. **Decomposition** ([`distributed`](crate::distributed), step 1): the collective top of the
 //!    serial tree, every particle (with its whole state: velocity, predicted velocity and energy,
 //!    rates, entropy, …) sent to the owner of its subtree, the subtrees rebuilt alone. Particles
-//!    thus move between ranks as they move in space, every evaluation.
+//!    thus move between ranks as they move in space, every evaluation. The ranks own contiguous
+//!    runs of subtrees balanced by cost (each particle's neighbour count of the last evaluation
+//!    plus a fixed part, summed per subtree, split by the exact min-max partition of
+//!    [`decomposition::partition`](crate::decomposition::partition)): a re-cut at every
+//!    evaluation, free since the top of the tree is computed anyway, and without effect on the
+//!    bits.
 //! 2. **Smoothing lengths.** Exact N_N: the two-round halo of the distributed h solve. The
 //!    StarCrash update: per particle, before the decomposition. Grad-h: a halo within
 //!    1.5 · [`LIST_GROWTH`] · support · h_start of each own particle (the serial solve's candidate
@@ -349,6 +354,15 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         self.index.len()
     }
 
+    /// The cost of each own particle for the decomposition ([`cost_of`]).
+    fn weights(&self) -> Vec<u64> {
+        self.particles
+            .neighbour_count
+            .iter()
+            .map(|&c| cost_of(c))
+            .collect()
+    }
+
     /// The records of the own particles.
     fn pack(&self) -> (Share, Vec<State>) {
         let p = &self.particles;
@@ -586,8 +600,15 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         let (mut layout, states, source) = match &periodic {
             None => {
                 let (share, states) = self.pack();
-                let (mut layout, states) =
-                    decompose(comm, &mut clock, &share, &states, DEFAULT_LEAF_SIZE)?;
+                let weights = self.weights();
+                let (mut layout, states) = decompose(
+                    comm,
+                    &mut clock,
+                    &share,
+                    &states,
+                    Some(&weights),
+                    DEFAULT_LEAF_SIZE,
+                )?;
                 if exact {
                     solve_exact_h(
                         comm,
@@ -994,7 +1015,15 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
                     source: u64::from(share.indices[s]),
                 });
             }
-            let (mut layout, got) = decompose(comm, clock, &ext, &payload, DEFAULT_LEAF_SIZE)?;
+            let weights: Vec<u64> = payload.iter().map(|p| cost_of(p.state.count)).collect();
+            let (mut layout, got) = decompose(
+                comm,
+                clock,
+                &ext,
+                &payload,
+                Some(&weights),
+                DEFAULT_LEAF_SIZE,
+            )?;
             drop(ext);
             let source: Vec<u32> = got.iter().map(|g| g.source as u32).collect();
             let got: Vec<State> = got.iter().map(|g| g.state).collect();
@@ -1189,6 +1218,16 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         Ok(Some(p))
     }
 }
+
+/// The cost of a particle for the decomposition: its neighbour count of the last evaluation
+/// (the pair terms it takes part in) and a fixed part for its own work (kicks, the EOS, its tree
+/// walks), [`PARTICLE_COST`] neighbours' worth.
+fn cost_of(neighbour_count: u32) -> u64 {
+    PARTICLE_COST + u64::from(neighbour_count)
+}
+
+/// The fixed part of [`cost_of`], in pair terms.
+const PARTICLE_COST: u64 = 16;
 
 /// Whether `physics` asks for the grad-h formulation in a periodic box (not distributed).
 fn periodic_grad_h(physics: &Physics) -> bool {
