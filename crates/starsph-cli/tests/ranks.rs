@@ -322,24 +322,9 @@ fn periodic_sod_tube_on_one_to_four_ranks_is_byte_identical() {
     let starcrash = sod.replace("[sph]\n", "[sph]\nsmoothing = \"starcrash\"\n");
     assert!(starcrash.contains("starcrash"));
     run_on_ranks_is_byte_identical("ranks-run-sod-starcrash", &starcrash, &["out0002.sph"]);
-}
-
-#[test]
-fn a_periodic_grad_h_run_on_ranks_is_refused_naming_the_box() {
-    let d = Dir::new("ranks-run-periodic");
-    let sod = fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../examples/sod/sod.toml"
-    ))
-    .unwrap()
-    .replace("[sph]\n", "[sph]\nformulation = \"grad-h\"\n");
-    d.write("sod.toml", sod);
-    d.fails(
-        &["run", "sod.toml", "--ranks", "2", "-o", "o"],
-        1,
-        &["box", "periodic", "grad-h"],
-    );
-    assert!(!d.exists("o/energy.csv"));
+    let grad_h = sod.replace("[sph]\n", "[sph]\nformulation = \"grad-h\"\n");
+    assert!(grad_h.contains("grad-h"));
+    run_on_ranks_is_byte_identical("ranks-run-sod-grad-h", &grad_h, &["out0002.sph"]);
 }
 
 /// `mpirun -np K starsph run …` (a build with the `mpi` feature) against the single-process

@@ -35,15 +35,16 @@
 //! outputs (and, with self-gravity, the cores' particles at every step for the remnant tracker),
 //! in original order, and the serial writers run on it.
 //!
-//! Periodic boxes (gather-scatter formulation): the periodic images of the serial halo
+//! Periodic boxes: the periodic images of the serial halo
 //! ([`halo`](crate::halo)) are halo particles too. Each rank makes the images of its own
 //! particles within the serial margin (the same margin: its start and its rounds from global
 //! maxima), numbers them as the serial halo does (N + the images of all particles of smaller
 //! index, an exclusive prefix sum over original indices, `exclusive_prefix`), and the
 //! decomposition runs over particles and images together, as the serial tree does. Only the
 //! particles are solved for h; every column of an image (h, ρ, P, c, the Balsara factor) is its
-//! particle's, fetched by a rendezvous on original indices (`fill_images`). Not distributed
-//! (refused with an error naming `box`): the grad-h formulation in a periodic box.
+//! particle's, fetched by a rendezvous on original indices (`fill_images`). The grad-h
+//! formulation takes the serial margin rounds too (a margin from h grown by 10 %, a
+//! wider one when a solved h outgrows it, solved again from that h).
 //!
 //! Memory per rank: its own particles and halos, the top of the tree, the published boxes, and
 //! with the tree gravity its local essential tree. Rank 0 holds in addition the whole state for
@@ -235,9 +236,6 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
     pub fn new(comm: &'c C, physics: Physics, particles: Option<Particles>) -> Result<Self> {
         let rank0 = comm.rank() == 0;
         let checked = (|| -> Result<()> {
-            if periodic_grad_h(&physics) {
-                return Err(periodic_refused());
-            }
             if particles.is_some() != rank0 {
                 return Err(Error::InvalidParameter {
                     name: "particles".into(),
@@ -597,7 +595,10 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         let support = kernel.support();
         let smoothing_start = std::time::Instant::now();
         let periodic = self.physics.boundary.filter(|b| b.any_periodic());
-        let (mut layout, states, source) = match &periodic {
+        // Grad-h in a periodic box: the halo's margin from h grown by the allowed growth of a
+        // step, as the serial step's (the solve starts from the unscaled h).
+        let scale = if grad_h && !exact { MARGIN_GROWTH } else { 1.0 };
+        let (mut layout, mut states, mut source, mut margin) = match &periodic {
             None => {
                 let (share, states) = self.pack();
                 let weights = self.weights();
@@ -619,12 +620,72 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
                         None,
                     )?;
                 }
-                (layout, states, Vec::new())
+                (layout, states, Vec::new(), 0.0)
             }
-            Some(b) => self.periodic_layout(b, &mut clock, exact, support)?,
+            Some(b) => {
+                let (share, states) = self.pack();
+                self.periodic_layout(b, &mut clock, exact, support, share, states, scale)?
+            }
         };
-        // Fills the entries of the own periodic images from their sources (a no-op without them).
         let n_real = self.n;
+        let mut omega = Vec::new();
+        let mut zeta = Vec::new();
+        let mut gradh_density = Vec::new();
+        let mut gradh_count = Vec::new();
+        let mut gradh_halo = 0;
+        let mut rounds = 0;
+        while grad_h {
+            rounds += 1;
+            let real: Vec<usize> = (0..layout.len())
+                .filter(|&i| source.get(i).is_none_or(|&s| s == REAL))
+                .collect();
+            let (h, rho, om, ze, count, halo_len) =
+                self.grad_h_stage(kernel, &mut clock, &layout, &real)?;
+            gradh_halo += halo_len;
+            layout.own.h = h;
+            gradh_density = rho;
+            omega = om;
+            zeta = ze;
+            gradh_count = count;
+            let Some(b) = &periodic else { break };
+            // The images' columns from their particles; then the serial check of the margin.
+            let index = layout.own.index.clone();
+            for column in [&mut layout.own.h, &mut gradh_density, &mut omega, &mut zeta] {
+                fill_images(comm, &mut clock, n_real, &index, &source, column)?;
+            }
+            fill_images(comm, &mut clock, n_real, &index, &source, &mut gradh_count)?;
+            let mut sizes = [
+                real.iter().map(|&i| layout.own.h[i]).fold(0.0, f64::max),
+                (layout.len() - real.len()) as f64,
+            ];
+            comm.all_reduce_max_f64(&mut sizes)?;
+            if sizes[1] == 0.0 || support * sizes[0] <= margin {
+                break;
+            }
+            if rounds >= MAX_ROUNDS {
+                return Err(Error::InvalidParameter {
+                    name: "box".into(),
+                    message: format!(
+                        "the ghost margin {margin} did not reach the grad-h support {} after \
+                         {MAX_ROUNDS} rounds",
+                        support * sizes[0]
+                    ),
+                });
+            }
+            // The margin fell short of a grown h: a wider halo, solved again from this h.
+            let share = Share {
+                positions: real.iter().map(|&i| layout.own.position[i]).collect(),
+                masses: real.iter().map(|&i| layout.own.mass[i]).collect(),
+                smoothing_length: real.iter().map(|&i| layout.own.h[i]).collect(),
+                indices: real.iter().map(|&i| layout.own.index[i]).collect(),
+            };
+            let kept: Vec<State> = real.iter().map(|&i| states[i]).collect();
+            (layout, states, source, margin) =
+                self.periodic_layout(b, &mut clock, false, support, share, kept, MARGIN_GROWTH)?;
+        }
+        let states = states;
+        let source = source;
+        // Fills the entries of the own periodic images from their sources (a no-op without them).
         let fill = |clock: &mut Clock, index: &[u32], values: &mut [f64]| -> Result<()> {
             if periodic.is_none() {
                 return Ok(());
@@ -633,77 +694,6 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         };
         let m = layout.len();
         let (n, depth) = (layout.n, layout.depth);
-        let mut omega = Vec::new();
-        let mut zeta = Vec::new();
-        let mut gradh_density = Vec::new();
-        let mut gradh_count = Vec::new();
-        let mut gradh_halo = 0;
-        if grad_h {
-            let g = self
-                .physics
-                .gravity
-                .as_ref()
-                .map(|g| g.gravitational_constant);
-            let eta = eta_for_neighbours(self.physics.neighbours, support);
-            let diameter = norm(&layout.bounds.extent());
-            let h_start = layout.own.h.clone();
-            let radius: Vec<f64> = h_start
-                .iter()
-                .map(|&h| 1.5 * LIST_GROWTH * support * h * (1.0 + 1e-9))
-                .collect();
-            let halo = radius_halo(comm, &mut clock, &layout, &radius, None)?;
-            gradh_halo += halo.len();
-            let solved = grad_h_solve(
-                kernel,
-                &mut self.gradh,
-                &layout,
-                &halo,
-                None,
-                &h_start,
-                eta,
-                g,
-                diameter,
-            )?;
-            let (mut h, mut rho, mut om, mut ze, mut count) = solved;
-            // Particles whose h grew past 1.7 h_start may have grown their list twice: solved
-            // again with a halo within twice the support of that h (more than the final list).
-            let again: Vec<usize> = (0..m).filter(|&i| !(h[i] <= 1.7 * h_start[i])).collect();
-            let mut any = [again.len() as u64];
-            clock.sum_u64(comm, &mut any)?;
-            if any[0] > 0 {
-                let radius: Vec<f64> = again
-                    .iter()
-                    .map(|&i| (2.0 * support * h[i]).max(radius[i]) * (1.0 + 1e-9))
-                    .collect();
-                let halo = radius_halo(comm, &mut clock, &layout, &radius, Some(&again))?;
-                gradh_halo += halo.len();
-                if !again.is_empty() {
-                    let (h2, rho2, om2, ze2, count2) = grad_h_solve(
-                        kernel,
-                        &mut self.gradh,
-                        &layout,
-                        &halo,
-                        Some(&again),
-                        &h_start,
-                        eta,
-                        g,
-                        diameter,
-                    )?;
-                    for (j, &i) in again.iter().enumerate() {
-                        h[i] = h2[j];
-                        rho[i] = rho2[j];
-                        om[i] = om2[j];
-                        ze[i] = ze2[j];
-                        count[i] = count2[j];
-                    }
-                }
-            }
-            layout.own.h = h;
-            gradh_density = rho;
-            omega = om;
-            zeta = ze;
-            gradh_count = count;
-        }
         let smoothing_seconds = smoothing_start.elapsed().as_secs_f64();
         let passes_start = std::time::Instant::now();
         // The symmetric halo and one tree over own + halo, in key order.
@@ -939,22 +929,117 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         Ok(())
     }
 
+    /// The grad-h smoothing lengths of the own particles `real` of `layout` (the others are
+    /// periodic images, neighbours only): a halo within 1.5 · [`LIST_GROWTH`] · support · h_start
+    /// of each, the serial solve on own + halo in key order, and a second round for those whose
+    /// h grew past 1.7 h_start (module docs). Returns h (the others' unchanged), ρ, Ω, G ζ/2 and
+    /// N_i of every own particle (zero for the others) and the halo size.
+    #[allow(clippy::type_complexity)]
+    fn grad_h_stage<K: Softening>(
+        &mut self,
+        kernel: &K,
+        clock: &mut Clock,
+        layout: &Layout,
+        real: &[usize],
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<u32>, usize)> {
+        let comm = self.comm;
+        let m = layout.len();
+        let support = kernel.support();
+        let g = self
+            .physics
+            .gravity
+            .as_ref()
+            .map(|g| g.gravitational_constant);
+        let eta = eta_for_neighbours(self.physics.neighbours, support);
+        let diameter = norm(&layout.bounds.extent());
+        let h_start = layout.own.h.clone();
+        let radius: Vec<f64> = real
+            .iter()
+            .map(|&i| 1.5 * LIST_GROWTH * support * h_start[i] * (1.0 + 1e-9))
+            .collect();
+        let which = (real.len() < m).then_some(real);
+        let halo = radius_halo(comm, clock, layout, &radius, Some(real))?;
+        let mut halo_len = halo.len();
+        let (h1, rho1, om1, ze1, count1) = grad_h_solve(
+            kernel,
+            &mut self.gradh,
+            layout,
+            &halo,
+            which,
+            &h_start,
+            eta,
+            g,
+            diameter,
+        )?;
+        drop(halo);
+        let mut h = h_start.clone();
+        let (mut rho, mut om, mut ze, mut count) =
+            (vec![0.0; m], vec![0.0; m], vec![0.0; m], vec![0u32; m]);
+        for (j, &i) in real.iter().enumerate() {
+            h[i] = h1[j];
+            rho[i] = rho1[j];
+            om[i] = om1[j];
+            ze[i] = ze1[j];
+            count[i] = count1[j];
+        }
+        // Particles whose h grew past 1.7 h_start may have grown their list twice: solved
+        // again with a halo within twice the support of that h (more than the final list).
+        let again: Vec<usize> = (0..real.len())
+            .filter(|&j| !(h1[j] <= 1.7 * h_start[real[j]]))
+            .collect();
+        let mut any = [again.len() as u64];
+        clock.sum_u64(comm, &mut any)?;
+        if any[0] > 0 {
+            let radius: Vec<f64> = again
+                .iter()
+                .map(|&j| (2.0 * support * h1[j]).max(radius[j]) * (1.0 + 1e-9))
+                .collect();
+            let again: Vec<usize> = again.iter().map(|&j| real[j]).collect();
+            let halo = radius_halo(comm, clock, layout, &radius, Some(&again))?;
+            halo_len += halo.len();
+            if !again.is_empty() {
+                let (h2, rho2, om2, ze2, count2) = grad_h_solve(
+                    kernel,
+                    &mut self.gradh,
+                    layout,
+                    &halo,
+                    Some(&again),
+                    &h_start,
+                    eta,
+                    g,
+                    diameter,
+                )?;
+                for (j, &i) in again.iter().enumerate() {
+                    h[i] = h2[j];
+                    rho[i] = rho2[j];
+                    om[i] = om2[j];
+                    ze[i] = ze2[j];
+                    count[i] = count2[j];
+                }
+            }
+        }
+        Ok((h, rho, om, ze, count, halo_len))
+    }
+
     /// The layout of a rate evaluation in a periodic box: the own particles and the periodic
     /// images of the serial halo (those within the serial margin, numbered N + g in the serial
     /// order of the images, by particle and then shift) decomposed together as the serial tree
     /// over particles and images, with the exact h of the particles (`exact`) and the serial
     /// margin rounds. Returns the layout, the states, and for each own entry the original index
     /// of its particle if it is an image ([`REAL`] otherwise).
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
     fn periodic_layout(
         &self,
         b: &PeriodicBox,
         clock: &mut Clock,
         exact: bool,
         support: f64,
-    ) -> Result<(Layout, Vec<State>, Vec<u32>)> {
+        mut share: Share,
+        mut states: Vec<State>,
+        scale: f64,
+    ) -> Result<(Layout, Vec<State>, Vec<u32>, f64)> {
         let comm = self.comm;
         let (n, neighbours) = (self.n, self.physics.neighbours);
-        let (mut share, mut states) = self.pack();
         b.check_inside(&share.positions)
             .map_err(|e| by_original_index(e, &share.indices))?;
         let shortest = b.shortest_periodic_length();
@@ -963,7 +1048,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         comm.all_reduce_max_f64(&mut h_max)?;
         let h_max = h_max[0];
         let mut margin = if !exact {
-            padded(support * h_max)
+            padded(support * (h_max * scale))
         } else {
             let m = if self.initialised_h && h_max.is_finite() && h_max > 0.0 {
                 padded(MARGIN_GROWTH * support * h_max)
@@ -1028,7 +1113,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             let source: Vec<u32> = got.iter().map(|g| g.source as u32).collect();
             let got: Vec<State> = got.iter().map(|g| g.state).collect();
             if !exact {
-                return Ok((layout, got, source));
+                return Ok((layout, got, source, margin));
             }
             let real: Vec<usize> = (0..layout.len()).filter(|&i| source[i] == REAL).collect();
             let reach = solve_exact_h(comm, clock, &mut layout, neighbours, support, Some(&real))?;
@@ -1050,7 +1135,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             comm.all_reduce_max_f64(&mut need)?;
             let needed = (support * need[0]).max(need[1]);
             if needed <= margin {
-                return Ok((layout, got, source));
+                return Ok((layout, got, source, margin));
             }
             margin = padded(needed);
             if margin >= shortest {
@@ -1229,39 +1314,24 @@ fn cost_of(neighbour_count: u32) -> u64 {
 /// The fixed part of [`cost_of`], in pair terms.
 const PARTICLE_COST: u64 = 16;
 
-/// Whether `physics` asks for the grad-h formulation in a periodic box (not distributed).
-fn periodic_grad_h(physics: &Physics) -> bool {
-    physics.boundary.is_some_and(|b| b.any_periodic()) && physics.formulation == Formulation::GradH
-}
-
-/// The refusal of the grad-h formulation in a periodic box on several ranks.
-fn periodic_refused() -> Error {
-    Error::InvalidParameter {
-        name: "box".into(),
-        message: "periodic boundaries with the grad-h formulation are not yet distributed over \
-                  ranks: run this set-up in one process, or with formulation = \"gather-scatter\""
-            .into(),
-    }
-}
-
 /// The `source` entry of a real particle (not a periodic image).
 const REAL: u32 = u32::MAX;
 
 /// Sets the entries of `values` (one per own particle of original or image index `index`) of
 /// the images (`source[i]` the original index of image i's particle, [`REAL`] for the others)
 /// to their particles' values, wherever those are.
-fn fill_images<C: Communicator>(
+fn fill_images<C: Communicator, T: Plain>(
     comm: &C,
     clock: &mut Clock,
     n: usize,
     index: &[u32],
     source: &[u32],
-    values: &mut [f64],
+    values: &mut [T],
 ) -> Result<()> {
     let real: Vec<usize> = (0..index.len()).filter(|&i| source[i] == REAL).collect();
     let images: Vec<usize> = (0..index.len()).filter(|&i| source[i] != REAL).collect();
     let have: Vec<u32> = real.iter().map(|&i| index[i]).collect();
-    let have_values: Vec<f64> = real.iter().map(|&i| values[i]).collect();
+    let have_values: Vec<T> = real.iter().map(|&i| values[i]).collect();
     let want: Vec<u32> = images.iter().map(|&i| source[i]).collect();
     let got = route(comm, clock, n, &have, &have_values, &want)?;
     for (&i, v) in images.iter().zip(got) {
@@ -1568,9 +1638,6 @@ pub fn run_distributed<C: Communicator>(
 ) -> Result<(RunSummary, RankRunStats)> {
     let rank0 = comm.rank() == 0;
     let physics = Physics::from_params(params)?;
-    if periodic_grad_h(&physics) {
-        return Err(periodic_refused());
-    }
     let prepared = if rank0 {
         prepare_outputs(params, base, out_dir, options)
             .and_then(|earlier| Ok((earlier, crate::setup::initial_particles(params, base)?)))
