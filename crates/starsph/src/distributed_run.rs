@@ -634,54 +634,63 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         let mut gradh_count = Vec::new();
         let mut gradh_halo = 0;
         let mut rounds = 0;
-        while grad_h {
-            rounds += 1;
-            let real: Vec<usize> = (0..layout.len())
-                .filter(|&i| source.get(i).is_none_or(|&s| s == REAL))
-                .collect();
-            let (h, rho, om, ze, count, halo_len) =
-                self.grad_h_stage(kernel, &mut clock, &layout, &real)?;
-            gradh_halo += halo_len;
-            layout.own.h = h;
-            gradh_density = rho;
-            omega = om;
-            zeta = ze;
-            gradh_count = count;
-            let Some(b) = &periodic else { break };
-            // The images' columns from their particles; then the serial check of the margin.
-            let index = layout.own.index.clone();
-            for column in [&mut layout.own.h, &mut gradh_density, &mut omega, &mut zeta] {
-                fill_images(comm, &mut clock, n_real, &index, &source, column)?;
-            }
-            fill_images(comm, &mut clock, n_real, &index, &source, &mut gradh_count)?;
-            let mut sizes = [
-                real.iter().map(|&i| layout.own.h[i]).fold(0.0, f64::max),
-                (layout.len() - real.len()) as f64,
-            ];
-            comm.all_reduce_max_f64(&mut sizes)?;
-            if sizes[1] == 0.0 || support * sizes[0] <= margin {
-                break;
-            }
-            if rounds >= MAX_ROUNDS {
-                return Err(Error::InvalidParameter {
-                    name: "box".into(),
-                    message: format!(
-                        "the ghost margin {margin} did not reach the grad-h support {} after \
+        if grad_h {
+            loop {
+                rounds += 1;
+                let real: Vec<usize> = (0..layout.len())
+                    .filter(|&i| source.get(i).is_none_or(|&s| s == REAL))
+                    .collect();
+                let (h, rho, om, ze, count, halo_len) =
+                    self.grad_h_stage(kernel, &mut clock, &layout, &real)?;
+                gradh_halo += halo_len;
+                layout.own.h = h;
+                gradh_density = rho;
+                omega = om;
+                zeta = ze;
+                gradh_count = count;
+                let Some(b) = &periodic else { break };
+                // The images' columns from their particles; then the serial check of the margin.
+                let index = layout.own.index.clone();
+                for column in [&mut layout.own.h, &mut gradh_density, &mut omega, &mut zeta] {
+                    fill_images(comm, &mut clock, n_real, &index, &source, column)?;
+                }
+                fill_images(comm, &mut clock, n_real, &index, &source, &mut gradh_count)?;
+                let mut sizes = [
+                    real.iter().map(|&i| layout.own.h[i]).fold(0.0, f64::max),
+                    (layout.len() - real.len()) as f64,
+                ];
+                comm.all_reduce_max_f64(&mut sizes)?;
+                if sizes[1] == 0.0 || support * sizes[0] <= margin {
+                    break;
+                }
+                if rounds >= MAX_ROUNDS {
+                    return Err(Error::InvalidParameter {
+                        name: "box".into(),
+                        message: format!(
+                            "the ghost margin {margin} did not reach the grad-h support {} after \
                          {MAX_ROUNDS} rounds",
-                        support * sizes[0]
-                    ),
-                });
+                            support * sizes[0]
+                        ),
+                    });
+                }
+                // The margin fell short of a grown h: a wider halo, solved again from this h.
+                let share = Share {
+                    positions: real.iter().map(|&i| layout.own.position[i]).collect(),
+                    masses: real.iter().map(|&i| layout.own.mass[i]).collect(),
+                    smoothing_length: real.iter().map(|&i| layout.own.h[i]).collect(),
+                    indices: real.iter().map(|&i| layout.own.index[i]).collect(),
+                };
+                let kept: Vec<State> = real.iter().map(|&i| states[i]).collect();
+                (layout, states, source, margin) = self.periodic_layout(
+                    b,
+                    &mut clock,
+                    false,
+                    support,
+                    share,
+                    kept,
+                    MARGIN_GROWTH,
+                )?;
             }
-            // The margin fell short of a grown h: a wider halo, solved again from this h.
-            let share = Share {
-                positions: real.iter().map(|&i| layout.own.position[i]).collect(),
-                masses: real.iter().map(|&i| layout.own.mass[i]).collect(),
-                smoothing_length: real.iter().map(|&i| layout.own.h[i]).collect(),
-                indices: real.iter().map(|&i| layout.own.index[i]).collect(),
-            };
-            let kept: Vec<State> = real.iter().map(|&i| states[i]).collect();
-            (layout, states, source, margin) =
-                self.periodic_layout(b, &mut clock, false, support, share, kept, MARGIN_GROWTH)?;
         }
         let states = states;
         let source = source;
