@@ -402,3 +402,23 @@ mode = "stretch"
         &["out0002.sph", "energy.csv", "bound.csv"],
     );
 }
+
+#[test]
+fn a_run_on_ranks_with_a_missing_input_fails_on_every_rank_and_writes_nothing() {
+    let d = Dir::new("ranks-run-missing");
+    d.write(
+        "p.toml",
+        EVRARD.replace(
+            "[initial]\nkind = \"evrard\"\nlattice = \"fcc\"\nresolution = 4\nmass = 1.0\nradius = 1.0\ninternal_energy = 0.05\n",
+            "[initial]\nkind = \"file\"\npath = \"missing.sph\"\n",
+        ),
+    );
+    assert!(d.read("p.toml").contains("missing.sph"));
+    d.fails(
+        &["run", "p.toml", "--ranks", "3", "-o", "o"],
+        1,
+        &["missing.sph"],
+    );
+    assert!(!d.exists("o"), "no output folder");
+    d.assert_no_temp_files();
+}
