@@ -364,7 +364,13 @@ fn run_under_mpirun_is_byte_identical() {
     }
     let out = std::process::Command::new("mpirun")
         .args(["--allow-run-as-root", "--oversubscribe", "-np", "2", BIN])
-        .args(["profile", "p.toml", "serial-sod/out0001.sph", "-o", "prof.txt"])
+        .args([
+            "profile",
+            "p.toml",
+            "serial-sod/out0001.sph",
+            "-o",
+            "prof.txt",
+        ])
         .current_dir(&d.path)
         .output()
         .unwrap();

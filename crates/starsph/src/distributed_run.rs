@@ -74,8 +74,8 @@ use crate::params::RunParameters;
 use crate::params::SmoothingMode;
 use crate::particles::Particles;
 use crate::simulation::{
-    allowed_step, kick, kick_drift, non_finite, prepare_outputs, run_loop, DiagnosticSums,
-    Diagnostics, Evolution, Physics, Relaxation, RunOptions, RunSummary,
+    allowed_step, diverged_at, kick, kick_drift, non_finite, prepare_outputs, run_loop,
+    DiagnosticSums, Diagnostics, Evolution, Physics, Relaxation, RunOptions, RunSummary,
 };
 use crate::smoothing::{check_neighbour_number, starcrash_update};
 use crate::tree::{Tree, DEFAULT_LEAF_SIZE};
@@ -529,20 +529,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         self.step += 1;
         self.check_finite()?;
         let step = self.step;
-        self.compute_rates().map_err(|e| match e {
-            Error::InvalidParticle {
-                index,
-                field,
-                value,
-                ..
-            } => Error::Diverged {
-                step,
-                index,
-                field,
-                value,
-            },
-            e => e,
-        })?;
+        self.compute_rates().map_err(diverged_at(step))?;
         let mut floors = (self.floored, std::mem::take(&mut self.floor_energy));
         kick(&mut self.particles, half, &mut floors);
         (self.floored, self.floor_energy) = floors;

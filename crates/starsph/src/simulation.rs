@@ -664,20 +664,7 @@ impl Simulation {
         let rates = self.compute_rates(&v_pred, &u_pred);
         self.scratch.v_pred = v_pred;
         self.scratch.u_pred = u_pred;
-        rates.map_err(|e| match e {
-            Error::InvalidParticle {
-                index,
-                field,
-                value,
-                ..
-            } => Error::Diverged {
-                step,
-                index,
-                field,
-                value,
-            },
-            e => e,
-        })?;
+        rates.map_err(diverged_at(step))?;
         let clock = std::time::Instant::now();
         let mut floors = (self.floored, std::mem::take(&mut self.floor_sum));
         kick(&mut self.particles, half, &mut floors);
@@ -1082,6 +1069,24 @@ struct StepScratch {
     /// Velocities and internal energies predicted to the end of the step (in [`Simulation::advance`]).
     v_pred: Vec<Vec3>,
     u_pred: Vec<f64>,
+}
+
+/// The error of a step `step` whose rates met an invalid particle: the run diverged there.
+pub(crate) fn diverged_at(step: u64) -> impl Fn(Error) -> Error {
+    move |e| match e {
+        Error::InvalidParticle {
+            index,
+            field,
+            value,
+            ..
+        } => Error::Diverged {
+            step,
+            index,
+            field,
+            value,
+        },
+        e => e,
+    }
 }
 
 /// The time step that the rates allow (module docs, step 5): min_i [C h_i / v_sig,i,
