@@ -605,6 +605,9 @@ struct Combined {
     h_inv: Vec<f64>,
     /// Index of the first own particle.
     own_at: usize,
+    /// The own particles' keys, `own_keys.0..own_keys.1`, when they are consecutive (a rank's
+    /// contiguous run of subtrees): their ranges are found without a search.
+    own_keys: Option<(u32, u32)>,
 }
 
 impl Combined {
@@ -620,6 +623,10 @@ impl Combined {
             m: Vec::with_capacity(total),
             h_inv: Vec::with_capacity(total),
             own_at: before,
+            own_keys: match (t.key.first(), t.key.last()) {
+                (Some(&a), Some(&b)) if (b - a) as usize + 1 == t.key.len() => Some((a, b + 1)),
+                _ => None,
+            },
         };
         let remote = |c: &mut Combined, p: &ParticleRecord| {
             c.keys.push(p[0] as u32);
@@ -648,6 +655,12 @@ impl Combined {
 
     /// The indices here of the particles of keys `a..b`, all present.
     fn range(&self, (a, b): (u32, u32)) -> Option<TreeRange> {
+        if let Some((first, end)) = self.own_keys {
+            if first <= a && a <= b && b <= end {
+                let s = self.own_at + (a - first) as usize;
+                return Some((s as u32, (s + (b - a) as usize) as u32));
+            }
+        }
         let s = self.keys.partition_point(|&k| k < a);
         let e = s + b.checked_sub(a)? as usize;
         if b > a && (self.keys.get(s) != Some(&a) || self.keys.get(e - 1) != Some(&(b - 1))) {
