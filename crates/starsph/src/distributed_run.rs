@@ -422,22 +422,31 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         p.position = position;
         p.mass = mass;
         p.smoothing_length = h;
-        p.velocity = states.iter().map(|s| s.velocity).collect();
-        p.acceleration = states.iter().map(|s| s.acceleration).collect();
-        p.density = states.iter().map(|s| s.density).collect();
-        p.internal_energy = states.iter().map(|s| s.u).collect();
-        p.internal_energy_rate = states.iter().map(|s| s.du).collect();
-        p.potential = states.iter().map(|s| s.potential).collect();
-        p.mean_molecular_weight = states.iter().map(|s| s.mu).collect();
-        p.star = states.iter().map(|s| s.star).collect();
-        p.velocity_divergence = states.iter().map(|s| s.divergence).collect();
-        p.neighbour_count = states.iter().map(|s| s.count).collect();
-        self.v_pred = states.iter().map(|s| s.v_pred).collect();
-        self.u_pred = states.iter().map(|s| s.u_pred).collect();
-        self.entropy = states.iter().map(|s| s.entropy).collect();
-        self.given_density = states.iter().map(|s| s.given_density).collect();
-        self.signal_speed = states.iter().map(|s| s.signal_speed).collect();
-        self.pressure = states.iter().map(|s| s.pressure).collect();
+        refill(&mut p.velocity, states.iter().map(|s| s.velocity));
+        refill(&mut p.acceleration, states.iter().map(|s| s.acceleration));
+        refill(&mut p.density, states.iter().map(|s| s.density));
+        refill(&mut p.internal_energy, states.iter().map(|s| s.u));
+        refill(&mut p.internal_energy_rate, states.iter().map(|s| s.du));
+        refill(&mut p.potential, states.iter().map(|s| s.potential));
+        refill(&mut p.mean_molecular_weight, states.iter().map(|s| s.mu));
+        refill(&mut p.star, states.iter().map(|s| s.star));
+        refill(
+            &mut p.velocity_divergence,
+            states.iter().map(|s| s.divergence),
+        );
+        refill(&mut p.neighbour_count, states.iter().map(|s| s.count));
+        refill(&mut self.v_pred, states.iter().map(|s| s.v_pred));
+        refill(&mut self.u_pred, states.iter().map(|s| s.u_pred));
+        refill(&mut self.entropy, states.iter().map(|s| s.entropy));
+        refill(
+            &mut self.given_density,
+            states.iter().map(|s| s.given_density),
+        );
+        refill(
+            &mut self.signal_speed,
+            states.iter().map(|s| s.signal_speed),
+        );
+        refill(&mut self.pressure, states.iter().map(|s| s.pressure));
         self.index = index;
     }
 
@@ -1366,6 +1375,12 @@ fn exclusive_prefix<C: Communicator>(
 
 fn g_present(physics: &Physics) -> bool {
     physics.gravity.is_some()
+}
+
+/// Replaces the contents of `v` by `values`, keeping its buffer.
+fn refill<T>(v: &mut Vec<T>, values: impl Iterator<Item = T>) {
+    v.clear();
+    v.extend(values);
 }
 
 /// `own` followed by `halo`.
