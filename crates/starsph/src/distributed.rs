@@ -436,7 +436,7 @@ pub(crate) fn solve_exact_h<C: Communicator>(
     subset: Option<&[usize]>,
 ) -> Result<Vec<f64>> {
     let h_start = Instant::now();
-    let (n, depth, rank) = (layout.n, layout.depth, comm.rank());
+    let (n, depth) = (layout.n, layout.depth);
     let own = &layout.own;
     let all: Vec<usize>;
     let solve: &[usize] = match subset {
@@ -466,14 +466,7 @@ pub(crate) fn solve_exact_h<C: Communicator>(
     } else {
         vec![f64::INFINITY; own.key.len()]
     };
-    let boxes = publish(&own.position, &guess, &layout.chunks);
-    let remote = clock.all_to_all(comm, vec![boxes.clone(); comm.size()])?;
-    let picks = halo_sends(rank, &remote, own, layout.own_tree.as_ref(), None);
-    let halo: Vec<Carried> = clock
-        .all_to_all(comm, carry(own, &picks))?
-        .into_iter()
-        .flatten()
-        .collect();
+    let halo = radius_halo(comm, clock, layout, &guess, None)?.particles;
     clock.stats.h_halo += halo.len();
     let mut reach = vec![0.0; own.key.len()];
     let mut solved_h = None;
@@ -500,32 +493,19 @@ pub(crate) fn solve_exact_h<C: Communicator>(
             layout.own.h[i] = h[j];
         }
     }
-    let own = &layout.own;
-    // The chunk of each own particle.
-    let mut chunk_of = vec![0usize; own.key.len()];
-    for (c, run) in layout.chunks.iter().enumerate() {
-        chunk_of[run.clone()].fill(c);
-    }
-    // Complete for particle i: every particle within its chunk's published radius is here.
+    // Complete for particle i: every particle within its chunk's published radius (the guess,
+    // the same for the whole chunk) is here.
     let failed: Vec<usize> = solve
         .iter()
         .copied()
-        .filter(|&i| !(reach[i] <= boxes[7 * chunk_of[i] + 6]))
+        .filter(|&i| !(reach[i] <= guess[i]))
         .collect();
     let mut any = [failed.len() as u64];
     clock.sum_u64(comm, &mut any)?;
     if any[0] > 0 {
-        let positions: Vec<Vec3> = failed.iter().map(|&i| own.position[i]).collect();
         let radius: Vec<f64> = failed.iter().map(|&i| reach[i] * RADIUS_MARGIN).collect();
-        let failed_keys: Vec<u32> = failed.iter().map(|&i| own.key[i]).collect();
-        let boxes = publish(&positions, &radius, &chunk_runs(&failed_keys, n, depth));
-        let remote = clock.all_to_all(comm, vec![boxes; comm.size()])?;
-        let picks = halo_sends(rank, &remote, own, layout.own_tree.as_ref(), None);
-        let halo: Vec<Carried> = clock
-            .all_to_all(comm, carry(own, &picks))?
-            .into_iter()
-            .flatten()
-            .collect();
+        let halo = radius_halo(comm, clock, layout, &radius, Some(&failed))?.particles;
+        let own = &layout.own;
         clock.stats.h_halo += halo.len();
         clock.stats.h_retried += failed.len();
         if !failed.is_empty() {
@@ -551,18 +531,27 @@ pub(crate) fn solve_exact_h<C: Communicator>(
 
 /// `index` in the order [`extended`] puts the own particles with `first`.
 fn reordered(index: &[u32], first: Option<&[usize]>) -> Vec<u32> {
+    own_order(index.len(), first)
+        .into_iter()
+        .map(|i| index[i])
+        .collect()
+}
+
+/// The order in which [`extended`] puts `m` own particles: those of `first` (in its order), then
+/// the others in theirs; `0..m` without `first`.
+pub(crate) fn own_order(m: usize, first: Option<&[usize]>) -> Vec<usize> {
     match first {
-        None => index.to_vec(),
         Some(f) => {
-            let mut lead = vec![false; index.len()];
+            let mut lead = vec![false; m];
             for &i in f {
                 lead[i] = true;
             }
             f.iter()
-                .map(|&i| index[i])
-                .chain((0..index.len()).filter(|&i| !lead[i]).map(|i| index[i]))
+                .copied()
+                .chain((0..m).filter(|&i| !lead[i]))
                 .collect()
         }
+        None => (0..m).collect(),
     }
 }
 
@@ -920,18 +909,7 @@ pub(crate) fn extended(
     halo: &[Carried],
     first: Option<&[usize]>,
 ) -> (Vec<Vec3>, Vec<u32>) {
-    let mut order: Vec<usize> = Vec::with_capacity(own.key.len());
-    match first {
-        Some(f) => {
-            let mut lead = vec![false; own.key.len()];
-            for &i in f {
-                lead[i] = true;
-            }
-            order.extend_from_slice(f);
-            order.extend((0..own.key.len()).filter(|&i| !lead[i]));
-        }
-        None => order.extend(0..own.key.len()),
-    }
+    let order = own_order(own.key.len(), first);
     let positions = order
         .iter()
         .map(|&i| own.position[i])

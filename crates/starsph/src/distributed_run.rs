@@ -53,7 +53,7 @@
 use crate::boundary::{first_margin_of, ghosts_into, padded, PeriodicBox};
 use crate::comm::{Communicator, Plain};
 use crate::distributed::{
-    by_original_index, decompose, extended, gather_records, radius_halo, solve_exact_h,
+    by_original_index, decompose, extended, gather_records, own_order, radius_halo, solve_exact_h,
     symmetric_halo, Clock, HaloSet, Layout, RankStats, Share,
 };
 use crate::eos::pressure_and_sound_speed;
@@ -1412,19 +1412,7 @@ fn grad_h_solve<K: Softening>(
         return Ok(Default::default());
     }
     // Own particles in the order of `extended` (those of `which` first).
-    let order: Vec<usize> = match which {
-        Some(w) => {
-            let mut lead = vec![false; m];
-            for &i in w {
-                lead[i] = true;
-            }
-            w.iter()
-                .copied()
-                .chain((0..m).filter(|&i| !lead[i]))
-                .collect()
-        }
-        None => (0..m).collect(),
-    };
+    let order = own_order(m, which);
     let (positions, keys) = extended(own, &halo.particles, which);
     let tree = Tree::build_keyed_in_leaves(&positions, &keys, layout.n, layout.depth)?;
     let e = positions.len();
