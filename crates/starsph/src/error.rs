@@ -66,6 +66,18 @@ pub enum Error {
         /// Why it is rejected.
         reason: &'static str,
     },
+    /// A point mass's field is out of range.
+    #[error("point mass {index} (0-based, among the point masses): {field} = {}: {reason}", shown(*value))]
+    InvalidPointMass {
+        /// 0-based index among the point masses.
+        index: usize,
+        /// The offending field (`x`, `m`, `h`, `accretion_radius`, ...).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
     /// Too few particles for the requested neighbour number.
     #[error("{particles} particles cannot give each one {neighbours} neighbours (N_N = {neighbours} needs at least {needed} particles)")]
     TooFewParticles {

@@ -12,7 +12,7 @@
 //! | layer | modules |
 //! |---|---|
 //! | L0 | [`error`], [`math`], [`exact`] (exact solutions of the test problems), [`budget`] (the memory budget of particle sets), [`comm`] (collective operations between ranks: the trait, one rank, ranks as threads), [`exact_sum`] (exactly rounded sums independent of the order of the terms) |
-//! | L1 | [`particles`], [`kernel`], [`eos`] (equations of state), `mpi_comm` (feature `mpi`: the ranks of an MPI job as a `Communicator`; uses `comm`) |
+//! | L1 | [`particles`], [`point_mass`] (particles that are only a mass: compact objects, stellar cores), [`kernel`], [`eos`] (equations of state), `mpi_comm` (feature `mpi`: the ranks of an MPI job as a `Communicator`; uses `comm`) |
 //! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots), [`render`] (images: column density, slices and density-weighted projections on a pixel grid; uses [`kernel`]) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum, each also distributed), [`decomposition`] (the tree cut into subtrees, contiguous runs of them per rank balanced by cost; sums independent of the rank count; each rank's halo), [`collective_tree`] (the top of the tree computed collectively from particles spread over ranks, and the exchange to the owners of the subtrees), [`interpolate`] (density and the SPH interpolant of any column at arbitrary points: scatter sums through the tree) |
 //! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`gradh`] (grad-h smoothing lengths, densities, Ω and ζ; uses [`gravity`]'s softening), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`distributed`] (the density of particles spread over ranks, bit-identical to the serial one: decomposition, halos, scatter and gather; uses [`collective_tree`], [`smoothing`], [`density`]), [`setup`] (particle generators and stars) |
@@ -50,6 +50,7 @@ pub mod pairs;
 pub mod params;
 pub mod particles;
 pub mod pipeline;
+pub mod point_mass;
 pub mod remnants;
 pub mod render;
 pub mod setup;
