@@ -803,13 +803,23 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
     stdio::defer_signals(false);
     let summary = result.with_context(|| format!("run of {}", a.params.display()))?;
     pb.finish_and_clear();
+    report_resume_and_stop(rep, &summary, &setup.out, &a.params);
+    report_run(rep, &summary, &setup.out, t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// Says that the run resumed from its checkpoint, and for a run stopped by a signal, where its
+/// checkpoint is and how to continue (then exits with 128 + the signal's number).
+pub(crate) fn report_resume_and_stop(
+    rep: &Reporter,
+    summary: &starsph::simulation::RunSummary,
+    out: &std::path::Path,
+    params: &std::path::Path,
+) {
     if let Some((step, time)) = summary.resumed_from {
         rep.info(format!(
             "resumed from {} (step {step}, t = {time})",
-            setup
-                .out
-                .join(starsph::checkpoint::CHECKPOINT_NAME)
-                .display()
+            out.join(starsph::checkpoint::CHECKPOINT_NAME).display()
         ));
     }
     if summary.stopped {
@@ -820,15 +830,13 @@ fn cmd_run(a: RunArgs, rep: &Reporter) -> Result<()> {
                     "at step {}, t = {}; checkpoint {} written (continue with `starsph run {} -o {} --resume`)",
                     summary.steps,
                     summary.last.time,
-                    setup.out.join(starsph::checkpoint::CHECKPOINT_NAME).display(),
-                    a.params.display(),
-                    setup.out.display()
+                    out.join(starsph::checkpoint::CHECKPOINT_NAME).display(),
+                    params.display(),
+                    out.display()
                 ),
             );
         }
     }
-    report_run(rep, &summary, &setup.out, t0.elapsed().as_secs_f64());
-    Ok(())
 }
 
 fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {

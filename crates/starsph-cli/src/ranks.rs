@@ -259,12 +259,6 @@ pub(crate) fn mpi_main(cli: crate::Cli) -> i32 {
 /// progress and writes every file; with `-v`, one line per rank on the last step's decomposition
 /// and the whole run's traffic and times.
 pub(crate) fn run_on<C: Communicator>(comm: &C, a: &crate::RunArgs, rep: &Reporter) -> Result<()> {
-    if a.resume {
-        anyhow::bail!(
-            "--resume: a run on several ranks (--ranks or mpirun) writes no checkpoint and cannot \
-             resume from one; resume it in one process (without --ranks and mpirun)"
-        );
-    }
     let rank0 = comm.rank() == 0;
     let quiet = Reporter {
         quiet: rep.quiet || !rank0,
@@ -274,15 +268,23 @@ pub(crate) fn run_on<C: Communicator>(comm: &C, a: &crate::RunArgs, rep: &Report
     let end = setup.params.run.end_time;
     let pb = crate::run_progress(&quiet);
     let t0 = Instant::now();
-    let (summary, stats) = starsph::distributed_run::run_distributed(
+    // As in one process: with checkpoints, SIGINT and SIGTERM stop the run between two steps
+    // (on every rank at the same step), after a checkpoint.
+    let checkpoints = setup.params.run.checkpoint_interval > 0.0;
+    let result = starsph::distributed_run::run_distributed(
         comm,
         &setup.params,
         &setup.base,
         &setup.out,
         &setup.options,
-        |time, step| crate::show_progress(&pb, end, time, step),
-    )
-    .with_context(|| {
+        || stdio::stop_requested().is_some(),
+        |time, step| {
+            stdio::defer_signals(checkpoints);
+            crate::show_progress(&pb, end, time, step)
+        },
+    );
+    stdio::defer_signals(false);
+    let (summary, stats) = result.with_context(|| {
         format!(
             "run of {} (rank {} of {})",
             a.params.display(),
@@ -312,6 +314,7 @@ pub(crate) fn run_on<C: Communicator>(comm: &C, a: &crate::RunArgs, rep: &Report
     if !rank0 {
         return Ok(());
     }
+    crate::report_resume_and_stop(rep, &summary, &setup.out, &a.params);
     crate::report_run(rep, &summary, &setup.out, t0.elapsed().as_secs_f64());
     for (r, v) in lines.iter().enumerate().filter(|(_, v)| v.len() == 13) {
         let per = v[9].max(1);

@@ -1,8 +1,8 @@
 //! Restarting `starsph run` from its checkpoint: a run killed at a random step (SIGKILL) or
 //! stopped by SIGTERM/SIGINT and resumed writes the same files, byte for byte, as the run that
-//! was not interrupted; a corrupt or truncated checkpoint, one of other parameters, a missing one
-//! with `--resume` and `--resume` on ranks are refused naming the file or the flag; `--overwrite`
-//! starts afresh.
+//! was not interrupted, on any number of ranks (`--ranks`); a corrupt or truncated checkpoint,
+//! one of other parameters and a missing one with `--resume` are refused naming the file or the
+//! flag; `--overwrite` starts afresh.
 
 mod common;
 
@@ -135,8 +135,11 @@ fn wait_for(d: &Dir, child: &mut Child, folder: &str, rows: usize) -> bool {
 
 /// The run of `params` uninterrupted, then killed with SIGKILL at a pseudo-random step for each
 /// seed and resumed (with `--resume`, or by starting it again): every file of the folder,
-/// checkpoint.bin included, equals the uninterrupted run's. Returns the test folder.
-fn killed_and_resumed(name: &str, params: &str, expect: &[&str]) -> Dir {
+/// checkpoint.bin included, equals the uninterrupted run's. With `ranks`, the interrupted runs
+/// and their resumptions run on in-process ranks, a different number each time (2 then 3, one
+/// then 2, 3 then one): a checkpoint does not depend on the number of ranks that wrote it.
+/// Returns the test folder.
+fn killed_and_resumed(name: &str, params: &str, expect: &[&str], ranks: bool) -> Dir {
     let d = Dir::new(name);
     d.write("p.toml", params);
     d.ok(&["run", "p.toml", "-o", "full", "-q"]);
@@ -155,7 +158,15 @@ fn killed_and_resumed(name: &str, params: &str, expect: &[&str]) -> Dir {
             >> 33;
         let target = 3 + (x as usize) % (rows - 4);
         let folder = format!("killed{seed}");
-        let mut child = spawn(&d, &["run", "p.toml", "-o", &folder, "-q"]);
+        let (killed_on, resumed_on): (&[&str], &[&str]) = match (ranks, seed) {
+            (false, _) => (&[], &[]),
+            (true, 1) => (&["--ranks", "2"], &["--ranks", "3"]),
+            (true, 2) => (&[], &["--ranks", "2"]),
+            (true, _) => (&["--ranks", "3"], &[]),
+        };
+        let mut args = vec!["run", "p.toml", "-o", &folder, "-q"];
+        args.extend_from_slice(killed_on);
+        let mut child = spawn(&d, &args);
         if wait_for(&d, &mut child, &folder, target) {
             child.kill().unwrap();
             killed += 1;
@@ -168,6 +179,7 @@ fn killed_and_resumed(name: &str, params: &str, expect: &[&str]) -> Dir {
         let resume: &[&str] = if seed % 2 == 1 { &["--resume"] } else { &[] };
         let mut args = vec!["run", "p.toml", "-o", &folder, "-q"];
         args.extend_from_slice(resume);
+        args.extend_from_slice(resumed_on);
         d.ok(&args);
         assert_same(&d, &reference, &folder, &format!("seed {seed}"));
     }
@@ -190,6 +202,7 @@ fn a_shock_tube_killed_and_resumed_writes_the_same_files() {
         "restart-sod",
         &sod(),
         &["out0003.sph", "energy.csv", "checkpoint.bin"],
+        false,
     );
 }
 
@@ -206,6 +219,17 @@ fn a_collision_killed_and_resumed_writes_the_same_files() {
             "events.csv",
             "checkpoint.bin",
         ],
+        false,
+    );
+}
+
+#[test]
+fn a_collision_on_ranks_killed_and_resumed_writes_the_serial_files() {
+    killed_and_resumed(
+        "restart-pair-ranks",
+        PAIR,
+        &["out0003.sph", "bound.csv", "events.csv", "checkpoint.bin"],
+        true,
     );
 }
 
@@ -215,14 +239,27 @@ fn a_relaxation_killed_and_resumed_writes_the_same_files() {
         "restart-relax",
         RELAX,
         &["out0004.sph", "energy.csv", "bound.csv", "checkpoint.bin"],
+        false,
+    );
+}
+
+#[test]
+fn a_relaxation_on_ranks_killed_and_resumed_writes_the_serial_files() {
+    killed_and_resumed(
+        "restart-relax-ranks",
+        RELAX,
+        &["out0004.sph", "bound.csv", "checkpoint.bin"],
+        true,
     );
 }
 
 /// Sends `signal` to a run of `p.toml` into `folder` once it has taken a few steps; the run
 /// writes its checkpoint and exits with `code`. Returns its standard error.
 #[cfg(unix)]
-fn stop_with(d: &Dir, folder: &str, signal: &str, code: i32) -> String {
-    let mut child = spawn(d, &["run", "p.toml", "-o", folder, "-q"]);
+fn stop_with(d: &Dir, folder: &str, signal: &str, code: i32, more: &[&str]) -> String {
+    let mut args = vec!["run", "p.toml", "-o", folder, "-q"];
+    args.extend_from_slice(more);
+    let mut child = spawn(d, &args);
     assert!(wait_for(d, &mut child, folder, 4), "the run ended early");
     let kill = Command::new("kill")
         .args([format!("-{signal}"), child.id().to_string()])
@@ -238,7 +275,8 @@ fn stop_with(d: &Dir, folder: &str, signal: &str, code: i32) -> String {
     stderr
 }
 
-/// SIGTERM and SIGINT: a checkpoint, exit 143 and 130, then the resumed run matches; the refusals
+/// SIGTERM and SIGINT: a checkpoint, exit 143 and 130, then the resumed run matches (also for a
+/// run on 2 ranks resumed on 3); the refusals
 /// of a corrupt, truncated or foreign checkpoint, and `--overwrite`.
 #[cfg(unix)]
 #[test]
@@ -249,9 +287,12 @@ fn signals_write_a_checkpoint_and_bad_checkpoints_are_refused() {
     d.ok(&["run", "p.toml", "-o", "full", "-q"]);
     let reference = outputs(&d, "full");
 
-    let stderr = stop_with(&d, "term", "TERM", 143);
+    let stderr = stop_with(&d, "term", "TERM", 143, &[]);
     assert!(stderr.contains("SIGTERM"), "{stderr}");
-    stop_with(&d, "int", "INT", 130);
+    stop_with(&d, "int", "INT", 130, &[]);
+    // On ranks: every rank stops at the same step, and the checkpoint resumes on other ranks.
+    let stderr = stop_with(&d, "ranks", "TERM", 143, &["--ranks", "2"]);
+    assert!(stderr.contains("--resume"), "{stderr}");
     let mid = outputs(&d, "term");
     // Copies of the stopped run for the refusals below.
     for copy in ["flipped", "short", "other", "fresh", "cut"] {
@@ -264,6 +305,13 @@ fn signals_write_a_checkpoint_and_bad_checkpoints_are_refused() {
     assert_same(&d, &reference, "term", "after SIGTERM");
     d.ok(&["run", "p.toml", "-o", "int", "-q"]);
     assert_same(&d, &reference, "int", "after SIGINT");
+    d.ok(&["run", "p.toml", "-o", "ranks", "-q", "--ranks", "3"]);
+    assert_same(
+        &d,
+        &reference,
+        "ranks",
+        "after SIGTERM on 2 ranks, resumed on 3",
+    );
 
     // One flipped byte, and a truncated file: refused naming the file; nothing touched.
     let path = d.join("flipped/checkpoint.bin");
@@ -339,7 +387,7 @@ fn signals_write_a_checkpoint_and_bad_checkpoints_are_refused() {
     d.ok(&["run", "p.toml", "-o", "fresh", "--overwrite", "-q"]);
     assert_same(&d, &reference, "fresh", "--overwrite");
 
-    // --resume without a checkpoint, with --overwrite, and on ranks.
+    // --resume without a checkpoint (in one process and on ranks), and with --overwrite.
     d.fails(
         &["run", "p.toml", "-o", "none", "--resume"],
         1,
@@ -352,10 +400,11 @@ fn signals_write_a_checkpoint_and_bad_checkpoints_are_refused() {
         &["--overwrite"],
     );
     d.fails(
-        &["run", "p.toml", "-o", "fresh", "--resume", "--ranks", "2"],
+        &["run", "p.toml", "-o", "none", "--resume", "--ranks", "2"],
         1,
-        &["--resume", "ranks"],
+        &["none/checkpoint.bin", "no checkpoint to resume from"],
     );
+    assert!(!d.exists("none/energy.csv"));
     assert_same(&d, &reference, "fresh", "after the refusals");
     d.assert_no_temp_files();
 }

@@ -35,6 +35,12 @@
 //! outputs (and, with self-gravity, the cores' particles at every step for the remnant tracker),
 //! in original order, and the serial writers run on it.
 //!
+//! Checkpoints: rank 0 gathers the state a serial checkpoint holds (every particle, its signal
+//! speed, pressure and entropy, the floor's counters summed over the ranks) and writes the serial
+//! file, so a checkpoint resumes on any number of ranks ([`RankSimulation::restore`] scatters it
+//! again). The decisions to write one (the interval, by rank 0's clock) and to stop (a signal on
+//! any rank) are taken by all ranks together, at the same step.
+//!
 //! Periodic boxes: the periodic images of the serial halo
 //! ([`halo`](crate::halo)) are halo particles too. Each rank makes the images of its own
 //! particles within the serial margin (the same margin: its start and its rounds from global
@@ -74,9 +80,9 @@ use crate::params::RunParameters;
 use crate::params::SmoothingMode;
 use crate::particles::Particles;
 use crate::simulation::{
-    allowed_step, diverged_at, kick, kick_drift, non_finite, prepare_outputs, run_loop,
-    DiagnosticSums, Diagnostics, Evolution, LoopControl, Physics, Relaxation, RunOptions,
-    RunSummary,
+    allowed_step, diverged_at, kick, kick_drift, non_finite, run_loop, start_outputs,
+    CheckpointPlan, DiagnosticSums, Diagnostics, Evolution, LoopControl, LoopState, Physics,
+    Relaxation, RunOptions, RunState, RunSummary,
 };
 use crate::smoothing::{check_neighbour_number, starcrash_update};
 use crate::tree::{Tree, DEFAULT_LEAF_SIZE};
@@ -261,36 +267,122 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
                 message: "rank 0 could not start the run".into(),
             });
         }
-        let mut send: Vec<Vec<Record>> = vec![Vec::new(); comm.size()];
-        if let Some(p) = &particles {
-            let (n, k) = (p.len(), comm.size());
-            for (r, out) in send.iter_mut().enumerate() {
-                out.extend((r * n / k..(r + 1) * n / k).map(|i| Record {
-                    index: i as u64,
-                    position: p.position[i],
-                    mass: p.mass[i],
-                    h: p.smoothing_length[i],
-                    state: State {
-                        velocity: p.velocity[i],
-                        acceleration: p.acceleration[i],
-                        v_pred: p.velocity[i],
-                        u: p.internal_energy[i],
-                        du: p.internal_energy_rate[i],
-                        u_pred: p.internal_energy[i],
-                        density: p.density[i],
-                        potential: p.potential[i],
-                        mu: p.mean_molecular_weight[i],
-                        divergence: p.velocity_divergence[i],
-                        given_density: p.density[i],
-                        star: p.star[i],
-                        count: p.neighbour_count[i],
-                        ..Default::default()
-                    },
-                }));
-            }
-        }
+        let got = scatter(comm, particles.as_ref(), |_, _| {})?;
         drop(particles);
-        let got: Vec<Record> = comm.all_to_all(send)?.into_iter().flatten().collect();
+        let mut sim = RankSimulation::of_records(comm, physics, &got)?;
+        if let Some(Relaxation { gamma, .. }) = sim.physics.relaxation {
+            // A first pass for the SPH density where the input has none (as the serial run).
+            let mut missing = [u64::from(sim.given_density.iter().any(|&rho| !(rho > 0.0)))];
+            comm.all_reduce_sum_u64(&mut missing)?;
+            if missing[0] > 0 {
+                sim.compute_rates()?;
+            }
+            let p = &sim.particles;
+            sim.entropy = (0..p.len())
+                .map(|i| {
+                    let given = sim.given_density[i];
+                    let rho = if given > 0.0 && given.is_finite() {
+                        given
+                    } else {
+                        p.density[i]
+                    };
+                    (gamma - 1.0) * p.internal_energy[i] / rho.powf(gamma - 1.0)
+                })
+                .collect();
+            sim.holding = true;
+        }
+        sim.compute_rates()?;
+        Ok(sim)
+    }
+
+    /// The run of a checkpoint `c` (`Some` on rank 0, `None` elsewhere) of a run with physics
+    /// `physics`, ready for its next step, as
+    /// [`Simulation::restore`](crate::simulation::Simulation::restore) makes it in one process:
+    /// the particles scattered with their rates, signal speeds, pressures and entropies as they
+    /// were (nothing is recomputed), the time, the step and the floor's counters. A checkpoint
+    /// of a serial run and one of a run on any number of ranks are the same.
+    ///
+    /// # Errors
+    /// As `Simulation::restore` (on every rank); [`Error::Communication`] from `comm`.
+    pub fn restore(
+        comm: &'c C,
+        physics: Physics,
+        c: Option<&crate::checkpoint::Checkpoint<'_>>,
+    ) -> Result<Self> {
+        let rank0 = comm.rank() == 0;
+        let checked = (|| -> Result<()> {
+            if c.is_some() != rank0 {
+                return Err(Error::InvalidParameter {
+                    name: "checkpoint".into(),
+                    message: "rank 0, and only rank 0, must hold the checkpoint".into(),
+                });
+            }
+            if let Some(c) = c {
+                let p = &c.particles;
+                p.check_lengths()?;
+                let n = p.len();
+                crate::error::check_lengths(
+                    n,
+                    &[
+                        ("signal_speed", c.signal_speed.len()),
+                        ("pressure", c.pressure.len()),
+                    ],
+                )?;
+                if physics.relaxation.is_some() {
+                    crate::error::check_lengths(n, &[("entropy", c.entropy.len())])?;
+                }
+                check_neighbour_number(physics.neighbours, n)?;
+            }
+            Ok(())
+        })();
+        let mut bad = [u64::from(checked.is_err())];
+        comm.all_reduce_sum_u64(&mut bad)?;
+        checked?;
+        if bad[0] > 0 {
+            return Err(Error::InvalidParameter {
+                name: "checkpoint".into(),
+                message: "rank 0 could not restore the run".into(),
+            });
+        }
+        let relaxing = physics.relaxation.is_some();
+        let got = scatter(comm, c.map(|c| c.particles.as_ref()), |i, s| {
+            if let Some(c) = c {
+                s.signal_speed = c.signal_speed[i];
+                s.pressure = c.pressure[i];
+                if relaxing {
+                    s.entropy = c.entropy[i];
+                }
+            }
+        })?;
+        let mut sim = RankSimulation::of_records(comm, physics, &got)?;
+        let mut send = vec![Vec::new(); comm.size()];
+        if let Some(c) = c {
+            send = vec![vec![c.step, c.time.to_bits()]; comm.size()];
+            sim.floored = c.floored;
+            sim.floor_energy = c.floor_sum.clone();
+        }
+        let words = comm
+            .all_to_all(send)?
+            .into_iter()
+            .next()
+            .unwrap_or_default();
+        let [step, time] = words[..] else {
+            return Err(Error::Communication {
+                message: format!("restore: {} words of step and time for 2", words.len()),
+            });
+        };
+        sim.step = step;
+        sim.time = f64::from_bits(time);
+        sim.initialised_h = true;
+        sim.holding = relaxing;
+        if !relaxing {
+            sim.entropy.clear();
+        }
+        Ok(sim)
+    }
+
+    /// A rank's run of the records `got`, before any rate evaluation.
+    fn of_records(comm: &'c C, physics: Physics, got: &[Record]) -> Result<Self> {
         let mut total = [got.len() as u64];
         comm.all_reduce_sum_u64(&mut total)?;
         let mut sim = RankSimulation {
@@ -317,29 +409,7 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             gradh: GradHWorkspace::default(),
             mirror: None,
         };
-        sim.unpack(&got);
-        if let Some(Relaxation { gamma, .. }) = sim.physics.relaxation {
-            // A first pass for the SPH density where the input has none (as the serial run).
-            let mut missing = [u64::from(sim.given_density.iter().any(|&rho| !(rho > 0.0)))];
-            comm.all_reduce_sum_u64(&mut missing)?;
-            if missing[0] > 0 {
-                sim.compute_rates()?;
-            }
-            let p = &sim.particles;
-            sim.entropy = (0..p.len())
-                .map(|i| {
-                    let given = sim.given_density[i];
-                    let rho = if given > 0.0 && given.is_finite() {
-                        given
-                    } else {
-                        p.density[i]
-                    };
-                    (gamma - 1.0) * p.internal_energy[i] / rho.powf(gamma - 1.0)
-                })
-                .collect();
-            sim.holding = true;
-        }
-        sim.compute_rates()?;
+        sim.unpack(got);
         Ok(sim)
     }
 
@@ -1240,6 +1310,68 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         Ok((acc, pot, (nodes, parts, bytes + clock.stats.bytes_sent)))
     }
 
+    /// On rank 0, what a checkpoint holds of the whole state, in original order (the same as a
+    /// serial run's at this step); `None` elsewhere. Collective.
+    fn checkpoint_state(&mut self) -> Result<Option<RunState<'static>>> {
+        use std::borrow::Cow;
+        let m = self.index.len();
+        let mut values = Vec::with_capacity(m);
+        for i in 0..m {
+            values.push([
+                u64::from(self.index[i]),
+                self.signal_speed[i].to_bits(),
+                self.pressure[i].to_bits(),
+                self.entropy.get(i).copied().unwrap_or(0.0).to_bits(),
+            ]);
+        }
+        let mut count = [self.floored];
+        self.comm.all_reduce_sum_u64(&mut count)?;
+        let words = self.floor_energy.to_words();
+        let mut send = vec![Vec::new(); self.comm.size()];
+        send[0] = words;
+        let sums = self.comm.all_to_all(send)?;
+        let mut floor_sum = ExactSum::default();
+        for w in &sums {
+            if self.comm.rank() == 0 {
+                floor_sum.merge(&ExactSum::from_words(w)?);
+            }
+        }
+        let mut send = vec![Vec::new(); self.comm.size()];
+        send[0] = values;
+        let got = self.comm.all_to_all(send)?;
+        let (step, time, n) = (self.step, self.time, self.n);
+        let relaxing = self.holding;
+        let Some(p) = self.gather_only(None)? else {
+            return Ok(None);
+        };
+        let (mut signal_speed, mut pressure) = (vec![0.0; n], vec![0.0; n]);
+        let mut entropy = vec![0.0; if relaxing { n } else { 0 }];
+        for &[i, v, pr, a] in got.iter().flatten() {
+            let i = i as usize;
+            let [v, pr, a] = [v, pr, a].map(f64::from_bits);
+            if i >= n {
+                return Err(Error::Communication {
+                    message: format!("checkpoint: particle {i} of {n}"),
+                });
+            }
+            signal_speed[i] = v;
+            pressure[i] = pr;
+            if relaxing {
+                entropy[i] = a;
+            }
+        }
+        Ok(Some(RunState {
+            step,
+            time,
+            floored: count[0],
+            floor_sum,
+            particles: Cow::Owned(p.clone()),
+            signal_speed: Cow::Owned(signal_speed),
+            pressure: Cow::Owned(pressure),
+            entropy: Cow::Owned(entropy),
+        }))
+    }
+
     /// The whole state on rank 0, in original order (`Some` there, `None` elsewhere).
     ///
     /// # Errors
@@ -1309,6 +1441,49 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         }
         Ok(Some(p))
     }
+}
+
+/// Rank 0's particles `p` (`Some` there, `None` elsewhere) in contiguous blocks of original
+/// indices to the ranks, each record's state completed by `more(i, state)`; the records a rank
+/// receives.
+fn scatter<C: Communicator>(
+    comm: &C,
+    p: Option<&Particles>,
+    more: impl Fn(usize, &mut State),
+) -> Result<Vec<Record>> {
+    let mut send: Vec<Vec<Record>> = vec![Vec::new(); comm.size()];
+    if let Some(p) = p {
+        let (n, k) = (p.len(), comm.size());
+        for (r, out) in send.iter_mut().enumerate() {
+            out.extend((r * n / k..(r + 1) * n / k).map(|i| {
+                let mut state = State {
+                    velocity: p.velocity[i],
+                    acceleration: p.acceleration[i],
+                    v_pred: p.velocity[i],
+                    u: p.internal_energy[i],
+                    du: p.internal_energy_rate[i],
+                    u_pred: p.internal_energy[i],
+                    density: p.density[i],
+                    potential: p.potential[i],
+                    mu: p.mean_molecular_weight[i],
+                    divergence: p.velocity_divergence[i],
+                    given_density: p.density[i],
+                    star: p.star[i],
+                    count: p.neighbour_count[i],
+                    ..Default::default()
+                };
+                more(i, &mut state);
+                Record {
+                    index: i as u64,
+                    position: p.position[i],
+                    mass: p.mass[i],
+                    h: p.smoothing_length[i],
+                    state,
+                }
+            }));
+        }
+    }
+    Ok(comm.all_to_all(send)?.into_iter().flatten().collect())
 }
 
 /// The cost of a particle for the decomposition: its neighbour count of the last evaluation
@@ -1616,6 +1791,14 @@ impl<C: Communicator> Evolution for RankSimulation<'_, C> {
         let got = self.comm.all_to_all(send)?;
         Ok(got.into_iter().next().unwrap_or_default())
     }
+    fn any_rank(&mut self, flags: [bool; 2]) -> Result<[bool; 2]> {
+        let mut count = flags.map(u64::from);
+        self.comm.all_reduce_sum_u64(&mut count)?;
+        Ok(count.map(|c| c > 0))
+    }
+    fn checkpoint_state(&mut self) -> Result<Option<RunState<'_>>> {
+        RankSimulation::checkpoint_state(self)
+    }
 }
 
 /// [`simulation::run`](crate::simulation::run) on the ranks of `comm`: rank 0 checks the output
@@ -1635,13 +1818,21 @@ pub fn run_distributed<C: Communicator>(
     base: &std::path::Path,
     out_dir: &std::path::Path,
     options: &RunOptions,
+    stop: impl Fn() -> bool,
     progress: impl FnMut(f64, u64),
 ) -> Result<(RunSummary, RankRunStats)> {
     let rank0 = comm.rank() == 0;
     let physics = Physics::from_params(params)?;
+    // Rank 0 checks the folder and reads the checkpoint, or builds the initial particles.
     let prepared = if rank0 {
-        prepare_outputs(params, base, out_dir, options)
-            .and_then(|earlier| Ok((earlier, crate::setup::initial_particles(params, base)?)))
+        start_outputs(params, base, out_dir, options)
+            .and_then(|start| match start.resume {
+                Some(c) => Ok((start.earlier, Err(c))),
+                None => Ok((
+                    start.earlier,
+                    Ok(crate::setup::initial_particles(params, base)?),
+                )),
+            })
             .map(Some)
     } else {
         Ok(None)
@@ -1656,19 +1847,40 @@ pub fn run_distributed<C: Communicator>(
             message: "rank 0 could not set up the run".into(),
         });
     }
-    let (earlier, particles) = match prepared {
-        Some((e, p)) => (e, Some(p)),
+    let (earlier, start) = match prepared {
+        Some((e, s)) => (e, Some(s)),
         None => (Vec::new(), None),
     };
-    let mut sim = RankSimulation::new(comm, physics, particles)?;
+    // Whether the run resumes, and the loop's state on every rank.
+    let resumed = start.as_ref().map(|s| s.as_ref().err().map(LoopState::of));
+    let mut send = vec![Vec::new(); comm.size()];
+    if let Some(state) = &resumed {
+        let words = state.as_ref().map(LoopState::to_words).unwrap_or_default();
+        send = vec![words; comm.size()];
+    }
+    let words = comm
+        .all_to_all(send)?
+        .into_iter()
+        .next()
+        .unwrap_or_default();
+    let resume = match resumed {
+        Some(state) => state,
+        None if words.is_empty() => None,
+        None => Some(LoopState::from_words(&words)?),
+    };
+    let mut sim = match (&resume, start) {
+        (Some(_), Some(Err(c))) => RankSimulation::restore(comm, physics, Some(&c))?,
+        (Some(_), _) => RankSimulation::restore(comm, physics, None)?,
+        (None, Some(Ok(particles))) => RankSimulation::new(comm, physics, Some(particles))?,
+        (None, _) => RankSimulation::new(comm, physics, None)?,
+    };
+    let control = LoopControl {
+        stop: &stop,
+        checkpoint: CheckpointPlan::of(params, out_dir),
+        resume,
+    };
     let summary = run_loop(
-        &mut sim,
-        rank0,
-        params,
-        out_dir,
-        &earlier,
-        LoopControl::fresh(),
-        progress,
+        &mut sim, rank0, params, out_dir, &earlier, control, progress,
     )?;
     Ok((summary, sim.run_stats))
 }

@@ -1578,16 +1578,63 @@ pub fn run_controlled(
     stop: impl Fn() -> bool,
     progress: impl FnMut(f64, u64),
 ) -> Result<RunSummary> {
+    let start = start_outputs(params, base, out_dir, options)?;
+    let physics = Physics::from_params(params)?;
+    if let Some(c) = start.resume {
+        let mut sim = Simulation::restore(physics, &c)?;
+        let state = LoopState::of(&c);
+        drop(c);
+        let control = LoopControl {
+            stop: &stop,
+            checkpoint: start.plan,
+            resume: Some(state),
+        };
+        return run_loop(&mut sim, true, params, out_dir, &[], control, progress);
+    }
+    let particles = crate::setup::initial_particles(params, base)?;
+    let mut sim = Simulation::new(physics, particles)?;
+    let control = LoopControl {
+        stop: &stop,
+        checkpoint: start.plan,
+        resume: None,
+    };
+    run_loop(
+        &mut sim,
+        true,
+        params,
+        out_dir,
+        &start.earlier,
+        control,
+        progress,
+    )
+}
+
+/// How a run starts on its output folder ([`start_outputs`]).
+pub(crate) struct Start {
+    /// The outputs of an earlier run, to remove once the run starts afresh.
+    pub(crate) earlier: Vec<std::path::PathBuf>,
+    /// The checkpoints to write.
+    pub(crate) plan: Option<CheckpointPlan>,
+    /// The checkpoint to resume from.
+    pub(crate) resume: Option<crate::checkpoint::Checkpoint<'static>>,
+}
+
+/// The checks of the output folder before a run (serial or on ranks, where rank 0 makes them):
+/// the outputs of an earlier run it holds, the checkpoint plan, and the checkpoint to resume
+/// from, read and checked against `params` and the tables of the folder (see
+/// [`run_controlled`]). With [`ExistingOutputs::Refuse`] and nothing to resume, the outputs of
+/// an earlier run are [`Error::OutputFolderInUse`].
+pub(crate) fn start_outputs(
+    params: &RunParameters,
+    base: &std::path::Path,
+    out_dir: &std::path::Path,
+    options: &RunOptions,
+) -> Result<Start> {
     let mut inputs = run_inputs(params, base);
     inputs.extend(options.inputs.iter().cloned());
     let earlier = earlier_outputs(out_dir, &inputs)?;
+    let plan = CheckpointPlan::of(params, out_dir);
     let path = out_dir.join(crate::checkpoint::CHECKPOINT_NAME);
-    let interval = params.run.checkpoint_interval;
-    let plan = (interval > 0.0).then(|| CheckpointPlan {
-        path: path.clone(),
-        interval,
-        parameters: crate::checkpoint::canonical_parameters(params),
-    });
     let resume = match (options.resume, options.existing) {
         (Resume::Required, ExistingOutputs::Overwrite) => {
             return Err(Error::InvalidParameter {
@@ -1599,89 +1646,53 @@ pub fn run_controlled(
         (Resume::Auto, ExistingOutputs::Refuse) => path.exists(),
         (Resume::Auto, ExistingOutputs::Overwrite) => false,
     };
-    if resume {
-        if options.resume == Resume::Required && !path.exists() {
-            return Err(Error::File {
-                path,
-                message: "no checkpoint to resume from (one is written every \
-                          run.checkpoint_interval seconds, on SIGTERM and SIGINT, and at the end \
-                          of a run that wrote one)"
-                    .into(),
-            });
+    if !resume {
+        if options.existing == ExistingOutputs::Refuse {
+            refuse_earlier(out_dir, &earlier)?;
         }
-        let c = crate::checkpoint::read(&path)?;
-        let now = crate::checkpoint::canonical_parameters(params);
-        if let Some(difference) = crate::checkpoint::first_difference(&c.parameters, &now) {
-            return Err(Error::CheckpointMismatch { path, difference });
-        }
-        // Every table at least as long as at the checkpoint, before anything is cut.
-        for (name, length) in &c.tables {
-            let table = out_dir.join(name);
-            let found = std::fs::metadata(&table)
-                .map_err(|e| Error::io(&table, e))?
-                .len();
-            if found < *length {
-                return Err(Error::File {
-                    path: table,
-                    message: format!(
-                        "holds {found} bytes, fewer than the {length} it held at the checkpoint \
-                         {}: it is not the table of the run the checkpoint belongs to (start \
-                         the run again with `starsph run --overwrite`)",
-                        path.display()
-                    ),
-                });
-            }
-        }
-        let physics = Physics::from_params(params)?;
-        let mut sim = Simulation::restore(physics, &c)?;
-        let state = LoopState::of(&c);
-        drop(c);
-        let control = LoopControl {
-            stop: &stop,
-            checkpoint: plan,
-            resume: Some(state),
-        };
-        return run_loop(&mut sim, true, params, out_dir, &[], control, progress);
+        return Ok(Start {
+            earlier,
+            plan,
+            resume: None,
+        });
     }
-    if options.existing == ExistingOutputs::Refuse {
-        refuse_earlier(out_dir, &earlier)?;
-    }
-    let physics = Physics::from_params(params)?;
-    let particles = crate::setup::initial_particles(params, base)?;
-    let mut sim = Simulation::new(physics, particles)?;
-    let control = LoopControl {
-        stop: &stop,
-        checkpoint: plan,
-        resume: None,
-    };
-    run_loop(&mut sim, true, params, out_dir, &earlier, control, progress)
-}
-
-/// The check of the output folder before a distributed run: the outputs of an earlier run it
-/// holds (to remove once the run starts), or the error of [`ExistingOutputs::Refuse`]. A
-/// distributed run writes no checkpoint and does not resume: [`Resume::Required`] is an
-/// [`Error::InvalidParameter`] naming `resume`.
-pub(crate) fn prepare_outputs(
-    params: &RunParameters,
-    base: &std::path::Path,
-    out_dir: &std::path::Path,
-    options: &RunOptions,
-) -> Result<Vec<std::path::PathBuf>> {
-    if options.resume == Resume::Required {
-        return Err(Error::InvalidParameter {
-            name: "resume".into(),
-            message: "a run on several ranks writes no checkpoint and cannot resume from one \
-                      (resume it in one process)"
+    if options.resume == Resume::Required && !path.exists() {
+        return Err(Error::File {
+            path,
+            message: "no checkpoint to resume from (one is written every \
+                      run.checkpoint_interval seconds, on SIGTERM and SIGINT, and at the end \
+                      of a run that wrote one)"
                 .into(),
         });
     }
-    let mut inputs = run_inputs(params, base);
-    inputs.extend(options.inputs.iter().cloned());
-    let earlier = earlier_outputs(out_dir, &inputs)?;
-    if options.existing == ExistingOutputs::Refuse {
-        refuse_earlier(out_dir, &earlier)?;
+    let c = crate::checkpoint::read(&path)?;
+    let now = crate::checkpoint::canonical_parameters(params);
+    if let Some(difference) = crate::checkpoint::first_difference(&c.parameters, &now) {
+        return Err(Error::CheckpointMismatch { path, difference });
     }
-    Ok(earlier)
+    // Every table at least as long as at the checkpoint, before anything is cut.
+    for (name, length) in &c.tables {
+        let table = out_dir.join(name);
+        let found = std::fs::metadata(&table)
+            .map_err(|e| Error::io(&table, e))?
+            .len();
+        if found < *length {
+            return Err(Error::File {
+                path: table,
+                message: format!(
+                    "holds {found} bytes, fewer than the {length} it held at the checkpoint \
+                     {}: it is not the table of the run the checkpoint belongs to (start \
+                     the run again with `starsph run --overwrite`)",
+                    path.display()
+                ),
+            });
+        }
+    }
+    Ok(Start {
+        earlier: Vec::new(),
+        plan,
+        resume: Some(c),
+    })
 }
 
 /// What the time loop writes checkpoints with: where, how often (wall-clock seconds) and the
@@ -1690,6 +1701,19 @@ pub(crate) struct CheckpointPlan {
     path: std::path::PathBuf,
     interval: f64,
     parameters: String,
+}
+
+impl CheckpointPlan {
+    /// The checkpoints of a run of `params` into `out_dir` (`None` with
+    /// `run.checkpoint_interval = 0`); the same on every rank.
+    pub(crate) fn of(params: &RunParameters, out_dir: &std::path::Path) -> Option<CheckpointPlan> {
+        let interval = params.run.checkpoint_interval;
+        (interval > 0.0).then(|| CheckpointPlan {
+            path: out_dir.join(crate::checkpoint::CHECKPOINT_NAME),
+            interval,
+            parameters: crate::checkpoint::canonical_parameters(params),
+        })
+    }
 }
 
 /// What the time loop carries between steps besides the simulation: the snapshot counter, the
@@ -1702,11 +1726,13 @@ pub(crate) struct LoopState {
     time: f64,
     tables: Vec<(String, u64)>,
     events: Option<String>,
+    /// Whether the run tracks remnants (on every rank; the tracker itself is the writer's).
+    tracked: bool,
     tracker: Option<crate::remnants::RemnantTracker>,
 }
 
 impl LoopState {
-    fn of(c: &crate::checkpoint::Checkpoint<'_>) -> LoopState {
+    pub(crate) fn of(c: &crate::checkpoint::Checkpoint<'_>) -> LoopState {
         let f = &c.first;
         LoopState {
             snapshots: usize::try_from(c.snapshots).unwrap_or(usize::MAX),
@@ -1723,8 +1749,70 @@ impl LoopState {
             time: c.time,
             tables: c.tables.clone(),
             events: c.events.clone(),
+            tracked: c.tracker.is_some(),
             tracker: c.tracker.as_ref().map(|t| t.clone().into_owned()),
         }
+    }
+
+    /// What the ranks other than the writer need of the state (the counters, the first totals,
+    /// whether remnants are tracked), as words to send.
+    pub(crate) fn to_words(&self) -> Vec<u64> {
+        let f = &self.first;
+        let mut w = vec![
+            self.snapshots as u64,
+            self.next_output.to_bits(),
+            self.step,
+            self.time.to_bits(),
+            u64::from(self.tracked),
+        ];
+        w.extend(
+            [
+                f.time,
+                f.kinetic,
+                f.internal,
+                f.potential,
+                f.momentum[0],
+                f.momentum[1],
+                f.momentum[2],
+                f.angular_momentum[0],
+                f.angular_momentum[1],
+                f.angular_momentum[2],
+            ]
+            .map(f64::to_bits),
+        );
+        w
+    }
+
+    /// The state of [`to_words`](Self::to_words) on a rank that writes nothing: no tables,
+    /// events or tracker.
+    ///
+    /// # Errors
+    /// [`Error::Communication`] for words of another length.
+    pub(crate) fn from_words(w: &[u64]) -> Result<LoopState> {
+        if w.len() != 15 {
+            return Err(Error::Communication {
+                message: format!("the resumed loop's state: {} words for 15", w.len()),
+            });
+        }
+        let f = |k: usize| f64::from_bits(w[k]);
+        Ok(LoopState {
+            snapshots: usize::try_from(w[0]).unwrap_or(usize::MAX),
+            next_output: f(1),
+            first: Diagnostics {
+                time: f(5),
+                kinetic: f(6),
+                internal: f(7),
+                potential: f(8),
+                momentum: [f(9), f(10), f(11)],
+                angular_momentum: [f(12), f(13), f(14)],
+            },
+            step: w[2],
+            time: f(3),
+            tables: Vec::new(),
+            events: None,
+            tracked: w[4] != 0,
+            tracker: None,
+        })
     }
 
     /// The length of table `name` at the checkpoint.
@@ -1741,22 +1829,12 @@ impl LoopState {
 }
 
 /// How the time loop is driven beyond the parameters: a request to stop (checked between
-/// steps), the checkpoints to write (none for a distributed run) and the state to resume from.
+/// steps), the checkpoints to write and the state to resume from (on the ranks of a distributed
+/// run, the same on every rank; the writer holds the tables and the remnant tracker).
 pub(crate) struct LoopControl<'a> {
     pub(crate) stop: &'a dyn Fn() -> bool,
     pub(crate) checkpoint: Option<CheckpointPlan>,
     pub(crate) resume: Option<LoopState>,
-}
-
-impl LoopControl<'_> {
-    /// A loop that is never stopped, writes no checkpoint and starts afresh.
-    pub(crate) fn fresh() -> LoopControl<'static> {
-        LoopControl {
-            stop: &|| false,
-            checkpoint: None,
-            resume: None,
-        }
-    }
 }
 
 /// A run's state as the time loop drives it: the whole set in one process ([`Simulation`]) or
@@ -1786,11 +1864,29 @@ pub(crate) trait Evolution {
     ) -> Result<Option<std::borrow::Cow<'_, Particles>>>;
     /// The writer's `members` on every rank.
     fn share_members(&mut self, members: Vec<u32>) -> Result<Vec<u32>>;
-    /// The whole state in one process, for a checkpoint; `None` where the state is spread over
-    /// ranks (a distributed run writes no checkpoint).
-    fn as_serial(&self) -> Option<&Simulation> {
-        None
+    /// For each flag, whether it is set on any rank (the same answer on every rank): a stop
+    /// asked of one process, or a checkpoint due by one rank's clock, is then taken by all at
+    /// the same step.
+    fn any_rank(&mut self, flags: [bool; 2]) -> Result<[bool; 2]> {
+        Ok(flags)
     }
+    /// On the writer, what a checkpoint holds of the state (the whole set, in original order);
+    /// `None` elsewhere.
+    fn checkpoint_state(&mut self) -> Result<Option<RunState<'_>>>;
+}
+
+/// What a checkpoint holds of a run's state besides the time loop's own counters: the particles
+/// and the per-particle values of the last rate evaluation that the next step reads, and the
+/// floor's counters.
+pub(crate) struct RunState<'a> {
+    pub(crate) step: u64,
+    pub(crate) time: f64,
+    pub(crate) floored: u64,
+    pub(crate) floor_sum: ExactSum,
+    pub(crate) particles: std::borrow::Cow<'a, Particles>,
+    pub(crate) signal_speed: std::borrow::Cow<'a, [f64]>,
+    pub(crate) pressure: std::borrow::Cow<'a, [f64]>,
+    pub(crate) entropy: std::borrow::Cow<'a, [f64]>,
 }
 
 impl Evolution for Simulation {
@@ -1824,8 +1920,18 @@ impl Evolution for Simulation {
     fn share_members(&mut self, members: Vec<u32>) -> Result<Vec<u32>> {
         Ok(members)
     }
-    fn as_serial(&self) -> Option<&Simulation> {
-        Some(self)
+    fn checkpoint_state(&mut self) -> Result<Option<RunState<'_>>> {
+        use std::borrow::Cow;
+        Ok(Some(RunState {
+            step: self.step,
+            time: self.time,
+            floored: self.floored,
+            floor_sum: self.floor_sum.clone(),
+            particles: Cow::Borrowed(&self.particles),
+            signal_speed: Cow::Borrowed(&self.signal_speed),
+            pressure: Cow::Borrowed(&self.pressure),
+            entropy: Cow::Borrowed(&self.entropy),
+        }))
     }
 }
 
@@ -1868,8 +1974,8 @@ pub(crate) fn run_loop<S: Evolution>(
         energy = Some(std::io::BufWriter::new(file));
     }
     let mut energy_length = match &resume {
-        Some(state) => state.table("energy.csv", &energy_path)?,
-        None => 0,
+        Some(state) if writer => state.table("energy.csv", &energy_path)?,
+        _ => 0,
     };
     // A row of energy.csv; its length in bytes.
     let mut write_row = |line: String| -> Result<u64> {
@@ -1925,16 +2031,12 @@ pub(crate) fn run_loop<S: Evolution>(
             (first, 1usize, interval.min(end), remnants)
         }
         Some(state) => {
-            if state.tracker.is_some() != gravity.is_some() {
+            if state.tracked != gravity.is_some() {
                 return Err(Error::File {
                     path: out_dir.join(crate::checkpoint::CHECKPOINT_NAME),
                     message: format!(
                         "the checkpoint {} a remnant tracker, but the run {} self-gravitating",
-                        if state.tracker.is_some() {
-                            "holds"
-                        } else {
-                            "lacks"
-                        },
+                        if state.tracked { "holds" } else { "lacks" },
                         if gravity.is_some() { "is" } else { "is not" }
                     ),
                 });
@@ -1943,11 +2045,11 @@ pub(crate) fn run_loop<S: Evolution>(
                 remove_snapshots_from(out_dir, state.snapshots)?;
             }
             let lengths = match state.tracker {
-                Some(_) => (
+                Some(_) if writer => (
                     state.table("bound.csv", &out_dir.join("bound.csv"))?,
                     state.table("remnants.csv", &out_dir.join("remnants.csv"))?,
                 ),
-                None => (0, 0),
+                _ => (0, 0),
             };
             let remnants = match (state.tracker, writer) {
                 (Some(tracker), true) => Some(crate::remnants::RemnantFiles::resume(
@@ -1981,8 +2083,8 @@ pub(crate) fn run_loop<S: Evolution>(
     } else {
         members
     };
-    // Checkpoints (a serial run on the writer only).
-    let plan = plan.filter(|_| writer && sim.as_serial().is_some());
+    // Checkpoints: every rank takes the same decisions (`Evolution::any_rank`); the writer
+    // writes them.
     let mut written = 0u64;
     let mut last_checkpoint = std::time::Instant::now();
     // Save::Due: when the interval has passed; Save::Now: at once (a stop); Save::End: at the
@@ -1994,23 +2096,31 @@ pub(crate) fn run_loop<S: Evolution>(
         End,
     }
     let mut save = |when: Save,
-                    sim: &S,
+                    sim: &mut S,
                     snapshots: usize,
                     next_output: f64,
                     energy_length: u64,
                     remnants: Option<&crate::remnants::RemnantFiles>|
      -> Result<()> {
-        let (Some(plan), Some(serial)) = (plan.as_ref(), sim.as_serial()) else {
+        let Some(plan) = plan.as_ref() else {
             return Ok(());
         };
         let go = match when {
-            Save::Due => last_checkpoint.elapsed().as_secs_f64() >= plan.interval,
+            Save::Due => {
+                let due = writer && last_checkpoint.elapsed().as_secs_f64() >= plan.interval;
+                sim.any_rank([due, false])?[0]
+            }
             Save::Now => true,
             Save::End => written > 0 || resumed_from.is_some(),
         };
         if !go {
             return Ok(());
         }
+        written += 1;
+        last_checkpoint = std::time::Instant::now();
+        let Some(serial) = sim.checkpoint_state()? else {
+            return Ok(());
+        };
         let mut tables = vec![("energy.csv".to_string(), energy_length)];
         let (mut events, mut tracker) = (None, None);
         if let Some(r) = remnants {
@@ -2040,23 +2150,23 @@ pub(crate) fn run_loop<S: Evolution>(
                 f.angular_momentum[2],
             ],
             floored: serial.floored,
-            floor_sum: serial.floor_sum.clone(),
-            particles: std::borrow::Cow::Borrowed(&serial.particles),
-            signal_speed: std::borrow::Cow::Borrowed(&serial.signal_speed),
-            pressure: std::borrow::Cow::Borrowed(&serial.pressure),
-            entropy: std::borrow::Cow::Borrowed(&serial.entropy),
+            floor_sum: serial.floor_sum,
+            particles: serial.particles,
+            signal_speed: serial.signal_speed,
+            pressure: serial.pressure,
+            entropy: serial.entropy,
             tables,
             events,
             tracker,
         };
         crate::checkpoint::write(&plan.path, &c)?;
-        written += 1;
+        // The clock of the interval starts again once the file is written.
         last_checkpoint = std::time::Instant::now();
         Ok(())
     };
     let mut stopped = false;
     while sim.time() < end - tol {
-        if stop() {
+        if sim.any_rank([stop(), false])?[0] {
             save(
                 Save::Now,
                 sim,
