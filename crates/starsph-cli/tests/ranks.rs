@@ -380,6 +380,71 @@ fn run_under_mpirun_is_byte_identical() {
     assert!(!d.exists("prof.txt"));
 }
 
+/// `mpirun -np 2 starsph run …` stopped by SIGTERM (sent to mpirun, which passes it to its
+/// processes): every process stops at the same step after rank 0's checkpoint, and the run
+/// resumed under `mpirun -np 3` writes the files of the uninterrupted single-process run.
+#[cfg(all(feature = "mpi", unix))]
+#[test]
+fn a_run_under_mpirun_stopped_by_sigterm_resumes_on_other_ranks() {
+    use common::BIN;
+    let d = Dir::new("ranks-mpirun-resume");
+    let params = EVRARD
+        .replace(
+            "end_time = 0.12",
+            "end_time = 0.3\ncheckpoint_interval = 1e-9",
+        )
+        .replace("output_interval = 0.06", "output_interval = 0.1");
+    d.write("p.toml", params);
+    d.ok(&["run", "p.toml", "-o", "serial", "-q"]);
+    let serial = outputs(&d, "serial");
+    let mut child = std::process::Command::new("mpirun")
+        .args(["--allow-run-as-root", "--oversubscribe", "-np", "2", BIN])
+        .args(["run", "p.toml", "-o", "stopped", "-q", "--threads", "1"])
+        .current_dir(&d.path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("mpirun not found: install Open MPI (openmpi-bin)");
+    // Once a few steps are written (and so a checkpoint), SIGTERM to mpirun.
+    let energy = d.join("stopped").join("energy.csv");
+    let mut stopped = false;
+    loop {
+        let rows = fs::read(&energy).map_or(0, |b| b.iter().filter(|&&c| c == b'\n').count());
+        if rows >= 5 && d.join("stopped").join("checkpoint.bin").exists() {
+            let kill = std::process::Command::new("kill")
+                .args(["-TERM", &child.id().to_string()])
+                .status()
+                .unwrap();
+            assert!(kill.success());
+            stopped = true;
+            break;
+        }
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    let out = child.wait_with_output().unwrap();
+    common::assert_no_panic(&out);
+    assert!(stopped, "the run ended before it could be stopped");
+    assert!(d.join("stopped").join("checkpoint.bin").exists());
+    let out = std::process::Command::new("mpirun")
+        .args(["--allow-run-as-root", "--oversubscribe", "-np", "3", BIN])
+        .args(["run", "p.toml", "-o", "stopped", "-q", "--threads", "1"])
+        .current_dir(&d.path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "resumed on 3 processes: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        outputs(&d, "stopped") == serial,
+        "the resumed run's files differ from the uninterrupted serial run's"
+    );
+}
+
 #[test]
 fn relaxation_of_a_star_on_ranks_is_byte_identical() {
     let params = r#"
