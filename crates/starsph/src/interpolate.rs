@@ -6,7 +6,7 @@
 //! ρ(**r**) = Σ_j m_j W(|**r** − **r**_j|, h_j),
 //!
 //! and any other per-particle quantity A is the summation interpolant of SPH (Monaghan 1992,
-//! ARA&A 30, 543, §2, "Interpolation"; Price 2012, J. Comput. Phys. 231, 759, eq. 5),
+//! ARA&A 30, 543, §2, "Interpolation"; Price 2012, J. Comput. Phys. 231, 759, §2.1),
 //!
 //! A(**r**) = Σ_j (m_j / ρ_j) A_j W(|**r** − **r**_j|, h_j),
 //!
