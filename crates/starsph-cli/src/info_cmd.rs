@@ -5,6 +5,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use starsph::exact_sum::ExactSum;
 use starsph::io::{sph, text, Format, SphHeader};
+use starsph::point_mass::PointMasses;
 use starsph::Particles;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -71,6 +72,8 @@ struct Summary {
     rho: Option<Range>,
     centre_of_mass: [f64; 3],
     stars: Vec<Star>,
+    /// The point masses of a `.sph` file (its records with u = 0), listed apart from the gas.
+    point_masses: PointMasses,
 }
 
 /// Σ f(i) over the particles, exactly rounded (independent of the order).
@@ -148,6 +151,7 @@ fn summarise(
         rho,
         centre_of_mass,
         stars,
+        point_masses: PointMasses::new(),
     }
 }
 
@@ -232,7 +236,7 @@ fn text_report(path: &Path, s: &Summary) -> String {
     line("file", format!("{} ({})", path.display(), s.format));
     if let Some((h, cooling)) = &s.header {
         line("time", format!("t = {}", num(h.t)));
-        let fields: Vec<String> = header_fields(h, s.particles, *cooling)
+        let fields: Vec<String> = header_fields(h, s.particles + s.point_masses.len(), *cooling)
             .into_iter()
             .map(|(k, v)| format!("{k} = {v}"))
             .collect();
@@ -288,15 +292,43 @@ fn text_report(path: &Path, s: &Summary) -> String {
             );
         }
     }
+    let pm = &s.point_masses;
+    if !pm.is_empty() {
+        line(
+            "point masses",
+            format!(
+                "{}  (records with u = 0; not counted in the particles above)",
+                pm.len()
+            ),
+        );
+        for k in 0..pm.len() {
+            let x = pm.position[k];
+            line(
+                &format!("  point mass {k}"),
+                format!(
+                    "mass {}  position {} {} {}  softening {}  accreted mass {}",
+                    num(pm.mass[k]),
+                    num(x[0]),
+                    num(x[1]),
+                    num(x[2]),
+                    num(pm.softening[k]),
+                    ACCRETED_UNKNOWN
+                ),
+            );
+        }
+    }
     o
 }
+
+/// What `info` says of a point mass's accreted mass: a `.sph` record has no field for it.
+const ACCRETED_UNKNOWN: &str = "not stored in .sph files";
 
 fn json_report(path: &Path, s: &Summary) -> String {
     let mut f: Vec<String> = Vec::new();
     f.push(format!("\"file\": {}", jstr(&path.display().to_string())));
     f.push(format!("\"format\": {}", jstr(s.format)));
     if let Some((h, cooling)) = &s.header {
-        let fields: Vec<String> = header_fields(h, s.particles, *cooling)
+        let fields: Vec<String> = header_fields(h, s.particles + s.point_masses.len(), *cooling)
             .into_iter()
             .map(|(k, v)| {
                 // Header reals may be any f64 the file held: NaN and inf become null.
@@ -370,6 +402,24 @@ fn json_report(path: &Path, s: &Summary) -> String {
             .collect();
         f.push(format!("\"stars\": [{}]", stars.join(", ")));
     }
+    let pm = &s.point_masses;
+    if !pm.is_empty() {
+        let list: Vec<String> = (0..pm.len())
+            .map(|k| {
+                let x = pm.position[k];
+                format!(
+                    "{{\"mass\": {}, \"position\": [{}, {}, {}], \"softening\": {}, \
+                     \"accreted_mass\": null}}",
+                    jnum(pm.mass[k]),
+                    jnum(x[0]),
+                    jnum(x[1]),
+                    jnum(x[2]),
+                    jnum(pm.softening[k])
+                )
+            })
+            .collect();
+        f.push(format!("\"point_masses\": [{}]", list.join(", ")));
+    }
     format!("{{\n  {}\n}}\n", f.join(",\n  "))
 }
 
@@ -380,9 +430,11 @@ pub(crate) fn run(a: InfoArgs) -> Result<()> {
     let context = || format!("cannot read {}", path.display());
     let summary = match Format::from_path(path) {
         Format::Sph => {
-            let snap = sph::read(path).with_context(context)?;
+            let (snap, pm) = sph::read_with_point_masses(path).with_context(context)?;
             let header = Some((snap.header, snap.cooling.is_some()));
-            summarise(&snap.particles, "StarSmasher .sph snapshot", header, None)
+            let mut s = summarise(&snap.particles, "StarSmasher .sph snapshot", header, None);
+            s.point_masses = pm;
+            s
         }
         Format::Text => {
             let table = text::read(path).with_context(context)?;

@@ -24,6 +24,7 @@ use crate::exact_sum::ExactSum;
 use crate::math::Vec3;
 use crate::params::RunParameters;
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 use crate::remnants::{MinimumDetector, PairTrack, Periastron, RemnantTracker};
 use std::borrow::Cow;
 use std::io::{BufReader, Read, Write};
@@ -36,7 +37,7 @@ pub const CHECKPOINT_NAME: &str = "checkpoint.bin";
 pub const MAGIC: [u8; 8] = *b"SSPHCKPT";
 
 /// The version of the layout that [`write()`] writes and [`read()`] reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// A run's state between two steps (see the module docs). Borrowed where it is written, owned
 /// where it is read.
@@ -73,6 +74,10 @@ pub struct Checkpoint<'a> {
     pub events: Option<String>,
     /// The state of the remnant tracker (self-gravitating runs).
     pub tracker: Option<Cow<'a, RemnantTracker>>,
+    /// Every point-mass column (none in a checkpoint of version 1).
+    pub point_masses: Cow<'a, PointMasses>,
+    /// The exact sum of the energy accretion has taken out so far.
+    pub accreted_sum: ExactSum,
 }
 
 /// The parameters of `params` as a checkpoint keeps them: their pretty-printed form, every
@@ -162,6 +167,7 @@ const F64: u8 = 1;
 const VEC3: u8 = 2;
 const I32: u8 = 3;
 const U32: u8 = 4;
+const U64: u8 = 5;
 
 /// Values per chunk when a column is written or read.
 const CHUNK: usize = 8192;
@@ -299,6 +305,28 @@ pub fn write(path: &Path, c: &Checkpoint<'_>) -> Result<()> {
         }
         e.option(c.events.as_deref(), |e, s| e.str(s))?;
         e.option(c.tracker.as_deref(), encode_tracker)?;
+        let pm = &*c.point_masses;
+        e.len(pm.len())?;
+        e.column("pm_position", VEC3, &pm.position, vec3)?;
+        e.column("pm_velocity", VEC3, &pm.velocity, vec3)?;
+        e.column("pm_acceleration", VEC3, &pm.acceleration, vec3)?;
+        e.f64s("pm_mass", &pm.mass)?;
+        e.f64s("pm_softening", &pm.softening)?;
+        e.f64s("pm_accretion_radius", &pm.accretion_radius)?;
+        e.f64s("pm_potential", &pm.potential)?;
+        e.column("pm_star", I32, &pm.star, |b, x| {
+            b.extend_from_slice(&x.to_le_bytes())
+        })?;
+        e.f64s("pm_accreted_mass", &pm.accreted_mass)?;
+        e.column("pm_accreted_count", U64, &pm.accreted_count, |b, x| {
+            b.extend_from_slice(&x.to_le_bytes())
+        })?;
+        e.column("pm_spin", VEC3, &pm.spin, vec3)?;
+        let words = c.accreted_sum.to_words();
+        e.len(words.len())?;
+        for w in words {
+            e.u64(w)?;
+        }
         let sum = e.hash.value();
         e.w.write_all(&sum.to_le_bytes())
     })
@@ -494,11 +522,11 @@ pub fn read(path: &Path) -> Result<Checkpoint<'static>> {
         });
     }
     let version = d.u32("the version")?;
-    if version != VERSION {
+    if version != VERSION && version != 1 {
         return Err(Error::File {
             path: path.to_path_buf(),
             message: format!(
-                "checkpoint format version {version}; this program reads version {VERSION}"
+                "checkpoint format version {version}; this program reads versions 1 and {VERSION}"
             ),
         });
     }
@@ -558,6 +586,38 @@ pub fn read(path: &Path) -> Result<Checkpoint<'static>> {
     }
     let events = d.option("the events", |d| d.str("the events"))?;
     let tracker = d.option("the remnant tracker", |d| decode_tracker(d, n))?;
+    let (point_masses, accreted_sum) = if version >= 2 {
+        let m = d.count("the point-mass count", 1)?;
+        let all = Some(m);
+        let pm = PointMasses {
+            position: d.column("pm_position", VEC3, 24, all, vec3)?,
+            velocity: d.column("pm_velocity", VEC3, 24, all, vec3)?,
+            acceleration: d.column("pm_acceleration", VEC3, 24, all, vec3)?,
+            mass: d.f64s("pm_mass", all)?,
+            softening: d.f64s("pm_softening", all)?,
+            accretion_radius: d.f64s("pm_accretion_radius", all)?,
+            potential: d.f64s("pm_potential", all)?,
+            star: d.column("pm_star", I32, 4, all, |b| {
+                i32::from_le_bytes([b[0], b[1], b[2], b[3]])
+            })?,
+            accreted_mass: d.f64s("pm_accreted_mass", all)?,
+            accreted_count: d.column("pm_accreted_count", U64, 8, all, |b| {
+                let mut a = [0u8; 8];
+                a.copy_from_slice(&b[..8]);
+                u64::from_le_bytes(a)
+            })?,
+            spin: d.column("pm_spin", VEC3, 24, all, vec3)?,
+        };
+        let nw = d.count("the accreted energy sum", 8)?;
+        let words = (0..nw)
+            .map(|_| d.u64("the accreted energy sum"))
+            .collect::<Result<Vec<u64>>>()?;
+        let sum = ExactSum::from_words(&words)
+            .map_err(|e| d.bad(format!("the accreted energy sum: {e}")))?;
+        (pm, sum)
+    } else {
+        (PointMasses::new(), ExactSum::new())
+    };
     let expected = d.hash.value();
     let found = d.u64("the checksum")?;
     if d.left != 0 {
@@ -584,6 +644,8 @@ pub fn read(path: &Path) -> Result<Checkpoint<'static>> {
         tables,
         events,
         tracker: tracker.map(Cow::Owned),
+        point_masses: Cow::Owned(point_masses),
+        accreted_sum,
     })
 }
 
@@ -709,6 +771,23 @@ mod tests {
             tables: vec![("energy.csv".into(), 1234), ("bound.csv".into(), 56)],
             events: Some("event,t,star_a,star_b,separation\n".into()),
             tracker: Some(Cow::Owned(tracker)),
+            point_masses: Cow::Owned({
+                let mut pm = PointMasses::new();
+                pm.push([1.0, 2.0, 3.0], [-0.1, 0.2, 0.0], 1.4, 0.05);
+                pm.push([-1.0, 0.5, 0.0], [0.0, -0.3, 0.1], 0.6, 0.02);
+                pm.accretion_radius[1] = 0.1;
+                pm.accreted_mass[1] = 0.01;
+                pm.accreted_count[1] = 3;
+                pm.spin[1] = [1e-3, -2e-3, 5e-4];
+                pm.potential[0] = -2.5;
+                pm.star[0] = 1;
+                pm
+            }),
+            accreted_sum: {
+                let mut s = ExactSum::new();
+                s.add(0.125);
+                s
+            },
         }
     }
 

@@ -1618,6 +1618,17 @@ impl<C: Communicator> Evolution for RankSimulation<'_, C> {
     }
 }
 
+/// The error of a distributed run with `n` point masses: not supported yet.
+fn point_masses_refused(n: usize) -> Error {
+    Error::InvalidParameter {
+        name: "point_masses".into(),
+        message: format!(
+            "{n} point masses: a run on several ranks does not support point masses yet \
+             (run it in one process, without --ranks)"
+        ),
+    }
+}
+
 /// [`simulation::run`](crate::simulation::run) on the ranks of `comm`: rank 0 checks the output
 /// folder, builds the initial particles and writes every file; the particles and the work are
 /// spread over the ranks (module docs). The outputs are byte-identical to the serial run's for
@@ -1639,9 +1650,18 @@ pub fn run_distributed<C: Communicator>(
 ) -> Result<(RunSummary, RankRunStats)> {
     let rank0 = comm.rank() == 0;
     let physics = Physics::from_params(params)?;
+    if !params.point_masses.is_empty() {
+        return Err(point_masses_refused(params.point_masses.len()));
+    }
     let prepared = if rank0 {
         prepare_outputs(params, base, out_dir, options)
-            .and_then(|earlier| Ok((earlier, crate::setup::initial_particles(params, base)?)))
+            .and_then(|earlier| {
+                let (particles, pm) = crate::simulation::initial_state(params, base)?;
+                if !pm.is_empty() {
+                    return Err(point_masses_refused(pm.len()));
+                }
+                Ok((earlier, particles))
+            })
             .map(Some)
     } else {
         Ok(None)

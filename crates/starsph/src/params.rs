@@ -76,6 +76,29 @@ pub struct RunParameters {
     /// How snapshots are written (StarSmasher `.sph` when the section is absent).
     #[serde(default)]
     pub output: OutputSection,
+    /// `[[point_masses]]`: point masses added to the initial conditions, whatever they are
+    /// (none when absent).
+    #[serde(default)]
+    pub point_masses: Vec<PointMassEntry>,
+}
+
+/// One `[[point_masses]]` entry: a point mass added to the initial conditions
+/// ([`crate::point_mass::PointMasses`]). They need `[gravity]` and open boundaries.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PointMassEntry {
+    /// Mass (> 0).
+    pub mass: f64,
+    /// Position.
+    pub position: Vec3,
+    /// Velocity (default 0).
+    #[serde(default)]
+    pub velocity: Vec3,
+    /// Softening length ε (> 0): the kernel's h of the point mass.
+    pub softening: f64,
+    /// Accretion radius (≥ 0; default 0: it accretes nothing).
+    #[serde(default)]
+    pub accretion_radius: f64,
 }
 
 impl std::fmt::Debug for RunParameters {
@@ -94,6 +117,9 @@ impl std::fmt::Debug for RunParameters {
             .field("initial", &self.initial);
         if self.output != OutputSection::default() {
             d.field("output", &self.output);
+        }
+        if !self.point_masses.is_empty() {
+            d.field("point_masses", &self.point_masses);
         }
         d.finish()
     }
@@ -454,6 +480,17 @@ impl RunParameters {
         }
     }
 
+    /// The point masses of `[[point_masses]]`, in their order (star tag 0).
+    pub fn point_masses(&self) -> crate::point_mass::PointMasses {
+        let mut pm = crate::point_mass::PointMasses::new();
+        for e in &self.point_masses {
+            pm.push(e.position, e.velocity, e.mass, e.softening);
+            let k = pm.len() - 1;
+            pm.accretion_radius[k] = e.accretion_radius;
+        }
+        pm
+    }
+
     /// G of `[gravity]` (1 without the section).
     pub fn gravitational_constant(&self) -> f64 {
         self.gravity.as_ref().map_or(1.0, |g| g.constant)
@@ -615,8 +652,43 @@ impl RunParameters {
                     .into(),
             ));
         }
+        self.validate_point_masses()?;
         crate::setup::SetUp::validate(self.initial.set_up(), self)?;
         crate::setup::check_budget(self, budget)
+    }
+
+    /// The checks of `[[point_masses]]`: each key's range (the error names it as
+    /// `point_masses[i].key`, i from 0), and `[gravity]` with open boundaries when there are any.
+    fn validate_point_masses(&self) -> Result<()> {
+        for (i, e) in self.point_masses.iter().enumerate() {
+            let key = |k: &str| format!("point_masses[{i}].{k}");
+            positive_above(&key("mass"), e.mass, 0.0)?;
+            positive_above(&key("softening"), e.softening, 0.0)?;
+            non_negative(&key("accretion_radius"), e.accretion_radius)?;
+            for (name, v) in [("position", e.position), ("velocity", e.velocity)] {
+                if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                    return Err(bad(
+                        &key(name),
+                        format!("every component must be finite, got {x}"),
+                    ));
+                }
+            }
+        }
+        if !self.point_masses.is_empty() {
+            if self.gravity.is_none() {
+                return Err(bad(
+                    "gravity",
+                    "[[point_masses]] need self-gravity: add a [gravity] section".into(),
+                ));
+            }
+            if self.boundary.periodic.iter().any(|&p| p) {
+                return Err(bad(
+                    "point_masses",
+                    "point masses need open boundaries".into(),
+                ));
+            }
+        }
+        Ok(())
     }
 }
 

@@ -8,7 +8,7 @@
 //! [`PointMasses::len`]. Units are code units (G = 1, M☉, R☉ for stellar runs).
 
 use crate::error::{Error, Result};
-use crate::math::Vec3;
+use crate::math::{norm2, Vec3};
 
 /// The point masses of a run.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -34,6 +34,9 @@ pub struct PointMasses {
     pub accreted_mass: Vec<f64>,
     /// Gas particles absorbed so far.
     pub accreted_count: Vec<u64>,
+    /// Spin angular momentum: the orbital angular momentum, about the point mass, of the gas it
+    /// has absorbed (and any given at the start).
+    pub spin: Vec<Vec3>,
 }
 
 impl PointMasses {
@@ -55,6 +58,7 @@ impl PointMasses {
         self.star.push(0);
         self.accreted_mass.push(0.0);
         self.accreted_count.push(0);
+        self.spin.push([0.0; 3]);
     }
 
     /// Appends every point mass of `other` after these.
@@ -69,6 +73,7 @@ impl PointMasses {
         self.star.extend(other.star);
         self.accreted_mass.extend(other.accreted_mass);
         self.accreted_count.extend(other.accreted_count);
+        self.spin.extend(other.spin);
     }
 
     /// Number of point masses.
@@ -95,6 +100,7 @@ impl PointMasses {
                 ("point mass star", self.star.len()),
                 ("point mass accreted_mass", self.accreted_mass.len()),
                 ("point mass accreted_count", self.accreted_count.len()),
+                ("point mass spin", self.spin.len()),
             ],
         )
     }
@@ -145,6 +151,66 @@ impl PointMasses {
     }
 }
 
+/// The point mass that absorbs a gas particle at `x` with velocity `v`, if any: among the point
+/// masses k whose accretion radius holds it (|x − x_k| < r_acc,k) and to which it is bound (specific
+/// orbital energy e = ½|v − v_k|² − G m_k / |x − x_k| < 0), the most bound (smallest e; the lower
+/// index among equals). G = `g`.
+pub fn accretor(pm: &PointMasses, g: f64, x: &Vec3, v: &Vec3) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for k in 0..pm.len() {
+        let ra = pm.accretion_radius[k];
+        if !(ra > 0.0) {
+            continue;
+        }
+        let d = sub(x, &pm.position[k]);
+        let r2 = norm2(&d);
+        if !(r2 < ra * ra) {
+            continue;
+        }
+        let dv = sub(v, &pm.velocity[k]);
+        let e = 0.5 * norm2(&dv) - g * pm.mass[k] / r2.sqrt();
+        if e < 0.0 && best.is_none_or(|(_, b)| e < b) {
+            best = Some((k, e));
+        }
+    }
+    best.map(|(k, _)| k)
+}
+
+/// Point mass `k` absorbs a gas particle of mass `m`, position `x` and velocity `v`: its mass
+/// becomes M = m_k + m, its position and velocity those of the centre of mass of both, and the
+/// orbital angular momentum of the pair about its centre of mass, μ (x − x_k) × (v − v_k) with
+/// μ = m m_k / M, joins its spin. Since m_k x_k × v_k + m x × v = M X × V + μ (x − x_k) × (v − v_k),
+/// the mass, the momentum and the angular momentum (orbital plus spin) are conserved to round-off.
+/// The accreted mass and count are recorded.
+pub fn absorb(pm: &mut PointMasses, k: usize, m: f64, x: &Vec3, v: &Vec3) {
+    let mk = pm.mass[k];
+    let total = mk + m;
+    let mu = m * mk / total;
+    let d = sub(x, &pm.position[k]);
+    let dv = sub(v, &pm.velocity[k]);
+    let l = cross(&d, &dv);
+    for c in 0..3 {
+        pm.spin[k][c] += mu * l[c];
+        pm.position[k][c] = (mk * pm.position[k][c] + m * x[c]) / total;
+        pm.velocity[k][c] = (mk * pm.velocity[k][c] + m * v[c]) / total;
+    }
+    pm.mass[k] = total;
+    pm.accreted_mass[k] += m;
+    pm.accreted_count[k] += 1;
+}
+
+fn sub(a: &Vec3, b: &Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,6 +238,44 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn absorption_conserves_mass_momentum_and_angular_momentum() {
+        let mut pm = PointMasses::new();
+        pm.push([0.1, -0.2, 0.3], [0.01, 0.02, -0.03], 1.3, 0.05);
+        pm.accretion_radius[0] = 0.5;
+        let (m, x, v) = (0.01, [0.3, -0.1, 0.25], [-0.2, 0.4, 0.1]);
+        let totals = |pm: &PointMasses, gas: Option<(f64, Vec3, Vec3)>| {
+            let mut mass = pm.mass[0];
+            let mut p: Vec3 = std::array::from_fn(|c| pm.mass[0] * pm.velocity[0][c]);
+            let lx = cross(&pm.position[0], &pm.velocity[0]);
+            let mut l: Vec3 = std::array::from_fn(|c| pm.mass[0] * lx[c] + pm.spin[0][c]);
+            if let Some((m, x, v)) = gas {
+                mass += m;
+                let lg = cross(&x, &v);
+                for c in 0..3 {
+                    p[c] += m * v[c];
+                    l[c] += m * lg[c];
+                }
+            }
+            (mass, p, l)
+        };
+        let before = totals(&pm, Some((m, x, v)));
+        assert_eq!(accretor(&pm, 1.0, &x, &v), Some(0));
+        absorb(&mut pm, 0, m, &x, &v);
+        let after = totals(&pm, None);
+        // Round-off: a few ulps of the largest term of each sum (the terms are O(1) here).
+        let tol = 16.0 * f64::EPSILON;
+        assert!((before.0 - after.0).abs() <= tol);
+        for c in 0..3 {
+            assert!((before.1[c] - after.1[c]).abs() <= tol, "p{c}");
+            assert!((before.2[c] - after.2[c]).abs() <= tol, "l{c}");
+        }
+        assert_eq!((pm.accreted_count[0], pm.accreted_mass[0]), (1, m));
+        // Unbound (fast) or outside the radius: not absorbed.
+        assert_eq!(accretor(&pm, 1.0, &x, &[10.0, 0.0, 0.0]), None);
+        assert_eq!(accretor(&pm, 1.0, &[2.0, 0.0, 0.0], &v), None);
     }
 
     #[test]

@@ -463,6 +463,26 @@ impl RemnantTracker {
         self.stars.iter().map(|s| s.0).collect()
     }
 
+    /// Follows the removal of the particles `removed` (indices before it, ascending; gas absorbed
+    /// by point masses): the core members among them are dropped, the others renumbered as the
+    /// surviving particles keep their order, and the particle count lowered. A star's total mass
+    /// is kept (its absorbed gas went into a point mass). Indices out of range are ignored.
+    pub fn remove_particles(&mut self, removed: &[usize]) {
+        if removed.is_empty() {
+            return;
+        }
+        for star in &mut self.stars {
+            star.1 = star
+                .1
+                .iter()
+                .filter(|i| removed.binary_search(i).is_err())
+                .map(|&i| i - removed.partition_point(|&r| r < i))
+                .collect();
+        }
+        let gone = removed.iter().filter(|&&r| r < self.particles).count();
+        self.particles -= gone;
+    }
+
     /// The core particles of each star (indices, ascending), in the order of [`Self::ids`].
     pub fn core_members(&self) -> Vec<&[usize]> {
         self.stars.iter().map(|s| s.1.as_slice()).collect()
@@ -906,6 +926,11 @@ impl RemnantFiles {
     /// The tracker.
     pub fn tracker(&self) -> &RemnantTracker {
         &self.tracker
+    }
+
+    /// [`RemnantTracker::remove_particles`] on the tracker.
+    pub fn remove_particles(&mut self, removed: &[usize]) {
+        self.tracker.remove_particles(removed);
     }
 
     /// The bytes written into `bound.csv` and `remnants.csv` so far, and the text of

@@ -40,6 +40,7 @@ use crate::math::Vec3;
 use crate::pairs::Workspace;
 use crate::params::{EosSection, RunParameters, SmoothingMode, ViscositySection};
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 use crate::smoothing::{check_neighbour_number, starcrash_update};
 
 /// Totals of one state.
@@ -121,6 +122,23 @@ impl DiagnosticSums {
         }
         if !potential_ok {
             self.potential.add(f64::NAN);
+        }
+    }
+
+    /// Adds the terms of every point mass of `pm` (no internal energy; their spins join the
+    /// angular momentum).
+    pub fn add_point_masses(&mut self, pm: &PointMasses) {
+        for k in 0..pm.len() {
+            self.add(
+                pm.mass[k],
+                &pm.position[k],
+                &pm.velocity[k],
+                0.0,
+                pm.potential[k],
+            );
+            for c in 0..3 {
+                self.angular_momentum[c].add(pm.spin[k][c]);
+            }
         }
     }
 
@@ -516,6 +534,17 @@ pub struct Simulation {
     /// otherwise).
     pub entropy: Vec<f64>,
     initialised_h: bool,
+    /// The point masses (accelerations and potentials of the current state).
+    pub point_masses: PointMasses,
+    /// Energy that accretion has taken out of the gas and the point masses so far, the change of
+    /// the total energy [`Diagnostics::total`] over each accretion (exactly rounded): the total
+    /// energy plus this is what the integrator conserves.
+    pub accreted_energy: f64,
+    /// The exact sum behind [`accreted_energy`](Self::accreted_energy).
+    accreted_sum: ExactSum,
+    /// The gas particles that the point masses absorbed in the last step, by their indices
+    /// before it (ascending); the others kept their order.
+    pub absorbed: Vec<usize>,
     /// Per-step buffers reused from step to step.
     scratch: StepScratch,
 }
@@ -563,6 +592,22 @@ impl Simulation {
     /// each particle's entropy A_i comes from its initial u and ρ as given (a star set-up gives
     /// the profile's ρ; where ρ ≤ 0, the SPH density of the first evaluation is used).
     pub fn new(physics: Physics, particles: Particles) -> Result<Simulation> {
+        Simulation::with_point_masses(physics, particles, PointMasses::new())
+    }
+
+    /// [`new`](Self::new) with the point masses `point_masses` (their accelerations and
+    /// potentials are computed with the gas rates).
+    ///
+    /// # Errors
+    /// Those of [`new`](Self::new) and [`PointMasses::validate`]; [`Error::InvalidParameter`]
+    /// naming `gravity` when there are point masses but no self-gravity, or `box` when there are
+    /// point masses in a periodic box (not supported).
+    pub fn with_point_masses(
+        physics: Physics,
+        particles: Particles,
+        point_masses: PointMasses,
+    ) -> Result<Simulation> {
+        check_point_masses(&physics, &point_masses)?;
         particles.validate_for_run()?;
         if let Some(b) = &physics.boundary {
             b.check_inside(&particles.position)?;
@@ -582,8 +627,13 @@ impl Simulation {
             timings: StepTimings::default(),
             entropy: Vec::new(),
             initialised_h: false,
+            point_masses,
+            accreted_energy: 0.0,
+            accreted_sum: ExactSum::new(),
+            absorbed: Vec::new(),
             scratch: StepScratch::default(),
         };
+        sim.scratch.pm_v_pred = sim.point_masses.velocity.clone();
         let given_density = sim.particles.density.clone();
         let (v, u) = (
             sim.particles.velocity.clone(),
@@ -632,6 +682,9 @@ impl Simulation {
             crate::error::check_lengths(n, &[("entropy", c.entropy.len())])?;
         }
         check_neighbour_number(physics.neighbours, n)?;
+        let point_masses = c.point_masses.clone().into_owned();
+        point_masses.check_lengths()?;
+        check_point_masses(&physics, &point_masses)?;
         Ok(Simulation {
             physics,
             particles,
@@ -645,24 +698,50 @@ impl Simulation {
             timings: StepTimings::default(),
             entropy: c.entropy.to_vec(),
             initialised_h: true,
+            point_masses,
+            accreted_energy: c.accreted_sum.value(),
+            accreted_sum: c.accreted_sum.clone(),
+            absorbed: Vec::new(),
             scratch: StepScratch::default(),
         })
     }
 
     /// Totals of the current state.
     pub fn diagnostics(&self) -> Diagnostics {
-        Diagnostics::of(&self.particles, self.time)
+        let mut sums = DiagnosticSums::default();
+        sums.add_particles(&self.particles);
+        sums.add_point_masses(&self.point_masses);
+        sums.finish(self.time)
     }
 
-    /// The time step the current rates allow: min_i [C h_i / v_sig,i, C_a √(h_i/|a_i|)].
+    /// The exact sum behind [`accreted_energy`](Self::accreted_energy).
+    pub fn accreted_sum(&self) -> &ExactSum {
+        &self.accreted_sum
+    }
+
+    /// The time step the current rates allow: min_i [C h_i / v_sig,i, C_a √(h_i/|a_i|)], and
+    /// with point masses the limits of
+    /// [`point_mass_step`](crate::gravity::point_mass::point_mass_step).
     pub fn allowed_dt(&self) -> f64 {
         let p = &self.particles;
-        allowed_step(
+        let gas = allowed_step(
             &self.physics,
             &p.smoothing_length,
             &self.signal_speed,
             &p.acceleration,
-        )
+        );
+        let pm = &self.point_masses;
+        match &self.physics.gravity {
+            Some(g) if !pm.is_empty() => gas.min(crate::gravity::point_mass::point_mass_step(
+                self.physics.acceleration,
+                g.gravitational_constant,
+                &pm.position,
+                &pm.mass,
+                &pm.softening,
+                &pm.acceleration,
+            )),
+            _ => gas,
+        }
     }
 
     /// Advances by one kick-drift-kick step of `dt` (see the module docs).
@@ -694,12 +773,16 @@ impl Simulation {
         );
         (self.floored, self.floor_sum) = floors;
         self.floor_energy = self.floor_sum.value();
+        let mut pm_v_pred = std::mem::take(&mut self.scratch.pm_v_pred);
+        kick_drift_point_masses(&mut self.point_masses, dt, &mut pm_v_pred);
         self.step += 1;
+        self.absorbed.clear();
         self.check_finite()?;
         let drift_seconds = clock.elapsed().as_secs_f64();
         let step = self.step;
         // A value the rates cannot take (a NaN, an overflowing pressure) is the run diverging at
         // this step.
+        self.scratch.pm_v_pred = pm_v_pred;
         let rates = self.compute_rates(&v_pred, &u_pred);
         self.scratch.v_pred = v_pred;
         self.scratch.u_pred = u_pred;
@@ -709,10 +792,79 @@ impl Simulation {
         kick(&mut self.particles, half, &mut floors);
         (self.floored, self.floor_sum) = floors;
         self.floor_energy = self.floor_sum.value();
+        kick_point_masses(&mut self.point_masses, half);
         self.time += dt;
         let checked = self.check_finite();
         self.timings.kick_drift = drift_seconds + clock.elapsed().as_secs_f64();
-        checked
+        checked?;
+        self.accrete().map_err(diverged_at(step))
+    }
+
+    /// Accretion at the end of a step: every gas particle inside a point mass's accretion radius
+    /// and bound to it is absorbed by the most bound such point mass
+    /// ([`crate::point_mass::accretor`], decided on the state at the end of the step, then
+    /// absorbed in index order with [`crate::point_mass::absorb`]); the absorbed particles are
+    /// removed (the others keep their order, their indices are in
+    /// [`absorbed`](Self::absorbed)), the rates of the new state computed, and the change of the
+    /// total energy added to [`accreted_energy`](Self::accreted_energy).
+    fn accrete(&mut self) -> Result<()> {
+        let Some(g) = self
+            .physics
+            .gravity
+            .as_ref()
+            .map(|g| g.gravitational_constant)
+        else {
+            return Ok(());
+        };
+        let pm = &self.point_masses;
+        if !pm.accretion_radius.iter().any(|&r| r > 0.0) {
+            return Ok(());
+        }
+        let p = &self.particles;
+        let targets: Vec<(usize, usize)> = (0..p.len())
+            .filter_map(|j| {
+                crate::point_mass::accretor(pm, g, &p.position[j], &p.velocity[j]).map(|k| (j, k))
+            })
+            .collect();
+        if targets.is_empty() {
+            return Ok(());
+        }
+        let n_left = p.len() - targets.len();
+        check_neighbour_number(self.physics.neighbours, n_left)?;
+        let before = self.diagnostics().total();
+        for &(j, k) in &targets {
+            let p = &self.particles;
+            crate::point_mass::absorb(
+                &mut self.point_masses,
+                k,
+                p.mass[j],
+                &p.position[j],
+                &p.velocity[j],
+            );
+        }
+        self.absorbed = targets.iter().map(|&(j, _)| j).collect();
+        let mut keep = vec![true; self.particles.len()];
+        for &j in &self.absorbed {
+            keep[j] = false;
+        }
+        retain_particles(&mut self.particles, &keep);
+        retain(&mut self.signal_speed, &keep);
+        retain(&mut self.pressure, &keep);
+        if self.entropy.len() == keep.len() {
+            retain(&mut self.entropy, &keep);
+        }
+        let (v, u) = (
+            self.particles.velocity.clone(),
+            self.particles.internal_energy.clone(),
+        );
+        let pm_v = self.point_masses.velocity.clone();
+        self.scratch.pm_v_pred = pm_v;
+        self.compute_rates(&v, &u)?;
+        let after = self.diagnostics().total();
+        self.accreted_sum.add(before);
+        self.accreted_sum.add(-after);
+        self.accreted_energy = self.accreted_sum.value();
+        Ok(())
     }
 
     fn check_finite(&self) -> Result<()> {
@@ -722,6 +874,25 @@ impl Simulation {
                 return Err(Error::Diverged {
                     step: self.step,
                     index: i,
+                    field,
+                    value,
+                });
+            }
+        }
+        let pm = &self.point_masses;
+        for k in 0..pm.len() {
+            let fields: [(&'static str, f64); 6] = [
+                ("point mass x", pm.position[k][0]),
+                ("point mass y", pm.position[k][1]),
+                ("point mass z", pm.position[k][2]),
+                ("point mass vx", pm.velocity[k][0]),
+                ("point mass vy", pm.velocity[k][1]),
+                ("point mass vz", pm.velocity[k][2]),
+            ];
+            if let Some((field, value)) = fields.into_iter().find(|(_, v)| !v.is_finite()) {
+                return Err(Error::Diverged {
+                    step: self.step,
+                    index: k,
                     field,
                     value,
                 });
@@ -1016,6 +1187,10 @@ impl Simulation {
                 &mut sc.gravity_acceleration,
                 &mut p.potential,
             )?;
+            let pm = &mut self.point_masses;
+            if !pm.is_empty() {
+                add_point_mass_gravity_of(g, p, pm, &mut sc.gravity_acceleration)?;
+            }
             for (a, ag) in p.acceleration.iter_mut().zip(&sc.gravity_acceleration) {
                 for k in 0..3 {
                     a[k] += ag[k];
@@ -1031,6 +1206,14 @@ impl Simulation {
                 }
             }
             p.internal_energy_rate.fill(0.0);
+            let pm = &mut self.point_masses;
+            if sc.pm_v_pred.len() == pm.len() {
+                for k in 0..pm.len() {
+                    for c in 0..3 {
+                        pm.acceleration[k][c] -= sc.pm_v_pred[k][c] / damping_time;
+                    }
+                }
+            }
         }
         self.timings = timings;
         Ok(())
@@ -1107,7 +1290,156 @@ struct StepScratch {
     gravity_acceleration: Vec<Vec3>,
     /// Velocities and internal energies predicted to the end of the step (in [`Simulation::advance`]).
     v_pred: Vec<Vec3>,
+    /// The point masses' velocities predicted to the end of the step.
+    pm_v_pred: Vec<Vec3>,
     u_pred: Vec<f64>,
+}
+
+/// Point masses need self-gravity and open boundaries, and valid fields.
+fn check_point_masses(physics: &Physics, pm: &PointMasses) -> Result<()> {
+    if pm.is_empty() {
+        return pm.check_lengths();
+    }
+    pm.validate()?;
+    if physics.gravity.is_none() {
+        return Err(Error::InvalidParameter {
+            name: "gravity".into(),
+            message: format!(
+                "{} point masses need self-gravity: add a [gravity] section",
+                pm.len()
+            ),
+        });
+    }
+    if physics.boundary.is_some() {
+        return Err(Error::InvalidParameter {
+            name: "box".into(),
+            message: "point masses in a periodic box are not supported".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Adds the point masses' gravity to the gas accelerations `gas_acceleration` and to `p.potential`,
+/// and sets the point masses' accelerations and potentials
+/// ([`crate::gravity::point_mass::add_point_mass_gravity`], softened with the kernel of `g`).
+fn add_point_mass_gravity_of(
+    g: &GravityOptions,
+    p: &mut Particles,
+    pm: &mut PointMasses,
+    gas_acceleration: &mut [Vec3],
+) -> Result<()> {
+    use crate::gravity::point_mass::{add_point_mass_gravity, GasSources, PointSources};
+    pm.check_lengths()?;
+    crate::error::check_lengths(
+        p.len(),
+        &[
+            ("potential", p.potential.len()),
+            ("gravity acceleration", gas_acceleration.len()),
+        ],
+    )?;
+    let gas = GasSources {
+        position: &p.position,
+        mass: &p.mass,
+        smoothing_length: &p.smoothing_length,
+    };
+    let src = PointSources {
+        position: &pm.position,
+        mass: &pm.mass,
+        softening: &pm.softening,
+    };
+    let (acc, pot) = (&mut pm.acceleration, &mut pm.potential);
+    let gc = g.gravitational_constant;
+    match g.kernel {
+        KernelChoice::M4 | KernelChoice::M4Table => add_point_mass_gravity(
+            &M4,
+            gc,
+            gas,
+            src,
+            gas_acceleration,
+            &mut p.potential,
+            acc,
+            pot,
+        ),
+        KernelChoice::WendlandC4 => add_point_mass_gravity(
+            &WendlandC4,
+            gc,
+            gas,
+            src,
+            gas_acceleration,
+            &mut p.potential,
+            acc,
+            pot,
+        ),
+    }
+    const CAUSE: &str = "point-mass gravity overflowed";
+    crate::particles::check_finite_vectors(["ax", "ay", "az"], gas_acceleration, CAUSE)?;
+    crate::particles::check_finite("phi", &p.potential, CAUSE)?;
+    for k in 0..pm.len() {
+        let a = pm.acceleration[k];
+        if let Some(v) = a
+            .into_iter()
+            .chain([pm.potential[k]])
+            .find(|v| !v.is_finite())
+        {
+            return Err(Error::InvalidPointMass {
+                index: k,
+                field: "acceleration",
+                value: v,
+                reason: CAUSE,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The first kick and the drift of the point masses for a step of `dt`, with their velocities
+/// predicted to its end in `v_pred` (resized to their number).
+pub(crate) fn kick_drift_point_masses(pm: &mut PointMasses, dt: f64, v_pred: &mut Vec<Vec3>) {
+    let half = 0.5 * dt;
+    v_pred.resize(pm.len(), [0.0; 3]);
+    for k in 0..pm.len() {
+        for c in 0..3 {
+            pm.velocity[k][c] += pm.acceleration[k][c] * half;
+            pm.position[k][c] += pm.velocity[k][c] * dt;
+            v_pred[k][c] = pm.velocity[k][c] + pm.acceleration[k][c] * half;
+        }
+    }
+}
+
+/// The second kick of the point masses, by `half` the step.
+pub(crate) fn kick_point_masses(pm: &mut PointMasses, half: f64) {
+    for k in 0..pm.len() {
+        for c in 0..3 {
+            pm.velocity[k][c] += pm.acceleration[k][c] * half;
+        }
+    }
+}
+
+/// Keeps the entries of `v` where `keep` is true, in their order.
+fn retain<T>(v: &mut Vec<T>, keep: &[bool]) {
+    let mut i = 0;
+    v.retain(|_| {
+        let k = keep.get(i).copied().unwrap_or(true);
+        i += 1;
+        k
+    });
+}
+
+/// Keeps the particles where `keep` is true, in their order (every column).
+fn retain_particles(p: &mut Particles, keep: &[bool]) {
+    retain(&mut p.position, keep);
+    retain(&mut p.velocity, keep);
+    retain(&mut p.acceleration, keep);
+    retain(&mut p.mass, keep);
+    retain(&mut p.smoothing_length, keep);
+    retain(&mut p.density, keep);
+    retain(&mut p.internal_energy, keep);
+    retain(&mut p.internal_energy_rate, keep);
+    retain(&mut p.potential, keep);
+    retain(&mut p.mean_molecular_weight, keep);
+    retain(&mut p.star, keep);
+    retain(&mut p.velocity_divergence, keep);
+    retain(&mut p.neighbour_count, keep);
 }
 
 /// The error of a step `step` whose rates met an invalid particle: the run diverged there.
@@ -1337,11 +1669,25 @@ pub fn write_snapshot(
     snap: &crate::io::SphSnapshot,
     format: crate::params::SnapshotFormat,
 ) -> Result<()> {
+    write_snapshot_with_point_masses(path, snap, &PointMasses::new(), format)
+}
+
+/// [`write_snapshot`] with the point masses `pm` ([`crate::io::sph::write_with_point_masses`],
+/// or the HDF5 writer's `PartType5`).
+///
+/// # Errors
+/// Those of [`write_snapshot`].
+pub fn write_snapshot_with_point_masses(
+    path: &std::path::Path,
+    snap: &crate::io::SphSnapshot,
+    pm: &PointMasses,
+    format: crate::params::SnapshotFormat,
+) -> Result<()> {
     use crate::params::SnapshotFormat;
     match format {
-        SnapshotFormat::Sph => crate::io::sph::write(path, snap),
+        SnapshotFormat::Sph => crate::io::sph::write_with_point_masses(path, snap, pm),
         #[cfg(feature = "hdf5")]
-        SnapshotFormat::Hdf5 => crate::io::hdf5::write(path, snap),
+        SnapshotFormat::Hdf5 => crate::io::hdf5::write_with_point_masses(path, snap, pm),
         #[cfg(not(feature = "hdf5"))]
         SnapshotFormat::Hdf5 => Err(Error::InvalidParameter {
             name: "output.format".into(),
@@ -1352,6 +1698,11 @@ pub fn write_snapshot(
 
 /// Header of `energy.csv`.
 pub const ENERGY_HEADER: &str = "step,t,dt,ekin,eint,epot,etot,px,py,pz,lx,ly,lz";
+
+/// The column that `energy.csv` gains at its end in a run with point masses: the energy accretion
+/// has taken out so far ([`Simulation::accreted_energy`]; etot + eacc is what the integrator
+/// conserves).
+pub const ACCRETED_ENERGY_COLUMN: &str = "eacc";
 
 fn energy_row(step: u64, dt: f64, d: &Diagnostics) -> String {
     use crate::io::text::format_g17 as g;
@@ -1647,14 +1998,59 @@ pub fn run_controlled(
         refuse_earlier(out_dir, &earlier)?;
     }
     let physics = Physics::from_params(params)?;
-    let particles = crate::setup::initial_particles(params, base)?;
-    let mut sim = Simulation::new(physics, particles)?;
+    let (particles, point_masses) = initial_state(params, base)?;
+    let mut sim = Simulation::with_point_masses(physics, particles, point_masses)?;
     let control = LoopControl {
         stop: &stop,
         checkpoint: plan,
         resume: None,
     };
     run_loop(&mut sim, true, params, out_dir, &earlier, control, progress)
+}
+
+/// The initial gas particles and point masses of `params` ([`crate::setup::initial_particles`]):
+/// with `[initial] kind = "file"` and a StarSmasher snapshot, its records with u = 0 are point
+/// masses ([`crate::io::sph::split_point_masses`]); the point masses of `[[point_masses]]` follow
+/// those of the file. `base` is the parameter file's folder.
+///
+/// # Errors
+/// Those of [`crate::setup::initial_particles`] and of the reader.
+pub fn initial_state(
+    params: &RunParameters,
+    base: &std::path::Path,
+) -> Result<(Particles, PointMasses)> {
+    use crate::setup::InitialConditions;
+    let (particles, mut point_masses) = match &params.initial {
+        InitialConditions::File(f)
+            if crate::io::Format::from_path(&f.full_path(base)) == crate::io::Format::Sph =>
+        {
+            let full = f.full_path(base);
+            crate::setup::check_budget(params, &crate::budget::MemoryBudget::process()?)?;
+            let (snap, pm) = crate::io::sph::read_with_point_masses(&full)?;
+            let input = crate::io::Input {
+                particles: snap.particles,
+                has_h: true,
+                sph: Some((snap.header, snap.cooling)),
+                lines: None,
+            };
+            input
+                .particles
+                .validate_for_run()
+                .map_err(|e| input.in_file(&full, e))?;
+            pm.validate().map_err(|e| Error::InFile {
+                path: full.clone(),
+                place: "a point mass (a record with u = 0)".into(),
+                error: Box::new(e),
+            })?;
+            (input.particles, pm)
+        }
+        _ => (
+            crate::setup::initial_particles(params, base)?,
+            PointMasses::new(),
+        ),
+    };
+    point_masses.append(params.point_masses());
+    Ok((particles, point_masses))
 }
 
 /// The check of the output folder before a distributed run: the outputs of an earlier run it
@@ -1791,6 +2187,19 @@ pub(crate) trait Evolution {
     fn as_serial(&self) -> Option<&Simulation> {
         None
     }
+    /// The gas particles absorbed by point masses in the last step (indices before it,
+    /// ascending).
+    fn absorbed(&self) -> &[usize] {
+        &[]
+    }
+    /// The point masses of the state (on the writer), `None` where there are none.
+    fn point_masses(&self) -> Option<&PointMasses> {
+        None
+    }
+    /// The energy accretion has taken out so far.
+    fn accreted_energy(&self) -> f64 {
+        0.0
+    }
 }
 
 impl Evolution for Simulation {
@@ -1826,6 +2235,15 @@ impl Evolution for Simulation {
     }
     fn as_serial(&self) -> Option<&Simulation> {
         Some(self)
+    }
+    fn absorbed(&self) -> &[usize] {
+        &self.absorbed
+    }
+    fn point_masses(&self) -> Option<&PointMasses> {
+        Some(&self.point_masses).filter(|pm| !pm.is_empty())
+    }
+    fn accreted_energy(&self) -> f64 {
+        self.accreted_energy
     }
 }
 
@@ -1867,6 +2285,16 @@ pub(crate) fn run_loop<S: Evolution>(
         };
         energy = Some(std::io::BufWriter::new(file));
     }
+    // Runs with point masses: energy.csv ends with the accreted energy.
+    let with_point_masses = sim.point_masses().is_some();
+    let energy_line = |step: u64, dt: f64, d: &Diagnostics, sim: &S| {
+        let mut row = energy_row(step, dt, d);
+        if with_point_masses {
+            row.push(',');
+            row.push_str(&crate::io::text::format_g17(sim.accreted_energy()));
+        }
+        row
+    };
     let mut energy_length = match &resume {
         Some(state) => state.table("energy.csv", &energy_path)?,
         None => 0,
@@ -1891,9 +2319,11 @@ pub(crate) fn run_loop<S: Evolution>(
         let p = p.into_owned();
         let snap = snapshot_of(p, sim.physics(), step, time, params, index, dt)?;
         let format = params.output.format;
-        write_snapshot(
+        let none = PointMasses::new();
+        write_snapshot_with_point_masses(
             &out_dir.join(snapshot_file_name(index, format)),
             &snap,
+            sim.point_masses().unwrap_or(&none),
             format,
         )?;
         Ok(Some(snap.particles))
@@ -1911,9 +2341,14 @@ pub(crate) fn run_loop<S: Evolution>(
     let resumed_from = resume.as_ref().map(|s| (s.step, s.time));
     let (first, mut snapshots, mut next_output, mut remnants) = match resume {
         None => {
-            energy_length += write_row(ENERGY_HEADER.to_string())?;
+            let header = if with_point_masses {
+                format!("{ENERGY_HEADER},{ACCRETED_ENERGY_COLUMN}")
+            } else {
+                ENERGY_HEADER.to_string()
+            };
+            energy_length += write_row(header)?;
             let first = sim.totals()?;
-            energy_length += write_row(energy_row(0, 0.0, &first))?;
+            energy_length += write_row(energy_line(0, 0.0, &first, sim))?;
             let state = write_snap(sim, 0, 0.0)?;
             let mut remnants = match (gravity, &state) {
                 (Some(g), Some(p)) => Some(crate::remnants::RemnantFiles::create(out_dir, p, g)?),
@@ -2048,6 +2483,8 @@ pub(crate) fn run_loop<S: Evolution>(
             tables,
             events,
             tracker,
+            point_masses: std::borrow::Cow::Borrowed(&serial.point_masses),
+            accreted_sum: serial.accreted_sum.clone(),
         };
         crate::checkpoint::write(&plan.path, &c)?;
         written += 1;
@@ -2080,8 +2517,11 @@ pub(crate) fn run_loop<S: Evolution>(
         }
         let dt = step_towards_output(sim.allowed_dt()?, next_output - sim.time(), tol);
         sim.advance(dt)?;
+        if let Some(r) = remnants.as_mut() {
+            r.remove_particles(sim.absorbed());
+        }
         let totals = sim.totals()?;
-        energy_length += write_row(energy_row(sim.steps(), dt, &totals))?;
+        energy_length += write_row(energy_line(sim.steps(), dt, &totals, sim))?;
         let output = sim.time() >= next_output - tol;
         let t = sim.time();
         if output {

@@ -41,6 +41,7 @@ mod barnes_hut;
 mod direct;
 mod distributed;
 mod interact;
+pub mod point_mass;
 mod real;
 pub mod softening;
 

@@ -28,6 +28,7 @@ use super::sph::{Cooling, SphHeader, SphSnapshot};
 use crate::error::{Error, Result};
 use crate::math::Vec3;
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 use crate::setup::star::units;
 
 /// The datasets of `PartType0` that every snapshot has, in the order they are written.
@@ -122,8 +123,20 @@ fn bad(path: &Path, object: &str, message: String) -> Error {
 /// [`Error::LengthMismatch`] for particle arrays of different lengths; [`Error::Hdf5`] or
 /// [`Error::Io`] naming `path` when the file cannot be written.
 pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
+    write_with_point_masses(path, snap, &PointMasses::new())
+}
+
+/// [`write()`] with the point masses `pm` as the group `PartType5` (written only when there are
+/// some; `NumPart_ThisFile[5]` and `NumPart_Total[5]` count them): `Coordinates`, `Velocities`,
+/// `Masses`, `SmoothingLength` (2ε, the radius where the softening kernel ends, as for the gas)
+/// and `ParticleIDs` (numbered on after the gas). [`read()`] reads the gas only.
+///
+/// # Errors
+/// Those of [`write()`], and [`Error::LengthMismatch`] for a point-mass column of another length.
+pub fn write_with_point_masses(path: &Path, snap: &SphSnapshot, pm: &PointMasses) -> Result<()> {
     let p = &snap.particles;
     snap.check_lengths()?;
+    pm.check_lengths()?;
     if let Some(i) = p
         .smoothing_length
         .iter()
@@ -137,7 +150,7 @@ pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
         });
     }
     super::atomic_write_by_name(path, |tmp| {
-        write_file(tmp, snap).map_err(|(object, e)| h5err(path, &object, e))
+        write_file(tmp, snap, pm).map_err(|(object, e)| h5err(path, &object, e))
     })
 }
 
@@ -160,13 +173,21 @@ fn array_attr<T: hdf5::H5Type>(g: &hdf5::Group, group: &str, name: &str, v: &[T]
 }
 
 fn dataset<T: hdf5::H5Type>(g: &hdf5::Group, name: &str, v: &[T]) -> WriteResult {
-    let object = format!("/PartType0/{name}");
+    dataset_in(g, "PartType0", name, v)
+}
+
+fn dataset_in<T: hdf5::H5Type>(g: &hdf5::Group, group: &str, name: &str, v: &[T]) -> WriteResult {
+    let object = format!("/{group}/{name}");
     let d = at(&object, g.new_dataset::<T>().shape(v.len()).create(name))?;
     at(&object, d.write_raw(v))
 }
 
 fn dataset3(g: &hdf5::Group, name: &str, v: &[Vec3]) -> WriteResult {
-    let object = format!("/PartType0/{name}");
+    dataset3_in(g, "PartType0", name, v)
+}
+
+fn dataset3_in(g: &hdf5::Group, group: &str, name: &str, v: &[Vec3]) -> WriteResult {
+    let object = format!("/{group}/{name}");
     let flat: Vec<f64> = v.iter().flatten().copied().collect();
     let d = at(
         &object,
@@ -175,24 +196,26 @@ fn dataset3(g: &hdf5::Group, name: &str, v: &[Vec3]) -> WriteResult {
     at(&object, d.write_raw(&flat))
 }
 
-fn write_file(tmp: &Path, snap: &SphSnapshot) -> WriteResult {
+fn write_file(tmp: &Path, snap: &SphSnapshot, pm: &PointMasses) -> WriteResult {
     let p = &snap.particles;
     let n = p.len() as u64;
+    let npm = pm.len() as u64;
     let file = at("/", hdf5::File::create(tmp))?;
     let header = at("/Header", file.create_group("Header"))?;
-    let counts = |k: u64| [k, 0, 0, 0, 0, 0];
-    array_attr(&header, "Header", "NumPart_ThisFile", &counts(n))?;
+    // Gas in type 0, point masses in type 5.
+    let counts = |f: &dyn Fn(u64) -> u64| [f(n), 0, 0, 0, 0, f(npm)];
+    array_attr(&header, "Header", "NumPart_ThisFile", &counts(&|k| k))?;
     array_attr(
         &header,
         "Header",
         "NumPart_Total",
-        &counts(n & 0xffff_ffff).map(|k| k as u32),
+        &counts(&|k| k & 0xffff_ffff).map(|k| k as u32),
     )?;
     array_attr(
         &header,
         "Header",
         "NumPart_Total_HighWord",
-        &counts(n >> 32).map(|k| k as u32),
+        &counts(&|k| k >> 32).map(|k| k as u32),
     )?;
     array_attr(&header, "Header", "MassTable", &[0.0f64; 6])?;
     scalar_attr(&header, "Header", "Time", snap.header.t)?;
@@ -247,6 +270,17 @@ fn write_file(tmp: &Path, snap: &SphSnapshot) -> WriteResult {
     if let Some(c) = &snap.cooling {
         dataset(&g, COOLING_DATASETS[0], &c.ueq)?;
         dataset(&g, COOLING_DATASETS[1], &c.tthermal)?;
+    }
+    if npm > 0 {
+        const G5: &str = "PartType5";
+        let g = at("/PartType5", file.create_group(G5))?;
+        dataset3_in(&g, G5, "Coordinates", &pm.position)?;
+        dataset3_in(&g, G5, "Velocities", &pm.velocity)?;
+        dataset_in(&g, G5, "Masses", &pm.mass)?;
+        let support: Vec<f64> = pm.softening.iter().map(|e| 2.0 * e).collect();
+        dataset_in(&g, G5, "SmoothingLength", &support)?;
+        let ids: Vec<u64> = (n + 1..=n + npm).collect();
+        dataset_in(&g, G5, "ParticleIDs", &ids)?;
     }
     at("/", file.flush())?;
     at("/", file.close())

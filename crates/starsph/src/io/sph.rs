@@ -39,6 +39,7 @@ use std::path::Path;
 use super::{atomic_write, BUFFER_BYTES};
 use crate::error::{Error, Result};
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 
 /// Payload bytes of the header record.
 pub const HEADER_BYTES: usize = 164;
@@ -609,17 +610,99 @@ fn reserve_all(p: &mut Particles, n: usize) {
 /// [`Error::File`] when there are more particles than an `i32` can count, [`Error::Io`] when
 /// writing fails.
 pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
+    write_with_point_masses(path, snap, &PointMasses::new())
+}
+
+/// [`write`] with the point masses `pm` after the gas, as StarSmasher stores them (its gas
+/// particles are records 1…n, its point masses the last ntot − n, marked by u = 0): each one a
+/// record with its position, mass, softening ε as `hp`, ρ = 0, velocity, acceleration, u = 0,
+/// du/dt = 0, its potential as `grpot`, μ = 0, its star tag as `cc`, ∇·v = 0 (and ueq = tthermal
+/// = 0 with cooling columns). `ntot` counts both.
+///
+/// A gas particle whose u is exactly 0 (a kick floored it) is written with u = the smallest
+/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass.
+///
+/// Errors: those of [`write`], and [`Error::LengthMismatch`] for a point-mass column of another
+/// length.
+pub fn write_with_point_masses(path: &Path, snap: &SphSnapshot, pm: &PointMasses) -> Result<()> {
     let p = &snap.particles;
     snap.check_lengths()?;
-    let n = p.len();
+    pm.check_lengths()?;
+    let n = p.len() + pm.len();
     let ntot = i32::try_from(n).map_err(|_| Error::File {
         path: path.to_path_buf(),
         message: format!("{n} particles do not fit the format's i32 ntot"),
     })?;
-    atomic_write(path, |w| write_to(w, ntot, snap))
+    atomic_write(path, |w| write_to(w, ntot, snap, pm))
 }
 
-fn write_to<W: Write>(w: &mut W, ntot: i32, snap: &SphSnapshot) -> std::io::Result<()> {
+/// Reads `path` ([`read`]) and takes its point masses out of the gas
+/// ([`split_point_masses`]).
+///
+/// Errors: those of [`read`].
+pub fn read_with_point_masses(path: &Path) -> Result<(SphSnapshot, PointMasses)> {
+    let mut snap = read(path)?;
+    let pm = split_point_masses(&mut snap);
+    Ok((snap, pm))
+}
+
+/// Takes the records with u = 0 (StarSmasher's point masses; ±0 both count) out of `snap`'s
+/// particles (and its cooling columns) and returns them as point masses: position, velocity,
+/// acceleration, mass, softening = `hp`, potential = `grpot`, star = `cc`; no accretion radius
+/// (the format has none), nothing accreted. The gas keeps its order.
+pub fn split_point_masses(snap: &mut SphSnapshot) -> PointMasses {
+    let p = &mut snap.particles;
+    let mut pm = PointMasses::new();
+    if !p.internal_energy.contains(&0.0) {
+        return pm;
+    }
+    let keep: Vec<bool> = p.internal_energy.iter().map(|&u| u != 0.0).collect();
+    for (i, _) in keep.iter().enumerate().filter(|(_, &k)| !k) {
+        pm.push(
+            p.position[i],
+            p.velocity[i],
+            p.mass[i],
+            p.smoothing_length[i],
+        );
+        let k = pm.len() - 1;
+        pm.acceleration[k] = p.acceleration[i];
+        pm.potential[k] = p.potential.get(i).copied().unwrap_or(0.0);
+        pm.star[k] = p.star.get(i).copied().unwrap_or(0);
+    }
+    fn retain<T>(v: &mut Vec<T>, keep: &[bool]) {
+        let mut i = 0;
+        v.retain(|_| {
+            let k = keep.get(i).copied().unwrap_or(true);
+            i += 1;
+            k
+        });
+    }
+    retain(&mut p.position, &keep);
+    retain(&mut p.velocity, &keep);
+    retain(&mut p.acceleration, &keep);
+    retain(&mut p.mass, &keep);
+    retain(&mut p.smoothing_length, &keep);
+    retain(&mut p.density, &keep);
+    retain(&mut p.internal_energy, &keep);
+    retain(&mut p.internal_energy_rate, &keep);
+    retain(&mut p.potential, &keep);
+    retain(&mut p.mean_molecular_weight, &keep);
+    retain(&mut p.star, &keep);
+    retain(&mut p.velocity_divergence, &keep);
+    retain(&mut p.neighbour_count, &keep);
+    if let Some(c) = snap.cooling.as_mut() {
+        retain(&mut c.ueq, &keep);
+        retain(&mut c.tthermal, &keep);
+    }
+    pm
+}
+
+fn write_to<W: Write>(
+    w: &mut W,
+    ntot: i32,
+    snap: &SphSnapshot,
+    pm: &PointMasses,
+) -> std::io::Result<()> {
     let p = &snap.particles;
     let cooling = snap.cooling.as_ref();
     let mut rec: Vec<u8> = Vec::with_capacity(PARTICLE_COOLING_BYTES + 2 * MARKER_BYTES);
@@ -646,7 +729,8 @@ fn write_to<W: Write>(w: &mut W, ntot: i32, snap: &SphSnapshot) -> std::io::Resu
         f.f64(p.density[i]);
         f.vec3(&p.velocity[i]);
         f.vec3(&p.acceleration[i]);
-        f.f64(p.internal_energy[i]);
+        let u = p.internal_energy[i];
+        f.f64(if u == 0.0 { f64::MIN_POSITIVE } else { u });
         f.f64(p.internal_energy_rate[i]);
         f.f64(p.potential[i]);
         f.f64(p.mean_molecular_weight[i]);
@@ -655,6 +739,29 @@ fn write_to<W: Write>(w: &mut W, ntot: i32, snap: &SphSnapshot) -> std::io::Resu
         if let Some(c) = cooling {
             f.f64(c.ueq[i]);
             f.f64(c.tthermal[i]);
+        }
+        rec.extend_from_slice(&marker);
+        w.write_all(&rec)?;
+    }
+    for k in 0..pm.len() {
+        rec.clear();
+        rec.extend_from_slice(&marker);
+        let mut f = FieldWriter { out: &mut rec };
+        f.vec3(&pm.position[k]);
+        f.f64(pm.mass[k]);
+        f.f64(pm.softening[k]);
+        f.f64(0.0);
+        f.vec3(&pm.velocity[k]);
+        f.vec3(&pm.acceleration[k]);
+        f.f64(0.0);
+        f.f64(0.0);
+        f.f64(pm.potential[k]);
+        f.f64(0.0);
+        f.i32(pm.star[k]);
+        f.f64(0.0);
+        if cooling.is_some() {
+            f.f64(0.0);
+            f.f64(0.0);
         }
         rec.extend_from_slice(&marker);
         w.write_all(&rec)?;
