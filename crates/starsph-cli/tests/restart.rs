@@ -76,6 +76,39 @@ profile = { kind = "polytrope", n = 1.5 }
 mode = "stretch"
 "#;
 
+/// RELAX's star (300 particles, no relaxation) with a point mass at its centre that accretes
+/// the gas bound to it within 0.15 and a second one orbiting outside, with a checkpoint after
+/// every step: the point masses, the accretion and the removed particles survive a restart.
+const POINT_MASSES: &str = r#"
+[run]
+end_time = 0.3
+output_interval = 0.1
+checkpoint_interval = 1e-9
+[sph]
+neighbours = 32
+[eos]
+kind = "ideal"
+gamma = 1.6666666666666667
+[gravity]
+solver = "tree"
+theta = 0.5
+[initial]
+kind = "star"
+particles = 300
+profile = { kind = "polytrope", n = 1.5 }
+mode = "stretch"
+[[point_masses]]
+mass = 0.2
+position = [0.0, 0.0, 0.0]
+softening = 0.05
+accretion_radius = 0.15
+[[point_masses]]
+mass = 0.1
+position = [2.0, 0.0, 0.0]
+velocity = [0.0, 0.8, 0.0]
+softening = 0.05
+"#;
+
 /// Every file of a run's output folder with its content, by name.
 fn outputs(d: &Dir, folder: &str) -> Vec<(String, Vec<u8>)> {
     let mut files: Vec<(String, Vec<u8>)> = fs::read_dir(d.join(folder))
@@ -215,6 +248,45 @@ fn a_relaxation_killed_and_resumed_writes_the_same_files() {
         "restart-relax",
         RELAX,
         &["out0004.sph", "energy.csv", "bound.csv", "checkpoint.bin"],
+    );
+}
+
+#[test]
+fn a_star_with_point_masses_killed_and_resumed_writes_the_same_files() {
+    let d = killed_and_resumed(
+        "restart-point-masses",
+        POINT_MASSES,
+        &["out0003.sph", "energy.csv", "bound.csv", "checkpoint.bin"],
+    );
+    // energy.csv ends with the accreted energy; the snapshots end with the two point masses
+    // (u = 0), fewer gas particles than the 300 at the start once the centre has accreted.
+    let energy = fs::read_to_string(d.join("full/energy.csv")).unwrap();
+    assert!(energy.lines().next().unwrap().ends_with(",lz,eacc"));
+    let last: f64 = energy
+        .lines()
+        .last()
+        .unwrap()
+        .rsplit(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(last.is_finite());
+    let info = d.ok(&["info", "full/out0003.sph"]);
+    let text = String::from_utf8_lossy(&info.stdout).into_owned();
+    assert!(text.contains("point masses       2"), "{text}");
+    assert!(text.contains("point mass 1"), "{text}");
+    assert!(text.contains("softening 0.05"), "{text}");
+    let particles: usize = text
+        .lines()
+        .find_map(|l| l.strip_prefix("particles"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(
+        particles < 300,
+        "{particles} gas particles: nothing accreted"
     );
 }
 

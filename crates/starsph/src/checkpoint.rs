@@ -298,13 +298,6 @@ pub fn write(path: &Path, c: &Checkpoint<'_>) -> Result<()> {
         e.f64s("signal_speed", &c.signal_speed)?;
         e.f64s("pressure", &c.pressure)?;
         e.f64s("entropy", &c.entropy)?;
-        e.len(c.tables.len())?;
-        for (name, length) in &c.tables {
-            e.str(name)?;
-            e.u64(*length)?;
-        }
-        e.option(c.events.as_deref(), |e, s| e.str(s))?;
-        e.option(c.tracker.as_deref(), encode_tracker)?;
         let pm = &*c.point_masses;
         e.len(pm.len())?;
         e.column("pm_position", VEC3, &pm.position, vec3)?;
@@ -327,6 +320,13 @@ pub fn write(path: &Path, c: &Checkpoint<'_>) -> Result<()> {
         for w in words {
             e.u64(w)?;
         }
+        e.len(c.tables.len())?;
+        for (name, length) in &c.tables {
+            e.str(name)?;
+            e.u64(*length)?;
+        }
+        e.option(c.events.as_deref(), |e, s| e.str(s))?;
+        e.option(c.tracker.as_deref(), encode_tracker)?;
         let sum = e.hash.value();
         e.w.write_all(&sum.to_le_bytes())
     })
@@ -578,14 +578,6 @@ pub fn read(path: &Path) -> Result<Checkpoint<'static>> {
             entropy.len()
         )));
     }
-    let nt = d.count("the tables", 9)?;
-    let mut tables = Vec::with_capacity(nt);
-    for _ in 0..nt {
-        let name = d.str("a table name")?;
-        tables.push((name, d.u64("a table length")?));
-    }
-    let events = d.option("the events", |d| d.str("the events"))?;
-    let tracker = d.option("the remnant tracker", |d| decode_tracker(d, n))?;
     let (point_masses, accreted_sum) = if version >= 2 {
         let m = d.count("the point-mass count", 1)?;
         let all = Some(m);
@@ -618,6 +610,14 @@ pub fn read(path: &Path) -> Result<Checkpoint<'static>> {
     } else {
         (PointMasses::new(), ExactSum::new())
     };
+    let nt = d.count("the tables", 9)?;
+    let mut tables = Vec::with_capacity(nt);
+    for _ in 0..nt {
+        let name = d.str("a table name")?;
+        tables.push((name, d.u64("a table length")?));
+    }
+    let events = d.option("the events", |d| d.str("the events"))?;
+    let tracker = d.option("the remnant tracker", |d| decode_tracker(d, n))?;
     let expected = d.hash.value();
     let found = d.u64("the checksum")?;
     if d.left != 0 {

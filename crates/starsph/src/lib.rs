@@ -51,6 +51,8 @@ pub mod params;
 pub mod particles;
 pub mod pipeline;
 pub mod point_mass;
+#[cfg(test)]
+mod point_mass_tests;
 pub mod remnants;
 pub mod render;
 pub mod setup;

@@ -56,6 +56,7 @@ use crate::error::{Error, Result};
 use crate::io::text::format_g17 as g17;
 use crate::math::{cross, distance2, Vec3};
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -566,7 +567,43 @@ impl RemnantTracker {
     /// Errors as [`Self::cores`], and [`Error::LengthMismatch`] for a particle field of the wrong
     /// length.
     pub fn remnants(&self, p: &Particles) -> Result<Remnants> {
+        self.remnants_with_point_masses(p, &PointMasses::new())
+    }
+
+    /// [`remnants`](Self::remnants) of the gas `p` with the point masses `pm`: each point mass
+    /// takes part as a particle with u = 0 (its mass, position, velocity and potential, which
+    /// holds the gas's gravity and the other point masses'; it starts with the star of its tag,
+    /// or the first), so that it is bound or ejected by the same energies, its mass counts in
+    /// the remnant that binds it (or in the ejected mass) and in that remnant's well. The gas
+    /// potentials hold the point masses' gravity already. The cores stay those of the gas.
+    ///
+    /// Errors as [`remnants`](Self::remnants).
+    pub fn remnants_with_point_masses(&self, p: &Particles, pm: &PointMasses) -> Result<Remnants> {
         let cores = self.cores(p)?;
+        let joined;
+        let p = if pm.is_empty() {
+            p
+        } else {
+            pm.check_lengths()?;
+            let mut q = p.clone();
+            for k in 0..pm.len() {
+                q.position.push(pm.position[k]);
+                q.velocity.push(pm.velocity[k]);
+                q.acceleration.push(pm.acceleration[k]);
+                q.mass.push(pm.mass[k]);
+                q.smoothing_length.push(pm.softening[k]);
+                q.density.push(0.0);
+                q.internal_energy.push(0.0);
+                q.internal_energy_rate.push(0.0);
+                q.potential.push(pm.potential[k]);
+                q.mean_molecular_weight.push(0.0);
+                q.star.push(pm.star[k]);
+                q.velocity_divergence.push(0.0);
+                q.neighbour_count.push(0);
+            }
+            joined = q;
+            &joined
+        };
         let n = p.len();
         crate::error::check_lengths(
             n,
@@ -915,8 +952,21 @@ impl RemnantFiles {
     /// A snapshot at time `t`: observes it, appends the rows of `bound.csv` and `remnants.csv`
     /// and rewrites `events.csv`.
     pub fn snapshot(&mut self, p: &Particles, t: f64) -> Result<()> {
+        self.snapshot_with_point_masses(p, &PointMasses::new(), t)
+    }
+
+    /// [`snapshot`](Self::snapshot) with the point masses `pm`
+    /// ([`RemnantTracker::remnants_with_point_masses`]).
+    ///
+    /// Errors as [`snapshot`](Self::snapshot).
+    pub fn snapshot_with_point_masses(
+        &mut self,
+        p: &Particles,
+        pm: &PointMasses,
+        t: f64,
+    ) -> Result<()> {
         self.tracker.observe(p, t)?;
-        let r = self.tracker.remnants(p)?;
+        let r = self.tracker.remnants_with_point_masses(p, pm)?;
         self.bound.line(&r.bound_row(t))?;
         self.table.line(&r.remnants_row(t))?;
         self.events_text = events_table(&self.tracker.events());

@@ -1669,11 +1669,22 @@ pub fn write_snapshot(
     snap: &crate::io::SphSnapshot,
     format: crate::params::SnapshotFormat,
 ) -> Result<()> {
-    write_snapshot_with_point_masses(path, snap, &PointMasses::new(), format)
+    use crate::params::SnapshotFormat;
+    match format {
+        SnapshotFormat::Sph => crate::io::sph::write(path, snap),
+        #[cfg(feature = "hdf5")]
+        SnapshotFormat::Hdf5 => crate::io::hdf5::write(path, snap),
+        #[cfg(not(feature = "hdf5"))]
+        SnapshotFormat::Hdf5 => Err(Error::InvalidParameter {
+            name: "output.format".into(),
+            message: "\"hdf5\" needs a starsph built with the feature hdf5".into(),
+        }),
+    }
 }
 
-/// [`write_snapshot`] with the point masses `pm` ([`crate::io::sph::write_with_point_masses`],
-/// or the HDF5 writer's `PartType5`).
+/// [`write_snapshot`] with the point masses `pm` ([`crate::io::sph::write_with_point_masses`]:
+/// after the gas, and a gas u of exactly 0 lifted to the smallest positive normal f64; or the
+/// HDF5 writer's `PartType5`), as a run writes its snapshots.
 ///
 /// # Errors
 /// Those of [`write_snapshot`].
@@ -2355,7 +2366,8 @@ pub(crate) fn run_loop<S: Evolution>(
                 _ => None,
             };
             if let (Some(r), Some(p)) = (remnants.as_mut(), &state) {
-                r.snapshot(p, sim.time())?;
+                let none = PointMasses::new();
+                r.snapshot_with_point_masses(p, sim.point_masses().unwrap_or(&none), sim.time())?;
             }
             (first, 1usize, interval.min(end), remnants)
         }
@@ -2527,8 +2539,9 @@ pub(crate) fn run_loop<S: Evolution>(
         if output {
             let p = write_snap(sim, snapshots, dt)?;
             if let (Some(r), Some(p)) = (remnants.as_mut(), &p) {
-                // The rows of the remnant tables at outputs.
-                r.snapshot(p, t)?;
+                // The rows of the remnant tables at outputs (point masses included).
+                let none = PointMasses::new();
+                r.snapshot_with_point_masses(p, sim.point_masses().unwrap_or(&none), t)?;
             }
         } else if gravity.is_some() {
             // The core separations at every step (for the periastron times).

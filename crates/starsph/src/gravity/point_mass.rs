@@ -77,6 +77,7 @@ pub struct PointSources<'a> {
 /// point masses' accelerations `pm_acceleration` and potentials `pm_potential` from the gas and
 /// from each other. G = `g`. The slices of each side must have their side's length (the caller
 /// checks); the order of the sums is fixed (module docs).
+#[allow(clippy::too_many_arguments)]
 pub fn add_point_mass_gravity<S: Softening + Sync>(
     kernel: &S,
     g: f64,
@@ -182,7 +183,7 @@ pub fn point_mass_step(
     acceleration: &[Vec3],
 ) -> f64 {
     let mut dt = f64::INFINITY;
-    for ((&eps, a), _) in softening.iter().zip(acceleration).zip(mass) {
+    for (&eps, a) in softening.iter().zip(acceleration) {
         let a2 = norm2(a);
         if a2 > 0.0 {
             dt = dt.min(acceleration_factor * (eps / a2.sqrt()).sqrt());

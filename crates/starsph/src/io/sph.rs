@@ -610,7 +610,7 @@ fn reserve_all(p: &mut Particles, n: usize) {
 /// [`Error::File`] when there are more particles than an `i32` can count, [`Error::Io`] when
 /// writing fails.
 pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
-    write_with_point_masses(path, snap, &PointMasses::new())
+    write_records(path, snap, &PointMasses::new(), false)
 }
 
 /// [`write`] with the point masses `pm` after the gas, as StarSmasher stores them (its gas
@@ -620,11 +620,24 @@ pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
 /// = 0 with cooling columns). `ntot` counts both.
 ///
 /// A gas particle whose u is exactly 0 (a kick floored it) is written with u = the smallest
-/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass.
+/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass. ([`write`]
+/// writes every particle as it is, so that a file read with [`read`] and written back keeps its
+/// point masses.)
 ///
 /// Errors: those of [`write`], and [`Error::LengthMismatch`] for a point-mass column of another
 /// length.
 pub fn write_with_point_masses(path: &Path, snap: &SphSnapshot, pm: &PointMasses) -> Result<()> {
+    write_records(path, snap, pm, true)
+}
+
+/// The writer of [`write`] and [`write_with_point_masses`]; `lift_zero_u` replaces a gas u of 0
+/// by the smallest positive normal f64.
+fn write_records(
+    path: &Path,
+    snap: &SphSnapshot,
+    pm: &PointMasses,
+    lift_zero_u: bool,
+) -> Result<()> {
     let p = &snap.particles;
     snap.check_lengths()?;
     pm.check_lengths()?;
@@ -633,7 +646,7 @@ pub fn write_with_point_masses(path: &Path, snap: &SphSnapshot, pm: &PointMasses
         path: path.to_path_buf(),
         message: format!("{n} particles do not fit the format's i32 ntot"),
     })?;
-    atomic_write(path, |w| write_to(w, ntot, snap, pm))
+    atomic_write(path, |w| write_to(w, ntot, snap, pm, lift_zero_u))
 }
 
 /// Reads `path` ([`read`]) and takes its point masses out of the gas
@@ -702,6 +715,7 @@ fn write_to<W: Write>(
     ntot: i32,
     snap: &SphSnapshot,
     pm: &PointMasses,
+    lift_zero_u: bool,
 ) -> std::io::Result<()> {
     let p = &snap.particles;
     let cooling = snap.cooling.as_ref();
@@ -730,7 +744,11 @@ fn write_to<W: Write>(
         f.vec3(&p.velocity[i]);
         f.vec3(&p.acceleration[i]);
         let u = p.internal_energy[i];
-        f.f64(if u == 0.0 { f64::MIN_POSITIVE } else { u });
+        f.f64(if lift_zero_u && u == 0.0 {
+            f64::MIN_POSITIVE
+        } else {
+            u
+        });
         f.f64(p.internal_energy_rate[i]);
         f.f64(p.potential[i]);
         f.f64(p.mean_molecular_weight[i]);
@@ -815,6 +833,65 @@ mod tests {
         let mut out = Vec::new();
         encode_header(&mut out, 7, 1, &SphHeader::default());
         assert_eq!(out.len(), HEADER_BYTES);
+    }
+
+    #[test]
+    fn point_masses_round_trip_after_the_gas_and_a_cold_gas_particle_stays_gas() {
+        let dir = std::env::temp_dir().join(format!("starsph-sph-pm-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("out0000.sph");
+        let mut p = Particles::zeroed(3);
+        for i in 0..3 {
+            p.position[i] = [i as f64, 0.5, -0.25];
+            p.mass[i] = 0.1;
+            p.smoothing_length[i] = 0.2;
+            p.internal_energy[i] = 1.0 + i as f64;
+            p.star[i] = 1;
+        }
+        // A kick floored this one to exactly 0 (and the sign of a zero does not matter).
+        p.internal_energy[1] = -0.0;
+        let mut pm = PointMasses::new();
+        pm.push([0.1, 0.2, 0.3], [-1.0, 2.0, 0.5], 1.4, 0.05);
+        pm.push([-3.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0.6, 0.02);
+        pm.acceleration[0] = [1e-3, -2e-3, 0.0];
+        pm.potential[1] = -0.75;
+        pm.star[1] = 2;
+        for cooling in [false, true] {
+            let snap = SphSnapshot {
+                particles: p.clone(),
+                cooling: cooling.then(|| Cooling {
+                    ueq: vec![1.0; 3],
+                    tthermal: vec![2.0; 3],
+                }),
+                ..Default::default()
+            };
+            write_with_point_masses(&path, &snap, &pm).unwrap();
+            // All records as StarSmasher sees them: ntot = 5, the point masses last with u = 0,
+            // ρ = 0 and their softening as hp.
+            let all = read(&path).unwrap();
+            assert_eq!(all.particles.len(), 5);
+            assert_eq!(all.particles.internal_energy[3..], [0.0, 0.0]);
+            assert_eq!(all.particles.smoothing_length[3..], [0.05, 0.02]);
+            assert_eq!(all.particles.density[3..], [0.0, 0.0]);
+            let (gas, back) = read_with_point_masses(&path).unwrap();
+            assert_eq!(gas.particles.len(), 3);
+            assert_eq!(gas.particles.internal_energy[1], f64::MIN_POSITIVE);
+            assert_eq!(gas.particles.position, p.position);
+            assert_eq!(
+                gas.cooling.as_ref().map(|c| c.ueq.len()),
+                cooling.then_some(3)
+            );
+            // Every field the format holds comes back bit for bit; the accretion radius and
+            // what was accreted are not in the format.
+            assert_eq!(back.position, pm.position);
+            assert_eq!(back.velocity, pm.velocity);
+            assert_eq!(back.acceleration, pm.acceleration);
+            assert_eq!(back.mass, pm.mass);
+            assert_eq!(back.softening, pm.softening);
+            assert_eq!(back.potential, pm.potential);
+            assert_eq!(back.star, pm.star);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
