@@ -753,6 +753,41 @@ mod tests {
     }
 
     #[test]
+    fn point_masses_are_part_type_5() {
+        let dir = scratch("ptype5");
+        let h5 = dir.join("pm.hdf5");
+        let snap = sample(5, false);
+        let mut pm = PointMasses::new();
+        pm.push([1.0, 2.0, 3.0], [0.5, 0.0, -0.5], 1.4, 0.05);
+        pm.push([-1.0, 0.0, 0.0], [0.0; 3], 0.6, 0.02);
+        write_with_point_masses(&h5, &snap, &pm).unwrap();
+        {
+            let f = hdf5::File::open(&h5).unwrap();
+            let h = f.group("Header").unwrap();
+            let counts: Vec<u64> = h.attr("NumPart_ThisFile").unwrap().read_raw().unwrap();
+            assert_eq!(counts, [5, 0, 0, 0, 0, 2]);
+            let total: Vec<u32> = h.attr("NumPart_Total").unwrap().read_raw().unwrap();
+            assert_eq!(total, [5, 0, 0, 0, 0, 2]);
+            let g = f.group("PartType5").unwrap();
+            let m: Vec<f64> = g.dataset("Masses").unwrap().read_raw().unwrap();
+            assert_eq!(m, [1.4, 0.6]);
+            let h: Vec<f64> = g.dataset("SmoothingLength").unwrap().read_raw().unwrap();
+            assert_eq!(h, [0.1, 0.04]);
+            let x: Vec<f64> = g.dataset("Coordinates").unwrap().read_raw().unwrap();
+            assert_eq!(x, [1.0, 2.0, 3.0, -1.0, 0.0, 0.0]);
+            let v: Vec<f64> = g.dataset("Velocities").unwrap().read_raw().unwrap();
+            assert_eq!(v[..3], [0.5, 0.0, -0.5]);
+            let ids: Vec<u64> = g.dataset("ParticleIDs").unwrap().read_raw().unwrap();
+            assert_eq!(ids, [6, 7]);
+        }
+        // The gas reads back as it was; without point masses there is no PartType5.
+        assert_eq!(read(&h5).unwrap().particles, snap.particles);
+        write(&h5, &snap).unwrap();
+        assert!(hdf5::File::open(&h5).unwrap().group("PartType5").is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn missing_dataset_is_named() {
         let e = read_damaged("missing", |f| f.unlink("PartType0/Density").unwrap());
         assert!(e.contains("/PartType0/Density: dataset missing"), "{e}");
