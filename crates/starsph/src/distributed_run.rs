@@ -1369,6 +1369,9 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
             signal_speed: Cow::Owned(signal_speed),
             pressure: Cow::Owned(pressure),
             entropy: Cow::Owned(entropy),
+            // (A run on ranks has no point masses: they are refused at its start.)
+            point_masses: Cow::Owned(crate::point_mass::PointMasses::new()),
+            accreted_sum: ExactSum::default(),
         }))
     }
 
@@ -1801,6 +1804,17 @@ impl<C: Communicator> Evolution for RankSimulation<'_, C> {
     }
 }
 
+/// The error of a distributed run with `n` point masses: not supported yet.
+fn point_masses_refused(n: usize) -> Error {
+    Error::InvalidParameter {
+        name: "point_masses".into(),
+        message: format!(
+            "{n} point masses: a run on several ranks does not support point masses yet \
+             (run it in one process, without --ranks)"
+        ),
+    }
+}
+
 /// [`simulation::run`](crate::simulation::run) on the ranks of `comm`: rank 0 checks the output
 /// folder, builds the initial particles and writes every file; the particles and the work are
 /// spread over the ranks (module docs). The outputs are byte-identical to the serial run's for
@@ -1823,15 +1837,24 @@ pub fn run_distributed<C: Communicator>(
 ) -> Result<(RunSummary, RankRunStats)> {
     let rank0 = comm.rank() == 0;
     let physics = Physics::from_params(params)?;
+    if !params.point_masses.is_empty() {
+        return Err(point_masses_refused(params.point_masses.len()));
+    }
     // Rank 0 checks the folder and reads the checkpoint, or builds the initial particles.
     let prepared = if rank0 {
         start_outputs(params, base, out_dir, options)
             .and_then(|start| match start.resume {
+                Some(c) if !c.point_masses.is_empty() => {
+                    Err(point_masses_refused(c.point_masses.len()))
+                }
                 Some(c) => Ok((start.earlier, Err(c))),
-                None => Ok((
-                    start.earlier,
-                    Ok(crate::setup::initial_particles(params, base)?),
-                )),
+                None => {
+                    let (particles, pm) = crate::simulation::initial_state(params, base)?;
+                    if !pm.is_empty() {
+                        return Err(point_masses_refused(pm.len()));
+                    }
+                    Ok((start.earlier, Ok(particles)))
+                }
             })
             .map(Some)
     } else {
