@@ -102,7 +102,8 @@ pub(crate) enum Command {
     #[command(subcommand)]
     Bench(BenchCommand),
     /// Make initial conditions from a physical model (`setup star`: a polytrope, text or MESA
-    /// profile sampled by particles).
+    /// profile sampled by particles; `setup collision`: two stars on a Keplerian orbit;
+    /// `setup binary`: two stars relaxed in corotation).
     #[command(subcommand)]
     Setup(setup_cmd::SetupCommand),
     /// Convert a snapshot between formats by extension: `.sph`, `.hdf5`/`.h5` (GADGET/SWIFT
@@ -685,6 +686,12 @@ pub(crate) fn run_setup(a: &RunArgs, rep: &Reporter) -> Result<RunSetup> {
         params.sph.formulation_for(params.gravity.is_some()),
         params.sph.energy_equation
     ));
+    if let starsph::params::InitialSection::Binary(b) = &params.initial {
+        rep.info(format!(
+            "binary: each star relaxed for {} dynamical times, then both for {} orbits in the corotating frame, before the run starts",
+            b.relax_time, b.corotating_time
+        ));
+    }
     if let starsph::params::InitialSection::Collision(c) = &params.initial {
         let relax_time = c.relax_time;
         if relax_time > 0.0 {

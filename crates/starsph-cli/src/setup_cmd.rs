@@ -4,6 +4,8 @@
 //! table or MESA file), particles on an hcp lattice (stretched or equal-spacing), the pre-run
 //! check, then smoothing lengths and SPH densities for N_N neighbours, and writes a StarSmasher
 //! `.sph` snapshot or a text table (`# x y z m h rho u`) by the output's extension.
+//! `starsph setup collision` puts two stars on a Keplerian orbit; `starsph setup binary` relaxes
+//! two stars in corotation and sets them turning ([`starsph::setup::binary`]).
 
 use anyhow::{Context, Result};
 use clap::{ArgGroup, Args, Subcommand};
@@ -26,6 +28,47 @@ pub(crate) enum SetupCommand {
     /// centre-of-mass frame: parabolic by default, hyperbolic with --vinf, any conic with
     /// --eccentricity, or a circular binary with --circular; the orbit lies in the x–y plane.
     Collision(CollisionArgs),
+    /// Two stars (snapshots or text tables, e.g. relaxed stars) placed --separation apart on the
+    /// x axis about their centre of mass, relaxed in the corotating frame (drag and the
+    /// centrifugal term, Ω from the forces on the stars' centres of mass, the centres held),
+    /// then set turning in the inertial frame with v = Ω × r: a circular, synchronised binary.
+    Binary(BinaryArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct BinaryArgs {
+    /// The first star.
+    star1: PathBuf,
+    /// The second star.
+    star2: PathBuf,
+    /// Separation a of the stars' centres of mass.
+    #[arg(long, value_name = "A")]
+    separation: f64,
+    /// Time of the corotating relaxation, in orbital periods P = 2π √(a³/(G M)) (0: none; Ω is
+    /// then that of the forces at the placement).
+    #[arg(long, value_name = "P", default_value_t = 0.2)]
+    orbits: f64,
+    /// Drag time of the relaxation, in dynamical times √(R³/GM) of the star with the longer one.
+    #[arg(long, value_name = "T", default_value_t = 1.0)]
+    damping_time: f64,
+    /// Ratio of specific heats γ (the stars' entropy is held at it).
+    #[arg(long, default_value_t = DEFAULT_GAMMA)]
+    gamma: f64,
+    /// Neighbour number N_N.
+    #[arg(long, default_value_t = 48)]
+    nn: usize,
+    /// Opening angle θ of the gravity tree.
+    #[arg(long, default_value_t = 0.35)]
+    theta: f64,
+    /// The gravitational constant.
+    #[arg(short = 'G', long, default_value_t = 1.0)]
+    gravitational_constant: f64,
+    /// The most steps the relaxation may take.
+    #[arg(long, default_value_t = 100_000)]
+    max_steps: u64,
+    /// Output: `.sph` (StarSmasher snapshot) or a text table `# x y z m h rho u vx vy vz`.
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(Args)]
@@ -107,7 +150,121 @@ pub(crate) fn run(command: SetupCommand, rep: &Reporter) -> Result<()> {
     match command {
         SetupCommand::Star(a) => cmd_star(a, rep),
         SetupCommand::Collision(a) => cmd_collision(a, rep),
+        SetupCommand::Binary(a) => cmd_binary(a, rep),
     }
+}
+
+/// A star read from `path` as the `setup` commands read them.
+fn read_star(path: &Path) -> Result<starsph::Particles> {
+    let input = starsph::io::read_input(path)
+        .with_context(|| format!("cannot read the star {}", path.display()))?;
+    input
+        .particles
+        .validate(false)
+        .with_context(|| format!("star {}", path.display()))?;
+    Ok(input.particles)
+}
+
+/// The particles written to `output` by its extension, with velocities in a text table.
+fn write_stars(output: &Path, particles: starsph::Particles) -> Result<()> {
+    match Format::from_path(output) {
+        Format::Sph => sph::write(
+            output,
+            &SphSnapshot {
+                header: SphHeader::default(),
+                particles,
+                cooling: None,
+            },
+        )?,
+        Format::Text => {
+            use text::Column::{Rho, Vx, Vy, Vz, H, M, U, X, Y, Z};
+            text::write_columns(output, &particles, &[X, Y, Z, M, H, Rho, U, Vx, Vy, Vz])?;
+        }
+    }
+    Ok(())
+}
+
+fn cmd_binary(a: BinaryArgs, rep: &Reporter) -> Result<()> {
+    use starsph::eos::IdealGas;
+    use starsph::gravity::GravityOptions;
+    use starsph::kernel::KernelChoice;
+    use starsph::setup::binary::{corotating_binary, CorotatingOptions};
+    use starsph::setup::collision::{centre_of_mass, extent, two_stars, Orbit};
+    use starsph::simulation::Physics;
+    let positive = |name: &str, v: f64| -> Result<()> {
+        anyhow::ensure!(
+            v.is_finite() && v > 0.0,
+            "--{name}: must be a finite number > 0, got {v}"
+        );
+        Ok(())
+    };
+    positive("separation", a.separation)?;
+    positive("damping-time", a.damping_time)?;
+    positive("gravitational-constant", a.gravitational_constant)?;
+    positive("theta", a.theta)?;
+    anyhow::ensure!(
+        a.orbits.is_finite() && a.orbits >= 0.0,
+        "--orbits: must be a finite number ≥ 0, got {}",
+        a.orbits
+    );
+    anyhow::ensure!(
+        a.gamma.is_finite() && a.gamma > 1.0,
+        "--gamma: must be a finite number > 1, got {}",
+        a.gamma
+    );
+    anyhow::ensure!(a.nn >= 1, "--nn: must be at least 1");
+    starsph::io::check_not_input(&a.output, &[&a.star1, &a.star2])?;
+    let (s1, s2) = (read_star(&a.star1)?, read_star(&a.star2)?);
+    let g = a.gravitational_constant;
+    let mass_radius = |p: &starsph::Particles| {
+        let c = centre_of_mass(p);
+        (c.mass, extent(p, &c.position))
+    };
+    let ((m1, r1), (m2, r2)) = (mass_radius(&s1), mass_radius(&s2));
+    let placed = two_stars(&s1, &s2, &Orbit::circular(a.separation, g)).map_err(|e| match e {
+        starsph::Error::InvalidParameter { name, message } => {
+            anyhow::anyhow!("--{name}: {message}")
+        }
+        e => anyhow::Error::new(e),
+    })?;
+    let t_dyn = |m: f64, r: f64| (r.powi(3) / (g * m)).sqrt();
+    let period = std::f64::consts::TAU * (a.separation.powi(3) / (g * (m1 + m2))).sqrt();
+    let options = CorotatingOptions {
+        damping_time: a.damping_time * t_dyn(m1, r1).max(t_dyn(m2, r2)),
+        gamma: a.gamma,
+        time: a.orbits * period,
+        max_steps: a.max_steps,
+    };
+    let gravity = GravityOptions {
+        opening_angle: a.theta,
+        gravitational_constant: g,
+        ..GravityOptions::default()
+    };
+    let physics = Physics::new(KernelChoice::M4, Box::new(IdealGas::new(a.gamma)?), a.nn)
+        .with_gravity(Some(gravity))
+        .with_formulation(starsph::params::default_formulation(true));
+    let t0 = Instant::now();
+    let b = corotating_binary(physics, placed, &options).map_err(|e| match e {
+        starsph::Error::InvalidParameter { name, message } if name == "run.max_steps" => {
+            anyhow::anyhow!("--max-steps: {message}")
+        }
+        starsph::Error::InvalidParameter { name, message } if !name.contains('.') => {
+            anyhow::anyhow!("--{name}: {message}")
+        }
+        e => anyhow::Error::new(e),
+    })?;
+    let kepler = (g * (m1 + m2) / a.separation.powi(3)).sqrt();
+    rep.info(format!(
+        "binary: M₁ = {m1}, R₁ = {r1:.4}, M₂ = {m2}, R₂ = {r2:.4}; a = {}, P = {period:.6}; {} steps of corotating relaxation ({:.2} s); Ω = {:.9} (Kepler {kepler:.9}); {} particles",
+        a.separation,
+        b.history.len() - 1,
+        t0.elapsed().as_secs_f64(),
+        b.omega,
+        b.particles.len()
+    ));
+    write_stars(&a.output, b.particles)?;
+    rep.info(format!("wrote {}", a.output.display()));
+    Ok(())
 }
 
 fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {

@@ -370,6 +370,9 @@ pub struct Relaxation {
     pub damping_time: f64,
     /// The γ of the entropy.
     pub gamma: f64,
+    /// The frame: inertial (drag only), or rotating with its centrifugal term
+    /// ([`crate::corotating`]; StarSmasher's nrelax = 2 and `omega_spin`).
+    pub frame: crate::corotating::Frame,
 }
 
 impl Physics {
@@ -468,6 +471,7 @@ impl Physics {
             (Some(r), EosSection::Ideal { gamma }) => Some(Relaxation {
                 damping_time: r.damping_time,
                 gamma: *gamma,
+                frame: crate::corotating::Frame::Inertial,
             }),
             (Some(_), _) => {
                 return Err(Error::InvalidParameter {
@@ -1023,7 +1027,17 @@ impl Simulation {
             }
         }
         timings.gravity = lap();
-        if let Some(Relaxation { damping_time, .. }) = phys.relaxation {
+        if let Some(r) = self.physics.relaxation.as_mut() {
+            // A rotating frame's centrifugal term, its Ω² (corotating) from gravity + pressure.
+            crate::corotating::add_frame_acceleration(
+                &mut r.frame,
+                &p.star,
+                &p.mass,
+                &p.position,
+                &mut p.acceleration,
+            )?;
+        }
+        if let Some(Relaxation { damping_time, .. }) = self.physics.relaxation {
             // StarSmasher's drag (nrelax = 1): a_i ← a_i − ṽ_i / t_relax; u is held, du/dt = 0.
             for i in 0..n {
                 for k in 0..3 {
@@ -1448,6 +1462,12 @@ fn run_inputs(params: &RunParameters, base: &std::path::Path) -> Vec<std::path::
             .profile_path(base)
             .into_iter()
             .chain(c.star2.as_ref().and_then(|s| s.profile_path(base)))
+            .collect(),
+        InitialConditions::Binary(b) => b
+            .star
+            .profile_path(base)
+            .into_iter()
+            .chain(b.star2.as_ref().and_then(|s| s.profile_path(base)))
             .collect(),
         _ => Vec::new(),
     }

@@ -17,6 +17,7 @@
 
 use super::star::StarSpec;
 use super::{Demand, SetUp};
+use crate::corotating::Frame;
 use crate::error::{Error, Result};
 use crate::math::norm;
 use crate::math::Vec3;
@@ -347,6 +348,17 @@ impl SetUp for CollisionSetup {
             ));
         }
         non_negative("initial.relax_time", self.relax_time)?;
+        for (key, spec) in [
+            ("initial.star", Some(&self.star)),
+            ("initial.star2", self.star2.as_ref()),
+        ] {
+            if spec.is_some_and(|s| s.omega_spin != 0.0) && self.relax_time <= 0.0 {
+                return Err(bad(
+                    &format!("{key}.omega_spin"),
+                    "a spinning star is relaxed to its rotation: give relax_time > 0".into(),
+                ));
+            }
+        }
         positive_above("initial.damping_time", self.damping_time, 0.0)?;
         positive_above("initial.separation", self.separation, 0.0)?;
         if self.vinf.is_some() && self.eccentricity.is_some() {
@@ -419,8 +431,10 @@ impl SetUp for CollisionSetup {
 
 /// A star of `spec` relaxed for `relax_time` dynamical times √(R³/GM) by the drag of
 /// [`Simulation`] with t_relax = `damping_time` t_dyn and the physics of `run`, then put at rest
-/// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1). Keys are named `prefix.key`.
-fn relaxed_star(
+/// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1). Keys are named `prefix.key`. With
+/// `omega_spin` Ω ≠ 0 it relaxes in the frame rotating at Ω (the centrifugal term about its
+/// centre of mass, [`Frame::Spin`]) and then turns rigidly, v = Ω ẑ × (r − r_cm).
+pub(crate) fn relaxed_star(
     run: &RunParameters,
     spec: &StarSpec,
     base: &Path,
@@ -432,33 +446,72 @@ fn relaxed_star(
     if relax_time <= 0.0 {
         return Ok(p);
     }
-    let mass: f64 = p.mass.iter().sum();
-    let radius = p.position.iter().map(norm).fold(0.0, f64::max);
-    // t_dyn = √(R³/GM).
-    let t_dyn = (radius.powi(3) / (run.gravitational_constant() * mass)).sqrt();
+    let t_dyn = dynamical_time(&p, run.gravitational_constant());
+    let frame = if spec.omega_spin != 0.0 {
+        Frame::Spin {
+            omega: spec.omega_spin,
+        }
+    } else {
+        Frame::Inertial
+    };
     let mut physics = Physics::from_params(run)?;
     physics.relaxation = Some(Relaxation {
         damping_time: damping_time * t_dyn,
         gamma: spec.gamma,
+        frame,
     });
     let mut sim = Simulation::new(physics, p)?;
-    let end = relax_time * t_dyn;
+    relax_until(
+        &mut sim,
+        relax_time * t_dyn,
+        run.run.max_steps,
+        prefix,
+        |_| {},
+    )?;
+    let mut p = sim.particles;
+    p.velocity.fill([0.0; 3]);
+    if spec.omega_spin != 0.0 {
+        let c = crate::corotating::centre_of_mass(&p);
+        crate::corotating::set_rigid_rotation(&mut p, spec.omega_spin, c);
+    }
+    Ok(p)
+}
+
+/// t_dyn = √(R³/GM) of a star about the origin (R its outermost particle's distance, M its mass).
+pub(crate) fn dynamical_time(p: &Particles, g: f64) -> f64 {
+    let mass: f64 = p.mass.iter().sum();
+    let radius = p.position.iter().map(norm).fold(0.0, f64::max);
+    (radius.powi(3) / (g * mass)).sqrt()
+}
+
+/// Advances `sim` to time `end` at the steps its rates allow (the last one clipped onto `end`),
+/// calling `after_step` after each.
+///
+/// # Errors
+/// Those of [`Simulation::advance`]; [`Error::InvalidParameter`] naming `run.max_steps` when
+/// `max_steps` steps do not reach `end` (`what` names the relaxation in the message).
+pub(crate) fn relax_until(
+    sim: &mut Simulation,
+    end: f64,
+    max_steps: u64,
+    what: &str,
+    mut after_step: impl FnMut(&mut Simulation),
+) -> Result<()> {
     while sim.time < end * (1.0 - 1e-12) {
-        if sim.step >= run.run.max_steps {
+        if sim.step >= max_steps {
             return Err(Error::InvalidParameter {
                 name: "run.max_steps".into(),
                 message: format!(
-                    "relaxation of {prefix}: {} steps and t = {} < {end}",
+                    "relaxation of {what}: {} steps and t = {} < {end}",
                     sim.step, sim.time
                 ),
             });
         }
         let dt = sim.allowed_dt().min(end - sim.time);
         sim.advance(dt)?;
+        after_step(sim);
     }
-    let mut p = sim.particles;
-    p.velocity.fill([0.0; 3]);
-    Ok(p)
+    Ok(())
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@
 //! | [`vortex::gresho_vortex`] | the Gresho–Chan vortex in a thin periodic slab |
 //! | [`implosion::noh_implosion`] | the spherical Noh implosion: a cold sphere falling in at speed v₀ |
 //! | [`collision::two_stars`] | two stars on a Keplerian orbit (parabolic, hyperbolic, elliptic, circular) |
+//! | [`binary::corotating_binary`] | two stars relaxed in corotation, then turning with their circular orbit |
 //! | [`collapse::evrard_sphere`] | the Evrard collapse: a cold sphere at rest with ρ ∝ 1/r |
 //! | [`lattice::lattice_sphere`] | the sites of a lattice inside a sphere about the origin |
 //! | [`spherical::uniform_sphere`] / [`spherical::polytrope_n1`] | random spheres with analytic potentials (uniform; n = 1 polytrope) |
@@ -34,6 +35,7 @@
 //! | `gresho` | [`vortex::GreshoSetup`] |
 //! | `star` | [`star::StarSpec`] |
 //! | `collision` | [`collision::CollisionSetup`] |
+//! | `binary` | [`binary::BinarySetup`] |
 //! | `evrard` | [`collapse::EvrardSetup`] |
 //! | `noh` | [`implosion::NohSetup`] |
 //!
@@ -46,8 +48,9 @@
 //!
 //! Dependencies: [`error`](crate::error), [`math`](crate::math), [`particles`](crate::particles);
 //! the set-ups read the other sections of [`RunParameters`] (the box, the EOS, G), and the
-//! relaxation of a collision's stars runs a [`Simulation`](crate::simulation::Simulation).
+//! relaxation of a collision's and a binary's stars runs a [`Simulation`](crate::simulation::Simulation).
 
+pub mod binary;
 pub mod blast;
 pub mod clustered;
 pub mod collapse;
@@ -110,6 +113,8 @@ pub enum InitialConditions {
     Star(star::StarSpec),
     /// Two stars on a Keplerian orbit, each relaxed first.
     Collision(collision::CollisionSetup),
+    /// Two stars relaxed in corotation on a circular orbit.
+    Binary(binary::BinarySetup),
     /// The Evrard (1988) collapse.
     Evrard(collapse::EvrardSetup),
     /// The spherical Noh (1987) implosion.
@@ -127,6 +132,7 @@ impl InitialConditions {
             InitialConditions::Gresho(s) => s,
             InitialConditions::Star(s) => s,
             InitialConditions::Collision(s) => s,
+            InitialConditions::Binary(s) => s,
             InitialConditions::Evrard(s) => s,
             InitialConditions::Noh(s) => s,
         }

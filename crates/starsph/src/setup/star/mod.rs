@@ -465,6 +465,14 @@ pub struct StarSpec {
     /// The particles' `star` field (default 1).
     #[serde(default = "default_star_id")]
     pub star_id: i32,
+    /// Ω of a rigid rotation about the z axis (StarSmasher's `omega_spin`; 0: none, the
+    /// default): where a set-up relaxes the star (a collision's stars, with `relax_time` > 0),
+    /// it relaxes in the frame rotating at Ω, with the centrifugal term Ω² (x, y, 0) about its
+    /// centre of mass, and then turns with v = Ω ẑ × r ([`crate::corotating`]). Refused where the
+    /// star is not relaxed inside the set-up (`kind = "star"`) and on a binary's stars (they
+    /// corotate with the orbit).
+    #[serde(default)]
+    pub omega_spin: f64,
 }
 
 fn default_star_id() -> i32 {
@@ -492,6 +500,7 @@ impl StarSpec {
             mode: PlacementMode::Stretch,
             gamma: DEFAULT_GAMMA,
             star_id: 1,
+            omega_spin: 0.0,
         }
     }
 
@@ -530,6 +539,12 @@ impl StarSpec {
         self
     }
 
+    /// With the rigid rotation Ω = `omega_spin` of a relaxed star (0: none).
+    pub fn with_omega_spin(mut self, omega_spin: f64) -> Self {
+        self.omega_spin = omega_spin;
+        self
+    }
+
     /// Checks every value; the error names the key as `prefix.key` (just `key` when `prefix` is
     /// empty): `particles` ≥ 1, `mass` and `radius` finite and > 0 when given, `gamma` finite and
     /// > 1, `profile.n` in (0, 5), `profile.path` not empty.
@@ -563,6 +578,12 @@ impl StarSpec {
             return Err(bad(
                 "gamma",
                 format!("γ = {}: must be finite and > 1", self.gamma),
+            ));
+        }
+        if !self.omega_spin.is_finite() {
+            return Err(bad(
+                "omega_spin",
+                format!("Ω = {}: must be finite", self.omega_spin),
             ));
         }
         match &self.profile {
@@ -684,6 +705,14 @@ impl StarSpec {
 impl SetUp for StarSpec {
     fn validate(&self, run: &RunParameters) -> Result<()> {
         StarSpec::validate(self, "initial")?;
+        if self.omega_spin != 0.0 {
+            return Err(Error::InvalidParameter {
+                name: "initial.omega_spin".into(),
+                message: "a spinning star is relaxed inside its set-up: give omega_spin to a \
+                          star of kind = \"collision\" (with relax_time > 0)"
+                    .into(),
+            });
+        }
         if !matches!(run.eos, EosSection::Ideal { gamma } if gamma == self.gamma) {
             return Err(Error::InvalidParameter {
                 name: "eos.gamma".into(),
