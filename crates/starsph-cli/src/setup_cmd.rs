@@ -36,6 +36,7 @@ pub(crate) enum SetupCommand {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub(crate) struct BinaryArgs {
     /// The first star.
     star1: PathBuf,

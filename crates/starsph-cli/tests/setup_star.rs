@@ -348,3 +348,110 @@ fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
         assert!(!d.join("bad.sph").exists());
     }
 }
+
+/// `setup binary`: two stars relaxed in corotation at a = 4 and set turning: their centres of
+/// mass on the x axis at ∓2 (held there to round-off, 1e-12), the velocities a rigid rotation
+/// (v_z = 0, L_z = I Ω to round-off, no net momentum) at an Ω within 1 % of Kepler's
+/// √(G M/a³) (the stars' tidal distortion raises it by ~10⁻³ at a = 4 R); then `kind = "file"`
+/// runs the snapshot. Bad flags: exit ≠ 0 naming the flag, nothing written.
+#[test]
+fn setup_binary_turns_two_stars_in_corotation() {
+    let d = Dir::new("binary");
+    d.ok(&[
+        "setup",
+        "star",
+        "--polytrope",
+        "1.5",
+        "-N",
+        "300",
+        "--nn",
+        "32",
+        "-o",
+        "a.sph",
+        "-q",
+    ]);
+    d.ok(&[
+        "setup",
+        "binary",
+        "a.sph",
+        "a.sph",
+        "--separation",
+        "4",
+        "--orbits",
+        "0.02",
+        "--nn",
+        "32",
+        "-o",
+        "pair.sph",
+        "-q",
+    ]);
+    let a = sph::read(&d.join("a.sph")).unwrap().particles;
+    let pair = sph::read(&d.join("pair.sph")).unwrap().particles;
+    assert_eq!(pair.len(), 2 * a.len());
+    let m: f64 = pair.mass.iter().sum();
+    let (mut x1, mut x2, mut p, mut l, mut inertia) = ([0.0; 3], [0.0; 3], [0.0; 3], 0.0, 0.0);
+    for i in 0..pair.len() {
+        let (x, v, mi) = (pair.position[i], pair.velocity[i], pair.mass[i]);
+        let c = if pair.star[i] == 1 { &mut x1 } else { &mut x2 };
+        for k in 0..3 {
+            c[k] += 2.0 * mi * x[k] / m;
+            p[k] += mi * v[k];
+        }
+        assert_eq!(v[2], 0.0);
+        l += mi * (x[0] * v[1] - x[1] * v[0]);
+        inertia += mi * (x[0] * x[0] + x[1] * x[1]);
+    }
+    for (c, want) in [(x1, -2.0), (x2, 2.0)] {
+        assert!(
+            (c[0] - want).abs() < 1e-12 && c[1].abs() < 1e-12 && c[2].abs() < 1e-12,
+            "{c:?}"
+        );
+    }
+    assert!(p.iter().all(|q| q.abs() < 1e-12), "{p:?}");
+    let omega = l / inertia;
+    let kepler = (m / 64.0f64).sqrt();
+    assert!(
+        (omega / kepler - 1.0).abs() < 0.01,
+        "Ω = {omega}, Kepler {kepler}"
+    );
+    d.write(
+        "orbit.toml",
+        "[run]\nend_time = 0.2\noutput_interval = 0.1\n[sph]\nneighbours = 32\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n[gravity]\nsolver = \"tree\"\n[initial]\nkind = \"file\"\npath = \"pair.sph\"\n",
+    );
+    d.ok(&["run", "orbit.toml", "-o", "out", "-q"]);
+    assert!(d.join("out/out0002.sph").exists());
+
+    for (args, needle) in [
+        (
+            vec!["a.sph", "a.sph", "--separation", "1.5"],
+            "--separation",
+        ),
+        (
+            vec!["a.sph", "a.sph", "--separation", "NaN"],
+            "--separation",
+        ),
+        (
+            vec!["a.sph", "a.sph", "--separation", "4", "--orbits", "-1"],
+            "--orbits",
+        ),
+        (
+            vec!["a.sph", "a.sph", "--separation", "4", "--gamma", "1"],
+            "--gamma",
+        ),
+        (
+            vec!["a.sph", "missing.sph", "--separation", "4"],
+            "missing.sph",
+        ),
+        (vec!["a.sph", "a.sph"], "--separation"),
+    ] {
+        let mut full = vec!["setup", "binary"];
+        full.extend(&args);
+        full.extend(["-o", "bad.sph"]);
+        let out = d.run(&full);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{full:?} succeeded");
+        assert!(stderr.contains(needle), "{full:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!d.join("bad.sph").exists());
+    }
+}

@@ -176,11 +176,7 @@ pub fn add_frame_acceleration(
 ) -> Result<()> {
     let (w2, centre) = match frame {
         Frame::Inertial => return Ok(()),
-        Frame::Spin { omega } => {
-            let all = vec![0; mass.len()];
-            let c = star_centres(&all, mass, position, acceleration);
-            (*omega * *omega, system_centre(&c))
-        }
+        Frame::Spin { omega } => (*omega * *omega, mass_centre(mass, position)),
         Frame::Corotating { omega_squared: w2 } => {
             let c = star_centres(star, mass, position, acceleration);
             *w2 = omega_squared(&c)?;
@@ -218,11 +214,20 @@ pub fn hold_centres(p: &mut Particles, targets: &[(i32, f64)]) {
 
 /// Centre of mass of all of `p`'s particles.
 pub fn centre_of_mass(p: &Particles) -> Vec3 {
-    let all = vec![0; p.len()];
-    let zero = vec![[0.0; 3]; p.len()];
-    star_centres(&all, &p.mass, &p.position, &zero)
-        .first()
-        .map_or([0.0; 3], |c| c.position)
+    mass_centre(&p.mass, &p.position)
+}
+
+/// Σ m x / Σ m of particles of masses `mass` at `position`.
+fn mass_centre(mass: &[f64], position: &[Vec3]) -> Vec3 {
+    let mut m = 0.0;
+    let mut x = [0.0; 3];
+    for (mi, xi) in mass.iter().zip(position) {
+        m += mi;
+        for k in 0..3 {
+            x[k] += mi * xi[k];
+        }
+    }
+    x.map(|c| c / m)
 }
 
 /// Sets each velocity to the rigid rotation v = Ω ẑ × (r − c) about the axis through `centre`:

@@ -5,7 +5,7 @@
 //!   Roche lobe, r_L ≈ 0.38 a = 1.5 R): its separation stays within 1 % of a, and L_z within
 //!   the tree's error, over the orbits followed.
 //! * A contact binary at a = 2.4 R (each star over its Roche lobe, r_L ≈ 0.91 R) merges within
-//!   10 orbits (`#[ignore]`d: minutes; the command is in its doc).
+//!   10 orbits.
 //! * A star relaxed to rigid rotation turns with L_z = I Ω.
 
 use starsph::corotating::{angular_momentum_z, centre_of_mass, moment_of_inertia_z, star_centres};
@@ -77,12 +77,19 @@ fn sample(p: &Particles, t: f64) -> Sample {
     }
 }
 
-/// The binary followed in the inertial frame (no relaxation) to `end`, sampled every `every`.
-fn evolve(run: &RunParameters, particles: Particles, end: f64, every: f64) -> Vec<Sample> {
+/// The binary followed in the inertial frame (no relaxation) to `end`, sampled every `every`,
+/// or until `stop` holds for the samples so far.
+fn evolve(
+    run: &RunParameters,
+    particles: Particles,
+    end: f64,
+    every: f64,
+    stop: impl Fn(&[Sample]) -> bool,
+) -> Vec<Sample> {
     let mut sim = Simulation::new(Physics::from_params(run).unwrap(), particles).unwrap();
     let mut out = vec![sample(&sim.particles, 0.0)];
     let mut next = every;
-    while sim.time < end {
+    while sim.time < end * (1.0 - 1e-12) && !stop(&out) {
         let dt = sim.allowed_dt().min(next - sim.time);
         sim.advance(dt).unwrap();
         if sim.time >= next * (1.0 - 1e-12) {
@@ -123,7 +130,7 @@ fn detached_binary_keeps_its_separation_and_angular_momentum() {
     );
     assert!((b.omega / kepler - 1.0).abs() < 0.01, "Ω = {}", b.omega);
     let p = period(a, 2.0);
-    let samples = evolve(&run, b.particles, orbits * p, p / 8.0);
+    let samples = evolve(&run, b.particles, orbits * p, p / 8.0, |_| false);
     let l0 = samples[0].lz;
     for s in &samples {
         assert!(
@@ -155,11 +162,13 @@ fn orbits_to_follow() -> f64 {
         .unwrap_or(1.0)
 }
 
-/// A contact binary at a = 2.4 R merges within 10 orbits: the stars' centres of mass come
-/// within 0.5 R of each other (one remnant). Minutes at this resolution, so ignored; run it by
-/// `cargo test -p starsph --test binary -- --ignored --nocapture contact`.
+/// A contact binary at a = 2.4 R merges within 10 orbits: the stars' centres of mass (by
+/// particle identity) come within 0.5 R of each other, and stay within 1 R for the half orbit
+/// followed after (one remnant: two cores apart would have been at least ~2 R apart, the
+/// tagged centres of mass of the mixed remnant wander by a few tenths of R about its centre).
+/// L_z is conserved to 10⁻³ (the tree's error) through the merger. Measured with 300 particles
+/// per star: merged at t ≈ 21, 1.3 orbits (P = 16.5).
 #[test]
-#[ignore]
 fn contact_binary_merges() {
     let a = 2.4;
     let run = params(a, particles_per_star(), 0.2);
@@ -170,10 +179,22 @@ fn contact_binary_merges() {
         (2.0 / a.powi(3)).sqrt()
     );
     let p = period(a, 2.0);
-    let samples = evolve(&run, b.particles, 10.0 * p, p / 8.0);
-    let merged = samples.iter().find(|s| s.separation < 0.5);
-    println!("merged: {merged:?}");
-    assert!(merged.is_some(), "not merged in 10 orbits");
+    let merged_at = |s: &[Sample]| s.iter().position(|x| x.separation < 0.5);
+    let samples = evolve(&run, b.particles, 10.0 * p, p / 8.0, |s| {
+        merged_at(s).is_some_and(|i| s.len() > i + 4)
+    });
+    let i = merged_at(&samples).expect("merged within 10 orbits");
+    println!(
+        "merged at t = {} ({} orbits)",
+        samples[i].t,
+        samples[i].t / p
+    );
+    assert!(
+        samples[i..].iter().all(|s| s.separation < 1.0),
+        "{samples:?}"
+    );
+    let l0 = samples[0].lz;
+    assert!(samples.iter().all(|s| (s.lz / l0 - 1.0).abs() < 1e-3));
 }
 
 /// A star relaxed to rigid rotation (a collision's star with `omega_spin`) turns with
