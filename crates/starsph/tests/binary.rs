@@ -95,7 +95,7 @@ fn evolve(
         if sim.time >= next * (1.0 - 1e-12) {
             let s = sample(&sim.particles, sim.time);
             println!(
-                "t = {:8.3}  a = {:.5}  L_z = {:.8}",
+                "t = {:8.3}  a = {:.5}  L_z = {:.15}",
                 s.t, s.separation, s.lz
             );
             out.push(s);
@@ -112,10 +112,12 @@ fn period(a: f64, m: f64) -> f64 {
 /// A detached binary at a = 4 R: the corotating relaxation gives Ω within 1 % of Kepler's
 /// (tidal and rotational distortion raise it by ~ (R/a)⁵ k₂ terms, ≲ 10⁻³ here, the
 /// resolution's softened potential by less than 1 %), and in the inertial frame the separation
-/// stays within 1 % of a and L_z is conserved to 10⁻³ relative (the tree's force error at
-/// θ = 0.35 is ~10⁻³ and does not conserve angular momentum exactly) over the 5 orbits followed.
+/// stays within 1 % of a and L_z is conserved to 10⁻¹⁰ relative over the 5 orbits followed (the
+/// tree removes the net torque of its far field, so L_z is kept to round-off, ~10⁻¹⁶ a step,
+/// summed over ~3 000 steps; the tree's force error, ~10⁻³ at θ = 0.35, would show as a drift
+/// far above that).
 /// Measured (300 particles per star): Ω = 0.177045 against Kepler's 0.176777 (+0.15 %), the
-/// separation between 3.9997 and 4.0047, L_z = 1.49144354 to all nine digits printed.
+/// separation between 3.9997 and 4.0059, L_z = 1.4914435364225(5) to 3·10⁻¹⁵.
 #[test]
 fn detached_binary_keeps_its_separation_and_angular_momentum() {
     let (a, orbits) = (4.0, orbits_to_follow());
@@ -142,7 +144,7 @@ fn detached_binary_keeps_its_separation_and_angular_momentum() {
             s.separation
         );
         assert!(
-            (s.lz / l0 - 1.0).abs() < 1e-3,
+            (s.lz / l0 - 1.0).abs() < 1e-10,
             "t = {}: L_z {} vs {l0}",
             s.t,
             s.lz
@@ -170,7 +172,7 @@ fn orbits_to_follow() -> f64 {
 /// particle identity) come within 0.5 R of each other, and stay within 1 R for the half orbit
 /// followed after (one remnant: two cores apart would have been at least ~2 R apart, the
 /// tagged centres of mass of the mixed remnant wander by a few tenths of R about its centre).
-/// L_z is conserved to 10⁻³ (the tree's error) through the merger. Measured with 300 particles
+/// L_z is conserved to 10⁻¹⁰ through the merger (round-off, as for the detached binary). Measured with 300 particles
 /// per star: merged at t ≈ 21, 1.3 orbits (P = 16.5).
 #[test]
 fn contact_binary_merges() {
@@ -198,7 +200,10 @@ fn contact_binary_merges() {
         "{samples:?}"
     );
     let l0 = samples[0].lz;
-    assert!(samples.iter().all(|s| (s.lz / l0 - 1.0).abs() < 1e-3));
+    assert!(
+        samples.iter().all(|s| (s.lz / l0 - 1.0).abs() < 1e-10),
+        "{samples:?}"
+    );
 }
 
 /// A star relaxed to rigid rotation (a collision's star with `omega_spin`) turns with
@@ -348,6 +353,28 @@ corotating_time = 0.1
     )
     .expect_err("unknown key");
     assert!(err.to_string().contains("separtion"), "{err}");
+    // omega_spin where no set-up relaxes the star: a lone star, a collision without relaxation.
+    let star = "[run]\nend_time = 1.0\noutput_interval = 1.0\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n[initial]\nkind = \"star\"\nprofile = { kind = \"polytrope\", n = 1.5 }\nparticles = 300\nomega_spin = 0.1\n";
+    let collision = text(
+        "kind = \"binary\"",
+        "kind = \"collision\"\nperiastron = 1.0",
+    )
+    .replace("particles = 300 }", "particles = 300, omega_spin = 0.1 }")
+    .replace("relax_time = 2.0", "relax_time = 0.0")
+    .replace("corotating_time = 0.1\n", "");
+    for (t, key) in [
+        (star.to_string(), "initial.omega_spin"),
+        (collision, "initial.star.omega_spin"),
+        (
+            text("particles = 300 }", "particles = 300, omega_spin = inf }"),
+            "initial.star.omega_spin",
+        ),
+    ] {
+        match RunParameters::from_toml(&t, Path::new("s.toml")).and_then(|r| r.validate()) {
+            Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key, "{t}"),
+            other => panic!("{t}: {other:?}"),
+        }
+    }
     // Stars that overlap at the separation: an error naming initial.separation, from the build.
     let overlapping = RunParameters::from_toml(
         &text("separation = 4.0", "separation = 1.5")
