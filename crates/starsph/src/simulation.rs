@@ -16,7 +16,9 @@
 //! gravitational accelerations and potentials of the current positions are added (ARCHITECTURE.md step
 //! 4); E_pot = ½ Σ m_i φ_i enters the energy. Relaxation (`[relaxation]`, StarSmasher's
 //! nrelax = 1; Rasio & Shapiro 1992, §2.3): a drag −ṽ/t_relax joins the acceleration and u is held
-//! on each particle's entropy A_i, u_i = A_i ρ_i^{γ−1}/(γ − 1), with du/dt = 0.
+//! on each particle's entropy A_i, u_i = A_i ρ_i^{γ−1}/(γ − 1), with du/dt = 0. A relaxation in
+//! a rotating frame ([`Relaxation::frame`], set by the binary and spinning-star set-ups) adds
+//! the centrifugal term of [`crate::corotating`] before the drag.
 //!
 //! Internal energy floor: a kick that would make u negative sets it to 0 (a cold particle; the
 //! number of such events is counted in [`Simulation::floored`]). A non-finite value anywhere stops
