@@ -395,6 +395,7 @@ fn a_snapshot_with_point_masses_starts_a_run_with_them() {
             &dir,
             &out,
             &Default::default(),
+            || false,
             |_, _| {},
         )
         .map(|_| ())
