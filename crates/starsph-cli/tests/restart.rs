@@ -292,6 +292,7 @@ fn a_star_with_point_masses_killed_and_resumed_writes_the_same_files() {
         "restart-point-masses",
         POINT_MASSES,
         &["out0003.sph", "energy.csv", "bound.csv", "checkpoint.bin"],
+        false,
     );
     // energy.csv ends with the accreted energy; the snapshots end with the two point masses
     // (u = 0), fewer gas particles than the 300 at the start once the centre has accreted.
