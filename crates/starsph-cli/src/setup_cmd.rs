@@ -3,13 +3,23 @@
 //! `starsph setup star` builds a star ([`starsph::setup::star`]): a profile (polytrope, text
 //! table or MESA file), particles on an hcp lattice (stretched or equal-spacing), the pre-run
 //! check, then smoothing lengths and SPH densities for N_N neighbours, and writes a StarSmasher
-//! `.sph` snapshot or a text table (`# x y z m h rho u`) by the output's extension.
+//! `.sph` snapshot or a text table (`# x y z m h rho u`) by the output's extension. With
+//! `--core-mass` or `--core-radius` the star's centre is a softened core: a point mass, written
+//! after the gas as StarSmasher does (u = 0, ρ = 0, h = ε; the header's `hco` = ε).
+//!
+//! `starsph setup giant` writes the profile table of a composite polytrope
+//! ([`starsph::setup::star::CompositePolytrope`]); `starsph setup disruption` puts a star on a
+//! parabolic orbit about a point mass ([`starsph::setup::disruption`]).
 
 use anyhow::{Context, Result};
 use clap::{ArgGroup, Args, Subcommand};
 use starsph::io::{sph, text, Format, SphHeader, SphSnapshot};
 use starsph::pipeline::{compute_density, DensityOptions};
-use starsph::setup::star::{PlacementMode, ProfileSource, StarSpec, DEFAULT_GAMMA};
+use starsph::point_mass::PointMasses;
+use starsph::setup::records::{split_point_mass_records, with_point_mass_records};
+use starsph::setup::star::{
+    CompositePolytrope, CoreSize, PlacementMode, ProfileSource, StarSpec, DEFAULT_GAMMA,
+};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -26,6 +36,68 @@ pub(crate) enum SetupCommand {
     /// centre-of-mass frame: parabolic by default, hyperbolic with --vinf, any conic with
     /// --eccentricity, or a circular binary with --circular; the orbit lies in the x–y plane.
     Collision(CollisionArgs),
+    /// A tidal disruption: a star (a snapshot or text table, e.g. a relaxed star; records with
+    /// u = 0 and ρ = 0 are its point masses) on a parabolic orbit about a point mass of mass
+    /// --mass, with periastron r_p = r_t/β, r_t = R (M_h/M)^{1/3}, starting --start tidal radii
+    /// away, in the centre-of-mass frame (x–y plane). The point mass is written after the gas
+    /// (u = 0, ρ = 0, h = its softening), then the star's own point masses.
+    Disruption(DisruptionArgs),
+    /// The profile table (`# r rho P m`, code units) of a giant-like composite polytrope: a core
+    /// of index --core-index, a density jump --density-jump at θ = --interface-theta, an envelope
+    /// of index --envelope-index, scaled to --mass and --radius.
+    Giant(GiantArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct DisruptionArgs {
+    /// The star.
+    star: PathBuf,
+    /// The point mass M_h.
+    #[arg(long, value_name = "M_H")]
+    mass: f64,
+    /// The penetration factor β = r_t/r_p.
+    #[arg(long, value_name = "B")]
+    beta: f64,
+    /// The start distance in tidal radii.
+    #[arg(long, value_name = "S", default_value_t = starsph::setup::disruption::DEFAULT_START)]
+    start: f64,
+    /// The point mass's softening length ε (default r_p/100).
+    #[arg(long, value_name = "EPS")]
+    softening: Option<f64>,
+    /// The point mass's accretion radius (default 0: none).
+    #[arg(long, value_name = "R")]
+    accretion_radius: Option<f64>,
+    /// The gravitational constant.
+    #[arg(short = 'G', long, default_value_t = 1.0)]
+    gravitational_constant: f64,
+    /// Output: `.sph` (StarSmasher snapshot) or a text table `# x y z m h rho u vx vy vz`.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+#[derive(Args)]
+pub(crate) struct GiantArgs {
+    /// Total mass.
+    #[arg(long, value_name = "M", default_value_t = starsph::setup::star::composite::GIANT_MASS)]
+    mass: f64,
+    /// Outer radius.
+    #[arg(long, value_name = "R", default_value_t = starsph::setup::star::composite::GIANT_RADIUS)]
+    radius: f64,
+    /// Polytropic index of the core.
+    #[arg(long, value_name = "N", default_value_t = 3.0)]
+    core_index: f64,
+    /// Polytropic index of the envelope.
+    #[arg(long, value_name = "N", default_value_t = 1.5)]
+    envelope_index: f64,
+    /// The core's Lane–Emden θ at the interface (0 < θ < 1).
+    #[arg(long, value_name = "THETA", default_value_t = 0.2)]
+    interface_theta: f64,
+    /// ρ_core/ρ_envelope at the interface (≥ 1).
+    #[arg(long, value_name = "LAMBDA", default_value_t = 5.0)]
+    density_jump: f64,
+    /// Output: the profile table (reads back with `setup star --table`).
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(Args)]
@@ -93,7 +165,17 @@ pub(crate) struct StarArgs {
     /// The particles' `star` id.
     #[arg(long, default_value_t = 1)]
     star_id: i32,
-    /// Output: `.sph` (StarSmasher snapshot) or a text table `# x y z m h rho u`.
+    /// A softened core: a point mass M_c in place of the profile's centre, with the smallest core
+    /// radius r_c (= 2ε) that keeps the gas density monotonic, the gas inside r_c in hydrostatic
+    /// equilibrium with it.
+    #[arg(long, value_name = "M_C", conflicts_with = "core_radius")]
+    core_mass: Option<f64>,
+    /// A softened core of radius r_c (= 2ε) with the largest point mass that keeps the gas
+    /// density monotonic.
+    #[arg(long, value_name = "R_C")]
+    core_radius: Option<f64>,
+    /// Output: `.sph` (StarSmasher snapshot) or a text table `# x y z m h rho u`; a core's point
+    /// mass is the last record (u = 0, ρ = 0, h = ε).
     #[arg(short, long)]
     output: PathBuf,
 }
@@ -107,7 +189,135 @@ pub(crate) fn run(command: SetupCommand, rep: &Reporter) -> Result<()> {
     match command {
         SetupCommand::Star(a) => cmd_star(a, rep),
         SetupCommand::Collision(a) => cmd_collision(a, rep),
+        SetupCommand::Disruption(a) => cmd_disruption(a, rep),
+        SetupCommand::Giant(a) => cmd_giant(a, rep),
     }
+}
+
+/// Writes gas and point masses (after the gas, u = 0, ρ = 0, h = ε) to `path` by its extension;
+/// a `.sph` header's `hco` is the last point mass's softening.
+fn write_with_point_masses(
+    path: &Path,
+    gas: &starsph::Particles,
+    points: &PointMasses,
+    mut header: SphHeader,
+    columns: &[text::Column],
+) -> Result<()> {
+    let particles = with_point_mass_records(gas, points)?;
+    if let Some(&eps) = points.softening.last() {
+        header.hco = eps;
+    }
+    match Format::from_path(path) {
+        Format::Sph => sph::write(
+            path,
+            &SphSnapshot {
+                header,
+                particles,
+                cooling: None,
+            },
+        )?,
+        Format::Text => text::write_columns(path, &particles, columns)?,
+    }
+    Ok(())
+}
+
+fn cmd_giant(a: GiantArgs, rep: &Reporter) -> Result<()> {
+    let spec = CompositePolytrope {
+        core_index: a.core_index,
+        envelope_index: a.envelope_index,
+        interface_theta: a.interface_theta,
+        density_jump: a.density_jump,
+        mass: a.mass,
+        radius: a.radius,
+    };
+    let profile = spec.profile().map_err(|e| match e {
+        starsph::Error::InvalidParameter { name, message } => {
+            anyhow::anyhow!("--{}: {message}", name.replace('_', "-"))
+        }
+        e => anyhow::Error::new(e),
+    })?;
+    profile.write_table(&a.output)?;
+    let rho = profile.densities();
+    // The interface: the two rows JUMP_WIDTH apart that hold the jump.
+    let r = profile.radii();
+    let interface = (1..r.len())
+        .find(|&i| r[i] - r[i - 1] <= 2.0 * starsph::setup::star::composite::JUMP_WIDTH * r[i])
+        .map(|i| (r[i], profile.masses()[i]));
+    rep.info(format!(
+        "giant: M = {}, R = {}, ρ_c = {:.6e}, {} rows{}; wrote {}",
+        profile.total_mass(),
+        profile.radius(),
+        rho[0],
+        rho.len(),
+        interface.map_or(String::new(), |(r, m)| format!(
+            ", core–envelope interface at r = {r:.6} (m = {m:.6})"
+        )),
+        a.output.display()
+    ));
+    Ok(())
+}
+
+fn cmd_disruption(a: DisruptionArgs, rep: &Reporter) -> Result<()> {
+    use starsph::setup::disruption::{star_and_hole, HoleSpec};
+    starsph::io::check_not_input(&a.output, &[&a.star])?;
+    let input = starsph::io::read_input(&a.star)
+        .with_context(|| format!("cannot read the star {}", a.star.display()))?;
+    input
+        .particles
+        .validate(false)
+        .with_context(|| format!("star {}", a.star.display()))?;
+    let (gas, cores) = split_point_mass_records(&input.particles)
+        .with_context(|| format!("star {}", a.star.display()))?;
+    let hole = HoleSpec {
+        mass: a.mass,
+        softening: a.softening,
+        accretion_radius: a.accretion_radius,
+    };
+    let (gas, points, enc) = star_and_hole(
+        &gas,
+        &cores,
+        &hole,
+        a.beta,
+        a.start,
+        a.gravitational_constant,
+    )
+    .map_err(|e| match e {
+        starsph::Error::InvalidParameter { name, message } => {
+            let flag = name.trim_start_matches("point_mass.").replace('_', "-");
+            anyhow::anyhow!("--{flag}: {message}")
+        }
+        e => anyhow::Error::new(e),
+    })?;
+    rep.info(format!(
+        "disruption: M = {}, R = {:.6}, M_h = {}, r_t = {:.6}, β = {}, r_p = {:.6}, start {:.6} ({} r_t), ε = {:.6e}; {} gas particles, {} point masses",
+        enc.star_mass,
+        enc.star_radius,
+        a.mass,
+        enc.tidal_radius,
+        a.beta,
+        enc.periastron,
+        enc.separation,
+        a.start,
+        enc.softening,
+        gas.len(),
+        points.len()
+    ));
+    use text::Column::{Rho, Vx, Vy, Vz, H, M, U, X, Y, Z};
+    write_with_point_masses(
+        &a.output,
+        &gas,
+        &points,
+        SphHeader {
+            nnopt: input
+                .sph
+                .as_ref()
+                .map_or(SphHeader::default().nnopt, |(h, _)| h.nnopt),
+            ..SphHeader::default()
+        },
+        &[X, Y, Z, M, H, Rho, U, Vx, Vy, Vz],
+    )?;
+    rep.info(format!("wrote {}", a.output.display()));
+    Ok(())
 }
 
 fn cmd_collision(a: CollisionArgs, rep: &Reporter) -> Result<()> {
@@ -191,10 +401,24 @@ fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
         .with_radius(a.radius)
         .with_mode(a.mode)
         .with_gamma(a.gamma)
-        .with_star_id(a.star_id);
+        .with_star_id(a.star_id)
+        .with_core(match (a.core_mass, a.core_radius) {
+            (Some(m), _) => Some(CoreSize::Mass(m)),
+            (None, Some(r)) => Some(CoreSize::Radius(r)),
+            (None, None) => None,
+        });
     let star = spec
         .build(Path::new("."), "")
+        .map_err(|e| match e {
+            starsph::Error::InvalidParameter { name, message }
+                if name == "core_mass" || name == "core_radius" =>
+            {
+                anyhow::anyhow!("--{}: {message}", name.replace('_', "-"))
+            }
+            e => anyhow::Error::new(e),
+        })
         .with_context(|| format!("cannot set up the star ({described})"))?;
+    let points = star.point_masses(a.star_id);
     let mut particles = star.placed.particles;
     let options = DensityOptions {
         neighbours: a.nn,
@@ -202,7 +426,9 @@ fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
     };
     compute_density(&mut particles, &options)
         .context("smoothing lengths and density of the star")?;
-    let (m, r) = (star.profile.total_mass(), star.profile.radius());
+    // The star's mass: the gas and a softened core's point mass.
+    let m = star.profile.total_mass() + star.core.map_or(0.0, |c| c.mass);
+    let r = star.profile.radius();
     rep.info(format!(
         "star: {described}, M = {m}, R = {r}: {} particles (asked {}), {}, hcp spacing {:.6e}, N_N = {}",
         particles.len(),
@@ -226,26 +452,27 @@ fn cmd_star(a: StarArgs, rep: &Reporter) -> Result<()> {
         "profile ρ_c = {:.6e}, particles' largest ρ = {rho_max:.6e}; h {hmin:.6e} .. {hmax:.6e}",
         star.profile.density(0.0)
     ));
-    match Format::from_path(&a.output) {
-        Format::Sph => {
-            let header = SphHeader {
-                nnopt: i32::try_from(a.nn).context("N_N does not fit the header's i32")?,
-                ..SphHeader::default()
-            };
-            sph::write(
-                &a.output,
-                &SphSnapshot {
-                    header,
-                    particles,
-                    cooling: None,
-                },
-            )?;
-        }
-        Format::Text => {
-            use text::Column::{Rho, H, M, U, X, Y, Z};
-            text::write_columns(&a.output, &particles, &[X, Y, Z, M, H, Rho, U])?;
-        }
+    if let Some(c) = star.core {
+        rep.info(format!(
+            "softened core: M_c = {}, r_c = {}, ε = {}; gas mass {}",
+            c.mass,
+            c.radius,
+            c.softening,
+            star.profile.total_mass()
+        ));
     }
+    let header = SphHeader {
+        nnopt: i32::try_from(a.nn).context("N_N does not fit the header's i32")?,
+        ..SphHeader::default()
+    };
+    use text::Column::{Rho, H, M, U, X, Y, Z};
+    write_with_point_masses(
+        &a.output,
+        &particles,
+        &points,
+        header,
+        &[X, Y, Z, M, H, Rho, U],
+    )?;
     rep.info(format!(
         "wrote {} ({:.2} s)",
         a.output.display(),

@@ -348,3 +348,91 @@ fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
         assert!(!d.join("bad.sph").exists());
     }
 }
+
+/// `setup giant` writes a profile that `setup star --table` reads; `--core-mass` puts the core's
+/// point mass last (u = 0, ρ = 0, h = ε, the header's hco); `setup disruption` puts the star on a
+/// parabolic orbit about a point mass written after the gas. Bad values name their flag and
+/// leave no file.
+#[test]
+fn softened_core_giant_and_disruption() {
+    let d = Dir::new("core");
+    d.ok(&["setup", "giant", "-o", "giant.txt", "-q"]);
+    let out = d.ok(&[
+        "setup",
+        "star",
+        "--table",
+        "giant.txt",
+        "--core-mass",
+        "0.3",
+        "-N",
+        "400",
+        "--nn",
+        "32",
+        "-o",
+        "giant.sph",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("softened core: M_c = 0.3"), "{stderr}");
+    let snap = sph::read(&d.join("giant.sph")).unwrap();
+    let p = &snap.particles;
+    let last = p.len() - 1;
+    assert_eq!(p.mass[last], 0.3);
+    assert_eq!((p.internal_energy[last], p.density[last]), (0.0, 0.0));
+    assert_eq!(snap.header.hco, p.smoothing_length[last]);
+    assert!(p.smoothing_length[last] > 0.0 && p.position[last] == [0.0; 3]);
+    assert!(p.density[..last].iter().all(|&r| r > 0.0));
+    assert!((p.mass.iter().sum::<f64>() - 1.5).abs() < 1e-10);
+    for args in [
+        vec!["--table", "giant.txt", "--core-radius", "40"],
+        vec!["--table", "giant.txt", "--core-mass", "2"],
+    ] {
+        let flag = args[2];
+        setup_star_fails(&d, &args, 1, &[flag]);
+    }
+    setup_star_fails(
+        &d,
+        &["--polytrope", "3", "--core-mass", "0.1", "--core-radius", "0.1"],
+        2,
+        &["cannot be used with"],
+    );
+
+    d.ok(&[
+        "setup",
+        "disruption",
+        "giant.sph",
+        "--mass",
+        "1000",
+        "--beta",
+        "2",
+        "-o",
+        "tde.txt",
+        "-q",
+    ]);
+    let tde = starsph::io::read_input(&d.join("tde.txt")).unwrap().particles;
+    assert_eq!(tde.len(), p.len() + 1);
+    let (hole, core) = (tde.len() - 2, tde.len() - 1);
+    assert_eq!((tde.mass[hole], tde.mass[core]), (1000.0, 0.3));
+    assert_eq!(tde.internal_energy[hole], 0.0);
+    // The centre of mass of the system at rest at the origin.
+    let m: f64 = tde.mass.iter().sum();
+    for k in 0..3 {
+        let x: f64 = (0..tde.len()).map(|i| tde.mass[i] * tde.position[i][k]).sum();
+        let v: f64 = (0..tde.len()).map(|i| tde.mass[i] * tde.velocity[i][k]).sum();
+        assert!(x.abs() < 1e-9 * m && v.abs() < 1e-9 * m, "{x} {v}");
+    }
+    for (flag, value) in [("--beta", "0"), ("--mass", "-5"), ("--start", "0.5")] {
+        let mut a = vec!["setup", "disruption", "giant.sph", "--mass", "1000", "--beta", "2"];
+        if flag == "--start" {
+            a.extend_from_slice(&[flag, value]);
+        } else {
+            let i = a.iter().position(|x| *x == flag).unwrap();
+            a[i + 1] = value;
+        }
+        a.extend_from_slice(&["-o", "bad.sph"]);
+        let out = d.run(&a);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{a:?}: {stderr}");
+        assert!(stderr.contains(flag), "{a:?}: {stderr}");
+        assert!(!d.join("bad.sph").exists());
+    }
+}

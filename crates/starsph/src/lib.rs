@@ -15,7 +15,7 @@
 //! | L1 | [`particles`], [`point_mass`] (particles that are only a mass: compact objects, stellar cores), [`kernel`], [`eos`] (equations of state), `mpi_comm` (feature `mpi`: the ranks of an MPI job as a `Communicator`; uses `comm`) |
 //! | L2 | [`tree`] (neighbour search), [`pairs`] (the symmetric pair loop every SPH sum runs on), [`io`] (snapshots), [`render`] (images: column density, slices and density-weighted projections on a pixel grid; uses [`kernel`]) |
 //! | L3 | [`smoothing`] (h from N_N), [`density`] (gather-scatter density), [`gravity`] (kernel-softened self-gravity: tree and direct sum, each also distributed), [`decomposition`] (the tree cut into subtrees, contiguous runs of them per rank balanced by cost; sums independent of the rank count; each rank's halo), [`collective_tree`] (the top of the tree computed collectively from particles spread over ranks, and the exchange to the owners of the subtrees), [`interpolate`] (density and the SPH interpolant of any column at arbitrary points: scatter sums through the tree) |
-//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`gradh`] (grad-h smoothing lengths, densities, Ω and ζ; uses [`gravity`]'s softening), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`distributed`] (the density of particles spread over ranks, bit-identical to the serial one: decomposition, halos, scatter and gather; uses [`collective_tree`], [`smoothing`], [`density`]), [`setup`] (particle generators and stars) |
+//! | L4 | [`hydro`] (pressure forces, artificial viscosity, du/dt; uses [`density`]'s pair term), [`gradh`] (grad-h smoothing lengths, densities, Ω and ζ; uses [`gravity`]'s softening), [`boundary`] (periodic boundaries by ghost particles; uses [`smoothing`] and [`density`]), [`halo`] (own + halo particles and the one tree of a step; beside [`boundary`]), [`distributed`] (the density of particles spread over ranks, bit-identical to the serial one: decomposition, halos, scatter and gather; uses [`collective_tree`], [`smoothing`], [`density`]), [`setup`] (particle generators and stars), [`disruption`] (the debris of a tidal disruption: remnant, bound and unbound mass, dM/dE, fallback rate; uses [`gravity`]'s softening) |
 //! | L5 | [`pipeline`] (the density job: tree, h, density, timed), [`params`] (run parameters, TOML), [`analysis`] (profiles beside exact solutions), [`remnants`] (cores, bound mass, periastra and mergers of a collision), [`checkpoint`] (the state of a run for a bit-exact restart), [`simulation`] (the time loop and its outputs), [`distributed_run`] (the run on particles spread over ranks, byte-identical outputs) |
 //!
 //! The default build needs nothing but cargo; no C library is linked (the cargo feature `mpi`
@@ -30,6 +30,7 @@ pub mod collective_tree;
 pub mod comm;
 pub mod decomposition;
 pub mod density;
+pub mod disruption;
 pub mod distributed;
 pub mod distributed_run;
 pub mod eos;

@@ -420,7 +420,7 @@ impl SetUp for CollisionSetup {
 /// A star of `spec` relaxed for `relax_time` dynamical times √(R³/GM) by the drag of
 /// [`Simulation`] with t_relax = `damping_time` t_dyn and the physics of `run`, then put at rest
 /// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1). Keys are named `prefix.key`.
-fn relaxed_star(
+pub(super) fn relaxed_star(
     run: &RunParameters,
     spec: &StarSpec,
     base: &Path,

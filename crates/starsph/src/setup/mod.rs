@@ -8,6 +8,7 @@
 //! | [`vortex::gresho_vortex`] | the Gresho–Chan vortex in a thin periodic slab |
 //! | [`implosion::noh_implosion`] | the spherical Noh implosion: a cold sphere falling in at speed v₀ |
 //! | [`collision::two_stars`] | two stars on a Keplerian orbit (parabolic, hyperbolic, elliptic, circular) |
+//! | [`disruption::star_and_hole`] | a star on a parabolic orbit about a point mass (a tidal disruption) |
 //! | [`collapse::evrard_sphere`] | the Evrard collapse: a cold sphere at rest with ρ ∝ 1/r |
 //! | [`lattice::lattice_sphere`] | the sites of a lattice inside a sphere about the origin |
 //! | [`spherical::uniform_sphere`] / [`spherical::polytrope_n1`] | random spheres with analytic potentials (uniform; n = 1 polytrope) |
@@ -34,6 +35,7 @@
 //! | `gresho` | [`vortex::GreshoSetup`] |
 //! | `star` | [`star::StarSpec`] |
 //! | `collision` | [`collision::CollisionSetup`] |
+//! | `disruption` | [`disruption::DisruptionSetup`] |
 //! | `evrard` | [`collapse::EvrardSetup`] |
 //! | `noh` | [`implosion::NohSetup`] |
 //!
@@ -44,6 +46,10 @@
 //! Adding a set-up: its struct and `impl SetUp` in its file, a variant of [`InitialConditions`]
 //! and its arm in [`InitialConditions::set_up`].
 //!
+//! Set-ups with point masses (a star with a softened core, a disruption) give them with
+//! [`SetUp::build_with_point_masses`] ([`initial_state`]); their [`SetUp::build`], which has
+//! no place for them, refuses with an error naming the key that asks for them.
+//!
 //! Dependencies: [`error`](crate::error), [`math`](crate::math), [`particles`](crate::particles);
 //! the set-ups read the other sections of [`RunParameters`] (the box, the EOS, G), and the
 //! relaxation of a collision's stars runs a [`Simulation`](crate::simulation::Simulation).
@@ -52,9 +58,11 @@ pub mod blast;
 pub mod clustered;
 pub mod collapse;
 pub mod collision;
+pub mod disruption;
 pub mod implosion;
 pub mod lattice;
 pub mod random;
+pub mod records;
 pub mod spherical;
 pub mod star;
 pub mod tube;
@@ -69,6 +77,7 @@ use crate::error::{Error, Result};
 use crate::math::{Aabb, Vec3};
 use crate::params::RunParameters;
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -89,6 +98,16 @@ pub trait SetUp {
     /// The initial particles; `base` is the folder of the parameter file (relative paths start
     /// there). Assumes [`validate`](Self::validate) passed.
     fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles>;
+
+    /// The initial particles and point masses. The default is [`build`](Self::build) and no
+    /// point masses; the set-ups that make point masses override it.
+    fn build_with_point_masses(
+        &self,
+        run: &RunParameters,
+        base: &Path,
+    ) -> Result<(Particles, PointMasses)> {
+        Ok((self.build(run, base)?, PointMasses::new()))
+    }
 }
 
 /// `[initial]`: the set-up named by `kind`.
@@ -110,6 +129,8 @@ pub enum InitialConditions {
     Star(star::StarSpec),
     /// Two stars on a Keplerian orbit, each relaxed first.
     Collision(collision::CollisionSetup),
+    /// A star on a parabolic orbit about a point mass.
+    Disruption(disruption::DisruptionSetup),
     /// The Evrard (1988) collapse.
     Evrard(collapse::EvrardSetup),
     /// The spherical Noh (1987) implosion.
@@ -127,6 +148,7 @@ impl InitialConditions {
             InitialConditions::Gresho(s) => s,
             InitialConditions::Star(s) => s,
             InitialConditions::Collision(s) => s,
+            InitialConditions::Disruption(s) => s,
             InitialConditions::Evrard(s) => s,
             InitialConditions::Noh(s) => s,
         }
@@ -144,6 +166,18 @@ pub fn initial_particles(run: &RunParameters, base: &Path) -> Result<Particles> 
     set_up.validate(run)?;
     check_budget(run, &MemoryBudget::process()?)?;
     set_up.build(run, base)
+}
+
+/// The initial particles and point masses that `run` asks for in `[initial]`
+/// ([`SetUp::build_with_point_masses`]; [`initial_particles`] with the point masses).
+///
+/// # Errors
+/// Those of [`initial_particles`].
+pub fn initial_state(run: &RunParameters, base: &Path) -> Result<(Particles, PointMasses)> {
+    let set_up = run.initial.set_up();
+    set_up.validate(run)?;
+    check_budget(run, &MemoryBudget::process()?)?;
+    set_up.build_with_point_masses(run, base)
 }
 
 /// The particle count of a set-up and the key that sets it (see [`SetUp::demand`]).
@@ -305,6 +339,51 @@ mod tests {
             }
         }
         assert!(kinds.len() >= 7, "{} example files", kinds.len());
+    }
+
+    /// The set-ups with point masses: `build` (and so `initial_particles`) refuses them naming
+    /// the key, `initial_state` gives the gas and the point masses.
+    #[test]
+    fn point_masses_come_from_initial_state() {
+        let head = "[run]\nend_time = 1.0\noutput_interval = 0.5\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"direct\"\n\n";
+        let star = "[initial]\nkind = \"star\"\nparticles = 300\ncore_mass = 0.2\nprofile = { kind = \"polytrope\", n = 3.0 }\n";
+        let tde = "[initial]\nkind = \"disruption\"\nbeta = 2.0\npoint_mass = { mass = 1000.0, accretion_radius = 0.05 }\nstar = { particles = 300, profile = { kind = \"polytrope\", n = 1.5 } }\n";
+        let parse = |t: &str| RunParameters::from_toml(t, Path::new("p.toml"));
+        for (text, key, points) in [
+            (star, "initial.core_mass", 1),
+            (tde, "initial.point_mass", 1),
+        ] {
+            let run = parse(&format!("{head}{text}")).unwrap();
+            assert!(
+                matches!(initial_particles(&run, Path::new(".")), Err(Error::InvalidParameter { name, .. }) if name == key),
+                "{key}"
+            );
+            let (gas, pm) = initial_state(&run, Path::new(".")).unwrap();
+            assert_eq!(pm.len(), points);
+            assert!(gas.len() > 250);
+        }
+        // A disruption's point mass: r_t = 10 R for M_h/M = 1000, r_p = 5, start 5 r_t = 50.
+        let run = parse(&format!("{head}{tde}")).unwrap();
+        let (_, pm) = initial_state(&run, Path::new(".")).unwrap();
+        assert_eq!((pm.mass[0], pm.accretion_radius[0]), (1000.0, 0.05));
+        // Without gravity, a core or a disruption is refused naming `gravity`.
+        let no_gravity = head.replace("[gravity]\nsolver = \"direct\"\n", "");
+        for text in [star, tde] {
+            assert!(
+                matches!(parse(&format!("{no_gravity}{text}")), Err(Error::InvalidParameter { name, .. }) if name == "gravity")
+            );
+        }
+        // Keys of a disruption.
+        for (from, to, key) in [
+            ("beta = 2.0", "beta = -1.0", "initial.beta"),
+            ("beta = 2.0", "beta = 2.0\nstart = 0.5", "initial.start"),
+            ("mass = 1000.0", "mass = 0.0", "initial.point_mass.mass"),
+        ] {
+            match parse(&format!("{head}{}", tde.replace(from, to))) {
+                Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key),
+                other => panic!("{key}: {other:?}"),
+            }
+        }
     }
 
     /// A bad choice in a set-up or a section is an error naming `table.key`, however the table is

@@ -10,6 +10,8 @@
 //! | [`check_star`] | the check before a run: finite values, no coincident particles, mass and radius |
 //! | [`set_smoothing_lengths`] | exact h for N_N neighbours ([`crate::smoothing`]) |
 //! | [`StarSpec`] | the serde description of a star (`[initial] kind = "star"`), validated key by key |
+//! | [`CompositePolytrope`] | a giant-like test profile: a polytropic core, a density jump, a polytropic envelope |
+//! | [`soften_core`] | a point mass and a softened gas core in hydrostatic equilibrium with it, in place of the profile's centre |
 //!
 //! ## Placement
 //! Both modes start from an hcp lattice (StarSmasher's choice: Gaburov, Lombardi & Portegies Zwart
@@ -26,14 +28,18 @@
 //! The lattice spacing is chosen by bisection so that the number of sites inside R is as close to
 //! the requested N as the lattice allows; the actual N is `particles.len()`.
 
+pub mod composite;
 pub mod lane_emden;
 pub mod profile;
 pub mod read;
+pub mod softened_core;
 pub mod units;
 
+pub use composite::CompositePolytrope;
 pub use lane_emden::LaneEmden;
 pub use profile::{Polytrope, StellarProfile};
 pub use read::{read_mesa, read_table};
+pub use softened_core::{soften_core, CoreSize, PointCore, SoftenedCore};
 
 use crate::math::{norm, norm2};
 use std::fmt;
@@ -50,6 +56,7 @@ use crate::kernel::{Kernel, M4};
 use crate::math::Vec3;
 use crate::params::{EosSection, RunParameters};
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 use crate::smoothing::check_neighbour_number;
 use crate::smoothing::exact_smoothing_lengths;
 use crate::tree::Tree;
@@ -438,7 +445,13 @@ fn default_gamma() -> f64 {
 /// mode = "stretch"           # stretch | equal-spacing
 /// gamma = 1.6666666666666667 # u = P/((γ − 1)ρ)
 /// profile = { kind = "polytrope", n = 1.5 }
+/// core_mass = 0.3            # optional: a softened core of this point mass (or core_radius)
 /// ```
+///
+/// With `core_mass` or `core_radius` (one of the two) the profile's centre is replaced by a point
+/// mass and a softened gas core in hydrostatic equilibrium with it ([`soften_core`]); the
+/// particles then sample the gas and the point mass comes as a [`PointMasses`]
+/// ([`StarSpec::star_on_entropy`]).
 ///
 /// Every key but `profile` and `particles` has a default; unknown keys are rejected. Outside the
 /// library build one with [`StarSpec::new`] and the `with_…` methods (keys may be added).
@@ -465,6 +478,14 @@ pub struct StarSpec {
     /// The particles' `star` field (default 1).
     #[serde(default = "default_star_id")]
     pub star_id: i32,
+    /// The mass M_c of a softened core's point mass (the core radius follows; excludes
+    /// `core_radius`).
+    #[serde(default)]
+    pub core_mass: Option<f64>,
+    /// The radius r_c of a softened core (= 2ε, the point mass's softening support; its mass
+    /// follows; excludes `core_mass`).
+    #[serde(default)]
+    pub core_radius: Option<f64>,
 }
 
 fn default_star_id() -> i32 {
@@ -474,10 +495,21 @@ fn default_star_id() -> i32 {
 /// A star built by [`StarSpec::build`]: its profile and its particles.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Star {
-    /// The profile the particles sample (scaled to the requested mass and radius).
+    /// The profile the particles sample (scaled to the requested mass and radius; with a
+    /// softened core, the gas alone: its m(r) excludes the point mass).
     pub profile: StellarProfile,
     /// The particles and lattice facts.
     pub placed: PlacedStar,
+    /// The point mass of a softened core, when the spec asks for one.
+    pub core: Option<PointCore>,
+}
+
+impl Star {
+    /// The star's point masses: none, or its core at the origin, at rest, tagged `star_id`.
+    pub fn point_masses(&self, star_id: i32) -> PointMasses {
+        self.core
+            .map_or_else(PointMasses::new, |c| c.point_masses(star_id))
+    }
 }
 
 impl StarSpec {
@@ -492,6 +524,8 @@ impl StarSpec {
             mode: PlacementMode::Stretch,
             gamma: DEFAULT_GAMMA,
             star_id: 1,
+            core_mass: None,
+            core_radius: None,
         }
     }
 
@@ -530,9 +564,45 @@ impl StarSpec {
         self
     }
 
+    /// With a softened core of the given size (`None`: none), setting `core_mass` or
+    /// `core_radius`.
+    pub fn with_core(mut self, size: Option<CoreSize>) -> Self {
+        (self.core_mass, self.core_radius) = match size {
+            None => (None, None),
+            Some(CoreSize::Mass(m)) => (Some(m), None),
+            Some(CoreSize::Radius(r)) => (None, Some(r)),
+        };
+        self
+    }
+
+    /// The softened core the keys ask for (`core_mass` first; [`validate`](Self::validate)
+    /// refuses both).
+    pub fn core_size(&self) -> Option<CoreSize> {
+        match (self.core_mass, self.core_radius) {
+            (Some(m), _) => Some(CoreSize::Mass(m)),
+            (None, Some(r)) => Some(CoreSize::Radius(r)),
+            (None, None) => None,
+        }
+    }
+
+    /// The key of the softened core's size as `prefix.key` (`core_mass` or `core_radius`), when
+    /// one is given.
+    pub fn core_key(&self, prefix: &str) -> Option<String> {
+        let k = match self.core_size()? {
+            CoreSize::Mass(_) => "core_mass",
+            CoreSize::Radius(_) => "core_radius",
+        };
+        Some(if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        })
+    }
+
     /// Checks every value; the error names the key as `prefix.key` (just `key` when `prefix` is
     /// empty): `particles` ≥ 1, `mass` and `radius` finite and > 0 when given, `gamma` finite and
-    /// > 1, `profile.n` in (0, 5), `profile.path` not empty.
+    /// > 1, `profile.n` in (0, 5), `profile.path` not empty, `core_mass` and `core_radius` finite
+    /// and > 0 and not both.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming the key.
@@ -552,7 +622,19 @@ impl StarSpec {
             return Err(bad("particles", "need at least one particle".into()));
         }
         check_particle_count(self.particles, &key("particles"))?;
-        for (k, v) in [("mass", self.mass), ("radius", self.radius)] {
+        if self.core_mass.is_some() && self.core_radius.is_some() {
+            return Err(bad(
+                "core_radius",
+                "give core_mass or core_radius, not both (the other follows from the profile)"
+                    .into(),
+            ));
+        }
+        for (k, v) in [
+            ("mass", self.mass),
+            ("radius", self.radius),
+            ("core_mass", self.core_mass),
+            ("core_radius", self.core_radius),
+        ] {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
                     return Err(bad(k, format!("{v}: must be finite and > 0")));
@@ -627,7 +709,21 @@ impl StarSpec {
     /// [`check_star`].
     pub fn build(&self, base_dir: &Path, prefix: &str) -> Result<Star> {
         self.validate(prefix)?;
-        let profile = self.profile(base_dir)?;
+        let mut profile = self.profile(base_dir)?;
+        let mut core = None;
+        if let Some(size) = self.core_size() {
+            let softened = soften_core(&profile, size).map_err(|e| match e {
+                Error::InvalidParameter { name, message } if !prefix.is_empty() => {
+                    Error::InvalidParameter {
+                        name: format!("{prefix}.{name}"),
+                        message,
+                    }
+                }
+                e => e,
+            })?;
+            profile = softened.gas;
+            core = Some(softened.core);
+        }
         let options = PlacementOptions {
             particles: self.particles,
             mode: self.mode,
@@ -641,7 +737,11 @@ impl StarSpec {
             profile.radius(),
             placed.outer_tolerance,
         )?;
-        Ok(Star { profile, placed })
+        Ok(Star {
+            profile,
+            placed,
+            core,
+        })
     }
 }
 
@@ -655,13 +755,38 @@ impl StarSpec {
     ///
     /// # Errors
     /// Those of [`build`](Self::build) and [`check_neighbour_number`].
+    ///
+    /// A star with a softened core is refused ([`Error::InvalidParameter`] naming `prefix.core_mass`
+    /// or `prefix.core_radius`): its point mass would be lost; use
+    /// [`star_on_entropy`](Self::star_on_entropy).
     pub fn particles_on_entropy(
         &self,
         base: &Path,
         prefix: &str,
         neighbours: usize,
     ) -> Result<Particles> {
+        if let Some(key) = self.core_key(prefix) {
+            return Err(Error::InvalidParameter {
+                name: key,
+                message: "this star has a point-mass core, which only a set-up that carries point masses can use".into(),
+            });
+        }
+        Ok(self.star_on_entropy(base, prefix, neighbours)?.0)
+    }
+
+    /// [`particles_on_entropy`](Self::particles_on_entropy) for any star: the gas particles and
+    /// the point masses (none, or the softened core at the origin with the star's id).
+    ///
+    /// # Errors
+    /// Those of [`build`](Self::build) and [`check_neighbour_number`].
+    pub fn star_on_entropy(
+        &self,
+        base: &Path,
+        prefix: &str,
+        neighbours: usize,
+    ) -> Result<(Particles, PointMasses)> {
         let star = self.build(base, prefix)?;
+        let point_masses = star.point_masses(self.star_id);
         let mut p = star.placed.particles;
         check_neighbour_number(neighbours, p.len())?;
         let gamma = self.gamma;
@@ -675,15 +800,22 @@ impl StarSpec {
                     star.profile.entropy(r, gamma) * rho.powf(gamma - 1.0) / (gamma - 1.0);
             }
         }
-        Ok(p)
+        Ok((p, point_masses))
     }
 }
 
 /// `kind = "star"`: one star, centred at the origin and at rest; open boundaries, ideal gas (its
-/// γ is the star's `gamma`).
+/// γ is the star's `gamma`). A softened core needs `[gravity]`, and comes only from
+/// [`SetUp::build_with_point_masses`]: [`SetUp::build`] refuses it, naming the key.
 impl SetUp for StarSpec {
     fn validate(&self, run: &RunParameters) -> Result<()> {
         StarSpec::validate(self, "initial")?;
+        if let (Some(key), None) = (self.core_key("initial"), &run.gravity) {
+            return Err(Error::InvalidParameter {
+                name: "gravity".into(),
+                message: format!("{key}: a point-mass core needs gravity: add a [gravity] section"),
+            });
+        }
         if !matches!(run.eos, EosSection::Ideal { gamma } if gamma == self.gamma) {
             return Err(Error::InvalidParameter {
                 name: "eos.gamma".into(),
@@ -708,6 +840,16 @@ impl SetUp for StarSpec {
         let mut star = self.particles_on_entropy(base, "initial", run.sph.neighbours)?;
         star.star.fill(self.star_id);
         Ok(star)
+    }
+
+    fn build_with_point_masses(
+        &self,
+        run: &RunParameters,
+        base: &Path,
+    ) -> Result<(Particles, PointMasses)> {
+        let (mut star, core) = self.star_on_entropy(base, "initial", run.sph.neighbours)?;
+        star.star.fill(self.star_id);
+        Ok((star, core))
     }
 }
 
@@ -840,6 +982,71 @@ mod tests {
         assert!(
             matches!("grid".parse::<PlacementMode>(), Err(Error::InvalidParameter { name, .. }) if name == "mode")
         );
+    }
+
+    /// A softened core: the point mass beside the gas, the mass of both the star's, the keys
+    /// checked and named, and the entry points that would drop the point mass refusing.
+    #[test]
+    fn a_softened_core_is_a_point_mass_beside_the_gas() {
+        let base = StarSpec::polytrope(3.0, 1000).with_mass(Some(2.0));
+        for size in [CoreSize::Mass(0.4), CoreSize::Radius(0.15)] {
+            let spec = base.clone().with_core(Some(size));
+            assert_eq!(spec.core_size(), Some(size));
+            let star = spec.build(Path::new("."), "initial").unwrap();
+            let core = star.core.unwrap();
+            let gas: f64 = star.placed.particles.mass.iter().sum();
+            assert!(
+                (gas + core.mass - 2.0).abs() < 1e-10,
+                "{gas} + {}",
+                core.mass
+            );
+            assert_eq!(core.softening, 0.5 * core.radius);
+            let (p, pm) = spec.star_on_entropy(Path::new("."), "initial", 48).unwrap();
+            assert_eq!(p.len(), star.placed.particles.len());
+            assert_eq!(
+                (pm.len(), pm.mass[0], pm.softening[0]),
+                (1, core.mass, core.softening)
+            );
+            assert_eq!((pm.position[0], pm.star[0]), ([0.0; 3], 1));
+            let key = spec.core_key("initial").unwrap();
+            assert!(
+                matches!(spec.particles_on_entropy(Path::new("."), "initial", 48), Err(Error::InvalidParameter { name, .. }) if name == key)
+            );
+        }
+        let both = StarSpec {
+            core_mass: Some(0.1),
+            core_radius: Some(0.1),
+            ..base.clone()
+        };
+        let cases = [
+            (both, "initial.core_radius"),
+            (
+                base.clone().with_core(Some(CoreSize::Mass(-1.0))),
+                "initial.core_mass",
+            ),
+            (
+                base.clone().with_core(Some(CoreSize::Radius(f64::NAN))),
+                "initial.core_radius",
+            ),
+            // Checked against the profile when it is built.
+            (
+                base.clone().with_core(Some(CoreSize::Radius(1.5))),
+                "initial.core_radius",
+            ),
+            (
+                base.clone().with_core(Some(CoreSize::Mass(2.0))),
+                "initial.core_mass",
+            ),
+        ];
+        for (spec, key) in cases {
+            assert!(
+                matches!(spec.build(Path::new("."), "initial"), Err(Error::InvalidParameter { name, .. }) if name == key),
+                "{key}"
+            );
+        }
+        let text = "kind = \"star\"\nparticles = 500\ncore_radius = 0.2\nprofile = { kind = \"polytrope\", n = 3.0 }\n";
+        let Initial::Star(spec) = toml::from_str::<Initial>(text).unwrap();
+        assert_eq!(spec.core_size(), Some(CoreSize::Radius(0.2)));
     }
 
     /// How the integrator will embed it: `[initial] kind = "star"` as a variant of a tagged enum.

@@ -130,7 +130,7 @@ fn shell_mass(a: f64, b: f64, rho_a: f64, rho_b: f64) -> f64 {
 }
 
 /// Index i of the interval [x_i, x_{i+1}] holding `x` in the increasing table `xs` (clamped).
-fn interval(xs: &[f64], x: f64) -> usize {
+pub(crate) fn interval(xs: &[f64], x: f64) -> usize {
     let k = xs.partition_point(|&v| v <= x);
     k.saturating_sub(1).min(xs.len().saturating_sub(2))
 }
