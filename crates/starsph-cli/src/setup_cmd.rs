@@ -49,6 +49,7 @@ pub(crate) enum SetupCommand {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub(crate) struct DisruptionArgs {
     /// The star.
     star: PathBuf,
@@ -76,6 +77,7 @@ pub(crate) struct DisruptionArgs {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub(crate) struct GiantArgs {
     /// Total mass.
     #[arg(long, value_name = "M", default_value_t = starsph::setup::star::composite::GIANT_MASS)]

@@ -391,7 +391,14 @@ fn softened_core_giant_and_disruption() {
     }
     setup_star_fails(
         &d,
-        &["--polytrope", "3", "--core-mass", "0.1", "--core-radius", "0.1"],
+        &[
+            "--polytrope",
+            "3",
+            "--core-mass",
+            "0.1",
+            "--core-radius",
+            "0.1",
+        ],
         2,
         &["cannot be used with"],
     );
@@ -408,7 +415,9 @@ fn softened_core_giant_and_disruption() {
         "tde.txt",
         "-q",
     ]);
-    let tde = starsph::io::read_input(&d.join("tde.txt")).unwrap().particles;
+    let tde = starsph::io::read_input(&d.join("tde.txt"))
+        .unwrap()
+        .particles;
     assert_eq!(tde.len(), p.len() + 1);
     let (hole, core) = (tde.len() - 2, tde.len() - 1);
     assert_eq!((tde.mass[hole], tde.mass[core]), (1000.0, 0.3));
@@ -416,12 +425,24 @@ fn softened_core_giant_and_disruption() {
     // The centre of mass of the system at rest at the origin.
     let m: f64 = tde.mass.iter().sum();
     for k in 0..3 {
-        let x: f64 = (0..tde.len()).map(|i| tde.mass[i] * tde.position[i][k]).sum();
-        let v: f64 = (0..tde.len()).map(|i| tde.mass[i] * tde.velocity[i][k]).sum();
+        let x: f64 = (0..tde.len())
+            .map(|i| tde.mass[i] * tde.position[i][k])
+            .sum();
+        let v: f64 = (0..tde.len())
+            .map(|i| tde.mass[i] * tde.velocity[i][k])
+            .sum();
         assert!(x.abs() < 1e-9 * m && v.abs() < 1e-9 * m, "{x} {v}");
     }
     for (flag, value) in [("--beta", "0"), ("--mass", "-5"), ("--start", "0.5")] {
-        let mut a = vec!["setup", "disruption", "giant.sph", "--mass", "1000", "--beta", "2"];
+        let mut a = vec![
+            "setup",
+            "disruption",
+            "giant.sph",
+            "--mass",
+            "1000",
+            "--beta",
+            "2",
+        ];
         if flag == "--start" {
             a.extend_from_slice(&[flag, value]);
         } else {

@@ -3,9 +3,11 @@
 //! The tidal radius of a star of mass M and radius R about a point mass M_h is
 //! r_t = R (M_h/M)^{1/3} (Rees 1988, Nature 333, 523), and the penetration factor β = r_t/r_p
 //! sets the periastron r_p = r_t/β. The star starts on the incoming branch of the parabola
-//! (e = 1) at distance `start` · r_t, by default [`DEFAULT_START`] = 5 (Guillochon &
-//! Ramirez-Ruiz 2013, ApJ 767, 25, §2, start their stars at 5 r_t: the tidal acceleration there
-//! is (1/5)³ of its value at r_t, so the star is not yet distorted).
+//! (e = 1) at distance `start` · r_t, by default [`DEFAULT_START`] = 5: the tidal acceleration
+//! there is (1/5)³ < 1 % of its value at r_t, where it is comparable to the star's own surface
+//! gravity, so the star starts undistorted, and the approach to periastron is short
+//! (Guillochon & Ramirez-Ruiz 2013, ApJ 767, 25, likewise start their stars a few tidal radii
+//! out).
 //!
 //! The orbit is the relative orbit of the two-body problem with the total mass M + M_h
 //! ([`Orbit::relative_state`]; x–y plane, periastron on +x); the star (its gas and its point

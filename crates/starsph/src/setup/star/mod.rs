@@ -600,9 +600,9 @@ impl StarSpec {
     }
 
     /// Checks every value; the error names the key as `prefix.key` (just `key` when `prefix` is
-    /// empty): `particles` ≥ 1, `mass` and `radius` finite and > 0 when given, `gamma` finite and
-    /// > 1, `profile.n` in (0, 5), `profile.path` not empty, `core_mass` and `core_radius` finite
-    /// and > 0 and not both.
+    /// empty): `particles` ≥ 1, `mass` and `radius` finite and > 0 when given, `gamma` finite
+    /// and > 1, `profile.n` in (0, 5), `profile.path` not empty, `core_mass` and `core_radius`
+    /// finite and > 0 when given, and not both.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming the key.

@@ -335,7 +335,7 @@ mod tests {
         let (r, pr, rho, m) = (gas.radii(), gas.pressures(), gas.densities(), gas.masses());
         let inner = r.iter().position(|&x| x == rc).unwrap();
         assert_eq!(inner, SOFTENED_ROWS);
-        assert!((m[inner] + mc) / original.enclosed_mass(rc) - 1.0 < 1e-12);
+        assert!(((m[inner] + mc) / original.enclosed_mass(rc) - 1.0).abs() < 1e-12);
         let dr = r[1] - r[0];
         let mut scale = 0.0f64;
         let mut worst = 0.0f64;
