@@ -78,6 +78,10 @@ pub const CUMULATIVE_BELOW: f64 = 4.0;
 
 /// Intervals of the F table (uniform in q² over [0, 4]).
 const F_INTERVALS: usize = 4096;
+/// 2⁵²: for an integer 0 ≤ k < 2⁵², the low bits of the f64 k + 2⁵² are k.
+const TWO_POW_52: f64 = 4_503_599_627_370_496.0;
+/// The bits of an F-table interval index (F_INTERVALS is a power of two).
+const INDEX_MASK: u64 = F_INTERVALS as u64 - 1;
 /// Intervals per side of the cumulative table G (uniform in u and v over [0, 2]).
 const G_INTERVALS: usize = 256;
 
@@ -528,8 +532,11 @@ impl ProjectedKernel {
     #[inline]
     fn f_of_q2_branchless(&self, q2: f64) -> f64 {
         let t = q2.min(4.0) * (F_INTERVALS as f64 / 4.0);
-        let k = (t as usize).min(F_INTERVALS - 1);
-        let frac = t - k as f64;
+        // The interval k = min(⌊t⌋, F_INTERVALS − 1), as a float and then as an index read from
+        // the bits of k + 2⁵² (whose low bits are k): unlike `as usize`, both steps vectorise.
+        let kf = t.trunc().min((F_INTERVALS - 1) as f64);
+        let k = ((kf + TWO_POW_52).to_bits() & INDEX_MASK) as usize;
+        let frac = t - kf;
         let (a, b) = (self.f[k], self.f[k + 1]);
         a + frac * (b - a)
     }
@@ -770,20 +777,30 @@ fn pixel_range(c: f64, r: f64, min: f64, step: f64, n: usize) -> (usize, usize) 
     (clamp(lo), clamp(hi))
 }
 
-/// The pixels [lo, hi) of a row, within [ilo, ihi), whose centres may lie within `half` of `c`
-/// (one pixel of margin each side; the pixels left out are farther than `half`).
-fn chord(c: f64, half: f64, grid: &Grid, ilo: usize, ihi: usize) -> (usize, usize) {
-    let dx = grid.dx();
-    let lo = ((c - half - grid.xmin) / dx - 1.5).floor();
-    let hi = ((c + half - grid.xmin) / dx + 1.5).ceil();
+/// Pixels of a row visited together by a sampled particle (one vector of f64 lanes).
+const LANES: usize = 8;
+
+/// The pixels [lo, hi) of a row, within [ilo, ihi), whose centres may lie within `half` of `c`,
+/// both in pixel units from the grid's left edge (one pixel of margin each side; the pixels left
+/// out are farther than `half`), widened within [ilo, ihi) to a whole number of [`LANES`] where
+/// that fits (the pixels added are outside the support and add exact zeros).
+fn chord(c: f64, half: f64, ilo: usize, ihi: usize) -> (usize, usize) {
+    let lo = (c - half - 1.5).floor();
+    let hi = (c + half + 1.5).ceil();
     let clamp = |v: f64| v.max(ilo as f64).min(ihi as f64) as usize;
-    (clamp(lo), clamp(hi))
+    let (lo, hi) = (clamp(lo), clamp(hi));
+    let padded = (hi - lo).div_ceil(LANES) * LANES;
+    let hi = (lo + padded).min(ihi);
+    let lo = hi.saturating_sub(padded).max(ilo);
+    (lo, hi)
 }
 
 /// Per-band work space of [`project_one`].
 #[derive(Default)]
 struct Scratch {
     columns: Vec<Node>,
+    /// (x/h)² of the pixel-centre columns of a sampled particle.
+    x2: Vec<f64>,
     below: Vec<f64>,
     above: Vec<f64>,
 }
@@ -819,6 +836,7 @@ fn project_one<const C: usize>(
             columns,
             below,
             above,
+            ..
         } = scratch;
         columns.clear();
         columns.extend((ilo..=ihi).map(|i| Node::new((grid.xmin + i as f64 * dx - s.a) * hinv)));
@@ -842,23 +860,54 @@ fn project_one<const C: usize>(
             std::mem::swap(below, above);
         }
     } else {
-        // Pixel centres: only those of each row within the support (the others add 0).
+        // Pixel centres: only those of each row within the support (the others add 0). The
+        // (x/h)² of each column is found once.
         let scale = hinv * hinv;
+        let x2 = &mut scratch.x2;
+        x2.clear();
+        x2.extend((ilo..ihi).map(|i| {
+            let x = (grid.xmin + (i as f64 + 0.5) * dx - s.a) * hinv;
+            x * x
+        }));
+        let (centre, h_px) = ((s.a - grid.xmin) / dx, s.h / dx);
+        let w: [f64; C] = std::array::from_fn(|c| s.w.get(c).copied().unwrap_or(0.0));
         for j in jlo..jhi {
             let y = (grid.ymin + (j as f64 + 0.5) * dy - s.b) * hinv;
             let y2 = y * y;
             if !(y2 < 4.0) {
                 continue;
             }
-            let (lo, hi) = chord(s.a, (4.0 - y2).sqrt() * s.h, grid, ilo, ihi);
+            let (lo, hi) = chord(centre, (4.0 - y2).sqrt() * h_px, ilo, ihi);
             let row = &mut chunk[(j - j0) * nx + lo..(j - j0) * nx + hi];
-            for (k, px) in row.iter_mut().enumerate() {
-                let x = (grid.xmin + ((lo + k) as f64 + 0.5) * dx - s.a) * hinv;
-                let f = t.f_of_q2_branchless(x * x + y2) * scale;
-                for (px, w) in px.iter_mut().zip(&s.w) {
-                    *px += w * f;
-                }
+            sample_row(row, &x2[lo - ilo..hi - ilo], y2, scale, &w, t);
+        }
+    }
+}
+
+/// Adds w · F(x² + y²) · `scale` to the pixels of `row`, their x² in `x2`.
+#[inline(always)]
+fn sample_row<const C: usize>(
+    row: &mut [[f64; C]],
+    x2: &[f64],
+    y2: f64,
+    scale: f64,
+    w: &[f64; C],
+    t: &ProjectedKernel,
+) {
+    let mut pixels = row.chunks_exact_mut(LANES);
+    let mut xs = x2.chunks_exact(LANES);
+    for (px, x2) in (&mut pixels).zip(&mut xs) {
+        for k in 0..LANES {
+            let f = t.f_of_q2_branchless(x2[k] + y2) * scale;
+            for c in 0..C {
+                px[k][c] += w[c] * f;
             }
+        }
+    }
+    for (px, &x2) in pixels.into_remainder().iter_mut().zip(xs.remainder()) {
+        let f = t.f_of_q2_branchless(x2 + y2) * scale;
+        for (px, w) in px.iter_mut().zip(w) {
+            *px += w * f;
         }
     }
 }
