@@ -30,7 +30,8 @@ fn parse_solver(s: &str) -> Result<SolverKind, String> {
 /// Arguments of `starsph gravity`.
 #[derive(Args)]
 pub(crate) struct GravityArgs {
-    /// Input particles (`.sph` or a text table with x y z m, and h if known).
+    /// Input particles (`.sph`, `.hdf5`/`.h5` with the feature `hdf5`, or a text table with x y
+    /// z m, and h if known).
     input: std::path::PathBuf,
     /// Output file: `.sph` (the input's fields with vxdot… and grpot set) or a text table
     /// `# x y z m h ax ay az phi`; standard output (text) when absent.

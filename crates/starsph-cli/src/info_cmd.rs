@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use starsph::exact_sum::ExactSum;
-use starsph::io::{sph, text, Format, SphHeader};
+use starsph::io::{self, sph, text, Format, SphHeader};
 use starsph::Particles;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -14,7 +14,8 @@ use std::path::{Path, PathBuf};
 /// Arguments of `starsph info`.
 #[derive(Args)]
 pub(crate) struct InfoArgs {
-    /// The snapshot (`.sph`, or a text table: then only what its columns hold).
+    /// The snapshot (`.sph`, `.hdf5`/`.h5` with the feature `hdf5`, or a text table: then only
+    /// what its columns hold).
     snapshot: PathBuf,
     /// Print one JSON object instead of text.
     #[arg(long)]
@@ -378,7 +379,12 @@ pub(crate) fn run(a: InfoArgs) -> Result<()> {
     super::stdio::check_stdout()?;
     let path = &a.snapshot;
     let context = || format!("cannot read {}", path.display());
-    let summary = match Format::from_path(path) {
+    let summary = if io::is_hdf5(path) {
+        let snap = io::read_snapshot(path).with_context(context)?;
+        let header = Some((snap.header, snap.cooling.is_some()));
+        summarise(&snap.particles, "HDF5 snapshot", header, None)
+    } else {
+        match Format::from_path(path) {
         Format::Sph => {
             let snap = sph::read(path).with_context(context)?;
             let header = Some((snap.header, snap.cooling.is_some()));
@@ -387,6 +393,7 @@ pub(crate) fn run(a: InfoArgs) -> Result<()> {
         Format::Text => {
             let table = text::read(path).with_context(context)?;
             summarise(&table.particles, "text table", None, Some(table.columns))
+        }
         }
     };
     let report = if a.json {

@@ -15,7 +15,8 @@ use std::time::Instant;
 /// Arguments of `starsph interpolate`.
 #[derive(Args)]
 pub(crate) struct InterpolateArgs {
-    /// The snapshot (`.sph`, or a text table with x y z m h, and rho for columns other than rho).
+    /// The snapshot (`.sph`, `.hdf5`/`.h5` with the feature `hdf5`, or a text table with x y z m
+    /// h, and rho for columns other than rho).
     snapshot: PathBuf,
     /// A text table of points, one `x y z` per line (`#` starts a comment).
     #[arg(

@@ -73,7 +73,7 @@ pub(crate) enum Command {
     ///
     /// INPUT and OUTPUT formats follow the extension: `.sph` is a StarSmasher snapshot, anything
     /// else a text table whose first comment line names the columns (x y z m required, h for
-    /// --fixed-h). The text output is `# x y z m h rho nn`, one line per particle in input order.
+    /// --fixed-h); INPUT may also be an `.hdf5`/`.h5` snapshot (with the feature `hdf5`). The text output is `# x y z m h rho nn`, one line per particle in input order.
     Density(DensityArgs),
     /// Kernel-softened self-gravity of a particle set: accelerations and potentials (tree or direct
     /// sum). Smoothing lengths come from the input, or are solved for N_N when it has none. The text
@@ -115,7 +115,7 @@ pub(crate) enum Command {
 struct ProfileArgs {
     /// The run's parameter file (for γ, the box and the exact solution).
     params: PathBuf,
-    /// The snapshot (`.sph`).
+    /// The snapshot (`.sph`, or `.hdf5`/`.h5` with the feature `hdf5`).
     snapshot: PathBuf,
     /// Number of bins: along x across the box (shock tubes), or spherical shells from the origin
     /// out to the outermost particle (Sedov, Noh).
@@ -178,7 +178,7 @@ fn parse_kernel(s: &str) -> Result<KernelChoice, String> {
 
 #[derive(Args)]
 struct DensityArgs {
-    /// Input particles (`.sph` or a text table).
+    /// Input particles (`.sph`, `.hdf5`/`.h5` with the feature `hdf5`, or a text table).
     input: PathBuf,
     /// Output file (`.sph` or a text table); standard output (text) when absent.
     #[arg(short, long)]
@@ -844,7 +844,7 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
     }
     check_destination(a.output.as_deref(), &[&a.params, &a.snapshot])?;
     let params = starsph::params::RunParameters::read(&a.params)?;
-    let snap = sph::read(&a.snapshot)?;
+    let snap = io::read_snapshot(&a.snapshot)?;
     let gamma = match params.eos {
         starsph::params::EosSection::Ideal { gamma }
         | starsph::params::EosSection::Polytropic { gamma, .. } => gamma,

@@ -134,7 +134,8 @@ fn parse_finite(s: &str) -> Result<f64, String> {
 /// Arguments of `starsph render`.
 #[derive(Args)]
 pub(crate) struct RenderArgs {
-    /// Snapshots (`.sph`, or text tables with x y z m h and the columns shown).
+    /// Snapshots (`.sph`, `.hdf5`/`.h5` with the feature `hdf5`, or text tables with x y z m h
+    /// and the columns shown).
     #[arg(required = true, value_name = "SNAPSHOT")]
     snapshots: Vec<PathBuf>,
     /// Output: `.png` (a picture), `.txt` or `.npy` (the pixel values); for several snapshots a

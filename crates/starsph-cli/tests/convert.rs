@@ -1,5 +1,6 @@
 //! End-to-end tests of `starsph convert` and of `[output] format = "hdf5"`: `.sph` → `.hdf5` →
-//! `.sph` byte-identical, text tables, the refusals (an HDF5 file in a build without the feature,
+//! `.sph` byte-identical, text tables, `info`, `render` and `density` of an `.hdf5` as of its
+//! `.sph`, the refusals (an HDF5 file in a build without the feature,
 //! a file that is not HDF5, an output that is the input), a run writing HDF5 snapshots equal to
 //! the `.sph` run's, and (with `STARSPH_REQUIRE_YT=1`) yt loading a snapshot.
 
@@ -63,6 +64,60 @@ fn hdf5_without_the_feature_says_how_to_build() {
         &["output.format", "hdf5"],
     );
     assert!(!d.exists("out"));
+}
+
+#[cfg(not(feature = "hdf5"))]
+#[test]
+fn reading_hdf5_without_the_feature_fails_by_name_in_every_command() {
+    let d = Dir::new("read-nofeature");
+    d.write("b.h5", "not read");
+    for args in [
+        &["info", "b.h5"][..],
+        &["render", "b.h5", "-o", "map.txt"],
+        &["density", "b.h5", "-o", "d.txt"],
+        &["interpolate", "b.h5", "--grid", "1,1,1", "--box", "0,1,0,1,0,1"],
+    ] {
+        d.fails(args, 1, &["b.h5", "--features hdf5"]);
+    }
+    assert!(!d.exists("map.txt") && !d.exists("d.txt"));
+}
+
+/// `starsph info --json` of `file` without its `file` and `format` lines.
+#[cfg(feature = "hdf5")]
+fn info_numbers(d: &Dir, file: &str) -> Vec<String> {
+    common::stdout(&d.ok(&["info", file, "--json"]))
+        .lines()
+        .filter(|l| !l.contains("\"file\"") && !l.contains("\"format\""))
+        .map(str::to_string)
+        .collect()
+}
+
+#[cfg(feature = "hdf5")]
+#[test]
+fn info_render_and_density_read_an_hdf5_snapshot_as_its_sph() {
+    let d = Dir::new("read-hdf5");
+    sph::write(&d.join("a.sph"), &rich_snapshot(60)).unwrap();
+    d.ok(&["convert", "a.sph", "a.hdf5", "-q"]);
+    d.ok(&["convert", "a.sph", "a.h5", "-q"]);
+    let info = info_numbers(&d, "a.sph");
+    assert!(info.iter().any(|l| l.contains("\"particles\": 60")), "{info:?}");
+    for h5 in ["a.hdf5", "a.h5"] {
+        assert_eq!(info_numbers(&d, h5), info, "{h5}");
+        let text = common::stdout(&d.ok(&["info", h5]));
+        assert!(text.contains("HDF5 snapshot"), "{text}");
+    }
+    for (input, map, dens) in [
+        ("a.sph", "sph.txt", "dsph.txt"),
+        ("a.hdf5", "hdf5.txt", "dhdf5.txt"),
+    ] {
+        d.ok(&["render", input, "--pixels", "24", "-o", map, "-q"]);
+        d.ok(&["density", input, "-n", "20", "-o", dens, "-q"]);
+    }
+    let map = d.read("sph.txt");
+    assert!(map.lines().count() > 24, "{map}");
+    assert_eq!(d.read("hdf5.txt"), map);
+    assert_eq!(d.read("dhdf5.txt"), d.read("dsph.txt"));
+    d.assert_no_temp_files();
 }
 
 #[cfg(feature = "hdf5")]

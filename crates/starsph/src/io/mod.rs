@@ -8,7 +8,9 @@
 //! | plain text table, first comment line names the columns | [`text`] | [`text::read`] | [`text::write_density_table`] | §3 |
 //! | HDF5 in GADGET's layout, read by yt (feature `hdf5`) | `hdf5` | `hdf5::read` | `hdf5::write` | §2 |
 //!
-//! [`read_input`] picks the reader from the file name ([`Format::from_path`]). Every writer goes
+//! [`read_input`] picks the reader from the file name ([`Format::from_path`], and [`is_hdf5`] for
+//! `.hdf5`/`.h5`, read only in a build with the feature `hdf5`); [`read_snapshot`] reads a
+//! `.sph` or HDF5 snapshot with its header. Every writer goes
 //! through [`atomic_write`], so a failed or interrupted write never leaves a half-written file under
 //! the final name; [`check_not_input`] keeps a command from writing over one of its own inputs.
 //! Every reader works within the limits of [`limits`] (line length, column count, file size), so
@@ -383,6 +385,47 @@ impl Format {
     }
 }
 
+/// True when the file name ends in `.hdf5` or `.h5` (any case): an HDF5 snapshot, read by
+/// [`read_input`] and [`read_snapshot`] in a build with the feature `hdf5`.
+pub fn is_hdf5(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("hdf5") || e.eq_ignore_ascii_case("h5"))
+}
+
+/// Reads an HDF5 snapshot (`hdf5::read`); without the feature `hdf5`, [`Error::File`] naming the
+/// file and the feature.
+fn read_hdf5(path: &Path) -> Result<SphSnapshot> {
+    #[cfg(feature = "hdf5")]
+    {
+        hdf5::read(path)
+    }
+    #[cfg(not(feature = "hdf5"))]
+    {
+        Err(Error::File {
+            path: path.to_path_buf(),
+            message: "HDF5 snapshots need a starsph built with the cargo feature `hdf5` \
+                      (`cargo build --release --features hdf5`, which links the system's HDF5 \
+                      library)"
+                .to_string(),
+        })
+    }
+}
+
+/// Reads a snapshot with its header: an HDF5 file when [`is_hdf5`] (which needs the feature
+/// `hdf5`), otherwise a `.sph` file ([`sph::read`]).
+///
+/// # Errors
+/// Those of [`sph::read`] or `hdf5::read`; without the feature `hdf5`, [`Error::File`] naming
+/// the `.hdf5`/`.h5` file and the feature.
+pub fn read_snapshot(path: &Path) -> Result<SphSnapshot> {
+    if is_hdf5(path) {
+        read_hdf5(path)
+    } else {
+        sph::read(path)
+    }
+}
+
 /// Particles read by [`read_input`], with what the file said about them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Input {
@@ -390,17 +433,22 @@ pub struct Input {
     pub particles: Particles,
     /// True when the file supplied smoothing lengths (always for `.sph`).
     pub has_h: bool,
-    /// For a `.sph` file: its header and cooling columns, so that a snapshot can be written back
-    /// without loss.
+    /// For a `.sph` or HDF5 file: its header and cooling columns, so that a snapshot can be
+    /// written back without loss.
     pub sph: Option<(SphHeader, Option<Cooling>)>,
     /// For a text table: the 1-based line number of each particle.
     pub lines: Option<Vec<usize>>,
+    /// True for an HDF5 snapshot (particle i is row i of its `/PartType0` datasets).
+    pub hdf5: bool,
 }
 
 impl Input {
     /// Where particle `index` (0-based) came from: `line L` for a text table, `record R` for a
-    /// `.sph` file (record 1 is the header).
+    /// `.sph` file (record 1 is the header), `row I of /PartType0` (0-based) for an HDF5 file.
     pub fn locate(&self, index: usize) -> String {
+        if self.hdf5 {
+            return format!("row {index} of /PartType0");
+        }
         match &self.lines {
             Some(lines) => lines
                 .get(index)
@@ -425,8 +473,20 @@ impl Input {
     }
 }
 
-/// Reads particles from `path`, choosing the reader with [`Format::from_path`].
+/// Reads particles from `path`: an HDF5 snapshot when [`is_hdf5`] (which needs the feature
+/// `hdf5`; without it [`Error::File`] naming the file and the feature), otherwise the reader of
+/// [`Format::from_path`].
 pub fn read_input(path: &Path) -> Result<Input> {
+    if is_hdf5(path) {
+        let snap = read_hdf5(path)?;
+        return Ok(Input {
+            particles: snap.particles,
+            has_h: true,
+            sph: Some((snap.header, snap.cooling)),
+            lines: None,
+            hdf5: true,
+        });
+    }
     match Format::from_path(path) {
         Format::Sph => {
             let snap = sph::read(path)?;
@@ -435,6 +495,7 @@ pub fn read_input(path: &Path) -> Result<Input> {
                 has_h: true,
                 sph: Some((snap.header, snap.cooling)),
                 lines: None,
+                hdf5: false,
             })
         }
         Format::Text => {
@@ -444,6 +505,7 @@ pub fn read_input(path: &Path) -> Result<Input> {
                 has_h: table.has_h,
                 sph: None,
                 lines: Some(table.lines),
+                hdf5: false,
             })
         }
     }
@@ -460,6 +522,24 @@ mod tests {
         assert_eq!(Format::from_path(Path::new("table.txt")), Format::Text);
         assert_eq!(Format::from_path(Path::new("table")), Format::Text);
         assert_eq!(Format::from_path(Path::new("sph")), Format::Text);
+        assert!(is_hdf5(Path::new("a/snap.hdf5")) && is_hdf5(Path::new("SNAP.H5")));
+        assert!(!is_hdf5(Path::new("snap.sph")) && !is_hdf5(Path::new("hdf5")));
+    }
+
+    #[cfg(not(feature = "hdf5"))]
+    #[test]
+    fn hdf5_without_the_feature_is_refused_naming_the_file_and_the_feature() {
+        let dir = scratch("no-feature");
+        let path = dir.join("no-feature.h5");
+        std::fs::write(&path, b"not read").unwrap();
+        let input = read_input(&path).unwrap_err();
+        let snapshot = read_snapshot(&path).unwrap_err();
+        for e in [input, snapshot] {
+            assert!(matches!(&e, Error::File { path: p, .. } if *p == path), "{e}");
+            let text = e.to_string();
+            assert!(text.contains("no-feature.h5") && text.contains("--features hdf5"), "{text}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

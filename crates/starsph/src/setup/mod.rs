@@ -190,8 +190,8 @@ pub(crate) fn box_lattice_sites(kind: LatticeKind, resolution: usize, extent: Ve
         * kind.basis_size() as f64
 }
 
-/// `kind = "file"`: particles from a file (`.sph` or a text table, as `starsph density` reads
-/// them).
+/// `kind = "file"`: particles from a file (`.sph`, `.hdf5`/`.h5` with the feature `hdf5`, or a
+/// text table, as `starsph density` reads them).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct FileSetup {
