@@ -385,15 +385,15 @@ pub(crate) fn run(a: InfoArgs) -> Result<()> {
         summarise(&snap.particles, "HDF5 snapshot", header, None)
     } else {
         match Format::from_path(path) {
-        Format::Sph => {
-            let snap = sph::read(path).with_context(context)?;
-            let header = Some((snap.header, snap.cooling.is_some()));
-            summarise(&snap.particles, "StarSmasher .sph snapshot", header, None)
-        }
-        Format::Text => {
-            let table = text::read(path).with_context(context)?;
-            summarise(&table.particles, "text table", None, Some(table.columns))
-        }
+            Format::Sph => {
+                let snap = sph::read(path).with_context(context)?;
+                let header = Some((snap.header, snap.cooling.is_some()));
+                summarise(&snap.particles, "StarSmasher .sph snapshot", header, None)
+            }
+            Format::Text => {
+                let table = text::read(path).with_context(context)?;
+                summarise(&table.particles, "text table", None, Some(table.columns))
+            }
         }
     };
     let report = if a.json {

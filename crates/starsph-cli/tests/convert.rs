@@ -75,7 +75,14 @@ fn reading_hdf5_without_the_feature_fails_by_name_in_every_command() {
         &["info", "b.h5"][..],
         &["render", "b.h5", "-o", "map.txt"],
         &["density", "b.h5", "-o", "d.txt"],
-        &["interpolate", "b.h5", "--grid", "1,1,1", "--box", "0,1,0,1,0,1"],
+        &[
+            "interpolate",
+            "b.h5",
+            "--grid",
+            "1,1,1",
+            "--box",
+            "0,1,0,1,0,1",
+        ],
     ] {
         d.fails(args, 1, &["b.h5", "--features hdf5"]);
     }
@@ -100,7 +107,10 @@ fn info_render_and_density_read_an_hdf5_snapshot_as_its_sph() {
     d.ok(&["convert", "a.sph", "a.hdf5", "-q"]);
     d.ok(&["convert", "a.sph", "a.h5", "-q"]);
     let info = info_numbers(&d, "a.sph");
-    assert!(info.iter().any(|l| l.contains("\"particles\": 60")), "{info:?}");
+    assert!(
+        info.iter().any(|l| l.contains("\"particles\": 60")),
+        "{info:?}"
+    );
     for h5 in ["a.hdf5", "a.h5"] {
         assert_eq!(info_numbers(&d, h5), info, "{h5}");
         let text = common::stdout(&d.ok(&["info", h5]));

@@ -777,8 +777,8 @@ fn pixel_range(c: f64, r: f64, min: f64, step: f64, n: usize) -> (usize, usize) 
     (clamp(lo), clamp(hi))
 }
 
-/// Pixels of a row visited together by a sampled particle (one vector of f64 lanes).
-const LANES: usize = 8;
+/// Pixels of a row visited together by a sampled particle (one 256-bit vector of f64 values).
+const LANES: usize = 4;
 
 /// The pixels [lo, hi) of a row, within [ilo, ihi), whose centres may lie within `half` of `c`,
 /// both in pixel units from the grid's left edge (one pixel of margin each side; the pixels left

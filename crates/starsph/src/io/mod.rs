@@ -535,9 +535,15 @@ mod tests {
         let input = read_input(&path).unwrap_err();
         let snapshot = read_snapshot(&path).unwrap_err();
         for e in [input, snapshot] {
-            assert!(matches!(&e, Error::File { path: p, .. } if *p == path), "{e}");
+            assert!(
+                matches!(&e, Error::File { path: p, .. } if *p == path),
+                "{e}"
+            );
             let text = e.to_string();
-            assert!(text.contains("no-feature.h5") && text.contains("--features hdf5"), "{text}");
+            assert!(
+                text.contains("no-feature.h5") && text.contains("--features hdf5"),
+                "{text}"
+            );
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }
