@@ -2017,6 +2017,7 @@ pub fn initial_state(
                 has_h: true,
                 sph: Some((snap.header, snap.cooling)),
                 lines: None,
+                hdf5: false,
             };
             input
                 .particles
