@@ -1833,6 +1833,7 @@ fn run_inputs(params: &RunParameters, base: &std::path::Path) -> Vec<std::path::
             .into_iter()
             .chain(b.star2.as_ref().and_then(|s| s.profile_path(base)))
             .collect(),
+        InitialConditions::Disruption(d) => d.star.profile_path(base).into_iter().collect(),
         _ => Vec::new(),
     }
 }
@@ -2030,10 +2031,8 @@ pub fn initial_state(
             })?;
             (input.particles, pm)
         }
-        _ => (
-            crate::setup::initial_particles(params, base)?,
-            PointMasses::new(),
-        ),
+        // The set-ups' own point masses (a softened core, a disruption's point mass).
+        _ => crate::setup::initial_state(params, base)?,
     };
     point_masses.append(params.point_masses());
     Ok((particles, point_masses))
