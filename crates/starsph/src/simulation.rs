@@ -540,7 +540,7 @@ pub struct Simulation {
     /// the total energy [`Diagnostics::total`] over each accretion (exactly rounded): the total
     /// energy plus this is what the integrator conserves.
     pub accreted_energy: f64,
-    /// The exact sum behind [`accreted_energy`](Self::accreted_energy).
+    /// The exact sum behind `accreted_energy`.
     accreted_sum: ExactSum,
     /// The gas particles that the point masses absorbed in the last step, by their indices
     /// before it (ascending); the others kept their order.
@@ -714,7 +714,7 @@ impl Simulation {
         sums.finish(self.time)
     }
 
-    /// The exact sum behind [`accreted_energy`](Self::accreted_energy).
+    /// The exact sum behind the field `accreted_energy`.
     pub fn accreted_sum(&self) -> &ExactSum {
         &self.accreted_sum
     }
@@ -806,7 +806,7 @@ impl Simulation {
     /// absorbed in index order with [`crate::point_mass::absorb`]); the absorbed particles are
     /// removed (the others keep their order, their indices are in
     /// [`absorbed`](Self::absorbed)), the rates of the new state computed, and the change of the
-    /// total energy added to [`accreted_energy`](Self::accreted_energy).
+    /// total energy added to `accreted_energy`.
     fn accrete(&mut self) -> Result<()> {
         let Some(g) = self
             .physics
@@ -1711,7 +1711,7 @@ pub fn write_snapshot_with_point_masses(
 pub const ENERGY_HEADER: &str = "step,t,dt,ekin,eint,epot,etot,px,py,pz,lx,ly,lz";
 
 /// The column that `energy.csv` gains at its end in a run with point masses: the energy accretion
-/// has taken out so far ([`Simulation::accreted_energy`]; etot + eacc is what the integrator
+/// has taken out so far (the field `accreted_energy` of [`Simulation`]; etot + eacc is what the integrator
 /// conserves).
 pub const ACCRETED_ENERGY_COLUMN: &str = "eacc";
 

@@ -24,7 +24,7 @@
 //! | `divv` | f64 | `velocity_divergence` |
 //! | `ueq, tthermal` (cooling only) | 2 × f64 | [`Cooling`] |
 //!
-//! `neighbour_count` is not stored in the file; [`read`] sets it to 0.
+//! `neighbour_count` is not stored in the file; [`read()`] sets it to 0.
 //!
 //! The reader checks every length marker and the final `ntot` record and reports the first
 //! inconsistency as [`Error::Record`] with the 1-based record number; it never allocates more
@@ -613,24 +613,24 @@ pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
     write_records(path, snap, &PointMasses::new(), false)
 }
 
-/// [`write`] with the point masses `pm` after the gas, as StarSmasher stores them (its gas
+/// [`write()`] with the point masses `pm` after the gas, as StarSmasher stores them (its gas
 /// particles are records 1…n, its point masses the last ntot − n, marked by u = 0): each one a
 /// record with its position, mass, softening ε as `hp`, ρ = 0, velocity, acceleration, u = 0,
 /// du/dt = 0, its potential as `grpot`, μ = 0, its star tag as `cc`, ∇·v = 0 (and ueq = tthermal
 /// = 0 with cooling columns). `ntot` counts both.
 ///
 /// A gas particle whose u is exactly 0 (a kick floored it) is written with u = the smallest
-/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass. ([`write`]
-/// writes every particle as it is, so that a file read with [`read`] and written back keeps its
+/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass. ([`write()`]
+/// writes every particle as it is, so that a file read with [`read()`] and written back keeps its
 /// point masses.)
 ///
-/// Errors: those of [`write`], and [`Error::LengthMismatch`] for a point-mass column of another
+/// Errors: those of [`write()`], and [`Error::LengthMismatch`] for a point-mass column of another
 /// length.
 pub fn write_with_point_masses(path: &Path, snap: &SphSnapshot, pm: &PointMasses) -> Result<()> {
     write_records(path, snap, pm, true)
 }
 
-/// The writer of [`write`] and [`write_with_point_masses`]; `lift_zero_u` replaces a gas u of 0
+/// The writer of [`write()`] and [`write_with_point_masses`]; `lift_zero_u` replaces a gas u of 0
 /// by the smallest positive normal f64.
 fn write_records(
     path: &Path,
@@ -649,10 +649,10 @@ fn write_records(
     atomic_write(path, |w| write_to(w, ntot, snap, pm, lift_zero_u))
 }
 
-/// Reads `path` ([`read`]) and takes its point masses out of the gas
+/// Reads `path` ([`read()`]) and takes its point masses out of the gas
 /// ([`split_point_masses`]).
 ///
-/// Errors: those of [`read`].
+/// Errors: those of [`read()`].
 pub fn read_with_point_masses(path: &Path) -> Result<(SphSnapshot, PointMasses)> {
     let mut snap = read(path)?;
     let pm = split_point_masses(&mut snap);
