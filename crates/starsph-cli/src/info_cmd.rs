@@ -1,8 +1,11 @@
 //! `starsph info`: what a snapshot holds, at a glance — its header, particle count, mass,
-//! energies, extents, ranges of h and ρ, centre of mass and stars — as text or as JSON.
+//! energies, extents, ranges of h and ρ, centre of mass and stars — as text or as JSON. For a
+//! `.sph` snapshot also the ranges of μ (`meanmolecular`) and of the temperature of the ideal gas
+//! plus radiation (`eos::GasRadiation`) over the particles with u > 0, ρ > 0 and μ > 0.
 
 use anyhow::{Context, Result};
 use clap::Args;
+use starsph::eos::GasRadiation;
 use starsph::exact_sum::ExactSum;
 use starsph::io::{sph, text, Format, SphHeader};
 use starsph::Particles;
@@ -49,6 +52,37 @@ fn range(values: &[f64]) -> Option<Range> {
     })
 }
 
+/// The temperatures of a snapshot's gas (ideal gas plus radiation, from ρ, u and μ).
+struct Temperature {
+    /// Over the particles with u > 0, ρ > 0 and μ > 0 (finite), if any.
+    range: Option<Range>,
+    /// How many particles that is.
+    count: usize,
+}
+
+/// T (K) of the ideal gas plus radiation for every particle with u, ρ and μ finite and > 0.
+fn temperatures(p: &Particles) -> Temperature {
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    let t: Vec<f64> = (0..p.len())
+        .filter(|&i| {
+            positive(p.internal_energy[i])
+                && positive(p.density[i])
+                && positive(p.mean_molecular_weight[i])
+        })
+        .map(|i| {
+            GasRadiation::temperature(
+                p.density[i],
+                p.internal_energy[i],
+                p.mean_molecular_weight[i],
+            )
+        })
+        .collect();
+    Temperature {
+        range: range(&t),
+        count: t.len(),
+    }
+}
+
 /// A star of the snapshot: its `cc` tag, particle count and mass.
 struct Star {
     tag: i32,
@@ -69,6 +103,8 @@ struct Summary {
     extent: [(f64, f64); 3],
     h: Option<Range>,
     rho: Option<Range>,
+    mu: Option<Range>,
+    temperature: Option<Temperature>,
     centre_of_mass: [f64; 3],
     stars: Vec<Star>,
 }
@@ -117,6 +153,12 @@ fn summarise(
         None
     };
     let rho = if has("rho") { range(&p.density) } else { None };
+    // Only a `.sph` file holds μ (`meanmolecular`).
+    let mu = header
+        .is_some()
+        .then(|| range(&p.mean_molecular_weight))
+        .flatten();
+    let temperature = header.is_some().then(|| temperatures(p));
     let mut stars = Vec::new();
     if header.is_some() {
         let mut by_tag: BTreeMap<i32, (usize, ExactSum)> = BTreeMap::new();
@@ -146,6 +188,8 @@ fn summarise(
         extent,
         h,
         rho,
+        mu,
+        temperature,
         centre_of_mass,
         stars,
     }
@@ -261,7 +305,7 @@ fn text_report(path: &Path, s: &Summary) -> String {
         let (lo, hi) = s.extent[k];
         line(axis, format!("min {}  max {}", num(lo), num(hi)));
     }
-    for (name, r) in [("h", &s.h), ("rho", &s.rho)] {
+    for (name, r) in [("h", &s.h), ("rho", &s.rho), ("mu", &s.mu)] {
         if let Some(r) = r {
             line(
                 name,
@@ -273,6 +317,19 @@ fn text_report(path: &Path, s: &Summary) -> String {
                 ),
             );
         }
+    }
+    if let Some(t) = &s.temperature {
+        let value = match &t.range {
+            Some(r) => format!(
+                "min {}  median {}  max {}  (K, ideal gas + radiation, {} particles with u, rho, mu > 0)",
+                num(r.min),
+                num(r.median),
+                num(r.max),
+                t.count
+            ),
+            None => "none (no particle has u, rho and mu > 0)".to_string(),
+        };
+        line("temperature", value);
     }
     let c = s.centre_of_mass;
     line(
@@ -338,7 +395,7 @@ fn json_report(path: &Path, s: &Summary) -> String {
         })
         .collect();
     f.push(format!("\"extent\": {{{}}}", ext.join(", ")));
-    for (name, r) in [("h", &s.h), ("rho", &s.rho)] {
+    for (name, r) in [("h", &s.h), ("rho", &s.rho), ("mu", &s.mu)] {
         if let Some(r) = r {
             f.push(format!(
                 "\"{name}\": {{\"min\": {}, \"median\": {}, \"max\": {}}}",
@@ -347,6 +404,21 @@ fn json_report(path: &Path, s: &Summary) -> String {
                 jnum(r.max)
             ));
         }
+    }
+    if let Some(t) = &s.temperature {
+        let range = match &t.range {
+            Some(r) => format!(
+                "\"min\": {}, \"median\": {}, \"max\": {}, ",
+                jnum(r.min),
+                jnum(r.median),
+                jnum(r.max)
+            ),
+            None => String::new(),
+        };
+        f.push(format!(
+            "\"temperature\": {{{range}\"particles\": {}, \"unit\": \"K\", \"eos\": \"gas-radiation\"}}",
+            t.count
+        ));
     }
     let c = s.centre_of_mass;
     f.push(format!(

@@ -857,6 +857,10 @@ fn cmd_profile(a: ProfileArgs, rep: &Reporter) -> Result<()> {
         starsph::params::EosSection::Ideal { gamma }
         | starsph::params::EosSection::Polytropic { gamma, .. } => gamma,
         starsph::params::EosSection::Isothermal { .. } => 2.0,
+        starsph::params::EosSection::GasRadiation { .. } => bail!(
+            "{}: `profile` computes P = (γ − 1) ρ u, which [eos] kind = \"gas-radiation\" does not have",
+            a.params.display()
+        ),
     };
     let p = &snap.particles;
     let exact = exact_solution(&params);

@@ -62,7 +62,7 @@ use crate::distributed::{
     by_original_index, decompose, extended, gather_records, own_order, radius_halo, solve_exact_h,
     symmetric_halo, Clock, HaloSet, Layout, RankStats, Share,
 };
-use crate::eos::pressure_and_sound_speed;
+use crate::eos::pressure_and_sound_speed_with_mu;
 use crate::error::{Error, Result};
 use crate::exact_sum::ExactSum;
 use crate::gradh::{eta_for_neighbours, solve_within, GradHOutput, GradHWorkspace, LIST_GROWTH};
@@ -863,10 +863,12 @@ impl<'c, C: Communicator> RankSimulation<'c, C> {
         }
         let mut pressure = vec![0.0; m];
         let mut sound_speed = vec![0.0; m];
-        pressure_and_sound_speed(
+        let mu: Vec<f64> = states.iter().map(|s| s.mu).collect();
+        pressure_and_sound_speed_with_mu(
             self.physics.eos.as_ref(),
             &density[..m],
             &u,
+            &mu,
             &mut pressure,
             &mut sound_speed,
         )

@@ -21,7 +21,7 @@
 //!
 //! [eos]
 //! kind = "ideal"           # ideal (gamma) | isothermal (sound_speed) | polytropic (k, gamma)
-//! gamma = 1.4
+//! gamma = 1.4              # | gas-radiation (mu, or X, Y, Z; neither: each particle's μ)
 //!
 //! [viscosity]
 //! kind = "balsara"         # balsara | monaghan | off
@@ -314,6 +314,69 @@ pub enum EosSection {
         /// γ (> 1).
         gamma: f64,
     },
+    /// Ideal gas plus radiation (StarSmasher `neos = 1`), μ from `mu`, from `X`, `Y`, `Z` (full
+    /// ionisation) or, with neither, from each particle.
+    #[serde(alias = "gas_radiation")]
+    GasRadiation {
+        /// One mean molecular weight for every particle (> 0).
+        #[serde(default)]
+        mu: Option<f64>,
+        /// Hydrogen mass fraction.
+        #[serde(default, rename = "X")]
+        x: Option<f64>,
+        /// Helium mass fraction.
+        #[serde(default, rename = "Y")]
+        y: Option<f64>,
+        /// Metal mass fraction.
+        #[serde(default, rename = "Z")]
+        z: Option<f64>,
+    },
+}
+
+impl EosSection {
+    /// The one μ of a `gas-radiation` section that sets `mu` or `X`, `Y`, `Z`; `None` when the
+    /// particles' own μ are used, and for the other kinds.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `eos.mu` for a μ that is not finite and > 0, or given
+    /// together with `X`, `Y`, `Z`; naming `eos.X`, `eos.Y` or `eos.Z` for a fraction that is
+    /// missing (when another is given) or out of [0, 1], and `eos.Z` when they do not add up to 1.
+    pub fn fixed_mean_molecular_weight(&self) -> Result<Option<f64>> {
+        let EosSection::GasRadiation { mu, x, y, z } = *self else {
+            return Ok(None);
+        };
+        let fractions = [("X", x), ("Y", y), ("Z", z)];
+        let any = fractions.iter().any(|(_, v)| v.is_some());
+        match (mu, any) {
+            (Some(_), true) => Err(bad(
+                "eos.mu",
+                "give either mu or the mass fractions X, Y, Z, not both".into(),
+            )),
+            (Some(mu), false) => {
+                positive_above("eos.mu", mu, 0.0)?;
+                Ok(Some(mu))
+            }
+            (None, true) => {
+                if let Some((name, _)) = fractions.iter().find(|(_, v)| v.is_none()) {
+                    return Err(bad(
+                        &format!("eos.{name}"),
+                        "X, Y and Z are needed together (mass fractions of H, He and metals)"
+                            .into(),
+                    ));
+                }
+                crate::eos::fully_ionised_mu(x.unwrap_or(0.0), y.unwrap_or(0.0), z.unwrap_or(0.0))
+                    .map(Some)
+                    .map_err(|e| match e {
+                        Error::InvalidParameter { name, message } => Error::InvalidParameter {
+                            name: format!("eos.{name}"),
+                            message,
+                        },
+                        other => other,
+                    })
+            }
+            (None, false) => Ok(None),
+        }
+    }
 }
 
 fn default_gamma() -> f64 {
@@ -570,6 +633,9 @@ impl RunParameters {
             EosSection::Polytropic { k, gamma } => {
                 positive_above("eos.k", k, 0.0)?;
                 positive_above("eos.gamma", gamma, 1.0)?;
+            }
+            EosSection::GasRadiation { .. } => {
+                self.eos.fixed_mean_molecular_weight()?;
             }
         }
         if let ViscositySection::Balsara { alpha, beta }

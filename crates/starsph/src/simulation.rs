@@ -23,7 +23,10 @@
 //! the run with [`Error::Diverged`] naming the step and the particle.
 
 use crate::boundary::{PeriodicBox, Smoothing};
-use crate::eos::{pressure_and_sound_speed, EquationOfState, IdealGas, Isothermal, Polytropic};
+use crate::eos::{
+    pressure_and_sound_speed_with_mu, EquationOfState, GasRadiation, IdealGas, Isothermal,
+    Polytropic,
+};
 use crate::error::{Error, Result};
 use crate::exact_sum::{self, ExactSum};
 use crate::gradh::{eta_for_neighbours, GradHOutput, GradHWorkspace};
@@ -449,6 +452,10 @@ impl Physics {
             EosSection::Ideal { gamma } => Box::new(IdealGas::new(gamma)?),
             EosSection::Isothermal { sound_speed } => Box::new(Isothermal::new(sound_speed)?),
             EosSection::Polytropic { k, gamma } => Box::new(Polytropic::new(k, gamma)?),
+            EosSection::GasRadiation { .. } => match params.eos.fixed_mean_molecular_weight()? {
+                Some(mu) => Box::new(GasRadiation::with_mu(mu)?),
+                None => Box::new(GasRadiation::per_particle()),
+            },
         };
         let viscosity = match params.viscosity {
             ViscositySection::Balsara { alpha, beta } => Viscosity::MonaghanBalsara { alpha, beta },
@@ -937,10 +944,11 @@ impl Simulation {
         };
         halo.resize(&mut sc.pressure, 0.0);
         halo.resize(&mut sc.sound_speed, 0.0);
-        pressure_and_sound_speed(
+        pressure_and_sound_speed_with_mu(
             phys.eos.as_ref(),
             &p.density,
             u,
+            &p.mean_molecular_weight,
             &mut sc.pressure[..n],
             &mut sc.sound_speed[..n],
         )?;

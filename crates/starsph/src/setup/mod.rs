@@ -134,7 +134,8 @@ impl InitialConditions {
 }
 
 /// The initial particles that `run` asks for in `[initial]`; `base` is the folder of the
-/// parameter file (relative paths start there).
+/// parameter file (relative paths start there). With `[eos] kind = "gas-radiation"` and a fixed μ
+/// (`mu`, or `X`, `Y`, `Z`) every particle gets that μ.
 ///
 /// # Errors
 /// Those of the set-up's [`SetUp::validate`] and [`SetUp::build`];
@@ -143,7 +144,13 @@ pub fn initial_particles(run: &RunParameters, base: &Path) -> Result<Particles> 
     let set_up = run.initial.set_up();
     set_up.validate(run)?;
     check_budget(run, &MemoryBudget::process()?)?;
-    set_up.build(run, base)
+    let mut particles = set_up.build(run, base)?;
+    // A run of one composition ([eos] mu or X, Y, Z) records its μ on every particle, so that the
+    // snapshots carry it.
+    if let Some(mu) = run.eos.fixed_mean_molecular_weight()? {
+        particles.mean_molecular_weight.fill(mu);
+    }
+    Ok(particles)
 }
 
 /// The particle count of a set-up and the key that sets it (see [`SetUp::demand`]).
