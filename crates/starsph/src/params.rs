@@ -865,6 +865,57 @@ internal_energy = 1.5
     }
 
     #[test]
+    fn gas_radiation_takes_mu_or_a_composition() {
+        let with = |keys: &str| {
+            parse(&GOOD.replace(
+                "kind = \"ideal\"\ngamma = 1.4",
+                &format!("kind = \"gas-radiation\"\n{keys}"),
+            ))
+        };
+        let mu = |r: Result<RunParameters>| r.unwrap().eos.fixed_mean_molecular_weight().unwrap();
+        assert_eq!(mu(with("mu = 0.62")), Some(0.62));
+        assert_eq!(mu(with("")), None);
+        let solar = mu(with("X = 0.7\nY = 0.28\nZ = 0.02")).unwrap();
+        assert!((solar - 1.0 / 1.62).abs() < 1e-15);
+        let alias = GOOD.replace("kind = \"ideal\"\ngamma = 1.4", "kind = \"gas_radiation\"");
+        assert_eq!(mu(parse(&alias)), None);
+        // The other kinds have no μ.
+        assert_eq!(mu(parse(GOOD)), None);
+        for (keys, key) in [
+            ("mu = 0.0", "eos.mu"),
+            ("mu = nan", "eos.mu"),
+            ("mu = 0.6\nX = 0.7\nY = 0.28\nZ = 0.02", "eos.mu"),
+            ("X = 0.7\nZ = 0.02", "eos.Y"),
+            ("X = 0.7\nY = 0.28", "eos.Z"),
+            ("X = 0.7\nY = 0.2\nZ = 0.02", "eos.Z"),
+            ("X = 1.2\nY = -0.2\nZ = 0.0", "eos.X"),
+        ] {
+            match with(keys) {
+                Err(Error::InvalidParameter { name, message }) => {
+                    assert_eq!(name, key, "{keys}: {message}")
+                }
+                other => panic!("{keys}: {other:?}"),
+            }
+        }
+        // Keys of other kinds are unknown here, named with the line of `[eos]`.
+        match with("gamma = 1.4") {
+            Err(Error::Parse { line, message, .. }) => {
+                assert!(message.contains("gamma"), "{message}");
+                assert_eq!(line, 6);
+            }
+            other => panic!("{other:?}"),
+        }
+        // Relaxation holds u on an ideal-gas entropy.
+        let relax = format!(
+            "{}\n[relaxation]\ndamping_time = 1.0\n",
+            GOOD.replace("kind = \"ideal\"\ngamma = 1.4", "kind = \"gas-radiation\"")
+        );
+        assert!(
+            matches!(parse(&relax), Err(Error::InvalidParameter { name, .. }) if name == "eos.kind")
+        );
+    }
+
+    #[test]
     fn unknown_key_names_key_and_line() {
         let text = GOOD.replace("gamma = 1.4", "gamma = 1.4\ngama = 2");
         match parse(&text) {
