@@ -70,7 +70,7 @@ fn temperatures(p: &Particles) -> Temperature {
                 && positive(p.mean_molecular_weight[i])
         })
         .map(|i| {
-            GasRadiation::temperature(
+            GasRadiation::temperature_of(
                 p.density[i],
                 p.internal_energy[i],
                 p.mean_molecular_weight[i],

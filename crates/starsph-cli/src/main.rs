@@ -285,6 +285,10 @@ struct BenchHydroArgs {
     /// Worker threads (default: all cores).
     #[arg(short = 't', long)]
     threads: Option<usize>,
+    /// Equation of state: `ideal` (γ = 5/3) or `gas-radiation` (ideal gas plus radiation,
+    /// μ = 0.62 on every particle; u = 1 is then about 10⁷ K).
+    #[arg(long, default_value = "ideal", value_parser = ["ideal", "gas-radiation"])]
+    eos: String,
     #[command(flatten)]
     bench: BenchOptions,
 }
@@ -981,14 +985,16 @@ fn cmd_bench_hydro(a: BenchHydroArgs, rep: &Reporter) -> Result<()> {
         ];
     }
     p.internal_energy.fill(1.0);
-    let physics = Physics::new(
-        KernelChoice::M4,
-        Box::new(starsph::eos::IdealGas::new(5.0 / 3.0)?),
-        a.neighbours,
-    );
+    p.mean_molecular_weight.fill(0.62);
+    let eos: Box<dyn starsph::eos::EquationOfState> = if a.eos == "gas-radiation" {
+        Box::new(starsph::eos::GasRadiation::per_particle())
+    } else {
+        Box::new(starsph::eos::IdealGas::new(5.0 / 3.0)?)
+    };
+    let physics = Physics::new(KernelChoice::M4, eos, a.neighbours);
     rep.info(format!(
-        "bench hydro: {} uniform random particles, N_N = {}, {threads} thread(s), best of {} steps",
-        a.particles, a.neighbours, a.bench.repeat
+        "bench hydro: {} uniform random particles, N_N = {}, {} equation of state, {threads} thread(s), best of {} steps",
+        a.particles, a.neighbours, a.eos, a.bench.repeat
     ));
     let mut sim = pool.install(|| Simulation::new(physics, p))?;
     let (best, best_wall) = best_step(&pool, &mut sim, a.bench.repeat)?;

@@ -164,3 +164,63 @@ fn truncated_and_missing_files_are_refused() {
     d.fails(&["info", "missing.sph"], 1, &["missing.sph"]);
     d.fails(&["info", "missing.txt"], 1, &["missing.txt"]);
 }
+
+#[test]
+fn temperature_and_mu_ranges_of_a_snapshot() {
+    use starsph::eos::GasRadiation;
+    // Four gas particles at ρ = 1 with T = 10⁶, 10⁷, 3·10⁷, 10⁸ K and μ = 0.6, 0.62, 0.62, 1.3
+    // (u from the ideal gas + radiation), and a point mass (u = 0) that is left out.
+    let d = Dir::new("info-temperature");
+    let temperatures = [1e6, 1e7, 3e7, 1e8];
+    let mus = [0.6, 0.62, 0.62, 1.3];
+    let mut p = Particles::zeroed(5);
+    for i in 0..5 {
+        p.position[i] = [i as f64, 0.0, 0.0];
+        p.mass[i] = 1.0;
+        p.smoothing_length[i] = 1.0;
+        p.density[i] = 1.0;
+    }
+    for i in 0..4 {
+        p.internal_energy[i] = GasRadiation::pressure_and_energy(1.0, temperatures[i], mus[i]).1;
+        p.mean_molecular_weight[i] = mus[i];
+    }
+    p.mean_molecular_weight[4] = 0.62;
+    let snap = SphSnapshot {
+        header: SphHeader::default(),
+        particles: p,
+        cooling: None,
+    };
+    sph::write(&d.join("t.sph"), &snap).unwrap();
+    let r = stdout(&d.ok(&["info", "t.sph"]));
+    assert_eq!(field(&r, "mu"), "min 0.6  median 0.62  max 1.3");
+    let t = field(&r, "temperature");
+    let words: Vec<&str> = t.split_whitespace().collect();
+    // The printed value is the solve's T, which reproduces the input to ~1e-15 (1e-12 margin).
+    let value = |name: &str| -> f64 {
+        let k = words.iter().position(|w| *w == name).unwrap();
+        words[k + 1].parse().unwrap()
+    };
+    for (name, expected) in [("min", 1e6), ("median", 2e7), ("max", 1e8)] {
+        let got = value(name);
+        assert!(
+            (got - expected).abs() <= 1e-12 * expected,
+            "{name}: {got} in {t}"
+        );
+    }
+    assert!(t.contains("4 particles"), "{t}");
+    let j = stdout(&d.ok(&["info", "t.sph", "--json"]));
+    assert!(
+        j.contains("\"mu\": {\"min\": 0.6, \"median\": 0.62, \"max\": 1.3}"),
+        "{j}"
+    );
+    assert!(
+        j.contains("\"temperature\": {\"min\": ")
+            && j.contains("\"particles\": 4, \"unit\": \"K\""),
+        "{j}"
+    );
+    // The snapshot of `known_snapshot` has μ = 0 everywhere: no temperature.
+    known_snapshot(&d, "known.sph");
+    let r = stdout(&d.ok(&["info", "known.sph"]));
+    assert!(field(&r, "temperature").starts_with("none"), "{r}");
+    assert_eq!(field(&r, "mu"), "min 0  median 0  max 0");
+}

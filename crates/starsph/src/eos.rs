@@ -16,7 +16,7 @@
 //! local thermodynamic equilibrium with black-body radiation, u = 3kT/(2μ m_u) + aT⁴/ρ. It needs
 //! the mean molecular weight μ of each particle (or one μ for the whole run), so it is evaluated
 //! through [`EquationOfState::evaluate`] and [`pressure_and_sound_speed_with_mu`]; T comes from a
-//! bracketed Newton solve of the quartic in T ([`GasRadiation::temperature`]).
+//! bracketed Newton solve of the quartic in T ([`GasRadiation::temperature_of`]).
 //!
 //! Symbols: ρ density, u specific internal energy, P pressure, c sound speed, γ adiabatic index,
 //! K polytropic constant, c_s isothermal sound speed, T temperature (K), μ mean molecular weight
@@ -268,7 +268,7 @@ pub const RADIATION_CONSTANT: f64 =
 /// The adiabatic index of the gas in [`GasRadiation`] (fully ionised, monatomic).
 const GAS_GAMMA: f64 = 5.0 / 3.0;
 
-/// Most Newton or bisection steps of [`GasRadiation::temperature`]. From the bracket
+/// Most Newton or bisection steps of [`GasRadiation::temperature_of`]. From the bracket
 /// [T_max/2, T_max] bisection alone reaches the double-precision resolution in 53 steps; Newton
 /// needs fewer than 10.
 const MAX_TEMPERATURE_STEPS: usize = 100;
@@ -371,7 +371,7 @@ impl GasRadiation {
     /// accuracy of a few 10⁻¹⁶, or after 100 steps.
     ///
     /// u = 0 gives T = 0; a u or ρ or μ that is not finite and > 0 gives NaN.
-    pub fn temperature(density: f64, internal_energy: f64, mu: f64) -> f64 {
+    pub fn temperature_of(density: f64, internal_energy: f64, mu: f64) -> f64 {
         let u = internal_energy;
         if u == 0.0 {
             return 0.0;
@@ -423,7 +423,7 @@ impl GasRadiation {
 
     /// (P, c, T) at ρ, u and μ.
     fn state(density: f64, internal_energy: f64, mu: f64) -> (f64, f64, f64) {
-        let t = Self::temperature(density, internal_energy, mu);
+        let t = Self::temperature_of(density, internal_energy, mu);
         let p_gas = density * GAS_CONSTANT * t / mu;
         let p = p_gas + RADIATION_CONSTANT * t.powi(4) / 3.0;
         if p == 0.0 {
@@ -463,7 +463,7 @@ impl EquationOfState for GasRadiation {
         mean_molecular_weight: f64,
     ) -> Option<f64> {
         let mu = self.mu_for(mean_molecular_weight);
-        (mu.is_finite() && mu > 0.0).then(|| Self::temperature(density, internal_energy, mu))
+        (mu.is_finite() && mu > 0.0).then(|| Self::temperature_of(density, internal_energy, mu))
     }
 }
 
@@ -760,7 +760,7 @@ mod gas_radiation_tests {
                 let t = 10f64.powf(3.0 + 0.25 * j as f64);
                 for mu in [0.5, MU, 1.3, 4.0] {
                     let (p, u) = GasRadiation::pressure_and_energy(rho, t, mu);
-                    let back = GasRadiation::temperature(rho, u, mu);
+                    let back = GasRadiation::temperature_of(rho, u, mu);
                     worst = worst.max(relative(back, t));
                     let (p2, _) = GasRadiation::with_mu(mu).unwrap().evaluate(rho, u, 0.0);
                     assert!(relative(p2, p) < 1e-11, "ρ = {rho}, T = {t}: P {p2} vs {p}");
@@ -772,14 +772,14 @@ mod gas_radiation_tests {
         }
         assert!(worst < 1e-12, "worst relative T error {worst:e}");
         assert!(radiation_dominated > 100, "{radiation_dominated}");
-        assert_eq!(GasRadiation::temperature(1.0, 0.0, MU), 0.0);
+        assert_eq!(GasRadiation::temperature_of(1.0, 0.0, MU), 0.0);
         for (rho, u, mu) in [
             (0.0, 1.0, MU),
             (1.0, -1.0, MU),
             (1.0, 1.0, 0.0),
             (1.0, f64::NAN, MU),
         ] {
-            assert!(GasRadiation::temperature(rho, u, mu).is_nan());
+            assert!(GasRadiation::temperature_of(rho, u, mu).is_nan());
         }
     }
 
@@ -794,7 +794,7 @@ mod gas_radiation_tests {
         assert!(relative(p, 2.0 / 3.0 * rho * u) < 1e-10, "{p}");
         assert!(relative(p, rho * GAS_CONSTANT * t / MU) < 1e-10);
         assert!(relative(c * c, 5.0 / 3.0 * p / rho) < 1e-10);
-        assert!(relative(GasRadiation::temperature(rho, u, MU), t) < 1e-12);
+        assert!(relative(GasRadiation::temperature_of(rho, u, MU), t) < 1e-12);
         // Radiation: ρ = 10⁻¹⁰, T = 10⁹ K gives P_gas/P_rad ≈ 3·10⁻¹¹: P = ρu/3 = aT⁴/3 and
         // c² = (4/3) P/ρ to O(P_gas/P) < 1e-9.
         let (rho, t) = (1e-10, 1e9);
@@ -877,7 +877,7 @@ mod gas_radiation_tests {
             let (_, u0) = GasRadiation::pressure_and_energy(rho0, t0, MU);
             let rho1 = 8.0 * rho0;
             let u1 = adiabat(&eos, rho0, u0, rho1, 2000);
-            let t1 = GasRadiation::temperature(rho1, u1, MU);
+            let t1 = GasRadiation::temperature_of(rho1, u1, MU);
             let scale = GAS_CONSTANT / MU + 4.0 * RADIATION_CONSTANT * t0.powi(3) / (3.0 * rho0);
             let ds = (entropy(rho1, t1) - entropy(rho0, t0)).abs() / scale;
             assert!(ds < 1e-9, "ρ₀ = {rho0}: Δs / s-scale = {ds:e}");
