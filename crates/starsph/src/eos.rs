@@ -367,8 +367,9 @@ impl GasRadiation {
     /// variable x = T/T_max this is A x + B x⁴ = 1 with A = T_max g/u ≤ 1 and B = T_max⁴ r/u ≤ 1.
     /// Newton's method from x = 1 (where f ≥ 0) then decreases monotonically to the root; every
     /// step that would leave the current bracket is replaced by a bisection. The solve stops when
-    /// a step changes x by at most 4 ε x (ε the double-precision epsilon), i.e. at a relative
-    /// accuracy of a few 10⁻¹⁶, or after 100 steps.
+    /// a Newton step changes x by at most 4 ε x (ε the double-precision epsilon), i.e. at a
+    /// relative accuracy of a few 10⁻¹⁶ (at most 6 steps over ρ from 10⁻¹² to 10³ and T from 10³
+    /// to 10¹⁰ K), or after 100 steps.
     ///
     /// u = 0 gives T = 0; a u or ρ or μ that is not finite and > 0 gives NaN.
     pub fn temperature_of(density: f64, internal_energy: f64, mu: f64) -> f64 {
@@ -400,16 +401,15 @@ impl GasRadiation {
                 break;
             }
             let newton = x - f / (a + 4.0 * b * x3);
-            let next = if newton > lo && newton < hi {
+            if (newton - x).abs() <= 4.0 * f64::EPSILON * x {
+                x = newton;
+                break;
+            }
+            x = if newton > lo && newton < hi {
                 newton
             } else {
                 0.5 * (lo + hi)
             };
-            let step = (next - x).abs();
-            x = next;
-            if step <= 4.0 * f64::EPSILON * x {
-                break;
-            }
         }
         x * t_max
     }
