@@ -27,7 +27,7 @@
 //! Rasio & Shapiro (1992, ApJ 401, 226); Chandrasekhar (1939, *An Introduction to the Study of
 //! Stellar Structure*); Cox & Giuli (1968, *Principles of Stellar Structure*).
 //!
-//! Dependencies: [`error`](crate::error), [`setup::star::units`](crate::setup::star::units).
+//! Dependencies: [`error`](crate::error).
 
 use rayon::prelude::*;
 
@@ -255,15 +255,21 @@ pub const ATOMIC_MASS_UNIT_G: f64 = 1.660_539_066_60e-24;
 /// erg cm⁻² s⁻¹ K⁻⁴ and c = 2.99792458·10¹⁰ cm s⁻¹; a ≈ 7.5657·10⁻¹⁵).
 pub const RADIATION_CONSTANT_CGS: f64 = 4.0 * 5.670_374_419e-5 / 2.997_924_58e10;
 
+/// The code unit of specific energy, G M☉/R☉, in erg g⁻¹, from StarSmasher's G, M☉ and R☉ as
+/// `setup::star::units` has them (kept here so that this module needs nothing above `error`; a
+/// unit test checks that the two agree).
+const SPECIFIC_ENERGY_CGS: f64 = 6.674e-8 * 1.9891e33 / 6.9599e10;
+
+/// The code unit of pressure and energy density, G M☉²/R☉⁴, in dyn cm⁻² (as
+/// [`SPECIFIC_ENERGY_CGS`]).
+const PRESSURE_CGS: f64 = SPECIFIC_ENERGY_CGS * 1.9891e33 / (6.9599e10 * 6.9599e10 * 6.9599e10);
+
 /// k/m_u in code units of specific energy per K (G M☉/R☉ per K, with StarSmasher's M☉, R☉ and G
-/// of [`units`](crate::setup::star::units)): the gas of mean molecular weight μ has
-/// P = ρ T · `GAS_CONSTANT`/μ.
-pub const GAS_CONSTANT: f64 =
-    BOLTZMANN_CGS / ATOMIC_MASS_UNIT_G / crate::setup::star::units::SPECIFIC_ENERGY_CGS;
+/// of `setup::star::units`): the gas of mean molecular weight μ has P = ρ T · `GAS_CONSTANT`/μ.
+pub const GAS_CONSTANT: f64 = BOLTZMANN_CGS / ATOMIC_MASS_UNIT_G / SPECIFIC_ENERGY_CGS;
 
 /// a in code units of energy density per K⁴ (G M☉²/R☉⁴ per K⁴).
-pub const RADIATION_CONSTANT: f64 =
-    RADIATION_CONSTANT_CGS / crate::setup::star::units::PRESSURE_CGS;
+pub const RADIATION_CONSTANT: f64 = RADIATION_CONSTANT_CGS / PRESSURE_CGS;
 
 /// The adiabatic index of the gas in [`GasRadiation`] (fully ionised, monatomic).
 const GAS_GAMMA: f64 = 5.0 / 3.0;
@@ -734,6 +740,10 @@ mod gas_radiation_tests {
 
     #[test]
     fn constants_in_code_units() {
+        // The code units are those of `setup::star::units`, to the last bit or to rounding.
+        use crate::setup::star::units;
+        assert!(relative(SPECIFIC_ENERGY_CGS, units::SPECIFIC_ENERGY_CGS) < 1e-15);
+        assert!(relative(PRESSURE_CGS, units::PRESSURE_CGS) < 1e-15);
         // k/m_u = 8.314·10⁷ erg g⁻¹ K⁻¹ over G M☉/R☉ = 1.907·10¹⁵ erg g⁻¹; a = 7.566·10⁻¹⁵ over
         // G M☉²/R☉⁴ = 1.125·10¹⁶ dyn cm⁻² (rounded inputs: 1e-3 relative).
         assert!(
