@@ -1,5 +1,5 @@
-//! End-to-end tests of `starsph bench density` and `starsph bench gravity`: the JSON line, its
-//! timings, and the refused arguments.
+//! End-to-end tests of `starsph bench density`, `bench gravity` and `bench hydro --eos`: the JSON
+//! line, its timings, and the refused arguments.
 
 mod common;
 
@@ -228,5 +228,43 @@ fn bench_gravity_json() {
     assert_eq!(
         json_value(text.lines().last().unwrap(), "rms_error"),
         "null"
+    );
+}
+
+#[test]
+fn bench_hydro_with_the_gas_and_radiation() {
+    let d = Dir::new("bench-hydro-eos");
+    let o = d.ok(&[
+        "bench",
+        "hydro",
+        "-N",
+        "3000",
+        "--repeat",
+        "1",
+        "-t",
+        "1",
+        "--eos",
+        "gas-radiation",
+        "--json",
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("gas-radiation equation of state"),
+        "{stderr}"
+    );
+    let text = stdout(&o);
+    let obj = parse_flat_json(text.lines().last().expect("no output"));
+    for key in ["eos_seconds", "step_seconds"] {
+        let v: f64 = obj
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.parse().unwrap())
+            .unwrap_or_else(|| panic!("no key {key}"));
+        assert!(v.is_finite() && v >= 0.0, "{key} = {v}");
+    }
+    d.fails(
+        &["bench", "hydro", "-N", "3000", "--eos", "polytropic"],
+        2,
+        &["polytropic", "gas-radiation"],
     );
 }
