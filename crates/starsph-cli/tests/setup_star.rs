@@ -348,3 +348,219 @@ fn setup_collision_places_two_stars_on_the_orbit_and_refuses_an_overlap() {
         assert!(!d.join("bad.sph").exists());
     }
 }
+
+/// `setup binary`: two stars relaxed in corotation at a = 4 and set turning: their centres of
+/// mass on the x axis at ∓2 (held there to round-off, 1e-12), the velocities a rigid rotation
+/// (v_z = 0, L_z = I Ω to round-off, no net momentum) at an Ω within 1 % of Kepler's
+/// √(G M/a³) (the stars' tidal distortion raises it by ~10⁻³ at a = 4 R); then `kind = "file"`
+/// runs the snapshot. Bad flags: exit ≠ 0 naming the flag, nothing written.
+#[test]
+fn setup_binary_turns_two_stars_in_corotation() {
+    let d = Dir::new("binary");
+    d.ok(&[
+        "setup",
+        "star",
+        "--polytrope",
+        "1.5",
+        "-N",
+        "300",
+        "--nn",
+        "32",
+        "-o",
+        "a.sph",
+        "-q",
+    ]);
+    d.ok(&[
+        "setup",
+        "binary",
+        "a.sph",
+        "a.sph",
+        "--separation",
+        "4",
+        "--orbits",
+        "0.02",
+        "--nn",
+        "32",
+        "-o",
+        "pair.sph",
+        "-q",
+    ]);
+    let a = sph::read(&d.join("a.sph")).unwrap().particles;
+    let pair = sph::read(&d.join("pair.sph")).unwrap().particles;
+    assert_eq!(pair.len(), 2 * a.len());
+    let m: f64 = pair.mass.iter().sum();
+    let (mut x1, mut x2, mut p, mut l, mut inertia) = ([0.0; 3], [0.0; 3], [0.0; 3], 0.0, 0.0);
+    for i in 0..pair.len() {
+        let (x, v, mi) = (pair.position[i], pair.velocity[i], pair.mass[i]);
+        let c = if pair.star[i] == 1 { &mut x1 } else { &mut x2 };
+        for k in 0..3 {
+            c[k] += 2.0 * mi * x[k] / m;
+            p[k] += mi * v[k];
+        }
+        assert_eq!(v[2], 0.0);
+        l += mi * (x[0] * v[1] - x[1] * v[0]);
+        inertia += mi * (x[0] * x[0] + x[1] * x[1]);
+    }
+    for (c, want) in [(x1, -2.0), (x2, 2.0)] {
+        assert!(
+            (c[0] - want).abs() < 1e-12 && c[1].abs() < 1e-12 && c[2].abs() < 1e-12,
+            "{c:?}"
+        );
+    }
+    assert!(p.iter().all(|q| q.abs() < 1e-12), "{p:?}");
+    let omega = l / inertia;
+    let kepler = (m / 64.0f64).sqrt();
+    assert!(
+        (omega / kepler - 1.0).abs() < 0.01,
+        "Ω = {omega}, Kepler {kepler}"
+    );
+    d.write(
+        "orbit.toml",
+        "[run]\nend_time = 0.2\noutput_interval = 0.1\n[sph]\nneighbours = 32\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n[gravity]\nsolver = \"tree\"\n[initial]\nkind = \"file\"\npath = \"pair.sph\"\n",
+    );
+    d.ok(&["run", "orbit.toml", "-o", "out", "-q"]);
+    assert!(d.join("out/out0002.sph").exists());
+
+    for (args, needle) in [
+        (
+            vec!["a.sph", "a.sph", "--separation", "1.5"],
+            "--separation",
+        ),
+        (
+            vec!["a.sph", "a.sph", "--separation", "NaN"],
+            "--separation",
+        ),
+        (
+            vec!["a.sph", "a.sph", "--separation", "4", "--orbits", "-1"],
+            "--orbits",
+        ),
+        (
+            vec!["a.sph", "a.sph", "--separation", "4", "--gamma", "1"],
+            "--gamma",
+        ),
+        (
+            vec!["a.sph", "missing.sph", "--separation", "4"],
+            "missing.sph",
+        ),
+        (vec!["a.sph", "a.sph"], "--separation"),
+    ] {
+        let mut full = vec!["setup", "binary"];
+        full.extend(&args);
+        full.extend(["-o", "bad.sph"]);
+        let out = d.run(&full);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{full:?} succeeded");
+        assert!(stderr.contains(needle), "{full:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!d.join("bad.sph").exists());
+    }
+}
+
+/// `setup giant` writes a profile that `setup star --table` reads; `--core-mass` puts the core's
+/// point mass last (u = 0, ρ = 0, h = ε, the header's hco); `setup disruption` puts the star on a
+/// parabolic orbit about a point mass written after the gas. Bad values name their flag and
+/// leave no file.
+#[test]
+fn softened_core_giant_and_disruption() {
+    let d = Dir::new("core");
+    d.ok(&["setup", "giant", "-o", "giant.txt", "-q"]);
+    let out = d.ok(&[
+        "setup",
+        "star",
+        "--table",
+        "giant.txt",
+        "--core-mass",
+        "0.3",
+        "-N",
+        "400",
+        "--nn",
+        "32",
+        "-o",
+        "giant.sph",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("softened core: M_c = 0.3"), "{stderr}");
+    let snap = sph::read(&d.join("giant.sph")).unwrap();
+    let p = &snap.particles;
+    let last = p.len() - 1;
+    assert_eq!(p.mass[last], 0.3);
+    assert_eq!((p.internal_energy[last], p.density[last]), (0.0, 0.0));
+    assert_eq!(snap.header.hco, p.smoothing_length[last]);
+    assert!(p.smoothing_length[last] > 0.0 && p.position[last] == [0.0; 3]);
+    assert!(p.density[..last].iter().all(|&r| r > 0.0));
+    assert!((p.mass.iter().sum::<f64>() - 1.5).abs() < 1e-10);
+    for args in [
+        vec!["--table", "giant.txt", "--core-radius", "40"],
+        vec!["--table", "giant.txt", "--core-mass", "2"],
+    ] {
+        let flag = args[2];
+        setup_star_fails(&d, &args, 1, &[flag]);
+    }
+    setup_star_fails(
+        &d,
+        &[
+            "--polytrope",
+            "3",
+            "--core-mass",
+            "0.1",
+            "--core-radius",
+            "0.1",
+        ],
+        2,
+        &["cannot be used with"],
+    );
+
+    d.ok(&[
+        "setup",
+        "disruption",
+        "giant.sph",
+        "--mass",
+        "1000",
+        "--beta",
+        "2",
+        "-o",
+        "tde.txt",
+        "-q",
+    ]);
+    let tde = starsph::io::read_input(&d.join("tde.txt"))
+        .unwrap()
+        .particles;
+    assert_eq!(tde.len(), p.len() + 1);
+    let (hole, core) = (tde.len() - 2, tde.len() - 1);
+    assert_eq!((tde.mass[hole], tde.mass[core]), (1000.0, 0.3));
+    assert_eq!(tde.internal_energy[hole], 0.0);
+    // The centre of mass of the system at rest at the origin.
+    let m: f64 = tde.mass.iter().sum();
+    for k in 0..3 {
+        let x: f64 = (0..tde.len())
+            .map(|i| tde.mass[i] * tde.position[i][k])
+            .sum();
+        let v: f64 = (0..tde.len())
+            .map(|i| tde.mass[i] * tde.velocity[i][k])
+            .sum();
+        assert!(x.abs() < 1e-9 * m && v.abs() < 1e-9 * m, "{x} {v}");
+    }
+    for (flag, value) in [("--beta", "0"), ("--mass", "-5"), ("--start", "0.5")] {
+        let mut a = vec![
+            "setup",
+            "disruption",
+            "giant.sph",
+            "--mass",
+            "1000",
+            "--beta",
+            "2",
+        ];
+        if flag == "--start" {
+            a.extend_from_slice(&[flag, value]);
+        } else {
+            let i = a.iter().position(|x| *x == flag).unwrap();
+            a[i + 1] = value;
+        }
+        a.extend_from_slice(&["-o", "bad.sph"]);
+        let out = d.run(&a);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{a:?}: {stderr}");
+        assert!(stderr.contains(flag), "{a:?}: {stderr}");
+        assert!(!d.join("bad.sph").exists());
+    }
+}

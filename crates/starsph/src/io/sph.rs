@@ -24,7 +24,7 @@
 //! | `divv` | f64 | `velocity_divergence` |
 //! | `ueq, tthermal` (cooling only) | 2 × f64 | [`Cooling`] |
 //!
-//! `neighbour_count` is not stored in the file; [`read`] sets it to 0.
+//! `neighbour_count` is not stored in the file; [`read()`] sets it to 0.
 //!
 //! The reader checks every length marker and the final `ntot` record and reports the first
 //! inconsistency as [`Error::Record`] with the 1-based record number; it never allocates more
@@ -39,6 +39,7 @@ use std::path::Path;
 use super::{atomic_write, BUFFER_BYTES};
 use crate::error::{Error, Result};
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 
 /// Payload bytes of the header record.
 pub const HEADER_BYTES: usize = 164;
@@ -609,17 +610,113 @@ fn reserve_all(p: &mut Particles, n: usize) {
 /// [`Error::File`] when there are more particles than an `i32` can count, [`Error::Io`] when
 /// writing fails.
 pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
+    write_records(path, snap, &PointMasses::new(), false)
+}
+
+/// [`write()`] with the point masses `pm` after the gas, as StarSmasher stores them (its gas
+/// particles are records 1…n, its point masses the last ntot − n, marked by u = 0): each one a
+/// record with its position, mass, softening ε as `hp`, ρ = 0, velocity, acceleration, u = 0,
+/// du/dt = 0, its potential as `grpot`, μ = 0, its star tag as `cc`, ∇·v = 0 (and ueq = tthermal
+/// = 0 with cooling columns). `ntot` counts both.
+///
+/// A gas particle whose u is exactly 0 (a kick floored it) is written with u = the smallest
+/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass. ([`write()`]
+/// writes every particle as it is, so that a file read with [`read()`] and written back keeps its
+/// point masses.)
+///
+/// Errors: those of [`write()`], and [`Error::LengthMismatch`] for a point-mass column of another
+/// length.
+pub fn write_with_point_masses(path: &Path, snap: &SphSnapshot, pm: &PointMasses) -> Result<()> {
+    write_records(path, snap, pm, true)
+}
+
+/// The writer of [`write()`] and [`write_with_point_masses`]; `lift_zero_u` replaces a gas u of 0
+/// by the smallest positive normal f64.
+fn write_records(
+    path: &Path,
+    snap: &SphSnapshot,
+    pm: &PointMasses,
+    lift_zero_u: bool,
+) -> Result<()> {
     let p = &snap.particles;
     snap.check_lengths()?;
-    let n = p.len();
+    pm.check_lengths()?;
+    let n = p.len() + pm.len();
     let ntot = i32::try_from(n).map_err(|_| Error::File {
         path: path.to_path_buf(),
         message: format!("{n} particles do not fit the format's i32 ntot"),
     })?;
-    atomic_write(path, |w| write_to(w, ntot, snap))
+    atomic_write(path, |w| write_to(w, ntot, snap, pm, lift_zero_u))
 }
 
-fn write_to<W: Write>(w: &mut W, ntot: i32, snap: &SphSnapshot) -> std::io::Result<()> {
+/// Reads `path` ([`read()`]) and takes its point masses out of the gas
+/// ([`split_point_masses`]).
+///
+/// Errors: those of [`read()`].
+pub fn read_with_point_masses(path: &Path) -> Result<(SphSnapshot, PointMasses)> {
+    let mut snap = read(path)?;
+    let pm = split_point_masses(&mut snap);
+    Ok((snap, pm))
+}
+
+/// Takes the records with u = 0 (StarSmasher's point masses; ±0 both count) out of `snap`'s
+/// particles (and its cooling columns) and returns them as point masses: position, velocity,
+/// acceleration, mass, softening = `hp`, potential = `grpot`, star = `cc`; no accretion radius
+/// (the format has none), nothing accreted. The gas keeps its order.
+pub fn split_point_masses(snap: &mut SphSnapshot) -> PointMasses {
+    let p = &mut snap.particles;
+    let mut pm = PointMasses::new();
+    if !p.internal_energy.contains(&0.0) {
+        return pm;
+    }
+    let keep: Vec<bool> = p.internal_energy.iter().map(|&u| u != 0.0).collect();
+    for (i, _) in keep.iter().enumerate().filter(|(_, &k)| !k) {
+        pm.push(
+            p.position[i],
+            p.velocity[i],
+            p.mass[i],
+            p.smoothing_length[i],
+        );
+        let k = pm.len() - 1;
+        pm.acceleration[k] = p.acceleration[i];
+        pm.potential[k] = p.potential.get(i).copied().unwrap_or(0.0);
+        pm.star[k] = p.star.get(i).copied().unwrap_or(0);
+    }
+    fn retain<T>(v: &mut Vec<T>, keep: &[bool]) {
+        let mut i = 0;
+        v.retain(|_| {
+            let k = keep.get(i).copied().unwrap_or(true);
+            i += 1;
+            k
+        });
+    }
+    retain(&mut p.position, &keep);
+    retain(&mut p.velocity, &keep);
+    retain(&mut p.acceleration, &keep);
+    retain(&mut p.mass, &keep);
+    retain(&mut p.smoothing_length, &keep);
+    retain(&mut p.density, &keep);
+    retain(&mut p.internal_energy, &keep);
+    retain(&mut p.internal_energy_rate, &keep);
+    retain(&mut p.potential, &keep);
+    retain(&mut p.mean_molecular_weight, &keep);
+    retain(&mut p.star, &keep);
+    retain(&mut p.velocity_divergence, &keep);
+    retain(&mut p.neighbour_count, &keep);
+    if let Some(c) = snap.cooling.as_mut() {
+        retain(&mut c.ueq, &keep);
+        retain(&mut c.tthermal, &keep);
+    }
+    pm
+}
+
+fn write_to<W: Write>(
+    w: &mut W,
+    ntot: i32,
+    snap: &SphSnapshot,
+    pm: &PointMasses,
+    lift_zero_u: bool,
+) -> std::io::Result<()> {
     let p = &snap.particles;
     let cooling = snap.cooling.as_ref();
     let mut rec: Vec<u8> = Vec::with_capacity(PARTICLE_COOLING_BYTES + 2 * MARKER_BYTES);
@@ -646,7 +743,12 @@ fn write_to<W: Write>(w: &mut W, ntot: i32, snap: &SphSnapshot) -> std::io::Resu
         f.f64(p.density[i]);
         f.vec3(&p.velocity[i]);
         f.vec3(&p.acceleration[i]);
-        f.f64(p.internal_energy[i]);
+        let u = p.internal_energy[i];
+        f.f64(if lift_zero_u && u == 0.0 {
+            f64::MIN_POSITIVE
+        } else {
+            u
+        });
         f.f64(p.internal_energy_rate[i]);
         f.f64(p.potential[i]);
         f.f64(p.mean_molecular_weight[i]);
@@ -655,6 +757,29 @@ fn write_to<W: Write>(w: &mut W, ntot: i32, snap: &SphSnapshot) -> std::io::Resu
         if let Some(c) = cooling {
             f.f64(c.ueq[i]);
             f.f64(c.tthermal[i]);
+        }
+        rec.extend_from_slice(&marker);
+        w.write_all(&rec)?;
+    }
+    for k in 0..pm.len() {
+        rec.clear();
+        rec.extend_from_slice(&marker);
+        let mut f = FieldWriter { out: &mut rec };
+        f.vec3(&pm.position[k]);
+        f.f64(pm.mass[k]);
+        f.f64(pm.softening[k]);
+        f.f64(0.0);
+        f.vec3(&pm.velocity[k]);
+        f.vec3(&pm.acceleration[k]);
+        f.f64(0.0);
+        f.f64(0.0);
+        f.f64(pm.potential[k]);
+        f.f64(0.0);
+        f.i32(pm.star[k]);
+        f.f64(0.0);
+        if cooling.is_some() {
+            f.f64(0.0);
+            f.f64(0.0);
         }
         rec.extend_from_slice(&marker);
         w.write_all(&rec)?;
@@ -708,6 +833,65 @@ mod tests {
         let mut out = Vec::new();
         encode_header(&mut out, 7, 1, &SphHeader::default());
         assert_eq!(out.len(), HEADER_BYTES);
+    }
+
+    #[test]
+    fn point_masses_round_trip_after_the_gas_and_a_cold_gas_particle_stays_gas() {
+        let dir = std::env::temp_dir().join(format!("starsph-sph-pm-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("out0000.sph");
+        let mut p = Particles::zeroed(3);
+        for i in 0..3 {
+            p.position[i] = [i as f64, 0.5, -0.25];
+            p.mass[i] = 0.1;
+            p.smoothing_length[i] = 0.2;
+            p.internal_energy[i] = 1.0 + i as f64;
+            p.star[i] = 1;
+        }
+        // A kick floored this one to exactly 0 (and the sign of a zero does not matter).
+        p.internal_energy[1] = -0.0;
+        let mut pm = PointMasses::new();
+        pm.push([0.1, 0.2, 0.3], [-1.0, 2.0, 0.5], 1.4, 0.05);
+        pm.push([-3.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0.6, 0.02);
+        pm.acceleration[0] = [1e-3, -2e-3, 0.0];
+        pm.potential[1] = -0.75;
+        pm.star[1] = 2;
+        for cooling in [false, true] {
+            let snap = SphSnapshot {
+                particles: p.clone(),
+                cooling: cooling.then(|| Cooling {
+                    ueq: vec![1.0; 3],
+                    tthermal: vec![2.0; 3],
+                }),
+                ..Default::default()
+            };
+            write_with_point_masses(&path, &snap, &pm).unwrap();
+            // All records as StarSmasher sees them: ntot = 5, the point masses last with u = 0,
+            // ρ = 0 and their softening as hp.
+            let all = read(&path).unwrap();
+            assert_eq!(all.particles.len(), 5);
+            assert_eq!(all.particles.internal_energy[3..], [0.0, 0.0]);
+            assert_eq!(all.particles.smoothing_length[3..], [0.05, 0.02]);
+            assert_eq!(all.particles.density[3..], [0.0, 0.0]);
+            let (gas, back) = read_with_point_masses(&path).unwrap();
+            assert_eq!(gas.particles.len(), 3);
+            assert_eq!(gas.particles.internal_energy[1], f64::MIN_POSITIVE);
+            assert_eq!(gas.particles.position, p.position);
+            assert_eq!(
+                gas.cooling.as_ref().map(|c| c.ueq.len()),
+                cooling.then_some(3)
+            );
+            // Every field the format holds comes back bit for bit; the accretion radius and
+            // what was accreted are not in the format.
+            assert_eq!(back.position, pm.position);
+            assert_eq!(back.velocity, pm.velocity);
+            assert_eq!(back.acceleration, pm.acceleration);
+            assert_eq!(back.mass, pm.mass);
+            assert_eq!(back.softening, pm.softening);
+            assert_eq!(back.potential, pm.potential);
+            assert_eq!(back.star, pm.star);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
