@@ -21,7 +21,7 @@
 //!
 //! [eos]
 //! kind = "ideal"           # ideal (gamma) | isothermal (sound_speed) | polytropic (k, gamma)
-//! gamma = 1.4
+//! gamma = 1.4              # | gas-radiation (mu, or X, Y, Z; neither: each particle's μ)
 //!
 //! [viscosity]
 //! kind = "balsara"         # balsara | monaghan | off
@@ -340,6 +340,69 @@ pub enum EosSection {
         /// γ (> 1).
         gamma: f64,
     },
+    /// Ideal gas plus radiation (StarSmasher `neos = 1`), μ from `mu`, from `X`, `Y`, `Z` (full
+    /// ionisation) or, with neither, from each particle.
+    #[serde(alias = "gas_radiation")]
+    GasRadiation {
+        /// One mean molecular weight for every particle (> 0).
+        #[serde(default)]
+        mu: Option<f64>,
+        /// Hydrogen mass fraction.
+        #[serde(default, rename = "X")]
+        x: Option<f64>,
+        /// Helium mass fraction.
+        #[serde(default, rename = "Y")]
+        y: Option<f64>,
+        /// Metal mass fraction.
+        #[serde(default, rename = "Z")]
+        z: Option<f64>,
+    },
+}
+
+impl EosSection {
+    /// The one μ of a `gas-radiation` section that sets `mu` or `X`, `Y`, `Z`; `None` when the
+    /// particles' own μ are used, and for the other kinds.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `eos.mu` for a μ that is not finite and > 0, or given
+    /// together with `X`, `Y`, `Z`; naming `eos.X`, `eos.Y` or `eos.Z` for a fraction that is
+    /// missing (when another is given) or out of [0, 1], and `eos.Z` when they do not add up to 1.
+    pub fn fixed_mean_molecular_weight(&self) -> Result<Option<f64>> {
+        let EosSection::GasRadiation { mu, x, y, z } = *self else {
+            return Ok(None);
+        };
+        let fractions = [("X", x), ("Y", y), ("Z", z)];
+        let any = fractions.iter().any(|(_, v)| v.is_some());
+        match (mu, any) {
+            (Some(_), true) => Err(bad(
+                "eos.mu",
+                "give either mu or the mass fractions X, Y, Z, not both".into(),
+            )),
+            (Some(mu), false) => {
+                positive_above("eos.mu", mu, 0.0)?;
+                Ok(Some(mu))
+            }
+            (None, true) => {
+                if let Some((name, _)) = fractions.iter().find(|(_, v)| v.is_none()) {
+                    return Err(bad(
+                        &format!("eos.{name}"),
+                        "X, Y and Z are needed together (mass fractions of H, He and metals)"
+                            .into(),
+                    ));
+                }
+                crate::eos::fully_ionised_mu(x.unwrap_or(0.0), y.unwrap_or(0.0), z.unwrap_or(0.0))
+                    .map(Some)
+                    .map_err(|e| match e {
+                        Error::InvalidParameter { name, message } => Error::InvalidParameter {
+                            name: format!("eos.{name}"),
+                            message,
+                        },
+                        other => other,
+                    })
+            }
+            (None, false) => Ok(None),
+        }
+    }
 }
 
 fn default_gamma() -> f64 {
@@ -608,6 +671,9 @@ impl RunParameters {
                 positive_above("eos.k", k, 0.0)?;
                 positive_above("eos.gamma", gamma, 1.0)?;
             }
+            EosSection::GasRadiation { .. } => {
+                self.eos.fixed_mean_molecular_weight()?;
+            }
         }
         if let ViscositySection::Balsara { alpha, beta }
         | ViscositySection::Monaghan { alpha, beta } = self.viscosity
@@ -868,6 +934,57 @@ internal_energy = 1.5
         assert!(e.to_string().contains("vtk"), "{e}");
         let e = parse(&format!("{GOOD}\n[output]\nformta = \"sph\"\n")).unwrap_err();
         assert!(e.to_string().contains("formta"), "{e}");
+    }
+
+    #[test]
+    fn gas_radiation_takes_mu_or_a_composition() {
+        let with = |keys: &str| {
+            parse(&GOOD.replace(
+                "kind = \"ideal\"\ngamma = 1.4",
+                &format!("kind = \"gas-radiation\"\n{keys}"),
+            ))
+        };
+        let mu = |r: Result<RunParameters>| r.unwrap().eos.fixed_mean_molecular_weight().unwrap();
+        assert_eq!(mu(with("mu = 0.62")), Some(0.62));
+        assert_eq!(mu(with("")), None);
+        let solar = mu(with("X = 0.7\nY = 0.28\nZ = 0.02")).unwrap();
+        assert!((solar - 1.0 / 1.62).abs() < 1e-15);
+        let alias = GOOD.replace("kind = \"ideal\"\ngamma = 1.4", "kind = \"gas_radiation\"");
+        assert_eq!(mu(parse(&alias)), None);
+        // The other kinds have no μ.
+        assert_eq!(mu(parse(GOOD)), None);
+        for (keys, key) in [
+            ("mu = 0.0", "eos.mu"),
+            ("mu = nan", "eos.mu"),
+            ("mu = 0.6\nX = 0.7\nY = 0.28\nZ = 0.02", "eos.mu"),
+            ("X = 0.7\nZ = 0.02", "eos.Y"),
+            ("X = 0.7\nY = 0.28", "eos.Z"),
+            ("X = 0.7\nY = 0.2\nZ = 0.02", "eos.Z"),
+            ("X = 1.2\nY = -0.2\nZ = 0.0", "eos.X"),
+        ] {
+            match with(keys) {
+                Err(Error::InvalidParameter { name, message }) => {
+                    assert_eq!(name, key, "{keys}: {message}")
+                }
+                other => panic!("{keys}: {other:?}"),
+            }
+        }
+        // Keys of other kinds are unknown here, named with the line of `[eos]`.
+        match with("gamma = 1.4") {
+            Err(Error::Parse { line, message, .. }) => {
+                assert!(message.contains("gamma"), "{message}");
+                assert_eq!(line, 6);
+            }
+            other => panic!("{other:?}"),
+        }
+        // Relaxation holds u on an ideal-gas entropy.
+        let relax = format!(
+            "{}\n[relaxation]\ndamping_time = 1.0\n",
+            GOOD.replace("kind = \"ideal\"\ngamma = 1.4", "kind = \"gas-radiation\"")
+        );
+        assert!(
+            matches!(parse(&relax), Err(Error::InvalidParameter { name, .. }) if name == "eos.kind")
+        );
     }
 
     #[test]
