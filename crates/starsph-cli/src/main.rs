@@ -87,7 +87,8 @@ pub(crate) enum Command {
     Generate(GenerateArgs),
     /// Run a simulation described by a TOML parameter file (see the library's `params` module
     /// and `examples/`): snapshots out0000.sph, out0001.sph, … and energy.csv go to the output
-    /// folder, and with self-gravity bound.csv, remnants.csv and events.csv.
+    /// folder, and with self-gravity bound.csv, remnants.csv and events.csv (a disruption run
+    /// ends with debris.csv too).
     Run(RunArgs),
     /// Profile of a snapshot along x (binned ρ, v, P, u) beside the exact solution of the run's
     /// problem where one is known (shock tubes), as a text table ready to plot.
@@ -138,7 +139,8 @@ pub(crate) struct RunArgs {
     #[arg(short = 't', long)]
     threads: Option<usize>,
     /// Delete the outputs of an earlier run in the output folder (out*.sph snapshots, energy.csv,
-    /// bound.csv, remnants.csv, events.csv, checkpoint.bin; nothing else) before writing; without
+    /// bound.csv, remnants.csv, events.csv, debris.csv, checkpoint.bin; nothing else) before
+    /// writing; without
     /// it such a folder is refused, unless it holds the checkpoint of a run with the same
     /// parameters, which the run then resumes from.
     #[arg(long, conflicts_with = "resume")]

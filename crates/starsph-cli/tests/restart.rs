@@ -109,6 +109,30 @@ velocity = [0.0, 0.8, 0.0]
 softening = 0.05
 "#;
 
+/// A disruption: a star of 300 particles (no relaxation) 1.5 tidal radii from a point mass of
+/// 10³, with a checkpoint after every step: bound.csv (remnant, bound, unbound) and the final
+/// debris.csv survive a restart.
+const DISRUPTION: &str = r#"
+[run]
+end_time = 0.3
+output_interval = 0.1
+checkpoint_interval = 1e-9
+[sph]
+neighbours = 32
+[eos]
+kind = "ideal"
+gamma = 1.6666666666666667
+[gravity]
+solver = "tree"
+theta = 0.5
+[initial]
+kind = "disruption"
+beta = 1.0
+start = 1.5
+point_mass = { mass = 1.0e3 }
+star = { particles = 300, profile = { kind = "polytrope", n = 1.5 } }
+"#;
+
 /// Every file of a run's output folder with its content, by name.
 fn outputs(d: &Dir, folder: &str) -> Vec<(String, Vec<u8>)> {
     let mut files: Vec<(String, Vec<u8>)> = fs::read_dir(d.join(folder))
@@ -508,4 +532,22 @@ fn a_zero_interval_writes_no_checkpoint() {
         &["run.checkpoint_interval", "-5"],
     );
     assert!(!d.exists("bad"));
+}
+
+#[test]
+fn a_disruption_killed_and_resumed_writes_the_same_files() {
+    let d = killed_and_resumed(
+        "restart-disruption",
+        DISRUPTION,
+        &[
+            "out0003.sph",
+            "bound.csv",
+            "debris.csv",
+            "checkpoint.bin",
+        ],
+        false,
+    );
+    let bound = fs::read_to_string(d.join("full/bound.csv")).unwrap();
+    assert!(bound.starts_with("t,remnant,bound_to_point_mass,unbound\n"), "{bound}");
+    assert_eq!(bound.lines().count(), 5, "{bound}");
 }

@@ -423,6 +423,108 @@ pub fn fallback_rates(hist: &EnergyHistogram, gm: f64) -> Result<Vec<FallbackBin
         .collect())
 }
 
+/// The header of `bound.csv` in a disruption run ([`bound_row`]).
+pub const BOUND_HEADER: &str = "t,remnant,bound_to_point_mass,unbound";
+
+/// The header of `debris.csv` ([`debris_table`]).
+pub const DEBRIS_HEADER: &str = "side,e_low,e_high,mass,dm_de,t_start,t_end,fallback_rate";
+
+/// The energy bins of `debris.csv`: [`DEBRIS_BINS`] / 2 on each side of ε = 0.
+pub const DEBRIS_BINS: usize = 40;
+
+/// [`classify`], or `None` when there is no gas and no core (everything accreted: nothing to
+/// classify).
+///
+/// # Errors
+/// Those of [`classify`].
+pub fn classify_if_any(
+    gas: &Particles,
+    points: &PointMasses,
+    options: &DebrisOptions,
+) -> Result<Option<Debris>> {
+    if gas.is_empty() && options.core.is_none() {
+        return Ok(None);
+    }
+    classify(gas, points, options).map(Some)
+}
+
+/// The row of `bound.csv` of a disruption run at time `t`: t, the gas masses in the remnant,
+/// bound to the point mass and unbound (`%.17g`; zeros for `None`, no gas left).
+pub fn bound_row(t: f64, debris: Option<&Debris>) -> String {
+    let (r, b, u) = debris.map_or((0.0, 0.0, 0.0), |d| {
+        (d.remnant_mass, d.bound_mass, d.unbound_mass)
+    });
+    [t, r, b, u]
+        .iter()
+        .map(|&x| crate::io::text::format_g17(x + 0.0))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// The text of `debris.csv`: [`DEBRIS_HEADER`], then one row per bin of specific orbital energy
+/// of the debris (the gas outside the remnant) about the point mass with G M_h = `gm`, in order
+/// of ε: [`DEBRIS_BINS`] equal bins over [−a, a), a = (1 + 10⁻⁹) max |ε| of the debris, so
+/// that ε = 0 is an edge and every bin lies wholly on one side of it. Columns: `side` (`bound`
+/// for ε < 0, `unbound`), the edges `e_low`, `e_high`, the bin's `mass` and `dm_de`, the return
+/// times `t_start` = t(e_low) and `t_end` = t(e_high) after the periastron passage
+/// ([`return_time`]; `inf` for ε ≥ 0) and `fallback_rate`, the bin's mass over
+/// t_end − t_start (0 where t_end is infinite). With no debris, only the header.
+///
+/// # Errors
+/// Those of [`energy_histogram`]; [`Error::InvalidParameter`] naming `gm` (not finite and > 0).
+pub fn debris_table(debris: Option<&Debris>, gas: &Particles, gm: f64) -> Result<String> {
+    if !(gm.is_finite() && gm > 0.0) {
+        return Err(bad("gm", format!("G M_h = {gm}: must be finite and > 0")));
+    }
+    let g17 = crate::io::text::format_g17;
+    let mut s = format!("{DEBRIS_HEADER}\n");
+    let Some(debris) = debris else {
+        return Ok(s);
+    };
+    let a = debris
+        .fate
+        .iter()
+        .zip(&debris.energy)
+        .filter(|(f, _)| **f != Fate::Remnant)
+        .map(|(_, e)| e.abs())
+        .fold(0.0, f64::max)
+        * (1.0 + 1e-9);
+    if !(a > 0.0 && a.is_finite()) {
+        return Ok(s);
+    }
+    let half = DEBRIS_BINS / 2;
+    let edges: Vec<f64> = (0..=DEBRIS_BINS)
+        .map(|k| {
+            if k == half {
+                0.0
+            } else {
+                a * (k as f64 - half as f64) / half as f64
+            }
+        })
+        .collect();
+    let hist = energy_histogram(debris, gas, &edges)?;
+    for ((e, &mass), dm_de) in hist.edges.windows(2).zip(&hist.mass).zip(hist.dm_de()) {
+        let (start, end) = (return_time(e[0], gm), return_time(e[1], gm));
+        let rate = if end.is_finite() {
+            mass / (end - start)
+        } else {
+            0.0
+        };
+        let side = if e[1] <= 0.0 { "bound" } else { "unbound" };
+        s.push_str(&format!(
+            "{side},{},{},{},{},{},{},{}\n",
+            g17(e[0] + 0.0),
+            g17(e[1] + 0.0),
+            g17(mass),
+            g17(dm_de),
+            g17(start),
+            g17(end),
+            g17(rate)
+        ));
+    }
+    Ok(s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

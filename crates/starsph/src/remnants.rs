@@ -829,9 +829,12 @@ pub fn events_table(events: &[PairEvents]) -> String {
 
 /// The remnant outputs of a self-gravitating run: `bound.csv` and `remnants.csv` (a row per
 /// snapshot, each flushed as it is written) and `events.csv` (rewritten, by
-/// [`crate::io::atomic_write`], at every snapshot).
+/// [`crate::io::atomic_write`], at every snapshot). In a disruption run (`debris` given),
+/// `bound.csv` holds the classification of [`crate::disruption::classify`] instead
+/// ([`crate::disruption::BOUND_HEADER`]).
 pub struct RemnantFiles {
     tracker: RemnantTracker,
+    debris: Option<crate::disruption::DebrisOptions>,
     bound: Table,
     table: Table,
     events: PathBuf,
@@ -894,6 +897,19 @@ impl RemnantFiles {
         p: &Particles,
         gravitational_constant: f64,
     ) -> Result<RemnantFiles> {
+        RemnantFiles::create_with_debris(out_dir, p, gravitational_constant, None)
+    }
+
+    /// [`create`](Self::create); with `debris`, `bound.csv` is that of a disruption run (the
+    /// classification of [`crate::disruption::classify`] with these options).
+    ///
+    /// Errors as [`create`](Self::create).
+    pub fn create_with_debris(
+        out_dir: &Path,
+        p: &Particles,
+        gravitational_constant: f64,
+        debris: Option<crate::disruption::DebrisOptions>,
+    ) -> Result<RemnantFiles> {
         let tracker = RemnantTracker::new(p, gravitational_constant)?;
         let open = |name: &str, header: String| -> Result<Table> {
             let path = out_dir.join(name);
@@ -904,8 +920,13 @@ impl RemnantFiles {
             t.line(&header)?;
             Ok(t)
         };
+        let bound_header = match debris {
+            Some(_) => crate::disruption::BOUND_HEADER.to_string(),
+            None => tracker.bound_header(),
+        };
         Ok(RemnantFiles {
-            bound: open("bound.csv", tracker.bound_header())?,
+            debris,
+            bound: open("bound.csv", bound_header)?,
             table: open("remnants.csv", tracker.remnants_header())?,
             events: out_dir.join("events.csv"),
             events_text: String::new(),
@@ -915,7 +936,8 @@ impl RemnantFiles {
 
     /// The files of an interrupted run in `out_dir` taken up again where its checkpoint left
     /// them: the tracker `tracker`, `bound.csv` and `remnants.csv` cut to `bound_length` and
-    /// `remnants_length` bytes (see [`reopen_table`]) and `events.csv` rewritten as `events`.
+    /// `remnants_length` bytes (see [`reopen_table`]) and `events.csv` rewritten as `events`;
+    /// `debris` as in [`create_with_debris`](Self::create_with_debris).
     ///
     /// # Errors
     /// Those of [`reopen_table`] and [`crate::io::atomic_write`].
@@ -925,6 +947,7 @@ impl RemnantFiles {
         bound_length: u64,
         remnants_length: u64,
         events: String,
+        debris: Option<crate::disruption::DebrisOptions>,
     ) -> Result<RemnantFiles> {
         let open = |name: &str, length: u64| -> Result<Table> {
             let path = out_dir.join(name);
@@ -932,6 +955,7 @@ impl RemnantFiles {
             Ok(Table { w, path, length })
         };
         let files = RemnantFiles {
+            debris,
             bound: open("bound.csv", bound_length)?,
             table: open("remnants.csv", remnants_length)?,
             events: out_dir.join("events.csv"),
@@ -967,7 +991,14 @@ impl RemnantFiles {
     ) -> Result<()> {
         self.tracker.observe(p, t)?;
         let r = self.tracker.remnants_with_point_masses(p, pm)?;
-        self.bound.line(&r.bound_row(t))?;
+        let bound = match &self.debris {
+            Some(o) => crate::disruption::bound_row(
+                t,
+                crate::disruption::classify_if_any(p, pm, o)?.as_ref(),
+            ),
+            None => r.bound_row(t),
+        };
+        self.bound.line(&bound)?;
         self.table.line(&r.remnants_row(t))?;
         self.events_text = events_table(&self.tracker.events());
         crate::io::atomic_write(&self.events, |w| w.write_all(self.events_text.as_bytes()))

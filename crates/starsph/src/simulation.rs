@@ -1793,8 +1793,9 @@ pub struct RunOptions {
 }
 
 /// The fixed names of a run's outputs besides its snapshots.
-const RUN_TABLES: [&str; 5] = [
+const RUN_TABLES: [&str; 6] = [
     "energy.csv",
+    "debris.csv",
     "bound.csv",
     "remnants.csv",
     "events.csv",
@@ -1911,7 +1912,10 @@ fn refuse_earlier(out_dir: &std::path::Path, earlier: &[std::path::PathBuf]) -> 
 /// mass bound to each remnant, the ejected mass), `remnants.csv` (a row per snapshot: each
 /// remnant's bound mass, core centre and size, spin; the core separations and merger flags) and
 /// `events.csv` (periastron passages, mergers), all from [`crate::remnants::RemnantFiles`], into
-/// `out_dir`. `base` is the parameter file's folder.
+/// `out_dir`. In a disruption run (`[initial] kind = "disruption"`), `bound.csv` holds the gas
+/// masses in the remnant, bound to the point mass and unbound ([`crate::disruption::classify`])
+/// and the run ends with `debris.csv` ([`crate::disruption::debris_table`]). `base` is the
+/// parameter file's folder.
 /// `progress` is called after every step. Everything that can be checked before the first output
 /// (parameters, initial particles, the initial rates) is checked before anything is written.
 ///
@@ -2478,6 +2482,7 @@ pub(crate) fn run_loop<S: Evolution>(
         .gravity
         .as_ref()
         .map(|g| g.gravitational_constant);
+    let debris = gravity.and_then(|g| debris_options(params, g));
     let end = params.run.end_time;
     let interval = params.run.output_interval;
     let tol = output_tolerance(end, interval);
@@ -2494,7 +2499,9 @@ pub(crate) fn run_loop<S: Evolution>(
             energy_length += write_row(energy_line(0, 0.0, &first, sim))?;
             let state = write_snap(sim, 0, 0.0)?;
             let mut remnants = match (gravity, &state) {
-                (Some(g), Some(p)) => Some(crate::remnants::RemnantFiles::create(out_dir, p, g)?),
+                (Some(g), Some(p)) => Some(crate::remnants::RemnantFiles::create_with_debris(
+                    out_dir, p, g, debris,
+                )?),
                 _ => None,
             };
             if let (Some(r), Some(p)) = (remnants.as_mut(), &state) {
@@ -2531,6 +2538,7 @@ pub(crate) fn run_loop<S: Evolution>(
                     lengths.0,
                     lengths.1,
                     state.events.unwrap_or_default(),
+                    debris,
                 )?),
                 _ => None,
             };
@@ -2701,6 +2709,23 @@ pub(crate) fn run_loop<S: Evolution>(
         )?;
         progress(sim.time(), sim.steps());
     }
+    if let (false, Some(o)) = (stopped, debris) {
+        // A disruption run ends with debris.csv, from its last state.
+        if let Some(p) = sim.writer_state(None)? {
+            let p = p.into_owned();
+            let none = PointMasses::new();
+            let pm = sim.point_masses().unwrap_or(&none);
+            let d = crate::disruption::classify_if_any(&p, pm, &o)?;
+            let gm = pm
+                .mass
+                .get(o.hole)
+                .map_or(f64::NAN, |&m| o.gravitational_constant * m);
+            let text = crate::disruption::debris_table(d.as_ref(), &p, gm)?;
+            crate::io::atomic_write(&out_dir.join("debris.csv"), |w| {
+                w.write_all(text.as_bytes())
+            })?;
+        }
+    }
     if !stopped {
         // The folder's checkpoint brought up to the end.
         save(
@@ -2724,6 +2749,24 @@ pub(crate) fn run_loop<S: Evolution>(
         stopped,
         resumed_from,
     })
+}
+
+/// The debris classification of a disruption run (`[initial] kind = "disruption"`) with the
+/// gravitational constant `g`: the point mass is the set-up's first, the star's core (when its
+/// profile has one) the second ([`crate::setup::disruption::star_and_hole`]). `None` for every
+/// other run, whose `bound.csv` stays that of [`crate::remnants::RemnantTracker`].
+pub(crate) fn debris_options(
+    params: &RunParameters,
+    g: f64,
+) -> Option<crate::disruption::DebrisOptions> {
+    match &params.initial {
+        crate::setup::InitialConditions::Disruption(s) => Some(crate::disruption::DebrisOptions {
+            hole: 0,
+            core: s.star.core_size().map(|_| 1),
+            gravitational_constant: g,
+        }),
+        _ => None,
+    }
 }
 
 /// Removes the snapshots `out<digits>.sph` and `out<digits>.hdf5` of `out_dir` with an index of
