@@ -67,8 +67,7 @@ fn disrupt(name: &str, beta: f64, accretion: f64, end: u32) -> ([f64; 4], f64, D
     let first: Vec<f64> = table[0].iter().map(|s| s.parse().unwrap()).collect();
     assert!(first[1] > 0.99, "{bound}");
     let (_, pm) =
-        starsph::io::sph::read_with_point_masses(&d.join(&format!("out/out000{end}.sph")))
-            .unwrap();
+        starsph::io::sph::read_with_point_masses(&d.join(&format!("out/out000{end}.sph"))).unwrap();
     assert_eq!(pm.len(), 1);
     let accreted = pm.mass[0] - 1.0e6;
     // Mass conserved: remnant + bound + unbound + accreted = the star's mass, 1.
@@ -132,5 +131,8 @@ fn a_deep_encounter_leaves_no_remnant_and_half_the_mass_bound() {
 fn a_gentle_encounter_leaves_most_mass_in_the_remnant() {
     let (last, _, _) = disrupt("tde-gentle", 0.5, 0.0, 7);
     let [_, remnant, bound, unbound] = last;
-    assert!(remnant > 0.8, "remnant {remnant} bound {bound} unbound {unbound}");
+    assert!(
+        remnant > 0.8,
+        "remnant {remnant} bound {bound} unbound {unbound}"
+    );
 }

@@ -539,15 +539,13 @@ fn a_disruption_killed_and_resumed_writes_the_same_files() {
     let d = killed_and_resumed(
         "restart-disruption",
         DISRUPTION,
-        &[
-            "out0003.sph",
-            "bound.csv",
-            "debris.csv",
-            "checkpoint.bin",
-        ],
+        &["out0003.sph", "bound.csv", "debris.csv", "checkpoint.bin"],
         false,
     );
     let bound = fs::read_to_string(d.join("full/bound.csv")).unwrap();
-    assert!(bound.starts_with("t,remnant,bound_to_point_mass,unbound\n"), "{bound}");
+    assert!(
+        bound.starts_with("t,remnant,bound_to_point_mass,unbound\n"),
+        "{bound}"
+    );
     assert_eq!(bound.lines().count(), 5, "{bound}");
 }
