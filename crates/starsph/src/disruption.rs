@@ -558,6 +558,54 @@ mod tests {
         (gas, pm)
     }
 
+    /// debris.csv of the scene: 40 bins, half on each side of ε = 0, holding the debris mass;
+    /// bound.csv's row; no gas gives zeros and no debris only the header; a bad G M_h is named.
+    #[test]
+    fn the_tables_of_a_disruption_run() {
+        let (gas, pm) = scene();
+        let options = DebrisOptions {
+            hole: 0,
+            core: None,
+            gravitational_constant: 1.0,
+        };
+        let d = classify_if_any(&gas, &pm, &options).unwrap().unwrap();
+        let row = bound_row(2.5, Some(&d));
+        let cols: Vec<f64> = row.split(',').map(|c| c.parse().unwrap()).collect();
+        assert_eq!(
+            cols,
+            vec![2.5, d.remnant_mass, d.bound_mass, d.unbound_mass]
+        );
+        let text = debris_table(Some(&d), &gas, 1.0e4).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], DEBRIS_HEADER);
+        assert_eq!(lines.len(), DEBRIS_BINS + 1);
+        let (mut bound, mut unbound) = (0.0, 0.0);
+        for (k, l) in lines[1..].iter().enumerate() {
+            let c: Vec<&str> = l.split(',').collect();
+            let m: f64 = c[3].parse().unwrap();
+            if k < DEBRIS_BINS / 2 {
+                assert_eq!(c[0], "bound");
+                bound += m;
+            } else {
+                assert_eq!((c[0], c[5], c[7]), ("unbound", "inf", "0"));
+                unbound += m;
+            }
+        }
+        assert!((bound - d.bound_mass).abs() < 1e-15 && (unbound - d.unbound_mass).abs() < 1e-15);
+        // Everything accreted: zeros; no debris: the header only.
+        let empty = Particles::zeroed(0);
+        assert!(classify_if_any(&empty, &pm, &options).unwrap().is_none());
+        assert_eq!(bound_row(1.0, None), "1,0,0,0");
+        assert_eq!(
+            debris_table(None, &empty, 1.0).unwrap(),
+            format!("{DEBRIS_HEADER}\n")
+        );
+        assert!(matches!(
+            debris_table(Some(&d), &gas, f64::NAN),
+            Err(Error::InvalidParameter { name, .. }) if name == "gm"
+        ));
+    }
+
     #[test]
     fn rest_far_away_is_bound_to_the_hole_and_faster_than_escape_is_unbound() {
         let (gas, pm) = scene();
