@@ -168,7 +168,9 @@ impl BinarySetup {
     /// overlap) and of [`corotating_binary`].
     pub fn build_binary(&self, run: &RunParameters, base: &Path) -> Result<CorotatingBinary> {
         let relaxed = |spec: &StarSpec, prefix: &str| {
-            relaxed_star(run, spec, base, prefix, self.relax_time, self.damping_time)
+            Ok::<_, Error>(
+                relaxed_star(run, spec, base, prefix, self.relax_time, self.damping_time)?.0,
+            )
         };
         let first = relaxed(&self.star, "initial.star")?;
         let second = match &self.star2 {
@@ -211,6 +213,12 @@ impl SetUp for BinarySetup {
                 return Err(bad(
                     &format!("{key}.omega_spin"),
                     "a binary's stars corotate with the orbit: omega_spin is not taken".into(),
+                ));
+            }
+            if let Some(core) = spec.and_then(|s| s.core_key(key)) {
+                return Err(bad(
+                    &core,
+                    "a binary's corotating relaxation does not carry point masses: a star with a softened core can be a collision's (kind = \"collision\") but not a binary's".into(),
                 ));
             }
         }

@@ -23,6 +23,7 @@ use crate::math::norm;
 use crate::math::Vec3;
 use crate::params::{bad, non_negative, positive_above, EosSection, RunParameters};
 use crate::particles::Particles;
+use crate::point_mass::PointMasses;
 use crate::simulation::{Physics, Relaxation, Simulation};
 use serde::Deserialize;
 use std::path::Path;
@@ -189,7 +190,23 @@ pub fn extent(p: &Particles, c: &Vec3) -> f64 {
 /// stars would overlap at the start (D ≤ R₁ + R₂, the radii of their outermost particles) and
 /// `star1`/`star2` when one has no particles or no mass.
 pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<Particles> {
-    for (name, s) in [("star1", star1), ("star2", star2)] {
+    let none = PointMasses::new();
+    Ok(two_stars_with_points((star1, &none), (star2, &none), orbit)?.0)
+}
+
+/// [`two_stars`] for stars that carry point masses (a softened core): each star's gas and point
+/// masses are moved together, rigidly, about the centre of mass of both; the point masses of
+/// star 1 come first, and their `star` tags are set to 1 and 2 as the gas's are. The radius that
+/// the overlap check uses is the gas's, about that centre.
+///
+/// # Errors
+/// Those of [`two_stars`].
+pub fn two_stars_with_points(
+    star1: (&Particles, &PointMasses),
+    star2: (&Particles, &PointMasses),
+    orbit: &Orbit,
+) -> Result<(Particles, PointMasses)> {
+    for (name, (s, pm)) in [("star1", star1), ("star2", star2)] {
         if s.is_empty() || !(s.mass.iter().sum::<f64>() > 0.0) {
             return Err(Error::InvalidParameter {
                 name: name.into(),
@@ -197,11 +214,15 @@ pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<
             });
         }
         s.check_lengths()?;
+        pm.check_lengths()?;
     }
-    let (c1, c2) = (centre_of_mass(star1), centre_of_mass(star2));
+    let (c1, c2) = (
+        star_centre_of_mass(star1.0, star1.1),
+        star_centre_of_mass(star2.0, star2.1),
+    );
     let (m1, x1, v1) = (c1.mass, c1.position, c1.velocity);
     let (m2, x2, v2) = (c2.mass, c2.position, c2.velocity);
-    let (r1, r2) = (extent(star1, &x1), extent(star2, &x2));
+    let (r1, r2) = (extent(star1.0, &x1), extent(star2.0, &x2));
     if orbit.separation <= r1 + r2 {
         return Err(Error::InvalidParameter {
             name: "separation".into(),
@@ -211,20 +232,60 @@ pub fn two_stars(star1: &Particles, star2: &Particles, orbit: &Orbit) -> Result<
     let total = m1 + m2;
     let rel = orbit.relative_state(total)?;
     let (rel_x, rel_v) = (rel.position, rel.velocity);
-    let place = |s: &Particles, c: &Vec3, w: &Vec3, sign: f64, share: f64, id: i32| -> Particles {
+    let shift = |c: &Vec3, w: &Vec3, sign: f64, share: f64| -> (Vec3, Vec3) {
+        (
+            std::array::from_fn(|k| sign * share * rel_x[k] - c[k]),
+            std::array::from_fn(|k| sign * share * rel_v[k] - w[k]),
+        )
+    };
+    let place = |(s, pm): (&Particles, &PointMasses), (dx, dv): (Vec3, Vec3), id: i32| {
         let mut out = s.clone();
         for i in 0..out.len() {
             for k in 0..3 {
-                out.position[i][k] += sign * share * rel_x[k] - c[k];
-                out.velocity[i][k] += sign * share * rel_v[k] - w[k];
+                out.position[i][k] += dx[k];
+                out.velocity[i][k] += dv[k];
             }
         }
         out.star.fill(id);
-        out
+        let mut points = pm.clone();
+        for i in 0..points.len() {
+            for k in 0..3 {
+                points.position[i][k] += dx[k];
+                points.velocity[i][k] += dv[k];
+            }
+        }
+        points.star.fill(id);
+        (out, points)
     };
-    let mut p = place(star1, &x1, &v1, -1.0, m2 / total, 1);
-    p.append(place(star2, &x2, &v2, 1.0, m1 / total, 2));
-    Ok(p)
+    let (mut p, mut pm) = place(star1, shift(&x1, &v1, -1.0, m2 / total), 1);
+    let (p2, pm2) = place(star2, shift(&x2, &v2, 1.0, m1 / total), 2);
+    p.append(p2);
+    pm.append(pm2);
+    Ok((p, pm))
+}
+
+/// The centre of mass of a star's gas `p` and its point masses `pm` ([`centre_of_mass`] of the
+/// gas alone when there are none).
+pub fn star_centre_of_mass(p: &Particles, pm: &PointMasses) -> CentreOfMass {
+    let gas = centre_of_mass(p);
+    if pm.is_empty() {
+        return gas;
+    }
+    let mut m = gas.mass;
+    let mut x = gas.position.map(|c| c * gas.mass);
+    let mut v = gas.velocity.map(|c| c * gas.mass);
+    for i in 0..pm.len() {
+        m += pm.mass[i];
+        for k in 0..3 {
+            x[k] += pm.mass[i] * pm.position[i][k];
+            v[k] += pm.mass[i] * pm.velocity[i][k];
+        }
+    }
+    CentreOfMass {
+        mass: m,
+        position: x.map(|c| c / m),
+        velocity: v.map(|c| c / m),
+    }
 }
 
 /// Which orbit two stars are put on: the one choice among `circular`, `eccentricity` and `vinf`
@@ -401,7 +462,29 @@ impl SetUp for CollisionSetup {
         })
     }
 
+    /// The gas alone; a star with a softened core is refused (naming its `core_mass` or
+    /// `core_radius`): its point mass needs
+    /// [`build_with_point_masses`](SetUp::build_with_point_masses).
     fn build(&self, run: &RunParameters, base: &Path) -> Result<Particles> {
+        for (spec, prefix) in [
+            (Some(&self.star), "initial.star"),
+            (self.star2.as_ref(), "initial.star2"),
+        ] {
+            if let Some(key) = spec.and_then(|s| s.core_key(prefix)) {
+                return Err(Error::InvalidParameter {
+                    name: key,
+                    message: "this star has a point-mass core, which only a set-up that carries point masses can use".into(),
+                });
+            }
+        }
+        Ok(self.build_with_point_masses(run, base)?.0)
+    }
+
+    fn build_with_point_masses(
+        &self,
+        run: &RunParameters,
+        base: &Path,
+    ) -> Result<(Particles, PointMasses)> {
         let relaxed = |spec: &StarSpec, prefix: &str| {
             relaxed_star(run, spec, base, prefix, self.relax_time, self.damping_time)
         };
@@ -410,30 +493,41 @@ impl SetUp for CollisionSetup {
             Some(s2) => relaxed(s2, "initial.star2")?,
             None => first.clone(),
         };
-        let total = first.mass.iter().sum::<f64>() + second.mass.iter().sum::<f64>();
+        let total = star_centre_of_mass(&first.0, &first.1).mass
+            + star_centre_of_mass(&second.0, &second.1).mass;
         let orbit = self.orbit_choice().orbit(
             self.periastron,
             self.separation,
             total,
             run.gravitational_constant(),
         );
-        two_stars(&first, &second, &orbit).map_err(|e| match e {
-            Error::InvalidParameter { name, message } if !name.contains('.') => {
-                Error::InvalidParameter {
-                    name: format!("initial.{name}"),
-                    message,
+        two_stars_with_points((&first.0, &first.1), (&second.0, &second.1), &orbit).map_err(
+            |e| match e {
+                Error::InvalidParameter { name, message } if !name.contains('.') => {
+                    Error::InvalidParameter {
+                        name: format!("initial.{name}"),
+                        message,
+                    }
                 }
-            }
-            e => e,
-        })
+                e => e,
+            },
+        )
     }
 }
 
 /// A star of `spec` relaxed for `relax_time` dynamical times √(R³/GM) by the drag of
 /// [`Simulation`] with t_relax = `damping_time` t_dyn and the physics of `run`, then put at rest
-/// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1). Keys are named `prefix.key`. With
-/// `omega_spin` Ω ≠ 0 it relaxes in the frame rotating at Ω (the centrifugal term about its
-/// centre of mass, [`Frame::Spin`]) and then turns rigidly, v = Ω ẑ × (r − r_cm).
+/// (Rasio & Shapiro 1992, §2.3; StarSmasher's nrelax = 1): its gas particles and its point masses
+/// (none, or the softened core). Keys are named `prefix.key`. With `omega_spin` Ω ≠ 0 it relaxes
+/// in the frame rotating at Ω (the centrifugal term about its centre of mass, [`Frame::Spin`])
+/// and then turns rigidly, v = Ω ẑ × (r − r_cm).
+///
+/// A softened core relaxes with the gas: the point mass is a body of the relaxation
+/// ([`Simulation::with_point_masses`]), it feels the gas's gravity and the same drag, and it is not
+/// held in place. The drag −v/t_relax acts on every mass, so the total momentum, zero at the
+/// start, stays zero and the centre of mass of gas + core stays at the origin; the core, at the
+/// bottom of the gas's potential well, is a damped oscillator about it. (Holding the core fixed
+/// would put an external force on the star.) M in t_dyn is gas + core.
 pub(crate) fn relaxed_star(
     run: &RunParameters,
     spec: &StarSpec,
@@ -441,12 +535,12 @@ pub(crate) fn relaxed_star(
     prefix: &str,
     relax_time: f64,
     damping_time: f64,
-) -> Result<Particles> {
-    let p = spec.particles_on_entropy(base, prefix, run.sph.neighbours)?;
+) -> Result<(Particles, PointMasses)> {
+    let (p, cores) = spec.star_on_entropy(base, prefix, run.sph.neighbours)?;
     if relax_time <= 0.0 {
-        return Ok(p);
+        return Ok((p, cores));
     }
-    let t_dyn = dynamical_time(&p, run.gravitational_constant());
+    let t_dyn = star_dynamical_time(&p, &cores, run.gravitational_constant());
     let frame = if spec.omega_spin != 0.0 {
         Frame::Spin {
             omega: spec.omega_spin,
@@ -460,7 +554,7 @@ pub(crate) fn relaxed_star(
         gamma: spec.gamma,
         frame,
     });
-    let mut sim = Simulation::new(physics, p)?;
+    let mut sim = Simulation::with_point_masses(physics, p, cores)?;
     relax_until(
         &mut sim,
         relax_time * t_dyn,
@@ -469,17 +563,31 @@ pub(crate) fn relaxed_star(
         |_| {},
     )?;
     let mut p = sim.particles;
+    let mut cores = sim.point_masses;
     p.velocity.fill([0.0; 3]);
+    cores.velocity.fill([0.0; 3]);
     if spec.omega_spin != 0.0 {
         let c = crate::corotating::centre_of_mass(&p);
         crate::corotating::set_rigid_rotation(&mut p, spec.omega_spin, c);
+        for (x, v) in cores.position.iter().zip(cores.velocity.iter_mut()) {
+            *v = [
+                -spec.omega_spin * (x[1] - c[1]),
+                spec.omega_spin * (x[0] - c[0]),
+                0.0,
+            ];
+        }
     }
-    Ok(p)
+    Ok((p, cores))
 }
 
 /// t_dyn = √(R³/GM) of a star about the origin (R its outermost particle's distance, M its mass).
 pub(crate) fn dynamical_time(p: &Particles, g: f64) -> f64 {
-    let mass: f64 = p.mass.iter().sum();
+    star_dynamical_time(p, &PointMasses::new(), g)
+}
+
+/// [`dynamical_time`] of a star with point masses: M is the gas's mass and theirs, R the gas's.
+pub(crate) fn star_dynamical_time(p: &Particles, pm: &PointMasses, g: f64) -> f64 {
+    let mass: f64 = p.mass.iter().sum::<f64>() + pm.mass.iter().sum::<f64>();
     let radius = p.position.iter().map(norm).fold(0.0, f64::max);
     (radius.powi(3) / (g * mass)).sqrt()
 }

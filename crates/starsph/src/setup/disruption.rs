@@ -294,14 +294,6 @@ impl SetUp for DisruptionSetup {
         }
         non_negative("initial.relax_time", self.relax_time)?;
         positive_above("initial.damping_time", self.damping_time, 0.0)?;
-        if self.relax_time > 0.0 {
-            if let Some(key) = self.star.core_key("initial.star") {
-                return Err(bad(
-                    "initial.relax_time",
-                    format!("a star with a point-mass core ({key}) cannot be relaxed before the disruption yet: its relaxation would need the core's gravity; give relax_time = 0"),
-                ));
-            }
-        }
         Ok(())
     }
 
@@ -326,20 +318,14 @@ impl SetUp for DisruptionSetup {
         run: &RunParameters,
         base: &Path,
     ) -> Result<(Particles, PointMasses)> {
-        let (gas, cores) = if self.relax_time > 0.0 && self.star.core_size().is_none() {
-            let gas = relaxed_star(
-                run,
-                &self.star,
-                base,
-                "initial.star",
-                self.relax_time,
-                self.damping_time,
-            )?;
-            (gas, PointMasses::new())
-        } else {
-            self.star
-                .star_on_entropy(base, "initial.star", run.sph.neighbours)?
-        };
+        let (gas, cores) = relaxed_star(
+            run,
+            &self.star,
+            base,
+            "initial.star",
+            self.relax_time,
+            self.damping_time,
+        )?;
         let (gas, points, _) = star_and_hole(
             &gas,
             &cores,

@@ -1,0 +1,134 @@
+//! A star with a softened core relaxes and then holds its profile (docs/VALIDATION.md "The
+//! giant's equilibrium"): an n = 1.5 polytrope (M = R = G = 1, γ = 5/3, N_N = 48) whose centre
+//! is replaced by a point mass M_c = 0.1 and a cubic gas core in equilibrium with it
+//! (`core_mass`, [`starsph::setup::star::softened_core`]), relaxed with StarSmasher's drag
+//! (t_relax = 1 t_dyn) for 5 dynamical times t_dyn = √(R³/GM) with the core a body of the
+//! relaxation, then evolved freely (no drag) for 10 t_dyn. Asserted at every t_dyn of the free
+//! run against its start: the mass-weighted mean gas density within 2 r_c and the radius holding
+//! 90 % of the gas mass, the total energy, and the core's distance from the centre of mass.
+
+use starsph::params::RunParameters;
+use starsph::particles::Particles;
+use starsph::point_mass::PointMasses;
+use starsph::simulation::{Physics, Simulation};
+use std::path::Path;
+
+const PARTICLES: usize = 2000;
+
+fn params(relax: bool) -> RunParameters {
+    let relaxation = if relax {
+        "[relaxation]\ndamping_time = 1.0\n"
+    } else {
+        ""
+    };
+    let toml = format!(
+        "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\nneighbours = 48\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"tree\"\ntheta = 0.5\n\n{relaxation}\n[initial]\nkind = \"star\"\nparticles = {PARTICLES}\ncore_mass = 0.1\nprofile = {{ kind = \"polytrope\", n = 1.5 }}\n"
+    );
+    RunParameters::from_toml(&toml, Path::new("giant.toml")).unwrap()
+}
+
+/// The centre of mass of gas and core.
+fn centre(p: &Particles, pm: &PointMasses) -> [f64; 3] {
+    let mut m = 0.0;
+    let mut c = [0.0; 3];
+    for (mi, x) in p.mass.iter().chain(&pm.mass).zip(p.position.iter().chain(&pm.position)) {
+        m += mi;
+        for k in 0..3 {
+            c[k] += mi * x[k];
+        }
+    }
+    c.map(|x| x / m)
+}
+
+/// (mass-weighted mean gas ρ within `r_in` of the centre of mass, radius of 90 % of the gas
+/// mass, the core's distance from the centre of mass).
+fn structure(p: &Particles, pm: &PointMasses, r_in: f64) -> (f64, f64, f64) {
+    let c = centre(p, pm);
+    let dist = |x: &[f64; 3]| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt();
+    let mut by_r: Vec<(f64, usize)> = (0..p.len()).map(|i| (dist(&p.position[i]), i)).collect();
+    by_r.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut mr, mut m) = (0.0, 0.0);
+    for &(r, i) in &by_r {
+        if r < r_in {
+            mr += p.mass[i] * p.density[i];
+            m += p.mass[i];
+        }
+    }
+    let total: f64 = p.mass.iter().sum();
+    let mut acc = 0.0;
+    let r90 = by_r
+        .iter()
+        .find(|&&(_, i)| {
+            acc += p.mass[i];
+            acc >= 0.9 * total
+        })
+        .unwrap()
+        .0;
+    (mr / m, r90, dist(&pm.position[0]))
+}
+
+fn advance_to(sim: &mut Simulation, end: f64) {
+    while sim.time < end * (1.0 - 1e-12) {
+        let dt = sim.allowed_dt().min(end - sim.time);
+        sim.advance(dt).unwrap();
+    }
+}
+
+#[test]
+fn relaxed_star_with_a_softened_core_holds_its_profile_for_ten_dynamical_times() {
+    let relax = params(true);
+    let (gas, core) = starsph::setup::initial_state(&relax, Path::new(".")).unwrap();
+    assert_eq!(core.len(), 1);
+    let spec = match &relax.initial {
+        starsph::setup::InitialConditions::Star(s) => s.clone(),
+        _ => unreachable!(),
+    };
+    let r_c = spec.build(Path::new("."), "initial").unwrap().core.unwrap().radius;
+    let t_dyn = 1.0; // √(R³/GM), M = gas + core = 1
+    let mut sim = Simulation::with_point_masses(Physics::from_params(&relax).unwrap(), gas, core).unwrap();
+    // The placed star, with its SPH densities.
+    advance_to(&mut sim, 1e-9);
+    let placed = structure(&sim.particles, &sim.point_masses, 2.0 * r_c);
+    advance_to(&mut sim, 5.0 * t_dyn);
+    let relax_steps = sim.step;
+    let (mut gas, mut core) = (sim.particles, sim.point_masses);
+    gas.velocity.fill([0.0; 3]);
+    core.velocity.fill([0.0; 3]);
+
+    let free = params(false);
+    let mut sim = Simulation::with_point_masses(Physics::from_params(&free).unwrap(), gas, core).unwrap();
+    let e0 = sim.diagnostics().total();
+    let s0 = structure(&sim.particles, &sim.point_masses, 2.0 * r_c);
+    println!(
+        "r_c = {r_c:.4}; placed: ρ(<2r_c) = {:.4}, r90 = {:.4}; relaxed ({relax_steps} steps): ρ(<2r_c) = {:.4} ({:+.2} %), r90 = {:.4} ({:+.2} %), core offset {:.2e}",
+        placed.0, placed.1, s0.0, 100.0 * (s0.0 / placed.0 - 1.0), s0.1, 100.0 * (s0.1 / placed.1 - 1.0), s0.2
+    );
+    println!("t/t_dyn | ρ(<2r_c) | r90 | E | core offset");
+    println!("0 | {:.4} | {:.4} | {e0:.6} | {:.2e}", s0.0, s0.1, s0.2);
+    let mut worst: (f64, f64, f64, f64) = (0.0, 0.0, 0.0, 0.0);
+    for k in 1..=10 {
+        advance_to(&mut sim, k as f64 * t_dyn);
+        let s = structure(&sim.particles, &sim.point_masses, 2.0 * r_c);
+        let e = sim.diagnostics().total();
+        println!(
+            "{k} | {:.4} ({:+.2} %) | {:.4} ({:+.2} %) | {e:.6} ({:+.1e}) | {:.2e}",
+            s.0,
+            100.0 * (s.0 / s0.0 - 1.0),
+            s.1,
+            100.0 * (s.1 / s0.1 - 1.0),
+            (e - e0) / e0.abs(),
+            s.2
+        );
+        worst = (
+            worst.0.max((s.0 / s0.0 - 1.0).abs()),
+            worst.1.max((s.1 / s0.1 - 1.0).abs()),
+            worst.2.max(((e - e0) / e0).abs()),
+            worst.3.max(s.2),
+        );
+    }
+    println!("free run {} steps; worst {worst:?}", sim.step);
+    assert!(worst.0 < 0.05, "central density drifted by {}", worst.0);
+    assert!(worst.1 < 0.05, "r90 drifted by {}", worst.1);
+    assert!(worst.2 < 0.002, "energy drifted by {}", worst.2);
+    assert!(worst.3 < 0.1 * r_c, "the core left the centre by {}", worst.3);
+}
