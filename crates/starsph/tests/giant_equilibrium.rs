@@ -13,7 +13,7 @@ use starsph::point_mass::PointMasses;
 use starsph::simulation::{Physics, Simulation};
 use std::path::Path;
 
-const PARTICLES: usize = 2000;
+const PARTICLES: usize = 6000;
 
 fn params(relax: bool) -> RunParameters {
     let relaxation = if relax {
@@ -22,7 +22,7 @@ fn params(relax: bool) -> RunParameters {
         ""
     };
     let toml = format!(
-        "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\nneighbours = 48\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"tree\"\ntheta = 0.5\n\n{relaxation}\n[initial]\nkind = \"star\"\nparticles = {PARTICLES}\ncore_mass = 0.1\nprofile = {{ kind = \"polytrope\", n = 1.5 }}\n"
+        "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\nneighbours = 48\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"tree\"\ntheta = 0.5\n\n{relaxation}\n[initial]\nkind = \"star\"\nparticles = {PARTICLES}\ncore_radius = 0.2\nprofile = {{ kind = \"polytrope\", n = 1.5 }}\n"
     );
     RunParameters::from_toml(&toml, Path::new("giant.toml")).unwrap()
 }
@@ -83,7 +83,9 @@ fn relaxed_star_with_a_softened_core_holds_its_profile_for_ten_dynamical_times()
         starsph::setup::InitialConditions::Star(s) => s.clone(),
         _ => unreachable!(),
     };
-    let r_c = spec.build(Path::new("."), "initial").unwrap().core.unwrap().radius;
+    let core_spec = spec.build(Path::new("."), "initial").unwrap().core.unwrap();
+    let r_c = core_spec.radius;
+    println!("M_c = {:.5}, r_c = {r_c}, ε = {}", core_spec.mass, core_spec.softening);
     let t_dyn = 1.0; // √(R³/GM), M = gas + core = 1
     let mut sim = Simulation::with_point_masses(Physics::from_params(&relax).unwrap(), gas, core).unwrap();
     // The placed star, with its SPH densities.
