@@ -13,7 +13,11 @@ use starsph::point_mass::PointMasses;
 use starsph::simulation::{Physics, Simulation};
 use std::path::Path;
 
-const PARTICLES: usize = 6000;
+const PARTICLES: usize = 1000;
+
+fn giant_table() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/giant/giant.txt")
+}
 
 fn params(relax: bool) -> RunParameters {
     let relaxation = if relax {
@@ -22,7 +26,7 @@ fn params(relax: bool) -> RunParameters {
         ""
     };
     let toml = format!(
-        "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\nneighbours = 48\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"tree\"\ntheta = 0.5\n\n{relaxation}\n[initial]\nkind = \"star\"\nparticles = {PARTICLES}\ncore_radius = 0.2\nprofile = {{ kind = \"polytrope\", n = 1.5 }}\n"
+        "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\nneighbours = 48\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"tree\"\ntheta = 0.5\n\n{relaxation}\n[initial]\nkind = \"star\"\nparticles = {PARTICLES}\nmass = 1.0\nradius = 1.0\ncore_mass = 0.2\nprofile = {{ kind = \"table\", path = \"{}\" }}\n", giant_table().display()
     );
     RunParameters::from_toml(&toml, Path::new("giant.toml")).unwrap()
 }
@@ -133,4 +137,58 @@ fn relaxed_star_with_a_softened_core_holds_its_profile_for_ten_dynamical_times()
     assert!(worst.1 < 0.05, "r90 drifted by {}", worst.1);
     assert!(worst.2 < 0.002, "energy drifted by {}", worst.2);
     assert!(worst.3 < 0.1 * r_c, "the core left the centre by {}", worst.3);
+}
+
+const TWO_STARS: &str = "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\nneighbours = 48\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"tree\"\ntheta = 0.5\n\n";
+
+/// A collision of two stars with softened cores, each relaxed (`relax_time` > 0) with its core:
+/// two point masses, tagged 1 and 2, each within 1 % of r_c of its own gas's centre of mass and at
+/// rest in it; gas + cores at rest at the origin. Its gas-only `build` is refused naming the core's
+/// key, and so is a binary's star with a core; a disruption of such a star relaxes too.
+#[test]
+fn a_collision_of_two_stars_with_cores_relaxes_both_cores() {
+    let initial = "[initial]\nkind = \"collision\"\nrelax_time = 0.5\nseparation = 3.0\nperiastron = 0.5\nstar = { particles = 400, core_radius = 0.2, profile = { kind = \"polytrope\", n = 1.5 } }\nstar2 = { particles = 300, core_radius = 0.25, profile = { kind = \"polytrope\", n = 1.5 } }\n";
+    let run = RunParameters::from_toml(&format!("{TWO_STARS}{initial}"), Path::new("c.toml")).unwrap();
+    let (gas, cores) = starsph::setup::initial_state(&run, Path::new(".")).unwrap();
+    assert_eq!(gas.len(), 700);
+    assert_eq!(cores.len(), 2);
+    assert_eq!(cores.star, vec![1, 2]);
+    let mut p_total = [0.0; 3];
+    for (id, r_c) in [(1, 0.2), (2, 0.25)] {
+        let pick = |v: &[[f64; 3]]| -> Vec<[f64; 3]> {
+            v.iter().zip(&gas.star).filter(|(_, &s)| s == id).map(|(x, _)| *x).collect()
+        };
+        let mut one = Particles::zeroed(0);
+        one.position = pick(&gas.position);
+        one.velocity = pick(&gas.velocity);
+        one.mass = gas.mass.iter().zip(&gas.star).filter(|(_, &s)| s == id).map(|(m, _)| *m).collect();
+        let m: f64 = one.mass.iter().sum();
+        let k = id as usize - 1;
+        for c in 0..3 {
+            let x = one.mass.iter().zip(&one.position).map(|(m, x)| m * x[c]).sum::<f64>() / m;
+            let v = one.mass.iter().zip(&one.velocity).map(|(m, v)| m * v[c]).sum::<f64>() / m;
+            assert!((cores.position[k][c] - x).abs() < 0.01 * r_c, "star {id}: core {:?}, gas centre {x}", cores.position[k]);
+            assert!((cores.velocity[k][c] - v).abs() < 1e-9, "star {id}: core velocity {:?}", cores.velocity[k]);
+            p_total[c] += m * v + cores.mass[k] * cores.velocity[k][c];
+        }
+    }
+    assert!(p_total.iter().all(|p| p.abs() < 1e-12), "momentum {p_total:?}");
+    match starsph::setup::initial_particles(&run, Path::new(".")) {
+        Err(starsph::error::Error::InvalidParameter { name, .. }) => {
+            assert_eq!(name, "initial.star.core_radius")
+        }
+        other => panic!("{other:?}"),
+    }
+    let binary = "[initial]\nkind = \"binary\"\nrelax_time = 0.5\nseparation = 3.0\nstar = { particles = 400, core_radius = 0.2, profile = { kind = \"polytrope\", n = 1.5 } }\n";
+    let run = RunParameters::from_toml(&format!("{TWO_STARS}{binary}"), Path::new("b.toml"));
+    match run.and_then(|r| starsph::setup::initial_state(&r, Path::new(".")).map(|_| ())) {
+        Err(starsph::error::Error::InvalidParameter { name, message }) => {
+            assert_eq!(name, "initial.star.core_radius", "{message}")
+        }
+        other => panic!("{other:?}"),
+    }
+    let tde = "[initial]\nkind = \"disruption\"\nbeta = 1.0\nrelax_time = 0.5\npoint_mass = { mass = 1000.0 }\nstar = { particles = 400, core_radius = 0.2, profile = { kind = \"polytrope\", n = 1.5 } }\n";
+    let run = RunParameters::from_toml(&format!("{TWO_STARS}{tde}"), Path::new("d.toml")).unwrap();
+    let (gas, points) = starsph::setup::initial_state(&run, Path::new(".")).unwrap();
+    assert_eq!((gas.len(), points.len()), (400, 2));
 }
