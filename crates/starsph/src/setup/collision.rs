@@ -339,7 +339,10 @@ impl OrbitChoice {
 /// dynamical times t_dyn = √(R³/GM) with StarSmasher's drag (`damping_time` in units of t_dyn);
 /// open boundaries, ideal gas, `[gravity]` needed. Parabolic unless `vinf` (hyperbolic) or
 /// `eccentricity` is given; `circular = true` puts them on a circular orbit of radius
-/// `separation`.
+/// `separation`. A star with a softened core (`core_mass` or `core_radius`) relaxes with its core
+/// (the core is a body of the relaxation, under the same drag), and the cores, moved with their
+/// stars, are the run's point masses
+/// ([`SetUp::build_with_point_masses`]).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CollisionSetup {
