@@ -35,7 +35,12 @@ fn params(relax: bool) -> RunParameters {
 fn centre(p: &Particles, pm: &PointMasses) -> [f64; 3] {
     let mut m = 0.0;
     let mut c = [0.0; 3];
-    for (mi, x) in p.mass.iter().chain(&pm.mass).zip(p.position.iter().chain(&pm.position)) {
+    for (mi, x) in p
+        .mass
+        .iter()
+        .chain(&pm.mass)
+        .zip(p.position.iter().chain(&pm.position))
+    {
         m += mi;
         for k in 0..3 {
             c[k] += mi * x[k];
@@ -48,7 +53,9 @@ fn centre(p: &Particles, pm: &PointMasses) -> [f64; 3] {
 /// mass, the core's distance from the centre of mass).
 fn structure(p: &Particles, pm: &PointMasses, r_in: f64) -> (f64, f64, f64) {
     let c = centre(p, pm);
-    let dist = |x: &[f64; 3]| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt();
+    let dist = |x: &[f64; 3]| {
+        ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()
+    };
     let mut by_r: Vec<(f64, usize)> = (0..p.len()).map(|i| (dist(&p.position[i]), i)).collect();
     by_r.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (mut mr, mut m) = (0.0, 0.0);
@@ -89,9 +96,13 @@ fn relaxed_star_with_a_softened_core_holds_its_profile_for_ten_dynamical_times()
     };
     let core_spec = spec.build(Path::new("."), "initial").unwrap().core.unwrap();
     let r_c = core_spec.radius;
-    println!("M_c = {:.5}, r_c = {r_c}, ε = {}", core_spec.mass, core_spec.softening);
+    println!(
+        "M_c = {:.5}, r_c = {r_c}, ε = {}",
+        core_spec.mass, core_spec.softening
+    );
     let t_dyn = 1.0; // √(R³/GM), M = gas + core = 1
-    let mut sim = Simulation::with_point_masses(Physics::from_params(&relax).unwrap(), gas, core).unwrap();
+    let mut sim =
+        Simulation::with_point_masses(Physics::from_params(&relax).unwrap(), gas, core).unwrap();
     // The placed star, with its SPH densities.
     advance_to(&mut sim, 1e-9);
     let placed = structure(&sim.particles, &sim.point_masses, 2.0 * r_c);
@@ -102,7 +113,8 @@ fn relaxed_star_with_a_softened_core_holds_its_profile_for_ten_dynamical_times()
     core.velocity.fill([0.0; 3]);
 
     let free = params(false);
-    let mut sim = Simulation::with_point_masses(Physics::from_params(&free).unwrap(), gas, core).unwrap();
+    let mut sim =
+        Simulation::with_point_masses(Physics::from_params(&free).unwrap(), gas, core).unwrap();
     let e0 = sim.diagnostics().total();
     let s0 = structure(&sim.particles, &sim.point_masses, 2.0 * r_c);
     println!(
@@ -136,7 +148,11 @@ fn relaxed_star_with_a_softened_core_holds_its_profile_for_ten_dynamical_times()
     assert!(worst.0 < 0.03, "central density drifted by {}", worst.0);
     assert!(worst.1 < 0.03, "r90 drifted by {}", worst.1);
     assert!(worst.2 < 1e-4, "energy drifted by {}", worst.2);
-    assert!(worst.3 < 0.05 * r_c, "the core left the centre by {}", worst.3);
+    assert!(
+        worst.3 < 0.05 * r_c,
+        "the core left the centre by {}",
+        worst.3
+    );
 }
 
 const TWO_STARS: &str = "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\nneighbours = 48\n\n[eos]\nkind = \"ideal\"\ngamma = 1.6666666666666667\n\n[gravity]\nsolver = \"tree\"\ntheta = 0.5\n\n";
@@ -148,30 +164,64 @@ const TWO_STARS: &str = "[run]\nend_time = 1.0\noutput_interval = 1.0\n\n[sph]\n
 #[test]
 fn a_collision_of_two_stars_with_cores_relaxes_both_cores() {
     let initial = "[initial]\nkind = \"collision\"\nrelax_time = 0.5\nseparation = 3.0\nperiastron = 0.5\nstar = { particles = 400, core_radius = 0.2, profile = { kind = \"polytrope\", n = 1.5 } }\nstar2 = { particles = 300, core_radius = 0.25, profile = { kind = \"polytrope\", n = 1.5 } }\n";
-    let run = RunParameters::from_toml(&format!("{TWO_STARS}{initial}"), Path::new("c.toml")).unwrap();
+    let run =
+        RunParameters::from_toml(&format!("{TWO_STARS}{initial}"), Path::new("c.toml")).unwrap();
     let (gas, cores) = starsph::setup::initial_state(&run, Path::new(".")).unwrap();
     assert_eq!(cores.len(), 2);
     assert_eq!(cores.star, vec![1, 2]);
     let mut p_total = [0.0; 3];
     for (id, r_c) in [(1, 0.2), (2, 0.25)] {
         let pick = |v: &[[f64; 3]]| -> Vec<[f64; 3]> {
-            v.iter().zip(&gas.star).filter(|(_, &s)| s == id).map(|(x, _)| *x).collect()
+            v.iter()
+                .zip(&gas.star)
+                .filter(|(_, &s)| s == id)
+                .map(|(x, _)| *x)
+                .collect()
         };
         let mut one = Particles::zeroed(0);
         one.position = pick(&gas.position);
         one.velocity = pick(&gas.velocity);
-        one.mass = gas.mass.iter().zip(&gas.star).filter(|(_, &s)| s == id).map(|(m, _)| *m).collect();
+        one.mass = gas
+            .mass
+            .iter()
+            .zip(&gas.star)
+            .filter(|(_, &s)| s == id)
+            .map(|(m, _)| *m)
+            .collect();
         let m: f64 = one.mass.iter().sum();
         let k = id as usize - 1;
         for c in 0..3 {
-            let x = one.mass.iter().zip(&one.position).map(|(m, x)| m * x[c]).sum::<f64>() / m;
-            let v = one.mass.iter().zip(&one.velocity).map(|(m, v)| m * v[c]).sum::<f64>() / m;
-            assert!((cores.position[k][c] - x).abs() < 0.05 * r_c, "star {id}: core {:?}, gas centre {x}", cores.position[k]);
-            assert!((cores.velocity[k][c] - v).abs() < 1e-9, "star {id}: core velocity {:?}", cores.velocity[k]);
+            let x = one
+                .mass
+                .iter()
+                .zip(&one.position)
+                .map(|(m, x)| m * x[c])
+                .sum::<f64>()
+                / m;
+            let v = one
+                .mass
+                .iter()
+                .zip(&one.velocity)
+                .map(|(m, v)| m * v[c])
+                .sum::<f64>()
+                / m;
+            assert!(
+                (cores.position[k][c] - x).abs() < 0.05 * r_c,
+                "star {id}: core {:?}, gas centre {x}",
+                cores.position[k]
+            );
+            assert!(
+                (cores.velocity[k][c] - v).abs() < 1e-9,
+                "star {id}: core velocity {:?}",
+                cores.velocity[k]
+            );
             p_total[c] += m * v + cores.mass[k] * cores.velocity[k][c];
         }
     }
-    assert!(p_total.iter().all(|p| p.abs() < 1e-12), "momentum {p_total:?}");
+    assert!(
+        p_total.iter().all(|p| p.abs() < 1e-12),
+        "momentum {p_total:?}"
+    );
     match starsph::setup::initial_particles(&run, Path::new(".")) {
         Err(starsph::error::Error::InvalidParameter { name, .. }) => {
             assert_eq!(name, "initial.star.core_radius")

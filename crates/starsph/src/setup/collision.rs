@@ -504,8 +504,8 @@ impl SetUp for CollisionSetup {
             total,
             run.gravitational_constant(),
         );
-        two_stars_with_points((&first.0, &first.1), (&second.0, &second.1), &orbit).map_err(
-            |e| match e {
+        two_stars_with_points((&first.0, &first.1), (&second.0, &second.1), &orbit).map_err(|e| {
+            match e {
                 Error::InvalidParameter { name, message } if !name.contains('.') => {
                     Error::InvalidParameter {
                         name: format!("initial.{name}"),
@@ -513,8 +513,8 @@ impl SetUp for CollisionSetup {
                     }
                 }
                 e => e,
-            },
-        )
+            }
+        })
     }
 }
 
