@@ -720,7 +720,7 @@ impl Simulation {
         sums.finish(self.time)
     }
 
-    /// The exact sum behind [`accreted_energy`](Self::accreted_energy).
+    /// The exact sum behind `accreted_energy`.
     pub fn accreted_sum(&self) -> &ExactSum {
         &self.accreted_sum
     }
@@ -1727,7 +1727,7 @@ pub fn write_snapshot_with_point_masses(
 pub const ENERGY_HEADER: &str = "step,t,dt,ekin,eint,epot,etot,px,py,pz,lx,ly,lz";
 
 /// The column that `energy.csv` gains at its end in a run with point masses: the energy accretion
-/// has taken out so far ([`Simulation::accreted_energy`]; etot + eacc is what the integrator
+/// has taken out so far (`Simulation::accreted_energy`; etot + eacc is what the integrator
 /// conserves).
 pub const ACCRETED_ENERGY_COLUMN: &str = "eacc";
 

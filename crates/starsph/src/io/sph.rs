@@ -613,18 +613,18 @@ pub fn write(path: &Path, snap: &SphSnapshot) -> Result<()> {
     write_records(path, snap, &PointMasses::new(), false)
 }
 
-/// [`write`] with the point masses `pm` after the gas, as StarSmasher stores them (its gas
+/// [`write()`] with the point masses `pm` after the gas, as StarSmasher stores them (its gas
 /// particles are records 1…n, its point masses the last ntot − n, marked by u = 0): each one a
 /// record with its position, mass, softening ε as `hp`, ρ = 0, velocity, acceleration, u = 0,
 /// du/dt = 0, its potential as `grpot`, μ = 0, its star tag as `cc`, ∇·v = 0 (and ueq = tthermal
 /// = 0 with cooling columns). `ntot` counts both.
 ///
 /// A gas particle whose u is exactly 0 (a kick floored it) is written with u = the smallest
-/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass. ([`write`]
+/// positive normal f64 (2.2 × 10⁻³⁰⁸), so that it is not read back as a point mass. ([`write()`]
 /// writes every particle as it is, so that a file read with [`read`] and written back keeps its
 /// point masses.)
 ///
-/// Errors: those of [`write`], and [`Error::LengthMismatch`] for a point-mass column of another
+/// Errors: those of [`write()`], and [`Error::LengthMismatch`] for a point-mass column of another
 /// length.
 pub fn write_with_point_masses(path: &Path, snap: &SphSnapshot, pm: &PointMasses) -> Result<()> {
     write_records(path, snap, pm, true)
